@@ -1,0 +1,72 @@
+"""`asv-autonomy` command line.
+
+Each sub-command lives in its own module, imported only when used, so that
+``asv-autonomy --help`` is instant and pgmpy/zenoh are loaded only where needed.
+A module provides ``configure_parser(parser)`` and ``main(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+# name -> (module, one-line help).  Keep in the order a new user meets them.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("asv_autonomy.node.demo", "closed-loop demo on loopback: simulator + node + monitor"),
+    "plan": ("asv_autonomy.planning.cli", "plan one scenario offline; writes plan.json, plan.geojson, plan.png"),
+    "run": ("asv_autonomy.node.app", "run the online autonomy node (Zenoh in/out, MAVLink out)"),
+    "sim": ("sim_bridge.cli", "run the SITL-style vessel autopilot and traffic simulator"),
+    "monitor": ("asv_autonomy.monitor.app", "serve the live web monitor for one or more vessels"),
+    "plot": ("asv_autonomy.experiments.plot", "render a plan / risk snapshot or a recorded run to PNG/SVG"),
+    "bench": ("asv_autonomy.experiments.bench", "benchmarks: paper | planner | node | mission | safety | soak"),
+}
+
+EPILOG = """\
+examples:
+  asv-autonomy plan harbour --alpha 0.5 --seed 1 --out out/harbour
+  asv-autonomy bench paper --trials 50 --out out/paper
+  asv-autonomy demo harbour --speedup 4
+  asv-autonomy <command> --help     more on one command
+"""
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="asv-autonomy",
+        description="Risk-aware obstacle avoidance for autonomous surface vessels (BBN risk map + RA-RRT*).",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        p.set_defaults(_module=module_name)
+        if only == name:
+            importlib.import_module(module_name).configure_parser(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # Find the sub-command first so only its module is imported.
+    chosen = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(only=chosen if chosen in COMMANDS else None)
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if not args.command:
+        parser.print_help()
+        return 2
+    module = importlib.import_module(args._module)
+    try:
+        return int(module.main(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

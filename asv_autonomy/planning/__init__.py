@@ -1,0 +1,1 @@
+"""Planning: problem, validity, objective, sampler, RA-RRT*, grid reference, smoothing, timing."""

@@ -1,0 +1,1 @@
+"""The world model: chart (land, depth, distance to shore), tracks of other vessels, snapshot."""

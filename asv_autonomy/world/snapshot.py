@@ -1,0 +1,72 @@
+"""The immutable world snapshot that flows from ingest to the planner.
+
+Everything the pure core needs is in here; nothing in the core reads a clock.
+``stamp_s`` is the plan clock (seconds): the scenario's t=0 offline, the node's
+monotonic clock online.  Targets carry their own stamps and are predicted from
+them, so a snapshot may mix fresh and slightly older tracks honestly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from ..geo import Datum
+from .chart import Chart
+from .tracks import TargetState
+
+
+@dataclass(frozen=True)
+class OwnShipLimits:
+    cruise_speed_mps: float = 2.0
+    max_speed_mps: float = 3.0
+    max_accel_mps2: float = 0.5
+    max_jerk_mps3: float = 0.5
+    max_lateral_accel_mps2: float = 0.4
+    safety_radius_m: float = 5.0      # own ship domain vs targets (added to the target's hull radius)
+    land_clearance_m: float = 2.0     # minimum distance to land / non-navigable water
+    draught_m: float = 0.5
+    length_m: float = 2.0
+    beam_m: float = 1.0
+
+
+@dataclass(frozen=True)
+class OwnShipState:
+    east_m: float
+    north_m: float
+    heading_rad: float = 0.0
+    speed_mps: float = 0.0
+    course_rad: float | None = None   # over ground; None -> heading
+    stamp_s: float = 0.0
+
+    @property
+    def velocity_mps(self) -> tuple[float, float]:
+        c = self.heading_rad if self.course_rad is None else self.course_rad
+        return self.speed_mps * math.sin(c), self.speed_mps * math.cos(c)
+
+
+@dataclass(frozen=True)
+class Goal:
+    east_m: float
+    north_m: float
+    radius_m: float = 3.0
+
+
+@dataclass(frozen=True, eq=False)
+class WorldSnapshot:
+    stamp_s: float
+    datum: Datum
+    chart: Chart
+    limits: OwnShipLimits
+    ownship: OwnShipState
+    goal: Goal
+    targets: tuple[TargetState, ...] = field(default=())
+
+    def with_targets(self, targets) -> "WorldSnapshot":
+        return replace(self, targets=tuple(targets))
+
+    def with_ownship(self, ownship: OwnShipState, stamp_s: float | None = None) -> "WorldSnapshot":
+        return replace(self, ownship=ownship, stamp_s=ownship.stamp_s if stamp_s is None else stamp_s)
+
+    def with_goal(self, goal: Goal) -> "WorldSnapshot":
+        return replace(self, goal=goal)

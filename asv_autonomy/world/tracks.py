@@ -1,0 +1,69 @@
+"""Target vessels as the planner sees them: constant-velocity prediction and CPA.
+
+Pure functions and frozen data only.  The online track store (fusion of AIS and
+radar, expiry) lives in :mod:`asv_autonomy.world.track_store` and produces these.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class TargetState:
+    """A target ship in the local frame at time ``stamp_s`` (seconds, plan clock).
+
+    ``course_rad`` is over ground, radians from north clockwise.  ``radius_m`` is
+    the radius of a circle that covers the hull (half the length, if unknown).
+    """
+
+    track_id: str
+    east_m: float
+    north_m: float
+    speed_mps: float
+    course_rad: float
+    stamp_s: float = 0.0
+    length_m: float = 10.0
+    beam_m: float = 3.0
+    source: str = "sim"           # "ais", "radar", "fused", "sim", "scenario"
+    mmsi: int | None = None
+    # Optional future route (waypoints in ENU metres) for simulated traffic; the
+    # planner still predicts with constant velocity, as it would for real traffic.
+    route_enu_m: tuple[tuple[float, float], ...] = field(default=())
+
+    @property
+    def radius_m(self) -> float:
+        return 0.5 * math.hypot(self.length_m, self.beam_m)
+
+    @property
+    def velocity_mps(self) -> tuple[float, float]:
+        return self.speed_mps * math.sin(self.course_rad), self.speed_mps * math.cos(self.course_rad)
+
+    def position_at(self, t_s):
+        """Constant-velocity prediction; t_s may be an array (plan clock, seconds)."""
+        ve, vn = self.velocity_mps
+        dt = np.asarray(t_s, dtype=float) - self.stamp_s
+        return self.east_m + ve * dt, self.north_m + vn * dt
+
+
+def cpa(rel_east_m, rel_north_m, rel_ve_mps, rel_vn_mps):
+    """Closest point of approach for relative position r = target - own and
+    relative velocity v = v_target - v_own.  Vectorised.
+
+    Returns (tcpa_s, dcpa_m).  tcpa is clipped at 0: an opening encounter has its
+    closest point now.  With no relative motion the distance never changes.
+    """
+    rx = np.asarray(rel_east_m, dtype=float)
+    ry = np.asarray(rel_north_m, dtype=float)
+    vx = np.asarray(rel_ve_mps, dtype=float)
+    vy = np.asarray(rel_vn_mps, dtype=float)
+    v2 = vx * vx + vy * vy
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tcpa = np.where(v2 > 1e-12, -(rx * vx + ry * vy) / np.where(v2 > 1e-12, v2, 1.0), 0.0)
+    tcpa = np.maximum(tcpa, 0.0)
+    dx = rx + vx * tcpa
+    dy = ry + vy * tcpa
+    return tcpa, np.hypot(dx, dy)
