@@ -1,0 +1,272 @@
+"""Online track store: AIS + radar fusion by id, expiry, CV prediction, CPA.
+
+Thread-safe (one lock, O(tracks) work per update at most), keep-latest: an update
+overwrites the track's previous state, so a burst of messages never builds a
+queue -- memory is bounded by the number of live tracks.  No clock is read here:
+every call takes the time (plan clock, seconds) from the caller.
+
+Ids of the fused targets handed to the planner: ``ais:<mmsi>`` for AIS targets
+(fused with an associated radar track, if any) and ``radar:<track_id>`` for
+radar tracks not associated with an AIS target.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, replace
+
+from .snapshot import OwnShipState
+from .tracks import TargetState, cpa
+
+
+@dataclass(frozen=True)
+class TrackStoreConfig:
+    ais_timeout_s: float = 60.0         # class A reports every 2-10 s underway, class B up to 30 s
+    radar_timeout_s: float = 10.0       # a radar track unseen for a few scans is gone
+    gate_m: float = 30.0                # radar <-> AIS association: position gate...
+    gate_speed_mps: float = 2.0         # ...and velocity-difference gate
+    release_factor: float = 2.0         # an association is dropped only beyond factor*gate (hysteresis)
+    default_length_m: float = 10.0
+    default_beam_m: float = 3.0
+    max_tracks: int = 2000              # bounded memory under a flood of fresh ids
+
+    def __post_init__(self):
+        for name in ("ais_timeout_s", "radar_timeout_s", "gate_m", "gate_speed_mps", "default_length_m",
+                     "default_beam_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a number > 0, got {v!r}")
+        if not self.release_factor >= 1.0:
+            raise ValueError(f"release_factor: expected >= 1, got {self.release_factor!r}")
+        if self.max_tracks < 1:
+            raise ValueError(f"max_tracks: expected >= 1, got {self.max_tracks!r}")
+
+
+@dataclass
+class _Track:
+    key: str                 # "ais:<mmsi>" or "radar:<id>"
+    state: TargetState
+    updates: int = 1
+
+
+@dataclass(frozen=True)
+class Encounter:
+    """CPA of one target w.r.t. the own ship, both predicted with constant velocity."""
+
+    track_id: str
+    range_m: float
+    tcpa_s: float
+    dcpa_m: float
+
+
+class TrackStore:
+    def __init__(self, config: TrackStoreConfig | None = None):
+        self.config = config or TrackStoreConfig()
+        self._lock = threading.Lock()
+        self._ais: dict[int, _Track] = {}
+        self._radar: dict[str, _Track] = {}
+        self._static: dict[int, tuple[float | None, float | None, str | None]] = {}
+        self._radar_to_mmsi: dict[str, int] = {}
+        self._mmsi_to_radar: dict[int, str] = {}
+        self.structure_version = 0      # bumps whenever a fused target appears or disappears
+        self.dropped_full = 0
+
+    # ------------------------------------------------------------------ updates
+    def update_ais(self, mmsi: int, east_m: float, north_m: float, speed_mps: float, course_rad: float,
+                   stamp_s: float, *, length_m: float | None = None, beam_m: float | None = None,
+                   name: str | None = None) -> str:
+        """Position report.  Returns "new", "update", "stale" (older than held) or "full"."""
+        with self._lock:
+            if length_m is not None or beam_m is not None or name is not None:
+                self._merge_static(mmsi, length_m, beam_m, name)
+            old = self._ais.get(mmsi)
+            if old is not None and stamp_s < old.state.stamp_s:
+                return "stale"
+            if old is None and self._full():
+                self.dropped_full += 1
+                return "full"
+            ln, bm, _ = self._static.get(mmsi, (None, None, None))
+            st = TargetState(f"ais:{mmsi}", float(east_m), float(north_m), float(speed_mps), float(course_rad),
+                             float(stamp_s), ln or self.config.default_length_m, bm or self.config.default_beam_m,
+                             "ais", int(mmsi))
+            if old is None:
+                self._ais[mmsi] = _Track(f"ais:{mmsi}", st)
+                self._associate_ais(mmsi)
+                self.structure_version += 1
+                return "new"
+            old.state = st
+            old.updates += 1
+            return "update"
+
+    def update_ais_static(self, mmsi: int, *, length_m: float | None = None, beam_m: float | None = None,
+                          name: str | None = None) -> None:
+        """Static data (AIS 5 / 24) may come before or after the first position."""
+        with self._lock:
+            self._merge_static(mmsi, length_m, beam_m, name)
+            t = self._ais.get(mmsi)
+            if t is not None:
+                ln, bm, _ = self._static[mmsi]
+                t.state = replace(t.state, length_m=ln or t.state.length_m, beam_m=bm or t.state.beam_m)
+
+    def update_radar(self, track_id: str, east_m: float, north_m: float, speed_mps: float, course_rad: float,
+                     stamp_s: float, *, length_m: float | None = None, beam_m: float | None = None) -> str:
+        with self._lock:
+            old = self._radar.get(track_id)
+            if old is not None and stamp_s < old.state.stamp_s:
+                return "stale"
+            if old is None and self._full():
+                self.dropped_full += 1
+                return "full"
+            st = TargetState(f"radar:{track_id}", float(east_m), float(north_m), float(speed_mps),
+                             float(course_rad), float(stamp_s), length_m or self.config.default_length_m,
+                             beam_m or self.config.default_beam_m, "radar", None)
+            if old is None:
+                self._radar[track_id] = _Track(f"radar:{track_id}", st)
+                event = "new"
+            else:
+                old.state = st
+                old.updates += 1
+                event = "update"
+            was = self._radar_to_mmsi.get(track_id)
+            self._associate_radar(track_id)
+            now = self._radar_to_mmsi.get(track_id)
+            if event == "new" and now is None:
+                self.structure_version += 1          # a new, separate target
+            elif event == "update" and was != now:
+                self.structure_version += 1          # merged into / split from an AIS target
+            return event
+
+    def expire(self, now_s: float) -> list[str]:
+        """Drop tracks not updated within their timeout; returns the removed keys."""
+        removed = []
+        with self._lock:
+            for mmsi, t in list(self._ais.items()):
+                if now_s - t.state.stamp_s > self.config.ais_timeout_s:
+                    del self._ais[mmsi]
+                    self._static.pop(mmsi, None)
+                    rid = self._mmsi_to_radar.pop(mmsi, None)
+                    if rid is not None:
+                        self._radar_to_mmsi.pop(rid, None)
+                    removed.append(t.key)
+            for rid, t in list(self._radar.items()):
+                if now_s - t.state.stamp_s > self.config.radar_timeout_s:
+                    del self._radar[rid]
+                    mmsi = self._radar_to_mmsi.pop(rid, None)
+                    if mmsi is not None:
+                        self._mmsi_to_radar.pop(mmsi, None)
+                    removed.append(t.key)
+            if removed:
+                self.structure_version += 1
+        return removed
+
+    # ------------------------------------------------------------------ queries
+    def targets(self, now_s: float | None = None) -> tuple[TargetState, ...]:
+        """Fused targets, sorted by id.  With ``now_s`` expired tracks are left out
+        (without removing them; call :meth:`expire` for that)."""
+        c = self.config
+        out = []
+        with self._lock:
+            for mmsi, t in self._ais.items():
+                if now_s is not None and now_s - t.state.stamp_s > c.ais_timeout_s:
+                    continue
+                st = t.state
+                rid = self._mmsi_to_radar.get(mmsi)
+                if rid is not None:
+                    r = self._radar[rid].state
+                    fresh = now_s is None or now_s - r.stamp_s <= c.radar_timeout_s
+                    if fresh and r.stamp_s > st.stamp_s:
+                        # the newer kinematics win; identity and hull size come from AIS
+                        st = replace(st, east_m=r.east_m, north_m=r.north_m, speed_mps=r.speed_mps,
+                                     course_rad=r.course_rad, stamp_s=r.stamp_s)
+                    if fresh:
+                        st = replace(st, source="fused")
+                out.append(st)
+            for rid, t in self._radar.items():
+                if rid in self._radar_to_mmsi:
+                    continue
+                if now_s is not None and now_s - t.state.stamp_s > c.radar_timeout_s:
+                    continue
+                out.append(t.state)
+        out.sort(key=lambda s: s.track_id)
+        return tuple(out)
+
+    def encounters(self, own: OwnShipState, now_s: float) -> list[Encounter]:
+        """Range, TCPA and DCPA to every live target at ``now_s``, nearest DCPA first."""
+        ts = self.targets(now_s)
+        if not ts:
+            return []
+        oe = own.east_m + own.velocity_mps[0] * (now_s - own.stamp_s)
+        on = own.north_m + own.velocity_mps[1] * (now_s - own.stamp_s)
+        res = []
+        for t in ts:
+            e, n = t.position_at(now_s)
+            ve, vn = t.velocity_mps
+            tcpa, dcpa = cpa(float(e) - oe, float(n) - on, ve - own.velocity_mps[0], vn - own.velocity_mps[1])
+            res.append(Encounter(t.track_id, math.hypot(float(e) - oe, float(n) - on), float(tcpa), float(dcpa)))
+        res.sort(key=lambda x: (x.dcpa_m, x.tcpa_s))
+        return res
+
+    def counts(self) -> dict[str, int]:
+        with self._lock:
+            return {"ais": len(self._ais), "radar": len(self._radar), "fused": len(self._radar_to_mmsi)}
+
+    def association(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._radar_to_mmsi)
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._ais) + len(self._radar) - len(self._radar_to_mmsi)
+
+    # ------------------------------------------------------------------ internals (lock held)
+    def _full(self) -> bool:
+        return len(self._ais) + len(self._radar) >= self.config.max_tracks
+
+    def _merge_static(self, mmsi, length_m, beam_m, name):
+        ln, bm, nm = self._static.get(mmsi, (None, None, None))
+        self._static[mmsi] = (length_m if length_m else ln, beam_m if beam_m else bm, name or nm)
+
+    def _gate(self, a: TargetState, b: TargetState, factor: float = 1.0) -> float | None:
+        """Distance at the newer stamp if both gates pass, else None."""
+        t = max(a.stamp_s, b.stamp_s)
+        ae, an = a.position_at(t)
+        be, bn = b.position_at(t)
+        d = math.hypot(float(ae) - float(be), float(an) - float(bn))
+        av, bv = a.velocity_mps, b.velocity_mps
+        dv = math.hypot(av[0] - bv[0], av[1] - bv[1])
+        if d <= self.config.gate_m * factor and dv <= self.config.gate_speed_mps * factor:
+            return d
+        return None
+
+    def _associate_radar(self, rid: str) -> None:
+        r = self._radar[rid].state
+        mmsi = self._radar_to_mmsi.get(rid)
+        if mmsi is not None:
+            if self._gate(r, self._ais[mmsi].state, self.config.release_factor) is not None:
+                return
+            del self._radar_to_mmsi[rid]
+            del self._mmsi_to_radar[mmsi]
+        best, best_d = None, math.inf
+        for m, t in self._ais.items():
+            if m in self._mmsi_to_radar:
+                continue
+            d = self._gate(r, t.state)
+            if d is not None and d < best_d:
+                best, best_d = m, d
+        if best is not None:
+            self._radar_to_mmsi[rid] = best
+            self._mmsi_to_radar[best] = rid
+
+    def _associate_ais(self, mmsi: int) -> None:
+        a = self._ais[mmsi].state
+        best, best_d = None, math.inf
+        for rid, t in self._radar.items():
+            if rid in self._radar_to_mmsi:
+                continue
+            d = self._gate(t.state, a)
+            if d is not None and d < best_d:
+                best, best_d = rid, d
+        if best is not None:
+            self._radar_to_mmsi[best] = mmsi
+            self._mmsi_to_radar[mmsi] = best

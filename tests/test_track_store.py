@@ -1,0 +1,134 @@
+"""Track store: fusion by id, radar<->AIS association, expiry, keep-latest, CPA."""
+
+import math
+import threading
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from asv_autonomy.world.snapshot import OwnShipState
+from asv_autonomy.world.track_store import TrackStore, TrackStoreConfig
+
+EAST = math.pi / 2
+
+
+def test_ais_and_radar_fuse_within_gate_and_keep_newest_kinematics():
+    s = TrackStore(TrackStoreConfig(gate_m=30, gate_speed_mps=2))
+    assert s.update_ais(257000001, 100, 0, 3.0, EAST, 0.0, length_m=40, beam_m=8) == "new"
+    assert s.update_radar("r1", 110, 5, 3.2, EAST, 1.0) == "new"
+    assert s.association() == {"r1": 257000001}
+    (t,) = s.targets(1.0)
+    assert t.track_id == "ais:257000001" and t.source == "fused"
+    assert t.east_m == 110 and t.stamp_s == 1.0          # radar is newer
+    assert t.length_m == 40                               # identity/hull from AIS
+    # far radar track stays a separate target
+    s.update_radar("r2", 400, 400, 1.0, 0.0, 1.0)
+    assert [x.track_id for x in s.targets(1.0)] == ["ais:257000001", "radar:r2"]
+
+
+def test_no_association_outside_gate_or_with_different_velocity():
+    s = TrackStore(TrackStoreConfig(gate_m=30, gate_speed_mps=2))
+    s.update_ais(1, 0, 0, 3.0, EAST, 0.0)
+    s.update_radar("far", 50, 0, 3.0, EAST, 0.0)
+    s.update_radar("opposite", 5, 0, 3.0, -EAST, 0.0)
+    assert s.association() == {}
+    assert len(s.targets(0.0)) == 3
+
+
+def test_association_uses_prediction_to_the_same_time():
+    s = TrackStore(TrackStoreConfig(gate_m=10))
+    s.update_ais(7, 0, 0, 5.0, 0.0, 0.0)                 # heading north at 5 m/s
+    s.update_radar("r", 0, 50, 5.0, 0.0, 10.0)           # where it should be after 10 s
+    assert s.association() == {"r": 7}
+
+
+def test_association_released_with_hysteresis():
+    s = TrackStore(TrackStoreConfig(gate_m=10, release_factor=2))
+    s.update_ais(7, 0, 0, 0.0, 0.0, 0.0)
+    s.update_radar("r", 5, 0, 0.0, 0.0, 0.0)
+    s.update_radar("r", 15, 0, 0.0, 0.0, 1.0)            # beyond gate, inside 2x: kept
+    assert s.association() == {"r": 7}
+    v = s.structure_version
+    s.update_radar("r", 40, 0, 0.0, 0.0, 2.0)            # beyond 2x: split
+    assert s.association() == {}
+    assert s.structure_version > v
+
+
+def test_expiry_is_per_source_and_configurable():
+    s = TrackStore(TrackStoreConfig(ais_timeout_s=30, radar_timeout_s=5))
+    s.update_ais(1, 0, 0, 1, 0, 0.0)
+    s.update_radar("r", 500, 0, 1, 0, 0.0)
+    assert len(s.targets(4.0)) == 2
+    assert [t.track_id for t in s.targets(6.0)] == ["ais:1"]   # filtered even before expire()
+    assert s.expire(6.0) == ["radar:r"]
+    assert s.expire(31.0) == ["ais:1"]
+    assert s.targets(31.0) == ()
+
+
+def test_keep_latest_ignores_out_of_order_updates():
+    s = TrackStore()
+    s.update_ais(1, 0, 0, 1, 0, 10.0)
+    assert s.update_ais(1, 99, 99, 1, 0, 5.0) == "stale"
+    assert s.targets()[0].east_m == 0
+
+
+def test_static_data_before_position_sets_hull_size():
+    s = TrackStore()
+    s.update_ais_static(5, length_m=120, beam_m=20, name="BIG")
+    s.update_ais(5, 0, 0, 1, 0, 0.0)
+    t = s.targets()[0]
+    assert (t.length_m, t.beam_m) == (120, 20)
+    s.update_ais_static(5, length_m=150)
+    assert s.targets()[0].length_m == 150
+
+
+def test_bounded_number_of_tracks():
+    s = TrackStore(TrackStoreConfig(max_tracks=10))
+    for i in range(50):
+        s.update_radar(f"r{i}", i * 1000, 0, 0, 0, 0.0)
+    assert len(s) == 10 and s.dropped_full == 40
+
+
+def test_burst_from_threads_keeps_one_entry_per_id():
+    s = TrackStore()
+
+    def pump(k):
+        for i in range(2000):
+            s.update_ais(100 + (i % 20), float(i), float(k), 2.0, 0.0, float(i))
+
+    ths = [threading.Thread(target=pump, args=(k,)) for k in range(4)]
+    [t.start() for t in ths]
+    [t.join() for t in ths]
+    ts = s.targets()
+    assert len(ts) == 20
+    assert all(t.stamp_s >= 1980 for t in ts)
+
+
+def test_encounters_head_on():
+    s = TrackStore()
+    s.update_ais(1, 0, 200, 5.0, math.pi, 0.0)           # coming south at 5 m/s
+    s.update_radar("r", 100, 0, 0.0, 0.0, 0.0)           # stationary, abeam
+    own = OwnShipState(0, 0, 0.0, 5.0, None, 0.0)        # going north at 5 m/s
+    enc = s.encounters(own, 0.0)
+    assert enc[0].track_id == "ais:1"
+    assert enc[0].tcpa_s == pytest.approx(20.0)
+    assert enc[0].dcpa_m == pytest.approx(0.0, abs=1e-9)
+    assert enc[0].range_m == pytest.approx(200.0)
+    assert enc[1].dcpa_m == pytest.approx(100.0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["a", "r"]), st.integers(0, 5), st.floats(-1e3, 1e3),
+                          st.floats(-1e3, 1e3), st.floats(0, 20), st.floats(0, 100)), max_size=40))
+def test_fusion_invariants(updates):
+    s = TrackStore(TrackStoreConfig(gate_m=50))
+    for kind, i, e, n, v, t in updates:
+        if kind == "a":
+            s.update_ais(i, e, n, v, 0.0, t)
+        else:
+            s.update_radar(str(i), e, n, v, 0.0, t)
+    assoc = s.association()
+    assert len(set(assoc.values())) == len(assoc)        # one radar per AIS target
+    ids = [t.track_id for t in s.targets()]
+    assert len(ids) == len(set(ids)) == len(s)
