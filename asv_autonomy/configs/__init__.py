@@ -1,0 +1,1 @@
+"""Shipped configuration files (node.toml: the default node config)."""

@@ -1,0 +1,97 @@
+"""Node clocks: a monotonic plan clock inside, UTC seconds on the wire.
+
+The plan clock starts near 0 when the node starts (small numbers keep float
+precision in trajectories); ``to_utc`` / ``from_utc`` convert at the boundary.
+
+* :class:`WallClock` - plan time from ``time.monotonic``, UTC anchored once at start
+  (so NTP steps do not bend the plan clock).
+* :class:`MessageClock` - for simulations run K times faster than real time: the
+  clock follows the newest own-ship stamp and extrapolates between stamps at
+  ``rate`` simulated seconds per monotonic second.  It never goes backwards.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable, Protocol
+
+
+class NodeClock(Protocol):
+    def now_s(self) -> float: ...
+    def to_utc(self, plan_s: float) -> float: ...
+    def from_utc(self, utc_s: float) -> float: ...
+    def now_utc_s(self) -> float | None: ...
+    def observe_ownship_utc(self, utc_s: float) -> None: ...
+
+
+class WallClock:
+    def __init__(self, monotonic: Callable[[], float] = time.monotonic, wall: Callable[[], float] = time.time):
+        self._mono = monotonic
+        self._m0 = monotonic()
+        self._utc0 = wall()
+
+    def now_s(self) -> float:
+        return self._mono() - self._m0
+
+    def to_utc(self, plan_s: float) -> float:
+        return self._utc0 + plan_s
+
+    def from_utc(self, utc_s: float) -> float:
+        return utc_s - self._utc0
+
+    def now_utc_s(self) -> float | None:
+        return self.to_utc(self.now_s())
+
+    def observe_ownship_utc(self, utc_s: float) -> None:
+        pass
+
+
+class MessageClock:
+    """UTC origin = the first own-ship stamp seen; before that, now_utc_s() is None
+    (stamps cannot be range-checked yet) and now_s() is 0."""
+
+    def __init__(self, rate: float = 1.0, monotonic: Callable[[], float] = time.monotonic):
+        if not rate > 0:
+            raise ValueError(f"rate must be > 0, got {rate!r}")
+        self.rate = rate
+        self._mono = monotonic
+        self._lock = threading.Lock()
+        self._utc0: float | None = None
+        self._last_plan_s = 0.0       # plan time of the newest stamp
+        self._last_mono = monotonic()
+        self._floor = 0.0             # never go backwards
+
+    def observe_ownship_utc(self, utc_s: float) -> None:
+        with self._lock:
+            if self._utc0 is None:
+                self._utc0 = utc_s
+            p = utc_s - self._utc0
+            if p >= self._last_plan_s:
+                self._last_plan_s = p
+                self._last_mono = self._mono()
+
+    def now_s(self) -> float:
+        with self._lock:
+            if self._utc0 is None:
+                return 0.0
+            t = self._last_plan_s + (self._mono() - self._last_mono) * self.rate
+            self._floor = max(self._floor, t)
+            return self._floor
+
+    def to_utc(self, plan_s: float) -> float:
+        return (self._utc0 or 0.0) + plan_s
+
+    def from_utc(self, utc_s: float) -> float:
+        return utc_s - (self._utc0 if self._utc0 is not None else utc_s)
+
+    def now_utc_s(self) -> float | None:
+        return None if self._utc0 is None else self.to_utc(self.now_s())
+
+
+def make_clock(time_source: str, rate: float = 1.0) -> NodeClock:
+    if time_source == "wall":
+        return WallClock()
+    if time_source == "messages":
+        return MessageClock(rate)
+    raise ValueError(f"node.time_source: expected 'wall' or 'messages', got {time_source!r}")

@@ -1,0 +1,299 @@
+"""Node configuration (TOML), validated at start; every error names the field.
+
+The shipped default (``asv_autonomy/configs/node.toml``) runs on loopback with
+Zenoh multicast scouting and gossip off.  Sections: ``[node] [zenoh] [ingest]
+[goal] [replan] [publish] [planner] [mavlink]``.  ``[planner]`` is handed to
+``PlannerSettings.from_dict``; ``[mavlink]`` is passed through untouched to the
+MAVLink commander factory.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from ..world.track_store import TrackStoreConfig
+from .keys import check_id
+from .wire import DecodeLimits
+
+DEFAULT_CONFIG_NAME = "node.toml"
+
+
+class ConfigError(ValueError):
+    """Invalid node configuration; the message starts with the field path."""
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    mode: str = "peer"
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    lease_ms: int = 2000               # a dead node's liveliness token goes within ~this
+    multicast_scouting: bool = False
+    gossip: bool = False
+    extra: dict = field(default_factory=dict)   # raw "path" = value inserts for a real boat
+
+
+@dataclass(frozen=True)
+class IngestConfig:
+    max_payload_bytes: int = 65536
+    max_speed_mps: float = 30.0
+    max_future_s: float = 5.0
+    max_age_s: float = 120.0
+    ais_timeout_s: float = 60.0
+    radar_timeout_s: float = 10.0
+    gate_m: float = 30.0
+    gate_speed_mps: float = 2.0
+    ownship_timeout_s: float = 5.0     # older own-ship state: no snapshot, no plan, alarm
+    log_window_s: float = 10.0         # one log line per rejection reason per window
+
+    def decode_limits(self) -> DecodeLimits:
+        return DecodeLimits(self.max_payload_bytes, self.max_speed_mps, self.max_future_s, self.max_age_s)
+
+    def track_store(self) -> TrackStoreConfig:
+        return TrackStoreConfig(ais_timeout_s=self.ais_timeout_s, radar_timeout_s=self.radar_timeout_s,
+                                gate_m=self.gate_m, gate_speed_mps=self.gate_speed_mps)
+
+
+@dataclass(frozen=True)
+class GoalConfig:
+    """Initial goal.  ``source = "scenario"`` uses the scenario's goal; ``"config"`` uses
+    ``waypoints_enu_m`` or ``waypoints_wgs84``; ``"none"`` waits for one over Zenoh."""
+
+    source: str = "scenario"
+    goal_id: str = "initial"
+    waypoints_enu_m: tuple[tuple[float, float], ...] = ()
+    waypoints_wgs84: tuple[tuple[float, float], ...] = ()   # (lat_deg, lon_deg)
+    radius_m: float | None = None
+
+
+@dataclass(frozen=True)
+class ReplanConfig:
+    period_s: float = 1.0              # replan at least this often
+    risk_threshold: float = 0.3        # replan when hazard along the rest of the path exceeds this
+    deviation_m: float = 10.0          # replan when the own ship is this far off the trajectory
+    target_change_m: float = 10.0      # ...or a target's prediction moved this far since plan time
+    max_result_age_s: float = 1.5      # a result planned from an older snapshot is discarded
+    min_interval_s: float = 0.05       # debounce bursts of triggers
+    check_period_s: float = 0.25       # re-validate the served plan this often
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class PublishConfig:
+    status_period_s: float = 1.0
+    risk_map_period_s: float = 2.0
+    risk_map_resolution_m: float = 5.0
+    risk_map: bool = True
+    plan_max_samples: int = 2000       # longer trajectories are decimated on the wire
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    vessel_id: str = "asv1"
+    scenario: str = "harbour"
+    time_source: str = "wall"
+    time_rate: float = 1.0
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    ingest: IngestConfig = field(default_factory=IngestConfig)
+    goal: GoalConfig = field(default_factory=GoalConfig)
+    replan: ReplanConfig = field(default_factory=ReplanConfig)
+    publish: PublishConfig = field(default_factory=PublishConfig)
+    planner: dict = field(default_factory=dict)
+    mavlink: dict | None = None
+    source: str = "<defaults>"
+
+    def zenoh_json5(self) -> dict[str, Any]:
+        """path -> value pairs for ``zenoh.Config.insert_json5``."""
+        z = self.zenoh
+        d: dict[str, Any] = {
+            "mode": z.mode,
+            "listen/endpoints": list(z.listen),
+            "connect/endpoints": list(z.connect),
+            "scouting/multicast/enabled": z.multicast_scouting,
+            "scouting/gossip/enabled": z.gossip,
+            "transport/link/tx/lease": z.lease_ms,
+        }
+        d.update(z.extra)
+        return d
+
+
+# --------------------------------------------------------------------------- parsing
+def _fail(path: str, msg: str):
+    raise ConfigError(f"{path}: {msg}")
+
+
+def _value(path: str, v: Any, default: Any):
+    """Coerce/check one value against the type of its default."""
+    if isinstance(default, bool):
+        if not isinstance(v, bool):
+            _fail(path, f"expected true/false, got {v!r}")
+        return v
+    if isinstance(default, int) and not isinstance(default, bool):
+        if isinstance(v, bool) or not isinstance(v, int):
+            _fail(path, f"expected an integer, got {v!r}")
+        return v
+    if isinstance(default, float) or default is None:     # None defaults are optional numbers
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+            _fail(path, f"expected a finite number, got {v!r}")
+        return float(v)
+    if isinstance(default, str):
+        if not isinstance(v, str) or not v:
+            _fail(path, f"expected a non-empty string, got {v!r}")
+        return v
+    if isinstance(default, tuple):
+        if not isinstance(v, list):
+            _fail(path, f"expected an array, got {v!r}")
+        return tuple(tuple(x) if isinstance(x, list) else x for x in v)
+    if isinstance(default, dict):
+        if not isinstance(v, dict):
+            _fail(path, f"expected a table, got {v!r}")
+        return dict(v)
+    return v
+
+
+def _section(cls, data: Any, path: str):
+    if data is None:
+        return cls()
+    if not isinstance(data, dict):
+        _fail(path, "expected a table")
+    defaults = cls()
+    names = {f.name for f in fields(cls)}
+    for k in data:
+        if k not in names:
+            _fail(f"{path}.{k}", f"unknown field (allowed: {', '.join(sorted(names))})")
+    kw = {k: _value(f"{path}.{k}", v, getattr(defaults, k)) for k, v in data.items()}
+    return cls(**{**{f.name: getattr(defaults, f.name) for f in fields(cls)}, **kw})
+
+
+def _positive(path: str, v: float, allow_zero: bool = False):
+    if not (v > 0 or (allow_zero and v == 0)):
+        _fail(path, f"expected a number {'>=' if allow_zero else '>'} 0, got {v!r}")
+
+
+def _points(path: str, pts, lo0, hi0, lo1, hi1):
+    for i, p in enumerate(pts):
+        if (not isinstance(p, tuple) or len(p) != 2
+                or any(isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) for c in p)):
+            _fail(f"{path}[{i}]", f"expected a pair of finite numbers, got {p!r}")
+        if not (lo0 <= p[0] <= hi0 and lo1 <= p[1] <= hi1):
+            _fail(f"{path}[{i}]", f"{p!r} out of range")
+
+
+def parse_config(data: dict, label: str = "<config>") -> NodeConfig:
+    try:
+        return _parse(data, label)
+    except ConfigError as exc:
+        raise ConfigError(f"{label}: {exc}") from None
+
+
+def _parse(data: dict, label: str) -> NodeConfig:
+    allowed = {"node", "zenoh", "ingest", "goal", "replan", "publish", "planner", "mavlink"}
+    for k in data:
+        if k not in allowed:
+            _fail(k, f"unknown section (allowed: {', '.join(sorted(allowed))})")
+    node = data.get("node", {})
+    if not isinstance(node, dict):
+        _fail("node", "expected a table")
+    node_allowed = {"vessel_id", "scenario", "time_source", "time_rate"}
+    for k in node:
+        if k not in node_allowed:
+            _fail(f"node.{k}", f"unknown field (allowed: {', '.join(sorted(node_allowed))})")
+    d = NodeConfig()
+    vessel_id = _value("node.vessel_id", node.get("vessel_id", d.vessel_id), d.vessel_id)
+    try:
+        check_id(vessel_id, "vessel_id")
+    except ValueError as exc:
+        _fail("node.vessel_id", str(exc))
+    scenario = _value("node.scenario", node.get("scenario", d.scenario), d.scenario)
+    time_source = _value("node.time_source", node.get("time_source", d.time_source), d.time_source)
+    if time_source not in ("wall", "messages"):
+        _fail("node.time_source", f"expected 'wall' or 'messages', got {time_source!r}")
+    time_rate = _value("node.time_rate", node.get("time_rate", d.time_rate), d.time_rate)
+    _positive("node.time_rate", time_rate)
+
+    z = _section(ZenohConfig, data.get("zenoh"), "zenoh")
+    if z.mode not in ("peer", "client", "router"):
+        _fail("zenoh.mode", f"expected peer, client or router, got {z.mode!r}")
+    for name in ("listen", "connect"):
+        for i, ep in enumerate(getattr(z, name)):
+            if not isinstance(ep, str) or "/" not in ep:
+                _fail(f"zenoh.{name}[{i}]", f"expected an endpoint like 'tcp/127.0.0.1:7447', got {ep!r}")
+    if z.mode == "client" and not z.connect:
+        _fail("zenoh.connect", "client mode needs at least one endpoint to connect to")
+    if z.lease_ms < 100:
+        _fail("zenoh.lease_ms", f"expected >= 100, got {z.lease_ms}")
+
+    ing = _section(IngestConfig, data.get("ingest"), "ingest")
+    if ing.max_payload_bytes < 256:
+        _fail("ingest.max_payload_bytes", f"expected >= 256, got {ing.max_payload_bytes}")
+    for f in fields(IngestConfig):
+        if f.name != "max_payload_bytes":
+            _positive(f"ingest.{f.name}", getattr(ing, f.name))
+
+    goal = _section(GoalConfig, data.get("goal"), "goal")
+    if goal.source not in ("scenario", "config", "none"):
+        _fail("goal.source", f"expected scenario, config or none, got {goal.source!r}")
+    try:
+        check_id(goal.goal_id, "goal_id")
+    except ValueError as exc:
+        _fail("goal.goal_id", str(exc))
+    _points("goal.waypoints_enu_m", goal.waypoints_enu_m, -1e5, 1e5, -1e5, 1e5)
+    _points("goal.waypoints_wgs84", goal.waypoints_wgs84, -90, 90, -180, 180)
+    if goal.source == "config" and not (goal.waypoints_enu_m or goal.waypoints_wgs84):
+        _fail("goal.waypoints_enu_m", "source = 'config' needs waypoints_enu_m or waypoints_wgs84")
+    if goal.waypoints_enu_m and goal.waypoints_wgs84:
+        _fail("goal.waypoints_wgs84", "give waypoints_enu_m or waypoints_wgs84, not both")
+    if goal.radius_m is not None:
+        _positive("goal.radius_m", goal.radius_m)
+
+    rp = _section(ReplanConfig, data.get("replan"), "replan")
+    for f in fields(ReplanConfig):
+        if f.name != "seed":
+            _positive(f"replan.{f.name}", getattr(rp, f.name))
+    pb = _section(PublishConfig, data.get("publish"), "publish")
+    for name in ("status_period_s", "risk_map_period_s", "risk_map_resolution_m"):
+        _positive(f"publish.{name}", getattr(pb, name))
+    if pb.plan_max_samples < 2:
+        _fail("publish.plan_max_samples", f"expected >= 2, got {pb.plan_max_samples}")
+
+    planner = data.get("planner", {})
+    if not isinstance(planner, dict):
+        _fail("planner", "expected a table")
+    mavlink = data.get("mavlink")
+    if mavlink is not None and not isinstance(mavlink, dict):
+        _fail("mavlink", "expected a table")
+    return NodeConfig(vessel_id, scenario, time_source, float(time_rate), z, ing, goal, rp, pb, dict(planner),
+                      None if mavlink is None else dict(mavlink), label)
+
+
+def validate_planner_section(cfg: NodeConfig):
+    """Build PlannerSettings from ``[planner]`` (imported lazily: planning pulls numba)."""
+    from ..planning.settings import PlannerSettings
+    try:
+        return PlannerSettings.from_dict(cfg.planner)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{cfg.source}: {exc}") from None
+
+
+def load_config(path: str | Path | None = None) -> NodeConfig:
+    """Load a TOML file, or the shipped default with ``path=None``."""
+    if path is None:
+        text = resources.files("asv_autonomy.configs").joinpath(DEFAULT_CONFIG_NAME).read_text()
+        label = DEFAULT_CONFIG_NAME
+    else:
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{p}: cannot read: {exc}") from None
+        label = p.name
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{label}: not valid TOML: {exc}") from None
+    return parse_config(data, label)
