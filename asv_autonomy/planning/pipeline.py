@@ -1,0 +1,232 @@
+"""The whole planning pipeline as one pure function:
+
+    snapshot --risk--> RiskData --RA-RRT*--> raw path --refine--> path
+             --B-spline + re-check--> curve --ruckig--> timed trajectory --> Plan
+
+The offline ``plan`` command, the benchmarks and the online node all call
+:func:`plan`.  The only clock is the injected ``clock`` used for the planner's
+time budget and to report planning time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import uuid
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..risk.map import RiskMapGrid, risk_map
+from ..risk.model import RiskModel
+from ..world.snapshot import WorldSnapshot
+from . import rrt_kernel as K
+from .rrt_star import (ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
+                       ValidityChecker, check_reachable, make_cfg)
+from .settings import PlannerSettings
+from .types import Plan, PlanningError, Trajectory
+
+__all__ = ["plan", "check_plan", "PlanCheck", "risk_map", "RiskMapGrid", "prepare_problem", "profile_curve"]
+
+SAMPLER_RESOLUTION_M = 2.0
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedProblem:
+    problem: ProblemDefinition
+    rd: object
+    cfg: K.Cfg
+    checker: ValidityChecker
+    objective: RiskObjective
+    sampler: RiskBiasedSampler
+    sampling_map: RiskMapGrid
+
+
+def _finite(*vals) -> bool:
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals)
+
+
+def prepare_problem(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel,
+                    start_enu_m=None) -> PreparedProblem:
+    own, goal = snapshot.ownship, snapshot.goal
+    if not _finite(own.east_m, own.north_m, goal.east_m, goal.north_m, goal.radius_m, snapshot.stamp_s):
+        raise PlanningError("bad_input", "own-ship state, goal or stamp is not finite")
+    for t in snapshot.targets:
+        if not _finite(t.east_m, t.north_m, t.speed_mps, t.course_rad, t.stamp_s):
+            raise PlanningError("bad_input", f"target {t.track_id!r} has a non-finite state")
+    problem = ProblemDefinition.from_snapshot(snapshot, start_enu_m)
+    check_reachable(snapshot.chart, problem)
+    rd = risk.prepare(snapshot)
+    smap = risk_map(snapshot, risk, resolution_m=SAMPLER_RESOLUTION_M, heading_mode="goal")
+    sampler = RiskBiasedSampler(smap.hazard, snapshot.chart.bounds.east_min_m, snapshot.chart.bounds.north_min_m,
+                                SAMPLER_RESOLUTION_M, settings.alpha, settings.risk_bias)
+    free_area = float(np.count_nonzero(snapshot.chart.clearance_m >= problem.land_clearance_m)) * snapshot.chart.resolution_m ** 2
+    cfg = make_cfg(problem, settings, sampler, len(snapshot.targets) > 0, free_area,
+                   lag_s=startup_lag_s(snapshot.ownship.speed_mps, snapshot.limits))
+    K.ensure_compiled(rd, cfg, sampler.weights)
+    return PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), sampler, smap)
+
+
+def startup_lag_s(start_speed_mps: float, limits) -> float:
+    """How far (s) a jerk-limited start from start_speed falls behind a constant-cruise schedule."""
+    dv = max(limits.cruise_speed_mps - max(start_speed_mps, 0.0), 0.0)
+    if dv <= 0.0:
+        return 0.0
+    a_eff = dv / (dv / limits.max_accel_mps2 + limits.max_accel_mps2 / limits.max_jerk_mps3)
+    return dv * dv / (2.0 * a_eff * limits.cruise_speed_mps)
+
+
+def profile_curve(prep: PreparedProblem, east, north, t_s, heading_rad, speed_mps=None):
+    """(p_collision, p_grounding, distance to nearest target, land clearance) per sample."""
+    e = np.ascontiguousarray(east, dtype=np.float64)
+    n = np.ascontiguousarray(north, dtype=np.float64)
+    t = np.ascontiguousarray(t_s, dtype=np.float64)
+    v = prep.cfg.speed_mps if speed_mps is None else speed_mps
+    # Risk is evaluated at cruise speed along the heading: it describes the intent, and
+    # a slow-down near a curve must not make a crossing look safer than it is.
+    ve = np.ascontiguousarray(v * np.sin(heading_rad), dtype=np.float64)
+    vn = np.ascontiguousarray(v * np.cos(heading_rad), dtype=np.float64)
+    out = [np.empty(e.shape[0]) for _ in range(4)]
+    K.path_profile(prep.rd, prep.cfg, e, n, t, ve, vn, *out)
+    return tuple(out)
+
+
+def _curve_ok(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, settings: PlannerSettings) -> bool:
+    pc, pg, dtarget, clear = profile_curve(prep, e, n, t, heading)
+    if np.any(clear < prep.problem.land_clearance_m):   # exact requirement, without the planning margin
+        return False
+    if snapshot.targets:
+        radii = prep.rd.targets[:, 5]
+        # distance to the *nearest* target vs the largest domain is conservative with many targets
+        # of mixed size; check each target exactly instead.
+        for j in range(radii.shape[0]):
+            tj = prep.rd.targets[j]
+            dx = tj[0] + tj[2] * (t - tj[4]) - e
+            dy = tj[1] + tj[3] * (t - tj[4]) - n
+            if np.any(dx * dx + dy * dy < tj[5] ** 2):
+                return False
+    if settings.hard_risk_limit is not None:
+        w = prep.rd.weights
+        if np.any(w[0] * pc + w[1] * pg > settings.hard_risk_limit):
+            return False
+    b = prep.problem
+    if np.any((e < b.east_min_m) | (e > b.east_max_m) | (n < b.north_min_m) | (n > b.north_max_m)):
+        return False
+    return True
+
+
+def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *, seed: int = 0,
+         termination=None, plan_id: str | None = None, clock=time.perf_counter,
+         keep_tree: bool = False) -> Plan:
+    """Plan from the own ship to the goal.  Raises PlanningError with a reason code."""
+    from .smoothing import smooth_path
+    from .timing import time_parameterise
+
+    prep = prepare_problem(snapshot, settings, risk)
+    t_begin = clock()   # after preparation: a one-off JIT compile is not planning time
+    planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
+    term = termination or Termination.from_settings(settings, clock)
+    result = planner.solve(term)
+    if not result.solved:
+        raise PlanningError("no_solution", f"no valid path to the goal after {result.iterations} iterations "
+                            f"({result.tree_size} nodes); the goal may be blocked by traffic or too tight")
+    raw_path = result.path_enu_m
+    raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
+    rng = np.array([np.uint64((seed * 0x5851F42D4C957F2D + 7) % (1 << 64) or 1)], dtype=np.uint64)
+    path, j_ref = K.refine_path(prep.rd, prep.cfg, np.ascontiguousarray(raw_path), int(settings.refine_iterations), rng)
+    if not math.isfinite(j_ref):
+        path = raw_path
+    limits = snapshot.limits
+    start_speed = float(min(max(snapshot.ownship.speed_mps, 0.0), limits.max_speed_mps))
+    t0 = float(snapshot.stamp_s)
+    timed: dict = {}
+
+    def is_valid(curve) -> bool:
+        traj = time_parameterise(curve, limits, t0_s=t0, start_speed_mps=start_speed, dt_s=settings.dt_s)
+        ok = _curve_ok(prep, snapshot, traj.east_m, traj.north_m, traj.t_s, traj.heading_rad, settings)
+        if ok:
+            timed["traj"] = traj
+            timed["curve"] = curve
+        return ok
+
+    curve = smooth_path(path, is_valid, sample_step_m=settings.sample_step_m)
+    traj: Trajectory = timed.get("traj") if timed.get("curve") is curve else None
+    if traj is None:   # the validator accepted a different candidate object; re-time the one returned
+        traj = time_parameterise(curve, limits, t0_s=t0, start_speed_mps=start_speed, dt_s=settings.dt_s)
+        if not _curve_ok(prep, snapshot, traj.east_m, traj.north_m, traj.t_s, traj.heading_rad, settings):
+            raise PlanningError("smoothing_failed", "smoothed curve failed its final validity check")
+
+    # Statistics along the smoothed, timed path (hazard over arc length).
+    pts = curve.points_enu_m
+    s = curve.arc_length_m
+    t_at_s = np.interp(s, traj.arc_length_m, traj.t_s)
+    pc, pg, dtarget, clear = profile_curve(prep, pts[:, 0], pts[:, 1], t_at_s, curve.heading_rad)
+    h = prep.rd.weights[0] * pc + prep.rd.weights[1] * pg
+    ds = np.diff(s)
+    b_smooth = float(np.sum(0.5 * (h[1:] + h[:-1]) * ds)) if len(ds) else 0.0
+    d_smooth = float(curve.length_m)
+    j_smooth = settings.alpha * d_smooth + (1 - settings.alpha) * settings.beta * b_smooth
+    planning_time = clock() - t_begin
+    return Plan(
+        plan_id=plan_id or uuid.uuid4().hex[:12],
+        snapshot_stamp_s=t0, alpha=settings.alpha, beta=settings.beta,
+        waypoints_enu_m=np.asarray(path), smoothed_enu_m=pts, trajectory=traj,
+        length_m=d_smooth, risk_integral=b_smooth, cost=j_smooth,
+        hazard_mean=float(np.mean(h)), hazard_max=float(np.max(h)),
+        p_collision_max=float(np.max(pc)), p_grounding_max=float(np.max(pg)),
+        min_clearance_land_m=float(np.min(clear)),
+        min_distance_target_m=float(np.min(dtarget)) if snapshot.targets else float("inf"),
+        planning_time_s=float(planning_time), iterations=result.iterations, tree_size=result.tree_size,
+        smoothing=curve.method, raw_length_m=float(raw_d), raw_cost=float(raw_j), hazard_along=h,
+        tree_edges_enu_m=result.edges() if keep_tree else None,
+        extra={"refined_cost": float(j_ref), "raw_path_enu_m": raw_path, "stats": result.stats,
+               "p_collision_along": pc, "p_grounding_along": pg},
+    )
+
+
+@dataclass(frozen=True)
+class PlanCheck:
+    valid: bool
+    reason: str
+    hazard_max: float
+    min_target_distance_m: float
+
+
+def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: PlannerSettings, *,
+               from_time_s: float | None = None) -> PlanCheck:
+    """Re-validate what is left of a plan against a newer snapshot.
+
+    Checks the remaining timed samples (t >= from_time_s, default the snapshot stamp)
+    for land clearance, target safety domains at their predicted positions at those
+    times, and the hard risk limit.  ``reason`` is "" when valid.
+    """
+    traj = plan_.trajectory
+    t_from = snapshot.stamp_s if from_time_s is None else from_time_s
+    keep = traj.t_s >= t_from
+    if not np.any(keep):
+        return PlanCheck(False, "plan_expired", 0.0, float("inf"))
+    b = snapshot.chart.bounds
+    land_req = snapshot.limits.land_clearance_m + snapshot.chart.lookup_margin_m
+    problem = ProblemDefinition((traj.east_m[0], traj.north_m[0]), (snapshot.goal.east_m, snapshot.goal.north_m),
+                                snapshot.goal.radius_m, b.east_min_m, b.east_max_m, b.north_min_m, b.north_max_m,
+                                float(snapshot.stamp_s), float(snapshot.limits.cruise_speed_mps), float(land_req))
+    rd = risk.prepare(snapshot)
+    dummy = RiskBiasedSampler(np.zeros((1, 1)), b.east_min_m, b.north_min_m, 1.0, 1.0, 0.0)
+    cfg = make_cfg(problem, settings, dummy, len(snapshot.targets) > 0, 1.0, exact=True)
+    prep = PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), dummy, None)
+    e, n, t, hd = traj.east_m[keep], traj.north_m[keep], traj.t_s[keep], traj.heading_rad[keep]
+    pc, pg, dtarget, clear = profile_curve(prep, e, n, t, hd)
+    h = rd.weights[0] * pc + rd.weights[1] * pg
+    hmax = float(np.max(h))
+    dmin = float(np.min(dtarget)) if snapshot.targets else float("inf")
+    if np.any(clear < land_req):
+        return PlanCheck(False, "land_clearance", hmax, dmin)
+    for j in range(rd.targets.shape[0]):
+        tj = rd.targets[j]
+        dx = tj[0] + tj[2] * (t - tj[4]) - e
+        dy = tj[1] + tj[3] * (t - tj[4]) - n
+        if np.any(dx * dx + dy * dy < tj[5] ** 2):
+            return PlanCheck(False, "target_domain", hmax, dmin)
+    if settings.hard_risk_limit is not None and hmax > settings.hard_risk_limit:
+        return PlanCheck(False, "hard_risk_limit", hmax, dmin)
+    return PlanCheck(True, "", hmax, dmin)

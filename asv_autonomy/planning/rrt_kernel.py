@@ -1,0 +1,516 @@
+"""Compiled inner loops of RA-RRT* (numba).
+
+The Python side (:mod:`asv_autonomy.planning.rrt_star`) owns the problem, the
+sampler settings, the objective weights and the termination condition; this
+module grows the tree a chunk of iterations at a time over plain arrays, so the
+clock is read only by the caller between chunks (the core reads no clock).
+
+Objective per edge (u -> v), the paper's J = alpha*D + (1-alpha)*beta*B:
+    cost(u, v) = alpha * |v - u| + (1 - alpha) * beta * integral_u^v h(x, t(x)) ds
+with t(x) = t0 + (distance-to-come of u + s) / cruise_speed (arrival-time-indexed risk)
+and h evaluated with the own velocity along the edge.  Risk is integrated with the
+midpoint rule at ``risk_step_m``; hard validity is checked every ``edge_step_m``.
+
+Because risk depends on arrival time, a rewire that changes a node's
+distance-to-come changes the risk of every edge below it: ``propagate``
+recomputes them (and marks edges that became invalid with infinite cost), so the
+invariant cost(child) == cost(parent) + edge_cost(parent, child) always holds.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ..risk.kernels import (clearance_at, min_target_distance, point_clear_of_targets_window, point_hazard,
+                            point_probs)
+
+INF = np.inf
+
+
+class Cfg(NamedTuple):
+    alpha: float
+    beta: float
+    step_m: float
+    goal_bias: float
+    gamma_m: float
+    max_radius_m: float
+    edge_step_m: float
+    risk_step_m: float
+    hard_risk_limit: float      # <= 0: none
+    land_clearance_m: float     # required clearance incl. lookup margin
+    speed_mps: float
+    t0_s: float
+    east_min_m: float
+    east_max_m: float
+    north_min_m: float
+    north_max_m: float
+    goal_east_m: float
+    goal_north_m: float
+    goal_radius_m: float
+    time_dependent: bool        # targets present: edge risk depends on arrival time
+    time_margin_s: float        # target domains are swept over +-this around the predicted time
+    sw_east_min_m: float        # sampling-weight raster origin / resolution
+    sw_north_min_m: float
+    sw_resolution_m: float
+
+
+class Tree(NamedTuple):
+    xy: np.ndarray          # (Nmax, 2)
+    parent: np.ndarray      # (Nmax,) int64, -1 for the root
+    cost: np.ndarray        # (Nmax,) J to come
+    dist: np.ndarray        # (Nmax,) D to come (arrival time = t0 + dist / speed)
+    edge_len: np.ndarray    # (Nmax,) length of the edge from the parent
+    edge_risk: np.ndarray   # (Nmax,) B of the edge from the parent
+    first_child: np.ndarray
+    next_sibling: np.ndarray
+    is_goal: np.ndarray     # (Nmax,) bool
+    count: np.ndarray       # (1,) int64
+    rng: np.ndarray         # (1,) uint64 xorshift64* state
+    stats: np.ndarray       # (6,) int64: iterations, sample rejects, invalid edges, rewires, added, propagated
+    stack: np.ndarray       # (Nmax,) int64 scratch
+    near: np.ndarray        # (Nmax,) int64 scratch
+
+
+def new_tree(capacity: int, seed: int) -> Tree:
+    cap = int(capacity)
+    state = np.array([(int(seed) * 0x9E3779B97F4A7C15 + 0x2545F4914F6CDD1D) % (1 << 64) or 1], dtype=np.uint64)
+    return Tree(
+        xy=np.zeros((cap, 2)), parent=np.full(cap, -1, np.int64), cost=np.full(cap, INF), dist=np.zeros(cap),
+        edge_len=np.zeros(cap), edge_risk=np.zeros(cap),
+        first_child=np.full(cap, -1, np.int64), next_sibling=np.full(cap, -1, np.int64),
+        is_goal=np.zeros(cap, np.bool_), count=np.zeros(1, np.int64), rng=state,
+        stats=np.zeros(6, np.int64), stack=np.zeros(cap, np.int64), near=np.zeros(cap, np.int64))
+
+
+# ----------------------------------------------------------------------------- random numbers
+@njit(cache=True)
+def rand01(state):
+    """xorshift64* -> uniform [0, 1).  Explicit state: same seed, same tree."""
+    x = state[0]
+    x ^= x >> np.uint64(12)
+    x ^= x << np.uint64(25)
+    x ^= x >> np.uint64(27)
+    state[0] = x
+    r = x * np.uint64(2685821657736338717)
+    return float(r >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True)
+def randn(state):
+    u1 = rand01(state)
+    u2 = rand01(state)
+    if u1 < 1e-300:
+        u1 = 1e-300
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+# ----------------------------------------------------------------------------- edges
+@njit(cache=True)
+def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
+    """Hard validity: inside bounds, clear of land/shallows, clear of target domains at the
+    predicted time, and (optionally) below the hard risk limit."""
+    length = math.hypot(e1 - e0, n1 - n0)
+    m = int(math.ceil(length / cfg.edge_step_m))
+    if m < 1:
+        m = 1
+    ve = 0.0
+    vn = 0.0
+    if length > 1e-12:
+        ve = cfg.speed_mps * (e1 - e0) / length
+        vn = cfg.speed_mps * (n1 - n0) / length
+    for k in range(m + 1):
+        f = k / m
+        e = e0 + f * (e1 - e0)
+        n = n0 + f * (n1 - n0)
+        if e < cfg.east_min_m or e > cfg.east_max_m or n < cfg.north_min_m or n > cfg.north_max_m:
+            return False
+        if clearance_at(rd, e, n) < cfg.land_clearance_m:
+            return False
+        t = t0 + f * length / cfg.speed_mps
+        if not point_clear_of_targets_window(rd, e, n, t, cfg.time_margin_s):
+            return False
+        if cfg.hard_risk_limit > 0.0 and point_hazard(rd, e, n, t, ve, vn) > cfg.hard_risk_limit:
+            return False
+    return True
+
+
+@njit(cache=True)
+def edge_risk(rd, cfg, e0, n0, e1, n1, t0):
+    """B of one edge: midpoint-rule integral of h over arc length (metres)."""
+    length = math.hypot(e1 - e0, n1 - n0)
+    if length <= 1e-12:
+        return 0.0
+    m = int(math.ceil(length / cfg.risk_step_m))
+    ds = length / m
+    ve = cfg.speed_mps * (e1 - e0) / length
+    vn = cfg.speed_mps * (n1 - n0) / length
+    total = 0.0
+    for k in range(m):
+        f = (k + 0.5) / m
+        total += point_hazard(rd, e0 + f * (e1 - e0), n0 + f * (n1 - n0), t0 + f * length / cfg.speed_mps, ve, vn) * ds
+    return total
+
+
+@njit(cache=True, inline="always")
+def combine(cfg, length, risk):
+    return cfg.alpha * length + (1.0 - cfg.alpha) * cfg.beta * risk
+
+
+# ----------------------------------------------------------------------------- tree bookkeeping
+@njit(cache=True)
+def _link(tree, parent, child):
+    tree.parent[child] = parent
+    tree.next_sibling[child] = tree.first_child[parent]
+    tree.first_child[parent] = child
+
+
+@njit(cache=True)
+def _unlink(tree, child):
+    p = tree.parent[child]
+    if p < 0:
+        return
+    c = tree.first_child[p]
+    if c == child:
+        tree.first_child[p] = tree.next_sibling[child]
+    else:
+        while c >= 0:
+            nxt = tree.next_sibling[c]
+            if nxt == child:
+                tree.next_sibling[c] = tree.next_sibling[child]
+                break
+            c = nxt
+    tree.next_sibling[child] = -1
+    tree.parent[child] = -1
+
+
+@njit(cache=True)
+def propagate(rd, cfg, tree, root):
+    """Recompute distance and cost of root's subtree after root changed parent."""
+    top = 0
+    c = tree.first_child[root]
+    while c >= 0:
+        tree.stack[top] = c
+        top += 1
+        c = tree.next_sibling[c]
+    while top > 0:
+        top -= 1
+        v = tree.stack[top]
+        u = tree.parent[v]
+        tree.dist[v] = tree.dist[u] + tree.edge_len[v]
+        if tree.cost[u] == INF:
+            tree.cost[v] = INF
+        elif cfg.time_dependent:
+            t_u = cfg.t0_s + tree.dist[u] / cfg.speed_mps
+            e0 = tree.xy[u, 0]
+            n0 = tree.xy[u, 1]
+            e1 = tree.xy[v, 0]
+            n1 = tree.xy[v, 1]
+            if edge_valid(rd, cfg, e0, n0, e1, n1, t_u):
+                tree.edge_risk[v] = edge_risk(rd, cfg, e0, n0, e1, n1, t_u)
+                tree.cost[v] = tree.cost[u] + combine(cfg, tree.edge_len[v], tree.edge_risk[v])
+            else:
+                tree.cost[v] = INF
+        else:
+            tree.cost[v] = tree.cost[u] + combine(cfg, tree.edge_len[v], tree.edge_risk[v])
+        tree.stats[5] += 1
+        c = tree.first_child[v]
+        while c >= 0:
+            tree.stack[top] = c
+            top += 1
+            c = tree.next_sibling[c]
+
+
+@njit(cache=True)
+def init_root(tree, e, n):
+    tree.xy[0, 0] = e
+    tree.xy[0, 1] = n
+    tree.parent[0] = -1
+    tree.cost[0] = 0.0
+    tree.dist[0] = 0.0
+    tree.count[0] = 1
+
+
+@njit(cache=True)
+def _sample(rd, cfg, sw, tree):
+    if rand01(tree.rng) < cfg.goal_bias:
+        return cfg.goal_east_m, cfg.goal_north_m, True
+    ny = sw.shape[0]
+    nx = sw.shape[1]
+    for _ in range(64):
+        e = cfg.east_min_m + rand01(tree.rng) * (cfg.east_max_m - cfg.east_min_m)
+        n = cfg.north_min_m + rand01(tree.rng) * (cfg.north_max_m - cfg.north_min_m)
+        if clearance_at(rd, e, n) < cfg.land_clearance_m:
+            tree.stats[1] += 1
+            continue
+        c = int((e - cfg.sw_east_min_m) / cfg.sw_resolution_m)
+        r = int((n - cfg.sw_north_min_m) / cfg.sw_resolution_m)
+        c = min(max(c, 0), nx - 1)
+        r = min(max(r, 0), ny - 1)
+        if rand01(tree.rng) < sw[r, c]:
+            return e, n, True
+        tree.stats[1] += 1
+    return 0.0, 0.0, False
+
+
+@njit(cache=True)
+def grow(rd, cfg, sw, tree, n_iter):
+    """Run up to n_iter RA-RRT* iterations (sample, steer, validate, choose parent, rewire)."""
+    cap = tree.xy.shape[0]
+    for _ in range(n_iter):
+        n_nodes = tree.count[0]
+        if n_nodes >= cap:
+            return
+        tree.stats[0] += 1
+        er, nr, ok = _sample(rd, cfg, sw, tree)
+        if not ok:
+            continue
+        # nearest (finite-cost nodes only: an invalidated branch does not grow)
+        i_near = -1
+        best = INF
+        for i in range(n_nodes):
+            if tree.cost[i] == INF:
+                continue
+            d2 = (tree.xy[i, 0] - er) ** 2 + (tree.xy[i, 1] - nr) ** 2
+            if d2 < best:
+                best = d2
+                i_near = i
+        if i_near < 0:
+            return
+        d = math.sqrt(best)
+        if d < 1e-6:
+            continue
+        en = er
+        nn = nr
+        if d > cfg.step_m:
+            en = tree.xy[i_near, 0] + (er - tree.xy[i_near, 0]) * cfg.step_m / d
+            nn = tree.xy[i_near, 1] + (nr - tree.xy[i_near, 1]) * cfg.step_m / d
+        t_near = cfg.t0_s + tree.dist[i_near] / cfg.speed_mps
+        if not edge_valid(rd, cfg, tree.xy[i_near, 0], tree.xy[i_near, 1], en, nn, t_near):
+            tree.stats[2] += 1
+            continue
+        # neighbourhood: RRT* radius shrinking with the tree, never below one step
+        nf = float(n_nodes + 1)
+        radius = cfg.gamma_m * math.sqrt(math.log(nf) / nf)
+        if radius > cfg.max_radius_m:
+            radius = cfg.max_radius_m
+        if radius < cfg.step_m:
+            radius = cfg.step_m
+        r2 = radius * radius
+        k = 0
+        for i in range(n_nodes):
+            if tree.cost[i] == INF:
+                continue
+            d2 = (tree.xy[i, 0] - en) ** 2 + (tree.xy[i, 1] - nn) ** 2
+            if d2 <= r2:
+                tree.near[k] = i
+                k += 1
+        # choose parent: the near node that minimises cost-to-come through it
+        len_near = math.hypot(en - tree.xy[i_near, 0], nn - tree.xy[i_near, 1])
+        risk_near = edge_risk(rd, cfg, tree.xy[i_near, 0], tree.xy[i_near, 1], en, nn, t_near)
+        parent = i_near
+        best_cost = tree.cost[i_near] + combine(cfg, len_near, risk_near)
+        best_len = len_near
+        best_risk = risk_near
+        for q in range(k):
+            i = tree.near[q]
+            if i == i_near:
+                continue
+            li = math.hypot(en - tree.xy[i, 0], nn - tree.xy[i, 1])
+            if tree.cost[i] + cfg.alpha * li >= best_cost:   # risk >= 0: cannot win
+                continue
+            t_i = cfg.t0_s + tree.dist[i] / cfg.speed_mps
+            ri = edge_risk(rd, cfg, tree.xy[i, 0], tree.xy[i, 1], en, nn, t_i)
+            ci = tree.cost[i] + combine(cfg, li, ri)
+            if ci < best_cost and edge_valid(rd, cfg, tree.xy[i, 0], tree.xy[i, 1], en, nn, t_i):
+                parent = i
+                best_cost = ci
+                best_len = li
+                best_risk = ri
+        v = n_nodes
+        tree.xy[v, 0] = en
+        tree.xy[v, 1] = nn
+        tree.first_child[v] = -1
+        tree.next_sibling[v] = -1
+        _link(tree, parent, v)
+        tree.edge_len[v] = best_len
+        tree.edge_risk[v] = best_risk
+        tree.dist[v] = tree.dist[parent] + best_len
+        tree.cost[v] = best_cost
+        tree.is_goal[v] = math.hypot(en - cfg.goal_east_m, nn - cfg.goal_north_m) <= cfg.goal_radius_m
+        tree.count[0] = n_nodes + 1
+        tree.stats[4] += 1
+        # rewire: route neighbours through the new node where that is cheaper
+        t_v = cfg.t0_s + tree.dist[v] / cfg.speed_mps
+        for q in range(k):
+            i = tree.near[q]
+            if i == parent or i == 0:
+                continue
+            li = math.hypot(en - tree.xy[i, 0], nn - tree.xy[i, 1])
+            if best_cost + cfg.alpha * li >= tree.cost[i] - 1e-9:
+                continue
+            ri = edge_risk(rd, cfg, en, nn, tree.xy[i, 0], tree.xy[i, 1], t_v)
+            ci = best_cost + combine(cfg, li, ri)
+            if ci < tree.cost[i] - 1e-9 and edge_valid(rd, cfg, en, nn, tree.xy[i, 0], tree.xy[i, 1], t_v):
+                _unlink(tree, i)
+                _link(tree, v, i)
+                tree.edge_len[i] = li
+                tree.edge_risk[i] = ri
+                tree.dist[i] = tree.dist[v] + li
+                tree.cost[i] = ci
+                tree.stats[3] += 1
+                propagate(rd, cfg, tree, i)
+
+
+@njit(cache=True)
+def best_goal_node(tree):
+    best = -1
+    bc = INF
+    for i in range(tree.count[0]):
+        if tree.is_goal[i] and tree.cost[i] < bc:
+            bc = tree.cost[i]
+            best = i
+    return best, bc
+
+
+# ----------------------------------------------------------------------------- whole paths
+@njit(cache=True)
+def evaluate_path(rd, cfg, path):
+    """(valid, J, D, B) of a polyline with arrival times from its own arc length."""
+    dist = 0.0
+    risk = 0.0
+    valid = True
+    for i in range(path.shape[0] - 1):
+        e0 = path[i, 0]
+        n0 = path[i, 1]
+        e1 = path[i + 1, 0]
+        n1 = path[i + 1, 1]
+        t0 = cfg.t0_s + dist / cfg.speed_mps
+        if valid and not edge_valid(rd, cfg, e0, n0, e1, n1, t0):
+            valid = False
+        risk += edge_risk(rd, cfg, e0, n0, e1, n1, t0)
+        dist += math.hypot(e1 - e0, n1 - n0)
+    return valid, combine(cfg, dist, risk), dist, risk
+
+
+@njit(cache=True)
+def _path_cost_if_valid(rd, cfg, path):
+    valid, j, _, _ = evaluate_path(rd, cfg, path)
+    return j if valid else INF
+
+
+@njit(cache=True)
+def refine_path(rd, cfg, path, n_iter, rng):
+    """Local post-optimisation on the same objective (OMPL PathSimplifier-like):
+    random shortcuts, then subdivision and random vertex moves with a shrinking step.
+    Only moves that keep the path valid and lower J are accepted, so the result is
+    never worse than the input."""
+    cur = path.copy()
+    j_cur = _path_cost_if_valid(rd, cfg, cur)
+    if j_cur == INF:
+        return cur, j_cur
+    n_short = n_iter // 3
+    for _ in range(n_short):
+        m = cur.shape[0]
+        if m <= 2:
+            break
+        a = int(rand01(rng) * (m - 2))
+        b = a + 2 + int(rand01(rng) * (m - a - 2))
+        if b >= m:
+            b = m - 1
+        cand = np.empty((m - (b - a - 1), 2))
+        cand[: a + 1] = cur[: a + 1]
+        cand[a + 1:] = cur[b:]
+        jc = _path_cost_if_valid(rd, cfg, cand)
+        if jc < j_cur - 1e-12:
+            cur = cand
+            j_cur = jc
+    # subdivide long edges so vertex moves can bend the path smoothly around risk
+    total = 0
+    for i in range(cur.shape[0] - 1):
+        total += 1 + int(math.hypot(cur[i + 1, 0] - cur[i, 0], cur[i + 1, 1] - cur[i, 1]) / cfg.step_m)
+    dense = np.empty((total + 1, 2))
+    q = 0
+    for i in range(cur.shape[0] - 1):
+        k = 1 + int(math.hypot(cur[i + 1, 0] - cur[i, 0], cur[i + 1, 1] - cur[i, 1]) / cfg.step_m)
+        for s in range(k):
+            f = s / k
+            dense[q, 0] = cur[i, 0] + f * (cur[i + 1, 0] - cur[i, 0])
+            dense[q, 1] = cur[i, 1] + f * (cur[i + 1, 1] - cur[i, 1])
+            q += 1
+    dense[q] = cur[cur.shape[0] - 1]
+    jd = _path_cost_if_valid(rd, cfg, dense)
+    if jd <= j_cur + 1e-9:
+        cur = dense
+        j_cur = jd
+    n_move = n_iter - n_short
+    sigma0 = 0.5 * cfg.step_m
+    for it in range(n_move):
+        m = cur.shape[0]
+        if m <= 2:
+            break
+        sigma = sigma0 * (1.0 - it / n_move) + 0.05
+        v = 1 + int(rand01(rng) * (m - 2))
+        oe = cur[v, 0]
+        on = cur[v, 1]
+        cur[v, 0] = oe + sigma * randn(rng)
+        cur[v, 1] = on + sigma * randn(rng)
+        jc = _path_cost_if_valid(rd, cfg, cur)
+        if jc < j_cur - 1e-12:
+            j_cur = jc
+        else:
+            cur[v, 0] = oe
+            cur[v, 1] = on
+    # final shortcut pass removes vertices the moves made redundant
+    for _ in range(n_short):
+        m = cur.shape[0]
+        if m <= 2:
+            break
+        a = int(rand01(rng) * (m - 2))
+        b = a + 2 + int(rand01(rng) * (m - a - 2))
+        if b >= m:
+            b = m - 1
+        cand = np.empty((m - (b - a - 1), 2))
+        cand[: a + 1] = cur[: a + 1]
+        cand[a + 1:] = cur[b:]
+        jc = _path_cost_if_valid(rd, cfg, cand)
+        if jc <= j_cur + 1e-12:
+            cur = cand
+            j_cur = jc
+    return cur, j_cur
+
+
+@njit(cache=True)
+def path_profile(rd, cfg, e, n, t, heading_ve, heading_vn, out_pc, out_pg, out_dtarget, out_clear):
+    """Per-sample probabilities, target distance and land clearance along a timed curve."""
+    for i in range(e.shape[0]):
+        pc, pg = point_probs(rd, e[i], n[i], t[i], heading_ve[i], heading_vn[i])
+        out_pc[i] = pc
+        out_pg[i] = pg
+        out_dtarget[i] = min_target_distance(rd, e[i], n[i], t[i])
+        out_clear[i] = clearance_at(rd, e[i], n[i])
+
+
+_COMPILED = False
+
+
+def ensure_compiled(rd, cfg, sw) -> None:
+    """Trigger JIT compilation (or the on-disk cache load) before any time budget starts.
+
+    Runs every kernel once on a throw-away tree for the given problem's types."""
+    global _COMPILED
+    if _COMPILED:
+        return
+    tree = new_tree(8, 1)
+    init_root(tree, cfg.east_min_m + 0.5 * (cfg.east_max_m - cfg.east_min_m),
+              cfg.north_min_m + 0.5 * (cfg.north_max_m - cfg.north_min_m))
+    grow(rd, cfg, sw, tree, 4)
+    best_goal_node(tree)
+    p = np.ascontiguousarray(tree.xy[:2])
+    refine_path(rd, cfg, p, 2, np.array([np.uint64(3)]))
+    z = np.zeros(1)
+    path_profile(rd, cfg, z, z, z, z, z, np.empty(1), np.empty(1), np.empty(1), np.empty(1))
+    _COMPILED = True

@@ -1,0 +1,244 @@
+"""RA-RRT*, split the way OMPL splits a planner.
+
+* :class:`ProblemDefinition` - start, goal region, bounds, plan-clock start time, speed.
+* :class:`ValidityChecker`   - hard constraints: bounds, land/shallows clearance, target
+  safety domains at the predicted time, optional hard risk limit.
+* :class:`RiskObjective`     - J = alpha*D + (1-alpha)*beta*B with arrival-time-indexed risk.
+* :class:`RiskBiasedSampler` - uniform over navigable water, thinned where the risk map is
+  high (acceptance exp(-k(1-alpha) h / h_ref)), plus goal bias.
+* :class:`RARRTStar`         - the tree; ``solve(termination)`` grows it in compiled chunks
+  and returns a :class:`PlannerResult`.
+
+The three modes keep their meaning: alpha = 1 is classical RRT* on length (the sampler
+is then uniform), alpha = 0 minimises integrated risk only, anything between trades.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from scipy import ndimage
+
+from ..risk.kernels import RiskData
+from ..world.chart import Chart
+from . import rrt_kernel as K
+from .settings import PlannerSettings
+from .types import PlanningError
+
+H_REF = 0.1   # hazard at which a metre of risk weighs one metre of length when beta = 10
+
+
+@dataclass(frozen=True)
+class ProblemDefinition:
+    start_enu_m: tuple[float, float]
+    goal_enu_m: tuple[float, float]
+    goal_radius_m: float
+    east_min_m: float
+    east_max_m: float
+    north_min_m: float
+    north_max_m: float
+    t0_s: float
+    speed_mps: float
+    land_clearance_m: float
+
+    @classmethod
+    def from_snapshot(cls, snapshot, start_enu_m=None) -> "ProblemDefinition":
+        b = snapshot.chart.bounds
+        s = (snapshot.ownship.east_m, snapshot.ownship.north_m) if start_enu_m is None else start_enu_m
+        return cls((float(s[0]), float(s[1])), (snapshot.goal.east_m, snapshot.goal.north_m), snapshot.goal.radius_m,
+                   b.east_min_m, b.east_max_m, b.north_min_m, b.north_max_m, float(snapshot.stamp_s),
+                   float(snapshot.limits.cruise_speed_mps),
+                   float(snapshot.limits.land_clearance_m + snapshot.chart.lookup_margin_m))
+
+
+class Termination:
+    """OMPL-style termination condition with an injected clock.
+
+    Stops once a solution exists and either budget is spent; without a solution it
+    carries on up to the hard caps.
+    """
+
+    def __init__(self, iterations: int, time_s: float, max_iterations: int, max_time_s: float,
+                 clock: Callable[[], float] = time.perf_counter):
+        self.iterations, self.time_s = iterations, time_s
+        self.max_iterations, self.max_time_s = max_iterations, max_time_s
+        self.clock = clock
+        self.t_start = clock()
+
+    def elapsed_s(self) -> float:
+        return self.clock() - self.t_start
+
+    def __call__(self, iterations_done: int, has_solution: bool) -> bool:
+        el = self.elapsed_s()
+        if iterations_done >= self.max_iterations or el >= self.max_time_s:
+            return True
+        return has_solution and (iterations_done >= self.iterations or el >= self.time_s)
+
+    @classmethod
+    def from_settings(cls, s: PlannerSettings, clock=time.perf_counter) -> "Termination":
+        return cls(s.iterations, s.time_budget_s, max(s.max_iterations, s.iterations),
+                   max(s.max_time_s, s.time_budget_s), clock)
+
+
+class ValidityChecker:
+    def __init__(self, rd: RiskData, cfg: K.Cfg):
+        self.rd, self.cfg = rd, cfg
+
+    def edge_valid(self, p0, p1, t0_s: float) -> bool:
+        return bool(K.edge_valid(self.rd, self.cfg, float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]), float(t0_s)))
+
+    def point_navigable(self, p) -> bool:
+        return bool(K.clearance_at(self.rd, float(p[0]), float(p[1])) >= self.cfg.land_clearance_m)
+
+    def path_valid(self, path: np.ndarray) -> bool:
+        return bool(K.evaluate_path(self.rd, self.cfg, np.ascontiguousarray(path, dtype=np.float64))[0])
+
+
+class RiskObjective:
+    def __init__(self, rd: RiskData, cfg: K.Cfg):
+        self.rd, self.cfg = rd, cfg
+        self.alpha, self.beta = cfg.alpha, cfg.beta
+
+    def path_cost(self, path: np.ndarray) -> tuple[float, float, float]:
+        """(J, D, B) of a polyline, arrival times from its own arc length."""
+        _, j, d, b = K.evaluate_path(self.rd, self.cfg, np.ascontiguousarray(path, dtype=np.float64))
+        return float(j), float(d), float(b)
+
+
+class RiskBiasedSampler:
+    """Sampling weights on a coarse raster: w = exp(-risk_bias*(1-alpha)*h/H_REF), floored so
+    that no navigable region becomes unreachable."""
+
+    def __init__(self, hazard: np.ndarray, east_min_m: float, north_min_m: float, resolution_m: float,
+                 alpha: float, risk_bias: float, floor: float = 0.05):
+        k = risk_bias * (1.0 - alpha)
+        self.weights = np.ascontiguousarray(np.maximum(np.exp(-k * hazard / H_REF), floor) if k > 0 else np.ones_like(hazard))
+        self.east_min_m, self.north_min_m, self.resolution_m = east_min_m, north_min_m, resolution_m
+
+
+@dataclass(frozen=True, eq=False)
+class PlannerResult:
+    path_enu_m: np.ndarray | None     # (K, 2) raw tree path (start .. goal), None if unsolved
+    cost: float
+    iterations: int
+    tree_size: int
+    stats: dict
+    tree_xy: np.ndarray
+    tree_parent: np.ndarray
+    tree_cost: np.ndarray
+    tree_dist: np.ndarray
+    tree_edge_len: np.ndarray
+    tree_edge_risk: np.ndarray
+
+    @property
+    def solved(self) -> bool:
+        return self.path_enu_m is not None
+
+    def edges(self) -> np.ndarray:
+        """(E, 2, 2) tree edges for plots."""
+        idx = np.nonzero(self.tree_parent[: self.tree_size] >= 0)[0]
+        return np.stack([self.tree_xy[self.tree_parent[idx]], self.tree_xy[idx]], axis=1)
+
+
+def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: RiskBiasedSampler,
+             time_dependent: bool, free_area_m2: float, *, exact: bool = False, lag_s: float = 0.0) -> K.Cfg:
+    """Compiled-kernel parameters.  ``exact`` drops the planning margins (for re-checks of a
+    timed trajectory); ``lag_s`` is how far behind a constant-cruise schedule the timed
+    trajectory can fall (acceleration from the start speed), added to the time margin."""
+    gamma = settings.gamma_m
+    if gamma is None:
+        # Karaman & Frazzoli: gamma > 2 (1 + 1/d)^(1/d) (mu(X_free) / zeta_d)^(1/d), d = 2
+        gamma = 2.0 * math.sqrt(1.5) * math.sqrt(max(free_area_m2, 1.0) / math.pi) * 1.05
+    return K.Cfg(
+        alpha=float(settings.alpha), beta=float(settings.beta), step_m=float(settings.step_m),
+        goal_bias=float(settings.goal_bias), gamma_m=float(gamma), max_radius_m=float(settings.max_neighbour_radius_m),
+        edge_step_m=float(settings.edge_step_m), risk_step_m=float(settings.risk_step_m),
+        hard_risk_limit=float(settings.hard_risk_limit or -1.0),
+        land_clearance_m=problem.land_clearance_m + (0.0 if exact else settings.clearance_margin_m),
+        speed_mps=max(problem.speed_mps, 0.05), t0_s=problem.t0_s,
+        east_min_m=problem.east_min_m, east_max_m=problem.east_max_m,
+        north_min_m=problem.north_min_m, north_max_m=problem.north_max_m,
+        goal_east_m=problem.goal_enu_m[0], goal_north_m=problem.goal_enu_m[1], goal_radius_m=problem.goal_radius_m,
+        time_dependent=bool(time_dependent),
+        time_margin_s=0.0 if exact else float(settings.time_margin_s + lag_s), sw_east_min_m=sampler.east_min_m, sw_north_min_m=sampler.north_min_m,
+        sw_resolution_m=sampler.resolution_m)
+
+
+class RARRTStar:
+    CHUNK = 64
+
+    def __init__(self, problem: ProblemDefinition, checker: ValidityChecker, objective: RiskObjective,
+                 sampler: RiskBiasedSampler, settings: PlannerSettings, seed: int):
+        self.problem, self.checker, self.objective, self.sampler = problem, checker, objective, sampler
+        self.settings, self.seed = settings, int(seed)
+        self.cfg = checker.cfg
+        capacity = min(max(settings.max_iterations, settings.iterations) + 2, 200_000)
+        self.tree = K.new_tree(capacity, self.seed)
+        K.init_root(self.tree, *problem.start_enu_m)
+
+    def solve(self, termination: Callable[[int, bool], bool]) -> PlannerResult:
+        tree, rd, cfg = self.tree, self.checker.rd, self.cfg
+        while True:
+            best, _ = K.best_goal_node(tree)
+            if termination(int(tree.stats[0]), best >= 0) or tree.count[0] >= tree.xy.shape[0]:
+                break
+            K.grow(rd, cfg, self.sampler.weights, tree, self.CHUNK)
+        best, cost = K.best_goal_node(tree)
+        path = None
+        if best >= 0 and math.isfinite(cost):
+            idx = []
+            i = best
+            while i >= 0:
+                idx.append(i)
+                i = int(tree.parent[i])
+            path = tree.xy[idx[::-1]].copy()
+            goal = np.array(self.problem.goal_enu_m)
+            # Finish at the goal point itself when the last short hop is valid.
+            t_last = self.problem.t0_s + tree.dist[best] / cfg.speed_mps
+            if np.hypot(*(path[-1] - goal)) > 1e-6 and self.checker.edge_valid(path[-1], goal, t_last):
+                path = np.vstack([path, goal])
+            cost = self.objective.path_cost(path)[0]
+        n = int(tree.count[0])
+        stats = dict(zip(("iterations", "sample_rejects", "invalid_edges", "rewires", "added", "propagated"),
+                         (int(x) for x in tree.stats)))
+        return PlannerResult(path, float(cost), int(tree.stats[0]), n, stats, tree.xy[:n].copy(),
+                             tree.parent[:n].copy(), tree.cost[:n].copy(), tree.dist[:n].copy(),
+                             tree.edge_len[:n].copy(), tree.edge_risk[:n].copy())
+
+
+def navigable_components(chart: Chart, land_clearance_m: float) -> tuple[np.ndarray, int]:
+    free = chart.clearance_m >= land_clearance_m
+    labels, n = ndimage.label(free)
+    return labels, n
+
+
+def check_reachable(chart: Chart, problem: ProblemDefinition) -> None:
+    """Fail fast, with a reason, when start and goal are in different bodies of water."""
+    labels, _ = navigable_components(chart, problem.land_clearance_m)
+    rs, cs, ins = chart.index(*problem.start_enu_m)
+    rg, cg, ing = chart.index(*problem.goal_enu_m)
+    if not bool(ins):
+        raise PlanningError("start_out_of_bounds", f"start {problem.start_enu_m} is outside the chart bounds")
+    if not bool(ing):
+        raise PlanningError("goal_out_of_bounds", f"goal {problem.goal_enu_m} is outside the chart bounds")
+    if bool(chart.land[rg, cg]):
+        raise PlanningError("goal_on_land", f"goal {problem.goal_enu_m} is on land")
+    ls, lg = labels[rs, cs], labels[rg, cg]
+    if ls == 0:
+        raise PlanningError("start_invalid", f"start {problem.start_enu_m} has less than "
+                            f"{problem.land_clearance_m:.1f} m clearance to land or shallow water")
+    if lg == 0:
+        # the goal point itself is too close to land, but the goal region may still be reachable
+        r = max(1, int(problem.goal_radius_m / chart.resolution_m))
+        win = labels[max(rg - r, 0): rg + r + 1, max(cg - r, 0): cg + r + 1]
+        if not np.any(win == ls):
+            raise PlanningError("goal_unreachable", f"goal {problem.goal_enu_m} has less than "
+                                f"{problem.land_clearance_m:.1f} m clearance to land or shallow water")
+        return
+    if ls != lg:
+        raise PlanningError("goal_unreachable", "no navigable water connects start and goal "
+                            f"(clearance {problem.land_clearance_m:.1f} m)")

@@ -1,0 +1,86 @@
+"""Planner settings with documented defaults; validated with errors that name the field."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    # Objective J = alpha*D + (1-alpha)*beta*B.  D in metres; B = integral of hazard h over
+    # arc length (metres).  beta = 1 / h_ref with h_ref = 0.1: one metre sailed at hazard 0.1
+    # weighs as much as one extra metre of path.  With the default BBN, open water has
+    # h ~ 1e-4 and the worst cells h ~ 0.5, so beta = 10 puts both terms on one scale.
+    alpha: float = 0.5
+    beta: float = 10.0
+    # Budgets.  The planner stops at whichever comes first once a solution exists; without a
+    # solution it keeps going up to max_iterations / max_time_s (then "no_solution").
+    iterations: int = 1500
+    time_budget_s: float = 0.25
+    max_iterations: int = 20000
+    max_time_s: float = 2.0
+    # Tree growth.
+    step_m: float = 8.0               # steer: longest new edge
+    goal_bias: float = 0.05           # probability of sampling the goal point
+    risk_bias: float = 4.0            # sampling acceptance exp(-risk_bias*(1-alpha)*h/h_ref); 0 = uniform
+    gamma_m: float | None = None      # RRT* radius constant; None -> from the free area (Karaman & Frazzoli)
+    max_neighbour_radius_m: float = 24.0
+    edge_step_m: float = 0.5          # hard-validity sampling along edges (<= chart resolution)
+    risk_step_m: float = 1.0          # risk integration step along edges (midpoint rule)
+    hard_risk_limit: float | None = None   # reject edges whose hazard exceeds this anywhere
+    # Margins the planner keeps so that the smoothed, *timed* trajectory (which accelerates,
+    # slows in turns and cuts corners) still passes the exact checks afterwards.
+    clearance_margin_m: float = 1.0   # extra land clearance while planning
+    time_margin_s: float = 3.0        # target domains swept over +-this (plus the start-up lag)
+    # Post-optimisation of the extracted path on the same objective (shortcuts + vertex moves).
+    refine_iterations: int = 600
+    # Smoothing / timing.
+    sample_step_m: float = 0.5
+    dt_s: float = 0.2
+
+    def __post_init__(self):
+        def bad(name, msg):
+            raise ValueError(f"planner.{name}: {msg}")
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None:
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+                bad(f.name, f"expected a finite number, got {v!r}")
+        if not 0.0 <= self.alpha <= 1.0:
+            bad("alpha", f"must be in [0, 1], got {self.alpha}")
+        if self.beta < 0:
+            bad("beta", "must be >= 0")
+        for name in ("iterations", "max_iterations"):
+            if int(getattr(self, name)) < 1:
+                bad(name, "must be >= 1")
+        for name in ("time_budget_s", "max_time_s", "step_m", "edge_step_m", "risk_step_m", "sample_step_m", "dt_s",
+                     "max_neighbour_radius_m"):
+            if getattr(self, name) <= 0:
+                bad(name, "must be > 0")
+        if not 0.0 <= self.goal_bias < 1.0:
+            bad("goal_bias", "must be in [0, 1)")
+        if self.risk_bias < 0:
+            bad("risk_bias", "must be >= 0")
+        if self.clearance_margin_m < 0 or self.time_margin_s < 0:
+            bad("clearance_margin_m" if self.clearance_margin_m < 0 else "time_margin_s", "must be >= 0")
+        if self.refine_iterations < 0:
+            bad("refine_iterations", "must be >= 0")
+        if self.hard_risk_limit is not None and not 0 < self.hard_risk_limit <= 2.0:
+            bad("hard_risk_limit", "must be in (0, 2]")
+
+    @classmethod
+    def from_dict(cls, data: dict, **overrides) -> "PlannerSettings":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"planner.{unknown[0]}: unknown setting (known: {', '.join(sorted(known))})")
+        merged = {**data, **{k: v for k, v in overrides.items() if v is not None}}
+        for k in ("iterations", "max_iterations", "refine_iterations"):
+            if k in merged and isinstance(merged[k], float) and merged[k].is_integer():
+                merged[k] = int(merged[k])
+        return cls(**merged)
+
+    def with_(self, **kw) -> "PlannerSettings":
+        return replace(self, **kw)
