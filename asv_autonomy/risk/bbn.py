@@ -128,6 +128,9 @@ class CompiledBBN:
             step *= n
         return tuple(reversed(out))
 
+    def _names(self, idx: Sequence[int]) -> str:
+        return ", ".join(self.state_names[n][int(i)] for n, i in zip(self.evidence_nodes, idx))
+
     def describe(self) -> str:
         """Human-readable summary: states, thresholds, worst and best cases."""
         lines = [f"network {self.source} (sha256 {self.source_sha256[:12]})"]
@@ -139,8 +142,8 @@ class CompiledBBN:
             col = self.table[..., k]
             worst = np.unravel_index(int(np.argmax(col)), col.shape)
             best = np.unravel_index(int(np.argmin(col)), col.shape)
-            name = lambda idx: ", ".join(self.state_names[n][i] for n, i in zip(self.evidence_nodes, idx))  # noqa: E731
-            lines.append(f"  P({event}) max {col.max():.4g} at ({name(worst)}); min {col.min():.3g} at ({name(best)})")
+            lines.append(f"  P({event}) max {col.max():.4g} at ({self._names(worst)}); "
+                         f"min {col.min():.3g} at ({self._names(best)})")
         return "\n".join(lines)
 
 
@@ -518,7 +521,8 @@ def load_compiled_bbn(path: str | os.PathLike | None = None, cache_dir: str | os
         return cached
     log.info("compiling BBN %s (cache miss %s)", p, file)
     compiled = compile_network(p)
-    _store(file, compiled, key)
+    if compiled.source_sha256 == sha:  # the file did not change while we compiled it
+        _store(file, compiled, key)
     return compiled
 
 
@@ -562,9 +566,8 @@ def _main(argv: list[str] | None = None) -> int:
     out = [compiled.describe()]
     if args.table:
         for idx in _grid(compiled):
-            names = " ".join(f"{compiled.state_names[n][i]:>8}" for n, i in zip(compiled.evidence_nodes, idx))
             pc, pg = compiled.table[idx]
-            out.append(f"{names}  P(col)={pc:.6g}  P(gr)={pg:.6g}")
+            out.append(f"{compiled._names(idx):<50}  P(col)={pc:.6g}  P(gr)={pg:.6g}")
     sys.stdout.write("\n".join(out) + "\n")
     return 0
 
