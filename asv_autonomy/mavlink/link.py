@@ -1,0 +1,364 @@
+"""A supervised MAVLink 2 link to one autopilot over TCP.
+
+* A reader thread parses the stream and hands messages to whoever waits for them
+  (:meth:`MavlinkLink.inbox`) and to subscribers; the latest message of each type
+  is kept for status.
+* A supervisor thread sends our HEARTBEAT (an onboard controller) every second,
+  notices when the autopilot's heartbeats stop (``heartbeat_timeout_s``) and
+  reconnects a dropped socket.  Each time the autopilot (re)appears the
+  ``epoch`` counter grows, so a user can re-send state after a restart.
+* The target system/component are taken from the autopilot's HEARTBEAT.
+* With a signing key every outgoing message is signed and unsigned or wrongly
+  signed input is dropped and counted.
+
+Timeouts here are real (wall) time: they are about the network, not the vessel.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import socket
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable, Iterable
+
+from .dialect import OWN_COMPONENT_ID, mavlink2
+from .signing import setup_signing, signing_counters
+
+log = logging.getLogger(__name__)
+
+
+class LinkDown(ConnectionError):
+    """The link is not connected (or dropped while we were using it)."""
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """``tcp:HOST:PORT`` -> ('tcp', host, port)."""
+    parts = str(url).split(":")
+    if len(parts) != 3 or parts[0] not in ("tcp",):
+        raise ValueError(f"unsupported MAVLink url {url!r}: expected tcp:HOST:PORT (e.g. tcp:127.0.0.1:5760)")
+    try:
+        port = int(parts[2])
+    except ValueError:
+        raise ValueError(f"MAVLink url {url!r}: port {parts[2]!r} is not a number") from None
+    if not 0 < port < 65536:
+        raise ValueError(f"MAVLink url {url!r}: port out of range")
+    return parts[0], parts[1], port
+
+
+class _SocketFile:
+    """The file-like object pymavlink writes to."""
+
+    def __init__(self, sock: socket.socket):
+        self.sock = sock
+
+    def write(self, buf: bytes) -> None:
+        self.sock.sendall(buf)
+
+
+@dataclass
+class _Waiter:
+    types: frozenset[str] | None
+    q: "queue.Queue"
+
+
+class Inbox:
+    """Messages of some types that arrive while the inbox is open, in order."""
+
+    def __init__(self, link: "MavlinkLink", types: Iterable[str] | None):
+        self._link = link
+        self._w = _Waiter(frozenset(types) if types is not None else None, queue.Queue())
+
+    def __enter__(self) -> "Inbox":
+        self._link._add_waiter(self._w)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._link._remove_waiter(self._w)
+
+    def get(self, timeout_s: float):
+        """Next message, or None after ``timeout_s``.  Raises LinkDown if the
+        socket dropped while waiting."""
+        try:
+            item = self._w.q.get(timeout=max(0.0, timeout_s))
+        except queue.Empty:
+            return None
+        if item is _DOWN:
+            raise LinkDown("MAVLink link dropped")
+        return item
+
+
+_DOWN = object()
+
+
+class MavlinkLink:
+    def __init__(self, url: str, *, source_system: int = 1, source_component: int = OWN_COMPONENT_ID,
+                 signing_key: bytes | None = None, signing_link_id: int = 1,
+                 heartbeat_period_s: float = 1.0, heartbeat_timeout_s: float = 3.0,
+                 reconnect_period_s: float = 0.5, connect_timeout_s: float = 1.0,
+                 send_heartbeat: bool = True, name: str = "mavlink"):
+        self.url = url
+        self.kind, self.host, self.port = parse_url(url)
+        self.source_system = int(source_system)
+        self.source_component = int(source_component)
+        self.signing_key = signing_key
+        self.signing_link_id = signing_link_id
+        self.heartbeat_period_s = heartbeat_period_s
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.reconnect_period_s = reconnect_period_s
+        self.connect_timeout_s = connect_timeout_s
+        self.send_heartbeat = send_heartbeat
+        self.name = name
+
+        self._lock = threading.RLock()        # guards socket + mav (send side)
+        self._wlock = threading.Lock()        # guards the waiter list
+        self._waiters: list[_Waiter] = []
+        self._subscribers: list[Callable] = []
+        self._sock: socket.socket | None = None
+        self._mav = None
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._sign_ts = 0
+        self._dropped_base = {"bad_signature": 0, "unsigned": 0}
+
+        self.target_system: int | None = None
+        self.target_component: int | None = None
+        self.last: dict[str, object] = {}
+        self.last_rx_s: dict[str, float] = {}
+        self.epoch = 0                  # grows each time the autopilot (re)appears
+        self.autopilot_alive = False
+        self.connects = 0
+        self.disconnects = 0
+        self.heartbeat_losses = 0
+        self.rx_count = 0
+        self.tx_count = 0
+        self.parse_errors = 0
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> "MavlinkLink":
+        for fn, nm in ((self._reader_loop, "rx"), (self._supervisor_loop, "sup")):
+            t = threading.Thread(target=fn, name=f"{self.name}-{nm}", daemon=True)
+            t.start()
+            self._threads.append(t)
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        self._drop_socket("closing")
+        for t in self._threads:
+            t.join(timeout=2.0)
+        self._threads.clear()
+
+    def __enter__(self) -> "MavlinkLink":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def connected(self) -> bool:
+        return self._sock is not None
+
+    def wait_autopilot(self, timeout_s: float) -> bool:
+        """Block until the autopilot's heartbeat has been seen on the current connection."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and not self._stop.is_set():
+            if self.autopilot_alive and self.connected:
+                return True
+            time.sleep(0.02)
+        return self.autopilot_alive and self.connected
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        with self._lock:
+            cur = signing_counters(self._mav) if (self._mav is not None and self.signing_key) else {"bad_signature": 0, "unsigned": 0}
+            return {k: self._dropped_base[k] + cur[k] for k in cur}
+
+    # ------------------------------------------------------------------ sending
+    @property
+    def mav(self):
+        """A MAVLink encoder (for *_encode); send with :meth:`send`."""
+        with self._lock:
+            if self._mav is None:
+                raise LinkDown(f"{self.url}: not connected")
+            return self._mav
+
+    def send(self, msg) -> None:
+        with self._lock:
+            if self._mav is None:
+                raise LinkDown(f"{self.url}: not connected")
+            try:
+                self._mav.send(msg)
+                self.tx_count += 1
+            except OSError as exc:
+                self._drop_socket(f"send failed: {exc}")
+                raise LinkDown(f"{self.url}: send failed: {exc}") from None
+
+    def targets(self) -> tuple[int, int]:
+        if self.target_system is None:
+            raise LinkDown(f"{self.url}: no autopilot heartbeat yet")
+        return self.target_system, self.target_component
+
+    # ------------------------------------------------------------------ receiving
+    def inbox(self, types: Iterable[str] | None = None) -> Inbox:
+        return Inbox(self, types)
+
+    def subscribe(self, callback: Callable) -> None:
+        """``callback(msg)`` for every message, called on the reader thread: keep it short."""
+        self._subscribers.append(callback)
+
+    def _add_waiter(self, w: _Waiter) -> None:
+        with self._wlock:
+            self._waiters.append(w)
+
+    def _remove_waiter(self, w: _Waiter) -> None:
+        with self._wlock:
+            if w in self._waiters:
+                self._waiters.remove(w)
+
+    def _dispatch(self, msg) -> None:
+        t = msg.get_type()
+        if t == "BAD_DATA":
+            self.parse_errors += 1
+            return
+        self.rx_count += 1
+        now = time.monotonic()
+        if t == "HEARTBEAT" and self._is_autopilot(msg):
+            sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+            if self.target_system is None or not self.autopilot_alive:
+                self.target_system, self.target_component = sysid, compid
+            if sysid == self.target_system and compid == self.target_component:
+                if not self.autopilot_alive:
+                    self.autopilot_alive = True
+                    self.epoch += 1
+                    log.info("%s: autopilot %d/%d is up (epoch %d)", self.name, sysid, compid, self.epoch)
+                self.last_rx_s["HEARTBEAT"] = now
+                self.last["HEARTBEAT"] = msg
+        elif t != "HEARTBEAT":
+            self.last[t] = msg
+            self.last_rx_s[t] = now
+        with self._wlock:
+            waiters = list(self._waiters)
+        for w in waiters:
+            if w.types is None or t in w.types:
+                w.q.put(msg)
+        for cb in self._subscribers:
+            try:
+                cb(msg)
+            except Exception:   # a subscriber bug must not kill the link
+                log.exception("%s: subscriber failed on %s", self.name, t)
+
+    @staticmethod
+    def _is_autopilot(msg) -> bool:
+        return (msg.autopilot != mavlink2.MAV_AUTOPILOT_INVALID
+                and msg.type not in (mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER))
+
+    # ------------------------------------------------------------------ threads
+    def _connect(self) -> bool:
+        try:
+            sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout_s)
+        except OSError:
+            return False
+        sock.settimeout(0.2)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        mav = mavlink2.MAVLink(_SocketFile(sock), srcSystem=self.source_system, srcComponent=self.source_component)
+        mav.robust_parsing = True
+        if self.signing_key:
+            setup_signing(mav, self.signing_key, link_id=self.signing_link_id, timestamp=self._sign_ts)
+        with self._lock:
+            self._sock, self._mav = sock, mav
+            self.connects += 1
+        log.info("%s: connected to %s", self.name, self.url)
+        if self.send_heartbeat:
+            self._send_heartbeat()
+        return True
+
+    def _drop_socket(self, why: str) -> None:
+        with self._lock:
+            sock, mav = self._sock, self._mav
+            if sock is None:
+                return
+            if mav is not None:
+                if self.signing_key:
+                    for k, v in signing_counters(mav).items():
+                        self._dropped_base[k] += v
+                    self._sign_ts = max(self._sign_ts, mav.signing.timestamp)
+            self._sock, self._mav = None, None
+            self.disconnects += 1
+            was_alive = self.autopilot_alive
+            self.autopilot_alive = False
+        try:
+            sock.close()
+        except OSError:
+            pass
+        if not self._stop.is_set():
+            log.warning("%s: link to %s dropped (%s)", self.name, self.url, why)
+        if was_alive:
+            self.heartbeat_losses += 1
+        with self._wlock:
+            for w in self._waiters:
+                w.q.put(_DOWN)
+
+    def _reader_loop(self) -> None:
+        while not self._stop.is_set():
+            sock, mav = self._sock, self._mav
+            if sock is None:
+                if not self._connect():
+                    self._stop.wait(self.reconnect_period_s)
+                continue
+            try:
+                data = sock.recv(65536)
+            except socket.timeout:
+                continue
+            except OSError as exc:
+                self._drop_socket(f"recv failed: {exc}")
+                continue
+            if not data:
+                self._drop_socket("peer closed")
+                continue
+            try:
+                msgs = mav.parse_buffer(data) or []
+            except Exception as exc:   # pymavlink raises on some malformed frames
+                self.parse_errors += 1
+                log.debug("%s: parse error %s", self.name, exc)
+                continue
+            for m in msgs:
+                self._dispatch(m)
+
+    def _send_heartbeat(self) -> None:
+        try:
+            self.send(self.mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID,
+                                                0, 0, mavlink2.MAV_STATE_ACTIVE))
+        except LinkDown:
+            pass
+
+    def _supervisor_loop(self) -> None:
+        next_hb = time.monotonic()
+        while not self._stop.wait(0.05):
+            now = time.monotonic()
+            if self.send_heartbeat and self.connected and now >= next_hb:
+                self._send_heartbeat()
+                next_hb = now + self.heartbeat_period_s
+            if self.autopilot_alive:
+                last = self.last_rx_s.get("HEARTBEAT", now)
+                if now - last > self.heartbeat_timeout_s:
+                    self.autopilot_alive = False
+                    self.heartbeat_losses += 1
+                    log.warning("%s: autopilot heartbeat lost (%.1f s silent)", self.name, now - last)
+
+    # ------------------------------------------------------------------ status
+    def status(self) -> dict:
+        hb = self.last.get("HEARTBEAT")
+        age = None
+        if "HEARTBEAT" in self.last_rx_s:
+            age = round(time.monotonic() - self.last_rx_s["HEARTBEAT"], 3)
+        return {
+            "url": self.url, "connected": self.connected, "autopilot_alive": self.autopilot_alive,
+            "target": [self.target_system, self.target_component], "epoch": self.epoch,
+            "heartbeat_age_s": age, "custom_mode": getattr(hb, "custom_mode", None),
+            "armed": bool(getattr(hb, "base_mode", 0) & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED) if hb else None,
+            "connects": self.connects, "disconnects": self.disconnects, "heartbeat_losses": self.heartbeat_losses,
+            "signed": bool(self.signing_key), "dropped": self.dropped, "rx": self.rx_count, "tx": self.tx_count,
+        }

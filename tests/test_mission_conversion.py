@@ -1,0 +1,145 @@
+"""Plan -> MAVLink mission conversion (pure)."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from asv_autonomy.geo import Datum
+from asv_autonomy.mavlink.mission import (
+    MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MissionItem,
+    MissionSettings, chart_segment_checker, items_match, missions_match, plan_to_mission,
+    polyline_distance, simplify_curve)
+from asv_autonomy.mavlink.synthetic import arc_curve, plan_from_curve
+from asv_autonomy.world.chart import Bounds, Polygon, build_chart
+
+DATUM = Datum(59.4, 10.5)
+
+
+def _nav_enu(mission, datum=DATUM):
+    navs = [it for it in mission.items[1:] if it.command == MAV_CMD_NAV_WAYPOINT]
+    e, n = datum.to_enu(np.array([it.lat_deg for it in navs]), np.array([it.lon_deg for it in navs]))
+    return np.column_stack([e, n])
+
+
+def test_straight_line_becomes_one_waypoint_plus_home_and_speed():
+    curve = np.column_stack([np.linspace(0, 100, 201), np.zeros(201)])
+    m = plan_to_mission(plan_from_curve(curve, 2.0), DATUM)
+    cmds = [it.command for it in m.items]
+    assert cmds == [MAV_CMD_NAV_WAYPOINT, MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT]
+    assert m.items[1].param2 == pytest.approx(2.0)
+    assert m.items[2].frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    end = _nav_enu(m)[-1]
+    assert end == pytest.approx([100.0, 0.0], abs=0.02)   # 1e-7 deg ~ 1 cm
+    assert [it.seq for it in m.items] == [0, 1, 2]
+
+
+def test_curve_stays_within_tolerance_and_uses_few_points():
+    curve = arc_curve(40.0, math.pi / 2, 400)
+    for tol in (0.2, 1.0, 3.0):
+        m = plan_to_mission(plan_from_curve(curve), DATUM, settings=MissionSettings(xtrack_tolerance_m=tol))
+        poly = np.vstack([curve[:1], _nav_enu(m)])
+        assert float(np.max(polyline_distance(curve, poly))) <= tol + 0.02
+        # A chord of a circle of radius R with sagitta tol spans 2*acos(1 - tol/R) radians.
+        optimum = math.ceil((math.pi / 2) / (2 * math.acos(1 - tol / 40.0)))
+        assert m.nav_count <= 2 * optimum + 1
+    tight = plan_to_mission(plan_from_curve(curve), DATUM, settings=MissionSettings(xtrack_tolerance_m=0.2))
+    loose = plan_to_mission(plan_from_curve(curve), DATUM, settings=MissionSettings(xtrack_tolerance_m=3.0))
+    assert tight.nav_count > loose.nav_count
+
+
+def test_start_point_is_not_a_waypoint():
+    curve = arc_curve(30.0, math.pi, 300)
+    m = plan_to_mission(plan_from_curve(curve), DATUM)
+    first = _nav_enu(m)[0]
+    assert math.hypot(*(first - curve[0])) > 5.0
+
+
+def test_validity_guard_splits_segment_that_cuts_land():
+    # A U-turn around an island: the chord between the ends is within tolerance of nothing
+    # but a 20 m tolerance would let DP take a shortcut over the island; the guard forbids it.
+    bounds = Bounds(-60, 60, -60, 60)
+    island = Polygon("island", ((-8, -8), (8, -8), (8, 8), (-8, 8)))
+    chart = build_chart(bounds, (island,), resolution_m=0.5)
+    curve = arc_curve(25.0, 1.6 * math.pi, 400)
+    check = chart_segment_checker(chart, 2.0)
+    loose = MissionSettings(xtrack_tolerance_m=20.0)
+    unguarded = plan_to_mission(plan_from_curve(curve), DATUM, settings=loose)
+    guarded = plan_to_mission(plan_from_curve(curve), DATUM, settings=loose, segment_ok=check)
+    seg_ok = lambda poly: all(check(*poly[i], *poly[i + 1]) for i in range(len(poly) - 1))
+    assert not seg_ok(np.vstack([curve[:1], _nav_enu(unguarded)]))
+    assert seg_ok(np.vstack([curve[:1], _nav_enu(guarded)]))
+    assert guarded.invalid_segments == 0
+
+
+def test_speed_changes_emitted_where_profile_changes():
+    curve = np.column_stack([np.linspace(0, 120, 241), np.zeros(241)])
+    # 2 m/s, then 1 m/s on a slow stretch, then 2 m/s again; bends make waypoints at the changes.
+    curve[80:160, 1] = np.linspace(0, 30, 80)
+    curve[160:, 1] = 30.0
+    speed = np.full(241, 2.0)
+    speed[80:160] = 1.0
+    m = plan_to_mission(plan_from_curve(curve, speed), DATUM)
+    speeds = [it.param2 for it in m.items if it.command == MAV_CMD_DO_CHANGE_SPEED]
+    assert speeds[0] == pytest.approx(2.0)
+    assert 1.0 in [pytest.approx(s) for s in speeds]
+    assert speeds[-1] == pytest.approx(2.0)
+    # Consecutive DO_CHANGE_SPEED values differ (no redundant items).
+    assert all(abs(a - b) > 0.25 for a, b in zip(speeds, speeds[1:]))
+
+
+def test_constant_speed_has_single_speed_item():
+    m = plan_to_mission(plan_from_curve(arc_curve(40, math.pi, 300), 1.5), DATUM)
+    assert sum(it.command == MAV_CMD_DO_CHANGE_SPEED for it in m.items) == 1
+
+
+def test_acceptance_radius_shrinks_on_short_legs():
+    curve = arc_curve(5.0, math.pi, 200)   # tight turn -> short legs
+    m = plan_to_mission(plan_from_curve(curve), DATUM,
+                        settings=MissionSettings(xtrack_tolerance_m=0.1, acceptance_radius_m=3.0))
+    radii = [it.param2 for it in m.items if it.command == MAV_CMD_NAV_WAYPOINT][1:]
+    assert max(radii) < 3.0
+    assert min(radii) >= 0.5
+
+
+def test_resume_seq_skips_passed_waypoints():
+    curve = np.column_stack([np.linspace(0, 100, 101), np.zeros(101)])
+    curve[50:, 1] = np.linspace(0, 50, 51)
+    m = plan_to_mission(plan_from_curve(curve), DATUM)
+    assert m.resume_seq(0.0, 0.0) == m.leg_first_seqs[0]
+    # Beyond the first waypoint -> the second leg's group
+    assert m.resume_seq(60.0, 10.0) == m.leg_first_seqs[1]
+    assert m.resume_seq(60.0, 10.0) != 0
+
+
+def test_items_match_accepts_ardupilot_readback_frame_and_rounding():
+    sent = MissionItem(3, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, param2=2.0, x=594000001, y=105000002)
+    got = MissionItem(3, MAV_CMD_NAV_WAYPOINT, 3, param2=2.0, x=594000002, y=105000002)
+    assert items_match(sent, got) is None
+    assert "position" in items_match(sent, MissionItem(3, 16, 3, param2=2.0, x=594000100, y=105000002))
+    assert "command" in items_match(sent, MissionItem(3, 178, 2))
+    home_a, home_b = MissionItem(0, 16, x=1), MissionItem(0, 16, x=99999)
+    assert missions_match([home_a, sent], [home_b, got]) is None
+    assert "count" in missions_match([home_a, sent], [home_b])
+
+
+def test_segment_checker_rejects_land_and_discs():
+    chart = build_chart(Bounds(-50, 50, -50, 50), (Polygon("l", ((-5, -5), (5, -5), (5, 5), (-5, 5))),))
+    ok = chart_segment_checker(chart, 2.0, discs_enu_m=[(0.0, 30.0, 5.0)])
+    assert ok(-40, -20, 40, -20)
+    assert not ok(-40, 0, 40, 0)            # through the island
+    assert not ok(-40, 6, 40, 6)            # within clearance of the island
+    assert not ok(-40, 30, 40, 30)          # through the disc
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(-200, 200), st.floats(-200, 200)), min_size=2, max_size=40),
+       st.floats(0.05, 5.0))
+def test_simplify_property_tolerance_and_endpoints(points, tol):
+    curve = np.asarray(points, dtype=float)
+    kept, rejected = simplify_curve(curve, tol)
+    assert kept[0] == 0 and kept[-1] == len(curve) - 1
+    assert kept == sorted(set(kept))
+    assert rejected == 0
+    assert float(np.max(polyline_distance(curve, curve[kept]))) <= tol + 1e-9
