@@ -1,0 +1,346 @@
+"""Asynchronous replanning: a worker thread off the ingest path.
+
+Ingest only writes the :class:`WorldModel` and calls :meth:`Replanner.poke`; the
+worker wakes, builds a snapshot, decides whether to replan (triggers below),
+runs the injected planner, and adopts the result only if
+
+* the snapshot it was planned from is still fresh (``max_result_age_s``),
+* the goal did not change meanwhile, and
+* it still passes the checker against the newest snapshot.
+
+Meanwhile the previously validated plan keeps being served.  When there is no
+plan the node can stand behind, it raises an alarm and asks the vehicle to hold.
+
+Triggers: ``no_plan``, ``goal`` (goal/route changed), ``period``, ``new_target``,
+``target_changed`` (a target's prediction moved more than ``target_change_m``
+since plan time), ``risk`` (hazard along the rest of the path rose above
+``risk_threshold``), ``invalid`` (checker rejects the rest of the path),
+``deviation`` (own ship off the trajectory by more than ``deviation_m``).
+
+Planner and checker are injected callables so this module runs (and is tested)
+without the real pipeline; the node wires in ``planning.pipeline``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from ..planning.types import Plan, PlanningError
+from ..world.snapshot import WorldSnapshot
+from .config import ReplanConfig
+from .vehicle import VehicleCommander
+from .world_model import NotReady, Route, WorldModel
+
+log = logging.getLogger(__name__)
+
+Planner = Callable[[WorldSnapshot, str, int], Plan]             # (snapshot, plan_id, seed) -> Plan
+Checker = Callable[[Plan, WorldSnapshot, float], Any]           # -> object with valid, reason, hazard_max
+
+
+@dataclass(frozen=True)
+class ServedPlan:
+    plan: Plan
+    snapshot: WorldSnapshot
+    goal_id: str
+    goal_version: int
+    trigger: str
+    adopted_s: float             # plan clock
+
+
+class ReplanEvents(Protocol):
+    def on_plan(self, served: ServedPlan) -> None: ...
+    def on_state(self, state: str, reason: str, alarm: bool) -> None: ...
+    def on_snapshot(self, snapshot: WorldSnapshot) -> None: ...
+
+
+class _NoEvents:
+    def on_plan(self, served):
+        pass
+
+    def on_state(self, state, reason, alarm):
+        pass
+
+    def on_snapshot(self, snapshot):
+        pass
+
+
+class Replanner:
+    def __init__(self, world: WorldModel, planner: Planner, checker: Checker | None, clock: Callable[[], float],
+                 config: ReplanConfig | None = None, vehicle: VehicleCommander | None = None,
+                 events: ReplanEvents | None = None, wait_scale: float = 1.0, datum=None,
+                 perf_clock: Callable[[], float] = time.perf_counter):
+        self.world = world
+        self.planner = planner
+        self.checker = checker
+        self.clock = clock
+        self.config = config or ReplanConfig()
+        self.vehicle = vehicle
+        self.events = events or _NoEvents()
+        self.wait_scale = wait_scale            # real seconds per plan-clock second (1/speed-up)
+        self.datum = datum if datum is not None else world.datum
+        self.perf_clock = perf_clock
+        self._cond = threading.Condition()
+        self._poked = True             # evaluate once straight away
+        self._forced: set[str] = set()
+        self._stop = False
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()           # guards the fields below (read by the status publisher)
+        self.served: ServedPlan | None = None
+        self.state = "starting"
+        self.reason = "starting"
+        self.alarm = False
+        self.replans: Counter = Counter()
+        self.runs = 0
+        self.failures = 0
+        self.discarded = 0
+        self.times_s: list[float] = []
+        self.last_error: str | None = None
+        self._plan_seq = 0
+        self._last_start_s = -math.inf
+        self._last_check_s = -math.inf
+        self._holding = False
+
+    # ------------------------------------------------------------------ control
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="replanner", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        with self._cond:
+            self._stop = True
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+
+    def poke(self, trigger: str | None = None) -> None:
+        """Wake the worker (cheap; many pokes coalesce into one evaluation)."""
+        with self._cond:
+            if trigger:
+                self._forced.add(trigger)
+            if not self._poked:
+                self._poked = True
+                self._cond.notify()
+
+    # ------------------------------------------------------------------ worker
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                if not self._poked and not self._stop:
+                    self._cond.wait(self._wait_time_s())
+                if self._stop:
+                    return
+                self._poked = False
+                forced, self._forced = self._forced, set()
+            try:
+                self.step(forced)
+            except Exception:      # the node must survive any planner/checker bug
+                log.exception("replanner step failed")
+                with self._lock:
+                    self.failures += 1
+            # debounce bursts of pokes
+            time.sleep(self.config.min_interval_s * self.wait_scale)
+
+    def _wait_time_s(self) -> float:
+        return max(0.005, min(self.config.check_period_s, self.config.period_s) * self.wait_scale)
+
+    def step(self, forced: set[str] = frozenset()) -> str | None:
+        """One evaluation (also called directly by tests).  Returns the trigger acted on."""
+        now = self.clock()
+        try:
+            snap, gv, route = self.world.snapshot(now)
+        except NotReady as exc:
+            self._not_ready(exc.reason)
+            return None
+        own = snap.ownship
+        adv = self.world.advance(own.east_m, own.north_m)
+        if adv == "reached":
+            self._set_state("goal_reached", f"goal {route.goal_id} reached", False)
+            with self._lock:
+                self.served = None
+            self._hold("goal_reached")
+            return None
+        if adv == "next":
+            snap, gv, route = self.world.snapshot(now)
+        self.events.on_snapshot(snap)
+        trigger = self._decide(snap, gv, now, forced)
+        if trigger is None:
+            return None
+        self._replan(snap, gv, route, trigger)
+        return trigger
+
+    # ------------------------------------------------------------------ triggers
+    def _decide(self, snap: WorldSnapshot, gv: int, now: float, forced: set[str]) -> str | None:
+        served = self.served
+        c = self.config
+        if served is None:
+            return "no_plan"
+        if served.goal_version != gv:
+            return "goal"
+        if forced:
+            return sorted(forced)[0]
+        t = self._target_trigger(served, snap, now)
+        if t:
+            return t
+        if self._deviation_m(served.plan, snap) > c.deviation_m:
+            return "deviation"
+        if self.checker is not None and now - self._last_check_s >= c.check_period_s:
+            self._last_check_s = now
+            chk = self.checker(served.plan, snap, now)
+            if not chk.valid:
+                log.info("plan %s no longer valid: %s", served.plan.plan_id, chk.reason)
+                return "invalid"
+            baseline = float(served.plan.hazard_max) if math.isfinite(served.plan.hazard_max) else 0.0
+            if chk.hazard_max > max(c.risk_threshold, 1.2 * baseline):
+                return "risk"
+        if now - self._last_start_s >= c.period_s:
+            return "period"
+        return None
+
+    def _target_trigger(self, served: ServedPlan, snap: WorldSnapshot, now: float) -> str | None:
+        before = {t.track_id: t for t in served.snapshot.targets}
+        for t in snap.targets:
+            old = before.get(t.track_id)
+            if old is None:
+                return "new_target"
+            e0, n0 = old.position_at(now)
+            e1, n1 = t.position_at(now)
+            if math.hypot(float(e1) - float(e0), float(n1) - float(n0)) > self.config.target_change_m:
+                return "target_changed"
+        return None
+
+    @staticmethod
+    def _deviation_m(plan: Plan, snap: WorldSnapshot) -> float:
+        tr = plan.trajectory
+        if len(tr) == 0:
+            return 0.0
+        o = snap.ownship
+        return float(np.min(np.hypot(tr.east_m - o.east_m, tr.north_m - o.north_m)))
+
+    # ------------------------------------------------------------------ planning
+    def _replan(self, snap: WorldSnapshot, gv: int, route: Route, trigger: str) -> None:
+        with self._lock:
+            self._plan_seq += 1
+            seq = self._plan_seq
+            self.replans[trigger] += 1
+            first = self.served is None and not self.alarm
+        if first:
+            self._set_state("planning", f"first plan ({trigger})", False)
+        self._last_start_s = snap.stamp_s
+        plan_id = f"{route.goal_id}-{seq}"
+        t0 = self.perf_clock()
+        try:
+            plan = self.planner(snap, plan_id, self.config.seed + seq)
+        except PlanningError as exc:
+            self._planning_failed(exc.code, exc.message)
+            return
+        finally:
+            dt = self.perf_clock() - t0
+            with self._lock:
+                self.runs += 1
+                self.times_s.append(dt)
+                if len(self.times_s) > 1000:
+                    del self.times_s[:500]
+        now = self.clock()
+        if now - snap.stamp_s > self.config.max_result_age_s or self.world.goal_version != gv:
+            why = "goal changed" if self.world.goal_version != gv else f"snapshot {now - snap.stamp_s:.2f} s old"
+            log.info("discarding plan %s: %s", plan_id, why)
+            with self._lock:
+                self.discarded += 1
+            self.poke()
+            return
+        if self.checker is not None:
+            try:
+                newest, gv2, _ = self.world.snapshot(now)
+            except NotReady:
+                newest, gv2 = snap, gv
+            if gv2 == gv and newest is not snap:
+                chk = self.checker(plan, newest, now)
+                if not chk.valid:
+                    log.info("discarding plan %s: invalid against newer snapshot (%s)", plan_id, chk.reason)
+                    with self._lock:
+                        self.discarded += 1
+                    self.poke()
+                    return
+        served = ServedPlan(plan, snap, route.goal_id, gv, trigger, now)
+        with self._lock:
+            self.served = served
+            self.last_error = None
+        self._set_state("tracking", f"plan {plan_id} ({trigger})", False)
+        self._last_check_s = now
+        if self.vehicle is not None:
+            if self._holding:
+                self.vehicle.resume()
+                self._holding = False
+            self.vehicle.send_plan(plan, self.datum)
+        self.events.on_plan(served)
+
+    def _planning_failed(self, code: str, message: str) -> None:
+        with self._lock:
+            self.failures += 1
+            self.last_error = f"{code}: {message}"[:500]
+            served = self.served
+        log.warning("planning failed: %s: %s", code, message)
+        # The served plan stays if it is still valid; otherwise nothing is safe to follow.
+        still_ok = False
+        if served is not None and self.checker is not None:
+            now = self.clock()
+            try:
+                snap, gv, _ = self.world.snapshot(now)
+                still_ok = gv == served.goal_version and bool(self.checker(served.plan, snap, now).valid)
+            except NotReady:
+                still_ok = False
+        elif served is not None:
+            still_ok = True
+        if not still_ok:
+            with self._lock:
+                self.served = None
+            self._set_state("alarm", f"no validated plan: {code}", True)
+            self._hold(f"no validated plan: {code}")
+
+    def _not_ready(self, reason: str) -> None:
+        if reason in ("no_ownship", "no_goal"):
+            if self.served is not None and reason == "no_goal":
+                with self._lock:
+                    self.served = None
+                self._set_state("holding", "goal cleared", False)
+                self._hold("goal cleared")
+            elif self.state not in ("holding", "alarm"):
+                self._set_state("waiting", reason, False)
+        elif reason == "ownship_stale":
+            if self.served is not None or self.state != "alarm":
+                with self._lock:
+                    self.served = None
+                self._set_state("alarm", "own-ship state is stale", True)
+                self._hold("own-ship state is stale")
+        elif reason == "goal_reached":
+            pass
+
+    def _hold(self, reason: str) -> None:
+        if self.vehicle is not None and not self._holding:
+            self.vehicle.hold(reason)
+            self._holding = True
+
+    def _set_state(self, state: str, reason: str, alarm: bool) -> None:
+        with self._lock:
+            changed = (state, alarm) != (self.state, self.alarm)
+            self.state, self.reason, self.alarm = state, reason, alarm
+        if changed:
+            self.events.on_state(state, reason, alarm)
+
+    # ------------------------------------------------------------------ status
+    def planner_stats(self) -> dict:
+        with self._lock:
+            ts = list(self.times_s)
+            return {"runs": self.runs, "failures": self.failures, "discarded": self.discarded,
+                    "last_time_s": ts[-1] if ts else None,
+                    "mean_time_s": float(np.mean(ts)) if ts else None,
+                    "max_time_s": float(np.max(ts)) if ts else None,
+                    "last_error": self.last_error}

@@ -1,0 +1,79 @@
+"""Small fakes for node tests: a chart, a straight-line planner and a domain checker."""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from asv_autonomy.geo import Datum
+from asv_autonomy.planning.types import Plan, PlanningError, Trajectory
+from asv_autonomy.world.chart import Bounds, Polygon, build_chart
+from asv_autonomy.world.snapshot import OwnShipLimits
+
+DATUM = Datum(59.9, 10.7)
+CHART = build_chart(Bounds(-100, 300, -100, 300), (Polygon("rock", ((140, 140), (160, 140), (160, 160), (140, 160))),),
+                    resolution_m=2.0)
+LIMITS = OwnShipLimits()
+
+
+def straight_plan(snapshot, plan_id="p", offset_m=0.0, speed_mps=2.0):
+    """A timed straight line own -> goal (optionally bent sideways at the middle)."""
+    o, g = snapshot.ownship, snapshot.goal
+    mid = ((o.east_m + g.east_m) / 2 + offset_m, (o.north_m + g.north_m) / 2)
+    pts = np.array([(o.east_m, o.north_m), mid, (g.east_m, g.north_m)])
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    s = np.concatenate([[0], np.cumsum(seg)])
+    ss = np.linspace(0, s[-1], max(3, int(s[-1] / 2)))
+    e = np.interp(ss, s, pts[:, 0])
+    n = np.interp(ss, s, pts[:, 1])
+    t = snapshot.stamp_s + ss / speed_mps
+    hd = np.mod(np.arctan2(np.gradient(e), np.gradient(n)), 2 * np.pi)
+    tr = Trajectory(t, e, n, hd, np.full_like(t, speed_mps), np.zeros_like(t), ss)
+    return Plan(plan_id, snapshot.stamp_s, 0.5, 10.0, pts, np.c_[e, n], tr, float(s[-1]), 0.1, float(s[-1]) / 2,
+                0.01, 0.02, 0.02, 0.0, 5.0, math.inf, 0.01, 100, 50, "polyline", hazard_along=np.full_like(t, 0.01))
+
+
+@dataclass
+class Check:
+    valid: bool
+    reason: str
+    hazard_max: float
+    min_target_distance_m: float
+
+
+def domain_checker(plan, snapshot, from_time_s, radius_m=15.0):
+    tr = plan.trajectory
+    keep = tr.t_s >= from_time_s
+    if not np.any(keep):
+        return Check(False, "plan_expired", 0.0, math.inf)
+    dmin = math.inf
+    for tgt in snapshot.targets:
+        te, tn = tgt.position_at(tr.t_s[keep])
+        d = float(np.min(np.hypot(te - tr.east_m[keep], tn - tr.north_m[keep])))
+        dmin = min(dmin, d)
+    if dmin < radius_m:
+        return Check(False, "target_domain", 0.5, dmin)
+    return Check(True, "", 0.01, dmin)
+
+
+class AvoidingPlanner:
+    """Tries a few sideways offsets until the domain checker is happy."""
+
+    def __init__(self, fail=False):
+        self.calls = []
+        self.fail = fail
+        self.lock = threading.Lock()
+
+    def __call__(self, snapshot, plan_id, seed):
+        with self.lock:
+            self.calls.append((snapshot.stamp_s, plan_id, seed))
+        if self.fail:
+            raise PlanningError("no_solution", "fake planner told to fail")
+        for off in (0, 40, -40, 80, -80):
+            p = straight_plan(snapshot, plan_id, off)
+            if domain_checker(p, snapshot, snapshot.stamp_s).valid:
+                return p
+        raise PlanningError("no_solution", "all offsets blocked")

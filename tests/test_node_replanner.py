@@ -1,0 +1,241 @@
+"""Replanner decisions with fake planner/checker and a manual clock (no threads unless stated)."""
+
+import math
+import time
+
+import pytest
+
+from asv_autonomy.node.config import ReplanConfig
+from asv_autonomy.node.replanner import Replanner
+from asv_autonomy.node.vehicle import NullVehicle
+from asv_autonomy.node.world_model import WorldModel
+from asv_autonomy.world.snapshot import OwnShipState
+from asv_autonomy.world.track_store import TrackStore
+
+from node_fakes import CHART, DATUM, LIMITS, AvoidingPlanner, domain_checker
+
+
+class ManualClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+class Events:
+    def __init__(self):
+        self.plans, self.states = [], []
+
+    def on_plan(self, served):
+        self.plans.append(served)
+
+    def on_state(self, state, reason, alarm):
+        self.states.append((state, alarm))
+
+    def on_snapshot(self, snap):
+        pass
+
+
+def make(fail=False, **cfg):
+    clock = ManualClock()
+    store = TrackStore()
+    world = WorldModel(DATUM, CHART, LIMITS, store)
+    planner = AvoidingPlanner(fail)
+    ev = Events()
+    veh = NullVehicle()
+    rp = Replanner(world, planner, domain_checker, clock, ReplanConfig(**cfg), veh, ev)
+    return clock, world, store, planner, rp, ev, veh
+
+
+def own(t, e=0.0, n=0.0):
+    return OwnShipState(e, n, 0.0, 0.0, None, t)
+
+
+def test_waits_for_ownship_and_goal_then_plans():
+    clock, world, store, planner, rp, ev, veh = make()
+    assert rp.step() is None and rp.state == "waiting"
+    world.set_ownship(own(0.0))
+    assert rp.step() is None and rp.reason == "no_goal"
+    assert world.set_route("g", [(0.0, 200.0)]) is None
+    assert rp.step() == "no_plan"
+    assert rp.state == "tracking" and len(ev.plans) == 1
+    assert veh.calls[-1] == ("send_plan", ev.plans[0].plan.plan_id)
+
+
+def test_goal_rejections_have_reasons():
+    _, world, *_ = make()
+    assert "outside" in world.set_route("g", [(1000.0, 0.0)])
+    assert "land" in world.set_route("g", [(150.0, 150.0)])
+    assert world.route() is None
+
+
+def test_periodic_replan_and_no_replan_in_between():
+    clock, world, store, planner, rp, ev, veh = make(period_s=1.0)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    clock.t = 0.5
+    world.set_ownship(own(0.5))
+    assert rp.step() is None
+    clock.t = 1.01
+    world.set_ownship(own(1.0))
+    assert rp.step() == "period"
+    assert rp.replans == {"no_plan": 1, "period": 1}
+
+
+def test_target_steered_onto_path_triggers_avoiding_plan():
+    clock, world, store, planner, rp, ev, veh = make(period_s=100.0)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    store.update_radar("t1", 100.0, 100.0, 0.0, 0.0, 0.0)     # far to the side
+    rp.step()
+    first = ev.plans[-1].plan
+    assert min(first.trajectory.east_m) == pytest.approx(0.0, abs=1e-6)  # straight
+    clock.t = 0.2
+    world.set_ownship(own(0.2))
+    store.update_radar("t1", 0.0, 100.0, 0.0, 0.0, 0.2)       # now sitting on the path
+    assert rp.step() == "target_changed"
+    new = ev.plans[-1].plan
+    assert new.plan_id != first.plan_id
+    assert domain_checker(new, world.snapshot(0.2)[0], 0.2).valid
+
+
+def test_new_target_and_deviation_triggers():
+    clock, world, store, planner, rp, ev, veh = make(period_s=100.0, deviation_m=10.0)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    clock.t = 0.1
+    store.update_ais(257000001, 250.0, 250.0, 0.0, 0.0, 0.1)
+    world.set_ownship(own(0.1))
+    assert rp.step() == "new_target"
+    clock.t = 0.2
+    world.set_ownship(own(0.2, e=30.0, n=50.0))
+    assert rp.step() == "deviation"
+
+
+def test_goal_change_discards_in_flight_result():
+    clock, world, store, planner, rp, ev, veh = make()
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    inner = rp.planner
+
+    def planner_that_sees_goal_change(snap, pid, seed):
+        world.set_route("g2", [(100.0, 200.0)])     # operator changes the goal mid-plan
+        return inner(snap, pid, seed)
+
+    rp.planner = planner_that_sees_goal_change
+    rp.step()
+    assert rp.discarded == 1 and ev.plans == [] and rp.served is None
+
+
+def test_stale_result_is_discarded_and_previous_plan_kept():
+    clock, world, store, planner, rp, ev, veh = make(max_result_age_s=0.5, period_s=1.0)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    kept = rp.served
+    inner = rp.planner
+
+    def slow(snap, pid, seed):
+        clock.t += 2.0                               # the planner took too long
+        return inner(snap, pid, seed)
+
+    rp.planner = slow
+    clock.t = 1.5
+    world.set_ownship(own(1.5))
+    assert rp.step() == "period"
+    assert rp.discarded == 1 and rp.served is kept
+
+
+def test_failure_with_invalid_plan_raises_alarm_and_holds_then_recovers():
+    clock, world, store, planner, rp, ev, veh = make(period_s=100.0)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    planner.fail = True
+    clock.t = 0.2
+    world.set_ownship(own(0.2))
+    store.update_radar("t1", 0.0, 100.0, 0.0, 0.0, 0.2)
+    assert rp.step() == "new_target"
+    assert rp.alarm and rp.state == "alarm" and rp.served is None
+    assert veh.calls[-1][0] == "hold" and "no_solution" in veh.calls[-1][1]
+    assert ("alarm", True) in ev.states
+    planner.fail = False
+    clock.t = 0.4
+    world.set_ownship(own(0.4))
+    assert rp.step() == "no_plan"
+    assert not rp.alarm and rp.state == "tracking"
+    assert [c[0] for c in veh.calls[-2:]] == ["resume", "send_plan"]
+
+
+def test_failure_with_still_valid_plan_keeps_serving():
+    clock, world, store, planner, rp, ev, veh = make(period_s=1.0)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    kept = rp.served
+    planner.fail = True
+    clock.t = 1.1
+    world.set_ownship(own(1.1))
+    assert rp.step() == "period"
+    assert rp.served is kept and not rp.alarm and rp.failures == 1
+
+
+def test_stale_ownship_is_an_alarm():
+    clock, world, store, planner, rp, ev, veh = make()
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    clock.t = 10.0
+    rp.step()
+    assert rp.alarm and "stale" in rp.reason and veh.holding
+
+
+def test_route_advances_and_goal_reached():
+    clock, world, store, planner, rp, ev, veh = make()
+    world.set_ownship(own(0.0))
+    world.set_route("r", [(0.0, 100.0), (0.0, 200.0)], radius_m=5.0)
+    rp.step()
+    assert ev.plans[-1].snapshot.goal.north_m == 100.0
+    clock.t = 1.0
+    world.set_ownship(own(1.0, n=98.0))
+    assert rp.step() == "goal"
+    assert ev.plans[-1].snapshot.goal.north_m == 200.0
+    clock.t = 2.0
+    world.set_ownship(own(2.0, n=199.0))
+    rp.step()
+    assert rp.state == "goal_reached" and rp.served is None
+
+
+def test_worker_thread_reacts_to_poke():
+    clock, world, store, planner, rp, ev, veh = make(period_s=100.0, check_period_s=100.0)
+    clock_t0 = time.monotonic()
+    rp.clock = lambda: time.monotonic() - clock_t0
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.start()
+    try:
+        deadline = time.monotonic() + 5
+        while not ev.plans and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert ev.plans, "no plan from the worker"
+        world.set_ownship(own(rp.clock()))
+        store.update_radar("t1", 0.0, 100.0, 0.0, 0.0, rp.clock())
+        rp.poke()
+        while len(ev.plans) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert len(ev.plans) >= 2 and ev.plans[-1].trigger in ("new_target", "target_changed")
+    finally:
+        rp.stop()
+    assert not rp._thread.is_alive()
+
+
+def test_planner_stats():
+    clock, world, store, planner, rp, ev, veh = make()
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    s = rp.planner_stats()
+    assert s["runs"] == 1 and s["failures"] == 0 and s["last_time_s"] >= 0 and math.isfinite(s["mean_time_s"])
