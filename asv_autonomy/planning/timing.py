@@ -1,0 +1,320 @@
+"""Time parameterisation along arc length with ruckig's offline 1-DoF profiles.
+
+We time the path as a 1-DoF motion s(t) along its arc length.  Limits:
+
+* speed        0 <= ds/dt <= cap(s) = min(target speed, max speed, sqrt(a_lat_max / |kappa(s)|))
+* acceleration |d2s/dt2| <= limits.max_accel_mps2   (tangential)
+* jerk         |d3s/dt3| <= limits.max_jerk_mps3
+
+How (and why this respects the caps):
+
+1. Per sample interval [s_i, s_i+1] the cap is the smaller of the caps at its two
+   ends.  The output curvature is linearly interpolated between path samples, so
+   its magnitude inside an interval never exceeds the larger end value; the
+   interval cap is therefore a true bound for every output sample.
+2. Interval caps are rounded *down* to a geometric ladder of speed levels and
+   runs of equal level become segments; short segments are merged into a
+   neighbour, keeping the *minimum* cap, until there are at most
+   ``_MAX_SEGMENTS``.  Rounding down and merging by minimum only lower caps.
+3. Each segment starts and ends with zero acceleration.  Between two speeds the
+   shortest jerk-limited change (a=0 at both ends) needs the distance
+   ``(v_a + v_b)/2 * T(|v_b - v_a|)``; a backward pass from the end speed and a
+   forward pass from the start speed pick boundary speeds that are below both
+   adjacent caps and reachable within every segment.
+4. One ruckig ``calculate`` per segment: from (0, v_k, 0) to (len_k, v_k+1, 0)
+   with ``max_velocity = cap_k``, ``min_velocity = 0``.  Ruckig's profiles stay
+   inside these limits, so the speed honours the cap, never reverses (s(t) is
+   monotone), and acceleration/jerk stay within limits.  Samples are then
+   evaluated with ``Trajectory.at_time`` (no per-step integration).
+
+Exceptions (logged at WARNING, never silent): if the start speed is above what
+the caps allow, the vessel brakes as hard as the limits allow from s=0 and the
+speed may exceed the curvature cap on that braking stretch only; an end speed
+above the final cap or not reachable is lowered to the best reachable speed.
+
+Never uses ruckig's ``intermediate_positions`` feature: it is served by a
+remote (cloud) service in the Python package.  Pure: no I/O, no clock.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+from ruckig import InputParameter, Result, Ruckig
+from ruckig import Trajectory as RuckigTrajectory
+
+from ..geo import Datum
+from ..world.snapshot import OwnShipLimits
+from .smoothing import SmoothedPath
+from .types import PlanningError, Trajectory
+
+log = logging.getLogger(__name__)
+
+_MAX_SEGMENTS = 40
+_LEVEL_RATIO = 0.9             # cap levels: v_target * 0.9**n (rounded down)
+_MIN_CURVATURE_1PM = 1e-9      # below this the curvature limit is irrelevant
+_DIST_MARGIN = 1e-7            # relative slack so ruckig never sees a marginally infeasible target
+
+
+# --------------------------------------------------------------------------- kinematics
+
+
+def _change_time_s(dv: np.ndarray | float, a_max: float, j_max: float):
+    """Duration of the fastest jerk-limited speed change by dv, a=0 at both ends."""
+    dv = np.abs(np.asarray(dv, dtype=float))
+    return np.where(dv <= a_max * a_max / j_max, 2.0 * np.sqrt(dv / j_max), dv / a_max + a_max / j_max)
+
+
+def change_distance_m(v_a, v_b, a_max: float, j_max: float):
+    """Distance of that change: the profile is point-symmetric, so mean speed is (v_a+v_b)/2."""
+    return 0.5 * (np.asarray(v_a, float) + np.asarray(v_b, float)) * _change_time_s(np.subtract(v_b, v_a), a_max, j_max)
+
+
+def _max_reachable_speed(v_low: float, dist_m: float, a_max: float, j_max: float) -> float:
+    """Largest v >= v_low such that changing between v_low and v within dist_m is possible."""
+    if dist_m <= 0.0:
+        return v_low
+    dv_knee = a_max * a_max / j_max
+    d_knee = (2.0 * v_low + dv_knee) * (a_max / j_max)
+    if dist_m <= d_knee:
+        # d = (2 v_low + x^2) x / sqrt(j), x = sqrt(dv): depressed cubic x^3 + p x - q = 0, one real root.
+        p = 2.0 * v_low
+        q = dist_m * math.sqrt(j_max)
+        r = math.sqrt(q * q / 4.0 + p**3 / 27.0)
+        x = math.copysign(abs(q / 2.0 + r) ** (1 / 3), q / 2.0 + r) + math.copysign(abs(q / 2.0 - r) ** (1 / 3), q / 2.0 - r)
+        dv = max(0.0, x) ** 2
+    else:
+        # d = (2 v_low + dv)/2 * (dv/a + a/j): quadratic in dv.
+        qa = 1.0 / a_max
+        qb = a_max / j_max + 2.0 * v_low / a_max
+        qc = 2.0 * v_low * a_max / j_max - 2.0 * dist_m
+        dv = (-qb + math.sqrt(qb * qb - 4.0 * qa * qc)) / (2.0 * qa)
+    return v_low + max(0.0, dv)
+
+
+# --------------------------------------------------------------------------- caps
+
+
+def speed_cap_mps(curvature_1pm, limits: OwnShipLimits, speed_mps: float | None = None) -> np.ndarray:
+    """Pointwise cap min(target, max, sqrt(a_lat/|kappa|)) for curvature samples."""
+    target = _target_speed(limits, speed_mps)
+    k = np.maximum(np.abs(np.asarray(curvature_1pm, dtype=float)), _MIN_CURVATURE_1PM)
+    return np.minimum(target, np.sqrt(limits.max_lateral_accel_mps2 / k))
+
+
+def _target_speed(limits: OwnShipLimits, speed_mps: float | None) -> float:
+    v = limits.cruise_speed_mps if speed_mps is None else float(speed_mps)
+    if not (math.isfinite(v) and v > 0.0):
+        raise PlanningError("bad_input", f"target speed must be positive, got {v!r}")
+    return min(v, limits.max_speed_mps)
+
+
+def _segments(s: np.ndarray, interval_cap: np.ndarray, v_target: float) -> tuple[np.ndarray, np.ndarray]:
+    """Boundary indices (into s) and per-segment caps, piecewise constant, <= interval caps."""
+    # Round each cap down to the level ladder v_target * ratio**n.
+    n = np.ceil(np.log(np.maximum(interval_cap, 1e-9) / v_target) / math.log(_LEVEL_RATIO) - 1e-12)
+    levels = v_target * _LEVEL_RATIO ** np.maximum(n, 0.0)
+    levels = np.minimum(levels, interval_cap)
+    change = np.flatnonzero(np.diff(levels) != 0.0) + 1
+    starts = np.r_[0, change]
+    ends = np.r_[change, len(levels)]
+    caps = [float(levels[a]) for a in starts]
+    b_lo = [int(a) for a in starts]
+    b_hi = [int(b) for b in ends]
+    min_len = max(1e-9, (s[-1] - s[0]) / (4 * _MAX_SEGMENTS))
+    while len(caps) > 1:
+        lens = np.array([s[h] - s[l] for l, h in zip(b_lo, b_hi)])
+        i = int(np.argmin(lens))
+        if len(caps) <= _MAX_SEGMENTS and lens[i] >= min_len:
+            break
+        # Merge into the neighbour with the closer cap; the merged cap is the minimum (conservative).
+        if i == 0:
+            j = 1
+        elif i == len(caps) - 1:
+            j = i - 1
+        else:
+            j = i - 1 if abs(caps[i - 1] - caps[i]) <= abs(caps[i + 1] - caps[i]) else i + 1
+        a, b = min(i, j), max(i, j)
+        caps[a] = min(caps[a], caps[b])
+        b_hi[a] = b_hi[b]
+        del caps[b], b_lo[b], b_hi[b]
+    bounds = np.array(b_lo + [b_hi[-1]])
+    return bounds, np.array(caps)
+
+
+# --------------------------------------------------------------------------- main
+
+
+def _upper_speeds(lengths, caps, v_end, a_max, j_max, warn: bool = False) -> np.ndarray:
+    """Backward pass: the fastest speed at each boundary from which the rest is feasible."""
+    k = len(caps)
+    bound = np.empty(k + 1)
+    bound[0] = caps[0]
+    bound[-1] = caps[-1]
+    bound[1:-1] = np.minimum(caps[:-1], caps[1:])
+    if warn and v_end > bound[-1] + 1e-12:
+        log.warning("end speed %.3f m/s above the final cap %.3f m/s; lowered", v_end, bound[-1])
+    upper = np.empty(k + 1)
+    upper[-1] = min(v_end, bound[-1])
+    for i in range(k - 1, -1, -1):
+        d = lengths[i] * (1.0 - _DIST_MARGIN)
+        upper[i] = min(bound[i], _max_reachable_speed(upper[i + 1], d, a_max, j_max))
+    return upper
+
+
+def _boundary_speeds(lengths, caps, v_start, v_end, a_max, j_max) -> np.ndarray:
+    k = len(caps)
+    upper = _upper_speeds(lengths, caps, v_end, a_max, j_max, warn=True)
+    v = np.empty(k + 1)
+    v[0] = v_start
+    overspeed = v_start > upper[0] * (1.0 + 1e-9) + 1e-12
+    if overspeed:
+        log.warning("start speed %.3f m/s above the feasible %.3f m/s; braking from s=0", v_start, upper[0])
+    for i in range(k):
+        d = lengths[i] * (1.0 - _DIST_MARGIN)
+        if v[i] <= upper[i] * (1.0 + 1e-9) + 1e-12:
+            v[i + 1] = min(upper[i + 1], _max_reachable_speed(v[i], d, a_max, j_max))
+        else:
+            # Over speed: the fastest reachable speed not above the next bound, else brake hardest.
+            cand = np.unique(np.r_[np.linspace(0.0, v[i], 257), min(upper[i + 1], v[i])])
+            ok = change_distance_m(v[i], cand, a_max, j_max) <= d
+            good = ok & (cand <= upper[i + 1])
+            v[i + 1] = float(cand[good].max()) if np.any(good) else float(cand[ok].min())
+    if abs(v[-1] - v_end) > 1e-6:
+        log.warning("end speed %.3f m/s not reachable; trajectory ends at %.3f m/s", v_end, v[-1])
+    return v
+
+
+def feasible_start_speed_mps(path: SmoothedPath, limits: OwnShipLimits, *, end_speed_mps: float = 0.0,
+                             speed_mps: float | None = None) -> float:
+    """Fastest start speed from which every cap along ``path`` can be honoured.
+
+    Above it :func:`time_parameterise` still returns a trajectory, but it brakes
+    from s=0 and may exceed the curvature cap while it does (and says so in the log).
+    """
+    v_target = _target_speed(limits, speed_mps)
+    s_path = np.asarray(path.arc_length_m, dtype=float)
+    if s_path.size < 2 or s_path[-1] <= 1e-9:
+        return 0.0
+    cap_pt = speed_cap_mps(path.curvature_1pm, limits, v_target)
+    bounds, caps = _segments(s_path, np.minimum(cap_pt[:-1], cap_pt[1:]), v_target)
+    upper = _upper_speeds(np.diff(s_path[bounds]), caps, min(end_speed_mps, v_target),
+                          limits.max_accel_mps2, limits.max_jerk_mps3)
+    return float(upper[0])
+
+
+def time_parameterise(
+    path: SmoothedPath,
+    limits: OwnShipLimits,
+    *,
+    t0_s: float = 0.0,
+    start_speed_mps: float = 0.0,
+    end_speed_mps: float = 0.0,
+    dt_s: float = 0.1,
+    speed_mps: float | None = None,
+) -> Trajectory:
+    """Jerk-limited s(t) along ``path`` sampled every ``dt_s`` (plus the exact end).
+
+    See the module docstring for the guarantees.  Raises PlanningError
+    ``bad_input`` for nonsensical arguments and ``timing_failed`` if ruckig
+    refuses a segment (not expected for inputs that pass the checks).
+    """
+    a_max, j_max, a_lat = limits.max_accel_mps2, limits.max_jerk_mps3, limits.max_lateral_accel_mps2
+    if not (dt_s > 0 and math.isfinite(dt_s)):
+        raise PlanningError("bad_input", f"dt_s must be positive, got {dt_s!r}")
+    if not (a_max > 0 and j_max > 0 and a_lat > 0 and limits.max_speed_mps > 0):
+        raise PlanningError("bad_input", "speed, acceleration, jerk and lateral acceleration limits must be positive")
+    for name, val in (("start_speed_mps", start_speed_mps), ("end_speed_mps", end_speed_mps)):
+        if not (math.isfinite(val) and val >= 0.0):
+            raise PlanningError("bad_input", f"{name} must be finite and >= 0, got {val!r}")
+    v_target = _target_speed(limits, speed_mps)
+    v_start = min(float(start_speed_mps), limits.max_speed_mps)
+    v_end = min(float(end_speed_mps), v_target)
+
+    s_path = np.asarray(path.arc_length_m, dtype=float)
+    pts = np.asarray(path.points_enu_m, dtype=float)
+    heading_unwrapped = np.unwrap(np.asarray(path.heading_rad, dtype=float))
+    kappa = np.asarray(path.curvature_1pm, dtype=float)
+    length = float(s_path[-1]) if s_path.size else 0.0
+
+    if s_path.size < 2 or length <= 1e-9:
+        one = np.ones(1)
+        return Trajectory(one * t0_s, one * pts[0, 0], one * pts[0, 1], one * float(path.heading_rad[0]),
+                          np.zeros(1), one * float(kappa[0]), np.zeros(1))
+
+    cap_pt = speed_cap_mps(kappa, limits, v_target)
+    interval_cap = np.minimum(cap_pt[:-1], cap_pt[1:])
+    bounds, caps = _segments(s_path, interval_cap, v_target)
+    s_bound = s_path[bounds]
+    s_bound[-1] = length
+    lengths = np.diff(s_bound)
+    v_b = _boundary_speeds(lengths, caps, v_start, v_end, a_max, j_max)
+
+    otg = Ruckig(1)
+    pieces: list[RuckigTrajectory] = []
+    durations = np.empty(len(caps))
+    for i, cap in enumerate(caps):
+        inp = InputParameter(1)
+        inp.current_position = [0.0]
+        inp.current_velocity = [float(v_b[i])]
+        inp.current_acceleration = [0.0]
+        inp.target_position = [float(lengths[i])]
+        inp.target_velocity = [float(v_b[i + 1])]
+        inp.target_acceleration = [0.0]
+        inp.max_velocity = [float(max(cap, v_b[i], v_b[i + 1]))]   # > cap only while braking from over-speed
+        inp.min_velocity = [0.0]
+        inp.max_acceleration = [a_max]
+        inp.max_jerk = [j_max]
+        traj = RuckigTrajectory(1)
+        result = otg.calculate(inp, traj)
+        if result not in (Result.Working, Result.Finished):
+            raise PlanningError(
+                "timing_failed",
+                f"ruckig refused segment {i} ({lengths[i]:.3f} m, {v_b[i]:.3f}->{v_b[i + 1]:.3f} m/s, cap {cap:.3f}): {result}",
+            )
+        pieces.append(traj)
+        durations[i] = traj.duration
+
+    t_start = np.r_[0.0, np.cumsum(durations)]
+    total = float(t_start[-1])
+    n = int(math.floor(total / dt_s + 1e-9))
+    t_rel = np.arange(n + 1) * dt_s
+    if total - t_rel[-1] > 1e-9 * max(1.0, total):
+        t_rel = np.r_[t_rel, total]
+    else:
+        t_rel[-1] = total
+    seg_idx = np.clip(np.searchsorted(t_start, t_rel, side="right") - 1, 0, len(caps) - 1)
+    s_out = np.empty_like(t_rel)
+    v_out = np.empty_like(t_rel)
+    for j, (t, k) in enumerate(zip(t_rel, seg_idx)):
+        p, v, _ = pieces[k].at_time(float(t - t_start[k]))
+        s_out[j] = s_bound[k] + min(max(p[0], 0.0), lengths[k])
+        v_out[j] = v[0]
+    s_out = np.maximum.accumulate(np.clip(s_out, 0.0, length))   # guard float noise at segment joins
+    s_out[-1] = length
+    v_out = np.maximum(v_out, 0.0)
+    v_out[-1] = v_b[-1]
+
+    east = np.interp(s_out, s_path, pts[:, 0])
+    north = np.interp(s_out, s_path, pts[:, 1])
+    heading = np.mod(np.interp(s_out, s_path, heading_unwrapped), 2.0 * np.pi)
+    curvature = np.interp(s_out, s_path, kappa)
+    east[0], north[0] = pts[0]
+    east[-1], north[-1] = pts[-1]
+    return Trajectory(t0_s + t_rel, east, north, heading, v_out, curvature, s_out)
+
+
+def trajectory_to_wgs84(traj: Trajectory, datum: Datum) -> dict[str, np.ndarray]:
+    """Trajectory samples with positions as WGS84 degrees (for the wire and MAVLink)."""
+    lat, lon = traj.wgs84(datum)
+    return {
+        "t_s": traj.t_s,
+        "lat_deg": np.atleast_1d(lat),
+        "lon_deg": np.atleast_1d(lon),
+        "heading_rad": traj.heading_rad,
+        "speed_mps": traj.speed_mps,
+        "curvature_1pm": traj.curvature_1pm,
+        "arc_length_m": traj.arc_length_m,
+    }
