@@ -77,3 +77,105 @@ class AvoidingPlanner:
             if domain_checker(p, snapshot, snapshot.stamp_s).valid:
                 return p
         raise PlanningError("no_solution", "all offsets blocked")
+
+
+# --------------------------------------------------------------------------- scene + processes for integration tests
+SCENE_TOML = """
+[scenario]
+name = "test_open"
+[datum]
+lat_deg = 59.9
+lon_deg = 10.7
+[bounds]
+east_min_m = -100.0
+east_max_m = 300.0
+north_min_m = -100.0
+north_max_m = 300.0
+[chart]
+resolution_m = 2.0
+[[chart.land]]
+name = "rock"
+polygon = [[140, 140], [160, 140], [160, 160], [140, 160]]
+[start]
+east_m = 0.0
+north_m = 0.0
+[goal]
+east_m = 0.0
+north_m = 200.0
+radius_m = 5.0
+"""
+
+
+def write_node_files(tmp_path, port, *, goal_source="scenario", extra=""):
+    """Scene + node config on loopback port ``port``; returns the config path."""
+    scene = tmp_path / "scene.toml"
+    scene.write_text(SCENE_TOML)
+    cfg = tmp_path / "node.toml"
+    cfg.write_text(f"""
+[node]
+vessel_id = "testboat"
+scenario = "{scene}"
+[zenoh]
+listen = ["tcp/127.0.0.1:{port}"]
+lease_ms = 1000
+[goal]
+source = "{goal_source}"
+[replan]
+period_s = 1.0
+check_period_s = 0.1
+[publish]
+status_period_s = 0.2
+risk_map = false
+{extra}
+""")
+    return cfg
+
+
+def fake_core():
+    from asv_autonomy.node.app import Core
+    return Core(AvoidingPlanner(), domain_checker, None)
+
+
+def run_fake_node(config_path):
+    """Run a node with the fake planner until SIGTERM (subprocess entry point)."""
+    import signal
+    import sys
+    import logging
+    from asv_autonomy.node.app import Node
+    from asv_autonomy.node.config import load_config
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr)
+    node = Node(load_config(config_path), core=fake_core())
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *a: stop.set())
+    node.start()
+    sys.stdout.write("READY\n")
+    sys.stdout.flush()
+    try:
+        while not stop.wait(0.2):
+            pass
+    finally:
+        node.stop()
+
+
+def publish_tracks(port, vessel_id, count, rate_hz, east_m, north_m):
+    """Subprocess entry: publish a stationary radar track 'rt1' at (east, north) forever."""
+    import sys
+    import time
+    from asv_autonomy.node import keys, wire
+    from asv_autonomy.node.zenoh_util import loopback_config, open_session
+    lat, lon = DATUM.to_wgs84(east_m, north_m)
+    with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"])) as s:
+        pub = s.declare_publisher(keys.radar_track(vessel_id, "rt1"), encoding=wire.zenoh_encoding("asv.radar_track/v1"))
+        sys.stdout.write("READY\n")
+        sys.stdout.flush()
+        while True:
+            pub.put(wire.encode_radar_track(wire.RadarTrackMsg(vessel_id, time.time(), "rt1", lat, lon, 0.0, 0.0)))
+            time.sleep(1.0 / rate_hz)
+
+
+if __name__ == "__main__":
+    import sys
+    if sys.argv[1] == "node":
+        run_fake_node(sys.argv[2])
+    elif sys.argv[1] == "tracks":
+        publish_tracks(int(sys.argv[2]), sys.argv[3], 0, float(sys.argv[4]), float(sys.argv[5]), float(sys.argv[6]))

@@ -1,0 +1,511 @@
+"""`asv-autonomy run --config FILE`: the online node (Zenoh adapter around the core).
+
+Threads: Zenoh delivers samples on its own threads into the ingest handlers here
+(decode, validate, write the world model, poke the replanner: no queues, so a
+burst cannot build a backlog); the :class:`Replanner` worker plans; a publisher
+thread sends status and the risk map on their periods.
+
+Everything the node needs is injectable (clock, planner, checker, risk mapper,
+vehicle) so tests and the demo can run it in-process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from ..geo import Datum
+from ..planning.types import Plan
+from ..world.snapshot import OwnShipState, WorldSnapshot
+from ..world.track_store import TrackStore
+from . import keys, wire
+from .ais import AisPosition, AisStatic, NmeaAssembler, interpret
+from .clock import MessageClock, NodeClock, make_clock
+from .config import NodeConfig, load_config, validate_planner_section
+from .replanner import Replanner, ServedPlan
+from .vehicle import VehicleCommander, create_vehicle
+from .world_model import WorldModel
+
+log = logging.getLogger(__name__)
+
+
+# --------------------------------------------------------------------------- conversions
+def _deg(rad):
+    return np.mod(np.degrees(rad), 360.0)
+
+
+def _none_if_inf(x: float) -> float | None:
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+def plan_to_msg(served: ServedPlan, vessel_id: str, clock: NodeClock, datum: Datum, max_samples: int) -> wire.PlanMsg:
+    plan: Plan = served.plan
+    tr = plan.trajectory
+    n = len(tr)
+    idx = np.arange(n)
+    if n > max_samples:       # decimate but always keep the final sample
+        idx = np.unique(np.r_[np.linspace(0, n - 1, max_samples).round().astype(int), n - 1])
+    lat, lon = datum.to_wgs84(tr.east_m[idx], tr.north_m[idx])
+    wlat, wlon = datum.to_wgs84(plan.waypoints_enu_m[:, 0], plan.waypoints_enu_m[:, 1])
+    t_utc = np.array([clock.to_utc(float(t)) for t in tr.t_s[idx]])
+    hz = plan.hazard_along
+    hz = np.full(len(idx), float(plan.hazard_max)) if hz is None or len(hz) != n else np.asarray(hz)[idx]
+    traj = wire.TrajectoryMsg(
+        np.round(t_utc, 3).tolist(), np.round(np.atleast_1d(lat), 8).tolist(), np.round(np.atleast_1d(lon), 8).tolist(),
+        np.round(_deg(tr.heading_rad[idx]), 3).tolist(), np.round(np.clip(tr.speed_mps[idx], 0, None), 3).tolist(),
+        np.round(tr.curvature_1pm[idx], 6).tolist(), np.round(np.clip(tr.arc_length_m[idx], 0, None), 3).tolist())
+    wps = tuple(wire.Waypoint(round(float(a), 8), round(float(b), 8)) for a, b in zip(np.atleast_1d(wlat), np.atleast_1d(wlon)))
+    return wire.PlanMsg(
+        vessel_id, clock.to_utc(served.adopted_s), plan.plan_id, served.goal_id, served.trigger,
+        clock.to_utc(plan.snapshot_stamp_s), float(plan.alpha), float(plan.beta), wps, traj,
+        np.round(np.clip(hz, 0, None), 6).tolist(), float(plan.length_m), max(0.0, float(plan.risk_integral)),
+        max(0.0, float(plan.cost)), max(0.0, float(plan.hazard_mean)), max(0.0, float(plan.hazard_max)),
+        float(np.clip(plan.p_collision_max, 0, 1)), float(np.clip(plan.p_grounding_max, 0, 1)),
+        _none_if_inf(plan.min_clearance_land_m), _none_if_inf(plan.min_distance_target_m),
+        float(plan.planning_time_s), int(plan.iterations), str(plan.smoothing))
+
+
+def risk_map_to_msg(grid: Any, vessel_id: str, clock: NodeClock, datum: Datum, now_s: float) -> wire.RiskMapMsg:
+    east, north = np.asarray(grid.east_m), np.asarray(grid.north_m)
+    res = float(grid.resolution_m) if hasattr(grid, "resolution_m") else float(east[1] - east[0])
+    lat0, lon0 = datum.to_wgs84(float(east[0]), float(north[0]))
+    lat1, lon1 = datum.to_wgs84(float(east[-1]), float(north[-1]))
+    pc = np.round(np.clip(grid.p_collision, 0, 1), 4)
+    pg = np.round(np.clip(grid.p_grounding, 0, 1), 4)
+    return wire.RiskMapMsg(
+        vessel_id, clock.to_utc(now_s), clock.to_utc(float(grid.stamp_s)), wire.Waypoint(datum.lat_deg, datum.lon_deg),
+        float(east[0]), float(north[0]), res, int(east.size), int(north.size),
+        {"lat_min_deg": min(lat0, lat1), "lat_max_deg": max(lat0, lat1),
+         "lon_min_deg": min(lon0, lon1), "lon_max_deg": max(lon0, lon1)},
+        pc.tolist(), pg.tolist())
+
+
+# --------------------------------------------------------------------------- rate-limited rejection log
+class RejectLog:
+    def __init__(self, window_s: float, clock: Callable[[], float] = time.monotonic):
+        self.window_s = window_s
+        self.clock = clock
+        self._last: dict[str, float] = {}
+        self._suppressed: Counter = Counter()
+        self._lock = threading.Lock()
+
+    def __call__(self, source: str, reason: str, detail: str) -> None:
+        now = self.clock()
+        with self._lock:
+            last = self._last.get(reason)
+            if last is not None and now - last < self.window_s:
+                self._suppressed[reason] += 1
+                return
+            self._last[reason] = now
+            n = self._suppressed.pop(reason, 0)
+        log.warning("rejected %s message: %s: %s%s", source, reason, detail[:200],
+                    f" (+{n} more since last report)" if n else "")
+
+
+# --------------------------------------------------------------------------- the node
+@dataclass
+class Core:
+    """What the node plans with: (planner, checker, risk_mapper) callables."""
+
+    planner: Callable
+    checker: Callable | None
+    risk_mapper: Callable | None
+
+
+def pipeline_core(cfg: NodeConfig) -> Core:
+    """The real planner (imported lazily: numba/pgmpy stay off the import path)."""
+    from ..planning import pipeline
+    from ..risk.map import risk_map
+    from ..risk.model import load_risk_model
+    settings = validate_planner_section(cfg)
+    risk = load_risk_model()
+    res = cfg.publish.risk_map_resolution_m
+
+    def planner(snap, plan_id, seed):
+        return pipeline.plan(snap, settings, risk, seed=seed, plan_id=plan_id)
+
+    def checker(plan, snap, from_time_s):
+        return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s)
+
+    def risk_mapper(snap):
+        return risk_map(snap, risk, resolution_m=res)
+
+    return Core(planner, checker, risk_mapper if cfg.publish.risk_map else None)
+
+
+class Node:
+    def __init__(self, config: NodeConfig, *, scenario=None, clock: NodeClock | None = None,
+                 vehicle: VehicleCommander | None = None, core: Core | None = None):
+        from ..scenario import load_scenario
+        self.config = config
+        self.vid = config.vessel_id
+        self.scenario = scenario if scenario is not None else load_scenario(config.scenario)
+        self.datum: Datum = self.scenario.datum
+        self.clock: NodeClock = clock or make_clock(config.time_source, config.time_rate)
+        self.vehicle = vehicle if vehicle is not None else create_vehicle(config.mavlink, self.datum)
+        self.core = core or pipeline_core(config)
+        self.limits = config.ingest.decode_limits()
+        self.store = TrackStore(config.ingest.track_store())
+        self.world = WorldModel(self.datum, self.scenario.chart, self.scenario.limits, self.store,
+                                config.ingest.ownship_timeout_s,
+                                config.goal.radius_m or self.scenario.goal.radius_m)
+        wait_scale = 1.0 / config.time_rate if isinstance(self.clock, MessageClock) else 1.0
+        self.replanner = Replanner(self.world, self.core.planner, self.core.checker, self.clock.now_s,
+                                   config.replan, self.vehicle, self, wait_scale=wait_scale, datum=self.datum)
+        self.received: Counter = Counter()
+        self.rejected: Counter = Counter()
+        self._count_lock = threading.Lock()
+        self._nmea = NmeaAssembler()
+        self._nmea_lock = threading.Lock()
+        self.reject_log = RejectLog(config.ingest.log_window_s)
+        self._started_mono = time.monotonic()
+        self._plan_bytes: bytes | None = None
+        self._latest_snapshot: WorldSnapshot | None = None
+        self._stop = threading.Event()
+        self._status_now = threading.Event()
+        self._session = None
+        self._decl: list = []
+        self._pubs: dict[str, Any] = {}
+        self._threads: list[threading.Thread] = []
+        self._initial_goal()
+
+    # ------------------------------------------------------------------ goal from config
+    def _initial_goal(self) -> None:
+        g = self.config.goal
+        if g.source == "none":
+            return
+        if g.source == "scenario":
+            wps = [(self.scenario.goal.east_m, self.scenario.goal.north_m)]
+        elif g.waypoints_enu_m:
+            wps = list(g.waypoints_enu_m)
+        else:
+            wps = [self.datum.to_enu(lat, lon) for lat, lon in g.waypoints_wgs84]
+        why = self.world.set_route(g.goal_id, wps, g.radius_m)
+        if why is not None:
+            raise ValueError(f"{self.config.source}: goal: {why}")
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> "Node":
+        import zenoh
+        from .zenoh_util import make_config
+        self._session = zenoh.open(make_config(self.config.zenoh_json5()))
+        s, v = self._session, self.vid
+        self._decl += [
+            s.declare_subscriber(keys.ownship_state(v), self._on_ownship),
+            s.declare_subscriber(keys.ais_tracks_all(v), self._on_ais),
+            s.declare_subscriber(keys.radar_tracks_all(v), self._on_radar),
+            s.declare_subscriber(keys.ais_nmea(v), self._on_nmea),
+            s.declare_subscriber(keys.goal_set(v), self._on_goal_put),
+            s.declare_queryable(keys.goal_set(v), self._on_goal_query),
+            s.declare_queryable(keys.plan_current(v), self._on_plan_query),
+        ]
+        for name, key in (("plan", keys.plan(v)), ("status", keys.status(v)), ("risk_map", keys.risk_map(v)),
+                          ("goal_reply", keys.goal_reply(v))):
+            self._pubs[name] = s.declare_publisher(key, encoding=zenoh.Encoding(wire.zenoh_encoding(wire.NAMES[name])))
+        self._token = s.liveliness().declare_token(keys.alive(v, "node"))
+        self.replanner.start()
+        t = threading.Thread(target=self._publish_loop, name="node-publish", daemon=True)
+        t.start()
+        self._threads.append(t)
+        log.info("node %s up: listen=%s connect=%s", v, self.config.zenoh.listen, self.config.zenoh.connect)
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._status_now.set()
+        self.replanner.stop()
+        for t in self._threads:
+            t.join(5.0)
+        try:
+            self._publish_status(state_override="stopping")
+        except Exception:   # session may already be unusable; stopping must not fail
+            log.debug("final status not sent", exc_info=True)
+        for d in self._decl:
+            try:
+                d.undeclare()
+            except Exception:
+                log.debug("undeclare failed", exc_info=True)
+        self._decl.clear()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+        try:
+            self.vehicle.close()
+        except Exception:
+            log.exception("vehicle close failed")
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    # ------------------------------------------------------------------ ingest
+    def _count(self, source: str, ok: bool, reason: str = "") -> None:
+        with self._count_lock:
+            if ok:
+                self.received[source] += 1
+            else:
+                self.rejected[reason] += 1
+
+    def _reject(self, source: str, exc: wire.WireError) -> None:
+        self._count(source, False, exc.reason)
+        self.reject_log(source, exc.reason, exc.detail)
+
+    def _now_utc(self) -> float | None:
+        return self.clock.now_utc_s()
+
+    def _on_ownship(self, sample) -> None:
+        try:
+            m = wire.decode_ownship_state(sample.payload.to_bytes(), vessel_id=self.vid,
+                                          now_utc_s=self._now_utc(), limits=self.limits)
+        except wire.WireError as exc:
+            self._reject("ownship", exc)
+            return
+        self.clock.observe_ownship_utc(m.stamp_utc_s)
+        e, n = self.datum.to_enu(m.lat_deg, m.lon_deg)
+        own = OwnShipState(e, n, math.radians(m.heading_deg), m.speed_mps,
+                           None if m.course_deg is None else math.radians(m.course_deg),
+                           self.clock.from_utc(m.stamp_utc_s))
+        self.world.set_ownship(own)
+        self._count("ownship", True)
+        self.replanner.poke()
+
+    def _on_ais(self, sample) -> None:
+        try:
+            m = wire.decode_ais_track(sample.payload.to_bytes(), vessel_id=self.vid, now_utc_s=self._now_utc(),
+                                      limits=self.limits)
+        except wire.WireError as exc:
+            self._reject("ais", exc)
+            return
+        e, n = self.datum.to_enu(m.lat_deg, m.lon_deg)
+        self.store.update_ais(m.mmsi, e, n, m.speed_mps, math.radians(m.course_deg), self.clock.from_utc(m.stamp_utc_s),
+                              length_m=m.length_m, beam_m=m.beam_m, name=m.name)
+        self._count("ais", True)
+        self.replanner.poke()
+
+    def _on_radar(self, sample) -> None:
+        try:
+            m = wire.decode_radar_track(sample.payload.to_bytes(), vessel_id=self.vid, now_utc_s=self._now_utc(),
+                                        limits=self.limits)
+        except wire.WireError as exc:
+            self._reject("radar", exc)
+            return
+        e, n = self.datum.to_enu(m.lat_deg, m.lon_deg)
+        self.store.update_radar(m.track_id, e, n, m.speed_mps, math.radians(m.course_deg),
+                                self.clock.from_utc(m.stamp_utc_s), length_m=m.length_m, beam_m=m.beam_m)
+        self._count("radar", True)
+        self.replanner.poke()
+
+    def _on_nmea(self, sample) -> None:
+        raw = sample.payload.to_bytes()
+        if len(raw) > self.limits.max_payload_bytes:
+            self._reject("nmea", wire.WireError("oversized", f"{len(raw)} bytes"))
+            return
+        try:
+            text = raw.decode("ascii")
+        except UnicodeDecodeError:
+            self._reject("nmea", wire.WireError("bad_nmea", "not ASCII"))
+            return
+        now = self.clock.now_s()
+        with self._nmea_lock:
+            msgs, errors = self._nmea.feed_text(text, now)
+        for err in errors:
+            self._reject("nmea", err)
+        for msg in msgs:
+            try:
+                upd = interpret(msg)
+            except wire.WireError as exc:
+                self._reject("nmea", exc)
+                continue
+            if isinstance(upd, AisPosition):
+                if upd.speed_mps > self.limits.max_speed_mps:
+                    self._reject("nmea", wire.WireError("speed_limit", f"AIS {upd.mmsi} {upd.speed_mps:.1f} m/s"))
+                    continue
+                e, n = self.datum.to_enu(upd.lat_deg, upd.lon_deg)
+                # AIS position reports carry only the UTC second: the receipt time is the honest stamp
+                self.store.update_ais(upd.mmsi, e, n, upd.speed_mps, math.radians(upd.course_deg), now)
+            elif isinstance(upd, AisStatic):
+                self.store.update_ais_static(upd.mmsi, length_m=upd.length_m, beam_m=upd.beam_m, name=upd.name)
+            self._count("nmea", True)
+        if msgs:
+            self.replanner.poke()
+
+    # ------------------------------------------------------------------ goals
+    def handle_goal(self, payload: bytes) -> wire.GoalReplyMsg:
+        now_utc = self._now_utc()
+        stamp = now_utc if now_utc is not None else time.time()
+        try:
+            m = wire.decode_goal_request(payload, vessel_id=self.vid, now_utc_s=now_utc, limits=self.limits)
+        except wire.WireError as exc:
+            self._reject("goal", exc)
+            return wire.GoalReplyMsg(self.vid, stamp, "unknown", False, f"{exc.reason}: {exc.detail}"[:500])
+        if m.action == "clear":
+            self.world.clear_route()
+            self._count("goal", True)
+            self.replanner.poke()
+            return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, True, "goal cleared")
+        wps = [self.datum.to_enu(w.lat_deg, w.lon_deg) for w in m.waypoints]
+        why = self.world.set_route(m.goal_id, wps, m.radius_m)
+        if why is not None:
+            self._count("goal", False, "goal_rejected")
+            log.info("goal %s rejected: %s", m.goal_id, why)
+            return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, False, why[:500])
+        self._count("goal", True)
+        log.info("goal %s accepted (%d waypoints)", m.goal_id, len(wps))
+        self.replanner.poke()
+        return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, True, "ok")
+
+    def _on_goal_query(self, query) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        reply = self.handle_goal(payload)
+        query.reply(query.key_expr, wire.encode_goal_reply(reply),
+                    encoding=wire.zenoh_encoding("asv.goal_reply/v1"))
+
+    def _on_goal_put(self, sample) -> None:
+        reply = self.handle_goal(sample.payload.to_bytes())
+        self._pubs["goal_reply"].put(wire.encode_goal_reply(reply))
+
+    def _on_plan_query(self, query) -> None:
+        b = self._plan_bytes
+        if b is None or self.replanner.served is None:
+            query.reply_err(b'{"error":"no plan"}', encoding="application/json")
+        else:
+            query.reply(query.key_expr, b, encoding=wire.zenoh_encoding("asv.plan/v1"))
+
+    # ------------------------------------------------------------------ replanner events
+    def on_plan(self, served: ServedPlan) -> None:
+        msg = plan_to_msg(served, self.vid, self.clock, self.datum, self.config.publish.plan_max_samples)
+        b = wire.encode_plan(msg)
+        self._plan_bytes = b
+        pub = self._pubs.get("plan")
+        if pub is not None:
+            pub.put(b)
+        log.info("plan %s adopted (%s): D=%.1f m, hazard max %.3f, %.0f ms", served.plan.plan_id, served.trigger,
+                 served.plan.length_m, served.plan.hazard_max, 1e3 * served.plan.planning_time_s)
+
+    def on_state(self, state: str, reason: str, alarm: bool) -> None:
+        (log.warning if alarm else log.info)("state %s: %s", state, reason)
+        self._status_now.set()
+
+    def on_snapshot(self, snapshot: WorldSnapshot) -> None:
+        self._latest_snapshot = snapshot
+
+    # ------------------------------------------------------------------ publishing
+    def status_msg(self, state_override: str | None = None) -> wire.StatusMsg:
+        rp = self.replanner
+        served = rp.served
+        now = self.clock.now_s()
+        with self._count_lock:
+            received, rejected = dict(self.received), dict(self.rejected)
+        route = self.world.route()
+        try:
+            vehicle = dict(self.vehicle.status())
+        except Exception as exc:     # a broken link must not take status down
+            vehicle = {"error": str(exc)[:200]}
+        now_utc = self._now_utc()
+        return wire.StatusMsg(
+            self.vid, now_utc if now_utc is not None else time.time(), state_override or rp.state, bool(rp.alarm),
+            str(rp.reason)[:500], time.monotonic() - self._started_mono,
+            served.plan.plan_id if served else None,
+            max(0.0, now - served.adopted_s) if served else None,
+            route.goal_id if route else None, received, rejected, dict(rp.replans), rp.planner_stats(),
+            self.store.counts(), vehicle)
+
+    def _publish_status(self, state_override: str | None = None) -> None:
+        pub = self._pubs.get("status")
+        if pub is not None:
+            pub.put(wire.encode_status(self.status_msg(state_override)))
+
+    def _publish_risk_map(self) -> None:
+        snap = self._latest_snapshot
+        if snap is None or self.core.risk_mapper is None:
+            return
+        grid = self.core.risk_mapper(snap)
+        self._pubs["risk_map"].put(wire.encode_risk_map(
+            risk_map_to_msg(grid, self.vid, self.clock, self.datum, self.clock.now_s())))
+
+    def _publish_loop(self) -> None:
+        p = self.config.publish
+        next_status = 0.0
+        next_map = time.monotonic() + p.risk_map_period_s
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_status or self._status_now.is_set():
+                self._status_now.clear()
+                try:
+                    self._publish_status()
+                except Exception:
+                    log.exception("status publish failed")
+                next_status = now + p.status_period_s
+            if p.risk_map and now >= next_map:
+                try:
+                    self._publish_risk_map()
+                except Exception:
+                    log.exception("risk map publish failed")
+                next_map = now + p.risk_map_period_s
+            self._status_now.wait(max(0.01, min(next_status, next_map if p.risk_map else next_status) - time.monotonic()))
+            self.store.expire(self.clock.now_s())
+
+
+# --------------------------------------------------------------------------- CLI
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", default=None, help="node TOML (default: the shipped loopback config)")
+    parser.add_argument("--listen", action="append", default=None, help="override zenoh listen endpoint(s)")
+    parser.add_argument("--connect", action="append", default=None, help="override zenoh connect endpoint(s)")
+    parser.add_argument("--vessel-id", default=None, help="override node.vessel_id")
+    parser.add_argument("--check-config", action="store_true", help="validate the config (and planner settings) and exit")
+
+
+def _overrides(cfg: NodeConfig, args) -> NodeConfig:
+    from dataclasses import replace
+    z = cfg.zenoh
+    if args.listen is not None:
+        z = replace(z, listen=tuple(args.listen))
+    if args.connect is not None:
+        z = replace(z, connect=tuple(args.connect))
+    cfg = replace(cfg, zenoh=z)
+    if args.vessel_id:
+        keys.check_id(args.vessel_id, "vessel_id")
+        cfg = replace(cfg, vessel_id=args.vessel_id)
+    return cfg
+
+
+def main(args) -> int:
+    from .config import ConfigError
+    from ..scenario import ScenarioError
+    try:
+        cfg = _overrides(load_config(args.config), args)
+        validate_planner_section(cfg)
+        if args.check_config:
+            from ..scenario import load_scenario
+            load_scenario(cfg.scenario)
+            print(f"{cfg.source}: ok")      # CLI output, not library code
+            return 0
+        node = Node(cfg)
+    except (ConfigError, ScenarioError, ValueError) as exc:
+        log.error("%s", exc)
+        return 2
+    stop = threading.Event()
+
+    def _sig(signum, frame):
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _sig)
+    signal.signal(signal.SIGINT, _sig)
+    node.start()
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        node.stop()
+    return 0
