@@ -69,6 +69,7 @@ class AutopilotConfig:
     upload_rerequest_s: float = 0.5       # wall seconds before re-requesting a missing item
     upload_timeout_s: float = 8.0         # wall seconds before an upload is abandoned
     dt_s: float = 0.05                    # physics step (sim seconds)
+    request_int: bool = False             # True: MISSION_REQUEST_INT like PX4 (ArduPilot: MISSION_REQUEST)
 
 
 @dataclass
@@ -149,6 +150,9 @@ class SimAutopilot:
         self.uploads_completed = 0
         self.dropped = {"bad_signature": 0, "unsigned": 0}
         self.rx_counts: dict[str, int] = {}
+        self.good_signatures = 0
+        # Test hook: called (under the lock) with each mission item seq received during an upload.
+        self.on_upload_item = None
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> "SimAutopilot":
@@ -239,6 +243,7 @@ class SimAutopilot:
             if self.signing_key:
                 for k, v in signing_counters(c.mav).items():
                     self.dropped[k] += v
+                self.good_signatures += c.mav.signing.goodsig_count
             if self.upload is not None and self.upload.client is c:
                 self.upload = None
         try:
@@ -257,7 +262,8 @@ class SimAutopilot:
             if not data:
                 break
             try:
-                msgs = c.mav.parse_buffer(data) or []
+                with c.send_lock:     # signing timestamps are shared by parse and send
+                    msgs = c.mav.parse_buffer(data) or []
             except Exception:
                 continue
             for m in msgs:
@@ -472,7 +478,8 @@ class SimAutopilot:
     def _request_next(self) -> None:
         u = self.upload
         # Deprecated MISSION_REQUEST, as ArduPilot sends it even on MAVLink 2.
-        self._send(u.client, u.client.mav.mission_request_encode(0, 0, u.expected, u.mission_type))
+        enc = u.client.mav.mission_request_int_encode if self.cfg.request_int else u.client.mav.mission_request_encode
+        self._send(u.client, enc(0, 0, u.expected, u.mission_type))
 
     def _upload_item(self, c: _Client, m) -> None:
         u = self.upload
@@ -500,6 +507,10 @@ class SimAutopilot:
             self.items[seq] = item
         else:
             self.items.append(item)
+        if self.on_upload_item is not None:
+            self.on_upload_item(seq)
+            if self.upload is not u:      # the hook cut the link
+                return
         u.expected += 1
         u.last_item_wall = u.last_request_wall = time.monotonic()
         if u.expected >= u.count:

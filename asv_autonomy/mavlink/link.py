@@ -319,7 +319,10 @@ class MavlinkLink:
                 self._drop_socket("peer closed")
                 continue
             try:
-                msgs = mav.parse_buffer(data) or []
+                # Under the send lock: parsing a signed message moves the signing
+                # timestamp, which the sender increments; unguarded, a send could reuse one.
+                with self._lock:
+                    msgs = mav.parse_buffer(data) or []
             except Exception as exc:   # pymavlink raises on some malformed frames
                 self.parse_errors += 1
                 log.debug("%s: parse error %s", self.name, exc)

@@ -55,7 +55,9 @@ def setup_signing(mav, key: bytes, *, link_id: int = 0, timestamp: int | None = 
     mav.signing.secret_key = bytes(key)
     mav.signing.sign_outgoing = True
     mav.signing.link_id = int(link_id) & 0xFF
-    mav.signing.timestamp = max(int(mav.signing.timestamp), signing_timestamp() if timestamp is None else int(timestamp))
+    # Never behind the wall clock (a peer rejects a new stream more than a minute old),
+    # never behind what this link already used (replay protection on reconnect).
+    mav.signing.timestamp = max(int(mav.signing.timestamp), signing_timestamp(), int(timestamp or 0))
     # A callback that always refuses: pymavlink then counts unsigned rejections.
     mav.signing.allow_unsigned_callback = lambda _mav, _msg_id: False
 

@@ -1,0 +1,370 @@
+"""VehicleCommander over MAVLink: validated plans become missions on the autopilot.
+
+The node calls ``send_plan`` (non-blocking), ``hold``, ``resume``, ``status`` and
+``close``.  A worker thread does all link work:
+
+* converts the newest plan to a mission (:mod:`asv_autonomy.mavlink.mission`),
+  uploads it, reads it back and compares (ArduPilot uploads are not atomic);
+* if the vehicle is in AUTO, makes it continue along the *new* path from where it
+  is (MAV_CMD_DO_SET_MISSION_CURRENT to the first waypoint ahead), never from the
+  first waypoint; after "Mission Complete" it cycles HOLD -> AUTO, because an
+  upload alone does not move ArduPilot then;
+* arms and switches to AUTO only when the config allows it (``allow_arm``,
+  ``allow_auto``); HOLD (Rover mode 4, or LOITER 5) is always allowed;
+* when the autopilot (re)appears (reconnect, restart) it re-reads home and
+  re-sends the current plan.
+
+Config (the node's ``[mavlink]`` table), all optional::
+
+    url = "tcp:127.0.0.1:5760"     signing_key_file = ""        allow_arm = false
+    allow_auto = false             hold_mode = "hold"           xtrack_tolerance_m = 1.0
+    acceptance_radius_m = 2.0      speed_step_mps = 0.25        heartbeat_timeout_s = 3.0
+    mission_timeout_s = 1.5        item_timeout_s = 0.25        retries = 5
+    upload_attempts = 3            command_timeout_s = 1.0      source_system = 1
+    source_component = 191         signing_link_id = 1          fixed_speed_mps = (unset)
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, fields
+
+from ..geo import Datum
+from ..mavlink.dialect import MISSION_STATE_NAMES, ROVER_MODES, mavlink2, mode_name
+from ..mavlink.link import LinkDown, MavlinkLink
+from ..mavlink.mission import Mission, MissionSettings, SegmentCheck, plan_to_mission, with_home
+from ..mavlink.protocol import CommandError, MissionClient, MissionError
+from ..mavlink.signing import load_key
+from ..planning.types import Plan
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CommanderConfig:
+    url: str = "tcp:127.0.0.1:5760"
+    signing_key_file: str = ""
+    allow_arm: bool = False
+    allow_auto: bool = False
+    hold_mode: str = "hold"            # "hold" (Rover 4) or "loiter" (Rover 5)
+    xtrack_tolerance_m: float = 1.0
+    acceptance_radius_m: float = 2.0
+    speed_step_mps: float = 0.25
+    fixed_speed_mps: float | None = None
+    heartbeat_timeout_s: float = 3.0
+    mission_timeout_s: float = 1.5
+    item_timeout_s: float = 0.25
+    retries: int = 5
+    upload_attempts: int = 3
+    command_timeout_s: float = 1.0
+    source_system: int = 1
+    source_component: int = 191
+    signing_link_id: int = 1
+    arm_retry_s: float = 2.0
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "CommanderConfig":
+        known = {f.name: f for f in fields(cls)}
+        vals = {}
+        for k, v in (d or {}).items():
+            if k not in known:
+                raise ValueError(f"mavlink.{k}: unknown setting (allowed: {', '.join(sorted(known))})")
+            default = known[k].default
+            if isinstance(default, bool):
+                if not isinstance(v, bool):
+                    raise ValueError(f"mavlink.{k}: expected true/false, got {v!r}")
+            elif isinstance(default, int) and not isinstance(default, bool):
+                if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                    raise ValueError(f"mavlink.{k}: expected a non-negative integer, got {v!r}")
+            elif isinstance(default, float) or k == "fixed_speed_mps":
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                    raise ValueError(f"mavlink.{k}: expected a number > 0, got {v!r}")
+                v = float(v)
+            elif isinstance(default, str) and not isinstance(v, str):
+                raise ValueError(f"mavlink.{k}: expected a string, got {v!r}")
+            vals[k] = v
+        cfg = cls(**vals)
+        if cfg.hold_mode not in ("hold", "loiter"):
+            raise ValueError(f"mavlink.hold_mode: expected 'hold' or 'loiter', got {cfg.hold_mode!r}")
+        from ..mavlink.link import parse_url
+        try:
+            parse_url(cfg.url)
+        except ValueError as exc:
+            raise ValueError(f"mavlink.url: {exc}") from None
+        if not 0 < cfg.source_system < 256 or not 0 < cfg.source_component < 256:
+            raise ValueError("mavlink.source_system/source_component: expected 1..255")
+        return cfg
+
+    def mission_settings(self) -> MissionSettings:
+        return MissionSettings(xtrack_tolerance_m=self.xtrack_tolerance_m, acceptance_radius_m=self.acceptance_radius_m,
+                               speed_step_mps=self.speed_step_mps, fixed_speed_mps=self.fixed_speed_mps)
+
+
+class MavlinkCommander:
+    def __init__(self, config: CommanderConfig, datum: Datum, *, segment_ok: SegmentCheck | None = None,
+                 link: MavlinkLink | None = None):
+        self.cfg = config
+        self.datum = datum
+        self._segment_ok = segment_ok
+        key = load_key(config.signing_key_file) if config.signing_key_file else None
+        self.link = link or MavlinkLink(config.url, source_system=config.source_system,
+                                        source_component=config.source_component, signing_key=key,
+                                        signing_link_id=config.signing_link_id,
+                                        heartbeat_timeout_s=config.heartbeat_timeout_s, name="commander")
+        self.client = MissionClient(self.link, timeout_s=config.mission_timeout_s,
+                                    item_timeout_s=config.item_timeout_s, retries=config.retries,
+                                    command_timeout_s=config.command_timeout_s)
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._pending: tuple[Plan, Datum] | None = None
+        self._current: tuple[Plan, Datum] | None = None   # last plan handed to us (re-sent on reconnect)
+        self._want_hold: str | None = None
+        self._hold_sent = False
+        self._seen_epoch = 0
+        self._home: tuple[float, float] | None = None
+        self._next_arm_try = 0.0
+        self._we_engaged = False      # we switched the vehicle to AUTO in this autopilot session
+        self._override = False        # someone else changed the mode since: hands off until resume()
+        self.mission: Mission | None = None
+        self.uploaded_plan_id: str | None = None
+        self.counters = {"plans_received": 0, "uploads": 0, "upload_failures": 0, "resends": 0,
+                         "set_current": 0, "holds": 0, "arm_attempts": 0, "mode_changes": 0}
+        self.last_error: str | None = None
+        self.last_upload_s: float | None = None
+        self._started = False
+        self._thread = threading.Thread(target=self._run, name="mavlink-commander", daemon=True)
+
+    # ------------------------------------------------------------------ VehicleCommander
+    def start(self) -> "MavlinkCommander":
+        if not self._started:
+            self._started = True
+            if not self.link._threads:
+                self.link.start()
+            self._thread.start()
+        return self
+
+    def send_plan(self, plan: Plan, datum: Datum) -> None:
+        with self._lock:
+            self._pending = (plan, datum)
+            self.counters["plans_received"] += 1
+        self._wake.set()
+
+    def hold(self, reason: str) -> None:
+        with self._lock:
+            if self._want_hold is None:
+                self._hold_sent = False
+            self._want_hold = reason or "hold"
+        self._wake.set()
+
+    def resume(self) -> None:
+        with self._lock:
+            self._want_hold = None
+            self._hold_sent = False
+            self._we_engaged = False
+            self._override = False
+            if self._current is not None and self._pending is None:
+                self._pending = self._current    # put the plan back in force
+        self._wake.set()
+
+    def set_segment_checker(self, segment_ok: SegmentCheck | None) -> None:
+        self._segment_ok = segment_ok
+
+    def close(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._started:
+            self._thread.join(timeout=5.0)
+        self.link.close()
+
+    def status(self) -> dict:
+        link = self.link.status()
+        hb = self.link.last.get("HEARTBEAT")
+        mc = self.link.last.get("MISSION_CURRENT")
+        with self._lock:
+            holding = self._want_hold
+            pending = self._pending[0].plan_id if self._pending else None
+        return {
+            "link": "up" if link["autopilot_alive"] else ("connected" if link["connected"] else "down"),
+            "url": self.cfg.url, "target": link["target"], "epoch": link["epoch"],
+            "mode": mode_name(hb.custom_mode) if hb is not None else None,
+            "armed": link["armed"], "holding": holding is not None, "hold_reason": holding,
+            "mission_state": MISSION_STATE_NAMES.get(getattr(mc, "mission_state", 0), "UNKNOWN") if mc else None,
+            "mission_seq": getattr(mc, "seq", None), "mission_total": getattr(mc, "total", None),
+            "plan_id": self.uploaded_plan_id, "pending_plan_id": pending,
+            "mission_items": len(self.mission) if self.mission else 0,
+            "last_upload_s": self.last_upload_s, "last_error": self.last_error,
+            "signed": link["signed"], "dropped": link["dropped"], "heartbeat_losses": link["heartbeat_losses"],
+            "operator_override": self._override, "allow_arm": self.cfg.allow_arm, "allow_auto": self.cfg.allow_auto, **self.counters,
+        }
+
+    # ------------------------------------------------------------------ worker
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(0.2)
+            self._wake.clear()
+            if self._stop.is_set():
+                break
+            try:
+                self._tick()
+            except LinkDown as exc:
+                self.last_error = f"link_down: {exc}"
+            except (MissionError, CommandError) as exc:
+                self.last_error = str(exc)
+                log.warning("commander: %s", exc)
+            except Exception as exc:    # keep the worker alive; the node sees last_error
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                log.exception("commander: unexpected failure")
+
+    def _tick(self) -> None:
+        if not self.link.autopilot_alive:
+            return
+        if self.link.epoch != self._seen_epoch:
+            # A new autopilot session (first contact, reconnect or restart): re-read home, re-send the plan.
+            first = self._seen_epoch == 0
+            self._seen_epoch = self.link.epoch
+            self._home = None
+            self._hold_sent = False
+            self._we_engaged = False
+            with self._lock:
+                if self._current is not None and self._pending is None:
+                    self._pending = self._current
+                    if not first:
+                        self.counters["resends"] += 1
+                        log.info("commander: autopilot back (epoch %d): re-sending plan %s",
+                                 self._seen_epoch, self._current[0].plan_id)
+        if self._home is None:
+            self._home = self.client.read_home(timeout_s=0.5)
+
+        with self._lock:
+            want_hold = self._want_hold
+            job = self._pending
+            self._pending = None
+        if want_hold is not None:
+            if job is not None:
+                with self._lock:     # keep it for resume()
+                    self._current = job
+            if not self._hold_sent:
+                self._command_hold(want_hold)
+                self._we_engaged = False
+            return
+        if job is not None:
+            self._push(*job)
+        self._ensure_running()
+
+    def _command_hold(self, reason: str) -> None:
+        mode = ROVER_MODES["HOLD"] if self.cfg.hold_mode == "hold" else ROVER_MODES["LOITER"]
+        res = self.client.set_mode(mode)
+        self.counters["holds"] += 1
+        if res == "MAV_RESULT_ACCEPTED":
+            self._hold_sent = True
+            log.warning("commander: vehicle to %s (%s)", self.cfg.hold_mode.upper(), reason)
+        else:
+            self.last_error = f"hold refused: {res}"
+
+    def _vehicle_enu(self) -> tuple[float, float] | None:
+        gp = self.link.last.get("GLOBAL_POSITION_INT")
+        if gp is None or (gp.lat == 0 and gp.lon == 0):
+            return None
+        return self.datum.to_enu(gp.lat * 1e-7, gp.lon * 1e-7)
+
+    def _push(self, plan: Plan, datum: Datum) -> None:
+        if datum != self.datum:
+            self.datum = datum
+        mission = plan_to_mission(plan, datum, self._home, segment_ok=self._segment_ok,
+                                  settings=self.cfg.mission_settings())
+        with self._lock:
+            self._current = (plan, datum)
+        t0 = time.perf_counter()
+        try:
+            rep = self.client.upload_verified(mission.items, attempts=self.cfg.upload_attempts)
+        except MissionError as exc:
+            self.counters["upload_failures"] += 1
+            self.last_error = f"upload of {plan.plan_id} failed: {exc}"
+            log.warning("commander: %s", self.last_error)
+            with self._lock:
+                if self._pending is None and exc.code in ("timeout", "link_down", "no_autopilot", "readback_mismatch"):
+                    self._pending = (plan, datum)    # retry on the next tick
+            return
+        self.last_upload_s = time.perf_counter() - t0
+        self.counters["uploads"] += 1
+        self.mission = mission
+        self.uploaded_plan_id = plan.plan_id
+        self.last_error = None
+        log.info("commander: plan %s uploaded as %d items (%d waypoints, xtrack %.2f m) in %.3f s, %d attempt(s)",
+                 plan.plan_id, len(mission), mission.nav_count, mission.max_xtrack_m, self.last_upload_s, rep.attempts)
+        hb = self.link.last.get("HEARTBEAT")
+        if hb is not None and hb.custom_mode == ROVER_MODES["AUTO"]:
+            self._continue_along(mission)
+
+    def _continue_along(self, mission: Mission) -> None:
+        """In AUTO: make the vehicle head for the first new waypoint ahead of it."""
+        mc = self.link.last.get("MISSION_CURRENT")
+        if mc is not None and mc.mission_state == 5:
+            # After Mission Complete an upload does not move ArduPilot: HOLD -> AUTO does.
+            if not self.cfg.allow_auto:
+                return
+            self.client.set_mode(ROVER_MODES["HOLD"])
+            self.client.set_mode(ROVER_MODES["AUTO"])
+            self.counters["mode_changes"] += 2
+        pos = self._vehicle_enu()
+        seq = mission.resume_seq(*pos) if pos is not None else mission.leg_first_seqs[0]
+        res = self.client.set_current(seq)
+        self.counters["set_current"] += 1
+        if res != "MAV_RESULT_ACCEPTED":
+            # Fall back to the message form (older firmware).
+            ts, tc = self.link.targets()
+            self.link.send(self.link.mav.mission_set_current_encode(ts, tc, seq))
+            log.info("commander: DO_SET_MISSION_CURRENT -> %s; sent MISSION_SET_CURRENT(%d)", res, seq)
+
+    def _ensure_running(self) -> None:
+        """Arm and engage AUTO if allowed and a verified mission is on board.  If
+        someone else changes the mode after we engaged AUTO (an operator taking
+        over), we stop re-engaging until the node calls resume()."""
+        if self.mission is None or not (self.cfg.allow_arm or self.cfg.allow_auto):
+            return
+        hb = self.link.last.get("HEARTBEAT")
+        if hb is None:
+            return
+        auto = ROVER_MODES["AUTO"]
+        if self._we_engaged and hb.custom_mode != auto and not self._override:
+            self._override = True
+            log.warning("commander: mode changed to %s by someone else: not re-engaging AUTO until resume",
+                        mode_name(hb.custom_mode))
+        if self._override:
+            return
+        armed = bool(hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+        now = time.monotonic()
+        if not armed:
+            if not self.cfg.allow_arm or now < self._next_arm_try:
+                return
+            self._next_arm_try = now + self.cfg.arm_retry_s
+            self.counters["arm_attempts"] += 1
+            res = self.client.arm(True)
+            if res != "MAV_RESULT_ACCEPTED":
+                self.last_error = f"arming refused: {res}"     # e.g. EKF not ready yet: retried
+                return
+            log.info("commander: armed")
+        if hb.custom_mode != auto and self.cfg.allow_auto:
+            res = self.client.set_mode(auto)
+            self.counters["mode_changes"] += 1
+            if res != "MAV_RESULT_ACCEPTED":
+                self.last_error = f"AUTO refused: {res}"
+                return
+            # Wait for the heartbeat to show AUTO before steering within the mission.
+            end = time.monotonic() + 3.0
+            while time.monotonic() < end and not self._stop.is_set():
+                hb2 = self.link.last.get("HEARTBEAT")
+                if hb2 is not None and hb2.custom_mode == auto:
+                    break
+                time.sleep(0.02)
+            self._we_engaged = True
+            self._continue_along(self.mission)
+
+
+def create(config_dict: dict, datum: Datum, *, segment_ok: SegmentCheck | None = None) -> MavlinkCommander:
+    """Factory used by the node (``[mavlink]`` table)."""
+    return MavlinkCommander(CommanderConfig.from_dict(config_dict or {}), datum, segment_ok=segment_ok).start()

@@ -1,0 +1,206 @@
+"""Mission protocol client against the simulated ArduPilot autopilot over real loopback TCP."""
+
+import math
+import time
+
+import pytest
+
+from asv_autonomy.geo import Datum
+from asv_autonomy.mavlink.link import LinkDown, MavlinkLink
+from asv_autonomy.mavlink.mission import MAV_CMD_NAV_WAYPOINT, MissionItem, missions_match, plan_to_mission
+from asv_autonomy.mavlink.protocol import MissionClient, MissionError
+from asv_autonomy.mavlink.signing import load_key, write_key
+from asv_autonomy.mavlink.synthetic import arc_curve, plan_from_curve
+from sim_bridge.autopilot import AutopilotConfig, SimAutopilot
+from sim_bridge.clock import SimClock
+from sim_bridge.vessel import VesselState
+
+pytestmark = pytest.mark.integration
+DATUM = Datum(59.4, 10.5)
+
+
+def _sim(**cfg):
+    key = cfg.pop("signing_key", None)
+    conf = AutopilotConfig(**{"ekf_delay_s": 0.5, "boot_s": 0.2, **cfg})
+    return SimAutopilot(SimClock.start_now(4.0), DATUM, VesselState(0.0, -40.0), config=conf, signing_key=key).start()
+
+
+def _mission(n_pts=300, sweep=math.pi / 2):
+    return plan_to_mission(plan_from_curve(arc_curve(40.0, sweep, n_pts), 2.0), DATUM,
+                           home_lat_lon_deg=DATUM.to_wgs84(0.0, -40.0))
+
+
+def _wait(pred, timeout_s):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    raise AssertionError("condition not met in time")
+
+
+@pytest.fixture
+def sim():
+    ap = _sim()
+    try:
+        yield ap
+    finally:
+        ap.stop()
+
+
+@pytest.fixture
+def link(sim):
+    lk = MavlinkLink(sim.url(), heartbeat_timeout_s=1.5).start()
+    try:
+        assert lk.wait_autopilot(5.0)
+        _wait(lambda: sim.snapshot()["ekf_ready"], 5.0)
+        yield lk
+    finally:
+        lk.close()
+
+
+def test_target_ids_from_heartbeat_and_own_heartbeat_is_onboard_controller(sim, link):
+    assert (link.target_system, link.target_component) == (1, 1)
+    hb = link.last["HEARTBEAT"]
+    assert hb.type == 11 and hb.autopilot == 3
+    time.sleep(1.2)
+    assert sim.rx_counts.get("HEARTBEAT", 0) >= 1   # we send ours
+
+
+def test_upload_then_readback_equal(sim, link):
+    mc = MissionClient(link)
+    m = _mission()
+    rep = mc.upload(m.items)
+    # ArduPilot requests with the deprecated MISSION_REQUEST; we must answer it.
+    assert rep.requests_deprecated == len(m.items) and rep.requests_int == 0
+    back = mc.download()
+    assert missions_match(m.items, back) is None
+    assert all(it.frame == 3 for it in back[1:] if it.command == MAV_CMD_NAV_WAYPOINT)
+    # MISSION_CURRENT.total counts items without home.
+    time.sleep(0.6)
+    assert link.last["MISSION_CURRENT"].total == len(m.items) - 1
+
+
+def test_upload_with_request_int_autopilot():
+    ap = _sim(request_int=True)
+    try:
+        with MavlinkLink(ap.url()) as lk:
+            assert lk.wait_autopilot(5.0)
+            m = _mission()
+            rep = MissionClient(lk).upload_verified(m.items)
+            assert rep.requests_int == len(m.items) and rep.requests_deprecated == 0
+    finally:
+        ap.stop()
+
+
+def test_readback_mismatch_detected(sim, link):
+    mc = MissionClient(link)
+    m = _mission()
+    mc.upload(m.items)
+    # Corrupt one stored item behind the client's back: the comparison must notice.
+    with sim._lock:
+        it = sim.items[2]
+        sim.items[2] = MissionItem(it.seq, it.command, it.frame, it.param1, it.param2, it.param3, it.param4,
+                                   it.x + 500, it.y, it.z)
+    diff = missions_match(m.items, mc.download())
+    assert diff is not None and "seq 2" in diff
+
+
+def test_rejection_surfaced_by_name(sim, link):
+    mc = MissionClient(link)
+    home = MissionItem(0, MAV_CMD_NAV_WAYPOINT)
+    too_many = [home] + [MissionItem(i, MAV_CMD_NAV_WAYPOINT, x=594000000 + i, y=105000000) for i in range(1, 800)]
+    with pytest.raises(MissionError) as ei:
+        mc.upload(too_many)
+    assert ei.value.code == "MAV_MISSION_NO_SPACE"
+
+
+def test_clear_all_refused_in_auto(sim, link):
+    mc = MissionClient(link)
+    mc.upload_verified(_mission().items)
+    assert mc.arm() == "MAV_RESULT_ACCEPTED"
+    assert mc.set_mode(10) == "MAV_RESULT_ACCEPTED"
+    assert mc.clear() == "MAV_MISSION_ERROR"
+    assert sim.snapshot()["items"] > 1
+    assert mc.set_mode(4) == "MAV_RESULT_ACCEPTED"
+    assert mc.clear() == "MAV_MISSION_ACCEPTED"
+
+
+def test_link_cut_during_upload_completes_after_return(sim, link):
+    mc = MissionClient(link)
+    m = _mission(600, math.pi)   # a longer mission
+    assert len(m.items) >= 6
+    cut = {"done": False}
+
+    def hook(seq):
+        if seq == 3 and not cut["done"]:
+            cut["done"] = True
+            sim.cut_links(1.0)
+    sim.on_upload_item = hook
+    epoch0 = link.epoch
+    rep = mc.upload_verified(m.items, attempts=4, link_wait_s=10.0)
+    assert cut["done"]
+    assert rep.attempts >= 2
+    assert link.epoch > epoch0 and link.disconnects >= 1
+    assert missions_match(m.items, mc.download()) is None
+
+
+def test_upload_raises_linkdown_when_cut(sim, link):
+    sim.on_upload_item = lambda seq: sim.cut_links(2.0) if seq == 2 else None
+    with pytest.raises((LinkDown, MissionError)):
+        MissionClient(link, retries=1).upload(_mission().items)
+
+
+def test_heartbeat_loss_detected_and_epoch_grows(sim, link):
+    e0 = link.epoch
+    sim.cut_links(1.0)
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end and link.autopilot_alive:
+        time.sleep(0.02)
+    assert not link.autopilot_alive
+    assert link.wait_autopilot(6.0)
+    assert link.epoch == e0 + 1
+    assert link.heartbeat_losses >= 1
+
+
+def test_signed_link_works_and_everything_sent_is_signed(tmp_path):
+    key = write_key(tmp_path / "key.hex")
+    assert load_key(tmp_path / "key.hex") == key
+    ap = _sim(signing_key=key)
+    try:
+        with MavlinkLink(ap.url(), signing_key=key) as lk:
+            assert lk.wait_autopilot(5.0)
+            MissionClient(lk).upload_verified(_mission().items)
+            time.sleep(0.3)
+        time.sleep(0.3)
+        assert ap.dropped_total == {"bad_signature": 0, "unsigned": 0}
+        assert ap.good_signatures > len(_mission().items)
+        assert lk.dropped == {"bad_signature": 0, "unsigned": 0}
+    finally:
+        ap.stop()
+
+
+def test_wrongly_signed_input_is_dropped_and_counted(tmp_path):
+    ours = write_key(tmp_path / "ours.hex")
+    theirs = write_key(tmp_path / "theirs.hex")
+    ap = _sim(signing_key=theirs)
+    try:
+        with MavlinkLink(ap.url(), signing_key=ours) as lk:
+            assert not lk.wait_autopilot(1.5)          # their heartbeats are dropped
+            assert lk.dropped["bad_signature"] > 0
+            assert "HEARTBEAT" not in lk.last
+        time.sleep(0.2)
+        assert ap.dropped_total["bad_signature"] > 0    # and ours are dropped there
+    finally:
+        ap.stop()
+
+
+def test_unsigned_input_is_dropped_and_counted(tmp_path):
+    key = write_key(tmp_path / "k.hex")
+    ap = _sim()                                         # autopilot does not sign
+    try:
+        with MavlinkLink(ap.url(), signing_key=key) as lk:
+            assert not lk.wait_autopilot(1.5)
+            assert lk.dropped["unsigned"] > 0 and lk.dropped["bad_signature"] == 0
+    finally:
+        ap.stop()
