@@ -1,0 +1,98 @@
+"""`asv-autonomy run` with the real pipeline, in its own process, on the harbour scene."""
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import jsonschema
+import pytest
+
+from asv_autonomy.node import keys, wire
+from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_session
+from asv_autonomy.scenario import load_scenario
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+VID = "harbourboat"
+
+
+def test_run_command_plans_on_harbour_and_publishes_risk_map(tmp_path):
+    sc = load_scenario("harbour")
+    port = free_port()
+    cfg = tmp_path / "node.toml"
+    cfg.write_text(f"""
+[node]
+vessel_id = "{VID}"
+scenario = "harbour"
+[zenoh]
+listen = ["tcp/127.0.0.1:{port}"]
+lease_ms = 1000
+[publish]
+status_period_s = 0.25
+risk_map_period_s = 0.5
+risk_map_resolution_m = 8.0
+[planner]
+time_budget_s = 0.1
+""")
+    node = subprocess.Popen([sys.executable, "-m", "asv_autonomy", "run", "--config", str(cfg)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    got = {"plan": [], "risk": [], "status": []}
+    lock = threading.Lock()
+    stop = threading.Event()
+    try:
+        with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"],
+                                          extra={"connect/timeout_ms": 20000})) as s:
+            for name, key in (("plan", keys.plan(VID)), ("risk", keys.risk_map(VID)), ("status", keys.status(VID))):
+                s.declare_subscriber(key, lambda smp, n=name: (lock.acquire(), got[n].append(json.loads(smp.payload.to_bytes())), lock.release()))
+            own = s.declare_publisher(keys.ownship_state(VID))
+            ais = s.declare_publisher(keys.ais_track(VID, 257000001))
+            lat, lon = sc.datum.to_wgs84(sc.start.east_m, sc.start.north_m)
+            tgt = sc.targets[0]
+
+            def feed():
+                t0 = time.time()
+                while not stop.is_set():
+                    now = time.time()
+                    own.put(wire.encode_ownship_state(wire.OwnShipStateMsg(VID, now, lat, lon, 53.0, 0.0)))
+                    te, tn = tgt.state_at(now - t0).east_m, tgt.state_at(now - t0).north_m
+                    tla, tlo = sc.datum.to_wgs84(te, tn)
+                    ais.put(wire.encode_ais_track(wire.AisTrackMsg(VID, now, 257000001, tla, tlo,
+                                                                   math.degrees(tgt.course_rad) % 360, tgt.speed_mps)))
+                    stop.wait(0.1)
+            th = threading.Thread(target=feed, daemon=True)
+            th.start()
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not (got["plan"] and got["risk"]):
+                assert node.poll() is None, node.stderr.read()
+                time.sleep(0.05)
+            stop.set()
+            th.join(2)
+            with lock:
+                assert got["plan"], "no plan from the real planner"
+                plan, rmap = got["plan"][0], got["risk"][-1] if got["risk"] else None
+                statuses = list(got["status"])
+    finally:
+        stop.set()
+        if node.poll() is None:
+            node.send_signal(signal.SIGTERM)
+            try:
+                node.wait(15)
+            except subprocess.TimeoutExpired:
+                node.kill()
+                node.wait(5)
+    jsonschema.validate(plan, wire.json_schema("asv.plan/v1"))
+    e, n = sc.datum.to_enu(plan["trajectory"]["lat_deg"][-1], plan["trajectory"]["lon_deg"][-1])
+    assert math.hypot(e - sc.goal.east_m, n - sc.goal.north_m) <= sc.goal.radius_m + 1.0
+    assert 100.0 < plan["length_m"] < 250.0
+    assert plan["min_distance_target_m"] is not None and plan["min_distance_target_m"] > 5.0
+    assert len(plan["hazard_along"]) == len(plan["trajectory"]["t_utc_s"])
+    assert rmap is not None
+    jsonschema.validate(rmap, wire.json_schema("asv.risk_map/v1"))
+    assert len(rmap["p_collision"]) == rmap["ny"] and len(rmap["p_collision"][0]) == rmap["nx"]
+    assert max(max(r) for r in rmap["p_grounding"]) > 0.1        # the islands show up
+    for st in statuses:
+        jsonschema.validate(st, wire.json_schema("asv.status/v1"))
+    assert statuses[-1]["planner"]["runs"] >= 1
