@@ -3,7 +3,7 @@
 For display, monitors and the planner's sampling bias.  Each cell is evaluated
 as if the own ship arrived there at cruise speed in a straight line from where
 it is now (arrival-time-indexed), heading toward the goal (``heading_mode="goal"``)
-or, with ``"worst"``, taking the worst of 8 headings (a conservative map that
+or, with ``"worst"``, taking the worst over all heading bins (a conservative map that
 does not depend on an intended direction).
 """
 
@@ -15,6 +15,7 @@ import numpy as np
 
 from ..world.snapshot import WorldSnapshot
 from .kernels import evaluate_points
+from .layers import N_HEADING_BINS
 from .model import RiskModel
 
 
@@ -60,8 +61,8 @@ def risk_map(snapshot: WorldSnapshot, risk: RiskModel, *, resolution_m: float = 
     else:
         pc = np.zeros_like(ee)
         pg = np.zeros_like(ee)
-        for k in range(8):
-            psi = 2 * np.pi * k / 8
+        for k in range(N_HEADING_BINS):
+            psi = 2 * np.pi * k / N_HEADING_BINS
             a, g = evaluate(risk, snapshot, ee, nn, t, v * np.sin(psi), v * np.cos(psi))
             pc = np.maximum(pc, a)
             pg = np.maximum(pg, g)

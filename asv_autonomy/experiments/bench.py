@@ -1,0 +1,37 @@
+"""`asv-autonomy bench <name>`: the project's own benchmark harness (medians, p95, ratios)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+BENCHES = {
+    "paper": ("asv_autonomy.experiments.bench_paper", "the paper's table: alpha sweep, N seeded trials on harbour"),
+    "planner": ("asv_autonomy.experiments.bench_planner", "pipeline time and J/J* on the shipped scenes, map throughput"),
+    "node": ("asv_autonomy.experiments.bench_node", "end-to-end replanning latency over Zenoh, ingest throughput"),
+    "mission": ("asv_autonomy.experiments.bench_mission", "MAVLink mission upload time for 10/50/200 items"),
+    "safety": ("asv_autonomy.experiments.bench_safety", "closed-loop Monte Carlo safety campaign"),
+    "soak": ("asv_autonomy.experiments.bench_soak", "continuous demo loop: RSS and planning-time drift"),
+}
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="bench", metavar="BENCH")
+    for name, (mod, help_text) in BENCHES.items():
+        sp = sub.add_parser(name, help=help_text, description=help_text,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+        sp.set_defaults(_bench_module=mod)
+        try:
+            importlib.import_module(mod).configure_parser(sp)
+        except ModuleNotFoundError:
+            sp.set_defaults(_bench_missing=True)
+
+
+def main(args) -> int:
+    if not getattr(args, "bench", None):
+        print("choose a benchmark: " + ", ".join(BENCHES))
+        return 2
+    if getattr(args, "_bench_missing", False):
+        print(f"benchmark {args.bench!r} is not available in this build")
+        return 2
+    return int(importlib.import_module(args._bench_module).main(args) or 0)

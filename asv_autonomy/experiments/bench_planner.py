@@ -1,0 +1,122 @@
+"""`asv-autonomy bench planner`: full pipeline time and J/J* on the shipped scenes, side by side.
+
+Per scene and alpha: R seeded runs of the whole pipeline (risk preparation + RA-RRT* +
+refinement + B-spline smoothing + ruckig timing) at the default budget; median/p95 time,
+success rate, and J/J* of the planner's path against the dense-grid Dijkstra reference on
+the same objective.  Also the risk-map throughput through the compiled table and peak RSS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import resource
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .stats import median, p95
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenes", default="harbour,channel,open_water", help="comma-separated scenes")
+    p.add_argument("--alphas", default="0.1,0.5,0.9", help="comma-separated alpha values")
+    p.add_argument("--runs", type=int, default=20, help="seeded runs per scene and alpha (default 20)")
+    p.add_argument("--out", default="out/bench_planner", help="output directory")
+
+
+def map_throughput(risk, snapshot, n_points: int = 2_000_000, repeats: int = 5) -> dict:
+    """Points per second: (a) raw table lookup from flat evidence indices, (b) full evaluation
+    (evidence from rasters + CPA against every target + lookup)."""
+    from ..risk.kernels import evaluate_points, lookup_indices
+
+    rd = risk.prepare(snapshot)
+    rng = np.random.default_rng(0)
+    b = snapshot.chart.bounds
+    e = rng.uniform(b.east_min_m, b.east_max_m, n_points)
+    n = rng.uniform(b.north_min_m, b.north_max_m, n_points)
+    t = rng.uniform(0, 60, n_points)
+    hd = rng.uniform(0, 2 * np.pi, n_points)
+    ve, vn = np.ascontiguousarray(2 * np.sin(hd)), np.ascontiguousarray(2 * np.cos(hd))
+    idx = rng.integers(0, rd.table.shape[0], n_points)
+    pc, pg = np.empty(n_points), np.empty(n_points)
+    lookup_indices(rd, idx[:10], pc[:10], pg[:10])
+    evaluate_points(rd, e[:10], n[:10], t[:10], ve[:10], vn[:10], pc[:10], pg[:10])
+    tl, tf = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        lookup_indices(rd, idx, pc, pg)
+        tl.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        evaluate_points(rd, e, n, t, ve, vn, pc, pg)
+        tf.append(time.perf_counter() - t0)
+    return {"points": n_points, "targets": int(rd.targets.shape[0]),
+            "lookup_points_per_s": n_points / median(tl), "full_eval_points_per_s": n_points / median(tf)}
+
+
+def main(args) -> int:
+    from tqdm import tqdm
+
+    from ..planning.grid_reference import solve_reference
+    from ..planning.pipeline import plan
+    from ..planning.settings import PlannerSettings
+    from ..planning.types import PlanningError
+    from ..risk.model import load_risk_model
+    from ..scenario import load_scenario
+
+    scenes = [s for s in args.scenes.split(",") if s]
+    alphas = [float(a) for a in args.alphas.split(",") if a]
+    risk = load_risk_model()
+    rows = []
+    bar = tqdm(total=len(scenes) * len(alphas) * (args.runs + 1), desc="bench planner", unit="plan")
+    for name in scenes:
+        sc = load_scenario(name)
+        snap = sc.snapshot(0.0)
+        for alpha in alphas:
+            st = PlannerSettings.from_dict(sc.planner, alpha=alpha)
+            t0 = time.perf_counter()
+            ref = solve_reference(snap, st, risk)
+            t_ref = time.perf_counter() - t0
+            bar.update(1)
+            times, ratios, ratios_smooth, fails = [], [], [], 0
+            for seed in range(args.runs):
+                try:
+                    p = plan(snap, st, risk, seed=seed)
+                except PlanningError:
+                    fails += 1
+                    bar.update(1)
+                    continue
+                times.append(p.planning_time_s)
+                ratios.append(p.extra["refined_cost"] / ref.cost)
+                ratios_smooth.append(p.cost / ref.cost)
+                bar.update(1)
+            rows.append({"scene": name, "alpha": alpha, "runs": args.runs, "success": args.runs - fails,
+                         "time_median_ms": 1000 * median(times), "time_p95_ms": 1000 * p95(times),
+                         "J_ratio_median": median(ratios), "J_ratio_p95": p95(ratios),
+                         "J_smoothed_ratio_median": median(ratios_smooth), "J_star": ref.cost,
+                         "reference_time_s": t_ref})
+    bar.close()
+    tp = map_throughput(risk, load_scenario("harbour").snapshot(0.0))
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "results.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0].keys()))
+        w.writeheader()
+        w.writerows(rows)
+    md = ["| scene | alpha | success | pipeline median [ms] | p95 [ms] | J/J* median | J/J* p95 | smoothed J/J* | reference [s] |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    md += [f"| {r['scene']} | {r['alpha']:g} | {r['success']}/{r['runs']} | {r['time_median_ms']:.0f} | {r['time_p95_ms']:.0f} | "
+           f"{r['J_ratio_median']:.3f} | {r['J_ratio_p95']:.3f} | {r['J_smoothed_ratio_median']:.3f} | {r['reference_time_s']:.2f} |"
+           for r in rows]
+    md.append("")
+    md.append(f"risk map through the compiled table: {tp['lookup_points_per_s'] / 1e6:.0f} M points/s (lookup), "
+              f"{tp['full_eval_points_per_s'] / 1e6:.1f} M points/s (full evaluation, {tp['targets']} target); "
+              f"peak RSS {peak_mb:.0f} MB")
+    text = "\n".join(md)
+    (out / "table.md").write_text(text + "\n")
+    (out / "meta.json").write_text(json.dumps({"throughput": tp, "peak_rss_mb": peak_mb}, indent=1))
+    print(text)
+    return 0

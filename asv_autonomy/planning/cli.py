@@ -1,0 +1,94 @@
+"""`asv-autonomy plan SCENARIO`: plan one scene offline and write plan.json, plan.geojson, plan.png."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+DESCRIPTION = """\
+Plan a path from the scenario's start to its goal with RA-RRT* on the BBN risk map,
+smooth it with a B-spline, time it with ruckig, and write:
+  OUT/plan.json     waypoints, timed trajectory (ENU + WGS84), D, B, J, hazard stats, timing
+  OUT/plan.geojson  chart, path, waypoints, targets (opens in QGIS or geojson.io)
+  OUT/plan.png      chart + risk heat map + RRT* tree + raw and smoothed path
+
+alpha selects the mode: 1 = shortest path (classical RRT*), 0 = minimum risk,
+in between = J = alpha*D + (1-alpha)*beta*B.  Same seed + same inputs -> same path.
+"""
+
+EXAMPLES = """\
+examples:
+  asv-autonomy plan harbour --alpha 0.5 --seed 1 --out out/harbour
+  asv-autonomy plan channel --alpha 0.9 --iterations 3000
+  asv-autonomy plan my_scene.toml --bbn my_network.xdsl --out out/mine
+"""
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.description = DESCRIPTION
+    p.epilog = EXAMPLES
+    p.add_argument("scenario", help="shipped scene name (harbour, channel, open_water) or a scenario TOML file")
+    p.add_argument("--alpha", type=float, default=None, help="weight of length vs risk in [0, 1] (default: scene's, else 0.5)")
+    p.add_argument("--beta", type=float, default=None, help="risk normalisation beta (default 10 = 1/h_ref, h_ref 0.1)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--iterations", type=int, default=None, help="RA-RRT* iteration budget")
+    p.add_argument("--time-budget", type=float, default=None, dest="time_budget_s", help="planner wall-time budget [s]")
+    p.add_argument("--hard-risk-limit", type=float, default=None, help="reject edges with hazard above this")
+    from ..risk.bbn import add_bbn_arguments
+
+    add_bbn_arguments(p)   # --bbn FILE (.xmlbif / GeNIe .xdsl), --bbn-cache DIR
+    p.add_argument("--t", type=float, default=0.0, dest="t_s", help="scenario time of the snapshot [s] (targets move)")
+    p.add_argument("--out", default="out/plan", help="output directory (default out/plan)")
+    p.add_argument("--no-png", action="store_true", help="skip the figure")
+
+
+def main(args) -> int:
+    from ..scenario import ScenarioError, load_scenario
+    from .types import PlanningError
+
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        from ..risk.map import risk_map
+        from ..risk.model import load_risk_model
+        from .export import plan_to_dict, plan_to_geojson
+        from .pipeline import plan
+        from .settings import PlannerSettings
+
+        settings = PlannerSettings.from_dict(scenario.planner, alpha=args.alpha, beta=args.beta,
+                                             iterations=args.iterations, time_budget_s=args.time_budget_s,
+                                             hard_risk_limit=args.hard_risk_limit)
+        risk = load_risk_model(args.bbn, cache_dir=args.bbn_cache)
+    except (ValueError, OSError) as exc:   # BBNError is a ValueError
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    snapshot = scenario.snapshot(args.t_s)
+    try:
+        p = plan(snapshot, settings, risk, seed=args.seed, keep_tree=not args.no_png)
+    except PlanningError as exc:
+        print(f"error: no plan: {exc.code}: {exc.message}", file=sys.stderr)
+        return 3
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = plan_to_dict(p, scenario.datum, scenario=scenario.name, seed=args.seed)
+    (out / "plan.json").write_text(json.dumps(doc, indent=1))
+    gj = plan_to_geojson(p, scenario.datum, scenario.chart, goal=scenario.goal, targets=snapshot.targets)
+    (out / "plan.geojson").write_text(json.dumps(gj))
+    if not args.no_png:
+        from ..experiments.figures import plot_plan
+
+        plot_plan(str(out / "plan.png"), scenario, snapshot, p, risk_map(snapshot, risk, resolution_m=1.0))
+    m = doc["metrics"]
+    print(f"{scenario.name}: alpha={p.alpha:g} seed={args.seed}  D={m['D_m']:.1f} m  B={m['B_m']:.3f} m  J={m['J']:.2f}  "
+          f"mean h={m['hazard_mean']:.4f}  max h={m['hazard_max']:.3f}  duration {m['duration_s']:.1f} s  "
+          f"planned in {1000 * m['planning_time_s']:.0f} ms ({p.iterations} it, {p.smoothing})")
+    print(f"wrote {out / 'plan.json'}, {out / 'plan.geojson'}" + ("" if args.no_png else f", {out / 'plan.png'}"))
+    return 0

@@ -1,0 +1,189 @@
+"""RA-RRT*: determinism, tree invariants, hard validity over many seeds/scenes, errors, modes."""
+
+import math
+
+import numpy as np
+import pytest
+
+from asv_autonomy.planning import rrt_kernel as K
+from asv_autonomy.planning.pipeline import check_plan, plan, prepare_problem
+from asv_autonomy.planning.rrt_star import RARRTStar, Termination
+from asv_autonomy.planning.settings import PlannerSettings
+from asv_autonomy.planning.types import PlanningError
+from asv_autonomy.risk.model import load_risk_model
+from asv_autonomy.scenario import load_scenario, parse_scenario
+from asv_autonomy.world.snapshot import Goal
+from asv_autonomy.world.tracks import TargetState
+
+FAST = dict(iterations=700, time_budget_s=5.0, refine_iterations=200)
+
+
+@pytest.fixture(scope="module")
+def risk():
+    return load_risk_model()
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return {name: load_scenario(name) for name in ("harbour", "channel", "open_water")}
+
+
+def _settings(sc, **kw):
+    return PlannerSettings.from_dict(sc.planner, **{**FAST, **kw})
+
+
+def _grow(sc, risk, alpha, seed, iterations=600):
+    snap = sc.snapshot(0.0)
+    st = _settings(sc, alpha=alpha)
+    prep = prepare_problem(snap, st, risk)
+    planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, st, seed)
+    res = planner.solve(Termination(iterations, 1e9, iterations, 1e9))
+    return prep, res
+
+
+def test_same_seed_same_path_different_seed_different_tree(risk, scenes):
+    sc = scenes["harbour"]
+    a = plan(sc.snapshot(0.0), _settings(sc, alpha=0.5), risk, seed=7)
+    b = plan(sc.snapshot(0.0), _settings(sc, alpha=0.5), risk, seed=7)
+    c = plan(sc.snapshot(0.0), _settings(sc, alpha=0.5), risk, seed=8)
+    assert np.array_equal(a.waypoints_enu_m, b.waypoints_enu_m)
+    assert np.array_equal(a.trajectory.east_m, b.trajectory.east_m)
+    assert not np.array_equal(a.extra["raw_path_enu_m"], c.extra["raw_path_enu_m"])
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.5, 1.0])
+def test_tree_invariants_cost_equals_parent_plus_edge_and_no_cycles(risk, scenes, alpha):
+    sc = scenes["harbour"]
+    prep, res = _grow(sc, risk, alpha, seed=3)
+    cfg, rd = prep.cfg, prep.rd
+    n = res.tree_size
+    assert res.stats["rewires"] > 0
+    for v in range(1, n):
+        u = int(res.tree_parent[v])
+        assert 0 <= u < n
+        # no cycles: walking up reaches the root in < n steps
+        steps, w = 0, v
+        while w != 0:
+            w = int(res.tree_parent[w])
+            steps += 1
+            assert steps < n
+        if not math.isfinite(res.tree_cost[u]):
+            assert not math.isfinite(res.tree_cost[v])
+            continue
+        if not math.isfinite(res.tree_cost[v]):
+            continue
+        p0, p1 = res.tree_xy[u], res.tree_xy[v]
+        length = float(np.hypot(*(p1 - p0)))
+        assert abs(res.tree_dist[v] - (res.tree_dist[u] + length)) < 1e-6
+        t_u = cfg.t0_s + res.tree_dist[u] / cfg.speed_mps
+        b = K.edge_risk(rd, cfg, p0[0], p0[1], p1[0], p1[1], t_u)
+        expected = res.tree_cost[u] + cfg.alpha * length + (1 - cfg.alpha) * cfg.beta * b
+        assert abs(res.tree_cost[v] - expected) < 1e-6 * max(1.0, expected)
+        assert K.edge_valid(rd, cfg, p0[0], p0[1], p1[0], p1[1], t_u)
+
+
+@pytest.mark.parametrize("name", ["harbour", "channel", "open_water"])
+@pytest.mark.parametrize("alpha", [0.1, 0.9])
+def test_paths_never_enter_land_or_target_domains(risk, scenes, name, alpha):
+    sc = scenes[name]
+    snap = sc.snapshot(0.0)
+    lim = sc.limits
+    for seed in range(4):
+        p = plan(snap, _settings(sc, alpha=alpha), risk, seed=seed)
+        tr = p.trajectory
+        # land / shallows: exact clearance at every timed sample (dt = 0.2 s) and every 0.25 m of the curve
+        assert np.all(sc.chart.clearance_at(tr.east_m, tr.north_m) >= lim.land_clearance_m)
+        dense = p.smoothed_enu_m
+        assert np.all(sc.chart.clearance_at(dense[:, 0], dense[:, 1]) >= lim.land_clearance_m)
+        assert not np.any(sc.chart.is_land(dense[:, 0], dense[:, 1]))
+        for tg in snap.targets:
+            te, tn = tg.position_at(tr.t_s)
+            assert np.min(np.hypot(te - tr.east_m, tn - tr.north_m)) >= tg.radius_m + lim.safety_radius_m
+        # ends where it should, starts where the ship is
+        assert np.hypot(tr.east_m[0] - sc.start.east_m, tr.north_m[0] - sc.start.north_m) < 1e-6
+        assert np.hypot(tr.east_m[-1] - sc.goal.east_m, tr.north_m[-1] - sc.goal.north_m) <= sc.goal.radius_m
+        assert p.iterations > 0 and p.length_m > 0
+
+
+def test_modes_trade_length_for_risk(risk, scenes):
+    sc = scenes["harbour"]
+    snap = sc.snapshot(0.0)
+    res = {}
+    for alpha in (0.0, 1.0):
+        ps = [plan(snap, _settings(sc, alpha=alpha), risk, seed=s) for s in range(3)]
+        res[alpha] = (np.mean([p.length_m for p in ps]), np.mean([p.hazard_mean for p in ps]))
+    assert res[1.0][0] < res[0.0][0]                 # shortest-path mode is shorter
+    assert res[0.0][1] * 10 < res[1.0][1]            # minimum-risk mode: an order of magnitude less risk
+
+
+def test_moving_target_into_the_path_invalidates_and_replans_around(risk, scenes):
+    sc = scenes["harbour"]
+    snap = sc.snapshot(0.0).with_targets(())
+    st = _settings(sc, alpha=1.0)
+    p = plan(snap, st, risk, seed=1)
+    assert check_plan(p, snap, risk, st).valid
+    # park a target on the middle of the current path, reaching it exactly when we do
+    k = len(p.trajectory) // 2
+    te, tn, tt = p.trajectory.east_m[k], p.trajectory.north_m[k], p.trajectory.t_s[k]
+    blocker = TargetState("blocker", float(te), float(tn), 0.0, 0.0, 0.0, length_m=10.0)
+    snap2 = snap.with_targets([blocker])
+    chk = check_plan(p, snap2, risk, st)
+    assert not chk.valid and chk.reason == "target_domain"
+    p2 = plan(snap2, st, risk, seed=1)
+    assert check_plan(p2, snap2, risk, st).valid
+    d = np.hypot(p2.trajectory.east_m - te, p2.trajectory.north_m - tn)
+    assert d.min() >= blocker.radius_m + sc.limits.safety_radius_m
+    assert tt > 0
+
+
+def test_goal_on_land_out_of_bounds_and_unreachable_are_clear_errors(risk, scenes):
+    sc = scenes["harbour"]
+    snap = sc.snapshot(0.0)
+    st = _settings(sc)
+    with pytest.raises(PlanningError) as e1:
+        plan(snap.with_goal(Goal(70.0, 62.0, 2.0)), st, risk)
+    assert e1.value.code == "goal_on_land"
+    with pytest.raises(PlanningError) as e2:
+        plan(snap.with_goal(Goal(500.0, 62.0, 2.0)), st, risk)
+    assert e2.value.code == "goal_out_of_bounds"
+    # a lagoon enclosed by land: navigable water but no way in
+    import tomllib
+    from importlib import resources
+    data = tomllib.loads(resources.files("asv_autonomy.scenarios").joinpath("harbour.toml").read_text())
+    data["chart"]["land"].append({"name": "atoll", "polygon": [[120, 120], [150, 120], [150, 150], [120, 150]]})
+    data["chart"]["depth_area"].append({"name": "lagoon", "depth_m": 5.0,
+                                        "polygon": [[125, 125], [145, 125], [145, 145], [125, 145]]})
+    data["chart"]["land"][-1]["polygon"] = [[118, 118], [152, 118], [152, 152], [118, 152], [118, 118],
+                                            [124, 124], [124, 146], [146, 146], [146, 124], [124, 124]]
+    lagoon = parse_scenario(data, "lagoon.toml")
+    s3 = lagoon.snapshot(0.0).with_goal(Goal(135.0, 135.0, 2.0))
+    if bool(lagoon.chart.is_land(135.0, 135.0)):
+        pytest.skip("polygon-with-hole rasterised as filled on this matplotlib")
+    with pytest.raises(PlanningError) as e3:
+        plan(s3, st, risk)
+    assert e3.value.code == "goal_unreachable"
+
+
+def test_non_finite_inputs_are_rejected(risk, scenes):
+    sc = scenes["harbour"]
+    snap = sc.snapshot(0.0)
+    bad = TargetState("nan", float("nan"), 10.0, 1.0, 0.0, 0.0)
+    with pytest.raises(PlanningError) as e:
+        plan(snap.with_targets([bad]), _settings(sc), risk)
+    assert e.value.code == "bad_input"
+
+
+def test_settings_validation_names_the_field():
+    with pytest.raises(ValueError, match="planner.alpha"):
+        PlannerSettings(alpha=1.5)
+    with pytest.raises(ValueError, match="planner.warp"):
+        PlannerSettings.from_dict({"warp": 1})
+    with pytest.raises(ValueError, match="planner.iterations"):
+        PlannerSettings(iterations=0)
+
+
+def test_hard_risk_limit_is_respected(risk, scenes):
+    sc = scenes["harbour"]
+    snap = sc.snapshot(0.0)
+    p = plan(snap, _settings(sc, alpha=1.0, hard_risk_limit=0.2), risk, seed=2)
+    assert p.hazard_max <= 0.2 + 1e-12
