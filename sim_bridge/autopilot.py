@@ -316,6 +316,12 @@ class SimAutopilot:
     def _pos(self) -> tuple[float, float]:
         return self.state.east_m, self.state.north_m
 
+    def _stopping_point(self) -> tuple[float, float]:
+        """Where the boat comes to rest if it brakes now: holding there avoids turning back."""
+        s = self.state
+        d = max(s.surge_mps, 0.0) ** 2 / (2.0 * self.vp.max_decel_mps2)
+        return s.east_m + d * math.sin(s.heading_rad), s.north_m + d * math.cos(s.heading_rad)
+
     def _ack(self, c: _Client, command: int, result: int) -> None:
         self._send(c, c.mav.command_ack_encode(command, result, 0, 0, 0, 0))
 
@@ -405,7 +411,7 @@ class SimAutopilot:
         prev = self.mode
         self.mode = mode
         if mode in (MODE_HOLD, MODE_LOITER, MODE_GUIDED):
-            self.hold_point = self._pos()
+            self.hold_point = self._stopping_point()
             self.guided_target = None
         if mode == MODE_AUTO and prev != MODE_AUTO:
             self._enter_auto()
@@ -452,7 +458,7 @@ class SimAutopilot:
         self.mission_state = MS_COMPLETE
         self.nav_target = None
         self.nav_seq = None
-        self.hold_point = self._pos()
+        self.hold_point = self._stopping_point()
         self._text("Mission Complete")
 
     # ------------------------------------------------------------------ mission upload / download

@@ -39,3 +39,28 @@ def arc_curve(radius_m: float = 40.0, sweep_rad: float = np.pi / 2, n: int = 200
     (seen from above) through ``sweep_rad``; handy smooth test geometry."""
     a = np.linspace(-np.pi / 2, -np.pi / 2 + sweep_rad, n)
     return np.column_stack([centre_enu_m[0] + radius_m * np.cos(a), centre_enu_m[1] + radius_m * np.sin(a)])
+
+
+def waypoint_mission(points_enu_m, datum, speed_mps: float = 2.0, *, home_enu_m=None, plan_id: str = "waypoints",
+                     acceptance_radius_m: float = 2.0):
+    """A Mission through exactly these waypoints (the first point is the start, not
+    an item), without simplification: for tests and the upload benchmark."""
+    from .mission import (MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_MISSION, Mission, MissionItem,
+                          _deg_e7)
+    pts = np.asarray(points_enu_m, dtype=float).reshape(-1, 2)
+    home = pts[0] if home_enu_m is None else np.asarray(home_enu_m, dtype=float)
+    hlat, hlon = datum.to_wgs84(float(home[0]), float(home[1]))
+    items = [MissionItem(0, MAV_CMD_NAV_WAYPOINT, x=_deg_e7(hlat), y=_deg_e7(hlon)),
+             MissionItem(1, MAV_CMD_DO_CHANGE_SPEED, MAV_FRAME_MISSION, param1=1.0, param2=float(speed_mps), param3=-1.0)]
+    seqs, firsts = [], []
+    for k, (e, n) in enumerate(pts[1:]):
+        lat, lon = datum.to_wgs84(float(e), float(n))
+        firsts.append(1 if k == 0 else len(items))
+        seqs.append(len(items))
+        items.append(MissionItem(len(items), MAV_CMD_NAV_WAYPOINT, param2=acceptance_radius_m,
+                                 x=_deg_e7(lat), y=_deg_e7(lon)))
+    arc = np.cumsum(np.hypot(*np.diff(pts, axis=0).T))
+    return Mission(plan_id=plan_id, items=tuple(items), start_enu_m=(float(pts[0, 0]), float(pts[0, 1])),
+                   waypoints_enu_m=pts[1:].copy(), waypoint_seqs=tuple(seqs), leg_first_seqs=tuple(firsts),
+                   leg_speeds_mps=tuple([float(speed_mps)] * len(seqs)), waypoint_arc_m=arc, max_xtrack_m=0.0,
+                   curve_points=len(pts))

@@ -1,0 +1,150 @@
+"""The MAVLink VehicleCommander against the simulated autopilot over loopback."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from asv_autonomy.geo import Datum
+from asv_autonomy.mavlink.signing import write_key
+from asv_autonomy.mavlink.synthetic import plan_from_curve
+from asv_autonomy.node.mavlink_commander import CommanderConfig, create
+from asv_autonomy.node.vehicle import VehicleCommander
+from sim_bridge.autopilot import AutopilotConfig, SimAutopilot
+from sim_bridge.clock import SimClock
+from sim_bridge.vessel import VesselState
+
+DATUM = Datum(59.4, 10.5)
+
+
+def _wait(pred, timeout_s, what="condition"):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"{what} not met within {timeout_s} s")
+
+
+def _sim(port=0, key=None, speedup=8.0):
+    return SimAutopilot(SimClock.start_now(speedup), DATUM, VesselState(0.0, 0.0),
+                        config=AutopilotConfig(ekf_delay_s=2.0, boot_s=0.5), ports=(port,),
+                        signing_key=key).start()
+
+
+def _polyline(points, step=0.5):
+    out = [np.asarray(points[0], dtype=float)]
+    for a, b in zip(points, points[1:]):
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        k = max(2, int(np.hypot(*(b - a)) / step))
+        out.extend(a + (b - a) * t for t in np.linspace(0, 1, k)[1:])
+    return np.array(out)
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ValueError, match="mavlink.allow_arm"):
+        CommanderConfig.from_dict({"allow_arm": "yes"})
+    with pytest.raises(ValueError, match="mavlink.bogus"):
+        CommanderConfig.from_dict({"bogus": 1})
+    with pytest.raises(ValueError, match="mavlink.url"):
+        CommanderConfig.from_dict({"url": "serial:/dev/ttyS0"})
+    with pytest.raises(ValueError, match="mavlink.xtrack_tolerance_m"):
+        CommanderConfig.from_dict({"xtrack_tolerance_m": -1})
+    assert CommanderConfig.from_dict({"allow_auto": True, "retries": 3}).retries == 3
+
+
+@pytest.mark.integration
+def test_never_arms_or_engages_auto_unless_allowed():
+    ap = _sim()
+    cmd = create({"url": ap.url()}, DATUM)
+    try:
+        assert isinstance(cmd, VehicleCommander)
+        cmd.send_plan(plan_from_curve(_polyline([(0, 0), (0, 40), (30, 60)]), 2.0, plan_id="p1"), DATUM)
+        _wait(lambda: cmd.status()["plan_id"] == "p1", 10.0, "upload")
+        time.sleep(1.0)
+        snap = ap.snapshot()
+        assert snap["armed"] is False and snap["mode"] == 0
+        assert snap["items"] == cmd.status()["mission_items"]
+    finally:
+        cmd.close()
+        ap.stop()
+
+
+@pytest.mark.integration
+def test_replan_mid_mission_continues_forward():
+    ap = _sim()
+    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
+    try:
+        p1 = plan_from_curve(_polyline([(0, 0), (0, 60), (10, 90), (10, 160)]), 3.0, plan_id="p1")
+        cmd.send_plan(p1, DATUM)
+        _wait(lambda: ap.snapshot()["north_m"] > 70.0, 30.0, "boat past the first waypoints")
+        s = ap.snapshot()
+        start = (s["east_m"], s["north_m"])
+        # The replan starts where the boat is and swings east around a (new) obstacle.
+        p2 = plan_from_curve(_polyline([start, (start[0] + 15, start[1] + 25), (40, start[1] + 60)]), 3.0,
+                             plan_id="p2")
+        cmd.send_plan(p2, DATUM)
+        norths = []
+        t_end = time.monotonic() + 20.0
+        while time.monotonic() < t_end and ap.snapshot()["mission_state"] != 5:
+            norths.append(ap.snapshot()["north_m"])
+            time.sleep(0.05)
+        st = cmd.status()
+        assert st["plan_id"] == "p2" and st["uploads"] >= 2 and st["set_current"] >= 1
+        # Forward only: the boat never turned back toward the old or new start.
+        assert min(np.diff(norths)) > -0.3
+        end = ap.snapshot()
+        assert end["mission_state"] == 5
+        assert math.hypot(end["east_m"] - 40, end["north_m"] - (start[1] + 60)) < 4.0
+    finally:
+        cmd.close()
+        ap.stop()
+
+
+@pytest.mark.integration
+def test_hold_and_resume():
+    ap = _sim()
+    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
+    try:
+        cmd.send_plan(plan_from_curve(_polyline([(0, 0), (0, 200)]), 3.0, plan_id="p1"), DATUM)
+        _wait(lambda: ap.snapshot()["speed_mps"] > 2.0, 20.0, "moving")
+        cmd.hold("no validated plan")
+        _wait(lambda: ap.snapshot()["mode"] == 4, 5.0, "HOLD")
+        st = cmd.status()
+        assert st["holding"] and st["hold_reason"] == "no validated plan"
+        _wait(lambda: ap.snapshot()["speed_mps"] < 0.2, 5.0, "stopped")
+        # A plan sent while holding is kept, not driven.
+        cmd.send_plan(plan_from_curve(_polyline([(ap.snapshot()["east_m"], ap.snapshot()["north_m"]), (0, 200)]), 3.0,
+                                      plan_id="p2"), DATUM)
+        time.sleep(0.5)
+        assert ap.snapshot()["mode"] == 4
+        cmd.resume()
+        _wait(lambda: ap.snapshot()["mode"] == 10 and ap.snapshot()["speed_mps"] > 1.0, 10.0, "AUTO again")
+        _wait(lambda: cmd.status()["plan_id"] == "p2", 5.0, "p2 uploaded")
+        assert not cmd.status()["holding"]
+    finally:
+        cmd.close()
+        ap.stop()
+
+
+@pytest.mark.integration
+def test_autopilot_restart_plan_is_resent(tmp_path):
+    key = write_key(tmp_path / "k.hex")
+    ap = _sim(key=key)
+    port = ap.ports[0]
+    cmd = create({"url": ap.url(), "signing_key_file": str(tmp_path / "k.hex"), "heartbeat_timeout_s": 1.0}, DATUM)
+    try:
+        cmd.send_plan(plan_from_curve(_polyline([(0, 0), (0, 50), (20, 80)]), 2.0, plan_id="p1"), DATUM)
+        _wait(lambda: cmd.status()["uploads"] == 1, 10.0, "first upload")
+        ap.stop()
+        _wait(lambda: cmd.status()["link"] == "down", 5.0, "link down noticed")
+        ap = _sim(port=port, key=key)             # a fresh autopilot: empty mission
+        assert ap.snapshot()["items"] == 0
+        _wait(lambda: cmd.status()["uploads"] == 2, 15.0, "re-sent after restart")
+        assert cmd.status()["resends"] == 1
+        assert ap.snapshot()["items"] == cmd.status()["mission_items"]
+        assert cmd.status()["signed"] and ap.dropped_total["bad_signature"] == 0
+    finally:
+        cmd.close()
+        ap.stop()
