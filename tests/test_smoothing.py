@@ -106,11 +106,19 @@ def test_curvature_sign_is_positive_to_starboard():
     path = smooth_path(np.array([[0.0, 0.0], [0.0, 30.0], [30.0, 30.0]]), accept_all)
     assert path.curvature_1pm.max() > 0.02
     assert path.curvature_1pm.min() > -1e-6
-    # The first-rung fit starts along the first leg (north) and ends along the last (east).
-    assert min(path.heading_rad[0], 2 * np.pi - path.heading_rad[0]) < 1e-6
-    assert path.heading_rad[-1] == pytest.approx(math.pi / 2, abs=1e-6)
+    # The fit starts roughly along the first leg (north) and ends roughly along the last (east).
+    assert min(path.heading_rad[0], 2 * np.pi - path.heading_rad[0]) < 0.25
+    assert path.heading_rad[-1] == pytest.approx(math.pi / 2, abs=0.25)
     port = smooth_path(np.array([[0.0, 0.0], [0.0, 30.0], [-30.0, 30.0]]), accept_all)
     assert port.curvature_1pm.min() < -0.02
+
+
+def test_end_tangents_follow_long_end_legs():
+    # A rung that cuts little (rms 1 m) on long legs starts and ends exactly along them.
+    wp = np.array([[0.0, 0.0], [0.0, 30.0], [30.0, 30.0]])
+    path = smooth_path(wp, lambda c: c.method == "bspline-relaxed")
+    assert min(path.heading_rad[0], 2 * np.pi - path.heading_rad[0]) < 1e-6
+    assert path.heading_rad[-1] == pytest.approx(math.pi / 2, abs=1e-6)
 
 
 def test_corridor_validator_forces_fallback_and_is_respected():

@@ -26,6 +26,11 @@ Guarantees:
   waypoint exactly (the spline's end control points are overwritten with the
   waypoints; the clamped knot vector makes the curve pass through them, and the
   heavy end weights in the fit make that overwrite a tiny local change).
+* Smoothing rungs start along the first leg and end along the last when the
+  leg is long against the rung's tolerance and this costs at most 10 % more
+  peak curvature; otherwise the least-squares end tangent is kept (it can be a
+  few degrees off the leg).  Spline candidates with a cusp (a heading turn not
+  explained by the curvature, e.g. through a reversal) are skipped.
 * Samples are uniform in arc length (spacing ``length_m / (M-1)``, at most
   ``sample_step_m``); heading and curvature of spline rungs are computed from
   the analytic first and second derivatives.
@@ -50,6 +55,7 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Callable, Iterator
 
@@ -68,6 +74,9 @@ _SMOOTHING_RMS_M = (2.0, 1.0, 0.5, 0.25, 0.1)
 _END_WEIGHT = 1e3
 # Heading change between samples not explained by the curvature beyond this is a cusp.
 _CUSP_TOL_RAD = 0.2
+# End tangents are aligned with the end legs only if a leg is this many tolerances long.
+_ALIGN_LEG_FACTOR = 5.0
+_ALIGN_MAX_CURVATURE_GAIN = 1.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -187,12 +196,30 @@ def _sample_spline(spl: BSpline, first: np.ndarray, last: np.ndarray, step_m: fl
     return SmoothedPath(pts, s, heading, curvature, method, length)
 
 
-def _fit_smoothing(dense: np.ndarray, rms_m: float, end_dirs) -> BSpline:
+def _smoothing_rung(dense: np.ndarray, rms_m: float, end_dirs, first, last, step: float, method: str) -> SmoothedPath:
+    """Least-squares smoothing spline; end tangents aligned with the end legs when that is cheap.
+
+    A few-knot fit tends to leave the start at an angle to the first leg (seen:
+    12 degrees).  Rotating the end tangent onto the leg sometimes forces a tight
+    turn instead, so the aligned variant is used only if its peak curvature is
+    at most ``_ALIGN_MAX_CURVATURE_GAIN`` times the plain fit's.
+    """
     m = dense.shape[0]
     w = np.ones(m)
     w[0] = w[-1] = _END_WEIGHT
-    spl, _ = make_splprep(dense.T, w=w, u=_chord_parameter(dense), k=3, s=m * rms_m**2)
-    return _pinned(spl.t, spl.c, spl.k, dense[0], dense[-1], align_tangents=end_dirs)
+    with warnings.catch_warnings():
+        # FITPACK warns when it cannot meet s exactly; the approximation it returns is still a
+        # valid C2 spline and the validator judges it like any other candidate.
+        warnings.simplefilter("ignore", RuntimeWarning)
+        spl, _ = make_splprep(dense.T, w=w, u=_chord_parameter(dense), k=3, s=m * rms_m**2)
+    plain = _sample_spline(_pinned(spl.t, spl.c, spl.k, first, last), first, last, step, method)
+    if all(d is None for d in end_dirs):
+        return plain
+    aligned = _sample_spline(_pinned(spl.t, spl.c, spl.k, first, last, align_tangents=end_dirs),
+                             first, last, step, method)
+    if aligned.max_abs_curvature_1pm <= _ALIGN_MAX_CURVATURE_GAIN * plain.max_abs_curvature_1pm:
+        return aligned
+    return plain
 
 
 def _fit_interpolating(pts: np.ndarray) -> BSpline:
@@ -203,19 +230,19 @@ def _fit_interpolating(pts: np.ndarray) -> BSpline:
 def _pinned(t, c, k, first, last, align_tangents=None) -> BSpline:
     """Clamped spline with end control points set to the end waypoints.
 
-    With ``align_tangents`` the second (and second-to-last) control point is
-    projected onto the first (last) chord of the control polygon's end
-    direction, i.e. the fitted end tangent keeps its length but points along
-    the first/last polyline segment: a few-knot least-squares fit otherwise
-    starts off at an angle to the first leg (seen: 12 degrees).
+    With ``align_tangents`` (a direction or None per end) the second (and
+    second-to-last) control point is projected onto that direction through the
+    end point: the end tangent keeps its length but points along the leg.
     """
     c = np.array(c, dtype=float, copy=True)
     if c.shape[0] == 2 and c.shape[1] != 2:   # some scipy versions store (ndim, n)
         c = c.T
     c[0] = first
     c[-1] = last
-    if align_tangents and c.shape[0] >= 4:
+    if align_tangents is not None and c.shape[0] >= 4:
         for end, nxt, direction in ((0, 1, align_tangents[0]), (-1, -2, align_tangents[1])):
+            if direction is None:
+                continue
             u = np.asarray(direction, dtype=float)
             u = u / np.hypot(*u)
             along = float((c[nxt] - c[end]) @ u)
@@ -280,15 +307,17 @@ def _candidates(pts: np.ndarray, first, last, step: float) -> Iterator[tuple[str
     # Enough densified points to pin the shape; a fraction of the path length on short paths.
     spacing = min(1.0, max(length / 400.0, 1e-3))
     dense = _densify(pts, spacing)
-    # Start tangent along the first leg; end tangent along the last leg (pointing backwards).
-    end_dirs = (pts[1] - pts[0], pts[-2] - pts[-1])
+    # Start tangent along the first leg, end tangent along the last (pointing backwards) -- but
+    # only for legs long against the tolerance: forcing the tangent of a short leg makes a hairpin.
+    legs = (pts[1] - pts[0], pts[-2] - pts[-1])
     first_rung = True
     for rms in _SMOOTHING_RMS_M:
         tol = min(rms, 0.05 * length)   # short paths: cut corners in proportion
+        end_dirs = tuple(leg if np.hypot(*leg) >= _ALIGN_LEG_FACTOR * tol else None for leg in legs)
         name = "bspline" if first_rung else "bspline-relaxed"
         first_rung = False
-        yield f"smoothing rms={tol:.3g} m", lambda tol=tol, name=name: _sample_spline(
-            _fit_smoothing(dense, tol, end_dirs), first, last, step, name)
+        yield f"smoothing rms={tol:.3g} m", lambda tol=tol, name=name, end_dirs=end_dirs: _smoothing_rung(
+            dense, tol, end_dirs, first, last, step, name)
     if pts.shape[0] >= 4:
         yield "interpolating waypoints", lambda: _sample_spline(
             _fit_interpolating(pts), first, last, step, "bspline-relaxed")
