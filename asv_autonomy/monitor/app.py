@@ -1,0 +1,75 @@
+"""`asv-autonomy monitor`: serve the live web monitor (or replay a recording into it)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+
+log = logging.getLogger(__name__)
+
+DEFAULT_PORT = 8765
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vessel", action="append", metavar="ID", dest="vessels",
+                   help="vessel id to show (repeat for several; default: every vessel seen)")
+    p.add_argument("--scenario", metavar="NAME|FILE",
+                   help="scenario for the chart (land, shallow water) and datum, e.g. harbour")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="Zenoh endpoint to connect to (repeatable; default tcp/127.0.0.1:7447, the node)")
+    p.add_argument("--mode", choices=("client", "peer"), default="client", help="Zenoh mode (default client)")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", help="Zenoh endpoint to listen on (peer mode)")
+    p.add_argument("--host", default="127.0.0.1", help="HTTP address, loopback only (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"HTTP port (default {DEFAULT_PORT}; 0 = any free)")
+    p.add_argument("--record", metavar="FILE", help="also record every sample to FILE (JSON lines; .gz compresses)")
+    p.add_argument("--replay", metavar="FILE", help="no Zenoh: replay a recording into the monitor")
+    p.add_argument("--speed", type=float, default=1.0, help="replay speed factor (default 1)")
+    p.add_argument("--loop", action="store_true", help="replay in a loop")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    p.epilog = ("examples:\n  asv-autonomy monitor --vessel asv1 --scenario harbour\n"
+                "  asv-autonomy monitor --replay out/run.jsonl.gz --scenario harbour --speed 4\n")
+
+
+def zenoh_inserts(args) -> dict:
+    inserts = {"mode": args.mode,
+               "connect/endpoints": list(args.connect or ["tcp/127.0.0.1:7447"]),
+               "listen/endpoints": list(args.listen or []),
+               "scouting/multicast/enabled": False, "scouting/gossip/enabled": False}
+    return inserts
+
+
+def main(args) -> int:
+    from . import start_monitor
+    from ..scenario import ScenarioError
+
+    if args.record and args.replay:
+        sys.stderr.write("monitor: --record and --replay exclude each other\n")
+        return 2
+    try:
+        handle = start_monitor(None if args.replay else zenoh_inserts(args), args.vessels, args.host, args.port,
+                               args.scenario, record_path=args.record, replay_path=args.replay,
+                               replay_speed=args.speed, replay_loop=args.loop)
+    except (ScenarioError, ValueError, OSError) as exc:
+        sys.stderr.write(f"monitor: {exc}\n")
+        return 2
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    old = signal.signal(signal.SIGTERM, on_signal)
+    try:
+        sys.stdout.write(f"monitor: {handle.url}\n")
+        sys.stdout.flush()
+        stop.wait(args.duration) if args.duration is not None else None
+        while args.duration is None and not stop.is_set():
+            stop.wait(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        handle.close()
+    return 0

@@ -1,0 +1,176 @@
+"""HTTP server of the monitor: static page + JSON + server-sent events, loopback only.
+
+Routes:
+  ``/``                 the page (static/index.html)
+  ``/static/<file>``    app.js, style.css
+  ``/api/state``        every part as one JSON object (debugging, tests)
+  ``/api/part/<name>``  one part (``chart``, ``live``, ``plan/<vessel>``, ``risk/<vessel>``)
+  ``/events``           SSE stream: event name = part kind, data = the part's JSON
+
+Each SSE client gets, at most every ``min_interval_s``, the parts whose revision
+changed since it last sent them.  Parts are prebuilt strings; a slow browser
+simply skips the revisions it was too slow for (keep-latest, nothing queues).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import logging
+import socket
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from importlib import resources
+
+log = logging.getLogger(__name__)
+
+_STATIC_TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
+                 ".css": "text/css; charset=utf-8", ".svg": "image/svg+xml", ".png": "image/png"}
+_STATIC_FILES = ("index.html", "app.js", "style.css")
+
+
+def check_loopback(host: str) -> str:
+    """The monitor serves loopback only (use an SSH tunnel to look from elsewhere)."""
+    if host == "localhost":
+        return "127.0.0.1"
+    try:
+        ok = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        ok = False
+    if not ok:
+        raise ValueError(f"monitor host {host!r} is not a loopback address; it serves 127.0.0.1 only "
+                         "(forward the port with ssh -L to look from another machine)")
+    return host
+
+
+def _static(name: str) -> bytes:
+    return resources.files("asv_autonomy.monitor").joinpath("static", name).read_bytes()
+
+
+class _Handler(BaseHTTPRequestHandler):
+    server_version = "asv-monitor/1"
+    protocol_version = "HTTP/1.1"
+
+    def log_message(self, fmt, *args):   # route http.server's stderr chatter into logging
+        log.debug("%s " + fmt, self.address_string(), *args)
+
+    def _send(self, code: int, body: bytes, ctype: str, cache: bool = False) -> None:
+        self.send_response(code)
+        self.send_header("Content-Type", ctype)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "max-age=60" if cache else "no-store")
+        self.end_headers()
+        if self.command != "HEAD":
+            self.wfile.write(body)
+
+    def do_HEAD(self):
+        self.do_GET()
+
+    def do_GET(self):
+        path = self.path.split("?", 1)[0]
+        state = self.server.state
+        try:
+            if path in ("/", "/index.html"):
+                self._send(200, _static("index.html"), _STATIC_TYPES[".html"])
+            elif path.startswith("/static/"):
+                name = path[len("/static/"):]
+                if name not in _STATIC_FILES:
+                    self._send(404, b"not found\n", "text/plain")
+                    return
+                self._send(200, _static(name), _STATIC_TYPES["." + name.rsplit(".", 1)[-1]])
+            elif path == "/api/state":
+                parts = state.parts()
+                body = "{" + ",".join(f"{json.dumps(k)}:{v}" for k, (_, v) in parts.items()) + "}"
+                self._send(200, body.encode(), "application/json")
+            elif path.startswith("/api/part/"):
+                hit = state.parts().get(path[len("/api/part/"):])
+                if hit is None:
+                    self._send(404, b"no such part\n", "text/plain")
+                else:
+                    self._send(200, hit[1].encode(), "application/json")
+            elif path == "/events":
+                self._events()
+            elif path == "/favicon.ico":
+                self._send(204, b"", "image/x-icon", cache=True)
+            else:
+                self._send(404, b"not found\n", "text/plain")
+        except (BrokenPipeError, ConnectionResetError, socket.timeout):
+            pass
+
+    def _events(self) -> None:
+        srv = self.server
+        self.send_response(200)
+        self.send_header("Content-Type", "text/event-stream")
+        self.send_header("Cache-Control", "no-store")
+        self.send_header("Connection", "keep-alive")
+        self.end_headers()
+        # a browser that stops reading must not hold a thread forever
+        self.connection.settimeout(srv.write_timeout_s)
+        self.close_connection = True
+        sent: dict[str, int] = {}
+        rev = -1
+        last_write = 0.0
+        with srv.clients_lock:
+            srv.clients += 1
+        try:
+            self.wfile.write(b"retry: 1000\n\n")
+            while not srv.closing.is_set():
+                t0 = time.monotonic()
+                chunks = []
+                for name, (prev, js) in srv.state.parts().items():
+                    if sent.get(name) != prev:
+                        sent[name] = prev
+                        chunks.append(f"event: {name.split('/', 1)[0]}\ndata: {js}\n\n")
+                if chunks:
+                    self.wfile.write("".join(chunks).encode())
+                    self.wfile.flush()
+                    last_write = t0
+                elif t0 - last_write > 10.0:
+                    self.wfile.write(b": keep-alive\n\n")
+                    self.wfile.flush()
+                    last_write = t0
+                rev = srv.state.wait(rev, srv.live_period_s)
+                # coalesce bursts: at most one send per min_interval_s
+                dt = srv.min_interval_s - (time.monotonic() - t0)
+                if dt > 0:
+                    srv.closing.wait(dt)
+        finally:
+            with srv.clients_lock:
+                srv.clients -= 1
+
+
+class MonitorServer(ThreadingHTTPServer):
+    daemon_threads = True
+    allow_reuse_address = True
+
+    def __init__(self, state, host: str = "127.0.0.1", port: int = 0, *, min_interval_s: float = 0.1,
+                 live_period_s: float = 1.0, write_timeout_s: float = 10.0):
+        self.state = state
+        self.min_interval_s = float(min_interval_s)
+        self.live_period_s = float(live_period_s)
+        self.write_timeout_s = float(write_timeout_s)
+        self.closing = threading.Event()
+        self.clients = 0
+        self.clients_lock = threading.Lock()
+        super().__init__((check_loopback(host), int(port)), _Handler)
+        self._thread: threading.Thread | None = None
+
+    @property
+    def url(self) -> str:
+        host, port = self.server_address[:2]
+        return f"http://{host}:{port}/"
+
+    def start(self) -> "MonitorServer":
+        self._thread = threading.Thread(target=self.serve_forever, kwargs={"poll_interval": 0.2},
+                                        name="monitor-http", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self.closing.set()
+        self.state.notify()
+        if self._thread is not None:
+            self.shutdown()
+            self._thread.join(timeout=2.0)
+        self.server_close()
