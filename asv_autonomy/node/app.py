@@ -43,6 +43,20 @@ def _deg(rad):
     return np.mod(np.degrees(rad), 360.0)
 
 
+def fast_enu(datum: Datum) -> Callable[[float, float], tuple[float, float]]:
+    """Scalar WGS84 -> ENU with the same tangent-plane formulas as Datum.to_enu, without
+    numpy's per-call overhead (runs once per ingested message)."""
+    m, n_cos = datum._radii_m
+    lat0, lon0 = datum.lat_deg, datum.lon_deg
+    rad = math.pi / 180.0
+
+    def to_enu(lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        dlon = (lon_deg - lon0 + 180.0) % 360.0 - 180.0
+        return dlon * rad * n_cos, (lat_deg - lat0) * rad * m
+
+    return to_enu
+
+
 def _none_if_inf(x: float) -> float | None:
     return float(x) if x is not None and math.isfinite(x) else None
 
@@ -150,6 +164,7 @@ class Node:
         self.vid = config.vessel_id
         self.scenario = scenario if scenario is not None else load_scenario(config.scenario)
         self.datum: Datum = self.scenario.datum
+        self._to_enu = fast_enu(self.datum)
         self.clock: NodeClock = clock or make_clock(config.time_source, config.time_rate)
         self.vehicle = vehicle if vehicle is not None else create_vehicle(config.mavlink, self.datum)
         self.core = core or pipeline_core(config)
@@ -272,7 +287,7 @@ class Node:
             self._reject("ownship", exc)
             return
         self.clock.observe_ownship_utc(m.stamp_utc_s)
-        e, n = self.datum.to_enu(m.lat_deg, m.lon_deg)
+        e, n = self._to_enu(m.lat_deg, m.lon_deg)
         own = OwnShipState(e, n, math.radians(m.heading_deg), m.speed_mps,
                            None if m.course_deg is None else math.radians(m.course_deg),
                            self.clock.from_utc(m.stamp_utc_s))
@@ -287,7 +302,7 @@ class Node:
         except wire.WireError as exc:
             self._reject("ais", exc)
             return
-        e, n = self.datum.to_enu(m.lat_deg, m.lon_deg)
+        e, n = self._to_enu(m.lat_deg, m.lon_deg)
         self.store.update_ais(m.mmsi, e, n, m.speed_mps, math.radians(m.course_deg), self.clock.from_utc(m.stamp_utc_s),
                               length_m=m.length_m, beam_m=m.beam_m, name=m.name)
         self._count("ais", True)
@@ -300,7 +315,7 @@ class Node:
         except wire.WireError as exc:
             self._reject("radar", exc)
             return
-        e, n = self.datum.to_enu(m.lat_deg, m.lon_deg)
+        e, n = self._to_enu(m.lat_deg, m.lon_deg)
         self.store.update_radar(m.track_id, e, n, m.speed_mps, math.radians(m.course_deg),
                                 self.clock.from_utc(m.stamp_utc_s), length_m=m.length_m, beam_m=m.beam_m)
         self._count("radar", True)
@@ -331,7 +346,7 @@ class Node:
                 if upd.speed_mps > self.limits.max_speed_mps:
                     self._reject("nmea", wire.WireError("speed_limit", f"AIS {upd.mmsi} {upd.speed_mps:.1f} m/s"))
                     continue
-                e, n = self.datum.to_enu(upd.lat_deg, upd.lon_deg)
+                e, n = self._to_enu(upd.lat_deg, upd.lon_deg)
                 # AIS position reports carry only the UTC second: the receipt time is the honest stamp
                 self.store.update_ais(upd.mmsi, e, n, upd.speed_mps, math.radians(upd.course_deg), now)
             elif isinstance(upd, AisStatic):

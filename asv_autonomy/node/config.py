@@ -78,7 +78,7 @@ class ReplanConfig:
     deviation_m: float = 10.0          # replan when the own ship is this far off the trajectory
     target_change_m: float = 10.0      # ...or a target's prediction moved this far since plan time
     max_result_age_s: float = 1.5      # a result planned from an older snapshot is discarded
-    min_interval_s: float = 0.05       # debounce bursts of triggers
+    min_interval_s: float = 0.01       # debounce bursts of pokes (a 5 kHz track burst -> <= 100 evaluations/s)
     check_period_s: float = 0.25       # re-validate the served plan this often
     seed: int = 0
 

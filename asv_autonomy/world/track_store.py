@@ -228,16 +228,23 @@ class TrackStore:
         self._static[mmsi] = (length_m if length_m else ln, beam_m if beam_m else bm, name or nm)
 
     def _gate(self, a: TargetState, b: TargetState, factor: float = 1.0) -> float | None:
-        """Distance at the newer stamp if both gates pass, else None."""
-        t = max(a.stamp_s, b.stamp_s)
-        ae, an = a.position_at(t)
-        be, bn = b.position_at(t)
-        d = math.hypot(float(ae) - float(be), float(an) - float(bn))
-        av, bv = a.velocity_mps, b.velocity_mps
-        dv = math.hypot(av[0] - bv[0], av[1] - bv[1])
-        if d <= self.config.gate_m * factor and dv <= self.config.gate_speed_mps * factor:
-            return d
-        return None
+        """Distance at the newer stamp if both gates pass, else None.  Plain float math:
+        this runs for every radar update against every AIS target (hot path)."""
+        c = self.config
+        sa, ca = math.sin(a.course_rad), math.cos(a.course_rad)
+        sb, cb = math.sin(b.course_rad), math.cos(b.course_rad)
+        ave, avn = a.speed_mps * sa, a.speed_mps * ca
+        bve, bvn = b.speed_mps * sb, b.speed_mps * cb
+        dve, dvn = ave - bve, avn - bvn
+        gv = c.gate_speed_mps * factor
+        if dve * dve + dvn * dvn > gv * gv:
+            return None
+        t = a.stamp_s if a.stamp_s > b.stamp_s else b.stamp_s
+        de = (a.east_m + ave * (t - a.stamp_s)) - (b.east_m + bve * (t - b.stamp_s))
+        dn = (a.north_m + avn * (t - a.stamp_s)) - (b.north_m + bvn * (t - b.stamp_s))
+        d2 = de * de + dn * dn
+        g = c.gate_m * factor
+        return math.sqrt(d2) if d2 <= g * g else None
 
     def _associate_radar(self, rid: str) -> None:
         r = self._radar[rid].state

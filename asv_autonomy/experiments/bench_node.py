@@ -1,0 +1,335 @@
+"""`asv-autonomy bench node`: end-to-end replanning latency and ingest throughput.
+
+Processes (all on 127.0.0.1, Zenoh scouting and gossip off):
+
+* the node: ``python -m asv_autonomy run --config <tmp>`` with the real planner,
+  listening (it is the hub);
+* this process (a client): publishes own-ship state and N background targets,
+  injects the invalidating events and receives the plans, like a monitor;
+* a flood worker process (a client) for the throughput phase.
+
+Latency event: a stationary radar target is put on the plan currently served,
+half-way along it.  Latency = time from just before that Zenoh put to the
+receipt here of the first plan whose snapshot is no older than the put (i.e. a
+plan made with the new target in view).  Timing is one clock (this process).
+
+Throughput: the flood worker publishes track messages at a target rate for a
+few seconds; the node's status counters give what it ingested.  "No queue
+growth" is checked by how long the node keeps counting after the flood stops
+(drain time) and by its plan latency staying bounded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..node import keys, wire
+from ..node.zenoh_util import free_port, loopback_config, open_session
+
+log = logging.getLogger(__name__)
+VID = "benchboat"
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--events", type=int, default=100, help="invalidating events (>= 100 for the figure)")
+    parser.add_argument("--targets", type=int, default=20, help="background targets tracked by the node")
+    parser.add_argument("--flood-rate", type=float, default=6000.0, help="track messages/s in the throughput phase")
+    parser.add_argument("--flood-seconds", type=float, default=5.0)
+    parser.add_argument("--time-budget", type=float, default=0.05, help="planner time_budget_s")
+    parser.add_argument("--refine-iterations", type=int, default=150, help="planner refine_iterations")
+    parser.add_argument("--scenario", default="harbour")
+    parser.add_argument("--out", default=None, help="write results JSON here")
+    parser.add_argument("--seed", type=int, default=1)
+
+
+# --------------------------------------------------------------------------- flood worker (separate process)
+def flood_worker(port: int, vessel_id: str, rate_hz: float, seconds: float, lat: float, lon: float) -> None:
+    """Publish radar track messages for 50 ids at ``rate_hz`` total (pre-encoded, stamped now)."""
+    with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"])) as s:
+        ids = [f"flood{i}" for i in range(50)]
+        pubs = [s.declare_publisher(keys.radar_track(vessel_id, i)) for i in ids]
+        sys.stdout.write("READY\n")
+        sys.stdout.flush()
+        sys.stdin.readline()           # go
+        t0 = time.time()
+        sent = 0
+        msgs = {}
+        while True:
+            now = time.time()
+            el = now - t0
+            if el >= seconds:
+                break
+            due = int(el * rate_hz)
+            while sent < due:
+                k = sent % len(ids)
+                if k == 0 or k not in msgs:
+                    for j, tid in enumerate(ids):   # re-stamp each round; far outside the basin
+                        msgs[j] = wire.encode_radar_track(wire.RadarTrackMsg(
+                            vessel_id, now, tid, lat + 0.02 + 1e-4 * j, lon + 0.02, 90.0, 0.0))
+                pubs[k].put(msgs[k])
+                sent += 1
+            time.sleep(0.0005)
+        sys.stdout.write(json.dumps({"sent": sent, "seconds": time.time() - t0}) + "\n")
+        sys.stdout.flush()
+
+
+# --------------------------------------------------------------------------- the bench
+class _Monitor:
+    def __init__(self, session):
+        self.lock = threading.Lock()
+        self.plans: list[tuple[float, dict]] = []     # (receipt time.time(), plan)
+        self.status: dict | None = None
+        self.status_t = 0.0
+        self.cond = threading.Condition(self.lock)
+        session.declare_subscriber(keys.plan(VID), self._on_plan)
+        session.declare_subscriber(keys.status(VID), self._on_status)
+
+    def _on_plan(self, smp):
+        t = time.time()
+        p = json.loads(smp.payload.to_bytes())
+        with self.cond:
+            self.plans.append((t, p))
+            self.cond.notify_all()
+
+    def _on_status(self, smp):
+        st = json.loads(smp.payload.to_bytes())
+        with self.cond:
+            self.status, self.status_t = st, time.time()
+            self.cond.notify_all()
+
+
+def _write_config(path: Path, port: int, scenario: str, time_budget_s: float, refine_iterations: int) -> None:
+    path.write_text(f"""
+[node]
+vessel_id = "{VID}"
+scenario = "{scenario}"
+[zenoh]
+listen = ["tcp/127.0.0.1:{port}"]
+lease_ms = 2000
+[ingest]
+radar_timeout_s = 30.0
+[replan]
+period_s = 1.0
+check_period_s = 0.1
+max_result_age_s = 1.5
+[publish]
+status_period_s = 0.25
+risk_map = false
+[planner]
+time_budget_s = {time_budget_s}
+refine_iterations = {refine_iterations}
+""")
+
+
+def _pct(xs, q):
+    return float(np.percentile(xs, q)) if xs else float("nan")
+
+
+def run_bench(args) -> dict:
+    from ..scenario import load_scenario
+    sc = load_scenario(args.scenario)
+    rng = np.random.default_rng(args.seed)
+    port = free_port()
+    tmp = Path(tempfile.mkdtemp(prefix="bench_node_"))
+    cfg = tmp / "node.toml"
+    _write_config(cfg, port, args.scenario, args.time_budget, args.refine_iterations)
+    env = dict(os.environ)
+    node = subprocess.Popen([sys.executable, "-m", "asv_autonomy", "run", "--config", str(cfg)],
+                            stdout=subprocess.DEVNULL, stderr=open(tmp / "node.log", "w"), env=env)
+    flood = None
+    stop = threading.Event()
+    result: dict = {"scenario": args.scenario, "targets": args.targets, "events_requested": args.events,
+                    "time_budget_s": args.time_budget, "refine_iterations": args.refine_iterations}
+    try:
+        with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"],
+                                          extra={"connect/timeout_ms": 30000})) as s:
+            mon = _Monitor(s)
+            own_pub = s.declare_publisher(keys.ownship_state(VID))
+            b = sc.chart.bounds
+            own_lat, own_lon = sc.datum.to_wgs84(sc.start.east_m, sc.start.north_m)
+            # background targets: outside the basin, moving along its edges (tracked, never in the way)
+            bg = []
+            for i in range(args.targets):
+                side = i % 4
+                f = (i // 4 + 0.5) / max(1, math.ceil(args.targets / 4))
+                e = b.east_min_m + f * b.width_m if side < 2 else (b.east_min_m - 60 if side == 2 else b.east_max_m + 60)
+                n = (b.north_min_m - 60 if side == 0 else b.north_max_m + 60) if side < 2 else b.north_min_m + f * b.height_m
+                course = 90.0 if side < 2 else 0.0
+                bg.append((257100000 + i, e, n, course))
+            ais_pubs = {m: s.declare_publisher(keys.ais_track(VID, m)) for m, *_ in bg}
+            t_start = time.time()
+
+            def feed():
+                k = 0
+                while not stop.is_set():
+                    now = time.time()
+                    own_pub.put(wire.encode_ownship_state(wire.OwnShipStateMsg(
+                        VID, now, own_lat, own_lon, math.degrees(sc.start.heading_rad) % 360, 0.0)))
+                    if k % 5 == 0:
+                        for m, e, n, course in bg:
+                            de = 0.3 * (now - t_start) if course == 90.0 else 0.0
+                            dn = 0.3 * (now - t_start) if course == 0.0 else 0.0
+                            la, lo = sc.datum.to_wgs84(e + de, n + dn)
+                            ais_pubs[m].put(wire.encode_ais_track(wire.AisTrackMsg(VID, now, m, la, lo, course, 0.3)))
+                    k += 1
+                    stop.wait(0.1)
+            feeder = threading.Thread(target=feed, daemon=True)
+            feeder.start()
+            blocker = s.declare_publisher(keys.radar_track(VID, "blocker"))
+
+            # ---- wait for the first plan (includes node start-up and JIT warm-up)
+            with mon.cond:
+                ok = mon.cond.wait_for(lambda: mon.plans, timeout=90)
+            if not ok:
+                raise RuntimeError(f"no first plan from the node; see {tmp / 'node.log'}")
+            time.sleep(1.0)
+
+            # ---- latency events
+            lat_s, misses, triggers = [], 0, {}
+            for ev in range(args.events):
+                with mon.lock:
+                    _, cur = mon.plans[-1]
+                tr = cur["trajectory"]
+                m = len(tr["lat_deg"])
+                j = int(m * rng.uniform(0.35, 0.65))
+                e, n = sc.datum.to_enu(tr["lat_deg"][j], tr["lon_deg"][j])
+                la, lo = sc.datum.to_wgs84(e, n)
+                with mon.lock:
+                    n_before = len(mon.plans)
+                t0 = time.time()
+                blocker.put(wire.encode_radar_track(wire.RadarTrackMsg(VID, t0, "blocker", la, lo, 0.0, 0.0)))
+
+                def arrived():
+                    for t, p in mon.plans[n_before:]:
+                        if p["snapshot_utc_s"] >= t0 - 1e-3:
+                            return t, p
+                    return None
+                with mon.cond:
+                    got = mon.cond.wait_for(arrived, timeout=3.0)
+                if not got:
+                    misses += 1
+                else:
+                    t, p = got
+                    lat_s.append(t - t0)
+                    triggers[p["trigger"]] = triggers.get(p["trigger"], 0) + 1
+                # keep the blocker alive (radar timeout) but let the next event move it
+                time.sleep(0.25 + 0.1 * rng.random())
+            with mon.lock:
+                st = mon.status or {}
+            result["latency"] = {
+                "events": len(lat_s), "missed": misses,
+                "median_ms": 1e3 * _pct(lat_s, 50), "p95_ms": 1e3 * _pct(lat_s, 95),
+                "max_ms": 1e3 * max(lat_s) if lat_s else float("nan"), "triggers": triggers,
+                "planner_mean_ms": 1e3 * (st.get("planner", {}).get("mean_time_s") or float("nan")),
+                "planner_max_ms": 1e3 * (st.get("planner", {}).get("max_time_s") or float("nan")),
+            }
+
+            # ---- throughput
+            flood = subprocess.Popen([sys.executable, "-m", "asv_autonomy.experiments.bench_node", "--flood-worker",
+                                      str(port), VID, str(args.flood_rate), str(args.flood_seconds),
+                                      repr(own_lat), repr(own_lon)],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+            if flood.stdout.readline().strip() != "READY":
+                raise RuntimeError("flood worker did not start")
+            time.sleep(0.5)
+
+            def radar_count():
+                with mon.lock:
+                    return (mon.status or {}).get("received", {}).get("radar", 0), mon.status_t
+            c0, _ = radar_count()
+            flood.stdin.write("go\n")
+            flood.stdin.flush()
+            t_go = time.time()
+            # latency during the flood: one more event in the middle
+            time.sleep(args.flood_seconds / 2)
+            with mon.lock:
+                _, cur = mon.plans[-1]
+                n_before = len(mon.plans)
+            tr = cur["trajectory"]
+            j = len(tr["lat_deg"]) // 2
+            t0 = time.time()
+            blocker.put(wire.encode_radar_track(wire.RadarTrackMsg(VID, t0, "blocker", tr["lat_deg"][j],
+                                                                   tr["lon_deg"][j], 0.0, 0.0)))
+            with mon.cond:
+                got = mon.cond.wait_for(lambda: next(((t, p) for t, p in mon.plans[n_before:]
+                                                      if p["snapshot_utc_s"] >= t0 - 1e-3), None), timeout=3.0)
+            flood_latency = (got[0] - t0) if got else None
+            report = json.loads(flood.stdout.readline())
+            t_end = time.time()
+            flood.wait(10)
+            # drain: when does the node's counter stop moving after the flood ends?
+            last_c, last_change = radar_count()[0], time.time()
+            while time.time() - t_end < 5.0:
+                time.sleep(0.05)
+                c, _ = radar_count()
+                if c != last_c:
+                    last_c, last_change = c, time.time()
+                elif time.time() - last_change > 1.0:
+                    break
+            c1 = last_c
+            ingested = c1 - c0
+            result["throughput"] = {
+                "sent": report["sent"], "publish_seconds": report["seconds"],
+                "offered_msgs_per_s": report["sent"] / report["seconds"],
+                "ingested": ingested, "ingested_msgs_per_s": ingested / report["seconds"],
+                "loss_fraction": max(0.0, 1.0 - ingested / max(1, report["sent"])),
+                "drain_s": max(0.0, last_change - t_end),
+                "replan_latency_during_flood_ms": None if flood_latency is None else 1e3 * flood_latency,
+            }
+            with mon.lock:
+                result["node_status"] = {k: (mon.status or {}).get(k) for k in ("state", "rejected", "planner", "tracks")}
+            stop.set()
+            feeder.join(2)
+    finally:
+        stop.set()
+        if flood is not None and flood.poll() is None:
+            flood.kill()
+            flood.wait(5)
+        if node.poll() is None:
+            node.send_signal(signal.SIGTERM)
+            try:
+                node.wait(15)
+            except subprocess.TimeoutExpired:
+                node.kill()
+                node.wait(5)
+    return result
+
+
+def main(args) -> int:
+    res = run_bench(args)
+    text = json.dumps(res, indent=2, default=float)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    lat, thr = res["latency"], res["throughput"]
+    sys.stdout.write(
+        f"replan latency (message -> plan at monitor), {lat['events']} events, {res['targets']} targets: "
+        f"median {lat['median_ms']:.0f} ms, p95 {lat['p95_ms']:.0f} ms, max {lat['max_ms']:.0f} ms, "
+        f"missed {lat['missed']}\n"
+        f"ingest: offered {thr['offered_msgs_per_s']:.0f} msg/s, ingested {thr['ingested_msgs_per_s']:.0f} msg/s, "
+        f"loss {100 * thr['loss_fraction']:.1f} %, drain {thr['drain_s']:.2f} s, "
+        f"replan latency during flood {thr['replan_latency_during_flood_ms']} ms\n")
+    return 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) >= 2 and sys.argv[1] == "--flood-worker":
+        a = sys.argv[2:]
+        flood_worker(int(a[0]), a[1], float(a[2]), float(a[3]), float(a[4]), float(a[5]))
+    else:
+        p = argparse.ArgumentParser()
+        configure_parser(p)
+        sys.exit(main(p.parse_args()))
