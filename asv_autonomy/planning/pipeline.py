@@ -29,6 +29,7 @@ from .types import Plan, PlanningError, Trajectory
 __all__ = ["plan", "check_plan", "PlanCheck", "risk_map", "RiskMapGrid", "prepare_problem", "profile_curve"]
 
 SAMPLER_RESOLUTION_M = 2.0
+SMOOTHING_COST_TOLERANCE = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,7 +120,7 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
          termination=None, plan_id: str | None = None, clock=time.perf_counter,
          keep_tree: bool = False) -> Plan:
     """Plan from the own ship to the goal.  Raises PlanningError with a reason code."""
-    from .smoothing import smooth_path
+    from .smoothing import polyline_path, smooth_path
     from .timing import time_parameterise
 
     prep = prepare_problem(snapshot, settings, risk)
@@ -139,11 +140,27 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
     limits = snapshot.limits
     start_speed = float(min(max(snapshot.ownship.speed_mps, 0.0), limits.max_speed_mps))
     t0 = float(snapshot.stamp_s)
+
+    def timed_cost(curve):
+        """(valid, J, trajectory) of a candidate curve under its own ruckig timing."""
+        traj = time_parameterise(curve, limits, t0_s=t0, start_speed_mps=start_speed, dt_s=settings.dt_s)
+        if not _curve_ok(prep, snapshot, traj.east_m, traj.north_m, traj.t_s, traj.heading_rad, settings):
+            return False, math.inf, traj
+        t_at_s = np.interp(curve.arc_length_m, traj.arc_length_m, traj.t_s)
+        pc_, pg_, _, _ = profile_curve(prep, curve.points_enu_m[:, 0], curve.points_enu_m[:, 1], t_at_s, curve.heading_rad)
+        h_ = prep.rd.weights[0] * pc_ + prep.rd.weights[1] * pg_
+        b_ = float(np.sum(0.5 * (h_[1:] + h_[:-1]) * np.diff(curve.arc_length_m)))
+        return True, settings.alpha * curve.length_m + (1 - settings.alpha) * settings.beta * b_, traj
+
+    # Smoothing must not buy comfort with risk: a spline is accepted only if its timed cost stays
+    # within SMOOTHING_COST_TOLERANCE of the (timed) polyline it smooths.
+    _, j_poly, _ = timed_cost(polyline_path(path, settings.sample_step_m))
     timed: dict = {}
 
     def is_valid(curve) -> bool:
-        traj = time_parameterise(curve, limits, t0_s=t0, start_speed_mps=start_speed, dt_s=settings.dt_s)
-        ok = _curve_ok(prep, snapshot, traj.east_m, traj.north_m, traj.t_s, traj.heading_rad, settings)
+        ok, j_c, traj = timed_cost(curve)
+        if ok and curve.method != "polyline" and math.isfinite(j_poly):
+            ok = j_c <= j_poly * (1.0 + SMOOTHING_COST_TOLERANCE) + 1e-9
         if ok:
             timed["traj"] = traj
             timed["curve"] = curve
