@@ -246,3 +246,14 @@ def test_never_uses_intermediate_positions():
             if isinstance(node, ast.Call) and getattr(node.func, "id", "") in ("getattr", "setattr"):
                 for arg in node.args:
                     assert not (isinstance(arg, ast.Constant) and arg.value == "intermediate_positions")
+
+
+def test_vectorised_sampling_matches_ruckig_at_time(monkeypatch):
+    for path in (polyline_path(ZIGZAG), smooth_path(ZIGZAG, lambda c: True)):
+        fast = time_parameterise(path, LIMITS, start_speed_mps=0.5, dt_s=0.05)
+        monkeypatch.setattr(timing_mod, "_phase_table", lambda *a: None)   # force Trajectory.at_time
+        slow = time_parameterise(path, LIMITS, start_speed_mps=0.5, dt_s=0.05)
+        monkeypatch.undo()
+        np.testing.assert_array_equal(fast.t_s, slow.t_s)
+        np.testing.assert_allclose(fast.arc_length_m, slow.arc_length_m, atol=1e-9)
+        np.testing.assert_allclose(fast.speed_mps, slow.speed_mps, atol=1e-9)

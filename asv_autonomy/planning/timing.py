@@ -13,9 +13,9 @@ How (and why this respects the caps):
    its magnitude inside an interval never exceeds the larger end value; the
    interval cap is therefore a true bound for every output sample.
 2. Interval caps are rounded *down* to a geometric ladder of speed levels and
-   runs of equal level become segments; short segments are merged into a
-   neighbour, keeping the *minimum* cap, until there are at most
-   ``_MAX_SEGMENTS``.  Rounding down and merging by minimum only lower caps.
+   runs of equal level become segments; neighbours are merged, keeping the
+   *minimum* cap, cheapest first (estimated lost time), until there are at most
+   ``_MAX_SEGMENTS`` and none is tiny.  Rounding down and merging by minimum only lower caps.
 3. Each segment starts and ends with zero acceleration.  Between two speeds the
    shortest jerk-limited change (a=0 at both ends) needs the distance
    ``(v_a + v_b)/2 * T(|v_b - v_a|)``; a backward pass from the end speed and a
@@ -25,7 +25,8 @@ How (and why this respects the caps):
    with ``max_velocity = cap_k``, ``min_velocity = 0``.  Ruckig's profiles stay
    inside these limits, so the speed honours the cap, never reverses (s(t) is
    monotone), and acceleration/jerk stay within limits.  Samples are then
-   evaluated with ``Trajectory.at_time`` (no per-step integration).
+   evaluated in closed form from the profiles' constant-jerk phases
+   (vectorised; checked against ``Trajectory.at_time`` in the tests).
 
 Exceptions (logged at WARNING, never silent): if the start speed is above what
 the caps allow, the vessel brakes as hard as the limits allow from s=0 and the
@@ -38,6 +39,7 @@ remote (cloud) service in the Python package.  Pure: no I/O, no clock.
 
 from __future__ import annotations
 
+import heapq
 import logging
 import math
 
@@ -120,28 +122,71 @@ def _segments(s: np.ndarray, interval_cap: np.ndarray, v_target: float) -> tuple
     change = np.flatnonzero(np.diff(levels) != 0.0) + 1
     starts = np.r_[0, change]
     ends = np.r_[change, len(levels)]
-    caps = [float(levels[a]) for a in starts]
-    b_lo = [int(a) for a in starts]
-    b_hi = [int(b) for b in ends]
+    return _merge_segments(s, starts, ends, levels[starts])
+
+
+def _merge_segments(s, starts, ends, level_caps) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy merging on a linked list with a lazy heap: O(K log K) for K runs."""
+    k = len(level_caps)
+    cap = [float(c) for c in level_caps]
+    lo = [int(a) for a in starts]
+    hi = [int(b) for b in ends]
+    nxt = list(range(1, k)) + [-1]
+    prv = [-1] + list(range(k - 1))
+    alive = [True] * k
+    version = [0] * k
+    count = k
     min_len = max(1e-9, (s[-1] - s[0]) / (4 * _MAX_SEGMENTS))
-    while len(caps) > 1:
-        lens = np.array([s[h] - s[l] for l, h in zip(b_lo, b_hi)])
-        i = int(np.argmin(lens))
-        if len(caps) <= _MAX_SEGMENTS and lens[i] >= min_len:
-            break
-        # Merge into the neighbour with the closer cap; the merged cap is the minimum (conservative).
-        if i == 0:
-            j = 1
-        elif i == len(caps) - 1:
-            j = i - 1
-        else:
-            j = i - 1 if abs(caps[i - 1] - caps[i]) <= abs(caps[i + 1] - caps[i]) else i + 1
-        a, b = min(i, j), max(i, j)
-        caps[a] = min(caps[a], caps[b])
-        b_hi[a] = b_hi[b]
-        del caps[b], b_lo[b], b_hi[b]
-    bounds = np.array(b_lo + [b_hi[-1]])
-    return bounds, np.array(caps)
+
+    def seg_len(i: int) -> float:
+        return float(s[hi[i]] - s[lo[i]])
+
+    def merge_cost(a: int) -> float:
+        # Extra travel time if a and its successor share the lower cap (cap-speed estimate).
+        b = nxt[a]
+        m = min(cap[a], cap[b])
+        return seg_len(a) * (1.0 / m - 1.0 / cap[a]) + seg_len(b) * (1.0 / m - 1.0 / cap[b])
+
+    def merge(a: int) -> None:
+        nonlocal count
+        b = nxt[a]
+        cap[a] = min(cap[a], cap[b])   # the merged cap is the minimum: merging only lowers caps
+        hi[a] = hi[b]
+        alive[b] = False
+        nxt[a] = nxt[b]
+        if nxt[b] >= 0:
+            prv[nxt[b]] = a
+        version[a] += 1
+        count -= 1
+
+    heap = [(merge_cost(a), a, 0, 0) for a in range(k - 1)]
+    heapq.heapify(heap)
+    while count > _MAX_SEGMENTS and heap:
+        _, a, va, vb = heapq.heappop(heap)
+        b = nxt[a] if alive[a] else -1
+        if b < 0 or version[a] != va or version[b] != vb:
+            continue                      # stale entry
+        merge(a)
+        for x in (prv[a], a):
+            if x >= 0 and nxt[x] >= 0:
+                heapq.heappush(heap, (merge_cost(x), x, version[x], version[nxt[x]]))
+    # Tiny segments each cost an a=0 stop: fold them into the cheaper neighbour.
+    cur = 0
+    while cur >= 0 and count > 1:
+        if seg_len(cur) < min_len:
+            opts = [x for x in (prv[cur], cur) if x >= 0 and nxt[x] >= 0]
+            a = min(opts, key=merge_cost)
+            merge(a)
+            cur = a
+            continue
+        cur = nxt[cur]
+    order = []
+    i = 0
+    while i >= 0:
+        order.append(i)
+        i = nxt[i]
+    bounds = np.array([lo[i] for i in order] + [hi[order[-1]]])
+    return bounds, np.array([cap[i] for i in order])
 
 
 # --------------------------------------------------------------------------- main
@@ -285,13 +330,7 @@ def time_parameterise(
         t_rel = np.r_[t_rel, total]
     else:
         t_rel[-1] = total
-    seg_idx = np.clip(np.searchsorted(t_start, t_rel, side="right") - 1, 0, len(caps) - 1)
-    s_out = np.empty_like(t_rel)
-    v_out = np.empty_like(t_rel)
-    for j, (t, k) in enumerate(zip(t_rel, seg_idx)):
-        p, v, _ = pieces[k].at_time(float(t - t_start[k]))
-        s_out[j] = s_bound[k] + min(max(p[0], 0.0), lengths[k])
-        v_out[j] = v[0]
+    s_out, v_out = _evaluate(pieces, t_start, s_bound, t_rel)
     s_out = np.maximum.accumulate(np.clip(s_out, 0.0, length))   # guard float noise at segment joins
     s_out[-1] = length
     v_out = np.maximum(v_out, 0.0)
@@ -304,6 +343,48 @@ def time_parameterise(
     east[0], north[0] = pts[0]
     east[-1], north[-1] = pts[-1]
     return Trajectory(t0_s + t_rel, east, north, heading, v_out, curvature, s_out)
+
+
+def _phase_table(pieces, t_start, s_bound):
+    """Constant-jerk phases of all segments: (start time, s0, v0, a0, jerk) arrays.
+
+    Ruckig's profiles are piecewise cubic in time; reading the phases lets us
+    evaluate thousands of samples in numpy instead of one ``at_time`` call each.
+    Returns None if any segment carries a brake/accel sub-profile (not expected
+    with our inputs); the caller then falls back to ``at_time``.
+    """
+    t0, p0, v0, a0, jk = [], [], [], [], []
+    for traj, ts, sb in zip(pieces, t_start, s_bound):
+        prof = traj.profiles[0][0]
+        if prof.brake.duration > 0.0 or prof.accel.duration > 0.0:
+            return None
+        tt = ts + np.r_[0.0, np.cumsum(prof.t)[:-1]]
+        t0.append(tt)
+        p0.append(sb + np.asarray(prof.p[:7]))
+        v0.append(np.asarray(prof.v[:7]))
+        a0.append(np.asarray(prof.a[:7]))
+        jk.append(np.asarray(prof.j))
+    return tuple(np.concatenate(x) for x in (t0, p0, v0, a0, jk))
+
+
+def _evaluate(pieces, t_start, s_bound, t_rel) -> tuple[np.ndarray, np.ndarray]:
+    """s(t) and v(t) at the sample times, in plan-relative seconds."""
+    table = _phase_table(pieces, t_start, s_bound)
+    if table is None:
+        seg_idx = np.clip(np.searchsorted(t_start, t_rel, side="right") - 1, 0, len(pieces) - 1)
+        s_out = np.empty_like(t_rel)
+        v_out = np.empty_like(t_rel)
+        for j, (t, k) in enumerate(zip(t_rel, seg_idx)):
+            p, v, _ = pieces[k].at_time(float(t - t_start[k]))
+            s_out[j] = s_bound[k] + p[0]
+            v_out[j] = v[0]
+        return s_out, v_out
+    t0, p0, v0, a0, jk = table
+    i = np.clip(np.searchsorted(t0, t_rel, side="right") - 1, 0, len(t0) - 1)
+    tau = t_rel - t0[i]
+    s_out = p0[i] + tau * (v0[i] + tau * (a0[i] / 2.0 + tau * jk[i] / 6.0))
+    v_out = v0[i] + tau * (a0[i] + tau * jk[i] / 2.0)
+    return s_out, v_out
 
 
 def trajectory_to_wgs84(traj: Trajectory, datum: Datum) -> dict[str, np.ndarray]:
