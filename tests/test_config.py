@@ -68,3 +68,18 @@ def test_planner_section_is_validated_by_planner_settings():
     pytest.importorskip("asv_autonomy.planning.settings")
     with pytest.raises(ConfigError, match="planner.alpha"):
         validate_planner_section(parse_config({"planner": {"alpha": 2.0}}, "t.toml"))
+
+
+def test_run_check_config_cli(tmp_path):
+    import subprocess
+    import sys
+    good = tmp_path / "good.toml"
+    good.write_text('[node]\nvessel_id = "b1"\nscenario = "harbour"\n')
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[replan]\nperiod_s = -1\n')
+    r = subprocess.run([sys.executable, "-m", "asv_autonomy", "run", "--config", str(good), "--check-config"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([sys.executable, "-m", "asv_autonomy", "run", "--config", str(bad), "--check-config"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "replan.period_s" in r.stderr

@@ -259,3 +259,23 @@ def test_killed_node_liveliness_token_disappears(tmp_path):
             assert any("DELETE" in k and key == keys.alive(VID, "node") for k, key in events), events
     finally:
         stop(node, signal.SIGKILL)
+
+
+def test_raw_ais_nmea_becomes_a_track(node_env):
+    from asv_autonomy.node.ais import encode_position_nmea, encode_static_nmea
+    port, node, mon = node_env
+    lat, lon = DATUM.to_wgs84(250.0, -80.0)
+    a, b = encode_static_nmea(244000123, "NMEATEST", 25, 6, seq_id=4)
+    mon.s.put(keys.ais_nmea(VID), a)                    # fragments in separate samples
+    mon.s.put(keys.ais_nmea(VID), b)
+    mon.s.put(keys.ais_nmea(VID), "\n".join(encode_position_nmea(244000123, lat, lon, 2.0, 45.0)))
+
+    def seen():
+        if not mon.status:
+            return None
+        st = mon.status[-1][1]
+        return st if st["received"].get("nmea", 0) >= 2 and st["tracks"]["ais"] >= 1 else None
+    st = mon.wait_for(seen, "NMEA track in status")
+    assert node.poll() is None
+    # the new target shows up in the next plan's snapshot: a replan was triggered by it
+    mon.wait_for(lambda: any(p["trigger"] == "new_target" for _, p in mon.plans), "new_target replan")

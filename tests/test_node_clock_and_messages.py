@@ -1,0 +1,121 @@
+"""Node clocks (wall / messages) and the Plan / risk map -> wire conversions."""
+
+import math
+
+import numpy as np
+import jsonschema
+import pytest
+
+from asv_autonomy.node import wire
+from asv_autonomy.node.app import RejectLog, fast_enu, plan_to_msg, risk_map_to_msg
+from asv_autonomy.node.clock import MessageClock, WallClock, make_clock
+from asv_autonomy.node.replanner import ServedPlan
+from asv_autonomy.world.snapshot import Goal, OwnShipState, WorldSnapshot
+
+from node_fakes import CHART, DATUM, LIMITS, straight_plan
+
+
+class Fake:
+    def __init__(self, t=0.0):
+        self.t = t
+
+    def __call__(self):
+        return self.t
+
+
+def test_wall_clock_is_monotonic_plan_time_with_fixed_utc_anchor():
+    mono, wall = Fake(100.0), Fake(1.7e9)
+    c = WallClock(mono, wall)
+    assert c.now_s() == 0.0
+    mono.t, wall.t = 105.0, 1.7e9 - 50           # wall clock stepped back (NTP): plan clock unaffected
+    assert c.now_s() == 5.0
+    assert c.to_utc(5.0) == 1.7e9 + 5.0 and c.from_utc(1.7e9 + 5.0) == 5.0
+
+
+def test_message_clock_follows_ownship_stamps_at_rate_and_never_goes_back():
+    mono = Fake(0.0)
+    c = MessageClock(rate=4.0, monotonic=mono)
+    assert c.now_utc_s() is None and c.now_s() == 0.0
+    c.observe_ownship_utc(1000.0)
+    assert c.now_s() == 0.0 and c.now_utc_s() == 1000.0
+    mono.t = 0.5                                  # half a real second at 4x
+    assert c.now_s() == pytest.approx(2.0)
+    c.observe_ownship_utc(1001.0)                 # newest stamp behind the extrapolation
+    assert c.now_s() >= 2.0
+    mono.t = 1.0
+    c.observe_ownship_utc(1004.0)
+    assert c.now_s() == pytest.approx(4.0)
+    c.observe_ownship_utc(1003.0)                 # older stamp: ignored
+    assert c.now_s() == pytest.approx(4.0)
+    assert c.to_utc(4.0) == 1004.0
+
+
+def test_make_clock_rejects_unknown_source():
+    assert isinstance(make_clock("wall"), WallClock)
+    assert isinstance(make_clock("messages", 2.0), MessageClock)
+    with pytest.raises(ValueError, match="time_source"):
+        make_clock("gps")
+
+
+def test_fast_enu_matches_datum():
+    f = fast_enu(DATUM)
+    for lat, lon in [(59.9, 10.7), (59.91, 10.69), (59.899, 10.7123)]:
+        e, n = f(lat, lon)
+        e2, n2 = DATUM.to_enu(lat, lon)
+        assert e == pytest.approx(e2, abs=1e-9) and n == pytest.approx(n2, abs=1e-9)
+
+
+def _snap(t=10.0):
+    return WorldSnapshot(t, DATUM, CHART, LIMITS, OwnShipState(0, 0, 0, 0, None, t), Goal(0, 200, 5))
+
+
+def test_plan_to_msg_converts_units_decimates_and_validates():
+    snap = _snap()
+    plan = straight_plan(snap, "p7")
+    c = WallClock(Fake(0.0), Fake(1.7e9))
+    served = ServedPlan(plan, snap, "g", 1, "period", 10.5)
+    msg = plan_to_msg(served, "boat", c, DATUM, max_samples=10)
+    d = wire.to_dict(msg)
+    jsonschema.validate(d, wire.json_schema("asv.plan/v1"))
+    tr = d["trajectory"]
+    assert len(tr["t_utc_s"]) <= 11 and len(d["hazard_along"]) == len(tr["t_utc_s"])
+    assert tr["t_utc_s"][0] == pytest.approx(1.7e9 + 10.0) and d["stamp_utc_s"] == pytest.approx(1.7e9 + 10.5)
+    e, n = DATUM.to_enu(tr["lat_deg"][-1], tr["lon_deg"][-1])   # last sample kept
+    assert (e, n) == (pytest.approx(0.0, abs=0.01), pytest.approx(200.0, abs=0.01))
+    assert d["min_distance_target_m"] is None                     # inf -> null
+    assert all(0 <= h <= 360 for h in tr["heading_deg"])
+    assert wire.decode_plan(wire.encode_plan(msg)) == msg
+
+
+class Grid:
+    stamp_s = 10.0
+    east_m = np.arange(0.0, 50.0, 10.0)
+    north_m = np.arange(0.0, 30.0, 10.0)
+    resolution_m = 10.0
+    p_collision = np.full((3, 5), 0.25)
+    p_grounding = np.linspace(0, 1, 15).reshape(3, 5)
+
+
+def test_risk_map_to_msg_is_georeferenced_and_valid():
+    c = WallClock(Fake(0.0), Fake(1.7e9))
+    msg = risk_map_to_msg(Grid(), "boat", c, DATUM, 11.0)
+    d = wire.to_dict(msg)
+    jsonschema.validate(d, wire.json_schema("asv.risk_map/v1"))
+    assert (d["nx"], d["ny"]) == (5, 3) and d["east_min_m"] == 0.0 and d["resolution_m"] == 10.0
+    lat1, lon1 = DATUM.to_wgs84(40.0, 20.0)
+    assert d["bbox"]["lat_max_deg"] == pytest.approx(lat1) and d["bbox"]["lon_max_deg"] == pytest.approx(lon1)
+    assert d["p_grounding"][2][4] == 1.0 and d["snapshot_utc_s"] == pytest.approx(1.7e9 + 10.0)
+
+
+def test_reject_log_is_rate_limited_per_reason(caplog):
+    t = Fake(0.0)
+    rl = RejectLog(10.0, t)
+    with caplog.at_level("WARNING"):
+        for _ in range(100):
+            rl("ais", "malformed_json", "x")
+        rl("ais", "non_finite", "y")
+        t.t = 11.0
+        rl("ais", "malformed_json", "z")
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 3
+    assert "+99 more" in lines[-1]
