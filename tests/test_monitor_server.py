@@ -1,0 +1,149 @@
+"""Monitor HTTP server: static page, JSON, server-sent events, loopback only, slow clients."""
+
+from __future__ import annotations
+
+import http.client
+import json
+import socket
+import threading
+import urllib.error
+import urllib.request
+
+import pytest
+
+from asv_autonomy.monitor.server import MonitorServer, check_loopback
+from asv_autonomy.monitor.state import MonitorState
+from asv_autonomy.monitor.synthetic import SyntheticVessel
+from asv_autonomy.node import keys, wire
+from asv_autonomy.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def harbour():
+    return load_scenario("harbour")
+
+
+@pytest.fixture
+def served(harbour):
+    state = MonitorState(scenario=harbour)
+    srv = MonitorServer(state, "127.0.0.1", 0, min_interval_s=0.02).start()
+    try:
+        yield state, srv
+    finally:
+        srv.close()
+
+
+def get(url, timeout=5):
+    with urllib.request.urlopen(url, timeout=timeout) as r:
+        return r.status, r.headers.get("Content-Type"), r.read()
+
+
+def read_events(resp, want, limit=400):
+    """Read SSE events until every name in ``want`` (name -> predicate) matched; returns them."""
+    got = {}
+    name = None
+    for _ in range(limit):
+        line = resp.readline().decode().rstrip("\n")
+        if line.startswith("event: "):
+            name = line[7:]
+        elif line.startswith("data: ") and name:
+            data = json.loads(line[6:])
+            if name in want and want[name](data):
+                got[name] = data
+            if set(got) == set(want):
+                return got
+    raise AssertionError(f"events {sorted(set(want) - set(got))} never arrived")
+
+
+def test_check_loopback():
+    assert check_loopback("127.0.0.1") == "127.0.0.1"
+    assert check_loopback("localhost") == "127.0.0.1"
+    for bad in ("0.0.0.0", "", "192.168.1.10", "example.com", "::"):
+        with pytest.raises(ValueError, match="loopback"):
+            check_loopback(bad)
+    with pytest.raises(ValueError):
+        MonitorServer(MonitorState(), "0.0.0.0", 0)
+
+
+def test_static_page_and_api(served, harbour):
+    state, srv = served
+    assert srv.server_address[0] == "127.0.0.1" and srv.url.startswith("http://127.0.0.1:")
+    code, ctype, body = get(srv.url)
+    assert code == 200 and ctype.startswith("text/html")
+    assert b'src="/static/app.js"' in body and b"http" not in body.replace(b"http-equiv", b"").split(b"<body>")[1]
+    code, ctype, js = get(srv.url + "static/app.js")
+    assert ctype.startswith("text/javascript") and b"EventSource" in js and b"__monitorState" in js
+    assert b"https://" not in js and b"http://" not in js           # no CDN, nothing external
+    code, ctype, css = get(srv.url + "static/style.css")
+    assert ctype.startswith("text/css")
+    for bad in ("static/../state.py", "static/nope.js", "nothing"):
+        with pytest.raises(urllib.error.HTTPError) as e:
+            get(srv.url + bad)
+        assert e.value.code == 404
+    sv = SyntheticVessel(harbour)
+    for k, p, e in sv.samples(3.0):
+        state.ingest(k, p, e)
+    code, ctype, body = get(srv.url + "api/state")
+    snap = json.loads(body)
+    assert set(snap) == {"chart", "live", "plan/asv1", "risk/asv1"}
+    assert snap["plan/asv1"]["plan"]["plan_id"] == "plan-0000"
+    code, ctype, body = get(srv.url + "api/part/plan/asv1")
+    assert json.loads(body)["plan"]["plan_id"] == "plan-0000"
+
+
+def test_sse_sends_parts_then_updates(served, harbour):
+    state, srv = served
+    sv = SyntheticVessel(harbour)
+    for k, p, e in sv.samples(1.0):
+        state.ingest(k, p, e)
+    conn = http.client.HTTPConnection("127.0.0.1", srv.server_address[1], timeout=10)
+    try:
+        conn.request("GET", "/events")
+        resp = conn.getresponse()
+        assert resp.status == 200 and resp.getheader("Content-Type") == "text/event-stream"
+        first = read_events(resp, {"chart": lambda d: d["chart"]["name"] == "harbour",
+                                   "live": lambda d: "asv1" in d["vessels"],
+                                   "plan": lambda d: d["plan"]["plan_id"] == "plan-0000",
+                                   "risk": lambda d: d["risk"]["nx"] == 32})
+        assert first["live"]["vessels"]["asv1"]["ownship"] is not None
+        # a new plan and own-ship state are pushed without asking
+        for k, p, e in sv.samples(12.0, risk=False):
+            state.ingest(k, p, e)
+        upd = read_events(resp, {"plan": lambda d: d["plan"]["plan_id"] == "plan-0001",
+                                 "live": lambda d: d["vessels"]["asv1"]["plan_id"] == "plan-0001"})
+        e12, n12, _ = sv.ownship_enu(12.0)
+        assert upd["live"]["vessels"]["asv1"]["ownship"]["east_m"] == pytest.approx(e12, abs=0.02)
+    finally:
+        conn.close()
+
+
+def test_stalled_browser_does_not_block_ingest_or_other_clients(harbour):
+    state = MonitorState(scenario=harbour)
+    srv = MonitorServer(state, "127.0.0.1", 0, min_interval_s=0.0, write_timeout_s=2.0).start()
+    stalled = socket.create_connection(("127.0.0.1", srv.server_address[1]))
+    try:
+        stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        stalled.sendall(b"GET /events HTTP/1.1\r\nHost: x\r\n\r\n")     # ...and never read
+        sv = SyntheticVessel(harbour)
+        done = threading.Event()
+
+        def producer():
+            for i in range(150):      # ~150 risk maps + plans: far more than the stalled socket buffers
+                for k, p, e in sv.samples(float(i)):
+                    state.ingest(k, p, e)
+            done.set()
+
+        th = threading.Thread(target=producer, daemon=True)
+        th.start()
+        th.join(60)
+        assert done.is_set(), "ingest blocked behind a browser that does not read"
+        _, _, body = get(srv.url + "api/part/plan/asv1")
+        assert json.loads(body)["plan"]["plan_id"] == "plan-0014"      # the latest, not a queued old one
+        conn = http.client.HTTPConnection("127.0.0.1", srv.server_address[1], timeout=10)
+        conn.request("GET", "/events")
+        got = read_events(conn.getresponse(), {"plan": lambda d: d["plan"]["plan_id"] == "plan-0014"})
+        assert got["plan"]["previous"]["plan_id"] == "plan-0013"
+        conn.close()
+    finally:
+        stalled.close()
+        srv.close()
