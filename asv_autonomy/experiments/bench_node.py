@@ -26,6 +26,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -151,6 +152,7 @@ def run_bench(args) -> dict:
                             stdout=subprocess.DEVNULL, stderr=open(tmp / "node.log", "w"), env=env)
     flood = None
     stop = threading.Event()
+    ok_run = False
     result: dict = {"scenario": args.scenario, "targets": args.targets, "events_requested": args.events,
                     "time_budget_s": args.time_budget, "refine_iterations": args.refine_iterations}
     try:
@@ -293,6 +295,7 @@ def run_bench(args) -> dict:
                 result["node_status"] = {k: (mon.status or {}).get(k) for k in ("state", "rejected", "planner", "tracks")}
             stop.set()
             feeder.join(2)
+        ok_run = True
     finally:
         stop.set()
         if flood is not None and flood.poll() is None:
@@ -305,6 +308,8 @@ def run_bench(args) -> dict:
             except subprocess.TimeoutExpired:
                 node.kill()
                 node.wait(5)
+        if ok_run:
+            shutil.rmtree(tmp, ignore_errors=True)     # keep node.log only when something failed
     return result
 
 

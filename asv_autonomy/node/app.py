@@ -126,6 +126,7 @@ class RejectLog:
 
 
 # --------------------------------------------------------------------------- the node
+MAX_MAP_CELLS_PER_AXIS = 250
 @dataclass
 class Core:
     """What the node plans with: (planner, checker, risk_mapper) callables."""
@@ -142,7 +143,6 @@ def pipeline_core(cfg: NodeConfig) -> Core:
     from ..risk.model import load_risk_model
     settings = validate_planner_section(cfg)
     risk = load_risk_model()
-    res = cfg.publish.risk_map_resolution_m
 
     def planner(snap, plan_id, seed):
         return pipeline.plan(snap, settings, risk, seed=seed, plan_id=plan_id)
@@ -151,6 +151,9 @@ def pipeline_core(cfg: NodeConfig) -> Core:
         return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s)
 
     def risk_mapper(snap):
+        # monitors get a downsampled raster: at most MAX_MAP_CELLS_PER_AXIS cells a side
+        bb = snap.chart.bounds
+        res = max(cfg.publish.risk_map_resolution_m, max(bb.width_m, bb.height_m) / MAX_MAP_CELLS_PER_AXIS)
         return risk_map(snap, risk, resolution_m=res)
 
     return Core(planner, checker, risk_mapper if cfg.publish.risk_map else None)
