@@ -17,6 +17,7 @@
   const dbg = { connected: false, events: S.events, frames: 0, vessels: [], selected: "", layer: "hazard",
                 drawn: {}, banner: null, errors };
   window.__monitorState = dbg;
+  window.__monitorW2S = (e, n) => w2s(e, n);     // for tests: world metres -> canvas pixels
 
   const $ = (id) => document.getElementById(id);
   const canvas = $("map");
