@@ -135,6 +135,28 @@ refine_iterations = {refine_iterations}
 """)
 
 
+def _event(mon: _Monitor, blocker, sc, rng) -> tuple[float, str] | None:
+    """Put the blocker half-way along the served plan; (latency_s, trigger) of the first
+    plan made from a snapshot that includes it, or None after 3 s."""
+    with mon.lock:
+        _, cur = mon.plans[-1]
+        n_before = len(mon.plans)
+    tr = cur["trajectory"]
+    j = int(len(tr["lat_deg"]) * rng.uniform(0.35, 0.65))
+    t0 = time.time()
+    blocker.put(wire.encode_radar_track(wire.RadarTrackMsg(VID, t0, "blocker", tr["lat_deg"][j], tr["lon_deg"][j],
+                                                           0.0, 0.0)))
+
+    def arrived():
+        for t, p in mon.plans[n_before:]:
+            if p["snapshot_utc_s"] >= t0 - 1e-3:
+                return t, p
+        return None
+    with mon.cond:
+        got = mon.cond.wait_for(arrived, timeout=3.0)
+    return None if not got else (got[0] - t0, got[1]["trigger"])
+
+
 def _pct(xs, q):
     return float(np.percentile(xs, q)) if xs else float("nan")
 
@@ -202,31 +224,12 @@ def run_bench(args) -> dict:
             # ---- latency events
             lat_s, misses, triggers = [], 0, {}
             for ev in range(args.events):
-                with mon.lock:
-                    _, cur = mon.plans[-1]
-                tr = cur["trajectory"]
-                m = len(tr["lat_deg"])
-                j = int(m * rng.uniform(0.35, 0.65))
-                e, n = sc.datum.to_enu(tr["lat_deg"][j], tr["lon_deg"][j])
-                la, lo = sc.datum.to_wgs84(e, n)
-                with mon.lock:
-                    n_before = len(mon.plans)
-                t0 = time.time()
-                blocker.put(wire.encode_radar_track(wire.RadarTrackMsg(VID, t0, "blocker", la, lo, 0.0, 0.0)))
-
-                def arrived():
-                    for t, p in mon.plans[n_before:]:
-                        if p["snapshot_utc_s"] >= t0 - 1e-3:
-                            return t, p
-                    return None
-                with mon.cond:
-                    got = mon.cond.wait_for(arrived, timeout=3.0)
-                if not got:
+                r = _event(mon, blocker, sc, rng)
+                if r is None:
                     misses += 1
                 else:
-                    t, p = got
-                    lat_s.append(t - t0)
-                    triggers[p["trigger"]] = triggers.get(p["trigger"], 0) + 1
+                    lat_s.append(r[0])
+                    triggers[r[1]] = triggers.get(r[1], 0) + 1
                 # keep the blocker alive (radar timeout) but let the next event move it
                 time.sleep(0.25 + 0.1 * rng.random())
             with mon.lock:
@@ -255,20 +258,16 @@ def run_bench(args) -> dict:
             flood.stdin.write("go\n")
             flood.stdin.flush()
             t_go = time.time()
-            # latency during the flood: one more event in the middle
-            time.sleep(args.flood_seconds / 2)
-            with mon.lock:
-                _, cur = mon.plans[-1]
-                n_before = len(mon.plans)
-            tr = cur["trajectory"]
-            j = len(tr["lat_deg"]) // 2
-            t0 = time.time()
-            blocker.put(wire.encode_radar_track(wire.RadarTrackMsg(VID, t0, "blocker", tr["lat_deg"][j],
-                                                                   tr["lon_deg"][j], 0.0, 0.0)))
-            with mon.cond:
-                got = mon.cond.wait_for(lambda: next(((t, p) for t, p in mon.plans[n_before:]
-                                                      if p["snapshot_utc_s"] >= t0 - 1e-3), None), timeout=3.0)
-            flood_latency = (got[0] - t0) if got else None
+            # latency while the flood runs: keep injecting events
+            flood_lat, flood_miss = [], 0
+            time.sleep(0.3)
+            while time.time() < t_go + args.flood_seconds - 0.4:
+                r = _event(mon, blocker, sc, rng)
+                if r is None:
+                    flood_miss += 1
+                else:
+                    flood_lat.append(r[0])
+                time.sleep(0.1)
             report = json.loads(flood.stdout.readline())
             t_end = time.time()
             flood.wait(10)
@@ -289,7 +288,9 @@ def run_bench(args) -> dict:
                 "ingested": ingested, "ingested_msgs_per_s": ingested / report["seconds"],
                 "loss_fraction": max(0.0, 1.0 - ingested / max(1, report["sent"])),
                 "drain_s": max(0.0, last_change - t_end),
-                "replan_latency_during_flood_ms": None if flood_latency is None else 1e3 * flood_latency,
+                "flood_events": len(flood_lat), "flood_missed": flood_miss,
+                "flood_latency_median_ms": 1e3 * _pct(flood_lat, 50),
+                "flood_latency_p95_ms": 1e3 * _pct(flood_lat, 95),
             }
             with mon.lock:
                 result["node_status"] = {k: (mon.status or {}).get(k) for k in ("state", "rejected", "planner", "tracks")}
@@ -326,7 +327,8 @@ def main(args) -> int:
         f"missed {lat['missed']}\n"
         f"ingest: offered {thr['offered_msgs_per_s']:.0f} msg/s, ingested {thr['ingested_msgs_per_s']:.0f} msg/s, "
         f"loss {100 * thr['loss_fraction']:.1f} %, drain {thr['drain_s']:.2f} s, "
-        f"replan latency during flood {thr['replan_latency_during_flood_ms']} ms\n")
+        f"replan latency during the flood: median {thr['flood_latency_median_ms']:.0f} ms, "
+        f"p95 {thr['flood_latency_p95_ms']:.0f} ms over {thr['flood_events']} events\n")
     return 0
 
 
