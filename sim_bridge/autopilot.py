@@ -678,7 +678,7 @@ class SimAutopilot:
             return self._follow_leg()
         nxt = self._next_nav_enu(self.nav_seq)
         v = self.speed_cmd_mps
-        if dist < self.gp.turn_slowdown_dist_m:
+        if dist < self.gp.turn_slowdown_dist_m and nxt is not None:
             v *= turn_speed_factor(origin, tgt, nxt, self.gp)
         if nxt is None:
             # Final waypoint: brake so we stop near it.

@@ -207,14 +207,17 @@ def _dedupe(curve: np.ndarray) -> np.ndarray:
     return out
 
 
-def _leg_speed(s0: float, s1: float, arc: np.ndarray, speed: np.ndarray, min_speed_mps: float) -> float:
+def _leg_speed(s0: float, s1: float, arc: np.ndarray, speed: np.ndarray, min_speed_mps: float,
+               final: bool = False) -> float:
     """Commanded speed for a leg: the median of the timed profile over the leg.
-    The median ignores the ramps at both ends, which the autopilot makes itself."""
+    The median ignores the ramps at both ends, which the autopilot makes itself.
+    On the final leg the profile is mostly the stopping ramp, and the autopilot
+    brakes for its last waypoint anyway: command the leg's top speed there."""
     if arc is None or len(arc) == 0:
         return float("nan")
     inside = (arc >= s0 - 1e-6) & (arc <= s1 + 1e-6)
     if inside.sum() >= 1:
-        v = float(np.median(speed[inside]))
+        v = float(np.max(speed[inside])) if final else float(np.median(speed[inside]))
     else:
         v = float(np.interp(0.5 * (s0 + s1), arc, speed))
     return max(v, min_speed_mps)
@@ -301,7 +304,7 @@ def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | 
         if settings.fixed_speed_mps is not None:
             v = max(float(settings.fixed_speed_mps), settings.min_speed_mps)
         elif arc_t is not None:
-            v = _leg_speed(wp_arc[k], wp_arc[k + 1], arc_t, speed_t, settings.min_speed_mps)
+            v = _leg_speed(wp_arc[k], wp_arc[k + 1], arc_t, speed_t, settings.min_speed_mps, final=(k == n_wp - 1))
         else:
             v = float("nan")
         if math.isfinite(v):

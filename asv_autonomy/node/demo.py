@@ -1,0 +1,320 @@
+"""`asv-autonomy demo [SCENARIO]`: the closed loop on loopback, in one command.
+
+    simulator (own process)            node (this process)                  monitor (this process)
+    autopilot  --MAVLink 2 tcp-->      MAVLink commander <- replanner       Zenoh client: own ship,
+    traffic    --Zenoh (client)-->     Zenoh hub (peer, listening)  -->     tracks, plans, status
+    bridge     --Zenoh (client)-->
+
+All on 127.0.0.1, Zenoh multicast scouting and gossip off.  The node follows the
+simulated clock through the own-ship stamps (``time_source = "messages"``), so
+``--speedup K`` speeds up the whole stack.  The simulator arms the boat only when
+the commander asks, which the demo allows (``allow_arm``/``allow_auto``).
+
+At the end a report: arrival, time, path length, minimum distance to each target
+and to land, CPA per encounter, replans and uploads, collisions (ground truth
+from the simulator).  Exit status 0 when the boat arrived without a collision.
+
+``--autopilot tcp:127.0.0.1:5760`` drives ArduPilot Rover SITL instead of our
+simulator (see sim_bridge/README.md); the simulator process then only runs the
+traffic and the telemetry bridge (on ``--telemetry``, default the SITL port + 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", nargs="?", default="harbour", help="shipped scene name or scenario TOML (default harbour)")
+    parser.add_argument("--speedup", type=float, default=1.0, help="run the simulation K times faster than real time")
+    parser.add_argument("--timeout-s", type=float, default=300.0, help="give up after this much simulated time")
+    parser.add_argument("--no-monitor", action="store_true", help="no live monitor (CI)")
+    parser.add_argument("--headless", action="store_true", help="plain progress lines instead of a live status line")
+    parser.add_argument("--autopilot", default=None, metavar="URL",
+                        help="drive this autopilot (ArduPilot Rover SITL: tcp:127.0.0.1:5760) instead of the simulator")
+    parser.add_argument("--telemetry", default=None, metavar="URL",
+                        help="with --autopilot: where the telemetry bridge connects (default: same host, port + 2)")
+    parser.add_argument("--vessel-id", default="asv1")
+    parser.add_argument("--alpha", type=float, default=None, help="planner alpha (default: the scenario's)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ekf-delay-s", type=float, default=3.0, help="simulated autopilot: seconds until arming is possible")
+    parser.add_argument("--out", default=None, help="write the report JSON here")
+    parser.add_argument("--keep-logs", default=None, metavar="DIR", help="keep the simulator log here")
+
+
+# --------------------------------------------------------------------------- monitor
+class Monitor:
+    """Zenoh client that watches the vessel through the wire contract only."""
+
+    def __init__(self, session, vessel_id: str, datum, goal, targets_radius: dict | None = None):
+        from . import keys, wire
+        self.datum = datum
+        self.goal = goal
+        self.lock = threading.Lock()
+        self.own = None
+        self.own_enu = None
+        self.status = None
+        self.plans = 0
+        self.last_plan_id = None
+        self.ais: dict[int, object] = {}
+        self.min_target_m: dict[str, float] = {}
+        self._subs = [
+            session.declare_subscriber(keys.ownship_state(vessel_id), self._cb(wire.decode_ownship_state, self._on_own)),
+            session.declare_subscriber(keys.status(vessel_id), self._cb(wire.decode_status, self._on_status)),
+            session.declare_subscriber(keys.plan(vessel_id), self._cb(wire.decode_plan, self._on_plan)),
+            session.declare_subscriber(keys.ais_tracks_all(vessel_id), self._cb(wire.decode_ais_track, self._on_ais)),
+        ]
+
+    @staticmethod
+    def _cb(decode, handler):
+        def cb(sample):
+            try:
+                handler(decode(bytes(sample.payload.to_bytes())))
+            except Exception:      # a bad sample must not stop the monitor
+                log.debug("monitor: undecodable sample", exc_info=True)
+        return cb
+
+    def _on_own(self, m) -> None:
+        e, n = self.datum.to_enu(m.lat_deg, m.lon_deg)
+        with self.lock:
+            self.own, self.own_enu = m, (e, n)
+            for a in self.ais.values():
+                ae, an = self.datum.to_enu(a.lat_deg, a.lon_deg)
+                # Predict the target to the own-ship stamp (constant velocity, as AIS users do).
+                dt = m.stamp_utc_s - a.stamp_utc_s
+                c = math.radians(a.course_deg)
+                ae += a.speed_mps * math.sin(c) * dt
+                an += a.speed_mps * math.cos(c) * dt
+                key = a.name or str(a.mmsi)
+                self.min_target_m[key] = min(self.min_target_m.get(key, math.inf), math.hypot(ae - e, an - n))
+
+    def _on_status(self, m) -> None:
+        with self.lock:
+            self.status = m
+
+    def _on_plan(self, m) -> None:
+        with self.lock:
+            self.plans += 1
+            self.last_plan_id = m.plan_id
+
+    def _on_ais(self, m) -> None:
+        with self.lock:
+            self.ais[m.mmsi] = m
+
+    def line(self, sim_t: float) -> str:
+        with self.lock:
+            own, st, enu = self.own, self.status, self.own_enu
+            mins = dict(self.min_target_m)
+            plans = self.plans
+        if own is None:
+            return f"t={sim_t:6.1f}s  waiting for own-ship state (autopilot EKF / bridge)"
+        dgoal = math.hypot(enu[0] - self.goal.east_m, enu[1] - self.goal.north_m)
+        veh = (st.vehicle if st is not None else {}) or {}
+        tgt = " ".join(f"{k}:{v:.1f}m" for k, v in sorted(mins.items())) or "-"
+        state = st.state if st is not None else "?"
+        return (f"t={sim_t:6.1f}s  pos=({enu[0]:6.1f},{enu[1]:6.1f})  v={own.speed_mps:4.2f}m/s  goal {dgoal:6.1f}m  "
+                f"node={state:<12} mode={veh.get('mode') or '-':<6} plans={plans:<4} uploads={veh.get('uploads', 0):<4} "
+                f"min target {tgt}")
+
+    def close(self) -> None:
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:
+                log.debug("undeclare failed", exc_info=True)
+
+
+# --------------------------------------------------------------------------- running
+def _node_config(args, sc, zport: int, mav_url: str):
+    from .config import parse_config
+    planner = dict(sc.planner)
+    if args.alpha is not None:
+        planner["alpha"] = float(args.alpha)
+    planner.setdefault("time_budget_s", 0.15)
+    data = {
+        "node": {"vessel_id": args.vessel_id, "scenario": str(args.scenario), "time_source": "messages",
+                 "time_rate": float(args.speedup)},
+        "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{zport}"], "connect": [], "lease_ms": 2000},
+        "replan": {"seed": int(args.seed)},
+        "publish": {"risk_map": False},
+        "planner": planner,
+        "mavlink": {"url": mav_url, "allow_arm": True, "allow_auto": True},
+    }
+    return parse_config(data, "demo")
+
+
+def _start_sim(args, tmp: Path, zport: int, mport: int | None, epoch: float,
+               goal_radius_m: float) -> tuple[subprocess.Popen, Path, Path]:
+    ready, report = tmp / "sim_ready.json", tmp / "sim_report.json"
+    cmd = [sys.executable, "-m", "asv_autonomy", "sim", str(args.scenario), "--vessel-id", args.vessel_id,
+           "--speedup", repr(float(args.speedup)), "--clock-epoch", repr(epoch), "--zenoh-mode", "client",
+           "--zenoh-connect", f"tcp/127.0.0.1:{zport}", "--ready-file", str(ready), "--report-out", str(report),
+           "--ekf-delay-s", repr(float(args.ekf_delay_s)), "--seed", str(args.seed)]
+    if mport is not None:
+        # WP_RADIUS well inside the goal radius, or the boat may stop on its edge.
+        cmd += ["--port", str(mport), "--wp-radius", repr(min(3.0, 0.5 * goal_radius_m))]
+    else:
+        cmd += ["--autopilot", args.telemetry]
+    log_path = (Path(args.keep_logs) if args.keep_logs else tmp) / "sim.log"
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(log_path, "w"))
+    end = time.monotonic() + 60
+    while not ready.exists():
+        if proc.poll() is not None or time.monotonic() > end:
+            _stop_proc(proc)
+            raise RuntimeError(f"simulator did not start; see {log_path}:\n{log_path.read_text()[-1500:]}")
+        time.sleep(0.05)
+    return proc, ready, report
+
+
+def _stop_proc(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
+def run_demo(args, out=sys.stdout) -> dict:
+    from ..mavlink.mission import chart_segment_checker
+    from ..scenario import load_scenario
+    from sim_bridge.clock import SimClock
+    from .app import Node
+    from .mavlink_commander import create
+    from .zenoh_util import free_port, loopback_config, open_session
+
+    if not args.speedup > 0:
+        raise ValueError("--speedup must be > 0")
+    sc = load_scenario(args.scenario)
+    zport = free_port()
+    if args.autopilot:
+        mport = None
+        mav_url = args.autopilot
+        if args.telemetry is None:
+            kind, host, port = mav_url.split(":")
+            args.telemetry = f"{kind}:{host}:{int(port) + 2}"
+    else:
+        mport = free_port()
+        mav_url = f"tcp:127.0.0.1:{mport}"
+    cfg = _node_config(args, sc, zport, mav_url)
+    epoch = time.time()
+    clock = SimClock(epoch, float(args.speedup))
+    # The commander converts plans with a land check on top of the planner's validation.
+    vehicle = create(cfg.mavlink, sc.datum,
+                     segment_ok=chart_segment_checker(sc.chart, max(0.5, sc.limits.land_clearance_m - 0.5)))
+    node = Node(cfg, scenario=sc, vehicle=vehicle)
+    t_wall0 = time.monotonic()
+    sim = monitor = msession = None
+    result: dict = {}
+    with tempfile.TemporaryDirectory() as td:
+        tmp = Path(td)
+        try:
+            node.start()
+            sim, _, report_path = _start_sim(args, tmp, zport, mport, epoch, sc.goal.radius_m)
+            if not args.no_monitor:
+                msession = open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{zport}"]))
+                monitor = Monitor(msession, args.vessel_id, sc.datum, sc.goal)
+            tty = hasattr(out, "isatty") and out.isatty() and not args.headless
+            next_line = 0.0
+            arrived_at = None
+            while True:
+                t = clock.now_s()
+                state = node.replanner.state
+                if state == "goal_reached" and arrived_at is None:
+                    arrived_at = t
+                if arrived_at is not None and t - arrived_at > 3.0:     # let it come to rest
+                    break
+                if t > args.timeout_s:
+                    log.warning("demo: timeout after %.0f s simulated", t)
+                    break
+                if sim.poll() is not None:
+                    raise RuntimeError("the simulator exited early")
+                if monitor is not None and t >= next_line:
+                    line = monitor.line(t)
+                    if tty:
+                        out.write("\r" + line[:200].ljust(200))
+                    else:
+                        out.write(line + "\n")
+                    out.flush()
+                    next_line = t + (0.5 if tty else 5.0)
+                time.sleep(0.05)
+            if tty:
+                out.write("\n")
+            vstatus = vehicle.status()
+            replans = dict(node.replanner.replans)
+            pstats = node.replanner.planner_stats()
+            mon_min = dict(monitor.min_target_m) if monitor is not None else {}
+        finally:
+            if monitor is not None:
+                monitor.close()
+            if msession is not None:
+                msession.close()
+            node.stop()           # first, so the commander does not report the simulator leaving
+            if sim is not None:
+                _stop_proc(sim)
+        truth = json.loads(report_path.read_text()) if report_path.exists() else {}
+    result = {
+        "scenario": sc.name, "speedup": float(args.speedup), "wall_time_s": round(time.monotonic() - t_wall0, 2),
+        "arrived": bool(truth.get("arrived")), "arrival_time_s": truth.get("arrival_time_s"),
+        "path_length_m": truth.get("path_length_m"),
+        "min_distance_target_m": truth.get("min_distance_target_m", {}),
+        "min_hull_margin_m": truth.get("min_hull_margin_m", {}),
+        "min_distance_land_m": truth.get("min_distance_land_m"), "min_clearance_m": truth.get("min_clearance_m"),
+        "encounters": truth.get("encounters", []), "collisions": truth.get("collisions"),
+        "groundings": truth.get("groundings"), "safety_radius_m": sc.limits.safety_radius_m,
+        "replans": sum(replans.values()), "replans_by_trigger": replans,
+        "uploads": vstatus.get("uploads"), "upload_failures": vstatus.get("upload_failures"),
+        "planner": pstats, "monitor_min_distance_target_m": {k: round(v, 3) for k, v in mon_min.items()},
+        "autopilot": truth.get("autopilot"), "traffic": truth.get("traffic"),
+    }
+    return result
+
+
+def format_report(r: dict) -> str:
+    f = lambda x, u="": "-" if x is None else (f"{x:.1f}{u}" if isinstance(x, (int, float)) else str(x))
+    lines = [
+        f"== demo report: {r['scenario']} (speedup {r['speedup']:g}, wall {r['wall_time_s']:.1f} s) ==",
+        f"arrived:              {'yes' if r['arrived'] else 'NO'}" + (f" after {f(r['arrival_time_s'], ' s')}" if r['arrived'] else ""),
+        f"path length:          {f(r['path_length_m'], ' m')}",
+        f"min distance to land: {f(r['min_distance_land_m'], ' m')} (non-navigable water: {f(r['min_clearance_m'], ' m')})",
+    ]
+    for k, v in sorted((r.get("min_distance_target_m") or {}).items()):
+        lines.append(f"min distance {k}: {f(v, ' m')} centre to centre, hull margin "
+                     f"{f((r.get('min_hull_margin_m') or {}).get(k), ' m')} (safety radius {r['safety_radius_m']:g} m)")
+    for e in r.get("encounters") or []:
+        lines.append(f"encounter {e['target']}: CPA {f(e['cpa_m'], ' m')} at t={f(e['cpa_time_s'], ' s')}")
+    lines += [
+        f"replans:              {r['replans']} {r.get('replans_by_trigger') or ''}",
+        f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')})",
+        f"collisions:           {r.get('collisions')}   groundings: {r.get('groundings')}",
+    ]
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    from ..scenario import ScenarioError
+    try:
+        r = run_demo(args)
+    except (ScenarioError, ValueError, RuntimeError, OSError) as exc:
+        log.error("demo: %s", exc)
+        return 2
+    sys.stdout.write(format_report(r) + "\n")     # CLI output
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(r, indent=2) + "\n")
+    ok = r["arrived"] and r.get("collisions") == 0
+    return 0 if ok else 1

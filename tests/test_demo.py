@@ -1,0 +1,39 @@
+"""The closed loop: `asv-autonomy demo harbour` drives the boat to the goal around the moving target."""
+
+import argparse
+import io
+import json
+
+import pytest
+
+from asv_autonomy.node import demo
+
+
+def _args(*argv):
+    p = argparse.ArgumentParser()
+    demo.configure_parser(p)
+    return p.parse_args(list(argv))
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_harbour_closed_loop_reaches_goal_without_collision(tmp_path):
+    out = io.StringIO()
+    r = demo.run_demo(_args("harbour", "--speedup", "8", "--headless", "--timeout-s", "240"), out=out)
+    assert r["arrived"], r
+    assert r["collisions"] == 0 and r["groundings"] == 0
+    assert r["min_distance_target_m"]["boat-1"] > r["safety_radius_m"]
+    assert r["min_distance_land_m"] > 0.0
+    assert r["replans"] >= 2 and r["uploads"] >= 2 and r["upload_failures"] == 0
+    assert r["encounters"] and r["encounters"][0]["target"] == "boat-1"
+    # The monitor saw the run through the wire contract only.
+    lines = out.getvalue().splitlines()
+    assert any("node=tracking" in ln and "mode=AUTO" in ln for ln in lines)
+    text = demo.format_report(r)
+    assert "arrived:              yes" in text and "collisions:           0" in text
+    json.dumps(r)      # the report is JSON-serialisable (--out)
+
+
+def test_bad_speedup_and_unknown_scene_are_clean_errors():
+    assert demo.main(_args("harbour", "--speedup", "0")) == 2
+    assert demo.main(_args("no-such-scene")) == 2
