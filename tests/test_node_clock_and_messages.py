@@ -119,3 +119,13 @@ def test_reject_log_is_rate_limited_per_reason(caplog):
     lines = [r.getMessage() for r in caplog.records]
     assert len(lines) == 3
     assert "+99 more" in lines[-1]
+
+
+def test_scaled_clock_shares_the_simulator_epoch():
+    from asv_autonomy.node.clock import ScaledClock
+    wall = Fake(1000.0)
+    c = ScaledClock(990.0, 4.0, wall)
+    assert c.now_s() == 40.0 and c.now_utc_s() == 1030.0
+    assert c.from_utc(c.to_utc(12.5)) == 12.5
+    wall.t = 999.0                                # wall clock stepped back: never goes backwards
+    assert c.now_s() == 40.0

@@ -279,3 +279,35 @@ def test_raw_ais_nmea_becomes_a_track(node_env):
     assert node.poll() is None
     # the new target shows up in the next plan's snapshot: a replan was triggered by it
     mon.wait_for(lambda: any(p["trigger"] == "new_target" for _, p in mon.plans), "new_target replan")
+
+
+def test_message_time_source_follows_simulated_stamps(tmp_path):
+    """A simulation 5x faster than real time, 30 years in the past: with time_source =
+    "messages" the node accepts its stamps and plans on its time line."""
+    port = free_port()
+    cfg = write_node_files(tmp_path, port, extra="")
+    text = cfg.read_text().replace('vessel_id = "testboat"', 'vessel_id = "testboat"\ntime_source = "messages"\ntime_rate = 5.0')
+    text = text.replace("[replan]", "[replan]\nmax_result_age_s = 5.0")
+    cfg.write_text(text)
+    node = spawn("node", cfg)
+    plans = []
+    try:
+        with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"])) as s:
+            s.declare_subscriber(keys.plan(VID), lambda smp: plans.append(json.loads(smp.payload.to_bytes())))
+            pub = s.declare_publisher(keys.ownship_state(VID))
+            lat, lon = DATUM.to_wgs84(0.0, 0.0)
+            epoch, w0 = 1.0e9, time.time()
+            deadline = time.monotonic() + 15
+            while not plans and time.monotonic() < deadline:
+                sim_utc = epoch + (time.time() - w0) * 5.0
+                pub.put(wire.encode_ownship_state(wire.OwnShipStateMsg(VID, sim_utc, lat, lon, 0.0, 0.0)))
+                time.sleep(0.05)
+            assert plans, "no plan on simulated time"
+            p = plans[0]
+            sim_now = epoch + (time.time() - w0) * 5.0
+            assert epoch <= p["snapshot_utc_s"] <= sim_now + 1.0
+            assert abs(p["trajectory"]["t_utc_s"][0] - p["snapshot_utc_s"]) < 1e-3
+            # 200 m at 2 m/s = 100 simulated seconds of trajectory
+            assert p["trajectory"]["t_utc_s"][-1] - p["trajectory"]["t_utc_s"][0] == pytest.approx(100.0, rel=0.05)
+    finally:
+        stop(node)

@@ -29,7 +29,7 @@ from ..world.snapshot import OwnShipState, WorldSnapshot
 from ..world.track_store import TrackStore
 from . import keys, wire
 from .ais import AisPosition, AisStatic, NmeaAssembler, interpret
-from .clock import MessageClock, NodeClock, make_clock
+from .clock import MessageClock, NodeClock, ScaledClock, make_clock
 from .config import NodeConfig, load_config, validate_planner_section
 from .replanner import Replanner, ServedPlan
 from .vehicle import VehicleCommander, create_vehicle
@@ -176,7 +176,16 @@ class Node:
         self.world = WorldModel(self.datum, self.scenario.chart, self.scenario.limits, self.store,
                                 config.ingest.ownship_timeout_s,
                                 config.goal.radius_m or self.scenario.goal.radius_m)
-        wait_scale = 1.0 / config.time_rate if isinstance(self.clock, MessageClock) else 1.0
+        wait_scale = 1.0
+        if isinstance(self.clock, MessageClock):
+            wait_scale = 1.0 / self.clock.rate
+        elif isinstance(self.clock, ScaledClock):
+            wait_scale = 1.0 / self.clock.speedup
+        if wait_scale < 1.0 and config.replan.max_result_age_s * wait_scale < 0.3:
+            # results are judged in simulated seconds: at K x speed a 0.1 s plan ages 0.1*K s
+            log.warning("replan.max_result_age_s = %.2f simulated s is only %.2f real s at this speed-up: "
+                        "plans may be discarded as stale; raise it", config.replan.max_result_age_s,
+                        config.replan.max_result_age_s * wait_scale)
         self.replanner = Replanner(self.world, self.core.planner, self.core.checker, self.clock.now_s,
                                    config.replan, self.vehicle, self, wait_scale=wait_scale, datum=self.datum)
         self.received: Counter = Counter()
@@ -520,7 +529,12 @@ def main(args) -> int:
 
     signal.signal(signal.SIGTERM, _sig)
     signal.signal(signal.SIGINT, _sig)
-    node.start()
+    try:
+        node.start()
+    except Exception as exc:       # e.g. the listen port is taken
+        log.error("node failed to start: %s", exc)
+        node.stop()
+        return 1
     try:
         while not stop.wait(0.5):
             pass

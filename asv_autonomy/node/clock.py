@@ -89,6 +89,36 @@ class MessageClock:
         return None if self._utc0 is None else self.to_utc(self.now_s())
 
 
+class ScaledClock:
+    """Simulated time as a pure function of the wall clock: ``sim = (wall - epoch) * speedup``
+    (the convention of ``sim_bridge.clock.SimClock``).  For in-process demos that share the
+    simulator's epoch and speed-up instead of following message stamps."""
+
+    def __init__(self, epoch_utc_s: float, speedup: float = 1.0, wall: Callable[[], float] = time.time):
+        if not speedup > 0:
+            raise ValueError(f"speedup must be > 0, got {speedup!r}")
+        self.epoch_utc_s = float(epoch_utc_s)
+        self.speedup = float(speedup)
+        self._wall = wall
+        self._floor = 0.0
+
+    def now_s(self) -> float:
+        self._floor = max(self._floor, (self._wall() - self.epoch_utc_s) * self.speedup)
+        return self._floor
+
+    def to_utc(self, plan_s: float) -> float:
+        return self.epoch_utc_s + plan_s
+
+    def from_utc(self, utc_s: float) -> float:
+        return utc_s - self.epoch_utc_s
+
+    def now_utc_s(self) -> float | None:
+        return self.to_utc(self.now_s())
+
+    def observe_ownship_utc(self, utc_s: float) -> None:
+        pass
+
+
 def make_clock(time_source: str, rate: float = 1.0) -> NodeClock:
     if time_source == "wall":
         return WallClock()
