@@ -19,7 +19,8 @@ def _args(*argv):
 @pytest.mark.slow
 def test_harbour_closed_loop_reaches_goal_without_collision(tmp_path):
     out = io.StringIO()
-    r = demo.run_demo(_args("harbour", "--speedup", "8", "--headless", "--timeout-s", "240"), out=out)
+    r = demo.run_demo(_args("harbour", "--speedup", "8", "--headless", "--timeout-s", "240",
+                               "--monitor-port", "0"), out=out)
     assert r["arrived"], r
     assert r["collisions"] == 0 and r["groundings"] == 0
     assert r["min_distance_target_m"]["boat-1"] > r["safety_radius_m"]
@@ -28,6 +29,7 @@ def test_harbour_closed_loop_reaches_goal_without_collision(tmp_path):
     assert r["encounters"] and r["encounters"][0]["target"] == "boat-1"
     # The monitor saw the run through the wire contract only.
     lines = out.getvalue().splitlines()
+    assert lines[0].startswith("monitor: http://127.0.0.1:")
     assert any("node=tracking" in ln and "mode=AUTO" in ln for ln in lines)
     text = demo.format_report(r)
     assert "arrived:              yes" in text and "collisions:           0" in text

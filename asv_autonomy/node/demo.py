@@ -40,7 +40,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", nargs="?", default="harbour", help="shipped scene name or scenario TOML (default harbour)")
     parser.add_argument("--speedup", type=float, default=1.0, help="run the simulation K times faster than real time")
     parser.add_argument("--timeout-s", type=float, default=300.0, help="give up after this much simulated time")
-    parser.add_argument("--no-monitor", action="store_true", help="no live monitor (CI)")
+    parser.add_argument("--no-monitor", action="store_true", help="do not serve the live web monitor (CI)")
+    parser.add_argument("--monitor-port", type=int, default=8765, help="web monitor HTTP port on 127.0.0.1 (0 = any free)")
     parser.add_argument("--headless", action="store_true", help="plain progress lines instead of a live status line")
     parser.add_argument("--autopilot", default=None, metavar="URL",
                         help="drive this autopilot (ArduPilot Rover SITL: tcp:127.0.0.1:5760) instead of the simulator")
@@ -54,9 +55,10 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--keep-logs", default=None, metavar="DIR", help="keep the simulator log here")
 
 
-# --------------------------------------------------------------------------- monitor
+# --------------------------------------------------------------------------- terminal progress
 class Monitor:
-    """Zenoh client that watches the vessel through the wire contract only."""
+    """Terminal progress view: a Zenoh subscriber that watches the vessel through
+    the wire contract only (the web monitor, asv_autonomy.monitor, runs beside it)."""
 
     def __init__(self, session, vessel_id: str, datum, goal, targets_radius: dict | None = None):
         from . import keys, wire
@@ -179,6 +181,25 @@ def _start_sim(args, tmp: Path, zport: int, mport: int | None, epoch: float,
     return proc, ready, report
 
 
+def _start_web_monitor(session, args, sc):
+    """The web monitor in this process, sharing the demo's Zenoh session; a busy
+    port falls back to any free one.  A monitor failure never stops the demo."""
+    try:
+        from ..monitor import start_monitor
+    except ImportError:
+        log.warning("web monitor not available in this build")
+        return None
+    for port in dict.fromkeys((int(args.monitor_port), 0)):
+        try:
+            return start_monitor(None, [args.vessel_id], "127.0.0.1", port, sc, session=session)
+        except OSError as exc:
+            log.warning("web monitor on port %d: %s", port, exc)
+        except Exception:
+            log.exception("web monitor failed to start")
+            return None
+    return None
+
+
 def _stop_proc(proc: subprocess.Popen) -> None:
     if proc.poll() is None:
         proc.terminate()
@@ -218,16 +239,19 @@ def run_demo(args, out=sys.stdout) -> dict:
                      segment_ok=chart_segment_checker(sc.chart, max(0.5, sc.limits.land_clearance_m - 0.5)))
     node = Node(cfg, scenario=sc, vehicle=vehicle)
     t_wall0 = time.monotonic()
-    sim = monitor = msession = None
+    sim = monitor = msession = web = None
     result: dict = {}
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         try:
             node.start()
             sim, _, report_path = _start_sim(args, tmp, zport, mport, epoch, sc.goal.radius_m)
+            msession = open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{zport}"]))
+            monitor = Monitor(msession, args.vessel_id, sc.datum, sc.goal)
             if not args.no_monitor:
-                msession = open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{zport}"]))
-                monitor = Monitor(msession, args.vessel_id, sc.datum, sc.goal)
+                web = _start_web_monitor(msession, args, sc)
+                if web is not None:
+                    out.write(f"monitor: {web.url}\n")
             tty = hasattr(out, "isatty") and out.isatty() and not args.headless
             next_line = 0.0
             arrived_at = None
@@ -259,6 +283,11 @@ def run_demo(args, out=sys.stdout) -> dict:
             pstats = node.replanner.planner_stats()
             mon_min = dict(monitor.min_target_m) if monitor is not None else {}
         finally:
+            if web is not None:
+                try:
+                    web.close()
+                except Exception:
+                    log.exception("web monitor close failed")
             if monitor is not None:
                 monitor.close()
             if msession is not None:
