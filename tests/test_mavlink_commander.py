@@ -148,3 +148,44 @@ def test_autopilot_restart_plan_is_resent(tmp_path):
     finally:
         cmd.close()
         ap.stop()
+
+
+@pytest.mark.integration
+def test_autopilot_process_killed_and_restarted_plan_is_resent(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+    from asv_autonomy.node.zenoh_util import free_port
+
+    repo = Path(__file__).resolve().parents[1]
+    port = free_port()
+
+    def start():
+        ready = tmp_path / f"ready-{time.monotonic_ns()}.json"
+        p = subprocess.Popen([sys.executable, "-m", "asv_autonomy", "sim", "harbour", "--no-zenoh", "--port", str(port),
+                              "--ekf-delay-s", "0.5", "--ready-file", str(ready)], cwd=repo,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _wait(lambda: ready.exists() or p.poll() is not None, 20.0, "sim process up")
+        assert p.poll() is None
+        return p
+
+    proc = start()
+    cmd = None
+    try:
+        cmd = create({"url": f"tcp:127.0.0.1:{port}", "heartbeat_timeout_s": 1.0}, DATUM)
+        plan = plan_from_curve(_polyline([(30, 40), (60, 40), (90, 45)]), 2.0, plan_id="p1")
+        cmd.send_plan(plan, DATUM)
+        _wait(lambda: cmd.status()["uploads"] == 1, 15.0, "first upload")
+        proc.kill()                                  # a crash, not a clean exit
+        proc.wait(5)
+        _wait(lambda: cmd.status()["link"] == "down", 5.0, "link loss noticed")
+        proc = start()
+        _wait(lambda: cmd.status()["uploads"] == 2, 20.0, "plan re-sent to the new autopilot process")
+        st = cmd.status()
+        assert st["resends"] == 1 and st["plan_id"] == "p1"
+    finally:
+        if cmd is not None:
+            cmd.close()
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(10)
