@@ -163,6 +163,11 @@ def test_overspeed_start_brakes_then_honours_caps():
         last_over = np.flatnonzero(over)[-1]
         assert np.all(np.diff(tr.speed_mps[: last_over + 1]) <= 1e-9)
     assert tr.speed_mps[-1] == pytest.approx(0.0, abs=TOL)
+    # Even above max speed the real start speed is kept and shed at the acceleration limit.
+    hot = time_parameterise(straight(30.0), LIMITS, start_speed_mps=4.0)
+    assert hot.speed_mps[0] == 4.0 and hot.speed_mps[-1] == pytest.approx(0.0, abs=TOL)
+    assert np.all(np.diff(hot.speed_mps[hot.speed_mps > LIMITS.cruise_speed_mps]) <= 1e-9)
+    assert np.abs(np.diff(hot.speed_mps) / np.diff(hot.t_s)).max() <= LIMITS.max_accel_mps2 + 1e-6
 
 
 def test_unreachable_end_speed_is_lowered_not_faked():

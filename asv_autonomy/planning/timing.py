@@ -29,9 +29,11 @@ How (and why this respects the caps):
    (vectorised; checked against ``Trajectory.at_time`` in the tests).
 
 Exceptions (logged at WARNING, never silent): if the start speed is above what
-the caps allow, the vessel brakes as hard as the limits allow from s=0 and the
-speed may exceed the curvature cap on that braking stretch only; an end speed
-above the final cap or not reachable is lowered to the best reachable speed.
+the caps allow (see :func:`feasible_start_speed_mps`), a first segment brakes
+as hard as the limits allow from s=0 down to the fastest speed from which the
+rest is feasible; only on that braking stretch may the speed exceed the cap.
+An end speed above the final cap or not reachable is lowered to the best
+reachable speed.
 
 Never uses ruckig's ``intermediate_positions`` feature: it is served by a
 remote (cloud) service in the Python package.  Pure: no I/O, no clock.
@@ -44,7 +46,7 @@ import logging
 import math
 
 import numpy as np
-from ruckig import InputParameter, Result, Ruckig
+from ruckig import InputParameter, Result, Ruckig, RuckigError
 from ruckig import Trajectory as RuckigTrajectory
 
 from ..geo import Datum
@@ -57,7 +59,7 @@ log = logging.getLogger(__name__)
 _MAX_SEGMENTS = 40
 _LEVEL_RATIO = 0.9             # cap levels: v_target * 0.9**n (rounded down)
 _MIN_CURVATURE_1PM = 1e-9      # below this the curvature limit is irrelevant
-_DIST_MARGIN = 1e-7            # relative slack so ruckig never sees a marginally infeasible target
+_DIST_MARGIN = 2e-5            # relative slack: ruckig refuses some targets within 1e-6 of the limit
 
 
 # --------------------------------------------------------------------------- kinematics
@@ -209,27 +211,72 @@ def _upper_speeds(lengths, caps, v_end, a_max, j_max, warn: bool = False) -> np.
     return upper
 
 
-def _boundary_speeds(lengths, caps, v_start, v_end, a_max, j_max) -> np.ndarray:
-    k = len(caps)
-    upper = _upper_speeds(lengths, caps, v_end, a_max, j_max, warn=True)
-    v = np.empty(k + 1)
+def _plan_speeds(s_bound, caps, v_start, v_end, a_max, j_max):
+    """Boundary speeds for the segments; inserts a braking segment if the start is over speed.
+
+    Returns (s_bound, caps, v_b): possibly re-split boundaries, per-segment caps (a braking
+    segment's cap is the start speed) and boundary speeds.
+    """
+    upper = _upper_speeds(np.diff(s_bound), caps, v_end, a_max, j_max, warn=True)
+    length = float(s_bound[-1])
+    first = 0
+    v_first = v_start
+    if v_start > upper[0] * (1.0 + 1e-9) + 1e-12:
+        d_b, w = _braking_target(s_bound, caps, upper, v_start, a_max, j_max)
+        log.warning("start speed %.3f m/s above the feasible %.3f m/s; braking from s=0 to %.3f m/s over %.2f m",
+                    v_start, upper[0], w, d_b)
+        # Segment 0 is the brake (d_b, w); then the rest of the segment it ends in, then the others.
+        k = int(np.clip(np.searchsorted(s_bound, d_b, side="right") - 1, 0, len(caps) - 1))
+        new_s, new_caps, new_upper = [0.0, d_b], [v_start], [v_start, w]
+        if d_b < length - 1e-9:
+            if s_bound[k + 1] - d_b > 1e-9:
+                new_s.append(float(s_bound[k + 1]))
+                new_caps.append(float(caps[k]))
+                new_upper.append(float(upper[k + 1]))
+            new_s.extend(float(x) for x in s_bound[k + 2:])
+            new_caps.extend(float(c) for c in caps[k + 1:])
+            new_upper.extend(float(u) for u in upper[k + 2:])
+        s_bound, caps, upper = np.array(new_s), np.array(new_caps), np.array(new_upper)
+        s_bound[-1] = length
+        first, v_first = 1, w
+    lengths = np.diff(s_bound)
+    v = np.empty(len(caps) + 1)
     v[0] = v_start
-    overspeed = v_start > upper[0] * (1.0 + 1e-9) + 1e-12
-    if overspeed:
-        log.warning("start speed %.3f m/s above the feasible %.3f m/s; braking from s=0", v_start, upper[0])
-    for i in range(k):
+    v[first] = v_first
+    for i in range(first, len(caps)):
         d = lengths[i] * (1.0 - _DIST_MARGIN)
-        if v[i] <= upper[i] * (1.0 + 1e-9) + 1e-12:
-            v[i + 1] = min(upper[i + 1], _max_reachable_speed(v[i], d, a_max, j_max))
-        else:
-            # Over speed: the fastest reachable speed not above the next bound, else brake hardest.
-            cand = np.unique(np.r_[np.linspace(0.0, v[i], 257), min(upper[i + 1], v[i])])
-            ok = change_distance_m(v[i], cand, a_max, j_max) <= d
-            good = ok & (cand <= upper[i + 1])
-            v[i + 1] = float(cand[good].max()) if np.any(good) else float(cand[ok].min())
+        v[i + 1] = min(upper[i + 1], _max_reachable_speed(v[i], d, a_max, j_max))
     if abs(v[-1] - v_end) > 1e-6:
         log.warning("end speed %.3f m/s not reachable; trajectory ends at %.3f m/s", v_end, v[-1])
-    return v
+    return s_bound, np.asarray(caps, dtype=float), v
+
+
+def _braking_target(s_bound, caps, upper, v0, a_max, j_max) -> tuple[float, float]:
+    """Hardest braking from v0 at s=0: the fastest speed w, reached after d(v0, w), from which
+    the rest of the path is feasible (w = 0 qualifies whenever the vessel can stop on the path).
+    If it cannot, brake across the whole path to the lowest speed reachable at its end."""
+    length = float(s_bound[-1])
+    ws = np.linspace(v0, 0.0, 513)[1:]
+    dist = change_distance_m(v0, ws, a_max, j_max) * (1.0 + _DIST_MARGIN)
+    for w, d in zip(ws, dist):
+        if d > length:
+            continue
+        k = int(np.clip(np.searchsorted(s_bound, d, side="right") - 1, 0, len(caps) - 1))
+        u = min(caps[k], _max_reachable_speed(upper[k + 1], (s_bound[k + 1] - d) * (1.0 - _DIST_MARGIN),
+                                              a_max, j_max))
+        if w <= u:
+            return float(d), float(w)
+    # Cannot stop on the path.  d(v0, w) rises from 0 as w falls from v0 (and may fall again
+    # near 0), so the lowest reachable speed is the first crossing d(v0, w) = length.
+    hi = v0
+    lo = float(ws[int(np.flatnonzero(dist > length)[0])])
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if change_distance_m(v0, mid, a_max, j_max) > length:
+            lo = mid
+        else:
+            hi = mid
+    return length, hi
 
 
 def feasible_start_speed_mps(path: SmoothedPath, limits: OwnShipLimits, *, end_speed_mps: float = 0.0,
@@ -275,7 +322,7 @@ def time_parameterise(
         if not (math.isfinite(val) and val >= 0.0):
             raise PlanningError("bad_input", f"{name} must be finite and >= 0, got {val!r}")
     v_target = _target_speed(limits, speed_mps)
-    v_start = min(float(start_speed_mps), limits.max_speed_mps)
+    v_start = float(start_speed_mps)   # above the caps (even max speed): brake from s=0, logged
     v_end = min(float(end_speed_mps), v_target)
 
     s_path = np.asarray(path.arc_length_m, dtype=float)
@@ -294,8 +341,8 @@ def time_parameterise(
     bounds, caps = _segments(s_path, interval_cap, v_target)
     s_bound = s_path[bounds]
     s_bound[-1] = length
+    s_bound, caps, v_b = _plan_speeds(s_bound, caps, v_start, v_end, a_max, j_max)
     lengths = np.diff(s_bound)
-    v_b = _boundary_speeds(lengths, caps, v_start, v_end, a_max, j_max)
 
     otg = Ruckig(1)
     pieces: list[RuckigTrajectory] = []
@@ -308,12 +355,15 @@ def time_parameterise(
         inp.target_position = [float(lengths[i])]
         inp.target_velocity = [float(v_b[i + 1])]
         inp.target_acceleration = [0.0]
-        inp.max_velocity = [float(max(cap, v_b[i], v_b[i + 1]))]   # > cap only while braking from over-speed
+        inp.max_velocity = [float(max(cap, v_b[i + 1]))]   # cap of a braking segment == start speed
         inp.min_velocity = [0.0]
         inp.max_acceleration = [a_max]
         inp.max_jerk = [j_max]
         traj = RuckigTrajectory(1)
-        result = otg.calculate(inp, traj)
+        try:
+            result = otg.calculate(inp, traj)
+        except RuckigError as exc:   # the Python binding raises for invalid/infeasible input
+            result = exc
         if result not in (Result.Working, Result.Finished):
             raise PlanningError(
                 "timing_failed",
