@@ -68,6 +68,13 @@ def test_random_polylines_pinned_and_uniform(wp):
     check_common(path, wp, 0.5)
 
 
+@settings(max_examples=15, deadline=None)
+@given(polylines, st.sampled_from([0.1, 2.0, 7.5]))
+def test_other_sample_steps(wp, step):
+    for path in (smooth_path(wp, accept_all, sample_step_m=step), polyline_path(wp, step)):
+        check_common(path, wp, step)
+
+
 def test_zigzag_first_rung_is_smooth_and_cuts_corners():
     path = smooth_path(ZIGZAG, accept_all)
     check_common(path, ZIGZAG, 0.5)

@@ -58,6 +58,7 @@ def check_trajectory(tr: Trajectory, path: SmoothedPath, limits: OwnShipLimits, 
     cap = speed_cap_mps(tr.curvature_1pm, limits, target)
     assert np.all(tr.speed_mps <= cap + TOL)
     assert np.all(tr.speed_mps <= limits.max_speed_mps + TOL)
+    assert np.all(tr.speed_mps**2 * np.abs(tr.curvature_1pm) <= limits.max_lateral_accel_mps2 + 1e-6)
     # Acceleration: the mean over each step is bounded by the max; jerk likewise on mean accels.
     acc = np.diff(tr.speed_mps) / steps
     assert np.abs(acc).max() <= limits.max_accel_mps2 + 1e-6
@@ -91,6 +92,22 @@ def test_random_paths_respect_all_caps(wp, v0, v1, dt, as_polyline):
     v1_expect = tr.speed_mps[-1]   # lowered if unreachable on very short paths (logged)
     assert v1_expect <= v1 + TOL
     check_trajectory(tr, path, LIMITS, dt=dt, v0=v0, v1=v1_expect, t0=5.0)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(wp=polylines, v0=st.floats(0.5, 4.0), as_polyline=st.booleans())
+def test_random_overspeed_starts_brake_first(wp, v0, as_polyline):
+    path = polyline_path(wp) if as_polyline else smooth_path(wp, lambda c: True)
+    tr = time_parameterise(path, LIMITS, start_speed_mps=v0, dt_s=0.1)
+    assert tr.speed_mps[0] == v0
+    assert np.all(np.diff(tr.arc_length_m) >= 0.0) and tr.arc_length_m[-1] == path.length_m
+    assert np.abs(np.diff(tr.speed_mps) / np.diff(tr.t_s)).max() <= LIMITS.max_accel_mps2 + 1e-6
+    # Any excess over the cap happens only in the initial, monotone braking.
+    over = np.flatnonzero(tr.speed_mps > speed_cap_mps(tr.curvature_1pm, LIMITS) + TOL)
+    if over.size:
+        assert np.all(np.diff(tr.speed_mps[: over[-1] + 1]) <= 1e-9)
+    if v0 <= feasible_start_speed_mps(path, LIMITS):
+        assert over.size == 0
 
 
 @settings(max_examples=25, deadline=None)
