@@ -67,7 +67,7 @@ class AvoidingPlanner:
         self.fail = fail
         self.lock = threading.Lock()
 
-    def __call__(self, snapshot, plan_id, seed):
+    def __call__(self, snapshot, plan_id, seed, should_abort=None):
         with self.lock:
             self.calls.append((snapshot.stamp_s, plan_id, seed))
         if self.fail:

@@ -121,7 +121,7 @@ def test_goal_change_discards_in_flight_result():
     world.set_route("g", [(0.0, 200.0)])
     inner = rp.planner
 
-    def planner_that_sees_goal_change(snap, pid, seed):
+    def planner_that_sees_goal_change(snap, pid, seed, should_abort):
         world.set_route("g2", [(100.0, 200.0)])     # operator changes the goal mid-plan
         return inner(snap, pid, seed)
 
@@ -138,7 +138,7 @@ def test_stale_result_is_discarded_and_previous_plan_kept():
     kept = rp.served
     inner = rp.planner
 
-    def slow(snap, pid, seed):
+    def slow(snap, pid, seed, should_abort):
         clock.t += 2.0                               # the planner took too long
         return inner(snap, pid, seed)
 
@@ -239,3 +239,32 @@ def test_planner_stats():
     rp.step()
     s = rp.planner_stats()
     assert s["runs"] == 1 and s["failures"] == 0 and s["last_time_s"] >= 0 and math.isfinite(s["mean_time_s"])
+
+
+def test_in_flight_plan_is_superseded_by_a_changed_target_but_never_twice_in_a_row():
+    from asv_autonomy.node.replanner import Superseded
+    clock, world, store, planner, rp, ev, veh = make(period_s=1.0)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    store.update_radar("t1", 100.0, 100.0, 0.0, 0.0, 0.0)
+    rp.step()
+    inner = rp.planner
+    seen = []
+
+    def planner(snap, pid, seed, should_abort):
+        seen.append(pid)
+        store.update_radar("t1", 0.0, 100.0 + len(seen), 0.0, 0.0, snap.stamp_s)  # moves while we plan
+        rp.poke()
+        if should_abort():
+            raise Superseded()
+        return inner(snap, pid, seed)
+
+    rp.planner = planner
+    clock.t = 1.1
+    world.set_ownship(own(1.1))
+    assert rp.step() == "period"
+    assert rp.superseded == 1 and len(ev.plans) == 1             # aborted, old plan still served
+    clock.t = 1.2
+    assert rp.step() == "target_changed"
+    assert rp.superseded == 1 and len(ev.plans) == 2             # second attempt may not abort
+    assert rp.planner_stats()["discarded"] == 1

@@ -31,7 +31,7 @@ from . import keys, wire
 from .ais import AisPosition, AisStatic, NmeaAssembler, interpret
 from .clock import MessageClock, NodeClock, ScaledClock, make_clock
 from .config import NodeConfig, load_config, validate_planner_section
-from .replanner import Replanner, ServedPlan
+from .replanner import Replanner, ServedPlan, Superseded
 from .vehicle import VehicleCommander, create_vehicle
 from .world_model import WorldModel
 
@@ -144,8 +144,16 @@ def pipeline_core(cfg: NodeConfig) -> Core:
     settings = validate_planner_section(cfg)
     risk = load_risk_model()
 
-    def planner(snap, plan_id, seed):
-        return pipeline.plan(snap, settings, risk, seed=seed, plan_id=plan_id)
+    from ..planning.rrt_star import Termination
+
+    def planner(snap, plan_id, seed, should_abort=lambda: False):
+        base = Termination.from_settings(settings)
+
+        def termination(iterations: int, has_solution: bool) -> bool:
+            if should_abort():
+                raise Superseded()
+            return base(iterations, has_solution)
+        return pipeline.plan(snap, settings, risk, seed=seed, plan_id=plan_id, termination=termination)
 
     def checker(plan, snap, from_time_s):
         return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s)

@@ -41,8 +41,14 @@ from .world_model import NotReady, Route, WorldModel
 
 log = logging.getLogger(__name__)
 
-Planner = Callable[[WorldSnapshot, str, int], Plan]             # (snapshot, plan_id, seed) -> Plan
+# (snapshot, plan_id, seed, should_abort) -> Plan.  A planner may call should_abort() now and
+# then and raise Superseded when it returns True (the real pipeline does, from its termination hook).
+Planner = Callable[[WorldSnapshot, str, int, Callable[[], bool]], Plan]
 Checker = Callable[[Plan, WorldSnapshot, float], Any]           # -> object with valid, reason, hazard_max
+
+
+class Superseded(Exception):
+    """The inputs of an in-flight plan changed (new/changed target, goal): stop it early."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +113,10 @@ class Replanner:
         self._last_start_s = -math.inf
         self._last_check_s = -math.inf
         self._holding = False
+        self.superseded = 0
+        self._abort_check_s = -math.inf
+        self._last_was_superseded = False
+        self._last_fail_log: tuple[str, float] = ("", -math.inf)
 
     # ------------------------------------------------------------------ control
     def start(self) -> None:
@@ -205,7 +215,10 @@ class Replanner:
         return None
 
     def _target_trigger(self, served: ServedPlan, snap: WorldSnapshot, now: float) -> str | None:
-        before = {t.track_id: t for t in served.snapshot.targets}
+        return self._targets_changed(served.snapshot, snap, now)
+
+    def _targets_changed(self, old: WorldSnapshot, snap: WorldSnapshot, now: float) -> str | None:
+        before = {t.track_id: t for t in old.targets}
         for t in snap.targets:
             old = before.get(t.track_id)
             if old is None:
@@ -236,8 +249,19 @@ class Replanner:
         self._last_start_s = snap.stamp_s
         plan_id = f"{route.goal_id}-{seq}"
         t0 = self.perf_clock()
+        # never abort twice in a row: a target that keeps changing must not starve planning
+        may_abort = not self._last_was_superseded
+        self._last_was_superseded = False
         try:
-            plan = self.planner(snap, plan_id, self.config.seed + seq)
+            plan = self.planner(snap, plan_id, self.config.seed + seq,
+                                (lambda: self._should_abort(snap, gv)) if may_abort else (lambda: False))
+        except Superseded:
+            log.debug("plan %s superseded by newer input", plan_id)
+            with self._lock:
+                self.superseded += 1
+            self._last_was_superseded = True
+            self.poke()
+            return
         except PlanningError as exc:
             self._planning_failed(exc.code, exc.message)
             return
@@ -282,12 +306,35 @@ class Replanner:
             self.vehicle.send_plan(plan, self.datum)
         self.events.on_plan(served)
 
+    def _should_abort(self, snap: WorldSnapshot, gv: int) -> bool:
+        """Called from inside the planner: has a target appeared/changed or the goal moved
+        since ``snap``?  Cheap unless new input arrived (then at most every 10 ms)."""
+        if self._stop:
+            return True
+        if not self._poked:
+            return False
+        t = self.perf_clock()
+        if t - self._abort_check_s < 0.01:
+            return False
+        self._abort_check_s = t
+        if self.world.goal_version != gv:
+            return True
+        try:
+            newest, _, _ = self.world.snapshot(self.clock())
+        except NotReady:
+            return False
+        return self._targets_changed(snap, newest, newest.stamp_s) is not None
+
     def _planning_failed(self, code: str, message: str) -> None:
         with self._lock:
             self.failures += 1
             self.last_error = f"{code}: {message}"[:500]
             served = self.served
-        log.warning("planning failed: %s: %s", code, message)
+        last_code, last_t = self._last_fail_log
+        t = self.perf_clock()
+        if code != last_code or t - last_t > 10.0:     # a stuck planner would otherwise log at 10 Hz
+            log.warning("planning failed: %s: %s", code, message)
+            self._last_fail_log = (code, t)
         # The served plan stays if it is still valid; otherwise nothing is safe to follow.
         still_ok = False
         if served is not None and self.checker is not None:
@@ -339,7 +386,7 @@ class Replanner:
     def planner_stats(self) -> dict:
         with self._lock:
             ts = list(self.times_s)
-            return {"runs": self.runs, "failures": self.failures, "discarded": self.discarded,
+            return {"runs": self.runs, "failures": self.failures, "discarded": self.discarded + self.superseded,
                     "last_time_s": ts[-1] if ts else None,
                     "mean_time_s": float(np.mean(ts)) if ts else None,
                     "max_time_s": float(np.max(ts)) if ts else None,
