@@ -222,7 +222,7 @@
     for (let i = 1; i < p.smoothed.length; i++) {
       const hz = p.hazard.length === p.smoothed.length ? Math.max(p.hazard[i], p.hazard[i - 1]) : 0;
       const f = hz > 1e-4 ? Math.min(1, (Math.log10(hz) + 4) / 4) : 0;
-      ctx.strokeStyle = f > 0.55 ? `rgb(${rampRGB(f).join(",")})` : colour;
+      ctx.strokeStyle = hz > 0.01 ? `rgb(${rampRGB(f).join(",")})` : colour;
       ctx.lineWidth = 3;
       const [x0, y0] = w2s(p.smoothed[i - 1][0], p.smoothed[i - 1][1]), [x1, y1] = w2s(p.smoothed[i][0], p.smoothed[i][1]);
       ctx.beginPath(); ctx.moveTo(x0, y0); ctx.lineTo(x1, y1); ctx.stroke();
@@ -255,6 +255,12 @@
     ctx.lineTo(x1 - 8 * Math.cos(a + 0.4), y1 - 8 * Math.sin(a + 0.4));
     ctx.closePath(); ctx.fill();
   }
+  let labelBoxes = [];               // screen boxes of labels drawn this frame, to avoid overlaps
+  function placeLabel(x, y, h = 13) {
+    for (let k = 0; k < 6 && labelBoxes.some(([bx, by]) => Math.abs(bx - x) < 120 && Math.abs(by - y) < h); k++) y += h;
+    labelBoxes.push([x, y]);
+    return y;
+  }
   function drawTargets(v) {
     const ids = [];
     if (!$("show-targets").checked) return ids;
@@ -274,17 +280,18 @@
         ctx.strokeStyle = "#d81b60"; ctx.lineWidth = 2;
         ctx.beginPath(); ctx.moveTo(x - 5, y - 5); ctx.lineTo(x + 5, y + 5); ctx.moveTo(x + 5, y - 5); ctx.lineTo(x - 5, y + 5); ctx.stroke();
         ctx.font = "10px system-ui, sans-serif"; ctx.fillStyle = "#880e4f";
-        ctx.fillText(`CPA ${fmt(c.dcpa_m, 0)} m / ${fmt(c.tcpa_s, 0)} s`, x + 7, y + 12);
+        ctx.fillText(`CPA ${fmt(c.dcpa_m, 0)} m / ${fmt(c.tcpa_s, 0)} s`, x + 7, placeLabel(x + 7, y + 12, 12));
       }
       // velocity vector: where the target is in 30 s
       if (t.speed_mps > 0.05) arrow(t.east_m, t.north_m, t.east_m + 30 * t.ve_mps, t.north_m + 30 * t.vn_mps, "#b71c1c");
       hull(t.east_m, t.north_m, t.heading_rad, t.length_m || 8, t.beam_m || 3,
            t.kind === "ais" ? "#ef5350" : "#ffa726", "#5d1010");
-      const [x, y] = w2s(t.east_m, t.north_m);
+      const [x, y0] = w2s(t.east_m, t.north_m);
+      const y = placeLabel(x + 10, y0 - 8);
       ctx.font = "bold 11px system-ui, sans-serif"; ctx.fillStyle = "#3e0c0c";
       const label = (t.kind === "ais" ? "AIS " : "radar ") + t.id + (t.name ? ` ${t.name}` : "");
-      ctx.lineWidth = 3; ctx.strokeStyle = "rgba(255,255,255,.8)"; ctx.strokeText(label, x + 10, y - 8);
-      ctx.fillText(label, x + 10, y - 8);
+      ctx.lineWidth = 3; ctx.strokeStyle = "rgba(255,255,255,.8)"; ctx.strokeText(label, x + 10, y);
+      ctx.fillText(label, x + 10, y);
       ids.push(t.id);
     }
     return ids;
@@ -342,16 +349,48 @@
     // legend (bottom right)
     if (layer !== "none") {
       const lw = 200, lh = 12, lx = W - lw - 24, ly = H - 34;
-      ctx.fillStyle = "rgba(255,255,255,.85)"; ctx.fillRect(lx - 10, ly - 34, lw + 22, 62);
+      ctx.fillStyle = "rgba(255,255,255,.85)"; ctx.fillRect(lx - 10, ly - 36, lw + 22, 64);
       const grad = ctx.createLinearGradient(lx, 0, lx + lw, 0);
       for (let i = 0; i <= 10; i++) { const c = rampRGB(i / 10); grad.addColorStop(i / 10, `rgb(${c.join(",")})`); }
       ctx.fillStyle = grad; ctx.fillRect(lx, ly, lw, lh); ctx.strokeStyle = "#555"; ctx.strokeRect(lx, ly, lw, lh);
       ctx.fillStyle = "#111"; ctx.font = "bold 11px system-ui, sans-serif";
       const title = { hazard: "hazard h (log scale)", p_collision: "P(collision) (log scale)", p_grounding: "P(grounding) (log scale)" }[layer];
-      ctx.fillText(title + (riskInfo ? `  max ${fmt(riskInfo.max, 3)}` : "  (no risk map yet)"), lx, ly - 20);
+      ctx.fillText(title, lx, ly - 20);
+      ctx.font = "10px system-ui, sans-serif";
+      ctx.fillText(riskInfo ? `max ${fmt(riskInfo.max, 3)}   transparent below 1e-4` : "no risk map received", lx, ly - 7);
       ctx.font = "10px system-ui, sans-serif"; ctx.textAlign = "center";
       ["1e-4", "1e-3", "0.01", "0.1", "1"].forEach((s, i) => { const x = lx + (i / 4) * lw; ctx.fillRect(x, ly + lh, 1, 3); ctx.fillText(s, x, ly + lh + 13); });
       ctx.textAlign = "left";
+    }
+  }
+
+  function drawKey() {
+    const ch = S.chart && S.chart.chart;
+    const items = [
+      ["hull", "#1565c0", "own ship, vector = 30 s ahead"], ["hull", "#ef5350", "AIS target"],
+      ["hull", "#ffa726", "radar target"], ["dash", "#b71c1c", "target prediction (ticks 10 s)"],
+      ["x", "#d81b60", "CPA (closest point of approach)"], ["line", "#1565c0", "plan (red where hazard > 0.01)"],
+      ["dash", "#90a4ae", "previous plan"], ["sq", "#263238", "planner waypoints"],
+      ["fill", "#d9c9a3", "land"], ["fill", "#e7d9a8", "shallower than draught"], ["fill", "#d5e9d9", "depth area (charted m)"],
+    ];
+    const x0 = 10, y0 = 30, lh = 14;
+    ctx.fillStyle = "rgba(255,255,255,.82)"; ctx.fillRect(x0 - 4, y0 - 12, 206, items.length * lh + (ch ? 22 : 8));
+    ctx.font = "10.5px system-ui, sans-serif";
+    items.forEach(([kind, col, text], i) => {
+      const y = y0 + i * lh;
+      ctx.fillStyle = col; ctx.strokeStyle = col; ctx.lineWidth = 2; ctx.setLineDash(kind === "dash" ? [4, 3] : []);
+      if (kind === "hull") { ctx.beginPath(); ctx.moveTo(x0, y - 6); ctx.lineTo(x0 + 14, y - 3); ctx.lineTo(x0, y); ctx.closePath(); ctx.fill(); }
+      else if (kind === "line" || kind === "dash") { ctx.beginPath(); ctx.moveTo(x0, y - 3); ctx.lineTo(x0 + 16, y - 3); ctx.stroke(); }
+      else if (kind === "x") { ctx.beginPath(); ctx.moveTo(x0 + 3, y - 7); ctx.lineTo(x0 + 10, y); ctx.moveTo(x0 + 10, y - 7); ctx.lineTo(x0 + 3, y); ctx.stroke(); }
+      else if (kind === "sq") ctx.fillRect(x0 + 5, y - 6, 5, 5);
+      else { ctx.fillRect(x0, y - 8, 16, 9); ctx.strokeStyle = "#7d6a45"; ctx.lineWidth = 0.8; ctx.strokeRect(x0, y - 8, 16, 9); }
+      ctx.setLineDash([]);
+      ctx.fillStyle = "#1d2b38"; ctx.fillText(text, x0 + 22, y);
+    });
+    if (ch) {
+      const d = S.chart.datum;
+      ctx.fillStyle = "#455a64";
+      ctx.fillText(`${ch.name}  datum ${d.lat_deg.toFixed(5)}°, ${d.lon_deg.toFixed(5)}°  ENU m`, x0, y0 + items.length * lh + 4);
     }
   }
 
@@ -363,6 +402,7 @@
     }
     if (!view.fitted) fit();
     const layer = $("layer").value;
+    labelBoxes = [];
     drawChart();
     const vids = S.live ? selectedVessels() : [];
     const drawn = { ownship: {}, targets: [], planId: null, planPoints: 0, previousPoints: 0, risk: null };
@@ -380,6 +420,7 @@
       if (o) drawn.ownship[vid] = o;
     }
     drawOverlay(layer, drawn.risk);
+    if ($("show-key").checked) drawKey();
     dbg.drawn = drawn; dbg.layer = layer; dbg.selected = $("vessel").value; dbg.frames++;
     renderBanner(vids);
     renderPanel(vids);
@@ -503,7 +544,7 @@
   const refit = () => { view.userMoved = false; view.fitted = false; dirty = true; };
   canvas.addEventListener("dblclick", refit);
   $("fit").addEventListener("click", refit);
-  for (const id of ["vessel", "layer", "show-trail", "show-targets", "show-plan", "show-previous", "show-waypoints"]) {
+  for (const id of ["vessel", "layer", "show-key", "show-trail", "show-targets", "show-plan", "show-previous", "show-waypoints"]) {
     $(id).addEventListener("change", () => { if (id === "vessel") refit(); dirty = true; });
   }
   window.addEventListener("resize", () => { dirty = true; });
