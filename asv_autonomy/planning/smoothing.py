@@ -31,16 +31,20 @@ Guarantees:
   peak curvature; otherwise the least-squares end tangent is kept (it can be a
   few degrees off the leg).  Spline candidates with a cusp (a heading turn not
   explained by the curvature, e.g. through a reversal) are skipped.
-* Samples are uniform in arc length (spacing ``length_m / (M-1)``, at most
-  ``sample_step_m``); heading and curvature of spline rungs are computed from
-  the analytic first and second derivatives.
+* Spline samples are uniform in arc length (spacing ``length_m / (M-1)``, at
+  most ``sample_step_m``); heading and curvature come from the analytic first
+  and second derivatives.  Polyline samples divide each segment evenly
+  (spacing at most ``sample_step_m``) and include every vertex.
+* Two waypoints (or all collinear) give the straight segment, labelled
+  ``"bspline"``: it is what every spline rung yields, with no corner to cut.
 
 Polyline curvature (a documented choice): zero along segments; at a vertex
 with signed turning angle ``theta`` the sample on the vertex carries
-``theta / sample_step_m``.  With linear interpolation between samples this
-integrates to exactly ``theta`` over the vertex's neighbourhood, and the
-timing's curvature speed limit ``sqrt(a_lat / kappa)`` then slows the vessel
-hard (not to zero) at every corner.
+``theta / sample_step_m``: the turn spread over one sample step (with linear
+interpolation and neighbouring spacings of one step it integrates to exactly
+``theta``).  The timing's curvature speed limit ``sqrt(a_lat / kappa)`` then
+slows the vessel hard (not to zero) at every corner, e.g. to 0.36 m/s for a
+90 degree corner at a_lat = 0.4 m/s2 and a 0.5 m step.
 
 Curvature bound: with ``max_curvature_1pm`` given, a valid candidate whose
 peak |curvature| exceeds it is kept as a fallback and the ladder continues; a
