@@ -25,6 +25,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--alphas", default="0.1,0.5,0.9", help="comma-separated alpha values")
     p.add_argument("--runs", type=int, default=20, help="seeded runs per scene and alpha (default 20)")
     p.add_argument("--out", default="out/bench_planner", help="output directory")
+    p.add_argument("--ompl", action="store_true",
+                   help="also run OMPL RRT* and BIT* (budgets 0.1 s and 0.5 s) on the same objective -> ompl.md "
+                        "(needs the optional 'ompl' extra)")
 
 
 def map_throughput(risk, snapshot, n_points: int = 2_000_000, repeats: int = 5) -> dict:
@@ -70,7 +73,15 @@ def main(args) -> int:
     alphas = [float(a) for a in args.alphas.split(",") if a]
     risk = load_risk_model()
     rows = []
-    bar = tqdm(total=len(scenes) * len(alphas) * (args.runs + 1), desc="bench planner", unit="plan")
+    ompl_rows = []
+    use_ompl = bool(getattr(args, "ompl", False))
+    if use_ompl:
+        from .ompl_compare import BUDGETS_S, PLANNERS, ompl_available
+        if not ompl_available():
+            print("--ompl: the 'ompl' package is not installed (pip install 'asv-autonomy[ompl]'); skipping OMPL")
+            use_ompl = False
+    per_alpha = args.runs + 1 + (args.runs * len(PLANNERS) * len(BUDGETS_S) if use_ompl else 0)
+    bar = tqdm(total=len(scenes) * len(alphas) * per_alpha, desc="bench planner", unit="plan")
     for name in scenes:
         sc = load_scenario(name)
         snap = sc.snapshot(0.0)
@@ -80,7 +91,7 @@ def main(args) -> int:
             ref = solve_reference(snap, st, risk)
             t_ref = time.perf_counter() - t0
             bar.update(1)
-            times, ratios, ratios_smooth, fails = [], [], [], 0
+            times, ratios, ratios_smooth, ratios_raw, iters, fails = [], [], [], [], [], 0
             for seed in range(args.runs):
                 try:
                     p = plan(snap, st, risk, seed=seed)
@@ -91,12 +102,24 @@ def main(args) -> int:
                 times.append(p.planning_time_s)
                 ratios.append(p.extra["refined_cost"] / ref.cost)
                 ratios_smooth.append(p.cost / ref.cost)
+                ratios_raw.append(p.raw_cost / ref.cost)
+                iters.append(p.iterations)
                 bar.update(1)
             rows.append({"scene": name, "alpha": alpha, "runs": args.runs, "success": args.runs - fails,
                          "time_median_ms": 1000 * median(times), "time_p95_ms": 1000 * p95(times),
                          "J_ratio_median": median(ratios), "J_ratio_p95": p95(ratios),
                          "J_smoothed_ratio_median": median(ratios_smooth), "J_star": ref.cost,
                          "reference_time_s": t_ref})
+            if use_ompl:
+                from .ompl_compare import bench_rows
+                # RA-RRT* on the same footing: raw tree path and refined path, pipeline time
+                ompl_rows.append({"scene": name, "alpha": alpha, "planner": "RA-RRT* (ours)",
+                                  "budget_s": f"{st.time_budget_s:g} or {st.iterations} it", "runs": args.runs,
+                                  "success": args.runs - fails, "J_ratio_median": median(ratios_raw),
+                                  "J_ratio_p95": p95(ratios_raw), "J_refined_ratio_median": median(ratios),
+                                  "time_median_ms": 1000 * median(times), "iterations_median": median(iters),
+                                  "failures": f"no_solution: {fails}" if fails else ""})
+                ompl_rows += bench_rows(name, snap, st, risk, ref.cost, args.runs, on_run=lambda: bar.update(1))
     bar.close()
     tp = map_throughput(risk, load_scenario("harbour").snapshot(0.0))
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -119,4 +142,18 @@ def main(args) -> int:
     (out / "table.md").write_text(text + "\n")
     (out / "meta.json").write_text(json.dumps({"throughput": tp, "peak_rss_mb": peak_mb}, indent=1))
     print(text)
+    if ompl_rows:
+        from .ompl_compare import markdown as ompl_markdown
+        with open(out / "ompl.csv", "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(ompl_rows[-1].keys()))
+            w.writeheader()
+            w.writerows(ompl_rows)
+        otext = ompl_markdown(ompl_rows) + (
+            "\n\nJ/J*: raw planner path scored by the exact evaluator (arrival times from arc length) against the "
+            "dense-grid reference; refined: after the same path refinement RA-RRT*'s output gets. "
+            "OMPL time is solve() wall time (callbacks into our compiled kernels from Python); "
+            "RA-RRT* time is the whole pipeline after preparation (tree, refinement, smoothing, timing).")
+        (out / "ompl.md").write_text(otext + "\n")
+        print()
+        print(otext)
     return 0
