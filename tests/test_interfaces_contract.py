@@ -73,3 +73,23 @@ def test_key_builders_follow_the_table():
 def test_key_chunks_are_checked(bad):
     with pytest.raises(ValueError):
         keys.radar_track("boat", bad)
+
+
+EXAMPLES = ROOT / "interfaces" / "examples"
+
+
+@pytest.mark.parametrize("short", list(wire.NAMES))
+def test_examples_validate_and_decode(short):
+    obj = json.loads((EXAMPLES / f"{short}.json").read_text())
+    schema = wire.NAMES[short]
+    jsonschema.Draft202012Validator(json.loads((SCHEMAS / wire.schema_filename(schema)).read_text())).validate(obj)
+    msg = wire.DECODERS[schema](json.dumps(obj))
+    assert wire.to_dict(msg) == obj
+
+
+def test_nmea_example_decodes():
+    from asv_autonomy.node.ais import AisPosition, AisStatic, NmeaAssembler, interpret
+    msgs, errs = NmeaAssembler().feed_text((EXAMPLES / "ais_nmea.txt").read_text(), 0.0)
+    assert not errs
+    kinds = sorted(type(interpret(m)).__name__ for m in msgs)
+    assert kinds == ["AisPosition", "AisStatic"]

@@ -268,3 +268,26 @@ def test_in_flight_plan_is_superseded_by_a_changed_target_but_never_twice_in_a_r
     assert rp.step() == "target_changed"
     assert rp.superseded == 1 and len(ev.plans) == 2             # second attempt may not abort
     assert rp.planner_stats()["discarded"] == 1
+
+
+def test_risk_rise_and_invalid_plan_trigger_replans():
+    from node_fakes import Check
+    clock, world, store, planner, rp, ev, veh = make(period_s=100.0, check_period_s=0.1, risk_threshold=0.3)
+    verdict = {"v": Check(True, "", 0.01, 99.0)}
+    rp.checker = lambda plan, snap, t: verdict["v"]
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    clock.t = 0.2
+    world.set_ownship(own(0.2))
+    assert rp.step() is None                                     # low risk: nothing to do
+    verdict["v"] = Check(True, "", 0.45, 99.0)
+    clock.t = 0.4
+    world.set_ownship(own(0.4))
+    assert rp.step() == "risk"
+    verdict["v"] = Check(False, "land_clearance", 0.45, 99.0)
+    clock.t = 0.6
+    world.set_ownship(own(0.6))
+    assert rp.step() == "invalid"
+    # the new plan is also checked against the newest snapshot before adoption: still invalid -> discarded
+    assert rp.discarded >= 1
