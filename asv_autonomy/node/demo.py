@@ -47,6 +47,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="drive this autopilot (ArduPilot Rover SITL: tcp:127.0.0.1:5760) instead of the simulator")
     parser.add_argument("--telemetry", default=None, metavar="URL",
                         help="with --autopilot: where the telemetry bridge connects (default: same host, port + 2)")
+    parser.add_argument("--signing-key", default=None, metavar="FILE",
+                        help="MAVLink 2 signing key file (both the commander and the simulated autopilot use it)")
     parser.add_argument("--vessel-id", default="asv1")
     parser.add_argument("--alpha", type=float, default=None, help="planner alpha (default: the scenario's)")
     parser.add_argument("--seed", type=int, default=0)
@@ -152,7 +154,8 @@ def _node_config(args, sc, zport: int, mav_url: str):
         "replan": {"seed": int(args.seed)},
         "publish": {"risk_map": False},
         "planner": planner,
-        "mavlink": {"url": mav_url, "allow_arm": True, "allow_auto": True},
+        "mavlink": {"url": mav_url, "allow_arm": True, "allow_auto": True,
+                    **({"signing_key_file": str(args.signing_key)} if args.signing_key else {})},
     }
     return parse_config(data, "demo")
 
@@ -164,6 +167,8 @@ def _start_sim(args, tmp: Path, zport: int, mport: int | None, epoch: float,
            "--speedup", repr(float(args.speedup)), "--clock-epoch", repr(epoch), "--zenoh-mode", "client",
            "--zenoh-connect", f"tcp/127.0.0.1:{zport}", "--ready-file", str(ready), "--report-out", str(report),
            "--ekf-delay-s", repr(float(args.ekf_delay_s)), "--seed", str(args.seed)]
+    if args.signing_key:
+        cmd += ["--signing-key", str(args.signing_key)]
     if mport is not None:
         # WP_RADIUS well inside the goal radius, or the boat may stop on its edge.
         cmd += ["--port", str(mport), "--wp-radius", repr(min(3.0, 0.5 * goal_radius_m))]
