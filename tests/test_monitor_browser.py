@@ -175,3 +175,34 @@ def test_page_shows_and_updates_everything(driver, tmp_path):
         finally:
             mon.close()
             token.undeclare()
+
+
+def test_several_vessels_all_and_one(driver, tmp_path):
+    harbour = load_scenario("harbour")
+    a = SyntheticVessel(harbour, "asv1")
+    b = SyntheticVessel(harbour, "asv2", route_enu_m=[(140.0, 140.0), (120.0, 110.0), (90.0, 120.0), (60.0, 130.0)])
+    port = free_port()
+    with zenoh.open(make_config({"mode": "peer", "listen/endpoints": [f"tcp/127.0.0.1:{port}"]})) as node:
+        tokens = [node.liveliness().declare_token(keys.alive(v, "node")) for v in ("asv1", "asv2")]
+        mon = start_monitor({"mode": "client", "connect/endpoints": [f"tcp/127.0.0.1:{port}"]}, None,
+                            scenario=harbour)
+        try:
+            time.sleep(0.3)
+            for k, p, e in a.samples(3.0) + b.samples(3.0, risk=False):
+                node.put(k, p, encoding=e)
+            driver.get(mon.url)
+            st = wait_js(driver, lambda s: sorted(s["drawn"]["ownship"]) == ["asv1", "asv2"]
+                         and s["drawn"]["planPoints"] > 0, "both vessels")
+            assert st["vessels"] == ["asv1", "asv2"] and st["selected"] == ""
+            assert len(driver.find_elements("css selector", "#panel .vcard")) == 2
+            shot(driver, tmp_path, "monitor_all.png")
+            Select(driver.find_element("id", "vessel")).select_by_value("asv2")
+            st = wait_js(driver, lambda s: s["selected"] == "asv2" and list(s["drawn"]["ownship"]) == ["asv2"],
+                         "asv2 alone")
+            assert st["drawn"]["risk"] is None               # asv2 published no risk map
+            assert "node asv2" in driver.find_element("id", "panel").text.lower()
+            assert_no_js_errors(driver)
+        finally:
+            mon.close()
+            for t in tokens:
+                t.undeclare()

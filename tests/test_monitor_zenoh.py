@@ -247,6 +247,19 @@ def test_record_then_replay_into_monitor_and_onto_zenoh(tmp_path, hub, harbour):
         sink.close()
 
 
+def test_monitor_records_while_it_shows(tmp_path, hub, harbour):
+    port, node = hub
+    sv = SyntheticVessel(harbour)
+    path = tmp_path / "live.jsonl"
+    with start_monitor(client_inserts(port), ["asv1"], scenario=harbour, record_path=path) as mon:
+        time.sleep(0.3)
+        publish(node, sv.samples(1.0))
+        wait_for(lambda: api(mon.url)["plan/asv1"]["plan"], what="plan shown")
+    _, records = read_recording(path)        # closing the monitor flushed the file
+    assert {r["key"] for r in records} >= {keys.plan("asv1"), keys.status("asv1"), keys.ownship_state("asv1"),
+                                           keys.risk_map("asv1"), keys.ais_track("asv1", 257000001)}
+
+
 def test_cli_replay_serves_page(tmp_path, harbour):
     sv = SyntheticVessel(harbour)
     from asv_autonomy.monitor.record import Recorder
