@@ -88,7 +88,7 @@ def test_examples_validate_and_decode(short):
 
 
 def test_nmea_example_decodes():
-    from asv_autonomy.node.ais import AisPosition, AisStatic, NmeaAssembler, interpret
+    from asv_autonomy.node.ais import NmeaAssembler, interpret
     msgs, errs = NmeaAssembler().feed_text((EXAMPLES / "ais_nmea.txt").read_text(), 0.0)
     assert not errs
     kinds = sorted(type(interpret(m)).__name__ for m in msgs)

@@ -127,6 +127,22 @@ class RejectLog:
 
 # --------------------------------------------------------------------------- the node
 MAX_MAP_CELLS_PER_AXIS = 250
+
+
+def _guarded(source: str):
+    """Ingest callbacks never raise into Zenoh: a bug on one message is counted
+    (``rejected.internal_error``) and logged, and the node carries on."""
+    def wrap(fn):
+        def inner(self, arg):
+            try:
+                fn(self, arg)
+            except Exception as exc:
+                self._count(source, False, "internal_error")
+                self.reject_log(source, "internal_error", f"{type(exc).__name__}: {exc}")
+                log.debug("ingest %s failed", source, exc_info=True)
+        inner.__name__ = fn.__name__
+        return inner
+    return wrap
 @dataclass
 class Core:
     """What the node plans with: (planner, checker, risk_mapper) callables."""
@@ -299,6 +315,7 @@ class Node:
     def _now_utc(self) -> float | None:
         return self.clock.now_utc_s()
 
+    @_guarded("ownship")
     def _on_ownship(self, sample) -> None:
         try:
             m = wire.decode_ownship_state(sample.payload.to_bytes(), vessel_id=self.vid,
@@ -315,6 +332,7 @@ class Node:
         self._count("ownship", True)
         self.replanner.poke()
 
+    @_guarded("ais")
     def _on_ais(self, sample) -> None:
         try:
             m = wire.decode_ais_track(sample.payload.to_bytes(), vessel_id=self.vid, now_utc_s=self._now_utc(),
@@ -328,6 +346,7 @@ class Node:
         self._count("ais", True)
         self.replanner.poke()
 
+    @_guarded("radar")
     def _on_radar(self, sample) -> None:
         try:
             m = wire.decode_radar_track(sample.payload.to_bytes(), vessel_id=self.vid, now_utc_s=self._now_utc(),
@@ -341,6 +360,7 @@ class Node:
         self._count("radar", True)
         self.replanner.poke()
 
+    @_guarded("nmea")
     def _on_nmea(self, sample) -> None:
         raw = sample.payload.to_bytes()
         if len(raw) > self.limits.max_payload_bytes:
@@ -400,16 +420,19 @@ class Node:
         self.replanner.poke()
         return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, True, "ok")
 
+    @_guarded("goal")
     def _on_goal_query(self, query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else b""
         reply = self.handle_goal(payload)
         query.reply(query.key_expr, wire.encode_goal_reply(reply),
                     encoding=wire.zenoh_encoding("asv.goal_reply/v1"))
 
+    @_guarded("goal")
     def _on_goal_put(self, sample) -> None:
         reply = self.handle_goal(sample.payload.to_bytes())
         self._pubs["goal_reply"].put(wire.encode_goal_reply(reply))
 
+    @_guarded("plan_query")
     def _on_plan_query(self, query) -> None:
         b = self._plan_bytes
         if b is None or self.replanner.served is None:
