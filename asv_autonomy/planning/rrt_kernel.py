@@ -308,20 +308,28 @@ def grow(rd, cfg, sw, tree, n_iter):
             if d2 <= r2:
                 tree.near[k] = i
                 k += 1
-        # choose parent: the near node that minimises cost-to-come through it
+        # choose parent: the near node that minimises cost-to-come through it.  Candidates are
+        # visited in order of the lower bound cost + alpha*length (risk >= 0), so the expensive
+        # risk integral is computed only while a candidate can still win.
         len_near = math.hypot(en - tree.xy[i_near, 0], nn - tree.xy[i_near, 1])
         risk_near = edge_risk(rd, cfg, tree.xy[i_near, 0], tree.xy[i_near, 1], en, nn, t_near)
         parent = i_near
         best_cost = tree.cost[i_near] + combine(cfg, len_near, risk_near)
         best_len = len_near
         best_risk = risk_near
+        bounds = np.empty(k)
         for q in range(k):
+            i = tree.near[q]
+            bounds[q] = tree.cost[i] + cfg.alpha * math.hypot(en - tree.xy[i, 0], nn - tree.xy[i, 1])
+        order = np.argsort(bounds)
+        for qq in range(k):
+            q = order[qq]
+            if bounds[q] >= best_cost:
+                break
             i = tree.near[q]
             if i == i_near:
                 continue
             li = math.hypot(en - tree.xy[i, 0], nn - tree.xy[i, 1])
-            if tree.cost[i] + cfg.alpha * li >= best_cost:   # risk >= 0: cannot win
-                continue
             t_i = cfg.t0_s + tree.dist[i] / cfg.speed_mps
             ri = edge_risk(rd, cfg, tree.xy[i, 0], tree.xy[i, 1], en, nn, t_i)
             ci = tree.cost[i] + combine(cfg, li, ri)

@@ -155,7 +155,8 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
         gamma = 2.0 * math.sqrt(1.5) * math.sqrt(max(free_area_m2, 1.0) / math.pi) * 1.05
     return K.Cfg(
         alpha=float(settings.alpha), beta=float(settings.beta), step_m=float(settings.step_m),
-        goal_bias=float(settings.goal_bias), gamma_m=float(gamma), max_radius_m=float(settings.max_neighbour_radius_m),
+        goal_bias=float(settings.goal_bias), gamma_m=float(gamma),
+        max_radius_m=float(settings.max_neighbour_radius_m or 1.75 * settings.step_m),
         edge_step_m=float(settings.edge_step_m), risk_step_m=float(settings.risk_step_m),
         hard_risk_limit=float(settings.hard_risk_limit or -1.0),
         land_clearance_m=problem.land_clearance_m + (0.0 if exact else settings.clearance_margin_m),

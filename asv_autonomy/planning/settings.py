@@ -16,7 +16,7 @@ class PlannerSettings:
     beta: float = 10.0
     # Budgets.  The planner stops at whichever comes first once a solution exists; without a
     # solution it keeps going up to max_iterations / max_time_s (then "no_solution").
-    iterations: int = 1500
+    iterations: int = 1000
     time_budget_s: float = 0.25
     max_iterations: int = 20000
     max_time_s: float = 2.0
@@ -25,7 +25,7 @@ class PlannerSettings:
     goal_bias: float = 0.05           # probability of sampling the goal point
     risk_bias: float = 4.0            # sampling acceptance exp(-risk_bias*(1-alpha)*h/h_ref); 0 = uniform
     gamma_m: float | None = None      # RRT* radius constant; None -> from the free area (Karaman & Frazzoli)
-    max_neighbour_radius_m: float = 24.0
+    max_neighbour_radius_m: float | None = None   # None -> 1.75 * step_m (caps the early, huge RRT* radius)
     edge_step_m: float = 0.5          # hard-validity sampling along edges (<= chart resolution)
     risk_step_m: float = 1.0          # risk integration step along edges (midpoint rule)
     hard_risk_limit: float | None = None   # reject edges whose hazard exceeds this anywhere
@@ -34,7 +34,7 @@ class PlannerSettings:
     clearance_margin_m: float = 1.0   # extra land clearance while planning
     time_margin_s: float = 3.0        # target domains swept over +-this (plus the start-up lag)
     # Post-optimisation of the extracted path on the same objective (shortcuts + vertex moves).
-    refine_iterations: int = 600
+    refine_iterations: int = 400
     # Smoothing / timing.
     sample_step_m: float = 0.5
     dt_s: float = 0.2
@@ -57,7 +57,7 @@ class PlannerSettings:
                 bad(name, "must be >= 1")
         for name in ("time_budget_s", "max_time_s", "step_m", "edge_step_m", "risk_step_m", "sample_step_m", "dt_s",
                      "max_neighbour_radius_m"):
-            if getattr(self, name) <= 0:
+            if getattr(self, name) is not None and getattr(self, name) <= 0:
                 bad(name, "must be > 0")
         if not 0.0 <= self.goal_bias < 1.0:
             bad("goal_bias", "must be in [0, 1)")
