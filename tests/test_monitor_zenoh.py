@@ -122,6 +122,19 @@ def test_live_view_from_contract_messages(hub, harbour):
     token.undeclare()
 
 
+def test_quick_node_restart_is_not_lost(hub, harbour):
+    port, node = hub
+    token = node.liveliness().declare_token(keys.alive("asv1", "node"))
+    with start_monitor(client_inserts(port), ["asv1"], scenario=harbour) as mon:
+        wait_for(lambda: api(mon.url)["live"]["vessels"]["asv1"]["online"], what="online")
+        token.undeclare()
+        token = node.liveliness().declare_token(keys.alive("asv1", "node"))   # back at once
+        live = wait_for(lambda: (v := api(mon.url)["live"]["vessels"]["asv1"])["node_restarts"] == 1 and v,
+                        what="restart counted")
+        assert live["online"]
+    token.undeclare()
+
+
 def test_killed_node_session_goes_offline_after_lease(harbour):
     """The node process dies (its session closes without undeclaring): offline via the transport."""
     port = free_port()

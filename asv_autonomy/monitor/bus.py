@@ -59,6 +59,8 @@ class ZenohIngest:
         self._vessels = list(vessel_ids) if vessel_ids else None
         self._query_plan = query_plan
         self._pending: dict[tuple[str, str], tuple[str, bytes | None, str | None]] = {}
+        # liveliness changes are rare and their order matters (a quick restart is delete + put)
+        self._alive_events: list[tuple[str, bool]] = []
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -114,6 +116,11 @@ class ZenohIngest:
                 log.exception("monitor tap failed")
         with self._lock:
             self.samples_seen += 1
+            if channel == "alive":
+                if len(self._alive_events) < 10_000:
+                    self._alive_events.append((key, kind == "put"))
+                self._wake.set()
+                return
             if (channel, key) in self._pending:
                 self.samples_replaced += 1
             self._pending[(channel, key)] = (kind, payload, enc)
@@ -125,14 +132,13 @@ class ZenohIngest:
             self._wake.clear()
             with self._lock:
                 batch, self._pending = self._pending, {}
+                alive_events, self._alive_events = self._alive_events, []
+            for key, alive in alive_events:
+                self._sink.liveliness(key, alive)
+                if alive and key.endswith("/alive/node") and self._query_plan:
+                    self._request_plan(key.split("/")[2])
             for (channel, key), (kind, payload, enc) in batch.items():
-                if channel == "alive":
-                    alive = kind == "put"
-                    self._sink.liveliness(key, alive)
-                    if alive and key.endswith("/alive/node") and self._query_plan:
-                        self._request_plan(key.split("/")[2])
-                else:
-                    self._sink.ingest(key, payload, enc, kind)
+                self._sink.ingest(key, payload, enc, kind)
 
     def _request_plan(self, vessel: str) -> None:
         key = f"{keys.PREFIX}/{keys.VERSION}/{vessel}/plan/current"
