@@ -83,3 +83,13 @@ def test_run_check_config_cli(tmp_path):
     r = subprocess.run([sys.executable, "-m", "asv_autonomy", "run", "--config", str(bad), "--check-config"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "replan.period_s" in r.stderr
+
+
+def test_shipped_boat_example_is_valid_and_loopback_free_of_wildcards():
+    from importlib import resources
+    from asv_autonomy.node.config import validate_planner_section
+    c = load_config(resources.files("asv_autonomy.configs").joinpath("node_boat.toml"))
+    assert c.zenoh.mode == "client" and c.mavlink["url"].startswith("tcp:")
+    assert not any("0.0.0.0" in ep for ep in c.zenoh.listen + c.zenoh.connect)
+    assert c.goal.source == "none"
+    validate_planner_section(c)
