@@ -155,12 +155,11 @@ class Core:
 def pipeline_core(cfg: NodeConfig) -> Core:
     """The real planner (imported lazily: numba/pgmpy stay off the import path)."""
     from ..planning import pipeline
+    from ..planning.rrt_star import Termination
     from ..risk.map import risk_map
     from ..risk.model import load_risk_model
     settings = validate_planner_section(cfg)
     risk = load_risk_model()
-
-    from ..planning.rrt_star import Termination
 
     def planner(snap, plan_id, seed, should_abort=lambda: False):
         base = Termination.from_settings(settings)
@@ -193,8 +192,9 @@ class Node:
         self.datum: Datum = self.scenario.datum
         self._to_enu = fast_enu(self.datum)
         self.clock: NodeClock = clock or make_clock(config.time_source, config.time_rate)
-        self.vehicle = vehicle if vehicle is not None else create_vehicle(config.mavlink, self.datum)
         self.core = core or pipeline_core(config)
+        # the vehicle link last: it may start threads/sockets that a failed start-up would leak
+        self.vehicle = vehicle if vehicle is not None else create_vehicle(config.mavlink, self.datum)
         self.limits = config.ingest.decode_limits()
         self.store = TrackStore(config.ingest.track_store())
         self.world = WorldModel(self.datum, self.scenario.chart, self.scenario.limits, self.store,
