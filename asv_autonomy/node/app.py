@@ -193,13 +193,14 @@ class Node:
         self._to_enu = fast_enu(self.datum)
         self.clock: NodeClock = clock or make_clock(config.time_source, config.time_rate)
         self.core = core or pipeline_core(config)
-        # the vehicle link last: it may start threads/sockets that a failed start-up would leak
-        self.vehicle = vehicle if vehicle is not None else create_vehicle(config.mavlink, self.datum)
         self.limits = config.ingest.decode_limits()
         self.store = TrackStore(config.ingest.track_store())
         self.world = WorldModel(self.datum, self.scenario.chart, self.scenario.limits, self.store,
                                 config.ingest.ownship_timeout_s,
                                 config.goal.radius_m or self.scenario.goal.radius_m)
+        self._initial_goal()
+        # the vehicle link last: it may start threads/sockets that a failed start-up would leak
+        self.vehicle = vehicle if vehicle is not None else create_vehicle(config.mavlink, self.datum)
         wait_scale = 1.0
         if isinstance(self.clock, MessageClock):
             wait_scale = 1.0 / self.clock.rate
@@ -227,7 +228,6 @@ class Node:
         self._decl: list = []
         self._pubs: dict[str, Any] = {}
         self._threads: list[threading.Thread] = []
-        self._initial_goal()
 
     # ------------------------------------------------------------------ goal from config
     def _initial_goal(self) -> None:
