@@ -222,7 +222,7 @@
     for (let i = 1; i < p.smoothed.length; i++) {
       const hz = p.hazard.length === p.smoothed.length ? Math.max(p.hazard[i], p.hazard[i - 1]) : 0;
       const f = hz > 1e-4 ? Math.min(1, (Math.log10(hz) + 4) / 4) : 0;
-      ctx.strokeStyle = hz > 0.05 ? `rgb(${rampRGB(f).join(",")})` : colour;
+      ctx.strokeStyle = hz > 0.1 ? `rgb(${rampRGB(f).join(",")})` : colour;
       ctx.lineWidth = 3;
       const [x0, y0] = w2s(p.smoothed[i - 1][0], p.smoothed[i - 1][1]), [x1, y1] = w2s(p.smoothed[i][0], p.smoothed[i][1]);
       ctx.beginPath(); ctx.moveTo(x0, y0); ctx.lineTo(x1, y1); ctx.stroke();
@@ -369,7 +369,7 @@
     const items = [
       ["hull", "#1565c0", "own ship, vector = 30 s ahead"], ["hull", "#ef5350", "AIS target"],
       ["hull", "#ffa726", "radar target"], ["dash", "#b71c1c", "target prediction (ticks 10 s)"],
-      ["x", "#d81b60", "CPA (closest point of approach)"], ["line", "#1565c0", "plan (warm colours: hazard > 0.05)"],
+      ["x", "#d81b60", "CPA (closest point of approach)"], ["line", "#1565c0", "plan (warm colours: hazard > 0.1)"],
       ["dash", "#90a4ae", "previous plan"], ["sq", "#263238", "planner waypoints"],
       ["fill", "#d9c9a3", "land"], ["fill", "#e7d9a8", "shallower than draught"], ["fill", "#d5e9d9", "depth area (charted m)"],
     ];
