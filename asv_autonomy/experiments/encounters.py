@@ -1,0 +1,271 @@
+"""Seeded encounter templates -> scenario dicts / TOML files (the safety campaign's inputs).
+
+Every template puts the own ship at (0, 0) heading north with the goal straight
+ahead at (0, L), and places one or more targets so that, *if nobody manoeuvres*,
+a target passes close to the own ship's straight-line track at about the time the
+own ship gets there.  "About": the own ship starts from rest a few seconds after
+the traffic (EKF, first plan, arming), which :data:`OWN_DELAY_S` estimates, and a
+random miss distance and timing error are added on purpose.
+
+Templates (names used on the command line and in the result files):
+
+``head_on``             target on a reciprocal course
+``crossing_starboard``  target crossing from starboard (east -> west)
+``crossing_port``       target crossing from port (west -> east)
+``overtaking``          the own ship overtakes a slow target ahead on the same course
+``overtaken``           a fast target comes up from astern
+``multi``               two or three targets at once (head-on / crossing / overtaking)
+``turning``             a target on a parallel reciprocal course that turns onto the own
+                        track (the node's constant-velocity prediction does not see it coming)
+``channel``             a channel between two banks with an island and shallow patches,
+                        a target meeting the own ship in it
+
+Headings/courses on the file are degrees from north, clockwise; lengths metres in
+the local ENU frame (see asv_autonomy/scenario.py).  Pure: no I/O except
+:func:`write_scenario`.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TEMPLATES = ("head_on", "crossing_starboard", "crossing_port", "overtaking", "overtaken", "multi", "turning",
+             "channel")
+
+# Own-ship model of a 2 m survey ASV (the harbour scene's).
+OWNSHIP = {"cruise_speed_mps": 2.0, "max_speed_mps": 3.0, "max_accel_mps2": 0.5, "max_jerk_mps3": 0.5,
+           "max_lateral_accel_mps2": 0.4, "safety_radius_m": 5.0, "land_clearance_m": 2.0, "draught_m": 0.5,
+           "length_m": 2.0, "beam_m": 1.0}
+# Simulated seconds between the traffic starting and the own ship reaching cruise speed
+# (simulator start-up, EKF delay, first plan, arming, acceleration) in the demo loop.
+OWN_DELAY_S = 8.0
+DATUM = {"lat_deg": 63.44, "lon_deg": 10.40}
+MARGIN_M = 40.0      # bounds around everything that matters
+MMSI0 = 257_100_000
+
+
+def _own_time_s(s_m: float) -> float:
+    return OWN_DELAY_S + s_m / OWNSHIP["cruise_speed_mps"]
+
+
+def _target(tid: str, k: int, east_m: float, north_m: float, course_deg: float, speed_mps: float,
+            rng: np.random.Generator, route=None) -> dict:
+    t = {"id": tid, "mmsi": MMSI0 + k, "east_m": round(float(east_m), 2), "north_m": round(float(north_m), 2),
+         "course_deg": round(float(course_deg) % 360.0, 2), "speed_mps": round(float(speed_mps), 3),
+         "length_m": round(float(rng.uniform(6.0, 15.0)), 1), "beam_m": round(float(rng.uniform(2.0, 4.5)), 1)}
+    if route:
+        t["route"] = [[round(float(e), 2), round(float(n), 2)] for e, n in route]
+    return t
+
+
+def _aimed(tid: str, k: int, rng, s_c: float, course_deg: float, speed_mps: float, miss_m: float,
+           dt_s: float) -> dict:
+    """A constant-velocity target that crosses the own track (x = miss_m) at north s_c
+    when the own ship gets there (+ dt_s)."""
+    t_c = _own_time_s(s_c) + dt_s
+    c = math.radians(course_deg)
+    e = miss_m - speed_mps * t_c * math.sin(c)
+    n = s_c - speed_mps * t_c * math.cos(c)
+    return _target(tid, k, e, n, course_deg, speed_mps, rng)
+
+
+def _head_on(rng, L, k=0, tid="tgt-1"):
+    s_c = rng.uniform(0.45, 0.7) * L
+    return _aimed(tid, k, rng, s_c, 180.0 + rng.uniform(-10, 10), rng.uniform(1.0, 2.0),
+                  rng.uniform(-3, 3), rng.uniform(-3, 3))
+
+
+def _crossing(rng, L, from_starboard: bool, k=0, tid="tgt-1"):
+    s_c = rng.uniform(0.4, 0.7) * L
+    base = 270.0 if from_starboard else 90.0
+    return _aimed(tid, k, rng, s_c, base + rng.uniform(-25, 25), rng.uniform(1.0, 2.0),
+                  rng.uniform(-2, 2), rng.uniform(-3, 3))
+
+
+def _overtaking(rng, L, k=0, tid="tgt-1"):
+    # slow target ahead on (nearly) the same course; the own ship catches it mid-way
+    v = rng.uniform(0.3, 0.7)
+    s_c = rng.uniform(0.4, 0.6) * L
+    n0 = s_c - v * _own_time_s(s_c)
+    return _target(tid, k, rng.uniform(-2, 2), max(15.0, n0), rng.uniform(-4, 4), v, rng)
+
+
+def _overtaken(rng, L, k=0, tid="tgt-1"):
+    # fast target from astern, catches up with the own ship a third of the way along
+    v = rng.uniform(3.0, 3.8)
+    s_c = rng.uniform(0.25, 0.45) * L
+    n0 = s_c - v * _own_time_s(s_c)
+    return _target(tid, k, rng.uniform(-2, 2), n0, rng.uniform(-3, 3), v, rng)
+
+
+def _turning(rng, L, k=0, tid="tgt-1"):
+    # south-bound, 25-40 m to starboard of the own track (a safe pass as predicted), then
+    # it turns west onto the own track and crosses it where the own ship will be
+    v = rng.uniform(1.2, 2.0)
+    side = 1.0 if rng.random() < 0.5 else -1.0
+    offset = side * rng.uniform(25.0, 40.0)
+    s_c = rng.uniform(0.45, 0.65) * L
+    turn = (offset, s_c + rng.uniform(0.0, 12.0))
+    cross = (rng.uniform(-2, 2), s_c)
+    leg2 = math.hypot(turn[0] - cross[0], turn[1] - cross[1])
+    leg1 = max(15.0, v * (_own_time_s(s_c) + rng.uniform(-3, 3)) - leg2)
+    start = (turn[0], turn[1] + leg1)
+    # after the crossing it carries on away from the track
+    beyond = (cross[0] - (turn[0] - cross[0]) * 2.0, cross[1] - (turn[1] - cross[1]) * 2.0)
+    return _target(tid, k, start[0], start[1], 180.0, v, rng, route=[turn, cross, beyond])
+
+
+def _channel_chart(rng, L) -> tuple[list, list, float]:
+    """Banks either side of x = 0 with an island off the track and two shallow patches."""
+    w = rng.uniform(44.0, 60.0)
+    half = w / 2
+    n0, n1 = 0.2 * L, 0.85 * L          # the channel proper; open water at both ends
+    far = half + MARGIN_M + 20.0
+    jag = lambda: rng.uniform(-3.0, 3.0)
+    west = [[-far, n0], [-half + jag(), n0 + 6], [-half + jag(), 0.5 * (n0 + n1)], [-half + jag(), n1 - 6],
+            [-far, n1]]
+    east = [[far, n0], [half + jag(), n0 + 6], [half + jag(), 0.5 * (n0 + n1)], [half + jag(), n1 - 6],
+            [far, n1]]
+    side = 1.0 if rng.random() < 0.5 else -1.0
+    ie = side * rng.uniform(0.45, 0.6) * half
+    in_ = rng.uniform(0.35, 0.55) * L
+    r = rng.uniform(3.0, 5.0)
+    island = [[ie + r * math.cos(a), in_ + r * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 7)[:-1]]
+    land = [{"name": "West bank", "polygon": west}, {"name": "East bank", "polygon": east},
+            {"name": "Islet", "polygon": island}]
+    # a drying patch (shallower than the draught: non-navigable) on the other bank, and a
+    # navigable-but-shallow shoal beside the islet
+    ds = -side
+    sn = rng.uniform(0.55, 0.75) * L
+    dry = [[ds * half, sn - 12], [ds * (half - rng.uniform(8, 12)), sn - 4], [ds * (half - rng.uniform(8, 12)), sn + 6],
+           [ds * half, sn + 12]]
+    shoal = [[ie - 8, in_ - 12], [ie + 8, in_ - 12], [ie + 8, in_ + 12], [ie - 8, in_ + 12]]
+    depth = [{"name": "Drying patch", "depth_m": 0.3, "polygon": dry},
+             {"name": "Islet shoal", "depth_m": 0.9, "polygon": shoal}]
+    return land, depth, w
+
+
+def _rounded(polys):
+    for p in polys:
+        p["polygon"] = [[round(float(e), 2), round(float(n), 2)] for e, n in p["polygon"]]
+    return polys
+
+
+def make_encounter(template: str, seed: int) -> dict[str, Any]:
+    """The scenario dict (as scenario.parse_scenario reads it) of one seeded encounter."""
+    if template not in TEMPLATES:
+        raise ValueError(f"unknown encounter template {template!r} (known: {', '.join(TEMPLATES)})")
+    # mixing the template name into the seed keeps templates independent of each other
+    rng = np.random.default_rng([seed, TEMPLATES.index(template)])
+    L = float(rng.uniform(110.0, 150.0))
+    land: list = []
+    depth: list = []
+    if template == "head_on":
+        targets = [_head_on(rng, L)]
+    elif template in ("crossing_starboard", "crossing_port"):
+        targets = [_crossing(rng, L, template == "crossing_starboard")]
+    elif template == "overtaking":
+        targets = [_overtaking(rng, L)]
+    elif template == "overtaken":
+        targets = [_overtaken(rng, L)]
+    elif template == "turning":
+        targets = [_turning(rng, L)]
+    elif template == "multi":
+        n = int(rng.integers(2, 4))
+        makers = [lambda k, t: _head_on(rng, L, k, t), lambda k, t: _crossing(rng, L, True, k, t),
+                  lambda k, t: _crossing(rng, L, False, k, t), lambda k, t: _overtaking(rng, L, k, t)]
+        picks = rng.choice(len(makers), size=n, replace=False)
+        targets = [makers[int(p)](k, f"tgt-{k + 1}") for k, p in enumerate(picks)]
+    else:   # channel
+        land, depth, _ = _channel_chart(rng, L)
+        targets = [_head_on(rng, L)]
+        targets[0]["east_m"] = round(float(np.clip(targets[0]["east_m"], -10, 10)), 2)
+    e_all = [0.0] + [t["east_m"] for t in targets] + [p[0] for t in targets for p in t.get("route", [])]
+    n_all = [0.0, L] + [t["north_m"] for t in targets] + [p[1] for t in targets for p in t.get("route", [])]
+    half_w = max(60.0, max(abs(e) for e in e_all) + MARGIN_M)
+    bounds = {"east_min_m": -round(half_w, 1), "east_max_m": round(half_w, 1),
+              "north_min_m": round(min(-MARGIN_M, min(n_all) - MARGIN_M), 1),
+              "north_max_m": round(max(L + MARGIN_M, max(n_all) + MARGIN_M), 1)}
+    return {
+        "scenario": {"name": f"{template}-{seed}",
+                     "description": f"encounter template {template!r}, seed {seed} (asv_autonomy.experiments.encounters)"},
+        "datum": dict(DATUM),
+        "bounds": bounds,
+        "chart": {"resolution_m": 1.0, "default_depth_m": 10.0, "land": _rounded(land), "depth_area": _rounded(depth)},
+        "start": {"east_m": 0.0, "north_m": 0.0, "heading_deg": 0.0, "speed_mps": 0.0},
+        "goal": {"east_m": 0.0, "north_m": round(L, 2), "radius_m": 3.0},
+        "ownship": dict(OWNSHIP),
+        "targets": targets,
+        "planner": {"alpha": 0.5},
+    }
+
+
+def campaign(n: int, seed0: int = 0, templates=TEMPLATES) -> list[tuple[str, int, dict]]:
+    """n encounters cycling through the templates: (encounter id, seed, scenario dict)."""
+    out = []
+    for i in range(n):
+        tpl = templates[i % len(templates)]
+        seed = seed0 + i // len(templates)
+        out.append((f"{tpl}-{seed}", seed, make_encounter(tpl, seed)))
+    return out
+
+
+# --------------------------------------------------------------------------- TOML
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"cannot write non-finite number {v!r} to TOML")
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _toml_table(d: dict, path: str, out: list[str], header: str | None) -> None:
+    scalars = {k: v for k, v in d.items() if not isinstance(v, dict)
+               and not (isinstance(v, list) and v and all(isinstance(x, dict) for x in v))}
+    if header is not None:
+        out.append(header)
+    for k, v in scalars.items():
+        if isinstance(v, list) and not v:
+            continue      # an empty array of tables is simply absent
+        out.append(f"{k} = {_toml_value(v)}")
+    out.append("")
+    for k, v in d.items():
+        sub = f"{path}.{k}" if path else k
+        if isinstance(v, dict):
+            _toml_table(v, sub, out, f"[{sub}]")
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            for item in v:
+                _toml_table(item, sub, out, f"[[{sub}]]")
+
+
+def to_toml(scenario: dict, comment: str = "") -> str:
+    """A scenario dict as TOML text (the subset the scenario format uses)."""
+    out = [f"# {line}" for line in comment.splitlines()] if comment else []
+    for k, v in scenario.items():
+        if isinstance(v, dict):
+            _toml_table(v, k, out, f"[{k}]")
+        elif isinstance(v, list):
+            for item in v:
+                _toml_table(item, k, out, f"[[{k}]]")
+        else:
+            raise ValueError(f"top-level key {k!r} must be a table")
+    return "\n".join(out).rstrip() + "\n"
+
+
+def write_scenario(scenario: dict, path: str | Path, comment: str = "") -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(to_toml(scenario, comment))
+    return p
