@@ -27,7 +27,7 @@ def _wait(pred, timeout_s, what="condition"):
     raise AssertionError(f"{what} not met within {timeout_s} s")
 
 
-def _sim(port=0, key=None, speedup=8.0):
+def _sim(port=0, key=None, speedup=16.0):
     return SimAutopilot(SimClock.start_now(speedup), DATUM, VesselState(0.0, 0.0),
                         config=AutopilotConfig(ekf_delay_s=2.0, boot_s=0.5), ports=(port,),
                         signing_key=key).start()

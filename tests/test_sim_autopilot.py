@@ -78,7 +78,7 @@ def _wait(pred, timeout_s, what="condition"):
 
 @pytest.fixture
 def rig():
-    ap = SimAutopilot(SimClock.start_now(8.0), DATUM, VesselState(0.0, 0.0),
+    ap = SimAutopilot(SimClock.start_now(16.0), DATUM, VesselState(0.0, 0.0),
                       config=AutopilotConfig(ekf_delay_s=4.0, boot_s=1.0, wp_speed_mps=3.0)).start()
     lk = MavlinkLink(ap.url(), heartbeat_timeout_s=1.5).start()
     try:
@@ -181,7 +181,7 @@ def test_hold_stops_the_boat_and_keeps_position(rig):
     _wait(lambda: ap.snapshot()["speed_mps"] < 0.2, 3.0, "stopped")
     assert ap.snapshot()["sim_t"] - t_hold <= 8.0
     p0 = ap.snapshot()
-    time.sleep(1.0)                                            # 8 s simulated
+    time.sleep(1.0)                                            # 16 s simulated
     p1 = ap.snapshot()
     assert math.hypot(p1["east_m"] - p0["east_m"], p1["north_m"] - p0["north_m"]) < 1.5
 
