@@ -106,7 +106,7 @@ def solve_reference(snapshot, settings: PlannerSettings, risk, *, grid_m: float 
     m = _grid_edges(rd, cfg, free, e0, n0, grid_m, np.zeros(n_nodes), False, rows, cols, w)
     graph = csr_matrix((w[:m], (rows[:m], cols[:m])), shape=(n_nodes, n_nodes))
     geo = dijkstra(graph, indices=s_node)
-    t_node = np.ascontiguousarray(cfg.t0_s + (geo + s_gap) / cfg.speed_mps)
+    t_node = np.ascontiguousarray(cfg.t0_s + (geo + s_gap) / cfg.schedule_speed_mps)
     # pass 2: the planner's objective
     m = _grid_edges(rd, cfg, free, e0, n0, grid_m, t_node, True, rows, cols, w)
     graph = csr_matrix((w[:m], (rows[:m], cols[:m])), shape=(n_nodes, n_nodes))

@@ -116,27 +116,11 @@ def _curve_ok(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, 
     return True
 
 
-def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *, seed: int = 0,
-         termination=None, plan_id: str | None = None, clock=time.perf_counter,
-         keep_tree: bool = False) -> Plan:
-    """Plan from the own ship to the goal.  Raises PlanningError with a reason code."""
+def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings, path: np.ndarray):
+    """B-spline ladder + ruckig timing with the exact re-check.  Returns (curve, trajectory, timed J)."""
     from .smoothing import polyline_path, smooth_path
     from .timing import time_parameterise
 
-    prep = prepare_problem(snapshot, settings, risk)
-    t_begin = clock()   # after preparation: a one-off JIT compile is not planning time
-    planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
-    term = termination or Termination.from_settings(settings, clock)
-    result = planner.solve(term)
-    if not result.solved:
-        raise PlanningError("no_solution", f"no valid path to the goal after {result.iterations} iterations "
-                            f"({result.tree_size} nodes); the goal may be blocked by traffic or too tight")
-    raw_path = result.path_enu_m
-    raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
-    rng = np.array([np.uint64((seed * 0x5851F42D4C957F2D + 7) % (1 << 64) or 1)], dtype=np.uint64)
-    path, j_ref = K.refine_path(prep.rd, prep.cfg, np.ascontiguousarray(raw_path), int(settings.refine_iterations), rng)
-    if not math.isfinite(j_ref):
-        path = raw_path
     limits = snapshot.limits
     start_speed = float(min(max(snapshot.ownship.speed_mps, 0.0), limits.max_speed_mps))
     t0 = float(snapshot.stamp_s)
@@ -162,16 +146,67 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
         if ok and curve.method != "polyline" and math.isfinite(j_poly):
             ok = j_c <= j_poly * (1.0 + SMOOTHING_COST_TOLERANCE) + 1e-9
         if ok:
-            timed["traj"] = traj
-            timed["curve"] = curve
+            timed[id(curve)] = (traj, j_c)
         return ok
 
     curve = smooth_path(path, is_valid, sample_step_m=settings.sample_step_m)
-    traj: Trajectory = timed.get("traj") if timed.get("curve") is curve else None
-    if traj is None:   # the validator accepted a different candidate object; re-time the one returned
-        traj = time_parameterise(curve, limits, t0_s=t0, start_speed_mps=start_speed, dt_s=settings.dt_s)
-        if not _curve_ok(prep, snapshot, traj.east_m, traj.north_m, traj.t_s, traj.heading_rad, settings):
+    if id(curve) not in timed:   # the ladder returned a candidate it did not validate last; check it here
+        ok, j_c, traj = timed_cost(curve)
+        if not ok:
             raise PlanningError("smoothing_failed", "smoothed curve failed its final validity check")
+        timed[id(curve)] = (traj, j_c)
+    traj, j_c = timed[id(curve)]
+    return curve, traj, j_c
+
+
+def fitted_schedule(traj: Trajectory) -> tuple[float, float]:
+    """(t0_s, mean speed) of the least-squares line t = t0 + s / v through a timed trajectory."""
+    s, t = traj.arc_length_m, traj.t_s
+    if len(s) < 3 or s[-1] - s[0] < 1.0:
+        return float(t[0]), 1.0
+    slope, intercept = np.polyfit(s, t, 1)
+    return float(intercept), float(1.0 / max(slope, 1e-6))
+
+
+def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *, seed: int = 0,
+         termination=None, plan_id: str | None = None, clock=time.perf_counter,
+         keep_tree: bool = False) -> Plan:
+    """Plan from the own ship to the goal.  Raises PlanningError with a reason code."""
+    prep = prepare_problem(snapshot, settings, risk)
+    t_begin = clock()   # after preparation: a one-off JIT compile is not planning time
+    planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
+    term = termination or Termination.from_settings(settings, clock)
+    result = planner.solve(term)
+    if not result.solved:
+        raise PlanningError("no_solution", f"no valid path to the goal after {result.iterations} iterations "
+                            f"({result.tree_size} nodes); the goal may be blocked by traffic or too tight")
+    raw_path = result.path_enu_m
+    raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
+    rng = np.array([np.uint64((seed * 0x5851F42D4C957F2D + 7) % (1 << 64) or 1)], dtype=np.uint64)
+    path, j_ref = K.refine_path(prep.rd, prep.cfg, np.ascontiguousarray(raw_path), int(settings.refine_iterations), rng)
+    if not math.isfinite(j_ref):
+        path = raw_path
+    curve, traj, j_timed = _smooth_and_time(prep, snapshot, settings, path)
+    schedule_passes = 0
+    if snapshot.targets and settings.schedule_passes > 0:
+        # The tree assumed a constant-cruise schedule; the timed trajectory accelerates and slows in
+        # turns, which moves every encounter in time.  Re-refine once on the schedule fitted to the
+        # timed trajectory and keep whichever timed result is cheaper (both exactly evaluated).
+        for _ in range(settings.schedule_passes):
+            cfg2 = make_cfg(prep.problem, settings, prep.sampler, True, 1.0, lag_s=startup_lag_s(
+                snapshot.ownship.speed_mps, snapshot.limits), schedule=fitted_schedule(traj))
+            cfg2 = cfg2._replace(gamma_m=prep.cfg.gamma_m)
+            path2, j2 = K.refine_path(prep.rd, cfg2, np.ascontiguousarray(path), int(settings.refine_iterations), rng)
+            if not math.isfinite(j2):
+                break
+            try:
+                curve2, traj2, j_timed2 = _smooth_and_time(prep, snapshot, settings, path2)
+            except PlanningError:
+                break
+            schedule_passes += 1
+            if j_timed2 >= j_timed:
+                break
+            path, curve, traj, j_timed = path2, curve2, traj2, j_timed2
 
     # Statistics along the smoothed, timed path (hazard over arc length).
     pts = curve.points_enu_m
@@ -186,7 +221,7 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
     planning_time = clock() - t_begin
     return Plan(
         plan_id=plan_id or uuid.uuid4().hex[:12],
-        snapshot_stamp_s=t0, alpha=settings.alpha, beta=settings.beta,
+        snapshot_stamp_s=float(snapshot.stamp_s), alpha=settings.alpha, beta=settings.beta,
         waypoints_enu_m=np.asarray(path), smoothed_enu_m=pts, trajectory=traj,
         length_m=d_smooth, risk_integral=b_smooth, cost=j_smooth,
         hazard_mean=float(np.mean(h)), hazard_max=float(np.max(h)),
@@ -196,7 +231,9 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
         planning_time_s=float(planning_time), iterations=result.iterations, tree_size=result.tree_size,
         smoothing=curve.method, raw_length_m=float(raw_d), raw_cost=float(raw_j), hazard_along=h,
         tree_edges_enu_m=result.edges() if keep_tree else None,
-        extra={"refined_cost": float(j_ref), "raw_path_enu_m": raw_path, "stats": result.stats,
+        # refined_cost: the RA-RRT* output after refinement, on the planner's (cruise) schedule -
+        # the quantity the grid reference J* is comparable with.
+        extra={"refined_cost": float(j_ref), "schedule_passes": schedule_passes, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},
     )
 

@@ -25,8 +25,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..risk.kernels import (clearance_at, min_target_distance, point_clear_of_targets_window, point_hazard,
-                            point_probs)
+from ..risk.kernels import (clearance_at, heading_bin, min_target_distance, point_clear_of_targets_window,
+                            point_hazard, point_probs, point_probs_binned)
 
 INF = np.inf
 
@@ -42,8 +42,8 @@ class Cfg(NamedTuple):
     risk_step_m: float
     hard_risk_limit: float      # <= 0: none
     land_clearance_m: float     # required clearance incl. lookup margin
-    speed_mps: float
-    t0_s: float
+    speed_mps: float            # own speed used in the risk evidence (DCPA along the edge)
+    t0_s: float                 # schedule: arrival at distance-to-come d is t0_s + d / schedule_speed_mps
     east_min_m: float
     east_max_m: float
     north_min_m: float
@@ -53,6 +53,7 @@ class Cfg(NamedTuple):
     goal_radius_m: float
     time_dependent: bool        # targets present: edge risk depends on arrival time
     time_margin_s: float        # target domains are swept over +-this around the predicted time
+    schedule_speed_mps: float   # mean speed of the schedule (cruise, or fitted to a timed trajectory)
     sw_east_min_m: float        # sampling-weight raster origin / resolution
     sw_north_min_m: float
     sw_resolution_m: float
@@ -130,7 +131,7 @@ def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
             return False
         if clearance_at(rd, e, n) < cfg.land_clearance_m:
             return False
-        t = t0 + f * length / cfg.speed_mps
+        t = t0 + f * length / cfg.schedule_speed_mps
         if not point_clear_of_targets_window(rd, e, n, t, cfg.time_margin_s):
             return False
         if cfg.hard_risk_limit > 0.0 and point_hazard(rd, e, n, t, ve, vn) > cfg.hard_risk_limit:
@@ -148,10 +149,14 @@ def edge_risk(rd, cfg, e0, n0, e1, n1, t0):
     ds = length / m
     ve = cfg.speed_mps * (e1 - e0) / length
     vn = cfg.speed_mps * (n1 - n0) / length
+    kb = heading_bin(ve, vn, rd.grounding_state.shape[0])
+    w0 = rd.weights[0]
+    w1 = rd.weights[1]
     total = 0.0
     for k in range(m):
         f = (k + 0.5) / m
-        total += point_hazard(rd, e0 + f * (e1 - e0), n0 + f * (n1 - n0), t0 + f * length / cfg.speed_mps, ve, vn) * ds
+        pc, pg = point_probs_binned(rd, e0 + f * (e1 - e0), n0 + f * (n1 - n0), t0 + f * length / cfg.schedule_speed_mps, ve, vn, kb)
+        total += (w0 * pc + w1 * pg) * ds
     return total
 
 
@@ -204,7 +209,7 @@ def propagate(rd, cfg, tree, root):
         if tree.cost[u] == INF:
             tree.cost[v] = INF
         elif cfg.time_dependent:
-            t_u = cfg.t0_s + tree.dist[u] / cfg.speed_mps
+            t_u = cfg.t0_s + tree.dist[u] / cfg.schedule_speed_mps
             e0 = tree.xy[u, 0]
             n0 = tree.xy[u, 1]
             e1 = tree.xy[v, 0]
@@ -288,7 +293,7 @@ def grow(rd, cfg, sw, tree, n_iter):
         if d > cfg.step_m:
             en = tree.xy[i_near, 0] + (er - tree.xy[i_near, 0]) * cfg.step_m / d
             nn = tree.xy[i_near, 1] + (nr - tree.xy[i_near, 1]) * cfg.step_m / d
-        t_near = cfg.t0_s + tree.dist[i_near] / cfg.speed_mps
+        t_near = cfg.t0_s + tree.dist[i_near] / cfg.schedule_speed_mps
         if not edge_valid(rd, cfg, tree.xy[i_near, 0], tree.xy[i_near, 1], en, nn, t_near):
             tree.stats[2] += 1
             continue
@@ -330,7 +335,7 @@ def grow(rd, cfg, sw, tree, n_iter):
             if i == i_near:
                 continue
             li = math.hypot(en - tree.xy[i, 0], nn - tree.xy[i, 1])
-            t_i = cfg.t0_s + tree.dist[i] / cfg.speed_mps
+            t_i = cfg.t0_s + tree.dist[i] / cfg.schedule_speed_mps
             ri = edge_risk(rd, cfg, tree.xy[i, 0], tree.xy[i, 1], en, nn, t_i)
             ci = tree.cost[i] + combine(cfg, li, ri)
             if ci < best_cost and edge_valid(rd, cfg, tree.xy[i, 0], tree.xy[i, 1], en, nn, t_i):
@@ -352,7 +357,7 @@ def grow(rd, cfg, sw, tree, n_iter):
         tree.count[0] = n_nodes + 1
         tree.stats[4] += 1
         # rewire: route neighbours through the new node where that is cheaper
-        t_v = cfg.t0_s + tree.dist[v] / cfg.speed_mps
+        t_v = cfg.t0_s + tree.dist[v] / cfg.schedule_speed_mps
         for q in range(k):
             i = tree.near[q]
             if i == parent or i == 0:
@@ -396,7 +401,7 @@ def evaluate_path(rd, cfg, path):
         n0 = path[i, 1]
         e1 = path[i + 1, 0]
         n1 = path[i + 1, 1]
-        t0 = cfg.t0_s + dist / cfg.speed_mps
+        t0 = cfg.t0_s + dist / cfg.schedule_speed_mps
         if valid and not edge_valid(rd, cfg, e0, n0, e1, n1, t0):
             valid = False
         risk += edge_risk(rd, cfg, e0, n0, e1, n1, t0)
@@ -411,17 +416,32 @@ def _path_cost_if_valid(rd, cfg, path):
 
 
 @njit(cache=True)
-def refine_path(rd, cfg, path, n_iter, rng):
-    """Local post-optimisation on the same objective (OMPL PathSimplifier-like):
-    random shortcuts, then subdivision and random vertex moves with a shrinking step.
-    Only moves that keep the path valid and lower J are accepted, so the result is
-    never worse than the input."""
-    cur = path.copy()
-    j_cur = _path_cost_if_valid(rd, cfg, cur)
-    if j_cur == INF:
-        return cur, j_cur
-    n_short = n_iter // 3
-    for _ in range(n_short):
+def _eval_from(rd, cfg, path, s, d_s, j_s, out_d, out_j):
+    """Cost of path[s:] given distance d_s and cost j_s at vertex s (the prefix is unchanged, and
+    so are its arrival times).  Fills out_d/out_j for vertices >= s; returns INF if invalid."""
+    d = d_s
+    j = j_s
+    out_d[s] = d
+    out_j[s] = j
+    for i in range(s, path.shape[0] - 1):
+        e0 = path[i, 0]
+        n0 = path[i, 1]
+        e1 = path[i + 1, 0]
+        n1 = path[i + 1, 1]
+        t0 = cfg.t0_s + d / cfg.schedule_speed_mps
+        if not edge_valid(rd, cfg, e0, n0, e1, n1, t0):
+            return INF
+        length = math.hypot(e1 - e0, n1 - n0)
+        j += combine(cfg, length, edge_risk(rd, cfg, e0, n0, e1, n1, t0))
+        d += length
+        out_d[i + 1] = d
+        out_j[i + 1] = j
+    return j
+
+
+@njit(cache=True)
+def _shortcut_pass(rd, cfg, cur, pd, pj, j_cur, n_try, rng, allow_equal):
+    for _ in range(n_try):
         m = cur.shape[0]
         if m <= 2:
             break
@@ -432,10 +452,35 @@ def refine_path(rd, cfg, path, n_iter, rng):
         cand = np.empty((m - (b - a - 1), 2))
         cand[: a + 1] = cur[: a + 1]
         cand[a + 1:] = cur[b:]
-        jc = _path_cost_if_valid(rd, cfg, cand)
-        if jc < j_cur - 1e-12:
+        cd = np.empty(cand.shape[0])
+        cj = np.empty(cand.shape[0])
+        cd[: a + 1] = pd[: a + 1]
+        cj[: a + 1] = pj[: a + 1]
+        jc = _eval_from(rd, cfg, cand, a, pd[a], pj[a], cd, cj)
+        if jc < j_cur - 1e-12 or (allow_equal and jc <= j_cur + 1e-12):
             cur = cand
+            pd = cd
+            pj = cj
             j_cur = jc
+    return cur, pd, pj, j_cur
+
+
+@njit(cache=True)
+def refine_path(rd, cfg, path, n_iter, rng):
+    """Local post-optimisation on the same objective (OMPL PathSimplifier-like):
+    random shortcuts, then subdivision and random vertex moves with a shrinking step.
+    Only moves that keep the path valid and lower J are accepted, so the result is
+    never worse than the input.  A change at vertex v leaves the path before v (and its
+    arrival times) untouched, so only the suffix is re-evaluated."""
+    cur = path.copy()
+    m = cur.shape[0]
+    pd = np.empty(m)
+    pj = np.empty(m)
+    j_cur = _eval_from(rd, cfg, cur, 0, 0.0, 0.0, pd, pj)
+    if j_cur == INF:
+        return cur, j_cur
+    n_short = n_iter // 3
+    cur, pd, pj, j_cur = _shortcut_pass(rd, cfg, cur, pd, pj, j_cur, n_short, rng, False)
     # subdivide long edges so vertex moves can bend the path smoothly around risk
     total = 0
     for i in range(cur.shape[0] - 1):
@@ -450,12 +495,18 @@ def refine_path(rd, cfg, path, n_iter, rng):
             dense[q, 1] = cur[i, 1] + f * (cur[i + 1, 1] - cur[i, 1])
             q += 1
     dense[q] = cur[cur.shape[0] - 1]
-    jd = _path_cost_if_valid(rd, cfg, dense)
+    dd = np.empty(dense.shape[0])
+    dj = np.empty(dense.shape[0])
+    jd = _eval_from(rd, cfg, dense, 0, 0.0, 0.0, dd, dj)
     if jd <= j_cur + 1e-9:
         cur = dense
+        pd = dd
+        pj = dj
         j_cur = jd
     n_move = n_iter - n_short
     sigma0 = 0.5 * cfg.step_m
+    td = np.empty(cur.shape[0])
+    tj = np.empty(cur.shape[0])
     for it in range(n_move):
         m = cur.shape[0]
         if m <= 2:
@@ -466,28 +517,16 @@ def refine_path(rd, cfg, path, n_iter, rng):
         on = cur[v, 1]
         cur[v, 0] = oe + sigma * randn(rng)
         cur[v, 1] = on + sigma * randn(rng)
-        jc = _path_cost_if_valid(rd, cfg, cur)
+        jc = _eval_from(rd, cfg, cur, v - 1, pd[v - 1], pj[v - 1], td, tj)
         if jc < j_cur - 1e-12:
             j_cur = jc
+            pd[v - 1:] = td[v - 1:]
+            pj[v - 1:] = tj[v - 1:]
         else:
             cur[v, 0] = oe
             cur[v, 1] = on
     # final shortcut pass removes vertices the moves made redundant
-    for _ in range(n_short):
-        m = cur.shape[0]
-        if m <= 2:
-            break
-        a = int(rand01(rng) * (m - 2))
-        b = a + 2 + int(rand01(rng) * (m - a - 2))
-        if b >= m:
-            b = m - 1
-        cand = np.empty((m - (b - a - 1), 2))
-        cand[: a + 1] = cur[: a + 1]
-        cand[a + 1:] = cur[b:]
-        jc = _path_cost_if_valid(rd, cfg, cand)
-        if jc <= j_cur + 1e-12:
-            cur = cand
-            j_cur = jc
+    cur, pd, pj, j_cur = _shortcut_pass(rd, cfg, cur, pd, pj, j_cur, n_short, rng, True)
     return cur, j_cur
 
 

@@ -145,10 +145,13 @@ class PlannerResult:
 
 
 def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: RiskBiasedSampler,
-             time_dependent: bool, free_area_m2: float, *, exact: bool = False, lag_s: float = 0.0) -> K.Cfg:
+             time_dependent: bool, free_area_m2: float, *, exact: bool = False, lag_s: float = 0.0,
+             schedule: tuple[float, float] | None = None) -> K.Cfg:
     """Compiled-kernel parameters.  ``exact`` drops the planning margins (for re-checks of a
     timed trajectory); ``lag_s`` is how far behind a constant-cruise schedule the timed
-    trajectory can fall (acceleration from the start speed), added to the time margin."""
+    trajectory can fall (acceleration from the start speed), added to the time margin.
+    ``schedule`` = (t0_s, mean speed) replaces the constant-cruise arrival schedule, e.g. with
+    one fitted to a timed trajectory."""
     gamma = settings.gamma_m
     if gamma is None:
         # Karaman & Frazzoli: gamma > 2 (1 + 1/d)^(1/d) (mu(X_free) / zeta_d)^(1/d), d = 2
@@ -160,7 +163,9 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
         edge_step_m=float(settings.edge_step_m), risk_step_m=float(settings.risk_step_m),
         hard_risk_limit=float(settings.hard_risk_limit or -1.0),
         land_clearance_m=problem.land_clearance_m + (0.0 if exact else settings.clearance_margin_m),
-        speed_mps=max(problem.speed_mps, 0.05), t0_s=problem.t0_s,
+        speed_mps=max(problem.speed_mps, 0.05),
+        t0_s=problem.t0_s if schedule is None else float(schedule[0]),
+        schedule_speed_mps=max(problem.speed_mps if schedule is None else float(schedule[1]), 0.05),
         east_min_m=problem.east_min_m, east_max_m=problem.east_max_m,
         north_min_m=problem.north_min_m, north_max_m=problem.north_max_m,
         goal_east_m=problem.goal_enu_m[0], goal_north_m=problem.goal_enu_m[1], goal_radius_m=problem.goal_radius_m,
@@ -199,7 +204,7 @@ class RARRTStar:
             path = tree.xy[idx[::-1]].copy()
             goal = np.array(self.problem.goal_enu_m)
             # Finish at the goal point itself when the last short hop is valid.
-            t_last = self.problem.t0_s + tree.dist[best] / cfg.speed_mps
+            t_last = cfg.t0_s + tree.dist[best] / cfg.schedule_speed_mps
             if np.hypot(*(path[-1] - goal)) > 1e-6 and self.checker.edge_valid(path[-1], goal, t_last):
                 path = np.vstack([path, goal])
             cost = self.objective.path_cost(path)[0]

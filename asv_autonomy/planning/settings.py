@@ -35,6 +35,8 @@ class PlannerSettings:
     time_margin_s: float = 3.0        # target domains swept over +-this (plus the start-up lag)
     # Post-optimisation of the extracted path on the same objective (shortcuts + vertex moves).
     refine_iterations: int = 400
+    # Re-refinements on the arrival schedule fitted to the timed trajectory (traffic only).
+    schedule_passes: int = 1
     # Smoothing / timing.
     sample_step_m: float = 0.5
     dt_s: float = 0.2
@@ -65,6 +67,8 @@ class PlannerSettings:
             bad("risk_bias", "must be >= 0")
         if self.clearance_margin_m < 0 or self.time_margin_s < 0:
             bad("clearance_margin_m" if self.clearance_margin_m < 0 else "time_margin_s", "must be >= 0")
+        if self.schedule_passes < 0:
+            bad("schedule_passes", "must be >= 0")
         if self.refine_iterations < 0:
             bad("refine_iterations", "must be >= 0")
         if self.hard_risk_limit is not None and not 0 < self.hard_risk_limit <= 2.0:
@@ -77,7 +81,7 @@ class PlannerSettings:
         if unknown:
             raise ValueError(f"planner.{unknown[0]}: unknown setting (known: {', '.join(sorted(known))})")
         merged = {**data, **{k: v for k, v in overrides.items() if v is not None}}
-        for k in ("iterations", "max_iterations", "refine_iterations"):
+        for k in ("iterations", "max_iterations", "refine_iterations", "schedule_passes"):
             if k in merged and isinstance(merged[k], float) and merged[k].is_integer():
                 merged[k] = int(merged[k])
         return cls(**merged)

@@ -102,9 +102,14 @@ def traffic_evidence(rd, e, n, t, ve, vn):
 @njit(cache=True)
 def point_probs(rd, e, n, t, ve, vn):
     """(P(collision), P(grounding)) at (e, n) at plan time t with own velocity (ve, vn)."""
+    return point_probs_binned(rd, e, n, t, ve, vn, heading_bin(ve, vn, rd.grounding_state.shape[0]))
+
+
+@njit(cache=True, inline="always")
+def point_probs_binned(rd, e, n, t, ve, vn, kb):
+    """point_probs with the heading bin precomputed (constant along an edge: saves an atan2 per sample)."""
     r, c, _ = cell_of(rd, e, n)
     sd, cc = traffic_evidence(rd, e, n, t, ve, vn)
-    kb = heading_bin(ve, vn, rd.grounding_state.shape[0])
     idx = (rd.shore_state[r, c] * rd.strides[0] + rd.depth_state[r, c] * rd.strides[1]
            + sd * rd.strides[2] + cc * rd.strides[3] + rd.grounding_state[kb, r, c] * rd.strides[4])
     return rd.table[idx, 0], rd.table[idx, 1]
