@@ -204,7 +204,9 @@ def test_slow_consumer_keeps_latest_and_never_blocks_publisher(hub, harbour):
         ing = ZenohIngest(mon_session, sink, ["asv1"], query_plan=False)
         try:
             time.sleep(0.3)
-            pub = node.declare_publisher(keys.ownship_state("asv1"))
+            # BLOCK: the transport may not drop anything, so the last sample must arrive, and a
+            # monitor whose callbacks did real work would hold this publisher up
+            pub = node.declare_publisher(keys.ownship_state("asv1"), congestion_control=zenoh.CongestionControl.BLOCK)
             for i in range(400):
                 pub.put(wire.encode(sv.ownship(i * 0.1)))
             last = sv.ownship(39.9)
