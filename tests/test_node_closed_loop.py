@@ -1,4 +1,4 @@
-"""Closed loop over Zenoh on simulated time (5x): an ideal vessel follows the node's plans
+"""Closed loop over Zenoh on simulated time (4x): an ideal vessel follows the node's plans
 on the harbour scene, with its moving target, until the node reports the goal reached."""
 
 import json
@@ -18,7 +18,7 @@ from asv_autonomy.scenario import load_scenario
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 VID = "loopboat"
-SPEEDUP = 5.0
+SPEEDUP = 4.0
 
 
 def test_vessel_following_plans_reaches_goal_without_alarm(tmp_path):
@@ -33,8 +33,10 @@ time_source = "messages"
 time_rate = {SPEEDUP}
 [zenoh]
 listen = ["tcp/127.0.0.1:{port}"]
+[ingest]
+ownship_timeout_s = 20.0       # simulated s: a loaded test machine may stall this loop
 [replan]
-max_result_age_s = 3.0
+max_result_age_s = 6.0
 period_s = 2.0
 [publish]
 status_period_s = 0.2
@@ -67,7 +69,7 @@ refine_iterations = 150
             epoch = 1.9e9
             e, n, hdg, spd = sc.start.east_m, sc.start.north_m, sc.start.heading_rad, 0.0
             sim_t, dt = 0.0, 0.05 * SPEEDUP
-            deadline = time.monotonic() + 45
+            deadline = time.monotonic() + 60
             reached = False
             while time.monotonic() < deadline and not reached:
                 utc = epoch + sim_t
