@@ -143,3 +143,22 @@ def test_simplify_property_tolerance_and_endpoints(points, tol):
     assert kept == sorted(set(kept))
     assert rejected == 0
     assert float(np.max(polyline_distance(curve, curve[kept]))) <= tol + 1e-9
+
+
+def test_plan_segment_checker_uses_predicted_target_times():
+    from asv_autonomy.world.snapshot import Goal, OwnShipLimits, OwnShipState, WorldSnapshot
+    from asv_autonomy.world.tracks import TargetState
+    chart = build_chart(Bounds(-20, 120, -60, 60))
+    # Own ship goes east along n=0 at 2 m/s (t = east/2).  A target crosses n=0 at e=50
+    # heading north at 2 m/s, arriving there at t=25 s -- exactly when we do.
+    curve = np.column_stack([np.linspace(0, 100, 401), np.zeros(401)])
+    plan = plan_from_curve(curve, 2.0)
+    limits = OwnShipLimits()
+    crossing = TargetState("x", 50.0, -50.0, 2.0, 0.0, stamp_s=0.0, length_m=4.0, beam_m=2.0)
+    snap = WorldSnapshot(0.0, DATUM, chart, limits, OwnShipState(0, 0), Goal(100, 0), (crossing,))
+    from asv_autonomy.mavlink.mission import plan_segment_checker
+    ok = plan_segment_checker(plan, snap)
+    assert not ok(40.0, 0.0, 60.0, 0.0)          # we meet it at e=50, t=25 s
+    late = TargetState("x", 50.0, -90.0, 2.0, 0.0, stamp_s=0.0, length_m=4.0, beam_m=2.0)   # 20 s later
+    ok_late = plan_segment_checker(plan, snap.with_targets([late]))
+    assert ok_late(40.0, 0.0, 60.0, 0.0)         # same place, different time: clear

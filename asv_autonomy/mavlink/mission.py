@@ -371,6 +371,46 @@ def chart_segment_checker(chart, clearance_m: float, *, step_m: float | None = N
     return ok
 
 
+def plan_segment_checker(plan, snapshot, *, land_clearance_m: float | None = None,
+                         step_m: float = 0.5) -> SegmentCheck:
+    """A time-aware segment check for one plan: land clearance, and every target's
+    hard domain (hull radius + own safety radius, as the planner uses) at the time
+    the boat is predicted to pass each point.  Times come from the plan's timed
+    trajectory: a segment's endpoints are matched to the nearest curve samples and
+    the time is interpolated along it (a segment stays within the cross-track
+    tolerance of that stretch of curve)."""
+    traj = plan.trajectory
+    curve = np.asarray(plan.smoothed_enu_m, dtype=float).reshape(-1, 2)
+    arc_curve = _cumulative(curve)
+    t_arc = np.asarray(traj.arc_length_m, dtype=float)
+    t_t = np.asarray(traj.t_s, dtype=float)
+    chart = snapshot.chart
+    need = float(snapshot.limits.land_clearance_m if land_clearance_m is None else land_clearance_m)
+    tg = [(t.east_m, t.north_m, *t.velocity_mps, t.stamp_s, t.radius_m + snapshot.limits.safety_radius_m)
+          for t in snapshot.targets]
+
+    def arc_of(e: float, n: float) -> float:
+        return float(arc_curve[int(np.argmin(np.hypot(curve[:, 0] - e, curve[:, 1] - n)))])
+
+    def ok(e0: float, n0: float, e1: float, n1: float) -> bool:
+        L = math.hypot(e1 - e0, n1 - n0)
+        k = max(2, int(math.ceil(L / step_m)) + 1)
+        f = np.linspace(0.0, 1.0, k)
+        e = e0 + f * (e1 - e0)
+        n = n0 + f * (n1 - n0)
+        if float(np.min(chart.clearance_at(e, n))) < need:
+            return False
+        if tg:
+            s = arc_of(e0, n0) + f * (arc_of(e1, n1) - arc_of(e0, n0))
+            t = np.interp(s, t_arc, t_t)
+            for te, tn, ve, vn, ts, r in tg:
+                if float(np.min(np.hypot(te + ve * (t - ts) - e, tn + vn * (t - ts) - n))) < r:
+                    return False
+        return True
+
+    return ok
+
+
 # --------------------------------------------------------------------------- read-back comparison
 def items_match(sent: MissionItem, got: MissionItem, *, latlon_tol_e7: int = 1, float_tol: float = 1e-3) -> str | None:
     """None if ``got`` (read back) equals ``sent`` within the autopilot's rounding,

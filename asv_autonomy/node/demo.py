@@ -216,7 +216,7 @@ def _stop_proc(proc: subprocess.Popen) -> None:
 
 
 def run_demo(args, out=sys.stdout) -> dict:
-    from ..mavlink.mission import chart_segment_checker
+    from ..mavlink.mission import chart_segment_checker, plan_segment_checker
     from ..scenario import load_scenario
     from sim_bridge.clock import SimClock
     from .app import Node
@@ -237,12 +237,32 @@ def run_demo(args, out=sys.stdout) -> dict:
         mport = free_port()
         mav_url = f"tcp:127.0.0.1:{mport}"
     cfg = _node_config(args, sc, zport, mav_url)
+    # Mission segments must keep clear of land, and of the targets at the times the
+    # plan passes (from the snapshot the plan was made from); land only as a fallback.
+    land_only = chart_segment_checker(sc.chart, sc.limits.land_clearance_m)
+    vehicle = create(cfg.mavlink, sc.datum, segment_ok=land_only)
+    try:
+        node = Node(cfg, scenario=sc, vehicle=vehicle)
+    except Exception:
+        vehicle.close()
+        raise
+
+    def checker_for(plan):
+        served = node.replanner.served
+        if served is None or served.plan.plan_id != plan.plan_id:
+            return None
+        return plan_segment_checker(plan, served.snapshot)
+    vehicle.set_segment_checker_factory(checker_for)
+    # Plan once before the clock starts: compiling the planner kernels on a cold
+    # cache takes wall seconds that would otherwise be simulated minutes at --speedup.
+    t0 = time.monotonic()
+    try:
+        node.core.planner(sc.snapshot(0.0), "warm-up", 0)
+    except Exception as exc:       # the real run reports planning problems itself
+        log.info("demo: warm-up plan failed: %s", exc)
+    log.info("demo: planner warm-up %.1f s", time.monotonic() - t0)
     epoch = time.time()
     clock = SimClock(epoch, float(args.speedup))
-    # The commander converts plans with a land check on top of the planner's validation.
-    vehicle = create(cfg.mavlink, sc.datum,
-                     segment_ok=chart_segment_checker(sc.chart, max(0.5, sc.limits.land_clearance_m - 0.5)))
-    node = Node(cfg, scenario=sc, vehicle=vehicle)
     t_wall0 = time.monotonic()
     sim = monitor = msession = web = None
     result: dict = {}

@@ -105,10 +105,12 @@ class CommanderConfig:
 
 class MavlinkCommander:
     def __init__(self, config: CommanderConfig, datum: Datum, *, segment_ok: SegmentCheck | None = None,
-                 link: MavlinkLink | None = None):
+                 segment_checker_for=None, link: MavlinkLink | None = None):
         self.cfg = config
         self.datum = datum
         self._segment_ok = segment_ok
+        # Optional plan -> SegmentCheck factory (e.g. land + targets at the plan's predicted times).
+        self._checker_for = segment_checker_for
         key = load_key(config.signing_key_file) if config.signing_key_file else None
         self.link = link or MavlinkLink(config.url, source_system=config.source_system,
                                         source_component=config.source_component, signing_key=key,
@@ -172,6 +174,10 @@ class MavlinkCommander:
 
     def set_segment_checker(self, segment_ok: SegmentCheck | None) -> None:
         self._segment_ok = segment_ok
+
+    def set_segment_checker_factory(self, factory) -> None:
+        """``factory(plan) -> SegmentCheck | None``; None falls back to the static check."""
+        self._checker_for = factory
 
     def close(self) -> None:
         self._stop.set()
@@ -274,8 +280,16 @@ class MavlinkCommander:
     def _push(self, plan: Plan, datum: Datum) -> None:
         if datum != self.datum:
             self.datum = datum
-        mission = plan_to_mission(plan, datum, self._home, segment_ok=self._segment_ok,
-                                  settings=self.cfg.mission_settings())
+        check = self._segment_ok
+        if self._checker_for is not None:
+            try:
+                check = self._checker_for(plan) or self._segment_ok
+            except Exception:     # a broken checker factory must not stop the upload path
+                log.exception("commander: segment checker factory failed; using the static check")
+        mission = plan_to_mission(plan, datum, self._home, segment_ok=check, settings=self.cfg.mission_settings())
+        if mission.invalid_segments:
+            log.warning("commander: plan %s: %d curve step(s) fail the segment check; kept as planned",
+                        plan.plan_id, mission.invalid_segments)
         with self._lock:
             self._current = (plan, datum)
         t0 = time.perf_counter()
@@ -365,6 +379,9 @@ class MavlinkCommander:
             self._continue_along(self.mission)
 
 
-def create(config_dict: dict, datum: Datum, *, segment_ok: SegmentCheck | None = None) -> MavlinkCommander:
-    """Factory used by the node (``[mavlink]`` table)."""
-    return MavlinkCommander(CommanderConfig.from_dict(config_dict or {}), datum, segment_ok=segment_ok).start()
+def create(config_dict: dict, datum: Datum, *, segment_ok: SegmentCheck | None = None,
+           segment_checker_for=None) -> MavlinkCommander:
+    """Factory used by the node (``[mavlink]`` table).  ``segment_ok`` is a static
+    check for mission segments; ``segment_checker_for(plan)`` builds one per plan."""
+    return MavlinkCommander(CommanderConfig.from_dict(config_dict or {}), datum, segment_ok=segment_ok,
+                            segment_checker_for=segment_checker_for).start()
