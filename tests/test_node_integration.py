@@ -223,9 +223,9 @@ def test_track_publisher_killed_and_restarted_ingest_resumes(node_env):
         c1 = mon.wait_for(lambda: radar_count() >= base + 10 and radar_count(), "radar ingest")
     finally:
         stop(pub, signal.SIGKILL)
-    time.sleep(0.5)
+    time.sleep(1.0)                             # let in-flight samples and a status period pass
     c_dead = radar_count()
-    time.sleep(0.5)
+    time.sleep(0.6)
     assert radar_count() - c_dead <= 2          # nothing arrives while the publisher is dead
     pub = spawn("tracks", port, VID, 20.0, 250.0, 250.0)
     try:
