@@ -191,3 +191,19 @@ def test_auto_refused_without_mission(rig):
     ap, lk, mc = rig
     _wait(lambda: ap.snapshot()["ekf_ready"], 3.0)
     assert mc.set_mode(10) == "MAV_RESULT_FAILED"
+
+
+@pytest.mark.integration
+def test_guided_goes_to_position_target(rig):
+    ap, lk, mc = rig
+    _wait(lambda: ap.snapshot()["ekf_ready"], 3.0)
+    assert mc.arm() == "MAV_RESULT_ACCEPTED"
+    assert mc.set_mode(15) == "MAV_RESULT_ACCEPTED"
+    lat, lon = DATUM.to_wgs84(20.0, 25.0)
+    ts, tc = lk.targets()
+    lk.send(lk.mav.set_position_target_global_int_encode(0, ts, tc, 6, 0b110111111000, int(lat * 1e7),
+                                                          int(lon * 1e7), 0.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    _wait(lambda: math.hypot(ap.snapshot()["east_m"] - 20, ap.snapshot()["north_m"] - 25) < 3.5, 10.0, "at target")
+    time.sleep(0.5)
+    s = ap.snapshot()
+    assert math.hypot(s["east_m"] - 20, s["north_m"] - 25) < 3.5 and s["speed_mps"] < 1.0
