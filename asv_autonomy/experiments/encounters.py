@@ -41,8 +41,9 @@ OWNSHIP = {"cruise_speed_mps": 2.0, "max_speed_mps": 3.0, "max_accel_mps2": 0.5,
            "max_lateral_accel_mps2": 0.4, "safety_radius_m": 5.0, "land_clearance_m": 2.0, "draught_m": 0.5,
            "length_m": 2.0, "beam_m": 1.0}
 # Simulated seconds between the traffic starting and the own ship reaching cruise speed
-# (simulator start-up, EKF delay, first plan, arming, acceleration) in the demo loop.
-OWN_DELAY_S = 8.0
+# (EKF delay, first plan, arming, acceleration) in the demo loop: nominal, it varies by a
+# few seconds with machine load and speed-up (so do the actual miss distances).
+OWN_DELAY_S = 12.0
 DATUM = {"lat_deg": 63.44, "lon_deg": 10.40}
 MARGIN_M = 40.0      # bounds around everything that matters
 MMSI0 = 257_100_000

@@ -1,0 +1,343 @@
+"""`asv-autonomy bench safety`: closed-loop Monte Carlo safety campaign.
+
+Each run is the full demo loop on loopback (simulated autopilot over MAVLink 2,
+traffic on Zenoh, the node with the real planner; asv_autonomy.node.demo) on one
+seeded encounter from :mod:`.encounters`, for each risk-aware alpha and for the
+alpha = 1 geometry-only baseline.  Ground truth comes from the simulator.
+
+Outcome definitions (per run):
+
+* **reached goal**: the true own-ship position entered the goal radius;
+* **collision**: the own safety domain was violated by a target, i.e. at some
+  instant the centre distance minus the target's hull radius fell below the own
+  ship's ``safety_radius_m`` (the same domain the planner keeps clear of);
+  *hull contact* (hulls overlapping) is counted separately;
+* **grounding**: the own ship entered land or water shallower than its draught;
+* **time / path overhead**: arrival time over the straight-line distance at cruise
+  speed (the start from rest is included), path length over the straight line;
+* **replans**: plans adopted by the node in the run.
+
+Results go to ``OUT/results.jsonl`` one line per run as they finish; a second
+invocation with the same ``--out`` skips runs already there (resumable; use
+``--max-runs`` to work in chunks).  Every failing run is written out as a scenario
+TOML under ``OUT/failures/`` that reproduces it with ``asv-autonomy demo FILE``
+(and plans offline with ``asv-autonomy plan FILE``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import logging
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import encounters as enc
+
+log = logging.getLogger(__name__)
+
+DEFAULT_ALPHAS = (0.2, 0.5)
+BASELINE_ALPHA = 1.0
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--encounters", "-n", type=int, default=200, help="seeded encounters (default 200)")
+    p.add_argument("--alphas", default=",".join(str(a) for a in DEFAULT_ALPHAS),
+                   help="risk-aware alpha values, comma-separated (default 0.2,0.5)")
+    p.add_argument("--no-baseline", action="store_true", help="skip the alpha = 1 geometry-only baseline")
+    p.add_argument("--templates", default=",".join(enc.TEMPLATES), help="encounter templates to cycle through")
+    p.add_argument("--seed0", type=int, default=0, help="first encounter seed")
+    p.add_argument("--speedup", type=float, default=8.0, help="simulation speed-up of each closed-loop run")
+    p.add_argument("--timeout-s", type=float, default=240.0, help="simulated seconds before a run is a failure")
+    p.add_argument("--jobs", type=int, default=1, help="runs in parallel (each is 2 processes; default 1)")
+    p.add_argument("--max-runs", type=int, default=None, help="do at most this many new runs, then stop (chunking)")
+    p.add_argument("--out", default="out/bench_safety", help="output directory (results.jsonl, failures/, table)")
+    p.add_argument("--doc", default=None, metavar="FILE", help="also write the table as Markdown here (docs/bench_safety.md)")
+    p.add_argument("--no-progress", action="store_true")
+
+
+# --------------------------------------------------------------------------- one run
+def run_key(encounter_id: str, alpha: float) -> str:
+    return f"{encounter_id}@{alpha:g}"
+
+
+def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, timeout_s: float):
+    from ..node import demo
+    p = argparse.ArgumentParser()
+    demo.configure_parser(p)
+    return p.parse_args([scenario_path, "--alpha", repr(float(alpha)), "--seed", str(seed), "--speedup",
+                         repr(float(speedup)), "--timeout-s", repr(float(timeout_s)), "--no-monitor", "--headless"])
+
+
+def summarise_run(report: dict, scenario: dict) -> dict:
+    """The campaign's per-run outcome from a demo report (pure)."""
+    own = scenario["ownship"]
+    own_radius = 0.5 * math.hypot(own["length_m"], own["beam_m"])
+    safety = float(own["safety_radius_m"])
+    straight = math.hypot(scenario["goal"]["east_m"] - scenario["start"]["east_m"],
+                          scenario["goal"]["north_m"] - scenario["start"]["north_m"])
+    margins = {k: v for k, v in (report.get("min_hull_margin_m") or {}).items() if v is not None}
+    dists = {k: v for k, v in (report.get("min_distance_target_m") or {}).items() if v is not None}
+    # distance from the own centre to the target's hull = hull margin + own radius
+    domain = min((m + own_radius for m in margins.values()), default=math.inf)
+    arrival = report.get("arrival_time_s")
+    path = report.get("path_length_m")
+    arrived = bool(report.get("arrived"))
+    return {
+        "arrived": arrived,
+        "collision": bool(domain < safety),
+        "hull_contacts": int(report.get("collisions") or 0),
+        "groundings": int(report.get("groundings") or 0),
+        "min_target_m": min(dists.values(), default=None),
+        "min_domain_m": None if not math.isfinite(domain) else round(domain, 3),
+        "min_shore_m": report.get("min_distance_land_m"),
+        "min_clearance_m": report.get("min_clearance_m"),
+        "time_overhead": (arrival / (straight / own["cruise_speed_mps"]) - 1.0) if arrived and arrival else None,
+        "path_overhead": (path / straight - 1.0) if arrived and path else None,
+        "replans": int(report.get("replans") or 0),
+        "uploads": report.get("uploads"),
+        "upload_failures": report.get("upload_failures"),
+        "planning_ms_mean": _ms((report.get("planner") or {}).get("mean_time_s")),
+        "planning_ms_max": _ms((report.get("planner") or {}).get("max_time_s")),
+        "planning_failures": (report.get("planner") or {}).get("failures"),
+        # where it ended, for runs that did not arrive
+        "final_enu_m": (report.get("autopilot") or {}).get("final_enu_m"),
+        "autopilot_mode": (report.get("autopilot") or {}).get("mode"),
+        "mission_state": (report.get("autopilot") or {}).get("mission_state"),
+    }
+
+
+def _ms(x):
+    return None if x is None else round(1e3 * float(x), 1)
+
+
+def failed(rec: dict) -> bool:
+    return bool(rec.get("error")) or not rec.get("arrived") or rec.get("collision") or rec.get("groundings", 0) > 0
+
+
+def run_one(task: dict) -> dict:
+    """One closed-loop run (worker entry point; also called in-process).  Never raises."""
+    import tempfile
+    from ..node import demo
+    t0 = time.monotonic()
+    sc = enc.make_encounter(task["template"], task["seed"])
+    rec = {"key": task["key"], "encounter": task["encounter"], "template": task["template"], "seed": task["seed"],
+           "alpha": task["alpha"]}
+    try:
+        with tempfile.TemporaryDirectory(prefix="asv-safety-") as td:
+            path = enc.write_scenario(sc, Path(td) / f"{task['encounter']}.toml")
+            args = _demo_args(str(path), task["alpha"], task["seed"], task["speedup"], task["timeout_s"])
+            report = demo.run_demo(args, out=io.StringIO())
+        rec.update(summarise_run(report, sc))
+        rec["error"] = None
+    except Exception as exc:   # a crashed run is a failure to record, not a reason to stop the campaign
+        log.exception("run %s failed", task["key"])
+        rec["error"] = f"{type(exc).__name__}: {exc}"[:500]
+    rec["wall_s"] = round(time.monotonic() - t0, 2)
+    return rec
+
+
+def write_failure(rec: dict, out_dir: Path, speedup: float) -> Path:
+    """The failing run's scenario, with its alpha, as a reproducible TOML file."""
+    sc = enc.make_encounter(rec["template"], rec["seed"])
+    sc["planner"] = {**sc.get("planner", {}), "alpha": float(rec["alpha"])}
+    why = ("error: " + rec["error"]) if rec.get("error") else ", ".join(
+        w for w, bad in (("did not reach the goal", not rec.get("arrived")),
+                         ("safety domain violated (min %.2f m)" % (rec.get("min_domain_m") or float("nan")),
+                          rec.get("collision")),
+                         ("grounded", rec.get("groundings", 0) > 0)) if bad)
+    name = f"{rec['encounter']}-a{rec['alpha']:g}.toml"
+    comment = (f"Failing run of `asv-autonomy bench safety`: {rec['key']}: {why}\n"
+               f"reproduce: asv-autonomy demo FILE --alpha {rec['alpha']:g} --seed {rec['seed']} --speedup {speedup:g}\n"
+               f"offline:   asv-autonomy plan FILE")
+    return enc.write_scenario(sc, out_dir / "failures" / name, comment)
+
+
+# --------------------------------------------------------------------------- table
+def _q(xs, q):
+    xs = [x for x in xs if x is not None]
+    return float(np.percentile(xs, q)) if xs else float("nan")
+
+
+def summarise(records: list[dict], alphas) -> list[dict]:
+    rows = []
+    for a in alphas:
+        rs = [r for r in records if abs(r["alpha"] - a) < 1e-9]
+        if not rs:
+            continue
+        ok = [r for r in rs if not r.get("error")]
+        rows.append({
+            "alpha": a, "runs": len(rs), "errors": len(rs) - len(ok),
+            "reached": sum(bool(r.get("arrived")) for r in ok),
+            "collisions": sum(bool(r.get("collision")) for r in ok),
+            "hull_contacts": sum(int(r.get("hull_contacts") or 0) > 0 for r in ok),
+            "groundings": sum(int(r.get("groundings") or 0) > 0 for r in ok),
+            "domain_min": _q([r.get("min_domain_m") for r in ok], 0), "domain_p5": _q([r.get("min_domain_m") for r in ok], 5),
+            "domain_p50": _q([r.get("min_domain_m") for r in ok], 50),
+            "target_p50": _q([r.get("min_target_m") for r in ok], 50),
+            "shore_min": _q([r.get("min_shore_m") for r in ok], 0), "shore_p5": _q([r.get("min_shore_m") for r in ok], 5),
+            "shore_p50": _q([r.get("min_shore_m") for r in ok], 50),
+            "time_ovh_p50": _q([r.get("time_overhead") for r in ok], 50), "time_ovh_p95": _q([r.get("time_overhead") for r in ok], 95),
+            "path_ovh_p50": _q([r.get("path_overhead") for r in ok], 50), "path_ovh_p95": _q([r.get("path_overhead") for r in ok], 95),
+            "replans_p50": _q([r.get("replans") for r in ok], 50),
+            "replans_mean": float(np.mean([r.get("replans") or 0 for r in ok])) if ok else float("nan"),
+            "failed_runs": sorted(r["key"] for r in rs if failed(r)),
+        })
+    return rows
+
+
+def per_template(records: list[dict], alphas) -> list[tuple]:
+    out = []
+    for tpl in sorted({r["template"] for r in records}):
+        cells = []
+        for a in alphas:
+            rs = [r for r in records if r["template"] == tpl and abs(r["alpha"] - a) < 1e-9]
+            cells.append((len(rs), sum(failed(r) for r in rs), _q([r.get("min_domain_m") for r in rs], 0)))
+        out.append((tpl, cells))
+    return out
+
+
+def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
+    f = lambda x, d=1: "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{d}f}"
+    pct = lambda x: "-" if x is None or not math.isfinite(x) else f"{100 * x:.0f} %"
+    lab = lambda a: f"{a:g} (baseline, geometry only)" if a == BASELINE_ALPHA else f"{a:g}"
+    lines = [
+        "# Safety campaign (`asv-autonomy bench safety`)", "",
+        f"{meta['encounters']} seeded encounters ({', '.join(meta['templates'])}), closed loop on loopback "
+        f"(simulated autopilot over MAVLink 2, traffic on Zenoh, node with the real planner), "
+        f"speed-up {meta['speedup']:g}, timeout {meta['timeout_s']:g} s simulated.  Command: `{meta['command']}`.", "",
+        "Collision = own safety domain violated (centre distance minus target hull radius below the own "
+        "`safety_radius_m`, 5 m); hull contact = hulls overlapping; grounding = land or water shallower than "
+        "the draught.  Domain distance = min over the run of (centre distance - target hull radius).  "
+        "Overheads versus the straight line (time at cruise speed, from rest).", "",
+        "| alpha | runs | reached goal | collisions | hull contacts | groundings | domain dist. min / p5 / median (m) "
+        "| shore dist. min / p5 / median (m) | time overhead median / p95 | path overhead median / p95 "
+        "| replans per run median (mean) | errors |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {lab(r['alpha'])} | {r['runs']} | {r['reached']} | {r['collisions']} | {r['hull_contacts']} "
+            f"| {r['groundings']} | {f(r['domain_min'])} / {f(r['domain_p5'])} / {f(r['domain_p50'])} "
+            f"| {f(r['shore_min'])} / {f(r['shore_p5'])} / {f(r['shore_p50'])} "
+            f"| {pct(r['time_ovh_p50'])} / {pct(r['time_ovh_p95'])} | {pct(r['path_ovh_p50'])} / {pct(r['path_ovh_p95'])} "
+            f"| {f(r['replans_p50'], 0)} ({f(r['replans_mean'])}) | {r['errors']} |")
+    lines += ["", "Per template: runs / failed runs / min domain distance (m)", "",
+              "| template | " + " | ".join(f"alpha {a:g}" for a in alphas) + " |",
+              "|---|" + "---|" * len(alphas)]
+    for tpl, cells in per_template(records, alphas):
+        lines.append(f"| {tpl} | " + " | ".join(f"{n} / {k} / {f(m)}" for n, k, m in cells) + " |")
+    fails = [k for r in rows for k in r["failed_runs"]]
+    lines += ["", f"Failing runs ({len(fails)}), each written as a scenario TOML under `failures/`: "
+              + (", ".join(f"`{k}`" for k in fails) if fails else "none") + ".", ""]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- campaign
+def load_results(path: Path) -> list[dict]:
+    out = []
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                log.warning("%s: skipping a truncated line (interrupted run)", path)
+    return out
+
+
+def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: float) -> list[dict]:
+    tasks = []
+    for eid, seed, _ in enc.campaign(n, seed0, templates):
+        tpl = eid.rsplit("-", 1)[0]
+        for a in alphas:      # interleaved: a partial campaign covers every alpha equally
+            tasks.append({"key": run_key(eid, a), "encounter": eid, "template": tpl, "seed": seed, "alpha": float(a),
+                          "speedup": speedup, "timeout_s": timeout_s})
+    return tasks
+
+
+def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templates=enc.TEMPLATES,
+                 speedup: float = 8.0, timeout_s: float = 240.0, jobs: int = 1, max_runs: int | None = None,
+                 progress: bool = True, runner=run_one) -> tuple[list[dict], list[dict]]:
+    """Run (or resume) the campaign; returns (table rows, all records)."""
+    from tqdm import tqdm
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    results_path = out / "results.jsonl"
+    records = load_results(results_path)
+    done = {r["key"] for r in records}
+    todo = [t for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s) if t["key"] not in done]
+    if max_runs is not None:
+        todo = todo[:max(0, max_runs)]
+    wanted = {t["key"] for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s)}
+    bar = tqdm(total=len(todo), desc="bench safety", unit="run", disable=not progress)
+    fails = sum(failed(r) for r in records if r["key"] in wanted)
+
+    def record(rec: dict) -> None:
+        nonlocal fails
+        with results_path.open("a") as fh:
+            fh.write(json.dumps(rec) + "\n")
+        records.append(rec)
+        if failed(rec):
+            fails += 1
+            write_failure(rec, out, speedup)
+        bar.update(1)
+        bar.set_postfix(failed=fails, last=rec["key"])
+
+    try:
+        if jobs <= 1:
+            for t in todo:
+                record(runner(t))
+        else:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+            # spawn, not fork: the parent may hold Zenoh/numba threads
+            with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+                futs = [pool.submit(runner, t) for t in todo]
+                for fu in as_completed(futs):
+                    record(fu.result())
+    finally:
+        bar.close()
+    mine = [r for r in records if r["key"] in wanted]
+    return summarise(mine, alphas), mine
+
+
+def main(args) -> int:
+    import sys
+    alphas = [float(a) for a in str(args.alphas).split(",") if a.strip()]
+    if not args.no_baseline and BASELINE_ALPHA not in alphas:
+        alphas.append(BASELINE_ALPHA)
+    templates = tuple(t.strip() for t in str(args.templates).split(",") if t.strip())
+    bad = [t for t in templates if t not in enc.TEMPLATES]
+    if bad or not alphas or any(not 0 <= a <= 1 for a in alphas) or args.encounters < 1 or not args.speedup > 0:
+        log.error("bench safety: bad arguments (templates %s, alphas %s, encounters %d, speedup %g)",
+                  bad or "ok", alphas, args.encounters, args.speedup)
+        return 2
+    t0 = time.monotonic()
+    rows, records = run_campaign(args.encounters, alphas, out_dir=args.out, seed0=args.seed0, templates=templates,
+                                 speedup=args.speedup, timeout_s=args.timeout_s, jobs=args.jobs,
+                                 max_runs=args.max_runs, progress=not args.no_progress)
+    wall = time.monotonic() - t0
+    cmd = (f"asv-autonomy bench safety -n {args.encounters} --alphas {','.join(f'{a:g}' for a in alphas if a != BASELINE_ALPHA)}"
+           f" --speedup {args.speedup:g} --jobs {args.jobs}")
+    meta = {"encounters": args.encounters, "templates": templates, "speedup": args.speedup,
+            "timeout_s": args.timeout_s, "command": cmd}
+    md = markdown(rows, records, alphas, meta)
+    total = len(tasks_for(args.encounters, alphas, args.seed0, templates, args.speedup, args.timeout_s))
+    wall_sum = sum(r.get("wall_s") or 0 for r in records)
+    md += (f"\n{len(records)} of {total} runs done; {wall_sum / 60:.1f} min of run time in total "
+           f"({wall_sum / max(1, len(records)):.1f} s per run, {args.jobs} job(s)).\n")
+    out = Path(args.out)
+    (out / "table.md").write_text(md)
+    (out / "summary.json").write_text(json.dumps({"meta": {**meta, "templates": list(templates)}, "rows": rows},
+                                                 indent=2, default=float) + "\n")
+    if args.doc:
+        Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.doc).write_text(md)
+    sys.stdout.write(md + f"\nthis invocation: {wall:.0f} s; results in {out}/\n")   # CLI output
+    risk_aware_ok = all(r["collisions"] == 0 and r["groundings"] == 0 and r["errors"] == 0
+                        for r in rows if r["alpha"] != BASELINE_ALPHA)
+    return 0 if risk_aware_ok else 1
