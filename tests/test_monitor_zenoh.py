@@ -7,6 +7,7 @@ as in the shipped config); the monitor connects to it as a client.
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import subprocess
 import sys
@@ -305,3 +306,28 @@ def test_cli_replay_serves_page(tmp_path, harbour):
     bad = subprocess.run([sys.executable, "-m", "asv_autonomy", "monitor", "--host", "0.0.0.0", "--port", "0",
                           "--replay", str(path)], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "loopback" in bad.stderr
+
+
+def test_cli_live_monitor_stops_cleanly_on_sigterm(hub, harbour):
+    port, node = hub
+    sv = SyntheticVessel(harbour)
+    http_port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "asv_autonomy", "monitor", "--connect", f"tcp/127.0.0.1:{port}",
+                             "--vessel", "asv1", "--scenario", "harbour", "--port", str(http_port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=Path(__file__).resolve().parents[1])
+    try:
+        assert proc.stdout.readline().strip() == f"monitor: http://127.0.0.1:{http_port}/"
+        url = f"http://127.0.0.1:{http_port}/"
+
+        def shown():
+            publish(node, sv.samples(5.0, risk=False))    # again until the subscription has reached the hub
+            return api(url)["plan/asv1"]["plan"]
+
+        assert wait_for(shown, what="plan via the CLI monitor")["plan_id"] == "plan-0000"
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(15) == 0                       # Zenoh session closed: no hang at exit
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
