@@ -84,8 +84,8 @@ def wait_js(d, pred, what, timeout_s=15.0):
 def pixel(d, east_m, north_m) -> tuple[int, int, int]:
     return tuple(d.execute_script(
         "const c=document.getElementById('map'), x=c.getContext('2d');"
-        "const p=window.__monitorW2S(arguments[0], arguments[1]);"
-        "return Array.from(x.getImageData(Math.round(p[0]), Math.round(p[1]), 1, 1).data).slice(0,3);",
+        "const p=window.__monitorW2S(arguments[0], arguments[1]), r=window.devicePixelRatio||1;"
+        "return Array.from(x.getImageData(Math.round(p[0]*r), Math.round(p[1]*r), 1, 1).data).slice(0,3);",
         east_m, north_m))
 
 

@@ -24,6 +24,8 @@
   const ctx = canvas.getContext("2d");
   const VESSEL_COLOURS = ["#1565c0", "#00897b", "#6a1b9a", "#ef6c00", "#2e7d32", "#ad1457"];
   const riskImages = {};            // vessel -> {key, canvas}
+  const KEY_W_PX = 206;
+  let cssW = 0, cssH = 0;           // canvas size in CSS pixels (all drawing is in these)
   let dirty = true;
 
   // ---------------------------------------------------------------- colour map (YlOrRd, log scale)
@@ -49,10 +51,10 @@
   const fmt = (x, d = 1, unit = "") => (x === null || x === undefined || !isFinite(x)) ? "-" : x.toFixed(d) + unit;
   const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c]));
   function w2s(e, n) {
-    return [canvas.width / 2 + (e - view.cx) * view.scale, canvas.height / 2 - (n - view.cy) * view.scale];
+    return [cssW / 2 + (e - view.cx) * view.scale, cssH / 2 - (n - view.cy) * view.scale];
   }
   function s2w(x, y) {
-    return [view.cx + (x - canvas.width / 2) / view.scale, view.cy - (y - canvas.height / 2) / view.scale];
+    return [view.cx + (x - cssW / 2) / view.scale, view.cy - (y - cssH / 2) / view.scale];
   }
   function selectedVessels() {
     const live = S.live ? S.live.vessels : {};
@@ -113,8 +115,10 @@
   function fit() {
     const ex = extent();
     if (!ex) return false;
-    view.cx = (ex[0] + ex[1]) / 2; view.cy = (ex[2] + ex[3]) / 2;
-    view.scale = 0.92 * Math.min(canvas.width / Math.max(ex[1] - ex[0], 1), canvas.height / Math.max(ex[3] - ex[2], 1));
+    // keep the map clear of the key box on the left when it is shown
+    const keyW = $("show-key").checked && cssW > 700 ? KEY_W_PX + 16 : 0;
+    view.scale = 0.92 * Math.min((cssW - keyW) / Math.max(ex[1] - ex[0], 1), cssH / Math.max(ex[3] - ex[2], 1));
+    view.cx = (ex[0] + ex[1]) / 2 - keyW / 2 / view.scale; view.cy = (ex[2] + ex[3]) / 2;
     view.fitted = true;
     return true;
   }
@@ -128,7 +132,7 @@
   function drawChart() {
     const ch = S.chart && S.chart.chart;
     ctx.fillStyle = "#cfe6f5";      // water
-    ctx.fillRect(0, 0, canvas.width, canvas.height);
+    ctx.fillRect(0, 0, cssW, cssH);
     if (!ch) return;
     const b = ch.bounds;
     const [x0, y0] = w2s(b.east_min_m, b.north_max_m), [x1, y1] = w2s(b.east_max_m, b.north_min_m);
@@ -331,7 +335,7 @@
     return p;
   }
   function drawOverlay(layer, riskInfo) {
-    const W = canvas.width, H = canvas.height;
+    const W = cssW, H = cssH;
     // scale bar (bottom left)
     const len = niceLength(140 / view.scale), px = len * view.scale;
     const x0 = 16, y0 = H - 22;
@@ -374,7 +378,7 @@
       ["fill", "#d9c9a3", "land"], ["fill", "#e7d9a8", "shallower than draught"], ["fill", "#d5e9d9", "depth area (charted m)"],
     ];
     const x0 = 10, y0 = 30, lh = 14;
-    ctx.fillStyle = "rgba(255,255,255,.82)"; ctx.fillRect(x0 - 4, y0 - 12, 206, items.length * lh + (ch ? 22 : 8));
+    ctx.fillStyle = "rgba(255,255,255,.82)"; ctx.fillRect(x0 - 4, y0 - 12, KEY_W_PX, items.length * lh + (ch ? 22 : 8));
     ctx.font = "10.5px system-ui, sans-serif";
     items.forEach(([kind, col, text], i) => {
       const y = y0 + i * lh;
@@ -396,10 +400,14 @@
 
   function render() {
     const r = canvas.getBoundingClientRect();
-    if (canvas.width !== Math.round(r.width) || canvas.height !== Math.round(r.height)) {
-      canvas.width = Math.round(r.width); canvas.height = Math.round(r.height);
+    // draw in CSS pixels on a device-pixel canvas: sharp on HiDPI screens
+    const dpr = window.devicePixelRatio || 1;
+    if (cssW !== Math.round(r.width) || cssH !== Math.round(r.height) || canvas.width !== Math.round(r.width * dpr)) {
+      cssW = Math.round(r.width); cssH = Math.round(r.height);
+      canvas.width = Math.round(cssW * dpr); canvas.height = Math.round(cssH * dpr);
       if (!view.userMoved) view.fitted = false;
     }
+    ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
     if (!view.fitted) fit();
     const layer = $("layer").value;
     labelBoxes = [];
@@ -545,7 +553,7 @@
   canvas.addEventListener("dblclick", refit);
   $("fit").addEventListener("click", refit);
   for (const id of ["vessel", "layer", "show-key", "show-trail", "show-targets", "show-plan", "show-previous", "show-waypoints"]) {
-    $(id).addEventListener("change", () => { if (id === "vessel") refit(); dirty = true; });
+    $(id).addEventListener("change", () => { if (id === "vessel" || id === "show-key") refit(); dirty = true; });
   }
   window.addEventListener("resize", () => { dirty = true; });
 
