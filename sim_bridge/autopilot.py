@@ -80,6 +80,8 @@ class _Client:
     port: int
     send_lock: threading.Lock = field(default_factory=threading.Lock)
     alive: bool = True
+    udp: bool = False                 # shares the port's datagram socket: never close it per client
+    last_rx_wall: float = 0.0
 
 
 @dataclass
@@ -100,11 +102,19 @@ class _File:
         self.sock.sendall(buf)
 
 
+class _UdpOut:
+    def __init__(self, sock: socket.socket, addr: tuple):
+        self.sock, self.addr = sock, addr
+
+    def write(self, buf: bytes) -> None:
+        self.sock.sendto(buf, self.addr)
+
+
 class SimAutopilot:
     def __init__(self, clock: SimClock, datum: Datum, start: VesselState, *,
                  vessel: VesselParams = VesselParams(), guidance: GuidanceParams = GuidanceParams(),
                  config: AutopilotConfig = AutopilotConfig(), ports: tuple[int, ...] = (0,),
-                 signing_key: bytes | None = None, host: str = "127.0.0.1"):
+                 udp_ports: tuple[int, ...] = (), signing_key: bytes | None = None, host: str = "127.0.0.1"):
         if host not in ("127.0.0.1", "localhost", "::1"):
             raise ValueError("the simulator binds loopback only")
         self.clock = clock
@@ -115,7 +125,10 @@ class SimAutopilot:
         self.signing_key = signing_key
         self.host = host
         self._want_ports = tuple(ports)
+        self._want_udp = tuple(udp_ports)
         self.ports: list[int] = []
+        self.udp_ports: list[int] = []
+        self._udp_socks: list[socket.socket] = []
 
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -164,10 +177,19 @@ class SimAutopilot:
             ls.settimeout(0.2)
             self._listeners.append(ls)
             self.ports.append(ls.getsockname()[1])
+        for p in self._want_udp:
+            us = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            us.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            us.bind((self.host, int(p)))
+            us.settimeout(0.2)
+            self._udp_socks.append(us)
+            self.udp_ports.append(us.getsockname()[1])
         self.boot_sim_t = self.clock.now_s()
         self.sim_t = self.boot_sim_t
         for ls, port in zip(self._listeners, self.ports):
             self._spawn(self._accept_loop, f"sim-accept-{port}", ls, port)
+        for us, port in zip(self._udp_socks, self.udp_ports):
+            self._spawn(self._udp_loop, f"sim-udp-{port}", us, port)
         self._spawn(self._sim_loop, "sim-physics")
         log.info("sim autopilot listening on %s", ", ".join(f"tcp:{self.host}:{p}" for p in self.ports))
         return self
@@ -179,7 +201,7 @@ class SimAutopilot:
 
     def stop(self) -> None:
         self._stop.set()
-        for ls in self._listeners:
+        for ls in self._listeners + self._udp_socks:
             try:
                 ls.close()
             except OSError:
@@ -233,6 +255,49 @@ class SimAutopilot:
                     self.first_client_sim_t = self.clock.now_s()
             self._spawn(self._client_loop, f"sim-client-{addr[1]}", c)
 
+    def _udp_loop(self, us: socket.socket, port: int) -> None:
+        """One datagram socket serves every peer; a peer is a client from its first
+        datagram until it goes quiet (5 s) or the links are cut."""
+        clients: dict[tuple, _Client] = {}
+        while not self._stop.is_set():
+            now = time.monotonic()
+            for addr, c in list(clients.items()):
+                if not c.alive or now - c.last_rx_wall > 5.0:
+                    self._drop(c)
+                    del clients[addr]
+            try:
+                data, addr = us.recvfrom(65536)
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            if now < self._refuse_until_wall:
+                continue
+            c = clients.get(addr)
+            if c is None:
+                mav = mavlink2.MAVLink(_UdpOut(us, addr), srcSystem=self.cfg.sysid, srcComponent=self.cfg.compid)
+                mav.robust_parsing = True
+                if self.signing_key:
+                    setup_signing(mav, self.signing_key, link_id=0)
+                c = _Client(us, mav, addr, port, udp=True)
+                clients[addr] = c
+                with self._lock:
+                    self._clients.append(c)
+                    if self.first_client_sim_t is None:
+                        self.first_client_sim_t = self.clock.now_s()
+            c.last_rx_wall = now
+            try:
+                with c.send_lock:
+                    msgs = c.mav.parse_buffer(data) or []
+            except Exception:
+                continue
+            for m in msgs:
+                if m.get_type() != "BAD_DATA":
+                    try:
+                        self._handle(c, m)
+                    except Exception:
+                        log.exception("sim: handling %s failed", m.get_type())
+
     def _drop(self, c: _Client) -> None:
         with self._lock:
             if not c.alive:
@@ -246,6 +311,8 @@ class SimAutopilot:
                 self.good_signatures += c.mav.signing.goodsig_count
             if self.upload is not None and self.upload.client is c:
                 self.upload = None
+        if c.udp:
+            return
         try:
             c.sock.close()
         except OSError:

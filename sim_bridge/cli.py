@@ -34,6 +34,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vessel-id", default="asv1")
     parser.add_argument("--port", type=int, action="append", default=None,
                         help="autopilot MAVLink TCP port on 127.0.0.1 (repeatable; default 5760; 0 = any free)")
+    parser.add_argument("--udp-port", type=int, action="append", default=None,
+                        help="also serve MAVLink over UDP on 127.0.0.1:PORT (repeatable; clients use udpout:)")
     parser.add_argument("--autopilot", default=None, metavar="URL",
                         help="do not simulate the autopilot; bridge telemetry from this one (e.g. ArduPilot SITL tcp:127.0.0.1:5762)")
     parser.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per real second")
@@ -89,7 +91,8 @@ def build(args):
                            radar_position_sigma_m=args.radar_noise_m, radar_dropout=args.radar_dropout)
     ap = AutopilotConfig(wp_speed_mps=args.wp_speed or sc.limits.cruise_speed_mps, wp_radius_m=args.wp_radius,
                          ekf_delay_s=args.ekf_delay_s)
-    opts = SimOptions(vessel_id=args.vessel_id, ports=tuple(args.port or [5760]), autopilot_url=args.autopilot,
+    opts = SimOptions(vessel_id=args.vessel_id, ports=tuple(args.port or [5760]), udp_ports=tuple(args.udp_port or []),
+                      autopilot_url=args.autopilot,
                       zenoh=zen, traffic=not args.no_traffic, bridge=not args.no_bridge, sensors=sensors,
                       autopilot=ap, vessel=vessel_params_for(sc.limits, args.current, args.wind_drift),
                       signing_key=load_key(args.signing_key) if args.signing_key else None, seed=args.seed)
@@ -116,7 +119,7 @@ def main(args) -> int:
         if args.ready_file:
             tmp = args.ready_file + ".tmp"
             with open(tmp, "w") as f:
-                json.dump({"ports": runner.ports, "clock_epoch": runner.clock.epoch_utc_s,
+                json.dump({"ports": runner.ports, "udp_ports": runner.udp_ports, "clock_epoch": runner.clock.epoch_utc_s,
                            "speedup": runner.clock.speedup, "pid": os.getpid()}, f)
             os.replace(tmp, args.ready_file)
         log.warning("sim up: autopilot %s, speedup %g", runner.ports or args.autopilot, args.speedup)

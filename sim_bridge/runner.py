@@ -32,6 +32,7 @@ log = logging.getLogger(__name__)
 class SimOptions:
     vessel_id: str = "asv1"
     ports: tuple[int, ...] = (5760,)
+    udp_ports: tuple[int, ...] = ()
     autopilot_url: str | None = None          # run against an external autopilot (ArduPilot SITL)
     zenoh: dict | None = None                 # loopback_config(...) dict; None: no Zenoh at all
     traffic: bool = True
@@ -82,7 +83,8 @@ class SimRunner:
             start = VesselState(sc.start.east_m, sc.start.north_m, sc.start.heading_rad % (2 * math.pi),
                                 sc.start.speed_mps)
             self.autopilot = SimAutopilot(self.clock, sc.datum, start, vessel=o.vessel or vessel_params_for(sc.limits),
-                                          config=o.autopilot, ports=o.ports, signing_key=o.signing_key).start()
+                                          config=o.autopilot, ports=o.ports, udp_ports=o.udp_ports,
+                                          signing_key=o.signing_key).start()
         if o.zenoh is not None:
             from asv_autonomy.node import keys
             from asv_autonomy.node.zenoh_util import open_session
@@ -138,6 +140,10 @@ class SimRunner:
     @property
     def ports(self) -> list[int]:
         return list(self.autopilot.ports) if self.autopilot is not None else []
+
+    @property
+    def udp_ports(self) -> list[int]:
+        return list(self.autopilot.udp_ports) if self.autopilot is not None else []
 
     def _loop(self) -> None:
         dt = self.opt.traffic_dt_s

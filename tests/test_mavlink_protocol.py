@@ -204,3 +204,68 @@ def test_unsigned_input_is_dropped_and_counted(tmp_path):
             assert lk.dropped["unsigned"] > 0 and lk.dropped["bad_signature"] == 0
     finally:
         ap.stop()
+
+
+def test_udpout_link_to_simulated_autopilot():
+    ap = SimAutopilot(SimClock.start_now(4.0), DATUM, VesselState(0.0, -40.0),
+                      config=AutopilotConfig(ekf_delay_s=0.5, boot_s=0.2), ports=(), udp_ports=(0,)).start()
+    try:
+        with MavlinkLink(f"udpout:127.0.0.1:{ap.udp_ports[0]}", heartbeat_timeout_s=1.5) as lk:
+            assert lk.wait_autopilot(5.0)
+            assert (lk.target_system, lk.target_component) == (1, 1)
+            m = _mission()
+            rep = MissionClient(lk).upload_verified(m.items)
+            assert rep.attempts == 1 and ap.snapshot()["items"] == len(m.items)
+    finally:
+        ap.stop()
+
+
+def test_udpin_link_hears_autopilot_and_replies_to_it():
+    """A listening link learns its peer from the first datagram (as with an autopilot
+    or router configured to send to us)."""
+    import socket
+    import threading
+    from asv_autonomy.mavlink.dialect import mavlink2
+    from asv_autonomy.node.zenoh_util import free_port
+
+    port = free_port()
+    lk = MavlinkLink(f"udpin:127.0.0.1:{port}", heartbeat_timeout_s=1.0).start()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.1)
+
+    class _F:
+        def write(self, b):
+            sock.sendto(b, ("127.0.0.1", port))
+    fake = mavlink2.MAVLink(_F(), srcSystem=7, srcComponent=1)
+    stop = threading.Event()
+    acks = []
+
+    def autopilot():
+        parser = mavlink2.MAVLink(None)
+        while not stop.is_set():
+            fake.send(fake.heartbeat_encode(11, 3, 0, 0, 3))
+            try:
+                data, _ = sock.recvfrom(4096)
+                for m in parser.parse_buffer(data) or []:
+                    if m.get_type() == "COMMAND_LONG":
+                        acks.append(m.command)
+                        fake.send(fake.command_ack_encode(m.command, 0))
+            except socket.timeout:
+                pass
+    t = threading.Thread(target=autopilot, daemon=True)
+    t.start()
+    try:
+        assert lk.wait_autopilot(3.0) and lk.target_system == 7
+        assert MissionClient(lk).set_mode(4) == "MAV_RESULT_ACCEPTED"
+        assert acks == [176]
+        stop.set()
+        t.join(2)
+        end = time.monotonic() + 3.0
+        while lk.autopilot_alive and time.monotonic() < end:
+            time.sleep(0.05)
+        assert not lk.autopilot_alive and lk.heartbeat_losses == 1
+    finally:
+        stop.set()
+        lk.close()
+        sock.close()

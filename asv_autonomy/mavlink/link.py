@@ -34,11 +34,17 @@ class LinkDown(ConnectionError):
     """The link is not connected (or dropped while we were using it)."""
 
 
+URL_KINDS = ("tcp", "udpout", "udpin", "udp")
+
+
 def parse_url(url: str) -> tuple[str, str, int]:
-    """``tcp:HOST:PORT`` -> ('tcp', host, port)."""
+    """``tcp:HOST:PORT`` (client), ``udpout:HOST:PORT`` (we send first, e.g. to
+    mavlink-router), ``udpin:HOST:PORT`` / ``udp:HOST:PORT`` (we listen; replies go
+    to whoever spoke last) -> (kind, host, port)."""
     parts = str(url).split(":")
-    if len(parts) != 3 or parts[0] not in ("tcp",):
-        raise ValueError(f"unsupported MAVLink url {url!r}: expected tcp:HOST:PORT (e.g. tcp:127.0.0.1:5760)")
+    if len(parts) != 3 or parts[0] not in URL_KINDS:
+        raise ValueError(f"unsupported MAVLink url {url!r}: expected tcp:HOST:PORT, udpout:HOST:PORT or "
+                         f"udpin:HOST:PORT (e.g. tcp:127.0.0.1:5760)")
     try:
         port = int(parts[2])
     except ValueError:
@@ -56,6 +62,19 @@ class _SocketFile:
 
     def write(self, buf: bytes) -> None:
         self.sock.sendall(buf)
+
+
+class _UdpFile:
+    """Datagram sink: one MAVLink frame per datagram, to a fixed or the last-heard peer."""
+
+    def __init__(self, sock: socket.socket, peer: tuple | None):
+        self.sock = sock
+        self.peer = peer
+
+    def write(self, buf: bytes) -> None:
+        if self.peer is None:
+            raise OSError("no UDP peer heard yet")
+        self.sock.sendto(buf, self.peer)
 
 
 @dataclass
@@ -101,6 +120,8 @@ class MavlinkLink:
                  send_heartbeat: bool = True, name: str = "mavlink"):
         self.url = url
         self.kind, self.host, self.port = parse_url(url)
+        if self.kind == "udp":
+            self.kind = "udpin"
         self.source_system = int(source_system)
         self.source_component = int(source_component)
         self.signing_key = signing_key
@@ -159,7 +180,10 @@ class MavlinkLink:
 
     @property
     def connected(self) -> bool:
-        return self._sock is not None
+        if self._sock is None:
+            return False
+        # A listening UDP link can only send once it has heard someone.
+        return self.kind != "udpin" or getattr(self._mav.file, "peer", None) is not None
 
     def wait_autopilot(self, timeout_s: float) -> bool:
         """Block until the autopilot's heartbeat has been seen on the current connection."""
@@ -193,7 +217,8 @@ class MavlinkLink:
                 self._mav.send(msg)
                 self.tx_count += 1
             except OSError as exc:
-                self._drop_socket(f"send failed: {exc}")
+                if self.kind == "tcp":
+                    self._drop_socket(f"send failed: {exc}")
                 raise LinkDown(f"{self.url}: send failed: {exc}") from None
 
     def targets(self) -> tuple[int, int]:
@@ -256,14 +281,26 @@ class MavlinkLink:
                 and msg.type not in (mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER))
 
     # ------------------------------------------------------------------ threads
+    def _open_socket(self):
+        if self.kind == "tcp":
+            sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout_s)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            return sock, _SocketFile(sock)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        if self.kind == "udpin":
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind((self.host, self.port))
+            return sock, _UdpFile(sock, None)
+        sock.bind(("127.0.0.1" if self.host in ("127.0.0.1", "localhost") else "", 0))
+        return sock, _UdpFile(sock, (self.host, self.port))
+
     def _connect(self) -> bool:
         try:
-            sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout_s)
+            sock, f = self._open_socket()
         except OSError:
             return False
         sock.settimeout(0.2)
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        mav = mavlink2.MAVLink(_SocketFile(sock), srcSystem=self.source_system, srcComponent=self.source_component)
+        mav = mavlink2.MAVLink(f, srcSystem=self.source_system, srcComponent=self.source_component)
         mav.robust_parsing = True
         if self.signing_key:
             setup_signing(mav, self.signing_key, link_id=self.signing_link_id, timestamp=self._sign_ts)
@@ -309,14 +346,26 @@ class MavlinkLink:
                     self._stop.wait(self.reconnect_period_s)
                 continue
             try:
-                data = sock.recv(65536)
+                if self.kind == "tcp":
+                    data = sock.recv(65536)
+                else:
+                    data, addr = sock.recvfrom(65536)
+                    if self.kind == "udpin":
+                        mav.file.peer = addr
             except socket.timeout:
+                continue
+            except ConnectionRefusedError:
+                if self.kind != "tcp":      # ICMP unreachable: nobody listens there yet; keep trying
+                    self._stop.wait(0.1)
+                    continue
+                self._drop_socket("connection refused")
                 continue
             except OSError as exc:
                 self._drop_socket(f"recv failed: {exc}")
                 continue
             if not data:
-                self._drop_socket("peer closed")
+                if self.kind == "tcp":
+                    self._drop_socket("peer closed")
                 continue
             try:
                 # Under the send lock: parsing a signed message moves the signing

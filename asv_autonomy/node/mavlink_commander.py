@@ -129,6 +129,7 @@ class MavlinkCommander:
         self._seen_epoch = 0
         self._home: tuple[float, float] | None = None
         self._next_arm_try = 0.0
+        self._next_home_try = 0.0
         self._we_engaged = False      # we switched the vehicle to AUTO in this autopilot session
         self._override = False        # someone else changed the mode since: hands off until resume()
         self.mission: Mission | None = None
@@ -233,6 +234,7 @@ class MavlinkCommander:
             first = self._seen_epoch == 0
             self._seen_epoch = self.link.epoch
             self._home = None
+            self._next_home_try = 0.0
             self._hold_sent = False
             self._we_engaged = False
             with self._lock:
@@ -242,7 +244,9 @@ class MavlinkCommander:
                         self.counters["resends"] += 1
                         log.info("commander: autopilot back (epoch %d): re-sending plan %s",
                                  self._seen_epoch, self._current[0].plan_id)
-        if self._home is None:
+        if self._home is None and time.monotonic() >= self._next_home_try:
+            # No home before the autopilot's EKF has a position: ask again later, not every tick.
+            self._next_home_try = time.monotonic() + 5.0
             self._home = self.client.read_home(timeout_s=0.5)
 
         with self._lock:
