@@ -55,8 +55,47 @@ def map_throughput(risk, snapshot, n_points: int = 2_000_000, repeats: int = 5) 
         t0 = time.perf_counter()
         evaluate_points(rd, e, n, t, ve, vn, pc, pg)
         tf.append(time.perf_counter() - t0)
+    # the map itself: a raster in row-major order (how risk_map evaluates), 0.2 m cells
+    ge, gn = np.meshgrid(np.arange(b.east_min_m, b.east_max_m, 0.2), np.arange(b.north_min_m, b.north_max_m, 0.2))
+    ge, gn = np.ascontiguousarray(ge.ravel()), np.ascontiguousarray(gn.ravel())
+    m = ge.shape[0]
+    gt = np.ascontiguousarray(np.hypot(ge, gn) / 2.0)
+    gve, gvn = np.full(m, 1.4), np.full(m, 1.4)
+    gpc, gpg = np.empty(m), np.empty(m)
+    tg = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        evaluate_points(rd, ge, gn, gt, gve, gvn, gpc, gpg)
+        tg.append(time.perf_counter() - t0)
     return {"points": n_points, "targets": int(rd.targets.shape[0]),
-            "lookup_points_per_s": n_points / median(tl), "full_eval_points_per_s": n_points / median(tf)}
+            "lookup_points_per_s": n_points / median(tl), "full_eval_points_per_s": n_points / median(tf),
+            "raster_eval_points_per_s": m / median(tg)}
+
+
+_PIPELINE_RSS_PROBE = """
+import sys
+from asv_autonomy.planning.pipeline import plan
+from asv_autonomy.planning.settings import PlannerSettings
+from asv_autonomy.risk.model import load_risk_model
+from asv_autonomy.scenario import load_scenario
+risk = load_risk_model()
+for name in sys.argv[1:]:
+    sc = load_scenario(name)
+    for alpha in (0.1, 0.5, 0.9):
+        plan(sc.snapshot(0.0), PlannerSettings.from_dict(sc.planner, alpha=alpha), risk, seed=1)
+# VmHWM, not ru_maxrss: after fork+exec ru_maxrss still carries the parent's peak
+print([int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")][0] / 1024.0)
+"""
+
+
+def pipeline_peak_rss_mb(scenes) -> float:
+    """Peak RSS of a fresh process that only plans (what a node pays), without the grid reference."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _PIPELINE_RSS_PROBE, *scenes], capture_output=True, text=True,
+                         timeout=600, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
 
 
 def main(args) -> int:
@@ -123,6 +162,7 @@ def main(args) -> int:
     bar.close()
     tp = map_throughput(risk, load_scenario("harbour").snapshot(0.0))
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    pipeline_mb = pipeline_peak_rss_mb(scenes)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "results.csv", "w", newline="") as fh:
@@ -136,11 +176,14 @@ def main(args) -> int:
            for r in rows]
     md.append("")
     md.append(f"risk map through the compiled table: {tp['lookup_points_per_s'] / 1e6:.0f} M points/s (lookup), "
-              f"{tp['full_eval_points_per_s'] / 1e6:.1f} M points/s (full evaluation, {tp['targets']} target); "
-              f"peak RSS {peak_mb:.0f} MB")
+              f"{tp['full_eval_points_per_s'] / 1e6:.1f} M points/s (full evaluation at random points, {tp['targets']} target), "
+              f"{tp['raster_eval_points_per_s'] / 1e6:.1f} M points/s (full evaluation of a map raster); "
+              f"peak RSS of the planning pipeline alone (fresh process, all scenes) {pipeline_mb:.0f} MB; "
+              f"of this benchmark incl. the grid reference {peak_mb:.0f} MB")
     text = "\n".join(md)
     (out / "table.md").write_text(text + "\n")
-    (out / "meta.json").write_text(json.dumps({"throughput": tp, "peak_rss_mb": peak_mb}, indent=1))
+    (out / "meta.json").write_text(json.dumps({"throughput": tp, "peak_rss_mb": peak_mb,
+                                                   "pipeline_peak_rss_mb": pipeline_mb}, indent=1))
     print(text)
     if ompl_rows:
         from .ompl_compare import markdown as ompl_markdown

@@ -22,9 +22,9 @@ TWO_PI = 2.0 * math.pi
 
 
 class RiskData(NamedTuple):
-    shore_state: np.ndarray      # (ny, nx) int64
-    depth_state: np.ndarray      # (ny, nx) int64
-    grounding_state: np.ndarray  # (K, ny, nx) int64
+    shore_state: np.ndarray      # (ny, nx) int8
+    depth_state: np.ndarray      # (ny, nx) int8
+    grounding_state: np.ndarray  # (K, ny, nx) int8
     clearance_m: np.ndarray      # (ny, nx) float64: distance to non-navigable water
     east_min_m: float
     north_min_m: float
@@ -110,8 +110,8 @@ def point_probs_binned(rd, e, n, t, ve, vn, kb):
     """point_probs with the heading bin precomputed (constant along an edge: saves an atan2 per sample)."""
     r, c, _ = cell_of(rd, e, n)
     sd, cc = traffic_evidence(rd, e, n, t, ve, vn)
-    idx = (rd.shore_state[r, c] * rd.strides[0] + rd.depth_state[r, c] * rd.strides[1]
-           + sd * rd.strides[2] + cc * rd.strides[3] + rd.grounding_state[kb, r, c] * rd.strides[4])
+    idx = (np.int64(rd.shore_state[r, c]) * rd.strides[0] + np.int64(rd.depth_state[r, c]) * rd.strides[1]
+           + sd * rd.strides[2] + cc * rd.strides[3] + np.int64(rd.grounding_state[kb, r, c]) * rd.strides[4])
     return rd.table[idx, 0], rd.table[idx, 1]
 
 

@@ -43,9 +43,9 @@ class EvidenceSettings:
 class StaticLayers:
     """Per-chart evidence rasters (read-only)."""
 
-    shore_state: np.ndarray          # (ny, nx) int64 state of DistanceToShore
-    depth_state: np.ndarray          # (ny, nx) int64 state of Depth (under-keel clearance)
-    grounding_state: np.ndarray      # (K, ny, nx) int64 state of VesselOnGroundingCourse per heading bin
+    shore_state: np.ndarray          # (ny, nx) int8 state of DistanceToShore
+    depth_state: np.ndarray          # (ny, nx) int8 state of Depth (under-keel clearance)
+    grounding_state: np.ndarray      # (K, ny, nx) int8 state of VesselOnGroundingCourse per heading bin
     east_min_m: float
     north_min_m: float
     resolution_m: float
@@ -71,7 +71,7 @@ def grounding_course_layer(chart: Chart, bbn, settings: EvidenceSettings) -> np.
     ny, nx = hazard.shape
     res = chart.resolution_m
     steps = np.arange(settings.grounding_step_m, settings.grounding_lookahead_m + 1e-9, settings.grounding_step_m)
-    out = np.empty((N_HEADING_BINS, ny, nx), dtype=np.int64)
+    out = np.empty((N_HEADING_BINS, ny, nx), dtype=np.int8)
     yes = bbn.positive_state["VesselOnGroundingCourse"]
     no = 1 - yes
     padded = np.pad(hazard, int(np.ceil(settings.grounding_lookahead_m / res)) + 1, constant_values=False)
@@ -92,10 +92,12 @@ def grounding_course_layer(chart: Chart, bbn, settings: EvidenceSettings) -> np.
 
 
 def build_static_layers(chart: Chart, bbn, settings: EvidenceSettings) -> StaticLayers:
+    # int8 states: the rasters are read at random positions on the hot path, and 16 heading bins
+    # of int64 would be 13 MB for a 160 m chart at 0.5 m (cache misses dominate); int8 is 1.6 MB.
     layers = StaticLayers(
-        shore_state=np.ascontiguousarray(shore_distance_layer(chart, bbn), dtype=np.int64),
-        depth_state=np.ascontiguousarray(depth_layer(chart, bbn), dtype=np.int64),
-        grounding_state=np.ascontiguousarray(grounding_course_layer(chart, bbn, settings)),
+        shore_state=np.ascontiguousarray(shore_distance_layer(chart, bbn), dtype=np.int8),
+        depth_state=np.ascontiguousarray(depth_layer(chart, bbn), dtype=np.int8),
+        grounding_state=np.ascontiguousarray(grounding_course_layer(chart, bbn, settings), dtype=np.int8),
         east_min_m=chart.bounds.east_min_m,
         north_min_m=chart.bounds.north_min_m,
         resolution_m=chart.resolution_m,
