@@ -27,6 +27,7 @@ def test_empty_config_gives_defaults():
     ({"replan": {"period_s": -1.0}}, "replan.period_s"),
     ({"replan": {"period_s": "fast"}}, "replan.period_s"),
     ({"replan": {"seed": 1.5}}, "replan.seed"),
+    ({"replan": {"executor": "gpu"}}, "replan.executor"),
     ({"ingest": {"max_speed_mps": float("nan")}}, "ingest.max_speed_mps"),
     ({"ingest": {"max_payload_bytes": 10}}, "ingest.max_payload_bytes"),
     ({"zenoh": {"mode": "router2"}}, "zenoh.mode"),

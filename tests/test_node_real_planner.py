@@ -1,6 +1,7 @@
 """`asv-autonomy run` with the real pipeline, in its own process, on the harbour scene."""
 
 import json
+import os
 import math
 import signal
 import subprocess
@@ -19,7 +20,8 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 VID = "harbourboat"
 
 
-def test_run_command_plans_on_harbour_and_publishes_risk_map(tmp_path):
+@pytest.mark.parametrize("executor", ["thread", "process"])
+def test_run_command_plans_on_harbour_and_publishes_risk_map(tmp_path, executor):
     sc = load_scenario("harbour")
     port = free_port()
     cfg = tmp_path / "node.toml"
@@ -30,6 +32,8 @@ scenario = "harbour"
 [zenoh]
 listen = ["tcp/127.0.0.1:{port}"]
 lease_ms = 1000
+[replan]
+executor = "{executor}"
 [publish]
 status_period_s = 0.25
 risk_map_period_s = 0.5
@@ -96,3 +100,61 @@ time_budget_s = 0.1
     for st in statuses:
         jsonschema.validate(st, wire.json_schema("asv.status/v1"))
     assert statuses[-1]["planner"]["runs"] >= 1
+
+
+def _children(pid):
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/status") as f:
+                    if any(line.startswith("PPid:") and int(line.split()[1]) == pid for line in f):
+                        out.append(int(d))
+            except OSError:
+                pass
+    return out
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc to find the planner child")
+def test_killed_node_leaves_no_planner_process(tmp_path):
+    port = free_port()
+    cfg = tmp_path / "node.toml"
+    cfg.write_text(f"""
+[node]
+vessel_id = "{VID}"
+[zenoh]
+listen = ["tcp/127.0.0.1:{port}"]
+[replan]
+executor = "process"
+""")
+    node = subprocess.Popen([sys.executable, "-m", "asv_autonomy", "run", "--config", str(cfg)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    kids = []
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not kids:
+            # the liveliness token appears once start-up (including the planner child) is done
+            with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"],
+                                              extra={"connect/timeout_ms": 20000})) as s:
+                if list(s.liveliness().get(keys.alive(VID, "node"), timeout=2.0)):
+                    kids = [k for k in _children(node.pid)]
+            time.sleep(0.2)
+        assert kids, "planner child not found"
+        node.send_signal(signal.SIGKILL)
+        node.wait(5)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(os.path.exists(f"/proc/{k}") and _alive(k) for k in kids):
+            time.sleep(0.1)
+        assert not any(os.path.exists(f"/proc/{k}") and _alive(k) for k in kids), "orphaned planner process"
+    finally:
+        if node.poll() is None:
+            node.kill()
+            node.wait(5)
+
+
+def _alive(pid):
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return not any(line.startswith("State:") and "Z" in line.split()[1] for line in f)
+    except OSError:
+        return False

@@ -51,6 +51,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--flood-seconds", type=float, default=5.0)
     parser.add_argument("--time-budget", type=float, default=0.05, help="planner time_budget_s")
     parser.add_argument("--refine-iterations", type=int, default=150, help="planner refine_iterations")
+    parser.add_argument("--executor", choices=("thread", "process"), default="thread",
+                        help="where the node plans: a worker thread or a child process")
     parser.add_argument("--scenario", default="harbour")
     parser.add_argument("--out", default=None, help="write results JSON here")
     parser.add_argument("--seed", type=int, default=1)
@@ -112,7 +114,8 @@ class _Monitor:
             self.cond.notify_all()
 
 
-def _write_config(path: Path, port: int, scenario: str, time_budget_s: float, refine_iterations: int) -> None:
+def _write_config(path: Path, port: int, scenario: str, time_budget_s: float, refine_iterations: int,
+                  executor: str = "thread") -> None:
     path.write_text(f"""
 [node]
 vessel_id = "{VID}"
@@ -126,6 +129,7 @@ radar_timeout_s = 30.0
 period_s = 1.0
 check_period_s = 0.1
 max_result_age_s = 1.5
+executor = "{executor}"
 [publish]
 status_period_s = 0.25
 risk_map = false
@@ -168,7 +172,7 @@ def run_bench(args) -> dict:
     port = free_port()
     tmp = Path(tempfile.mkdtemp(prefix="bench_node_"))
     cfg = tmp / "node.toml"
-    _write_config(cfg, port, args.scenario, args.time_budget, args.refine_iterations)
+    _write_config(cfg, port, args.scenario, args.time_budget, args.refine_iterations, args.executor)
     env = dict(os.environ)
     node = subprocess.Popen([sys.executable, "-m", "asv_autonomy", "run", "--config", str(cfg)],
                             stdout=subprocess.DEVNULL, stderr=open(tmp / "node.log", "w"), env=env)
@@ -176,7 +180,8 @@ def run_bench(args) -> dict:
     stop = threading.Event()
     ok_run = False
     result: dict = {"scenario": args.scenario, "targets": args.targets, "events_requested": args.events,
-                    "time_budget_s": args.time_budget, "refine_iterations": args.refine_iterations}
+                    "time_budget_s": args.time_budget, "refine_iterations": args.refine_iterations,
+                    "executor": args.executor}
     try:
         with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"],
                                           extra={"connect/timeout_ms": 30000})) as s:

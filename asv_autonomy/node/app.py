@@ -150,10 +150,12 @@ class Core:
     planner: Callable
     checker: Callable | None
     risk_mapper: Callable | None
+    close: Callable[[], None] = lambda: None
 
 
-def pipeline_core(cfg: NodeConfig) -> Core:
-    """The real planner (imported lazily: numba/pgmpy stay off the import path)."""
+def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
+    """The real planner (imported lazily: numba/pgmpy stay off the import path).
+    With ``replan.executor = "process"`` planning runs in a child process (needs ``chart``)."""
     from ..planning import pipeline
     from ..planning.rrt_star import Termination
     from ..risk.map import risk_map
@@ -179,6 +181,12 @@ def pipeline_core(cfg: NodeConfig) -> Core:
         res = max(cfg.publish.risk_map_resolution_m, max(bb.width_m, bb.height_m) / MAX_MAP_CELLS_PER_AXIS)
         return risk_map(snap, risk, resolution_m=res)
 
+    if cfg.replan.executor == "process":
+        from .plan_worker import ProcessPlanner
+        if chart is None:
+            raise ValueError("replan.executor = 'process' needs the chart")
+        proc = ProcessPlanner(cfg.planner, chart)
+        return Core(proc, checker, risk_mapper if cfg.publish.risk_map else None, proc.close)
     return Core(planner, checker, risk_mapper if cfg.publish.risk_map else None)
 
 
@@ -192,7 +200,7 @@ class Node:
         self.datum: Datum = self.scenario.datum
         self._to_enu = fast_enu(self.datum)
         self.clock: NodeClock = clock or make_clock(config.time_source, config.time_rate)
-        self.core = core or pipeline_core(config)
+        self.core = core or pipeline_core(config, self.scenario.chart)
         self.limits = config.ingest.decode_limits()
         self.store = TrackStore(config.ingest.track_store())
         self.world = WorldModel(self.datum, self.scenario.chart, self.scenario.limits, self.store,
@@ -293,6 +301,10 @@ class Node:
             self.vehicle.close()
         except Exception:
             log.exception("vehicle close failed")
+        try:
+            self.core.close()
+        except Exception:
+            log.exception("planner close failed")
 
     def __enter__(self):
         return self.start()

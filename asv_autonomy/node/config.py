@@ -81,6 +81,7 @@ class ReplanConfig:
     min_interval_s: float = 0.01       # debounce bursts of pokes (a 5 kHz track burst -> <= 100 evaluations/s)
     check_period_s: float = 0.25       # re-validate the served plan this often
     seed: int = 0
+    executor: str = "thread"           # "process": plan in a child process (no GIL contention with ingest)
 
 
 @dataclass(frozen=True)
@@ -253,8 +254,10 @@ def _parse(data: dict, label: str) -> NodeConfig:
 
     rp = _section(ReplanConfig, data.get("replan"), "replan")
     for f in fields(ReplanConfig):
-        if f.name != "seed":
+        if f.name not in ("seed", "executor"):
             _positive(f"replan.{f.name}", getattr(rp, f.name))
+    if rp.executor not in ("thread", "process"):
+        _fail("replan.executor", f"expected 'thread' or 'process', got {rp.executor!r}")
     pb = _section(PublishConfig, data.get("publish"), "publish")
     for name in ("status_period_s", "risk_map_period_s", "risk_map_resolution_m"):
         _positive(f"publish.{name}", getattr(pb, name))
