@@ -306,6 +306,10 @@ def test_cli_replay_serves_page(tmp_path, harbour):
     bad = subprocess.run([sys.executable, "-m", "asv_autonomy", "monitor", "--host", "0.0.0.0", "--port", "0",
                           "--replay", str(path)], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "loopback" in bad.stderr
+    nobody = subprocess.run([sys.executable, "-m", "asv_autonomy", "monitor", "--connect",
+                             f"tcp/127.0.0.1:{free_port()}", "--port", "0", "--duration", "1"],
+                            capture_output=True, text=True, timeout=60)
+    assert nobody.returncode == 2 and "cannot open the Zenoh session" in nobody.stderr
 
 
 def test_cli_live_monitor_stops_cleanly_on_sigterm(hub, harbour):

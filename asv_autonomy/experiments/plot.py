@@ -401,7 +401,6 @@ def main(args) -> int:
                 sys.stderr.write(f"plot: {src}: no vessel in the recording\n")
                 return 2
             vid = vid or vids[0]
-            title = None
             name = src.name.split(".")[0]
             snap = state.snapshot()
             snap_title = f"{src.name} at t = {at:.1f} s"

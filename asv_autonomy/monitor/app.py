@@ -7,6 +7,7 @@ import logging
 import signal
 import sys
 import threading
+import time
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +56,9 @@ def main(args) -> int:
     except (ScenarioError, ValueError, OSError) as exc:
         sys.stderr.write(f"monitor: {exc}\n")
         return 2
+    except Exception as exc:    # zenoh.ZError: e.g. nothing listening on the --connect endpoint
+        sys.stderr.write(f"monitor: cannot open the Zenoh session: {exc}\n")
+        return 2
     stop = threading.Event()
 
     def on_signal(signum, frame):
@@ -64,9 +68,10 @@ def main(args) -> int:
     try:
         sys.stdout.write(f"monitor: {handle.url}\n")
         sys.stdout.flush()
-        stop.wait(args.duration) if args.duration is not None else None
-        while args.duration is None and not stop.is_set():
-            stop.wait(0.5)
+        # short waits, so Ctrl-C (KeyboardInterrupt) is handled promptly
+        end = None if args.duration is None else time.monotonic() + args.duration
+        while not stop.is_set() and (end is None or time.monotonic() < end):
+            stop.wait(0.5 if end is None else max(0.0, min(0.5, end - time.monotonic())))
     except KeyboardInterrupt:
         pass
     finally:

@@ -90,14 +90,17 @@ def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None,
     replay_path: no Zenoh at all: play a recording into the monitor instead.
     """
     sc = _scenario(scenario)
-    state = MonitorState(scenario=sc, vessel_ids=vessel_ids)
+    replayer = None
+    if replay_path is not None:
+        from .record import Replayer
+        replayer = Replayer(replay_path)       # reads and checks the file before anything starts
+    # in a replay, ages and staleness follow the recorded time
+    state = MonitorState(scenario=sc, vessel_ids=vessel_ids,
+                         **({"clock": replayer.clock} if replayer is not None else {}))
     server = MonitorServer(state, host, port, min_interval_s=min_interval_s)
     handle = None
     try:
-        if replay_path is not None:
-            from .record import Replayer
-            replayer = Replayer(replay_path)
-            state._clock = replayer.clock       # ages follow recorded time
+        if replayer is not None:
             server.start()
             replayer.start(state, speed=replay_speed, loop=replay_loop)
             handle = MonitorHandle(state, server, replayer=replayer)

@@ -288,8 +288,10 @@ class MonitorState:
     def _add_trail(v: _Vessel, msg) -> None:
         if v.trail:
             lat, lon = v.trail[-1]
-            d = Datum(lat, lon).to_enu(msg.lat_deg, msg.lon_deg) if abs(lat) <= 89 else (1e9, 0)
-            if math.hypot(*d) < TRAIL_STEP_M:
+            # equirectangular distance: exact enough to thin a trail at half a metre
+            dn = math.radians(msg.lat_deg - lat) * 6.371e6
+            de = math.radians(msg.lon_deg - lon) * 6.371e6 * math.cos(math.radians(lat))
+            if math.hypot(de, dn) < TRAIL_STEP_M:
                 return
         v.trail.append((msg.lat_deg, msg.lon_deg))
 
