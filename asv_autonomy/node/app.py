@@ -29,7 +29,7 @@ from ..world.snapshot import OwnShipState, WorldSnapshot
 from ..world.track_store import TrackStore
 from . import keys, wire
 from .ais import AisPosition, AisStatic, NmeaAssembler, interpret
-from .clock import MessageClock, NodeClock, ScaledClock, make_clock
+from .clock import MessageClock, NodeClock, ScaledClock, WallClock, make_clock
 from .config import NodeConfig, load_config, validate_planner_section
 from .replanner import Replanner, ServedPlan, Superseded
 from .vehicle import VehicleCommander, create_vehicle
@@ -411,8 +411,11 @@ class Node:
     def handle_goal(self, payload: bytes) -> wire.GoalReplyMsg:
         now_utc = self._now_utc()
         stamp = now_utc if now_utc is not None else time.time()
+        # On simulated time an operator's wall-clock stamp is legitimately "off": only a
+        # wall-clock node range-checks goal stamps.
+        check_utc = now_utc if isinstance(self.clock, WallClock) else None
         try:
-            m = wire.decode_goal_request(payload, vessel_id=self.vid, now_utc_s=now_utc, limits=self.limits)
+            m = wire.decode_goal_request(payload, vessel_id=self.vid, now_utc_s=check_utc, limits=self.limits)
         except wire.WireError as exc:
             self._reject("goal", exc)
             return wire.GoalReplyMsg(self.vid, stamp, "unknown", False, f"{exc.reason}: {exc.detail}"[:500])
