@@ -151,6 +151,7 @@ def test_autopilot_restart_plan_is_resent(tmp_path):
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 def test_autopilot_process_killed_and_restarted_plan_is_resent(tmp_path):
     import subprocess
     import sys

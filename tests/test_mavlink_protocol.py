@@ -63,8 +63,7 @@ def test_target_ids_from_heartbeat_and_own_heartbeat_is_onboard_controller(sim, 
     assert (link.target_system, link.target_component) == (1, 1)
     hb = link.last["HEARTBEAT"]
     assert hb.type == 11 and hb.autopilot == 3
-    time.sleep(1.2)
-    assert sim.rx_counts.get("HEARTBEAT", 0) >= 1   # we send ours
+    _wait(lambda: sim.rx_counts.get("HEARTBEAT", 0) >= 1, 3.0)   # we send ours
 
 
 def test_upload_then_readback_equal(sim, link):
@@ -186,7 +185,7 @@ def test_wrongly_signed_input_is_dropped_and_counted(tmp_path):
     ap = _sim(signing_key=theirs)
     try:
         with MavlinkLink(ap.url(), signing_key=ours) as lk:
-            assert not lk.wait_autopilot(1.5)          # their heartbeats are dropped
+            assert not lk.wait_autopilot(0.8)          # their heartbeats (4 per second here) are dropped
             assert lk.dropped["bad_signature"] > 0
             assert "HEARTBEAT" not in lk.last
         time.sleep(0.2)
@@ -200,7 +199,7 @@ def test_unsigned_input_is_dropped_and_counted(tmp_path):
     ap = _sim()                                         # autopilot does not sign
     try:
         with MavlinkLink(ap.url(), signing_key=key) as lk:
-            assert not lk.wait_autopilot(1.5)
+            assert not lk.wait_autopilot(0.8)
             assert lk.dropped["unsigned"] > 0 and lk.dropped["bad_signature"] == 0
     finally:
         ap.stop()

@@ -92,6 +92,7 @@ def _stop(proc):
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 def test_sim_command_publishes_contract_messages(tmp_path):
     zport, mport = free_port(), free_port()
     proc, ready, report = _start_sim(tmp_path, zport, mport)
