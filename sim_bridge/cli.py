@@ -52,6 +52,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="zenoh endpoint to connect to (default tcp/127.0.0.1:7447, the node)")
     parser.add_argument("--zenoh-listen", action="append", default=None, metavar="ENDPOINT")
     parser.add_argument("--zenoh-mode", default="client", choices=("client", "peer"))
+    parser.add_argument("--zenoh-wait-s", type=float, default=10.0,
+                        help="client mode: keep trying to reach the hub (the node) this long at start")
     parser.add_argument("--no-zenoh", action="store_true", help="autopilot only (no traffic, no bridge)")
     parser.add_argument("--no-traffic", action="store_true")
     parser.add_argument("--no-bridge", action="store_true")
@@ -85,7 +87,9 @@ def build(args):
     if not args.no_zenoh:
         zen = loopback_config(args.zenoh_mode, listen=args.zenoh_listen or [],
                               connect=args.zenoh_connect if args.zenoh_connect is not None else ["tcp/127.0.0.1:7447"],
-                              lease_ms=2000)
+                              lease_ms=2000,
+                              extra={"connect/timeout_ms": int(max(0.0, args.zenoh_wait_s) * 1000)}
+                              if args.zenoh_mode == "client" else None)
     sensors = SensorConfig(ais_period_s=args.ais_period_s, nmea=not args.no_nmea, radar=not args.no_radar,
                            radar_period_s=args.radar_period_s, radar_range_m=args.radar_range_m,
                            radar_position_sigma_m=args.radar_noise_m, radar_dropout=args.radar_dropout)
@@ -111,8 +115,11 @@ def main(args) -> int:
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:
         runner.start()
-    except OSError as exc:
-        log.error("cannot start the simulator: %s", exc)
+    except Exception as exc:     # OSError (port in use) or zenoh.ZError (hub unreachable)
+        log.error("cannot start the simulator: %s", str(exc).split(" at /")[0])
+        if "connect" in str(exc).lower() and args.zenoh_mode == "client":
+            log.error("is the node running (asv-autonomy run)?  Or use --zenoh-mode peer --zenoh-listen ENDPOINT, "
+                      "or --no-zenoh for the autopilot alone")
         runner.stop()
         return 2
     try:
