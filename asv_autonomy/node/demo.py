@@ -26,6 +26,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -295,7 +296,8 @@ def run_demo(args, out=sys.stdout) -> dict:
                 if monitor is not None and t >= next_line:
                     line = monitor.line(t)
                     if tty:
-                        out.write("\r" + line[:200].ljust(200))
+                        width = max(20, shutil.get_terminal_size((120, 24)).columns - 1)
+                        out.write("\r" + line[:width].ljust(width))
                     else:
                         out.write(line + "\n")
                     out.flush()
