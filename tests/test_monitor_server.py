@@ -14,7 +14,6 @@ import pytest
 from asv_autonomy.monitor.server import MonitorServer, check_loopback
 from asv_autonomy.monitor.state import MonitorState
 from asv_autonomy.monitor.synthetic import SyntheticVessel
-from asv_autonomy.node import keys, wire
 from asv_autonomy.scenario import load_scenario
 
 

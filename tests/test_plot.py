@@ -57,7 +57,7 @@ def test_plan_conversion_is_wire_valid(harbour, planned):
     assert snap["live"]["vessels"]["asv1"]["targets"][0]["id"] == "257000001"
 
 
-def test_scenario_figure_with_tree(tmp_path, monkeypatch, harbour):
+def test_scenario_figure_with_tree(tmp_path):
     out = tmp_path / "fig" / "harbour"
     assert plot.main(args("harbour", out, tree=True, alpha=0.5, seed=1)) == 0
     svg = check_outputs(out)
@@ -69,7 +69,6 @@ def test_plan_files_both_formats(tmp_path, harbour, planned):
     state, p = planned
     wire_plan = tmp_path / "plan_v1.json"
     wire_plan.write_bytes(wire.encode(plot.plan_to_msg(p, harbour.datum, "asv1")))
-    from asv_autonomy.monitor.synthetic import SyntheticVessel
     risk = tmp_path / "risk_v1.json"
     risk.write_bytes(wire.encode(SyntheticVessel(harbour).risk_map(0.0)))
     out = tmp_path / "a"
