@@ -141,3 +141,57 @@ def test_sim_command_publishes_contract_messages(tmp_path):
     assert any(getattr(d, "mmsi", None) == 257000001 for d in decoded if d is not None)
     rep = json.loads(report.read_text())
     assert rep["collisions"] == 0 and rep["traffic"]["ais"] >= 3 and rep["bridge"]["published"] >= 3
+
+
+class _FakeSession:
+    def __init__(self):
+        self.puts = []
+
+    def put(self, key, payload, encoding=None):
+        self.puts.append((key, payload, encoding))
+
+
+def _publisher(sensors, own=(0.0, 0.0), targets=None):
+    from sim_bridge.clock import SimClock
+    from sim_bridge.traffic import TrafficPublisher
+    model = TrafficModel(targets or [SimTarget("t1", 257000001, 100.0, 0.0, 0.0, 1.0)])
+    sess = _FakeSession()
+    pub = TrafficPublisher(sess, "asv1", Datum(63.44, 10.40), model, SimClock(1_760_000_000.0, 1.0), sensors,
+                           ownship_enu=lambda: own, seed=3)
+    return pub, sess
+
+
+def test_sensor_rates_are_independent():
+    from sim_bridge.traffic import SensorConfig
+    pub, sess = _publisher(SensorConfig(ais_period_s=2.0, radar_period_s=0.5, radar_dropout=0.0, nmea=False))
+    for k in range(101):                    # 10 s of simulated time
+        pub.tick(0.1 * k)
+    kinds = [k.split("/")[4] for k, _, _ in sess.puts]
+    assert kinds.count("ais") == 5 + 1      # t = 0, 2, 4, 6, 8, 10
+    assert kinds.count("radar") == 20 + 1
+    assert all(enc.startswith("application/json;asv.") for _, _, enc in sess.puts)
+
+
+def test_radar_noise_range_and_dropout():
+    from sim_bridge.traffic import SensorConfig
+    datum = Datum(63.44, 10.40)
+    pub, sess = _publisher(SensorConfig(ais_tracks=False, nmea=False, radar_period_s=0.1, radar_dropout=0.0,
+                                        radar_position_sigma_m=2.0))
+    for k in range(400):
+        pub.tick(0.1 * k)
+    pos = [datum.to_enu(m.lat_deg, m.lon_deg) for m in
+           (wire.decode_radar_track(p) for _, p, _ in sess.puts)]
+    errs = [e - 100.0 for e, _ in pos]
+    import statistics
+    assert abs(statistics.mean(errs)) < 0.5 and 1.5 < statistics.pstdev(errs) < 2.5
+    # Out of range: nothing published, counted.
+    far, sess2 = _publisher(SensorConfig(ais_tracks=False, nmea=False, radar_range_m=50.0), own=(0.0, 0.0))
+    far.tick(0.0)
+    assert sess2.puts == [] and far.counts["radar_out_of_range"] == 1
+    # Dropouts: about the configured fraction is missing.
+    lossy, sess3 = _publisher(SensorConfig(ais_tracks=False, nmea=False, radar_period_s=0.1, radar_dropout=0.5))
+    for k in range(400):
+        lossy.tick(0.1 * k)
+    sent, dropped = len(sess3.puts), lossy.counts["radar_dropped"]
+    assert sent == lossy.counts["radar"] and sent + dropped > 200
+    assert 0.35 < dropped / (sent + dropped) < 0.65
