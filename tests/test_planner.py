@@ -187,3 +187,31 @@ def test_hard_risk_limit_is_respected(risk, scenes):
     snap = sc.snapshot(0.0)
     p = plan(snap, _settings(sc, alpha=1.0, hard_risk_limit=0.2), risk, seed=2)
     assert p.hazard_max <= 0.2 + 1e-12
+
+
+def test_a_ship_already_too_close_to_land_is_planned_away_from_it(risk, scenes):
+    """The vessel drifted to 1.2 m from Holmen (requirement 2 m): it must get a plan that leaves,
+    not a 'start_invalid' that would leave it without a plan."""
+    from asv_autonomy.world.snapshot import OwnShipState
+    sc = scenes["harbour"]
+    chart = sc.chart
+    ee, nn = np.meshgrid(*chart.cell_centres())
+    band = (chart.clearance_m > 1.0) & (chart.clearance_m < 1.4) & (nn > 40) & (nn < 50) & (ee > 55) & (ee < 75)
+    r, c = np.argwhere(band)[0]
+    start = OwnShipState(float(ee[r, c]), float(nn[r, c]), 0.0, 0.0)
+    snap = sc.snapshot(0.0).with_ownship(start)
+    p = plan(snap, _settings(sc, alpha=0.5), risk, seed=3)
+    tr = p.trajectory
+    clear = chart.clearance_at(tr.east_m, tr.north_m)
+    d = np.hypot(tr.east_m - start.east_m, tr.north_m - start.north_m)
+    assert clear[0] < sc.limits.land_clearance_m
+    # never closer than where it started, and the full requirement once it has left
+    ramp = clear[0] + K.ESCAPE_SLOPE * np.maximum(d - 1.4143 * chart.resolution_m, 0.0)
+    assert np.all(clear >= np.minimum(sc.limits.land_clearance_m, ramp) - 1e-9)
+    assert np.all(clear >= clear[0] - 1e-9)
+    assert np.all(clear[d > 10] >= sc.limits.land_clearance_m)
+    # truly aground: a clear error
+    on_land = OwnShipState(70.0, 62.0, 0.0, 0.0)
+    with pytest.raises(PlanningError) as e:
+        plan(sc.snapshot(0.0).with_ownship(on_land), _settings(sc), risk)
+    assert e.value.code == "start_invalid"

@@ -68,6 +68,15 @@ def prepare_problem(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ri
     return PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), sampler, smap)
 
 
+def exact_clearance_required(land_req_m, start_enu_m, start_clearance_m, e, n, resolution_m):
+    """Vectorised twin of rrt_kernel.clearance_required without the planning margin."""
+    if not start_clearance_m < land_req_m:
+        return land_req_m
+    d = np.hypot(np.asarray(e) - start_enu_m[0], np.asarray(n) - start_enu_m[1]) - 1.4143 * resolution_m
+    ramp = start_clearance_m + K.ESCAPE_SLOPE * np.maximum(d, 0.0)
+    return np.minimum(land_req_m, ramp)
+
+
 def startup_lag_s(start_speed_mps: float, limits) -> float:
     """How far (s) a jerk-limited start from start_speed falls behind a constant-cruise schedule."""
     dv = max(limits.cruise_speed_mps - max(start_speed_mps, 0.0), 0.0)
@@ -94,8 +103,9 @@ def profile_curve(prep: PreparedProblem, east, north, t_s, heading_rad, speed_mp
 
 def _curve_ok(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, settings: PlannerSettings) -> bool:
     pc, pg, dtarget, clear = profile_curve(prep, e, n, t, heading)
-    if np.any(clear < prep.problem.land_clearance_m):   # exact requirement, without the planning margin
-        return False
+    if np.any(clear < exact_clearance_required(prep.problem.land_clearance_m, prep.problem.start_enu_m,
+                                               prep.problem.start_clearance_m, e, n, snapshot.chart.resolution_m)):
+        return False   # exact requirement, without the planning margin
     if snapshot.targets:
         radii = prep.rd.targets[:, 5]
         # distance to the *nearest* target vs the largest domain is conservative with many targets
@@ -263,7 +273,8 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     land_req = snapshot.limits.land_clearance_m + snapshot.chart.lookup_margin_m
     problem = ProblemDefinition((traj.east_m[0], traj.north_m[0]), (snapshot.goal.east_m, snapshot.goal.north_m),
                                 snapshot.goal.radius_m, b.east_min_m, b.east_max_m, b.north_min_m, b.north_max_m,
-                                float(snapshot.stamp_s), float(snapshot.limits.cruise_speed_mps), float(land_req))
+                                float(snapshot.stamp_s), float(snapshot.limits.cruise_speed_mps), float(land_req),
+                                float(snapshot.chart.clearance_at(traj.east_m[0], traj.north_m[0])))
     rd = risk.prepare(snapshot)
     dummy = RiskBiasedSampler(np.zeros((1, 1)), b.east_min_m, b.north_min_m, 1.0, 1.0, 0.0)
     cfg = make_cfg(problem, settings, dummy, len(snapshot.targets) > 0, 1.0, exact=True)
@@ -273,7 +284,8 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     h = rd.weights[0] * pc + rd.weights[1] * pg
     hmax = float(np.max(h))
     dmin = float(np.min(dtarget)) if snapshot.targets else float("inf")
-    if np.any(clear < land_req):
+    if np.any(clear < exact_clearance_required(land_req, problem.start_enu_m, problem.start_clearance_m, e, n,
+                                               snapshot.chart.resolution_m)):
         return PlanCheck(False, "land_clearance", hmax, dmin)
     for j in range(rd.targets.shape[0]):
         tj = rd.targets[j]

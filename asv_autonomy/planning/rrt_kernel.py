@@ -51,6 +51,9 @@ class Cfg(NamedTuple):
     goal_east_m: float
     goal_north_m: float
     goal_radius_m: float
+    start_east_m: float
+    start_north_m: float
+    start_clearance_m: float    # clearance at the start (escape ramp), 1e9 when the start is clear
     time_dependent: bool        # targets present: edge risk depends on arrival time
     time_margin_s: float        # target domains are swept over +-this around the predicted time
     schedule_speed_mps: float   # mean speed of the schedule (cruise, or fitted to a timed trajectory)
@@ -110,6 +113,24 @@ def randn(state):
 
 
 # ----------------------------------------------------------------------------- edges
+ESCAPE_SLOPE = 0.5   # required clearance grows this many metres per metre away from a start inside it
+
+
+@njit(cache=True, inline="always")
+def clearance_required(rd, cfg, e, n):
+    """Land clearance required at (e, n): the configured value, except near a start that is
+    already inside it, where it ramps up from the start's own clearance (so a ship that
+    drifted close to a quay can still be planned out, but only away from the quay)."""
+    req = cfg.land_clearance_m
+    if cfg.start_clearance_m < req:
+        # the raster is read nearest-cell: within one cell diagonal the clearance cannot be seen to grow
+        d = math.hypot(e - cfg.start_east_m, n - cfg.start_north_m) - 1.4143 * rd.resolution_m
+        r2 = cfg.start_clearance_m + ESCAPE_SLOPE * (d if d > 0.0 else 0.0)
+        if r2 < req:
+            req = r2
+    return req
+
+
 @njit(cache=True)
 def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
     """Hard validity: inside bounds, clear of land/shallows, clear of target domains at the
@@ -129,7 +150,7 @@ def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
         n = n0 + f * (n1 - n0)
         if e < cfg.east_min_m or e > cfg.east_max_m or n < cfg.north_min_m or n > cfg.north_max_m:
             return False
-        if clearance_at(rd, e, n) < cfg.land_clearance_m:
+        if clearance_at(rd, e, n) < clearance_required(rd, cfg, e, n):
             return False
         t = t0 + f * length / cfg.schedule_speed_mps
         if not point_clear_of_targets_window(rd, e, n, t, cfg.time_margin_s):

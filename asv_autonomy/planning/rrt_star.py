@@ -44,6 +44,10 @@ class ProblemDefinition:
     t0_s: float
     speed_mps: float
     land_clearance_m: float
+    # Clearance at the start.  A ship that is already closer to land than the requirement (it
+    # drifted, or was manoeuvred there by hand) may leave: the requirement ramps up from this
+    # value at ESCAPE_SLOPE metres per metre sailed (see rrt_kernel.clearance_required).
+    start_clearance_m: float = float("inf")
 
     @classmethod
     def from_snapshot(cls, snapshot, start_enu_m=None) -> "ProblemDefinition":
@@ -52,7 +56,8 @@ class ProblemDefinition:
         return cls((float(s[0]), float(s[1])), (snapshot.goal.east_m, snapshot.goal.north_m), snapshot.goal.radius_m,
                    b.east_min_m, b.east_max_m, b.north_min_m, b.north_max_m, float(snapshot.stamp_s),
                    float(snapshot.limits.cruise_speed_mps),
-                   float(snapshot.limits.land_clearance_m + snapshot.chart.lookup_margin_m))
+                   float(snapshot.limits.land_clearance_m + snapshot.chart.lookup_margin_m),
+                   float(snapshot.chart.clearance_at(float(s[0]), float(s[1]))))
 
 
 class Termination:
@@ -169,6 +174,8 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
         east_min_m=problem.east_min_m, east_max_m=problem.east_max_m,
         north_min_m=problem.north_min_m, north_max_m=problem.north_max_m,
         goal_east_m=problem.goal_enu_m[0], goal_north_m=problem.goal_enu_m[1], goal_radius_m=problem.goal_radius_m,
+        start_east_m=problem.start_enu_m[0], start_north_m=problem.start_enu_m[1],
+        start_clearance_m=float(min(problem.start_clearance_m, 1e9)),
         time_dependent=bool(time_dependent),
         time_margin_s=0.0 if exact else float(settings.time_margin_s + lag_s), sw_east_min_m=sampler.east_min_m, sw_north_min_m=sampler.north_min_m,
         sw_resolution_m=sampler.resolution_m)
@@ -235,8 +242,19 @@ def check_reachable(chart: Chart, problem: ProblemDefinition) -> None:
         raise PlanningError("goal_on_land", f"goal {problem.goal_enu_m} is on land")
     ls, lg = labels[rs, cs], labels[rg, cg]
     if ls == 0:
-        raise PlanningError("start_invalid", f"start {problem.start_enu_m} has less than "
-                            f"{problem.land_clearance_m:.1f} m clearance to land or shallow water")
+        if not problem.start_clearance_m > 0.0:
+            raise PlanningError("start_invalid", f"start {problem.start_enu_m} is on land or in water shallower "
+                                "than the draught")
+        # closer to land than required but afloat: join the body of water the escape ramp reaches
+        reach_m = problem.land_clearance_m * (1.0 + 1.0 / K.ESCAPE_SLOPE)
+        r = int(np.ceil(reach_m / chart.resolution_m))
+        win = labels[max(rs - r, 0): rs + r + 1, max(cs - r, 0): cs + r + 1]
+        if not np.any(win > 0):
+            raise PlanningError("start_invalid", f"start {problem.start_enu_m} has {problem.start_clearance_m:.1f} m "
+                                f"clearance and no water with {problem.land_clearance_m:.1f} m clearance within {reach_m:.0f} m")
+        rr, cc = np.nonzero(win > 0)
+        k = int(np.argmin((rr - min(rs, r)) ** 2 + (cc - min(cs, r)) ** 2))
+        ls = win[rr[k], cc[k]]
     if lg == 0:
         # the goal point itself is too close to land, but the goal region may still be reachable
         r = max(1, int(problem.goal_radius_m / chart.resolution_m))

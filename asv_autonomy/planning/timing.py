@@ -54,7 +54,7 @@ from ..world.snapshot import OwnShipLimits
 from .smoothing import SmoothedPath
 from .types import PlanningError, Trajectory
 
-log = logging.getLogger(__name__)
+log = logging.getLogger(__name__)  # caps met by braking are normal when replanning under way: debug level
 
 _MAX_SEGMENTS = 40
 _LEVEL_RATIO = 0.9             # cap levels: v_target * 0.9**n (rounded down)
@@ -202,7 +202,7 @@ def _upper_speeds(lengths, caps, v_end, a_max, j_max, warn: bool = False) -> np.
     bound[-1] = caps[-1]
     bound[1:-1] = np.minimum(caps[:-1], caps[1:])
     if warn and v_end > bound[-1] + 1e-12:
-        log.warning("end speed %.3f m/s above the final cap %.3f m/s; lowered", v_end, bound[-1])
+        log.debug("end speed %.3f m/s above the final cap %.3f m/s; lowered", v_end, bound[-1])
     upper = np.empty(k + 1)
     upper[-1] = min(v_end, bound[-1])
     for i in range(k - 1, -1, -1):
@@ -223,7 +223,7 @@ def _plan_speeds(s_bound, caps, v_start, v_end, a_max, j_max):
     v_first = v_start
     if v_start > upper[0] * (1.0 + 1e-9) + 1e-12:
         d_b, w = _braking_target(s_bound, caps, upper, v_start, a_max, j_max)
-        log.warning("start speed %.3f m/s above the feasible %.3f m/s; braking from s=0 to %.3f m/s over %.2f m",
+        log.debug("start speed %.3f m/s above the feasible %.3f m/s; braking from s=0 to %.3f m/s over %.2f m",
                     v_start, upper[0], w, d_b)
         # Segment 0 is the brake (d_b, w); then the rest of the segment it ends in, then the others.
         k = int(np.clip(np.searchsorted(s_bound, d_b, side="right") - 1, 0, len(caps) - 1))
@@ -247,7 +247,7 @@ def _plan_speeds(s_bound, caps, v_start, v_end, a_max, j_max):
         d = lengths[i] * (1.0 - _DIST_MARGIN)
         v[i + 1] = min(upper[i + 1], _max_reachable_speed(v[i], d, a_max, j_max))
     if abs(v[-1] - v_end) > 1e-6:
-        log.warning("end speed %.3f m/s not reachable; trajectory ends at %.3f m/s", v_end, v[-1])
+        log.debug("end speed %.3f m/s not reachable; trajectory ends at %.3f m/s", v_end, v[-1])
     return s_bound, np.asarray(caps, dtype=float), v
 
 
