@@ -1,0 +1,289 @@
+#!/usr/bin/env python3
+"""systemd entry points for the companion computer (see deploy/README.md).
+
+    asv_service.py node   --config /etc/asv-autonomy/node.toml
+    asv_service.py router --config /etc/asv-autonomy/zenoh-router.json5
+    asv_service.py bridge --config /etc/asv-autonomy/zenoh-client-telemetry.json5 \
+                          --mavlink udpout:127.0.0.1:14552 --signing-key FILE --vessel-id asv1
+
+Both speak the sd_notify protocol themselves (no python-systemd dependency):
+READY=1 once up, STATUS=... lines, and WATCHDOG=1 every WatchdogSec/3 -- the node
+only while its replanner and publisher threads are alive, so a wedged node is
+restarted by systemd.  Without $NOTIFY_SOCKET (run by hand) notifications are
+no-ops.
+
+Before anything is opened the node's config is validated and every TLS file the
+Zenoh section names must exist and be readable: a boat config that enables TLS but
+lacks its certificates refuses to start (exit 2) instead of falling back or
+retrying forever.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+log = logging.getLogger("asv_service")
+
+# Zenoh 1.x TLS settings that name files (transport/link/tls/...).
+TLS_FILE_KEYS = ("root_ca_certificate", "listen_certificate", "listen_private_key",
+                 "connect_certificate", "connect_private_key")
+
+
+# --------------------------------------------------------------------------- sd_notify
+def sd_notify(state: str) -> bool:
+    """Send one notification to systemd; False when not run under systemd."""
+    addr = os.environ.get("NOTIFY_SOCKET")
+    if not addr:
+        return False
+    if addr.startswith("@"):            # abstract namespace
+        addr = "\0" + addr[1:]
+    try:
+        with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as s:
+            s.connect(addr)
+            s.sendall(state.encode())
+        return True
+    except OSError as exc:
+        log.warning("sd_notify failed: %s", exc)
+        return False
+
+
+def watchdog_period_s() -> float | None:
+    """A third of WatchdogSec (systemd passes it as WATCHDOG_USEC), so two pings may be lost."""
+    usec = os.environ.get("WATCHDOG_USEC")
+    pid = os.environ.get("WATCHDOG_PID")
+    if not usec or (pid and int(pid) != os.getpid()):
+        return None
+    return max(0.1, int(usec) / 1e6 / 3.0)
+
+
+# --------------------------------------------------------------------------- TLS checks
+def _endpoints(items: dict, which: str) -> list[str]:
+    v = items.get(f"{which}/endpoints") or []
+    if isinstance(v, dict):       # per-mode form {router: [...], peer: [...]}
+        return [e for eps in v.values() for e in (eps or [])]
+    return list(v)
+
+
+def tls_problems(zenoh_items: dict) -> list[str]:
+    """Missing/unreadable TLS files named in a Zenoh path->value dict (the node's
+    ``zenoh_json5()``), and TLS endpoints without the files to serve them."""
+    problems = []
+    tls = {k.rsplit("/", 1)[-1]: v for k, v in zenoh_items.items() if k.startswith("transport/link/tls/")}
+    eps = _endpoints(zenoh_items, "listen") + _endpoints(zenoh_items, "connect")
+    uses_tls = any(str(e).startswith(("tls/", "quic/")) for e in eps) or bool(tls)
+    if not uses_tls:
+        return problems
+    for key in TLS_FILE_KEYS:
+        path = tls.get(key)
+        if path is None:
+            continue
+        p = Path(str(path))
+        if not p.is_file():
+            problems.append(f"zenoh TLS {key}: {p} does not exist")
+        elif not os.access(p, os.R_OK):
+            problems.append(f"zenoh TLS {key}: {p} is not readable by uid {os.getuid()}")
+    if any(str(e).startswith("tls/") for e in eps) and "root_ca_certificate" not in tls:
+        problems.append("zenoh TLS endpoint configured but transport/link/tls/root_ca_certificate is not set")
+    if tls.get("enable_mtls"):
+        if any(str(e).startswith("tls/") for e in _endpoints(zenoh_items, "connect")):
+            for key in ("connect_certificate", "connect_private_key"):
+                if key not in tls:
+                    problems.append(f"zenoh mutual TLS: transport/link/tls/{key} is not set")
+        if any(str(e).startswith("tls/") for e in _endpoints(zenoh_items, "listen")):
+            for key in ("listen_certificate", "listen_private_key"):
+                if key not in tls:
+                    problems.append(f"zenoh mutual TLS: transport/link/tls/{key} is not set")
+    return problems
+
+
+def zenoh_items(conf) -> dict:
+    """The path -> value pairs :func:`tls_problems` needs, read back from a zenoh.Config."""
+    import json
+    items = {"mode": json.loads(conf.get_json("mode")),
+             "listen/endpoints": json.loads(conf.get_json("listen/endpoints")),
+             "connect/endpoints": json.loads(conf.get_json("connect/endpoints"))}
+    for k, v in json.loads(conf.get_json("transport/link/tls")).items():
+        if v is not None:
+            items[f"transport/link/tls/{k}"] = v
+    return items
+
+
+def mavlink_key_problem(mavlink: dict | None) -> str | None:
+    """A signing key file that is missing, or readable by group/others."""
+    if not mavlink or not mavlink.get("signing_key_file"):
+        return None
+    p = Path(mavlink["signing_key_file"])
+    if not p.is_file():
+        return f"mavlink.signing_key_file: {p} does not exist"
+    mode = p.stat().st_mode & 0o777
+    if mode & 0o077:
+        return f"mavlink.signing_key_file: {p} has mode {mode:o}; it must be 0600 (chmod 600)"
+    return None
+
+
+# --------------------------------------------------------------------------- node
+def run_node(args) -> int:
+    from asv_autonomy.node.app import Node
+    from asv_autonomy.node.config import ConfigError, load_config, validate_planner_section
+    from asv_autonomy.scenario import ScenarioError
+    try:
+        cfg = load_config(args.config)
+        validate_planner_section(cfg)
+    except (ConfigError, ScenarioError, ValueError) as exc:
+        log.error("%s", exc)
+        return 2
+    problems = tls_problems(cfg.zenoh_json5())
+    key_problem = mavlink_key_problem(cfg.mavlink)
+    if key_problem:
+        problems.append(key_problem)
+    if cfg.mavlink is not None and not cfg.mavlink.get("signing_key_file") and not args.allow_unsigned:
+        problems.append("mavlink.signing_key_file is not set: MAVLink 2 signing is required on a boat "
+                        "(--allow-unsigned to override, e.g. on a bench)")
+    if problems:
+        for p in problems:
+            log.error("%s: %s", cfg.source, p)
+        sd_notify("STATUS=refusing to start: " + problems[0][:200])
+        return 2
+    try:
+        node = Node(cfg)
+    except (ScenarioError, ValueError, OSError) as exc:
+        log.error("%s", exc)
+        return 2
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *a: stop.set())
+    signal.signal(signal.SIGINT, lambda *a: stop.set())
+    try:
+        node.start()
+    except Exception as exc:
+        log.error("node failed to start: %s", exc)
+        node.stop()
+        return 1
+    sd_notify(f"READY=1\nSTATUS=node {cfg.vessel_id} up")
+    period = watchdog_period_s() or 1.0
+    try:
+        while not stop.wait(period):
+            healthy = all(t.is_alive() for t in node._threads) and node.replanner._thread is not None \
+                and node.replanner._thread.is_alive()
+            if healthy:
+                sd_notify(f"WATCHDOG=1\nSTATUS=node {cfg.vessel_id}: {node.replanner.state}")
+            else:
+                log.error("a node thread died; withholding the watchdog so systemd restarts the node")
+    finally:
+        sd_notify("STOPPING=1")
+        node.stop()
+    return 0
+
+
+# --------------------------------------------------------------------------- router
+def run_router(args) -> int:
+    import zenoh
+    try:
+        conf = zenoh.Config.from_file(args.config)
+    except Exception as exc:
+        log.error("%s: %s", args.config, exc)
+        return 2
+    items = zenoh_items(conf)
+    if items.get("mode") != "router":
+        log.error("%s: mode must be \"router\"", args.config)
+        return 2
+    problems = tls_problems(items)
+    problems += [f"endpoint {e}: refusing a wildcard address; give an explicit interface"
+                 for e in _endpoints(items, "listen") + _endpoints(items, "connect") if "0.0.0.0" in e or "[::]" in e]
+    if problems:
+        for p in problems:
+            log.error("%s: %s", args.config, p)
+        return 2
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *a: stop.set())
+    signal.signal(signal.SIGINT, lambda *a: stop.set())
+    try:
+        session = zenoh.open(conf)
+    except Exception as exc:
+        log.error("zenoh router failed to start: %s", exc)
+        return 1
+    try:
+        sd_notify(f"READY=1\nSTATUS=zenoh router {session.zid()} listening")
+        period = watchdog_period_s() or 1.0
+        while not stop.wait(period):
+            sd_notify("WATCHDOG=1")
+    finally:
+        sd_notify("STOPPING=1")
+        session.close()
+    return 0
+
+
+# --------------------------------------------------------------------------- telemetry bridge
+def run_bridge(args) -> int:
+    """Own-ship state from the autopilot's MAVLink telemetry to Zenoh (sim_bridge.telemetry),
+    with the Zenoh session from a JSON5 file (TLS client certificate CN asv-telemetry)."""
+    import zenoh
+    from asv_autonomy.mavlink.link import MavlinkLink, parse_url
+    from asv_autonomy.mavlink.signing import load_key
+    from sim_bridge.telemetry import TelemetryBridge
+    try:
+        conf = zenoh.Config.from_file(args.config)
+        parse_url(args.mavlink)
+    except Exception as exc:
+        log.error("%s", exc)
+        return 2
+    problems = tls_problems(zenoh_items(conf))
+    if args.signing_key:
+        kp = mavlink_key_problem({"signing_key_file": args.signing_key})
+        if kp:
+            problems.append(kp)
+    elif not args.allow_unsigned:
+        problems.append("--signing-key is required (MAVLink 2 signing; --allow-unsigned on a bench)")
+    if problems:
+        for p in problems:
+            log.error("%s", p)
+        return 2
+    key = load_key(args.signing_key) if args.signing_key else None
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *a: stop.set())
+    signal.signal(signal.SIGINT, lambda *a: stop.set())
+    try:
+        session = zenoh.open(conf)
+    except Exception as exc:
+        log.error("zenoh session failed: %s", exc)
+        return 1
+    # a second companion component beside the node (191), on its own signing link id
+    link = MavlinkLink(args.mavlink, source_component=192, signing_key=key, signing_link_id=2, name="bridge")
+    try:
+        link.start()
+        bridge = TelemetryBridge(link, session, args.vessel_id)
+        sd_notify(f"READY=1\nSTATUS=telemetry bridge {args.vessel_id} on {args.mavlink}")
+        period = watchdog_period_s() or 1.0
+        while not stop.wait(period):
+            sd_notify(f"WATCHDOG=1\nSTATUS=published {bridge.published}, no fix {bridge.skipped_no_fix}")
+    finally:
+        sd_notify("STOPPING=1")
+        link.close()
+        session.close()
+    return 0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("what", choices=("node", "router", "bridge"))
+    p.add_argument("--config", required=True, help="node TOML, or Zenoh JSON5 for router / bridge")
+    p.add_argument("--allow-unsigned", action="store_true", help="allow MAVLink without signing (bench only)")
+    p.add_argument("--mavlink", default="udpout:127.0.0.1:14552", help="bridge: autopilot MAVLink url")
+    p.add_argument("--signing-key", default=None, help="bridge: MAVLink 2 signing key file")
+    p.add_argument("--vessel-id", default="asv1", help="bridge: vessel id (key chunk)")
+    args = p.parse_args(argv)
+    # journald adds the time; keep lines short and greppable
+    logging.basicConfig(level=os.environ.get("ASV_LOG_LEVEL", "INFO"), stream=sys.stderr,
+                        format="%(levelname)s %(name)s: %(message)s")
+    return {"node": run_node, "router": run_router, "bridge": run_bridge}[args.what](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,360 @@
+"""deploy/: systemd units verify, every config parses and validates, the service
+entry points speak sd_notify and refuse unsafe configs, key provisioning."""
+
+from __future__ import annotations
+
+import configparser
+import os
+import shutil
+import signal
+import socket
+import stat
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DEPLOY = ROOT / "deploy"
+SERVICE = DEPLOY / "bin" / "asv_service.py"
+PROVISION = DEPLOY / "bin" / "asv-provision-keys.sh"
+NODE_TOMLS = sorted((DEPLOY / "etc" / "asv-autonomy").glob("*.toml"))
+JSON5S = sorted(DEPLOY.rglob("*.json5"))
+UNITS = sorted((DEPLOY / "systemd").glob("*.service"))
+
+sys.path.insert(0, str(DEPLOY / "bin"))
+import asv_service  # noqa: E402
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_deploy_tree_has_what_an_integrator_needs():
+    names = {p.name for p in DEPLOY.rglob("*") if p.is_file()}
+    for n in ("README.md", "asv-autonomy-node.service", "asv-zenoh-router.service", "asv-mavlink-router.service",
+              "node.toml", "node-sitl.toml", "zenoh-router.json5", "asv-autonomy.env", "main-serial.conf",
+              "main-udp.conf", "asv_service.py", "asv-provision-keys.sh"):
+        assert n in names, n
+    assert NODE_TOMLS and JSON5S and len(UNITS) == 4
+
+
+# --------------------------------------------------------------------------- systemd
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
+def test_units_pass_systemd_analyze_verify(tmp_path):
+    # Install paths (/opt/asv-autonomy) do not exist here: point them at this checkout.
+    repl = {"/opt/asv-autonomy/venv/bin/python": sys.executable,
+            "/opt/asv-autonomy/venv/bin/asv-autonomy": str(Path(sys.executable).with_name("asv-autonomy")),
+            "/opt/asv-autonomy/src": str(ROOT), "/usr/bin/mavlink-routerd": shutil.which("true") or "/bin/true"}
+    if not Path(repl["/opt/asv-autonomy/venv/bin/asv-autonomy"]).exists():
+        pytest.skip("asv-autonomy entry point not installed in this environment")
+    for u in UNITS:
+        text = u.read_text()
+        for a, b in repl.items():
+            text = text.replace(a, b)
+        (tmp_path / u.name).write_text(text)
+    env = {**os.environ, "SYSTEMD_UNIT_PATH": f"{tmp_path}:"}
+    r = subprocess.run(["systemd-analyze", "verify", *sorted(str(p) for p in tmp_path.glob("*.service"))],
+                       capture_output=True, text=True, env=env, timeout=60)
+    assert r.returncode == 0, r.stderr
+    ours = [ln for ln in r.stderr.splitlines() if ".service" in ln and "asv-" in ln]
+    assert not ours, r.stderr
+
+
+def _unit(path: Path) -> configparser.ConfigParser:
+    cp = configparser.ConfigParser(strict=False, interpolation=None, delimiters=("=",))
+    cp.optionxform = str
+    cp.read_string(path.read_text())
+    return cp
+
+
+def test_node_unit_restarts_watchdogs_limits_and_logs_to_journald():
+    u = _unit(DEPLOY / "systemd" / "asv-autonomy-node.service")
+    s = u["Service"]
+    assert s["Type"] == "notify" and s["Restart"] == "on-failure"
+    assert int(s["WatchdogSec"]) > 0
+    for k in ("MemoryMax", "CPUQuota", "TasksMax", "LimitNOFILE"):
+        assert s.get(k), k
+    assert s["StandardOutput"] == "journal" and s["StandardError"] == "journal"
+    assert s["User"] != "root" and "dialout" in s["SupplementaryGroups"]
+    assert "--check-config" in s["ExecStartPre"] and "asv_service.py node" in s["ExecStart"]
+    assert "asv-zenoh-router.service" in u["Unit"]["Requires"]
+    for name, what in (("asv-zenoh-router.service", "router"), ("asv-telemetry-bridge.service", "bridge")):
+        r = _unit(DEPLOY / "systemd" / name)["Service"]
+        assert r["Type"] == "notify" and f"asv_service.py {what}" in r["ExecStart"] and int(r["WatchdogSec"]) > 0
+        assert r["Restart"] == "on-failure" and r["StandardError"] == "journal" and r.get("MemoryMax")
+    # every variable the units use is defined in the env file
+    env = dict(ln.split("=", 1) for ln in (DEPLOY / "etc/asv-autonomy/asv-autonomy.env").read_text().splitlines()
+               if ln and not ln.startswith("#"))
+    import re
+    used = {v for unit in UNITS for v in re.findall(r"\$\{(\w+)\}", unit.read_text())}
+    assert used >= {"ASV_NODE_CONFIG", "ASV_ROUTER_CONFIG", "ASV_MAVLINK_KEY"}
+    assert used <= set(env), used - set(env)
+    assert env["ASV_MAVLINK_KEY"] == tomllib.loads((DEPLOY / "etc/asv-autonomy/node.toml").read_text())[
+        "mavlink"]["signing_key_file"]
+
+
+# --------------------------------------------------------------------------- configs
+@pytest.mark.parametrize("path", NODE_TOMLS, ids=lambda p: p.name)
+def test_node_configs_validate_and_are_secure(path):
+    from asv_autonomy.node.config import load_config, validate_planner_section
+    from asv_autonomy.node.mavlink_commander import CommanderConfig
+    cfg = load_config(path)
+    validate_planner_section(cfg)
+    mav = CommanderConfig.from_dict(cfg.mavlink)
+    assert mav.signing_key_file, "MAVLink 2 signing must be on in every deploy config"
+    assert mav.signing_key_file.startswith("/etc/asv-autonomy/keys/")
+    z = cfg.zenoh_json5()
+    assert z["scouting/multicast/enabled"] is False and z["scouting/gossip/enabled"] is False
+    for ep in z["listen/endpoints"] + z["connect/endpoints"]:
+        assert "0.0.0.0" not in ep and "[::]" not in ep
+    if cfg.scenario != "/etc/asv-autonomy/area.toml":     # the boat's chart is the integrator's own file
+        from asv_autonomy.scenario import load_scenario
+        load_scenario(cfg.scenario)
+
+
+def test_boat_node_config_uses_mutual_tls_to_the_local_router():
+    from asv_autonomy.node.config import load_config
+    cfg = load_config(DEPLOY / "etc/asv-autonomy/node.toml")
+    z = cfg.zenoh_json5()
+    assert cfg.zenoh.mode == "client" and all(ep.startswith("tls/127.0.0.1:") for ep in z["connect/endpoints"])
+    assert z["transport/link/tls/enable_mtls"] is True
+    for k in ("root_ca_certificate", "connect_certificate", "connect_private_key"):
+        assert z[f"transport/link/tls/{k}"].startswith("/etc/asv-autonomy/keys/tls/")
+    # ... and it must refuse to start here, where those files do not exist
+    problems = asv_service.tls_problems(z)
+    assert len(problems) == 3 and all("does not exist" in p for p in problems)
+
+
+@pytest.mark.parametrize("path", JSON5S, ids=lambda p: p.name)
+def test_zenoh_json5_configs_parse(path):
+    import json
+    import zenoh
+    conf = zenoh.Config.from_file(str(path))
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(conf.get_json("scouting/gossip/enabled")) is False
+    eps = json.loads(conf.get_json("listen/endpoints")) + json.loads(conf.get_json("connect/endpoints"))
+    assert eps and all(e.startswith("tls/") and "0.0.0.0" not in e for e in eps)
+    tls = json.loads(conf.get_json("transport/link/tls"))
+    assert tls["enable_mtls"] is True and tls["root_ca_certificate"]
+
+
+def test_router_config_denies_by_default_and_names_every_identity():
+    import json
+    import zenoh
+    conf = zenoh.Config.from_file(str(DEPLOY / "etc/asv-autonomy/zenoh-router.json5"))
+    assert json.loads(conf.get_json("mode")) == "router"
+    acl = json.loads(conf.get_json("access_control"))
+    assert acl["enabled"] is True and acl["default_permission"] == "deny"
+    cns = {cn for s in acl["subjects"] for cn in s.get("cert_common_names", [])}
+    assert cns == {"asv-node", "asv-sensors", "asv-telemetry", "asv-operator", "asv-monitor"}
+    # the provisioning script issues a certificate for every one of them
+    assert all(cn in PROVISION.read_text() for cn in cns)
+    rules = {r["id"]: r for r in acl["rules"]}
+    by_subject: dict[str, set] = {}
+    for pol in acl["policies"]:
+        for s in pol["subjects"]:
+            by_subject.setdefault(s, set()).update(pol["rules"])
+    plan_rules = {rid for rid, r in rules.items() if any(k.endswith("/plan") for k in r["key_exprs"])
+                  and "ingress" in r["flows"] and "put" in r["messages"]}
+    track_rules = {rid for rid, r in rules.items() if any("/tracks/" in k for k in r["key_exprs"])
+                   and "ingress" in r["flows"] and "put" in r["messages"]}
+    assert [s for s, rs in by_subject.items() if rs & plan_rules] == ["node"]
+    assert [s for s, rs in by_subject.items() if rs & track_rules] == ["sensors"]
+
+
+def test_mavlink_router_variants_serve_the_node_on_loopback_only():
+    from asv_autonomy.mavlink.link import parse_url
+    from asv_autonomy.node.config import load_config
+    url = load_config(DEPLOY / "etc/asv-autonomy/node.toml").mavlink["url"]
+    kind, host, port = parse_url(url)
+    for name, fc_section in (("main-serial.conf", "UartEndpoint"), ("main-udp.conf", "UdpEndpoint")):
+        cp = configparser.ConfigParser(inline_comment_prefixes=("#",))
+        cp.read(DEPLOY / "etc/mavlink-router" / name)
+        assert cp["General"]["TcpServerPort"] == "0"       # its TCP server would bind every interface
+        node = cp["UdpEndpoint node"]
+        assert (kind, node["Address"], int(node["Port"]), node["Mode"]) == ("udpout", host, port, "Server")
+        bridge = cp["UdpEndpoint bridge"]
+        assert f"udpout:{bridge['Address']}:{bridge['Port']}" == env_file()["ASV_BRIDGE_MAVLINK"]
+        fc = cp[f"{fc_section} flightcontroller"]
+        if fc_section == "UartEndpoint":
+            assert fc["Device"].startswith("/dev/tty") and int(fc["Baud"]) >= 57600
+        else:
+            assert fc["Address"] not in ("0.0.0.0", "") and int(fc["Port"]) > 0
+
+
+def env_file() -> dict:
+    return dict(ln.split("=", 1) for ln in (DEPLOY / "etc/asv-autonomy/asv-autonomy.env").read_text().splitlines()
+                if ln and not ln.startswith("#"))
+
+
+# --------------------------------------------------------------------------- entry points
+def _write_node_toml(tmp_path, port, *, tls=None, mavlink=None) -> Path:
+    lines = ["[node]", 'vessel_id = "svc"', 'scenario = "harbour"', "[zenoh]",
+             f'listen = ["{"tls" if tls else "tcp"}/127.0.0.1:{port}"]', "lease_ms = 1000"]
+    if tls:
+        lines.append("extra = { " + ", ".join(f'"transport/link/tls/{k}" = "{v}"' for k, v in tls.items()) + " }")
+    lines += ["[publish]", "risk_map = false", "[planner]", "time_budget_s = 0.05"]
+    if mavlink is not None:
+        lines += ["[mavlink]"] + [f'{k} = "{v}"' for k, v in mavlink.items()]
+    p = tmp_path / "node.toml"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def _run_service(*argv, env=None, timeout=60):
+    return subprocess.run([sys.executable, str(SERVICE), *argv], capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, **(env or {})}, cwd=ROOT)
+
+
+def test_node_refuses_tls_config_without_certificate_files(tmp_path):
+    cfg = _write_node_toml(tmp_path, _free_port(), tls={"root_ca_certificate": tmp_path / "ca.pem",
+                                                          "listen_certificate": tmp_path / "node.pem",
+                                                          "listen_private_key": tmp_path / "node-key.pem"})
+    r = _run_service("node", "--config", str(cfg))
+    assert r.returncode == 2, r.stderr
+    assert "ca.pem does not exist" in r.stderr and "node-key.pem does not exist" in r.stderr
+
+
+def test_node_refuses_unsigned_or_world_readable_mavlink_key(tmp_path):
+    port = _free_port()
+    r = _run_service("node", "--config", str(_write_node_toml(tmp_path, port, mavlink={"url": "tcp:127.0.0.1:5760"})))
+    assert r.returncode == 2 and "signing" in r.stderr
+    key = tmp_path / "k.key"
+    key.write_text("00" * 32 + "\n")
+    key.chmod(0o644)
+    r = _run_service("node", "--config", str(_write_node_toml(tmp_path, port, mavlink={
+        "url": "tcp:127.0.0.1:5760", "signing_key_file": key})))
+    assert r.returncode == 2 and "mode 644" in r.stderr
+
+
+def test_tls_problems_is_quiet_without_tls_and_complete_with_it(tmp_path):
+    assert asv_service.tls_problems({"listen/endpoints": ["tcp/127.0.0.1:7447"]}) == []
+    (tmp_path / "ca.pem").write_text("x")
+    p = asv_service.tls_problems({"connect/endpoints": ["tls/127.0.0.1:7447"],
+                                  "transport/link/tls/root_ca_certificate": str(tmp_path / "ca.pem"),
+                                  "transport/link/tls/enable_mtls": True})
+    assert len(p) == 2 and all("mutual TLS" in x for x in p)
+
+
+class _NotifySocket:
+    def __init__(self, tmp_path):
+        self.path = str(tmp_path / "notify.sock")
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(self.path)
+        self.sock.settimeout(0.5)
+        self.messages: list[str] = []
+
+    def wait_for(self, text: str, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if any(text in m for m in self.messages):
+                return True
+            try:
+                self.messages.append(self.sock.recv(4096).decode())
+            except socket.timeout:
+                pass
+        return any(text in m for m in self.messages)
+
+    def close(self):
+        self.sock.close()
+
+
+def _service_proc(tmp_path, *argv, notify):
+    env = {**os.environ, "NOTIFY_SOCKET": notify.path, "WATCHDOG_USEC": "600000"}
+    return subprocess.Popen([sys.executable, str(SERVICE), *argv], env=env, cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=open(tmp_path / "svc.log", "w"))
+
+
+def _stop(proc) -> int:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            return proc.wait(20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    return proc.returncode
+
+
+@pytest.mark.integration
+def test_router_service_notifies_ready_and_watchdog(tmp_path):
+    port = _free_port()
+    conf = tmp_path / "router.json5"
+    conf.write_text('{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:%d"] },'
+                    ' scouting: { multicast: { enabled: false }, gossip: { enabled: false } } }' % port)
+    notify = _NotifySocket(tmp_path)
+    proc = _service_proc(tmp_path, "router", "--config", str(conf), notify=notify)
+    try:
+        assert notify.wait_for("READY=1", 30), (tmp_path / "svc.log").read_text()
+        assert notify.wait_for("WATCHDOG=1", 5)
+        # it is a real router: a client can open a session through it
+        import zenoh
+        from asv_autonomy.node.zenoh_util import loopback_config, open_session
+        with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"])) as s:
+            assert isinstance(s, zenoh.Session)
+    finally:
+        rc = _stop(proc)
+        stopping = notify.wait_for("STOPPING=1", 2.0)
+        notify.close()
+    assert rc == 0 and stopping
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_node_service_notifies_ready_and_feeds_the_watchdog(tmp_path):
+    notify = _NotifySocket(tmp_path)
+    cfg = _write_node_toml(tmp_path, _free_port())
+    proc = _service_proc(tmp_path, "node", "--config", str(cfg), "--allow-unsigned", notify=notify)
+    try:
+        assert notify.wait_for("READY=1", 90), (tmp_path / "svc.log").read_text()[-2000:]
+        n0 = sum("WATCHDOG=1" in m for m in notify.messages)
+        assert notify.wait_for("WATCHDOG=1", 5)
+        time.sleep(1.0)
+        notify.wait_for("never", 0.6)
+        assert sum("WATCHDOG=1" in m for m in notify.messages) >= n0 + 2
+        assert any("STATUS=node svc" in m for m in notify.messages)
+    finally:
+        rc = _stop(proc)
+        notify.close()
+    assert rc == 0, (tmp_path / "svc.log").read_text()[-2000:]
+
+
+# --------------------------------------------------------------------------- keys
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
+def test_key_provisioning_is_private_and_never_overwrites(tmp_path):
+    from asv_autonomy.mavlink.signing import load_key
+    kd = tmp_path / "keys"
+    env = {**os.environ, "KEYDIR": str(kd), "CLIENTS": "asv-node asv-sensors"}
+    r = subprocess.run(["sh", str(PROVISION), "all"], env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    files = [p for p in kd.rglob("*") if p.is_file()]
+    assert {p.name for p in files} >= {"mavlink-signing.key", "ca.pem", "router.pem", "router-key.pem",
+                                        "asv-node.pem", "asv-node-key.pem", "asv-sensors.pem"}
+    for p in files:
+        assert stat.S_IMODE(p.stat().st_mode) & 0o077 == 0, p
+    for d in (kd, kd / "tls"):
+        assert stat.S_IMODE(d.stat().st_mode) == 0o700
+    key = load_key(kd / "mavlink-signing.key")
+    assert len(key) == 32
+    assert asv_service.mavlink_key_problem({"signing_key_file": str(kd / "mavlink-signing.key")}) is None
+    before = {p: p.read_bytes() for p in files}
+    r = subprocess.run(["sh", str(PROVISION), "all"], env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "keep existing" in r.stderr
+    assert all(p.read_bytes() == b for p, b in before.items())
+    cn = subprocess.run(["openssl", "x509", "-in", str(kd / "tls/asv-node.pem"), "-noout", "-subject"],
+                        capture_output=True, text=True).stdout
+    assert "asv-node" in cn
+
+
+def test_router_refuses_wildcard_listen_address(tmp_path):
+    conf = tmp_path / "router.json5"
+    conf.write_text('{ mode: "router", listen: { endpoints: ["tcp/0.0.0.0:%d"] },'
+                    ' scouting: { multicast: { enabled: false }, gossip: { enabled: false } } }' % _free_port())
+    r = _run_service("router", "--config", str(conf))
+    assert r.returncode == 2 and "wildcard" in r.stderr
