@@ -67,9 +67,9 @@ class AvoidingPlanner:
         self.fail = fail
         self.lock = threading.Lock()
 
-    def __call__(self, snapshot, plan_id, seed, should_abort=None):
+    def __call__(self, snapshot, plan_id, seed, should_abort=None, urgent=False):
         with self.lock:
-            self.calls.append((snapshot.stamp_s, plan_id, seed))
+            self.calls.append((snapshot.stamp_s, plan_id, seed, urgent))
         if self.fail:
             raise PlanningError("no_solution", "fake planner told to fail")
         for off in (0, 40, -40, 80, -80):

@@ -69,6 +69,11 @@ def test_planner_section_is_validated_by_planner_settings():
     pytest.importorskip("asv_autonomy.planning.settings")
     with pytest.raises(ConfigError, match="planner.alpha"):
         validate_planner_section(parse_config({"planner": {"alpha": 2.0}}, "t.toml"))
+    from asv_autonomy.node.config import planner_settings
+    with pytest.raises(ConfigError, match="replan.urgent_planner: planner.bogus"):
+        planner_settings(parse_config({"replan": {"urgent_planner": {"bogus": 1}}}, "t.toml"))
+    normal, urgent = planner_settings(load_config())
+    assert urgent.time_budget_s < normal.time_budget_s
 
 
 def test_run_check_config_cli(tmp_path):

@@ -121,7 +121,7 @@ def test_goal_change_discards_in_flight_result():
     world.set_route("g", [(0.0, 200.0)])
     inner = rp.planner
 
-    def planner_that_sees_goal_change(snap, pid, seed, should_abort):
+    def planner_that_sees_goal_change(snap, pid, seed, should_abort, urgent=False):
         world.set_route("g2", [(100.0, 200.0)])     # operator changes the goal mid-plan
         return inner(snap, pid, seed)
 
@@ -138,7 +138,7 @@ def test_stale_result_is_discarded_and_previous_plan_kept():
     kept = rp.served
     inner = rp.planner
 
-    def slow(snap, pid, seed, should_abort):
+    def slow(snap, pid, seed, should_abort, urgent=False):
         clock.t += 2.0                               # the planner took too long
         return inner(snap, pid, seed)
 
@@ -251,7 +251,7 @@ def test_in_flight_plan_is_superseded_by_a_changed_target_but_never_twice_in_a_r
     inner = rp.planner
     seen = []
 
-    def planner(snap, pid, seed, should_abort):
+    def planner(snap, pid, seed, should_abort, urgent=False):
         seen.append(pid)
         store.update_radar("t1", 0.0, 100.0 + len(seen), 0.0, 0.0, snap.stamp_s)  # moves while we plan
         rp.poke()
@@ -291,3 +291,17 @@ def test_risk_rise_and_invalid_plan_trigger_replans():
     assert rp.step() == "invalid"
     # the new plan is also checked against the newest snapshot before adoption: still invalid -> discarded
     assert rp.discarded >= 1
+
+
+def test_urgent_flag_for_reactive_triggers_only():
+    clock, world, store, planner, rp, ev, veh = make(period_s=1.0)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()                                                    # no_plan: urgent
+    clock.t = 1.1
+    world.set_ownship(own(1.1))
+    assert rp.step() == "period"                                 # periodic: full settings
+    clock.t = 1.2
+    store.update_radar("t1", 0.0, 100.0, 0.0, 0.0, 1.2)
+    assert rp.step() == "new_target"
+    assert [c[3] for c in planner.calls] == [True, False, True]

@@ -130,6 +130,10 @@ period_s = 1.0
 check_period_s = 0.1
 max_result_age_s = 1.5
 executor = "{executor}"
+[replan.urgent_planner]
+time_budget_s = 0.04
+refine_iterations = 100
+schedule_passes = 0
 [publish]
 status_period_s = 0.25
 risk_map = false

@@ -30,7 +30,7 @@ from ..world.track_store import TrackStore
 from . import keys, wire
 from .ais import AisPosition, AisStatic, NmeaAssembler, interpret
 from .clock import MessageClock, NodeClock, ScaledClock, WallClock, make_clock
-from .config import NodeConfig, load_config, validate_planner_section
+from .config import NodeConfig, load_config, planner_settings
 from .replanner import Replanner, ServedPlan, Superseded
 from .vehicle import VehicleCommander, create_vehicle
 from .world_model import WorldModel
@@ -160,17 +160,18 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
     from ..planning.rrt_star import Termination
     from ..risk.map import risk_map
     from ..risk.model import load_risk_model
-    settings = validate_planner_section(cfg)
+    settings, urgent_settings = planner_settings(cfg)
     risk = load_risk_model()
 
-    def planner(snap, plan_id, seed, should_abort=lambda: False):
-        base = Termination.from_settings(settings)
+    def planner(snap, plan_id, seed, should_abort=lambda: False, urgent=False):
+        st = urgent_settings if urgent else settings
+        base = Termination.from_settings(st)
 
         def termination(iterations: int, has_solution: bool) -> bool:
             if should_abort():
                 raise Superseded()
             return base(iterations, has_solution)
-        return pipeline.plan(snap, settings, risk, seed=seed, plan_id=plan_id, termination=termination)
+        return pipeline.plan(snap, st, risk, seed=seed, plan_id=plan_id, termination=termination)
 
     def checker(plan, snap, from_time_s):
         return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s)
@@ -185,7 +186,7 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
         from .plan_worker import ProcessPlanner
         if chart is None:
             raise ValueError("replan.executor = 'process' needs the chart")
-        proc = ProcessPlanner(cfg.planner, chart)
+        proc = ProcessPlanner(cfg.planner, chart, urgent_overrides=cfg.replan.urgent_planner)
         return Core(proc, checker, risk_mapper if cfg.publish.risk_map else None, proc.close)
     return Core(planner, checker, risk_mapper if cfg.publish.risk_map else None)
 
@@ -558,7 +559,7 @@ def main(args) -> int:
     from ..scenario import ScenarioError
     try:
         cfg = _overrides(load_config(args.config), args)
-        validate_planner_section(cfg)
+        planner_settings(cfg)
         if args.check_config:
             from ..scenario import load_scenario
             load_scenario(cfg.scenario)

@@ -82,6 +82,9 @@ class ReplanConfig:
     check_period_s: float = 0.25       # re-validate the served plan this often
     seed: int = 0
     executor: str = "thread"           # "process": plan in a child process (no GIL contention with ingest)
+    # [planner] overrides for replans that react to traffic or an invalid plan (triggers in
+    # URGENT_TRIGGERS): a quick safe answer now; the periodic replan refines it within period_s.
+    urgent_planner: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -254,7 +257,7 @@ def _parse(data: dict, label: str) -> NodeConfig:
 
     rp = _section(ReplanConfig, data.get("replan"), "replan")
     for f in fields(ReplanConfig):
-        if f.name not in ("seed", "executor"):
+        if f.name not in ("seed", "executor", "urgent_planner"):
             _positive(f"replan.{f.name}", getattr(rp, f.name))
     if rp.executor not in ("thread", "process"):
         _fail("replan.executor", f"expected 'thread' or 'process', got {rp.executor!r}")
@@ -276,11 +279,21 @@ def _parse(data: dict, label: str) -> NodeConfig:
 
 def validate_planner_section(cfg: NodeConfig):
     """Build PlannerSettings from ``[planner]`` (imported lazily: planning pulls numba)."""
+    return planner_settings(cfg)[0]
+
+
+def planner_settings(cfg: NodeConfig):
+    """(normal, urgent) PlannerSettings; urgent = ``[planner]`` + ``[replan.urgent_planner]``."""
     from ..planning.settings import PlannerSettings
     try:
-        return PlannerSettings.from_dict(cfg.planner)
+        normal = PlannerSettings.from_dict(cfg.planner)
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"{cfg.source}: {exc}") from None
+    try:
+        urgent = PlannerSettings.from_dict({**cfg.planner, **cfg.replan.urgent_planner})
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{cfg.source}: replan.urgent_planner: {exc}") from None
+    return normal, urgent
 
 
 def load_config(path: str | Path | None = None) -> NodeConfig:

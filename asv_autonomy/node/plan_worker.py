@@ -23,12 +23,13 @@ from .replanner import Superseded
 log = logging.getLogger(__name__)
 
 
-def _child_main(conn, planner_dict: dict, chart, abort) -> None:
+def _child_main(conn, planner_dict: dict, urgent_overrides: dict, chart, abort) -> None:
     from ..planning import pipeline
     from ..planning.rrt_star import Termination
     from ..planning.settings import PlannerSettings
     from ..risk.model import load_risk_model
     settings = PlannerSettings.from_dict(planner_dict)
+    urgent_settings = PlannerSettings.from_dict({**planner_dict, **urgent_overrides})
     risk = load_risk_model()
     conn.send(("ready", None))
     while True:
@@ -38,16 +39,17 @@ def _child_main(conn, planner_dict: dict, chart, abort) -> None:
             return
         if msg is None:
             return
-        snap, plan_id, seed = msg
+        snap, plan_id, seed, urgent = msg
         snap = replace(snap, chart=chart)
-        base = Termination.from_settings(settings)
+        st = urgent_settings if urgent else settings
+        base = Termination.from_settings(st)
 
         def termination(iterations: int, has_solution: bool) -> bool:
             if abort.is_set():
                 raise Superseded()
             return base(iterations, has_solution)
         try:
-            out = ("ok", pipeline.plan(snap, settings, risk, seed=seed, plan_id=plan_id, termination=termination))
+            out = ("ok", pipeline.plan(snap, st, risk, seed=seed, plan_id=plan_id, termination=termination))
         except Superseded:
             out = ("superseded", None)
         except PlanningError as exc:
@@ -63,9 +65,11 @@ def _child_main(conn, planner_dict: dict, chart, abort) -> None:
 class ProcessPlanner:
     """Callable ``(snapshot, plan_id, seed, should_abort) -> Plan`` backed by a child process."""
 
-    def __init__(self, planner_dict: dict, chart, start_timeout_s: float = 120.0, poll_s: float = 0.003):
+    def __init__(self, planner_dict: dict, chart, start_timeout_s: float = 120.0, poll_s: float = 0.003,
+                 urgent_overrides: dict | None = None):
         self._ctx = mp.get_context("spawn")     # never fork a process that runs Zenoh threads
         self._planner_dict = dict(planner_dict)
+        self._urgent = dict(urgent_overrides or {})
         self._chart = chart
         self._poll_s = poll_s
         self._start_timeout_s = start_timeout_s
@@ -75,7 +79,7 @@ class ProcessPlanner:
     def _start(self) -> None:
         self._abort = self._ctx.Event()
         self._conn, child = self._ctx.Pipe()
-        self._proc = self._ctx.Process(target=_child_main, args=(child, self._planner_dict, self._chart, self._abort),
+        self._proc = self._ctx.Process(target=_child_main, args=(child, self._planner_dict, self._urgent, self._chart, self._abort),
                                        name="asv-planner", daemon=True)
         self._proc.start()
         child.close()
@@ -90,12 +94,13 @@ class ProcessPlanner:
     def pid(self) -> int | None:
         return None if self._proc is None else self._proc.pid
 
-    def __call__(self, snapshot, plan_id: str, seed: int, should_abort: Callable[[], bool] = lambda: False):
+    def __call__(self, snapshot, plan_id: str, seed: int, should_abort: Callable[[], bool] = lambda: False,
+                 urgent: bool = False):
         if self._proc is None or not self._proc.is_alive():
             log.warning("planner process gone; restarting it")
             self._start()
         self._abort.clear()
-        self._conn.send((replace(snapshot, chart=None), plan_id, seed))
+        self._conn.send((replace(snapshot, chart=None), plan_id, seed, bool(urgent)))
         while not self._conn.poll(self._poll_s):
             if not self._abort.is_set() and should_abort():
                 self._abort.set()

@@ -41,9 +41,13 @@ from .world_model import NotReady, Route, WorldModel
 
 log = logging.getLogger(__name__)
 
-# (snapshot, plan_id, seed, should_abort) -> Plan.  A planner may call should_abort() now and
-# then and raise Superseded when it returns True (the real pipeline does, from its termination hook).
-Planner = Callable[[WorldSnapshot, str, int, Callable[[], bool]], Plan]
+# (snapshot, plan_id, seed, should_abort, urgent) -> Plan.  A planner may call should_abort() now
+# and then and raise Superseded when it returns True (the real pipeline does, from its termination
+# hook); ``urgent`` asks for the quick settings (a reaction to traffic / an invalid plan).
+Planner = Callable[[WorldSnapshot, str, int, Callable[[], bool], bool], Plan]
+
+# Triggers where a fast answer matters more than the last percent of cost.
+URGENT_TRIGGERS = frozenset({"no_plan", "new_target", "target_changed", "invalid", "risk", "deviation"})
 Checker = Callable[[Plan, WorldSnapshot, float], Any]           # -> object with valid, reason, hazard_max
 
 
@@ -254,7 +258,8 @@ class Replanner:
         self._last_was_superseded = False
         try:
             plan = self.planner(snap, plan_id, self.config.seed + seq,
-                                (lambda: self._should_abort(snap, gv)) if may_abort else (lambda: False))
+                                (lambda: self._should_abort(snap, gv)) if may_abort else (lambda: False),
+                                trigger in URGENT_TRIGGERS)
         except Superseded:
             log.debug("plan %s superseded by newer input", plan_id)
             with self._lock:
