@@ -190,3 +190,4 @@ def test_autopilot_process_killed_and_restarted_plan_is_resent(tmp_path):
         if proc.poll() is None:
             proc.terminate()
             proc.wait(10)
+

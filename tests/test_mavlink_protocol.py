@@ -268,3 +268,18 @@ def test_udpin_link_hears_autopilot_and_replies_to_it():
         stop.set()
         lk.close()
         sock.close()
+
+
+def test_verified_upload_waiting_for_a_dead_link_can_be_aborted():
+    """A hold must never wait behind an upload retrying against a dead link."""
+    from asv_autonomy.node.zenoh_util import free_port
+    with MavlinkLink(f"tcp:127.0.0.1:{free_port()}") as lk:        # nobody listens there
+        t0 = time.monotonic()
+        with pytest.raises(MissionError) as ei:
+            MissionClient(lk).upload_verified(_mission().items, attempts=3, link_wait_s=10.0,
+                                              should_abort=lambda: time.monotonic() - t0 > 0.3)
+        assert ei.value.code == "aborted"
+        assert time.monotonic() - t0 < 1.5
+        with pytest.raises(MissionError) as ei:
+            MissionClient(lk).upload_verified(_mission().items, attempts=2, link_wait_s=0.2)
+        assert ei.value.code == "no_autopilot"

@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 
 class MissionError(RuntimeError):
     """A mission transfer failed; ``code`` is a MAV_MISSION_RESULT name or one of
-    ``timeout``, ``link_down``, ``readback_mismatch``, ``no_autopilot``."""
+    ``timeout``, ``link_down``, ``readback_mismatch``, ``no_autopilot``, ``aborted``."""
 
     def __init__(self, code: str, message: str):
         super().__init__(f"{code}: {message}")
@@ -182,14 +182,22 @@ class MissionClient:
         return out
 
     def upload_verified(self, items: Sequence[MissionItem], *, attempts: int = 3, mission_type: int = 0,
-                        link_wait_s: float = 10.0) -> TransferReport:
+                        link_wait_s: float = 10.0, should_abort=None) -> TransferReport:
         """Upload, read back, compare; retry the whole transfer on a mismatch or a
         transient failure (timeout, link drop) up to ``attempts`` times.  Errors
-        the autopilot reports by name (e.g. MAV_MISSION_NO_SPACE) are not retried."""
+        the autopilot reports by name (e.g. MAV_MISSION_NO_SPACE) are not retried.
+        ``should_abort()`` is polled between attempts and while waiting for the
+        link, so a safety command never waits behind a long retry loop."""
         last_exc: Exception | None = None
         t0 = time.perf_counter()
+        abort = should_abort or (lambda: False)
         for attempt in range(1, attempts + 1):
-            if not self.link.wait_autopilot(link_wait_s):
+            end = time.monotonic() + link_wait_s
+            while not self.link.wait_autopilot(0.1) and time.monotonic() < end and not abort():
+                pass
+            if abort():
+                raise MissionError("aborted", "upload abandoned on request")
+            if not (self.link.autopilot_alive and self.link.connected):
                 last_exc = MissionError("no_autopilot", f"no autopilot heartbeat on {self.link.url}")
                 continue
             try:

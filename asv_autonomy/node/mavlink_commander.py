@@ -298,14 +298,20 @@ class MavlinkCommander:
             self._current = (plan, datum)
         t0 = time.perf_counter()
         try:
-            rep = self.client.upload_verified(mission.items, attempts=self.cfg.upload_attempts)
+            rep = self.client.upload_verified(
+                mission.items, attempts=self.cfg.upload_attempts,
+                should_abort=lambda: self._stop.is_set() or self._want_hold is not None or self._pending is not None)
         except MissionError as exc:
+            if exc.code == "aborted":       # superseded by a newer plan or a hold: not a failure
+                log.info("commander: upload of %s abandoned (newer plan or hold)", plan.plan_id)
+                return
             self.counters["upload_failures"] += 1
             self.last_error = f"upload of {plan.plan_id} failed: {exc}"
             log.warning("commander: %s", self.last_error)
             with self._lock:
+                # Retry transient failures on the next tick, unless a newer plan (or a hold) took over.
                 if self._pending is None and exc.code in ("timeout", "link_down", "no_autopilot", "readback_mismatch"):
-                    self._pending = (plan, datum)    # retry on the next tick
+                    self._pending = (plan, datum)
             return
         self.last_upload_s = time.perf_counter() - t0
         self.counters["uploads"] += 1
