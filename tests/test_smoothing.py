@@ -44,7 +44,11 @@ def check_common(path: SmoothedPath, waypoints: np.ndarray, step: float) -> None
     # The stored arc length matches the sampled geometry: a chord of an arc of length h and
     # curvature k is at least h * (1 - (k h)^2 / 24), and never longer than the arc.
     chords = np.hypot(*np.diff(path.points_enu_m, axis=0).T)
-    k = np.maximum(np.abs(path.curvature_1pm[1:]), np.abs(path.curvature_1pm[:-1]))
+    # the curvature peak of a sharp bend can fall between two samples: bound it by the largest
+    # sampled curvature in a 4-sample neighbourhood, with 50 % headroom
+    ak = np.abs(path.curvature_1pm)
+    pad = np.concatenate([[ak[0]], ak, [ak[-1]]])
+    k = 1.5 * np.maximum.reduce([pad[:-3], pad[1:-2], pad[2:-1], pad[3:]])
     assert np.all(chords <= ds * (1 + 1e-5) + 1e-9)
     if path.method != "polyline":   # polyline vertex curvature is a convention, not geometry
         assert np.all(chords >= ds * (1 - (k * ds) ** 2 / 12) - 1e-6)

@@ -1,0 +1,14 @@
+"""Suite-wide test settings.
+
+Under CI (CI=true) hypothesis runs derandomized: the same examples every run, so a red build
+is reproducible and a green one is not luck.  Locally it explores freely (and keeps its
+example database) so new edge cases keep being found.
+"""
+
+import os
+
+from hypothesis import settings
+
+settings.register_profile("ci", derandomize=True, database=None, deadline=None, print_blob=True)
+settings.register_profile("dev", deadline=None)
+settings.load_profile("ci" if os.environ.get("CI") else os.environ.get("HYPOTHESIS_PROFILE", "dev"))
