@@ -162,3 +162,16 @@ def test_plan_segment_checker_uses_predicted_target_times():
     late = TargetState("x", 50.0, -90.0, 2.0, 0.0, stamp_s=0.0, length_m=4.0, beam_m=2.0)   # 20 s later
     ok_late = plan_segment_checker(plan, snap.with_targets([late]))
     assert ok_late(40.0, 0.0, 60.0, 0.0)         # same place, different time: clear
+
+
+def test_prune_never_adds_and_removes_redundant_vertices():
+    from asv_autonomy.mavlink.mission import _prune, point_segment_distance
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        curve = np.cumsum(rng.normal(0, 1, (200, 2)), axis=0)
+        kept, _ = simplify_curve(curve, 1.0)
+        # Re-pruning a pruned result changes nothing, and every kept interior vertex is needed.
+        assert _prune(curve, kept, 1.0, None) == kept
+        for i in range(1, len(kept) - 1):
+            a, b = kept[i - 1], kept[i + 1]
+            assert float(np.max(point_segment_distance(curve[a + 1:b], curve[a], curve[b]))) > 1.0

@@ -192,7 +192,31 @@ def simplify_curve(curve: np.ndarray, tolerance_m: float,
             keep[split] = True
             stack.append((split, j))
             stack.append((i, split))
-    return [int(k) for k in np.flatnonzero(keep)], rejected
+    kept = [int(k) for k in np.flatnonzero(keep)]
+    return _prune(curve, kept, tolerance_m, segment_ok), rejected
+
+
+def _prune(curve: np.ndarray, kept: list[int], tolerance_m: float, segment_ok: SegmentCheck | None) -> list[int]:
+    """Drop every kept vertex whose neighbours can be joined directly (within the
+    tolerance of the curve between them, and valid).  Douglas-Peucker splits at
+    the worst point, which can leave vertices that are not needed once the rest
+    is fixed; this pass removes them, so the result is never longer than DP's."""
+    out = list(kept)
+    changed = True
+    while changed and len(out) > 2:
+        changed = False
+        i = 1
+        while i < len(out) - 1:
+            a, b = out[i - 1], out[i + 1]
+            d = point_segment_distance(curve[a + 1:b], curve[a], curve[b]) if b - a >= 2 else np.zeros(0)
+            if (d.size == 0 or float(np.max(d)) <= tolerance_m) and (
+                    segment_ok is None or segment_ok(float(curve[a, 0]), float(curve[a, 1]),
+                                                     float(curve[b, 0]), float(curve[b, 1]))):
+                del out[i]
+                changed = True
+            else:
+                i += 1
+    return out
 
 
 def _dedupe(curve: np.ndarray) -> np.ndarray:
