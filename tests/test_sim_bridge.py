@@ -99,11 +99,15 @@ def test_sim_command_publishes_contract_messages(tmp_path):
     got = {"own": [], "ais": [], "radar": [], "nmea": []}
     lock = threading.Lock()
 
+    raw = []
+
     def on(kind, decode):
         def cb(sample):
+            b = bytes(sample.payload.to_bytes())
             with lock:
-                got[kind].append(decode(bytes(sample.payload.to_bytes())) if decode else
-                                 (str(sample.encoding), bytes(sample.payload.to_bytes()).decode()))
+                got[kind].append(decode(b) if decode else (str(sample.encoding), b.decode()))
+                if decode:
+                    raw.append((str(sample.encoding), b))
         return cb
 
     try:
@@ -139,6 +143,13 @@ def test_sim_command_publishes_contract_messages(tmp_path):
     asm = NmeaAssembler()
     decoded = [interpret(m) for _, t in got["nmea"] for m in asm.feed_text(t, time.monotonic())[0]]
     assert any(getattr(d, "mmsi", None) == 257000001 for d in decoded if d is not None)
+    # Every JSON payload conforms to the language-neutral schema files and names it in its encoding.
+    import jsonschema
+    for enc, b in raw:
+        obj = json.loads(b)
+        assert enc == f"application/json;{obj['schema']}"
+        schema = json.loads((REPO / "interfaces" / "schemas" / (obj["schema"].replace("/", "_") + ".schema.json")).read_text())
+        jsonschema.validate(obj, schema)
     rep = json.loads(report.read_text())
     assert rep["collisions"] == 0 and rep["traffic"]["ais"] >= 3 and rep["bridge"]["published"] >= 3
 
