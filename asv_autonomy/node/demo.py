@@ -148,11 +148,15 @@ def _node_config(args, sc, zport: int, mav_url: str):
     if args.alpha is not None:
         planner["alpha"] = float(args.alpha)
     planner.setdefault("time_budget_s", 0.15)
+    # Freshness limits are in simulated seconds; a wall-clock hiccup (a loaded machine,
+    # a GC pause) grows K-fold in simulated time, so they grow with the speed-up.
+    stretch = max(1.0, float(args.speedup) / 2.0)
     data = {
         "node": {"vessel_id": args.vessel_id, "scenario": str(args.scenario), "time_source": "messages",
                  "time_rate": float(args.speedup)},
         "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{zport}"], "connect": [], "lease_ms": 2000},
-        "replan": {"seed": int(args.seed)},
+        "replan": {"seed": int(args.seed), "max_result_age_s": 1.5 * stretch},
+        "ingest": {"ownship_timeout_s": 5.0 * stretch},
         "publish": {"risk_map": False},
         "planner": planner,
         "mavlink": {"url": mav_url, "allow_arm": True, "allow_auto": True,
