@@ -27,6 +27,7 @@ if not CHROMIUM.exists() or not CHROMEDRIVER.exists():
 webdriver = pytest.importorskip("selenium.webdriver", reason="needs selenium (pip install -e '.[test]')")
 
 import zenoh  # noqa: E402
+from zenoh_wait import wait_subscribed  # noqa: E402
 from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.support.ui import Select  # noqa: E402
 
@@ -120,7 +121,7 @@ def test_page_shows_and_updates_everything(driver, tmp_path):
         mon = start_monitor({"mode": "client", "connect/endpoints": [f"tcp/127.0.0.1:{port}"]}, ["asv1"],
                             scenario=harbour)
         try:
-            time.sleep(0.3)
+            wait_subscribed(node, keys.ownship_state("asv1"))
             pub(sv.samples(2.0))
             driver.get(mon.url)
             st = wait_js(driver, lambda s: s["connected"] and "asv1" in s["drawn"]["ownship"]
@@ -187,7 +188,8 @@ def test_several_vessels_all_and_one(driver, tmp_path):
         mon = start_monitor({"mode": "client", "connect/endpoints": [f"tcp/127.0.0.1:{port}"]}, None,
                             scenario=harbour)
         try:
-            time.sleep(0.3)
+            wait_subscribed(node, keys.ownship_state("asv1"))
+            wait_subscribed(node, keys.ownship_state("asv2"))
             for k, p, e in a.samples(3.0) + b.samples(3.0, risk=False):
                 node.put(k, p, encoding=e)
             driver.get(mon.url)

@@ -18,6 +18,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from zenoh_wait import wait_subscribed
+
 from asv_autonomy.monitor import start_monitor
 from asv_autonomy.monitor.bus import ZenohIngest, make_config
 from asv_autonomy.monitor.record import Replayer, ZenohSink, read_recording, start_recorder
@@ -173,7 +175,9 @@ def test_several_vessels_all_or_one(hub, harbour):
     a, b = SyntheticVessel(harbour, "asv1"), SyntheticVessel(harbour, "asv2")
     with start_monitor(client_inserts(port), None, scenario=harbour) as every, \
             start_monitor(client_inserts(port), ["asv2"], scenario=harbour) as only2:
-        time.sleep(0.3)    # let both subscriptions reach the hub
+        wait_subscribed(node, keys.ownship_state("asv1"))
+        wait_subscribed(node, keys.ownship_state("asv2"))
+        time.sleep(0.5)    # the asv2-only monitor: no way to tell its subscription apart
         publish(node, a.samples(1.0) + b.samples(1.0))
         wait_for(lambda: sorted(api(every.url)["live"]["vessels"]) == ["asv1", "asv2"], what="both vessels")
         wait_for(lambda: api(only2.url)["live"]["vessels"]["asv2"]["ownship"], what="asv2")
@@ -204,7 +208,7 @@ def test_slow_consumer_keeps_latest_and_never_blocks_publisher(hub, harbour):
         sink = SlowSink()
         ing = ZenohIngest(mon_session, sink, ["asv1"], query_plan=False)
         try:
-            time.sleep(0.3)
+            wait_subscribed(node, keys.ownship_state("asv1"))
             # BLOCK: the transport may not drop anything, so the last sample must arrive, and a
             # monitor whose callbacks did real work would hold this publisher up
             pub = node.declare_publisher(keys.ownship_state("asv1"), congestion_control=zenoh.CongestionControl.BLOCK)
@@ -225,7 +229,7 @@ def test_record_then_replay_into_monitor_and_onto_zenoh(tmp_path, hub, harbour):
     path = tmp_path / "run.jsonl.gz"
     rec = start_recorder(client_inserts(port), path, ["asv1"])
     try:
-        time.sleep(0.3)
+        wait_subscribed(node, keys.ownship_state("asv1"))
         token = node.liveliness().declare_token(keys.alive("asv1", "node"))
         for t in (0.0, 5.0, 10.0):
             publish(node, sv.samples(t))
@@ -255,7 +259,7 @@ def test_record_then_replay_into_monitor_and_onto_zenoh(tmp_path, hub, harbour):
 
     # onto Zenoh, seen by a live monitor
     with start_monitor(client_inserts(port), ["asv1"], scenario=harbour) as mon:
-        time.sleep(0.3)
+        wait_subscribed(node, keys.plan("asv1"))
         sink = ZenohSink(node)
         rp2 = Replayer(path).start(sink, speed=50.0)
         assert rp2.done.wait(10)
@@ -268,7 +272,7 @@ def test_monitor_records_while_it_shows(tmp_path, hub, harbour):
     sv = SyntheticVessel(harbour)
     path = tmp_path / "live.jsonl"
     with start_monitor(client_inserts(port), ["asv1"], scenario=harbour, record_path=path) as mon:
-        time.sleep(0.3)
+        wait_subscribed(node, keys.ownship_state("asv1"))
         publish(node, sv.samples(1.0))
         wait_for(lambda: api(mon.url)["plan/asv1"]["plan"], what="plan shown")
     _, records = read_recording(path)        # closing the monitor flushed the file
