@@ -1,4 +1,4 @@
-"""Closed loop over Zenoh on simulated time (4x): an ideal vessel follows the node's plans
+"""Closed loop over Zenoh on simulated time (6x): an ideal vessel follows the node's plans
 on the harbour scene, with its moving target, until the node reports the goal reached."""
 
 import json
@@ -18,7 +18,7 @@ from asv_autonomy.scenario import load_scenario
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 VID = "loopboat"
-SPEEDUP = 4.0
+SPEEDUP = 6.0
 
 
 def test_vessel_following_plans_reaches_goal_without_alarm(tmp_path):
@@ -34,9 +34,9 @@ time_rate = {SPEEDUP}
 [zenoh]
 listen = ["tcp/127.0.0.1:{port}"]
 [ingest]
-ownship_timeout_s = 20.0       # simulated s: a loaded test machine may stall this loop
+ownship_timeout_s = 30.0       # simulated s: a loaded test machine may stall this loop
 [replan]
-max_result_age_s = 6.0
+max_result_age_s = 9.0
 period_s = 2.0
 [publish]
 status_period_s = 0.2
