@@ -191,3 +191,29 @@ def test_autopilot_process_killed_and_restarted_plan_is_resent(tmp_path):
             proc.terminate()
             proc.wait(10)
 
+
+
+@pytest.mark.integration
+def test_equivalent_replan_is_not_reuploaded_but_a_different_one_is():
+    ap = _sim()
+    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
+    try:
+        pts = [(0, 0), (0, 60), (30, 100), (30, 200)]
+        cmd.send_plan(plan_from_curve(_polyline(pts), 3.0, plan_id="p1"), DATUM)
+        _wait(lambda: ap.snapshot()["north_m"] > 20.0 and cmd.status()["mission_state"] == "ACTIVE", 20.0, "driving")
+        s = ap.snapshot()
+        here = (s["east_m"], s["north_m"])
+        # The periodic replan finds the same path (from where the boat is now, 0.2 m off): nothing to send.
+        same = [here] + [(e + 0.2, n) for e, n in pts[1:]]
+        cmd.send_plan(plan_from_curve(_polyline(same), 3.0, plan_id="p2"), DATUM)
+        _wait(lambda: cmd.status()["last_plan_id"] == "p2", 5.0, "p2 handled")
+        st = cmd.status()
+        assert st["uploads"] == 1 and st["uploads_skipped"] == 1 and st["plan_id"] == "p1"
+        # A real change (swing west) is uploaded.
+        other = [here, (here[0] - 20, here[1] + 30), (-20, 200)]
+        cmd.send_plan(plan_from_curve(_polyline(other), 3.0, plan_id="p3"), DATUM)
+        _wait(lambda: cmd.status()["plan_id"] == "p3", 5.0, "p3 uploaded")
+        assert cmd.status()["uploads"] == 2
+    finally:
+        cmd.close()
+        ap.stop()

@@ -175,3 +175,23 @@ def test_prune_never_adds_and_removes_redundant_vertices():
         for i in range(1, len(kept) - 1):
             a, b = kept[i - 1], kept[i + 1]
             assert float(np.max(point_segment_distance(curve[a + 1:b], curve[a], curve[b]))) > 1.0
+
+
+def test_equivalent_remaining_both_ways_end_and_speed():
+    from asv_autonomy.mavlink.mission import equivalent_remaining
+    base = np.column_stack([np.linspace(0, 100, 201), np.zeros(201)])
+    base[100:, 1] = np.linspace(0, 40, 101)                       # a bend at e=50
+    m1 = plan_to_mission(plan_from_curve(base, 2.0), DATUM)
+    shifted = plan_to_mission(plan_from_curve(base + [0.0, 0.2], 2.0), DATUM)
+    assert equivalent_remaining(m1, shifted, 10.0, 0.0, 0.5)
+    # Already past the part where they differ: only the rest counts.
+    detour = base.copy()
+    detour[20:60, 1] += np.sin(np.linspace(0, np.pi, 40)) * 8.0   # bulge between e=10 and e=30
+    m_detour = plan_to_mission(plan_from_curve(detour, 2.0), DATUM)
+    assert not equivalent_remaining(m1, m_detour, 0.0, 0.0, 0.5)
+    assert not equivalent_remaining(m_detour, m1, 0.0, 0.0, 0.5)  # detour in the old one counts too
+    assert equivalent_remaining(m1, m_detour, 45.0, 0.0, 0.5)
+    # Different end point or speed: not equivalent.
+    longer = np.vstack([base, [[100.0, 45.0]]])
+    assert not equivalent_remaining(m1, plan_to_mission(plan_from_curve(longer, 2.0), DATUM), 10.0, 0.0, 0.5)
+    assert not equivalent_remaining(m1, plan_to_mission(plan_from_curve(base, 1.0), DATUM), 10.0, 0.0, 0.5)

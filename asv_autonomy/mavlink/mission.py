@@ -358,6 +358,45 @@ def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | 
                    curve_points=len(curve), invalid_segments=rejected)
 
 
+def _remaining_samples(poly: np.ndarray, east_m: float, north_m: float, step_m: float) -> np.ndarray:
+    """Points every ``step_m`` along ``poly`` from the projection of (east, north) to its end."""
+    cum = _cumulative(poly)
+    s0 = project_arc_length(poly, east_m, north_m)
+    if cum[-1] - s0 <= 1e-9:
+        return poly[-1:].copy()
+    s = np.append(np.arange(s0, cum[-1], step_m), cum[-1])
+    return np.column_stack([np.interp(s, cum, poly[:, 0]), np.interp(s, cum, poly[:, 1])])
+
+
+def _remaining_speeds(m: Mission, east_m: float, north_m: float) -> list[float]:
+    poly = m.polyline_enu_m()
+    s0 = project_arc_length(poly, east_m, north_m)
+    out = []
+    for arc, v in zip(m.waypoint_arc_m, m.leg_speeds_mps):
+        if arc > s0 + 1e-6 and (not out or abs(out[-1] - v) > 1e-6):
+            out.append(float(v))
+    return out
+
+
+def equivalent_remaining(old: Mission, new: Mission, east_m: float, north_m: float, tolerance_m: float, *,
+                         speed_tol_mps: float = 0.25, step_m: float = 0.5) -> bool:
+    """True if, from the vessel at (east, north) on, the old mission already does
+    what the new one would: both remaining polylines lie within ``tolerance_m`` of
+    each other (both ways: a detour in either counts), they end at the same point,
+    and they command the same speeds.  Re-uploading then changes nothing but costs
+    link time (a radio link needs ~0.5 s for ten items)."""
+    a = _remaining_samples(old.polyline_enu_m(), east_m, north_m, step_m)
+    b = _remaining_samples(new.polyline_enu_m(), east_m, north_m, step_m)
+    if float(np.hypot(*(a[-1] - b[-1]))) > min(0.5, tolerance_m):
+        return False
+    if float(np.max(polyline_distance(a, b if len(b) > 1 else np.vstack([b, b])))) > tolerance_m:
+        return False
+    if float(np.max(polyline_distance(b, a if len(a) > 1 else np.vstack([a, a])))) > tolerance_m:
+        return False
+    va, vb = _remaining_speeds(old, east_m, north_m), _remaining_speeds(new, east_m, north_m)
+    return len(va) == len(vb) and all(abs(x - y) <= speed_tol_mps for x, y in zip(va, vb))
+
+
 def _deg_e7(deg: float) -> int:
     return int(round(float(deg) * 1e7))
 

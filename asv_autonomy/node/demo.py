@@ -338,6 +338,7 @@ def run_demo(args, out=sys.stdout) -> dict:
         "groundings": truth.get("groundings"), "safety_radius_m": sc.limits.safety_radius_m,
         "replans": sum(replans.values()), "replans_by_trigger": replans,
         "uploads": vstatus.get("uploads"), "upload_failures": vstatus.get("upload_failures"),
+        "uploads_skipped": vstatus.get("uploads_skipped"),
         "planner": pstats, "monitor_min_distance_target_m": {k: round(v, 3) for k, v in mon_min.items()},
         "autopilot": truth.get("autopilot"), "traffic": truth.get("traffic"),
     }
@@ -359,7 +360,8 @@ def format_report(r: dict) -> str:
         lines.append(f"encounter {e['target']}: CPA {f(e['cpa_m'], ' m')} at t={f(e['cpa_time_s'], ' s')}")
     lines += [
         f"replans:              {r['replans']} {r.get('replans_by_trigger') or ''}",
-        f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')})",
+        f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')}, "
+        f"{r.get('uploads_skipped')} plans matched the mission on board)",
         f"collisions:           {r.get('collisions')}   groundings: {r.get('groundings')}",
     ]
     return "\n".join(lines)

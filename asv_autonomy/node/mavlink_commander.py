@@ -22,6 +22,8 @@ Config (the node's ``[mavlink]`` table), all optional::
     mission_timeout_s = 1.5        item_timeout_s = 0.25        retries = 5
     upload_attempts = 3            command_timeout_s = 1.0      source_system = 1
     source_component = 191         signing_link_id = 1          fixed_speed_mps = (unset)
+    skip_equivalent_fraction = 0.5 (a plan whose remaining mission matches the one flown
+                                    within this fraction of the tolerance is not re-uploaded)
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from dataclasses import dataclass, fields
 from ..geo import Datum
 from ..mavlink.dialect import MISSION_STATE_NAMES, ROVER_MODES, mavlink2, mode_name
 from ..mavlink.link import LinkDown, MavlinkLink
-from ..mavlink.mission import Mission, MissionSettings, SegmentCheck, plan_to_mission, with_home
+from ..mavlink.mission import Mission, MissionSettings, SegmentCheck, equivalent_remaining, plan_to_mission
 from ..mavlink.protocol import CommandError, MissionClient, MissionError
 from ..mavlink.signing import load_key
 from ..planning.types import Plan
@@ -64,6 +66,9 @@ class CommanderConfig:
     source_component: int = 191
     signing_link_id: int = 1
     arm_retry_s: float = 2.0
+    # Skip uploading a plan whose remaining mission matches the one being flown
+    # (within this fraction of xtrack_tolerance_m); 0 uploads every plan.
+    skip_equivalent_fraction: float = 0.5
 
     @classmethod
     def from_dict(cls, d: dict) -> "CommanderConfig":
@@ -80,8 +85,10 @@ class CommanderConfig:
                 if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                     raise ValueError(f"mavlink.{k}: expected a non-negative integer, got {v!r}")
             elif isinstance(default, float) or k == "fixed_speed_mps":
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                    raise ValueError(f"mavlink.{k}: expected a number > 0, got {v!r}")
+                zero_ok = k == "skip_equivalent_fraction"
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
+                        or (v == 0 and not zero_ok):
+                    raise ValueError(f"mavlink.{k}: expected a number {'>=' if zero_ok else '>'} 0, got {v!r}")
                 v = float(v)
             elif isinstance(default, str) and not isinstance(v, str):
                 raise ValueError(f"mavlink.{k}: expected a string, got {v!r}")
@@ -127,14 +134,16 @@ class MavlinkCommander:
         self._want_hold: str | None = None
         self._hold_sent = False
         self._seen_epoch = 0
+        self._mission_epoch = -1      # autopilot session the current mission was uploaded in
         self._home: tuple[float, float] | None = None
         self._next_arm_try = 0.0
         self._next_home_try = 0.0
         self._we_engaged = False      # we switched the vehicle to AUTO in this autopilot session
         self._override = False        # someone else changed the mode since: hands off until resume()
         self.mission: Mission | None = None
-        self.uploaded_plan_id: str | None = None
-        self.counters = {"plans_received": 0, "uploads": 0, "upload_failures": 0, "resends": 0,
+        self.uploaded_plan_id: str | None = None     # the plan the mission on board came from
+        self.last_plan_seen: str | None = None       # newest plan handled (uploaded or found equivalent)
+        self.counters = {"plans_received": 0, "uploads": 0, "uploads_skipped": 0, "upload_failures": 0, "resends": 0,
                          "set_current": 0, "holds": 0, "arm_attempts": 0, "mode_changes": 0}
         self.last_error: str | None = None
         self.last_upload_s: float | None = None
@@ -201,7 +210,7 @@ class MavlinkCommander:
             "armed": link["armed"], "holding": holding is not None, "hold_reason": holding,
             "mission_state": MISSION_STATE_NAMES.get(getattr(mc, "mission_state", 0), "UNKNOWN") if mc else None,
             "mission_seq": getattr(mc, "seq", None), "mission_total": getattr(mc, "total", None),
-            "plan_id": self.uploaded_plan_id, "pending_plan_id": pending,
+            "plan_id": self.uploaded_plan_id, "last_plan_id": self.last_plan_seen, "pending_plan_id": pending,
             "mission_items": len(self.mission) if self.mission else 0,
             "last_upload_s": self.last_upload_s, "last_error": self.last_error,
             "signed": link["signed"], "dropped": link["dropped"], "heartbeat_losses": link["heartbeat_losses"],
@@ -296,6 +305,12 @@ class MavlinkCommander:
                         plan.plan_id, mission.invalid_segments)
         with self._lock:
             self._current = (plan, datum)
+        if self._already_flying(mission):
+            self.counters["uploads_skipped"] += 1
+            self.last_plan_seen = plan.plan_id
+            log.debug("commander: plan %s matches the mission being flown (%s): not re-uploaded",
+                      plan.plan_id, self.uploaded_plan_id)
+            return
         t0 = time.perf_counter()
         try:
             rep = self.client.upload_verified(
@@ -316,13 +331,30 @@ class MavlinkCommander:
         self.last_upload_s = time.perf_counter() - t0
         self.counters["uploads"] += 1
         self.mission = mission
+        self._mission_epoch = self.link.epoch
         self.uploaded_plan_id = plan.plan_id
+        self.last_plan_seen = plan.plan_id
         self.last_error = None
         log.info("commander: plan %s uploaded as %d items (%d waypoints, xtrack %.2f m) in %.3f s, %d attempt(s)",
                  plan.plan_id, len(mission), mission.nav_count, mission.max_xtrack_m, self.last_upload_s, rep.attempts)
         hb = self.link.last.get("HEARTBEAT")
         if hb is not None and hb.custom_mode == ROVER_MODES["AUTO"]:
             self._continue_along(mission)
+
+    def _already_flying(self, mission: Mission) -> bool:
+        """The vehicle is in AUTO on an active mission, uploaded in this autopilot
+        session, that already does what ``mission`` would."""
+        frac = self.cfg.skip_equivalent_fraction
+        if frac <= 0 or self.mission is None or self._mission_epoch != self.link.epoch:
+            return False
+        hb, mc = self.link.last.get("HEARTBEAT"), self.link.last.get("MISSION_CURRENT")
+        if hb is None or hb.custom_mode != ROVER_MODES["AUTO"] or mc is None or mc.mission_state != 3:
+            return False
+        pos = self._vehicle_enu()
+        if pos is None:
+            return False
+        return equivalent_remaining(self.mission, mission, pos[0], pos[1], frac * self.cfg.xtrack_tolerance_m,
+                                    speed_tol_mps=self.cfg.speed_step_mps)
 
     def _continue_along(self, mission: Mission) -> None:
         """In AUTO: make the vehicle head for the first new waypoint ahead of it."""
