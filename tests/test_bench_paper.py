@@ -56,3 +56,24 @@ def test_plan_command_errors_are_clear_not_tracebacks(tmp_path):
     assert r.returncode == 2 and "goal" in r.stderr and "on land" in r.stderr and "Traceback" not in r.stderr
     r = _cli("plan", "no_such_scene")
     assert r.returncode == 2 and "no such file" in r.stderr
+
+
+def test_replanning_sequence_follows_the_moving_target(tmp_path):
+    from asv_autonomy.experiments.replanning import plot_replanning, replanning_sequence
+    from asv_autonomy.risk.model import load_risk_model
+    from asv_autonomy.scenario import load_scenario
+
+    sc, risk = load_scenario("harbour"), load_risk_model()
+    seq = replanning_sequence(sc, risk, alpha=0.2, period_s=10.0, steps=3)
+    assert len(seq) == 3
+    stamps = [s.stamp_s for s, _ in seq]
+    assert stamps[0] == 0.0 and all(9.0 < b - a < 11.0 for a, b in zip(stamps, stamps[1:]))
+    for snap, p in seq:
+        assert abs(p.trajectory.east_m[0] - snap.ownship.east_m) < 1e-6
+        assert abs(p.trajectory.t_s[0] - snap.stamp_s) < 1e-9
+        tg = snap.targets[0]
+        assert tg.stamp_s == snap.stamp_s            # the target has moved on with time
+    # each plan is shorter than the last: the ship makes progress toward the goal
+    assert seq[0][1].length_m > seq[1][1].length_m > seq[2][1].length_m
+    plot_replanning(str(tmp_path / "r.png"), sc, risk, seq)
+    assert (tmp_path / "r.png").stat().st_size > 1000

@@ -34,6 +34,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="out/bench_paper", help="output directory")
     p.add_argument("--no-reference", action="store_true", help="skip the grid reference (no J/J*)")
     p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--replanning-alpha", type=float, default=0.2,
+                   help="alpha of the replanning-snapshots figure (paper: 0.2, every 10 s)")
 
 
 def run(scenario_name: str, alphas, trials: int, seed0: int = 0, reference: bool = True, progress: bool = True):
@@ -160,8 +162,13 @@ def main(args) -> int:
     scenario, snapshot, risk, rows, records = run(args.scenario, alphas, args.trials, args.seed0, not args.no_reference)
     out = Path(args.out)
     write_outputs(out, scenario, snapshot, risk, rows, records, plots=not args.no_plots)
+    if not args.no_plots:
+        from .replanning import plot_replanning, replanning_sequence
+
+        plot_replanning(str(out / "replanning.png"), scenario, risk,
+                        replanning_sequence(scenario, risk, alpha=args.replanning_alpha))
     print(markdown_table(rows))
-    print(f"wrote {out}/table.md, results.csv, trials.csv" + ("" if args.no_plots else ", boxplots.png, paths.png")
+    print(f"wrote {out}/table.md, results.csv, trials.csv" + ("" if args.no_plots else ", boxplots.png, paths.png, replanning.png")
           + f"  ({time.perf_counter() - t0:.0f} s)")
     (out / "meta.json").write_text(json.dumps({"alphas": alphas, "trials": args.trials, "seed0": args.seed0,
                                                "wall_s": time.perf_counter() - t0}))
