@@ -272,7 +272,9 @@ class MissionClient:
         """(lat_deg, lon_deg) from HOME_POSITION, requesting it; None if the autopilot has none yet."""
         with self.link.inbox(("HOME_POSITION",)) as inbox:
             try:
-                self.request_message(mavlink2.MAVLINK_MSG_ID_HOME_POSITION)
+                # One short try: this runs on the commander's worker, ahead of safety commands.
+                self.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, float(mavlink2.MAVLINK_MSG_ID_HOME_POSITION),
+                             timeout_s=min(timeout_s, 1.0), retries=0)
             except CommandError:
                 pass
             m = inbox.get(timeout_s)
