@@ -215,3 +215,65 @@ def test_a_ship_already_too_close_to_land_is_planned_away_from_it(risk, scenes):
     with pytest.raises(PlanningError) as e:
         plan(sc.snapshot(0.0).with_ownship(on_land), _settings(sc), risk)
     assert e.value.code == "start_invalid"
+
+
+def test_sampler_thins_high_risk_water_and_keeps_goal_bias(risk, scenes):
+    sc = scenes["harbour"]
+    st = _settings(sc, alpha=0.2)
+    prep = prepare_problem(sc.snapshot(0.0), st, risk)
+    tree = K.new_tree(8, 11)
+    n = 20000
+    pts = np.array([K._sample(prep.rd, prep.cfg, prep.sampler.weights, tree)[:2] for _ in range(n)])
+    at_goal = np.all(pts == [sc.goal.east_m, sc.goal.north_m], axis=1)
+    assert abs(at_goal.mean() - st.goal_bias) < 0.01
+    free = pts[~at_goal]
+    assert np.all(sc.chart.clearance_at(free[:, 0], free[:, 1]) >= prep.cfg.land_clearance_m)
+    h = prep.sampling_map.hazard
+    cols = np.clip(((free[:, 0] - sc.chart.bounds.east_min_m) / 2.0).astype(int), 0, h.shape[1] - 1)
+    rows = np.clip(((free[:, 1] - sc.chart.bounds.north_min_m) / 2.0).astype(int), 0, h.shape[0] - 1)
+    hs = h[rows, cols]
+    # fraction of samples in risky water is well below that water's share of the free area
+    free_cells = sc.chart.clearance_at(*np.meshgrid(prep.sampling_map.east_m, prep.sampling_map.north_m)) >= prep.cfg.land_clearance_m
+    risky_share = np.mean(h[free_cells] > 0.2)
+    assert risky_share > 0.02
+    assert np.mean(hs > 0.2) < 0.5 * risky_share
+    # alpha = 1: classical RRT*, uniform over free water
+    prep1 = prepare_problem(sc.snapshot(0.0), _settings(sc, alpha=1.0), risk)
+    assert np.all(prep1.sampler.weights == 1.0)
+
+
+from hypothesis import HealthCheck, given, settings as hsettings, strategies as hst  # noqa: E402
+
+
+@hsettings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=hst.integers(0, 10_000), n_islands=hst.integers(1, 4), alpha=hst.sampled_from([0.0, 0.3, 0.7, 1.0]),
+       target=hst.booleans())
+def test_random_scenes_never_yield_a_path_into_land_or_a_target(risk, seed, n_islands, alpha, target):
+    rng = np.random.default_rng(seed)
+    land = []
+    for i in range(n_islands):
+        c = rng.uniform(30, 90, 2)
+        r = rng.uniform(4, 12)
+        ang = np.sort(rng.uniform(0, 2 * np.pi, 7))
+        land.append({"name": f"i{i}", "polygon": [[float(c[0] + r * np.cos(a)), float(c[1] + r * np.sin(a))] for a in ang]})
+    data = {"datum": {"lat_deg": 60.0, "lon_deg": 5.0},
+            "bounds": {"east_min_m": 0, "east_max_m": 120, "north_min_m": 0, "north_max_m": 120},
+            "chart": {"resolution_m": 1.0, "land": land,
+                      "depth_area": [{"name": "shoal", "depth_m": 0.8,
+                                      "polygon": [[50, 10], [70, 10], [70, 25], [50, 25]]}]},
+            "start": {"east_m": 8.0, "north_m": 8.0}, "goal": {"east_m": 112.0, "north_m": 112.0, "radius_m": 3.0},
+            "targets": ([{"id": "t", "east_m": 110.0, "north_m": 20.0, "course_deg": 315.0, "speed_mps": 1.5}]
+                        if target else [])}
+    sc = parse_scenario(data, "random.toml")
+    snap = sc.snapshot(0.0)
+    try:
+        p = plan(snap, PlannerSettings(alpha=alpha, iterations=500, refine_iterations=150), risk, seed=seed)
+    except PlanningError as exc:
+        assert exc.code in ("goal_unreachable", "no_solution")
+        return
+    tr = p.trajectory
+    assert np.all(sc.chart.clearance_at(tr.east_m, tr.north_m) >= sc.limits.land_clearance_m)
+    assert np.all(sc.chart.clearance_at(p.smoothed_enu_m[:, 0], p.smoothed_enu_m[:, 1]) >= sc.limits.land_clearance_m)
+    for tg in snap.targets:
+        te, tn = tg.position_at(tr.t_s)
+        assert np.min(np.hypot(te - tr.east_m, tn - tr.north_m)) >= tg.radius_m + sc.limits.safety_radius_m
