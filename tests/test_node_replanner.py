@@ -305,3 +305,61 @@ def test_urgent_flag_for_reactive_triggers_only():
     store.update_radar("t1", 0.0, 100.0, 0.0, 0.0, 1.2)
     assert rp.step() == "new_target"
     assert [c[3] for c in planner.calls] == [True, False, True]
+
+
+def test_results_that_keep_arriving_stale_raise_the_alarm():
+    clock, world, store, planner, rp, ev, veh = make(max_result_age_s=0.5)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    inner = rp.planner
+
+    def slow(snap, pid, seed, should_abort, urgent=False):
+        clock.t += 1.0                               # always slower than max_result_age_s
+        world.set_ownship(own(clock.t))
+        return inner(snap, pid, seed)
+
+    rp.planner = slow
+    for _ in range(rp.MAX_DISCARDS_WITHOUT_PLAN - 1):
+        rp.step()
+        assert not rp.alarm
+    rp.step()
+    assert rp.alarm and "stale" in rp.reason and veh.holding
+
+
+def test_invalid_served_plan_is_dropped_when_its_replacement_is_discarded():
+    from node_fakes import Check
+    clock, world, store, planner, rp, ev, veh = make(period_s=100.0, max_result_age_s=0.5)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    inner = rp.planner
+    rp.checker = lambda plan, snap, t: Check(False, "land_clearance", 0.5, 99.0)   # everything is now invalid
+
+    def slow(snap, pid, seed, should_abort, urgent=False):
+        clock.t += 1.0
+        world.set_ownship(own(clock.t))
+        return inner(snap, pid, seed)
+
+    rp.planner = slow
+    clock.t = 0.3                                                # past check_period_s
+    world.set_ownship(own(0.3))
+    assert rp.step() == "invalid"
+    assert rp.served is None and rp.alarm and veh.holding
+
+
+def test_goal_change_discard_is_not_an_alarm():
+    clock, world, store, planner, rp, ev, veh = make()
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    inner = rp.planner
+
+    def changer(snap, pid, seed, should_abort, urgent=False):
+        world.set_route("g2", [(50.0, 200.0)])
+        return inner(snap, pid, seed)
+
+    rp.planner = changer
+    clock.t = 1.1
+    world.set_ownship(own(1.1))
+    rp.step()
+    assert rp.discarded == 1 and not rp.alarm

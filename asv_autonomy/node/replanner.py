@@ -118,6 +118,7 @@ class Replanner:
         self._last_check_s = -math.inf
         self._holding = False
         self.superseded = 0
+        self._discards_in_row = 0
         self._abort_check_s = -math.inf
         self._last_was_superseded = False
         self._last_fail_log: tuple[str, float] = ("", -math.inf)
@@ -221,13 +222,13 @@ class Replanner:
     def _target_trigger(self, served: ServedPlan, snap: WorldSnapshot, now: float) -> str | None:
         return self._targets_changed(served.snapshot, snap, now)
 
-    def _targets_changed(self, old: WorldSnapshot, snap: WorldSnapshot, now: float) -> str | None:
-        before = {t.track_id: t for t in old.targets}
+    def _targets_changed(self, then: WorldSnapshot, snap: WorldSnapshot, now: float) -> str | None:
+        before = {t.track_id: t for t in then.targets}
         for t in snap.targets:
-            old = before.get(t.track_id)
-            if old is None:
+            prev = before.get(t.track_id)
+            if prev is None:
                 return "new_target"
-            e0, n0 = old.position_at(now)
+            e0, n0 = prev.position_at(now)
             e1, n1 = t.position_at(now)
             if math.hypot(float(e1) - float(e0), float(n1) - float(n0)) > self.config.target_change_m:
                 return "target_changed"
@@ -281,9 +282,7 @@ class Replanner:
         if now - snap.stamp_s > self.config.max_result_age_s or self.world.goal_version != gv:
             why = "goal changed" if self.world.goal_version != gv else f"snapshot {now - snap.stamp_s:.2f} s old"
             log.info("discarding plan %s: %s", plan_id, why)
-            with self._lock:
-                self.discarded += 1
-            self.poke()
+            self._discarded(goal_changed=self.world.goal_version != gv)
             return
         if self.checker is not None:
             try:
@@ -294,14 +293,13 @@ class Replanner:
                 chk = self.checker(plan, newest, now)
                 if not chk.valid:
                     log.info("discarding plan %s: invalid against newer snapshot (%s)", plan_id, chk.reason)
-                    with self._lock:
-                        self.discarded += 1
-                    self.poke()
+                    self._discarded()
                     return
         served = ServedPlan(plan, snap, route.goal_id, gv, trigger, now)
         with self._lock:
             self.served = served
             self.last_error = None
+            self._discards_in_row = 0
         self._set_state("tracking", f"plan {plan_id} ({trigger})", False)
         self._last_check_s = now
         if self.vehicle is not None:
@@ -334,28 +332,48 @@ class Replanner:
         with self._lock:
             self.failures += 1
             self.last_error = f"{code}: {message}"[:500]
-            served = self.served
         last_code, last_t = self._last_fail_log
         t = self.perf_clock()
         if code != last_code or t - last_t > 10.0:     # a stuck planner would otherwise log at 10 Hz
             log.warning("planning failed: %s: %s", code, message)
             self._last_fail_log = (code, t)
         # The served plan stays if it is still valid; otherwise nothing is safe to follow.
-        still_ok = False
-        if served is not None and self.checker is not None:
-            now = self.clock()
-            try:
-                snap, gv, _ = self.world.snapshot(now)
-                still_ok = gv == served.goal_version and bool(self.checker(served.plan, snap, now).valid)
-            except NotReady:
-                still_ok = False
-        elif served is not None:
-            still_ok = True
-        if not still_ok:
-            with self._lock:
-                self.served = None
-            self._set_state("alarm", f"no validated plan: {code}", True)
-            self._hold(f"no validated plan: {code}")
+        if not self._served_still_valid():
+            self._alarm(f"no validated plan: {code}")
+
+    # A plan that cannot be adopted (stale, goal changed, invalid on arrival) is dropped; the
+    # served one stays only while it is still valid, and without any plan for several attempts
+    # in a row the node raises the alarm rather than wait silently.
+    MAX_DISCARDS_WITHOUT_PLAN = 3
+
+    def _discarded(self, goal_changed: bool = False) -> None:
+        with self._lock:
+            self.discarded += 1
+            self._discards_in_row += 0 if goal_changed else 1
+            n = self._discards_in_row
+        if not goal_changed and not self._served_still_valid():
+            if self.served is not None or n >= self.MAX_DISCARDS_WITHOUT_PLAN:
+                self._alarm("no validated plan: results keep arriving stale or invalid")
+        self.poke()
+
+    def _served_still_valid(self) -> bool:
+        served = self.served
+        if served is None:
+            return False
+        if self.checker is None:
+            return True
+        now = self.clock()
+        try:
+            snap, gv, _ = self.world.snapshot(now)
+        except NotReady:
+            return False
+        return gv == served.goal_version and bool(self.checker(served.plan, snap, now).valid)
+
+    def _alarm(self, reason: str) -> None:
+        with self._lock:
+            self.served = None
+        self._set_state("alarm", reason, True)
+        self._hold(reason)
 
     def _not_ready(self, reason: str) -> None:
         if reason in ("no_ownship", "no_goal"):
