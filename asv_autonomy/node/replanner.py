@@ -8,8 +8,15 @@ runs the injected planner, and adopts the result only if
 * the goal did not change meanwhile, and
 * it still passes the checker against the newest snapshot.
 
-Meanwhile the previously validated plan keeps being served.  When there is no
-plan the node can stand behind, it raises an alarm and asks the vehicle to hold.
+Meanwhile the previously validated plan keeps being served -- but only while the
+checker still accepts it.  When there is no plan the node can stand behind
+(planning failed or results keep arriving stale/invalid, and the served plan is
+invalid or absent; own-ship state stale), it raises an alarm and asks the vehicle
+to hold; the next adopted plan resumes it.
+
+Reactive triggers (``URGENT_TRIGGERS``) ask the planner for its quick settings; a
+plan in flight is superseded (via ``should_abort``) when a target appears or
+changes or the goal moves, never twice in a row.
 
 Triggers: ``no_plan``, ``goal`` (goal/route changed), ``period``, ``new_target``,
 ``target_changed`` (a target's prediction moved more than ``target_change_m``
