@@ -60,6 +60,28 @@ def setup_signing(mav, key: bytes, *, link_id: int = 0, timestamp: int | None = 
     mav.signing.timestamp = max(int(mav.signing.timestamp), signing_timestamp(), int(timestamp or 0))
     # A callback that always refuses: pymavlink then counts unsigned rejections.
     mav.signing.allow_unsigned_callback = lambda _mav, _msg_id: False
+    _verify_before_replay_state(mav)
+
+
+def _verify_before_replay_state(mav) -> None:
+    """pymavlink (2.4.x) records a stream's timestamp *before* checking the signature, so
+    one forged frame -- or line noise in the unprotected signature block -- with a high
+    timestamp makes every later genuine frame "old" and locks the link out.  Check the
+    HMAC first; only authentic frames reach the replay logic."""
+    if getattr(mav, "_asv_verified_signing", False):
+        return
+    original = mav.check_signature
+
+    def check_signature(msgbuf, src_system, src_component):
+        h = hashlib.sha256()
+        h.update(mav.signing.secret_key)
+        h.update(msgbuf[:-6])
+        if h.digest()[:6] != bytes(msgbuf[-6:]):
+            return False
+        return original(msgbuf, src_system, src_component)
+
+    mav.check_signature = check_signature
+    mav._asv_verified_signing = True
 
 
 def signing_counters(mav) -> dict[str, int]:
