@@ -25,7 +25,6 @@ import argparse
 import json
 import logging
 import math
-import os
 import shutil
 import subprocess
 import sys
