@@ -277,6 +277,11 @@ def test_raw_ais_nmea_becomes_a_track(node_env):
         return st if st["received"].get("nmea", 0) >= 2 and st["tracks"]["ais"] >= 1 else None
     st = mon.wait_for(seen, "NMEA track in status")
     assert node.poll() is None
+    VALID["asv.status/v1"].validate(st)
+    enc = {e["track_id"]: e for e in st["encounters"]}
+    assert "ais:244000123" in enc
+    own_e, own_n = 0.0, 0.0
+    assert enc["ais:244000123"]["range_m"] == pytest.approx(math.hypot(250.0 - own_e, -80.0 - own_n), abs=15.0)
     # the new target shows up in the next plan's snapshot: a replan was triggered by it
     mon.wait_for(lambda: any(p["trigger"] == "new_target" for _, p in mon.plans), "new_target replan")
 

@@ -487,13 +487,18 @@ class Node:
         except Exception as exc:     # a broken link must not take status down
             vehicle = {"error": str(exc)[:200]}
         now_utc = self._now_utc()
+        own = self.world.ownship()
+        enc = None
+        if own is not None:
+            enc = [{"track_id": e.track_id, "range_m": round(e.range_m, 2), "tcpa_s": round(e.tcpa_s, 2),
+                    "dcpa_m": round(e.dcpa_m, 2)} for e in self.store.encounters(own, now)[:10]]
         return wire.StatusMsg(
             self.vid, now_utc if now_utc is not None else time.time(), state_override or rp.state, bool(rp.alarm),
             str(rp.reason)[:500], time.monotonic() - self._started_mono,
             served.plan.plan_id if served else None,
             max(0.0, now - served.adopted_s) if served else None,
             route.goal_id if route else None, received, rejected, dict(rp.replans), rp.planner_stats(),
-            self.store.counts(), vehicle)
+            self.store.counts(), vehicle, enc)
 
     def _publish_status(self, state_override: str | None = None) -> None:
         pub = self._pubs.get("status")

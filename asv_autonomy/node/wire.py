@@ -227,6 +227,12 @@ SPECS: dict[str, tuple[F, ...]] = {
         F("tracks", "object", "Live tracks in the store.", items=(
             F("ais", "integer", "", lo=0), F("radar", "integer", "", lo=0), F("fused", "integer", "", lo=0))),
         F("vehicle", "any", "Vehicle link state as reported by the commander (free-form object)."),
+        F("encounters", "array", "Up to 10 live targets, smallest DCPA first: constant-velocity CPA of own "
+          "ship and target.", required=False, max_len=50, items=F("", "object", "", items=(
+              F("track_id", "string", "Fused target id: 'ais:<mmsi>' or 'radar:<track_id>'.", max_len=80),
+              F("range_m", "number", "Distance now, m.", lo=0.0),
+              F("tcpa_s", "number", "Time to the closest point of approach, s (0 when opening).", lo=0.0),
+              F("dcpa_m", "number", "Distance at the closest point of approach, m.", lo=0.0)))),
     ),
 }
 
@@ -599,6 +605,7 @@ class StatusMsg:
     planner: dict
     tracks: dict
     vehicle: dict = field(default_factory=dict)
+    encounters: list | None = None
     frame: str = "none"
     schema: str = "asv.status/v1"
 
