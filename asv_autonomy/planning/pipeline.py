@@ -101,21 +101,24 @@ def profile_curve(prep: PreparedProblem, east, north, t_s, heading_rad, speed_mp
     return tuple(out)
 
 
+def enters_target_domain(targets: np.ndarray, e, n, t) -> bool:
+    """Does any timed sample fall inside any target's hard domain (hull + own safety radius)
+    at that sample's time?  Each target against its own radius, exactly (no planning margin)."""
+    for tj in targets:
+        dx = tj[0] + tj[2] * (t - tj[4]) - e
+        dy = tj[1] + tj[3] * (t - tj[4]) - n
+        if np.any(dx * dx + dy * dy < tj[5] ** 2):
+            return True
+    return False
+
+
 def _curve_ok(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, settings: PlannerSettings) -> bool:
     pc, pg, dtarget, clear = profile_curve(prep, e, n, t, heading)
     if np.any(clear < exact_clearance_required(prep.problem.land_clearance_m, prep.problem.start_enu_m,
                                                prep.problem.start_clearance_m, e, n, snapshot.chart.resolution_m)):
         return False   # exact requirement, without the planning margin
-    if snapshot.targets:
-        radii = prep.rd.targets[:, 5]
-        # distance to the *nearest* target vs the largest domain is conservative with many targets
-        # of mixed size; check each target exactly instead.
-        for j in range(radii.shape[0]):
-            tj = prep.rd.targets[j]
-            dx = tj[0] + tj[2] * (t - tj[4]) - e
-            dy = tj[1] + tj[3] * (t - tj[4]) - n
-            if np.any(dx * dx + dy * dy < tj[5] ** 2):
-                return False
+    if enters_target_domain(prep.rd.targets, e, n, t):
+        return False
     if settings.hard_risk_limit is not None:
         w = prep.rd.weights
         if np.any(w[0] * pc + w[1] * pg > settings.hard_risk_limit):
@@ -287,12 +290,8 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     if np.any(clear < exact_clearance_required(land_req, problem.start_enu_m, problem.start_clearance_m, e, n,
                                                snapshot.chart.resolution_m)):
         return PlanCheck(False, "land_clearance", hmax, dmin)
-    for j in range(rd.targets.shape[0]):
-        tj = rd.targets[j]
-        dx = tj[0] + tj[2] * (t - tj[4]) - e
-        dy = tj[1] + tj[3] * (t - tj[4]) - n
-        if np.any(dx * dx + dy * dy < tj[5] ** 2):
-            return PlanCheck(False, "target_domain", hmax, dmin)
+    if enters_target_domain(rd.targets, e, n, t):
+        return PlanCheck(False, "target_domain", hmax, dmin)
     if settings.hard_risk_limit is not None and hmax > settings.hard_risk_limit:
         return PlanCheck(False, "hard_risk_limit", hmax, dmin)
     return PlanCheck(True, "", hmax, dmin)
