@@ -278,6 +278,10 @@ class Replanner:
         except PlanningError as exc:
             self._planning_failed(exc.code, exc.message)
             return
+        except Exception as exc:    # a planner bug is a planning failure too: keep the plan only while valid
+            log.exception("planner raised")
+            self._planning_failed("planner_error", f"{type(exc).__name__}: {exc}")
+            return
         finally:
             dt = self.perf_clock() - t0
             with self._lock:
