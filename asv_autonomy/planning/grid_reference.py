@@ -30,7 +30,7 @@ MOVES = np.array([(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-
                   (1, 2), (2, 1), (-1, 2), (-2, 1), (1, -2), (2, -1), (-1, -2), (-2, -1)], dtype=np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _grid_edges(rd, cfg, free, e0, n0, g, t_node, use_risk, rows, cols, w):
     ny, nx = free.shape
     m = 0

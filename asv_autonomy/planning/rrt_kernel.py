@@ -1,5 +1,7 @@
 """Compiled inner loops of RA-RRT* (numba).
 
+The heavy kernels release the GIL (nogil=True) so the node keeps ingesting while it plans.
+
 The Python side (:mod:`asv_autonomy.planning.rrt_star`) owns the problem, the
 sampler settings, the objective weights and the termination condition; this
 module grows the tree a chunk of iterations at a time over plain arrays, so the
@@ -282,7 +284,7 @@ def _sample(rd, cfg, sw, tree):
     return 0.0, 0.0, False
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def grow(rd, cfg, sw, tree, n_iter):
     """Run up to n_iter RA-RRT* iterations (sample, steer, validate, choose parent, rewire)."""
     cap = tree.xy.shape[0]
@@ -411,7 +413,7 @@ def best_goal_node(tree):
 
 
 # ----------------------------------------------------------------------------- whole paths
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def evaluate_path(rd, cfg, path):
     """(valid, J, D, B) of a polyline with arrival times from its own arc length."""
     dist = 0.0
@@ -486,7 +488,7 @@ def _shortcut_pass(rd, cfg, cur, pd, pj, j_cur, n_try, rng, allow_equal):
     return cur, pd, pj, j_cur
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def refine_path(rd, cfg, path, n_iter, rng):
     """Local post-optimisation on the same objective (OMPL PathSimplifier-like):
     random shortcuts, then subdivision and random vertex moves with a shrinking step.
@@ -551,7 +553,7 @@ def refine_path(rd, cfg, path, n_iter, rng):
     return cur, j_cur
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def path_profile(rd, cfg, e, n, t, heading_ve, heading_vn, out_pc, out_pg, out_dtarget, out_clear):
     """Per-sample probabilities, target distance and land clearance along a timed curve."""
     for i in range(e.shape[0]):

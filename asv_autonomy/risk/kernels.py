@@ -121,7 +121,7 @@ def point_hazard(rd, e, n, t, ve, vn):
     return rd.weights[0] * pc + rd.weights[1] * pg
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def evaluate_points(rd, east, north, t, ve, vn, out_pc, out_pg):
     for i in range(east.shape[0]):
         pc, pg = point_probs(rd, east[i], north[i], t[i], ve[i], vn[i])
@@ -129,7 +129,7 @@ def evaluate_points(rd, east, north, t, ve, vn, out_pc, out_pg):
         out_pg[i] = pg
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def lookup_indices(rd, flat_idx, out_pc, out_pg):
     """Pure table lookup from precomputed flat evidence indices (the table's raw speed)."""
     for i in range(flat_idx.shape[0]):
