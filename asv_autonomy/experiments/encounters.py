@@ -270,3 +270,31 @@ def write_scenario(scenario: dict, path: str | Path, comment: str = "") -> Path:
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(to_toml(scenario, comment))
     return p
+
+
+def soak_scenario(seed: int = 0, legs: int = 200) -> dict[str, Any]:
+    """Open water for long runs (``bench soak``): the own ship shuttles between (0, 0) and
+    (0, L); three targets shuttle on routes across and along its track, so there is
+    always traffic to plan around.  ``legs``: route waypoints per target (ping-pong)."""
+    rng = np.random.default_rng([seed, 99])
+    L = 150.0
+    shuttles = [((70.0, 0.45 * L), (-70.0, 0.45 * L), 1.2),        # crossing
+                ((12.0, L + 30.0), (12.0, -30.0), 1.0),            # along the track, offset
+                ((-60.0, 0.8 * L), (60.0, 0.2 * L), 1.5)]          # diagonal
+    targets = []
+    for k, (a, b, v) in enumerate(shuttles):
+        route = [b if i % 2 == 0 else a for i in range(legs)]
+        c = math.degrees(math.atan2(b[0] - a[0], b[1] - a[1]))
+        t = _target(f"shuttle-{k + 1}", k, a[0], a[1], c, v * float(rng.uniform(0.9, 1.1)), rng, route=route)
+        targets.append(t)
+    return {
+        "scenario": {"name": f"soak-{seed}", "description": "own ship shuttling through shuttling traffic (bench soak)"},
+        "datum": dict(DATUM),
+        "bounds": {"east_min_m": -100.0, "east_max_m": 100.0, "north_min_m": -50.0, "north_max_m": L + 50.0},
+        "chart": {"resolution_m": 1.0, "default_depth_m": 10.0, "land": [], "depth_area": []},
+        "start": {"east_m": 0.0, "north_m": 0.0, "heading_deg": 0.0, "speed_mps": 0.0},
+        "goal": {"east_m": 0.0, "north_m": L, "radius_m": 3.0},
+        "ownship": dict(OWNSHIP),
+        "targets": targets,
+        "planner": {"alpha": 0.5},
+    }
