@@ -67,6 +67,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--ready-file", default=None, help="write {ports, clock} JSON here once listening")
     parser.add_argument("--report-out", default=None, help="write the ground-truth outcome JSON here at exit")
+    parser.add_argument("--exit-with-parent", action="store_true",
+                        help="stop when the process that started us goes away (used by the demo)")
 
 
 def build(args):
@@ -130,8 +132,12 @@ def main(args) -> int:
                            "speedup": runner.clock.speedup, "pid": os.getpid()}, f)
             os.replace(tmp, args.ready_file)
         log.warning("sim up: autopilot %s, speedup %g", runner.ports or args.autopilot, args.speedup)
+        parent = os.getppid()
         while not stop.wait(0.1):
             if args.duration_s > 0 and runner.clock.now_s() >= args.duration_s:
+                break
+            if args.exit_with_parent and os.getppid() != parent:
+                log.warning("sim: parent process gone, stopping")
                 break
     finally:
         if args.report_out:

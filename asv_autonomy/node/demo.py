@@ -170,7 +170,7 @@ def _start_sim(args, tmp: Path, zport: int, mport: int | None, epoch: float,
     cmd = [sys.executable, "-m", "asv_autonomy", "sim", str(args.scenario), "--vessel-id", args.vessel_id,
            "--speedup", repr(float(args.speedup)), "--clock-epoch", repr(epoch), "--zenoh-mode", "client",
            "--zenoh-connect", f"tcp/127.0.0.1:{zport}", "--ready-file", str(ready), "--report-out", str(report),
-           "--ekf-delay-s", repr(float(args.ekf_delay_s)), "--seed", str(args.seed)]
+           "--ekf-delay-s", repr(float(args.ekf_delay_s)), "--seed", str(args.seed), "--exit-with-parent"]
     if args.signing_key:
         cmd += ["--signing-key", str(args.signing_key)]
     if mport is not None:
