@@ -1,0 +1,137 @@
+"""Encounter templates and the safety campaign (`asv-autonomy bench safety`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from asv_autonomy.experiments import bench_safety, encounters as enc
+from asv_autonomy.scenario import load_scenario, parse_scenario
+
+
+def _unavoided_cpa_m(sc) -> float:
+    """Closest approach if the own ship sails straight at cruise speed after the nominal
+    start-up delay and nobody manoeuvres (targets follow their routes, as in the simulator)."""
+    from sim_bridge.traffic import TrafficModel
+    model = TrafficModel.from_scenario(sc)
+    L = math.hypot(sc.goal.east_m - sc.start.east_m, sc.goal.north_m - sc.start.north_m)
+    v = sc.limits.cruise_speed_mps
+    best = math.inf
+    for t in np.arange(0.0, enc.OWN_DELAY_S + L / v + 5.0, 0.2):
+        s = min(max(0.0, (t - enc.OWN_DELAY_S) * v), L)
+        for tg in model.targets:
+            best = min(best, math.hypot(tg.east_m - sc.start.east_m, tg.north_m - (sc.start.north_m + s)))
+        model.advance(0.2)
+    return best
+
+
+@pytest.mark.parametrize("template", enc.TEMPLATES)
+def test_every_template_is_a_valid_scenario_on_a_collision_course(template):
+    for seed in range(6):
+        d = enc.make_encounter(template, seed)
+        sc = parse_scenario(tomllib.loads(enc.to_toml(d, "comment")), f"{template}-{seed}")
+        assert sc.name == f"{template}-{seed}" and sc.targets
+        # without avoidance the target would violate the own ship's safety domain
+        assert _unavoided_cpa_m(sc) < sc.limits.safety_radius_m + 3.0, (template, seed)
+    assert enc.make_encounter(template, 3) == enc.make_encounter(template, 3)       # seeded
+    assert enc.make_encounter(template, 3) != enc.make_encounter(template, 4)
+
+
+def test_template_specifics():
+    multi = [len(enc.make_encounter("multi", s)["targets"]) for s in range(10)]
+    assert min(multi) >= 2 and max(multi) <= 3
+    turning = enc.make_encounter("turning", 0)["targets"][0]
+    legs = [turning["course_deg"]] + [math.degrees(math.atan2(b[0] - a[0], b[1] - a[1])) % 360
+                                      for a, b in zip(turning["route"], turning["route"][1:])]
+    assert abs(((legs[1] - legs[0] + 180) % 360) - 180) > 45          # it really turns
+    ch = enc.make_encounter("channel", 0)["chart"]
+    assert len(ch["land"]) == 3 and {a["depth_m"] for a in ch["depth_area"]} == {0.3, 0.9}
+    over = enc.make_encounter("overtaken", 0)["targets"][0]
+    assert over["north_m"] < 0 and over["speed_mps"] > enc.OWNSHIP["cruise_speed_mps"]
+    with pytest.raises(ValueError, match="unknown encounter template"):
+        enc.make_encounter("zigzag", 0)
+
+
+def test_campaign_cycles_templates_and_toml_round_trips(tmp_path):
+    items = enc.campaign(20, seed0=5)
+    assert [i[0] for i in items[:8]] == [f"{t}-5" for t in enc.TEMPLATES]
+    assert items[8][0] == "head_on-6"
+    p = enc.write_scenario(items[7][2], tmp_path / "x.toml", "two\nlines")
+    text = p.read_text()
+    assert text.startswith("# two\n# lines\n") and tomllib.loads(text) == json.loads(json.dumps(items[7][2]))
+    assert load_scenario(p).name == "channel-5"
+    soak = parse_scenario(tomllib.loads(enc.to_toml(enc.soak_scenario(0))), "soak")
+    assert len(soak.targets) == 3 and all(len(t.route_enu_m) == 200 for t in soak.targets)
+
+
+def test_generated_file_plans_offline(tmp_path):
+    from asv_autonomy.planning import cli as plan_cli
+    path = enc.write_scenario(enc.make_encounter("channel", 2), tmp_path / "channel-2.toml")
+    p = argparse.ArgumentParser()
+    plan_cli.configure_parser(p)
+    args = p.parse_args([str(path), "--out", str(tmp_path / "out"), "--no-png"])
+    assert plan_cli.main(args) == 0
+    plan = json.loads((tmp_path / "out" / "plan.json").read_text())
+    assert plan and (tmp_path / "out" / "plan.geojson").exists()
+
+
+# --------------------------------------------------------------------------- campaign mechanics
+def _fake_runner(bad: set[str]):
+    def run(task):
+        fail = task["key"] in bad
+        return {"key": task["key"], "encounter": task["encounter"], "template": task["template"], "seed": task["seed"],
+                "alpha": task["alpha"], "arrived": True, "collision": fail, "hull_contacts": 0, "groundings": 0,
+                "min_target_m": 20.0, "min_domain_m": 3.0 if fail else 12.0, "min_shore_m": 50.0,
+                "min_clearance_m": 40.0, "time_overhead": 0.1, "path_overhead": 0.05, "replans": 10, "error": None,
+                "wall_s": 0.0}
+    return run
+
+
+def test_campaign_is_resumable_and_writes_reproducing_failures(tmp_path):
+    bad = {"crossing_port-0@1"}
+    rows, recs = bench_safety.run_campaign(4, [0.5, 1.0], out_dir=tmp_path, max_runs=5, progress=False,
+                                           runner=_fake_runner(bad))
+    assert len(recs) == 5
+    rows, recs = bench_safety.run_campaign(4, [0.5, 1.0], out_dir=tmp_path, progress=False, runner=_fake_runner(bad))
+    assert len(recs) == 8 and len((tmp_path / "results.jsonl").read_text().splitlines()) == 8   # no run twice
+    by = {r["alpha"]: r for r in rows}
+    assert by[0.5]["collisions"] == 0 and by[1.0]["collisions"] == 1 and by[1.0]["failed_runs"] == ["crossing_port-0@1"]
+    f = tmp_path / "failures" / "crossing_port-0-a1.toml"
+    assert f.exists() and "reproduce: asv-autonomy demo FILE --alpha 1" in f.read_text()
+    sc = load_scenario(f)
+    assert sc.planner["alpha"] == 1.0 and sc.name == "crossing_port-0"
+    md = bench_safety.markdown(rows, recs, [0.5, 1.0], {"encounters": 4, "templates": enc.TEMPLATES[:4],
+                                                        "speedup": 8, "timeout_s": 240, "command": "x"})
+    assert "| 1 (baseline, geometry only) | 4 | 4 | 1 |" in md and "`crossing_port-0@1`" in md
+
+
+def test_summarise_run_counts_domain_violations_not_only_hull_contact():
+    sc = enc.make_encounter("head_on", 0)
+    rep = {"arrived": True, "arrival_time_s": 80.0, "path_length_m": 140.0, "min_distance_target_m": {"tgt-1": 9.0},
+           "min_hull_margin_m": {"tgt-1": 2.0}, "collisions": 0, "groundings": 0, "min_distance_land_m": 99.0,
+           "replans": 12, "planner": {"mean_time_s": 0.05}}
+    r = bench_safety.summarise_run(rep, sc)
+    own_r = 0.5 * math.hypot(enc.OWNSHIP["length_m"], enc.OWNSHIP["beam_m"])
+    assert r["min_domain_m"] == pytest.approx(2.0 + own_r, abs=1e-3) and r["collision"] is True
+    assert r["hull_contacts"] == 0
+    L = sc["goal"]["north_m"]
+    assert r["path_overhead"] == pytest.approx(140.0 / L - 1) and r["time_overhead"] == pytest.approx(80.0 / (L / 2.0) - 1)
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_closed_loop_campaign_on_a_handful_of_seeds(tmp_path):
+    """Two encounters, risk-aware and the geometry-only baseline, at 10x: the real loop."""
+    rows, recs = bench_safety.run_campaign(2, [0.5, 1.0], out_dir=tmp_path, speedup=10.0, timeout_s=200.0,
+                                           progress=False)
+    assert len(recs) == 4 and not any(r["error"] for r in recs), recs
+    for r in recs:
+        assert r["arrived"] and r["groundings"] == 0 and r["hull_contacts"] == 0, r
+        assert r["replans"] >= 2 and r["min_domain_m"] is not None
+    risk_aware = [r for r in recs if r["alpha"] == 0.5]
+    assert all(not r["collision"] for r in risk_aware), risk_aware
