@@ -101,8 +101,10 @@ def test_live_view_from_contract_messages(hub, harbour):
     with start_monitor(client_inserts(port), ["asv1"], scenario="harbour") as mon:
         wait_for(lambda: api(mon.url)["live"]["vessels"]["asv1"]["online"], what="node liveliness")
         publish(node, sv.samples(2.0))
-        snap = wait_for(lambda: (s := api(mon.url))["risk/asv1"]["risk"] and s["plan/asv1"]["plan"] and s,
-                        what="plan and risk map")
+        # every key is decoded independently (keep-latest per key): wait for all of them
+        snap = wait_for(lambda: (s := api(mon.url))["risk/asv1"]["risk"] and s["plan/asv1"]["plan"]
+                        and s["live"]["vessels"]["asv1"]["status"] and s["live"]["vessels"]["asv1"]["targets"] and s,
+                        what="plan, risk map, status and targets")
         live = snap["live"]["vessels"]["asv1"]
         assert live["ownship"] is not None and [t["id"] for t in live["targets"]] == ["257000001"]
         assert live["status"]["state"] == "tracking" and live["status"]["rejected"] == {"stamp_past": 2}

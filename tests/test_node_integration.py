@@ -16,6 +16,7 @@ from pathlib import Path
 
 import jsonschema
 import pytest
+import zenoh
 
 from asv_autonomy.node import keys, wire
 from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_session
@@ -170,10 +171,12 @@ def test_bad_input_is_counted_and_not_fatal(node_env):
     bad = [b"{oops", b'{"schema":"asv.ownship_state/v1"}', b"[1]", b"x" * 70000,
            wire.encode_ownship_state(wire.OwnShipStateMsg(VID, time.time() + 3600, 59.9, 10.7, 0.0, 0.0)),
            wire.encode_ownship_state(wire.OwnShipStateMsg("otherboat", time.time(), 59.9, 10.7, 0.0, 0.0))]
+    # BLOCK: under load the default (DROP) may shed a sample, and every one of these must arrive
+    block = zenoh.CongestionControl.BLOCK
     for b in bad:
-        mon.s.put(keys.ownship_state(VID), b)
-    mon.s.put(keys.radar_track(VID, "x"), b'{"schema":"asv.radar_track/v1","lat_deg":NaN}')
-    mon.s.put(keys.ais_nmea(VID), b"!AIVDM,garbage")
+        mon.s.put(keys.ownship_state(VID), b, congestion_control=block)
+    mon.s.put(keys.radar_track(VID, "x"), b'{"schema":"asv.radar_track/v1","lat_deg":NaN}', congestion_control=block)
+    mon.s.put(keys.ais_nmea(VID), b"!AIVDM,garbage", congestion_control=block)
     want = {"malformed_json", "missing_field", "not_an_object", "oversized", "stamp_future", "vessel_mismatch",
             "non_finite", "bad_nmea"}
 
@@ -182,7 +185,11 @@ def test_bad_input_is_counted_and_not_fatal(node_env):
             return None
         rej = mon.status[-1][1]["rejected"]
         return rej if want <= set(rej) else None
-    rej = mon.wait_for(seen, "rejection counters")
+    try:
+        rej = mon.wait_for(seen, "rejection counters", timeout=30.0)
+    except AssertionError:
+        last = mon.status[-1][1]["rejected"] if mon.status else None
+        raise AssertionError(f"missing rejection reasons {sorted(want - set(last or {}))}; last counters {last}")
     assert all(v >= 1 for v in rej.values())
     assert node.poll() is None
     # still planning afterwards
