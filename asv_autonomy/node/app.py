@@ -565,6 +565,10 @@ def main(args) -> int:
     try:
         cfg = _overrides(load_config(args.config), args)
         planner_settings(cfg)
+        from .config import tls_file_problems
+        missing = tls_file_problems(cfg)
+        if missing:     # TLS configured but its files absent: refuse, never fall back or retry forever
+            raise ConfigError(f"{cfg.source}: " + "; ".join(missing))
         if args.check_config:
             from ..scenario import load_scenario
             load_scenario(cfg.scenario)

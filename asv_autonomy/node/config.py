@@ -313,3 +313,29 @@ def load_config(path: str | Path | None = None) -> NodeConfig:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{label}: not valid TOML: {exc}") from None
     return parse_config(data, label)
+
+
+TLS_FILE_KEYS = ("root_ca_certificate", "listen_certificate", "listen_private_key",
+                 "connect_certificate", "connect_private_key")
+
+
+def tls_file_problems(cfg: NodeConfig) -> list[str]:
+    """TLS files the Zenoh section names that are missing or unreadable, and TLS
+    endpoints without a CA; empty without TLS.  Checked at start (not at parse time,
+    so a boat's config can be validated on a laptop without its keys)."""
+    import os
+    items = cfg.zenoh_json5()
+    tls = {k.rsplit("/", 1)[-1]: v for k, v in items.items() if k.startswith("transport/link/tls/")}
+    endpoints = list(items.get("listen/endpoints", [])) + list(items.get("connect/endpoints", []))
+    problems = []
+    for key in TLS_FILE_KEYS:
+        path = tls.get(key)
+        if path is None:
+            continue
+        if not Path(str(path)).is_file():
+            problems.append(f"zenoh.extra transport/link/tls/{key}: {path} does not exist")
+        elif not os.access(str(path), os.R_OK):
+            problems.append(f"zenoh.extra transport/link/tls/{key}: {path} is not readable")
+    if any(str(e).startswith("tls/") for e in endpoints) and "root_ca_certificate" not in tls:
+        problems.append("zenoh: tls/ endpoint without transport/link/tls/root_ca_certificate")
+    return problems
