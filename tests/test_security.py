@@ -195,3 +195,33 @@ def test_access_control_on_plain_tcp_with_user_password(tmp_path):
             assert _wait(lambda: sum(got.values()) >= 20, 5.0), got
             time.sleep(0.5)
     assert got == Counter({(keys.ais_track(VID, 257000001), b"ok"): 10, (keys.ownship_state(VID), b"ok"): 10})
+
+
+def _tls_node_toml(tmp_path, kd: Path) -> Path:
+    p = tmp_path / "tls-node.toml"
+    p.write_text(f"""
+[node]
+vessel_id = "{VID}"
+scenario = "harbour"
+[zenoh]
+mode = "client"
+listen = []
+connect = ["tls/127.0.0.1:{_free_port()}"]
+extra = {{ "transport/link/tls/root_ca_certificate" = "{kd}/tls/ca.pem", "transport/link/tls/enable_mtls" = true, "transport/link/tls/connect_certificate" = "{kd}/tls/asv-node.pem", "transport/link/tls/connect_private_key" = "{kd}/tls/asv-node-key.pem" }}
+[publish]
+risk_map = false
+""")
+    return p
+
+
+def test_node_refuses_to_start_with_tls_enabled_but_files_missing(tmp_path, pki):
+    import argparse
+    from asv_autonomy.node import app
+    parser = argparse.ArgumentParser()
+    app.configure_parser(parser)
+    kd, _ = pki
+    ok = _tls_node_toml(tmp_path, kd)
+    assert app.main(parser.parse_args(["--config", str(ok), "--check-config"])) == 0
+    missing = _tls_node_toml(tmp_path, tmp_path / "no-keys-here")
+    for extra in (["--check-config"], []):       # validation, and a real start: both refuse, before any I/O
+        assert app.main(parser.parse_args(["--config", str(missing), *extra])) == 2
