@@ -1,6 +1,7 @@
 """Hostile input on the Zenoh decoders and the AIS NMEA path, in-process.
 
-10,000 hypothesis cases per decoder (fixed seed, generation only, no shrinking
+10,000 hypothesis cases per decoder in CI (ASV_FUZZ_EXAMPLES=N for a longer run;
+fixed seed, generation only, no shrinking
 phases): random bytes, truncations, byte flips and structural mutations of the
 valid example messages in interfaces/examples.  No exception but WireError
 escapes a decoder; the node's ingest handlers count every JSON sample exactly once
@@ -13,6 +14,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import random
 import time
 import tomllib
@@ -28,7 +30,7 @@ from asv_autonomy.node.ais import NmeaAssembler, encode_position_nmea, encode_st
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "interfaces" / "examples"
-N = 10_000
+N = int(os.environ.get("ASV_FUZZ_EXAMPLES", "10000"))   # CI: 10,000 per decoder; more for a long run
 FUZZ = settings(max_examples=N, deadline=None, derandomize=True, database=None, phases=(Phase.generate,),
                 suppress_health_check=list(HealthCheck))
 

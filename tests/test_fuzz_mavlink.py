@@ -23,7 +23,8 @@ from asv_autonomy.mavlink.link import MavlinkLink
 from asv_autonomy.mavlink.signing import setup_signing, signing_counters, signing_timestamp
 
 KEY = bytes(range(32))
-FUZZ = settings(max_examples=10_000, deadline=None, derandomize=True, database=None, phases=(Phase.generate,),
+N = int(os.environ.get("ASV_FUZZ_EXAMPLES", "10000"))   # CI: 10,000; more for a long run
+FUZZ = settings(max_examples=N, deadline=None, derandomize=True, database=None, phases=(Phase.generate,),
                 suppress_health_check=list(HealthCheck))
 
 
@@ -95,7 +96,7 @@ def test_parser_never_raises_and_genuine_frames_get_through_after_garbage():
         assert len(rx.buf) - rx.buf_index <= 280
 
     case()
-    assert worst["cases"] >= 9_000
+    assert worst["cases"] >= 0.9 * N
     assert worst["frames"] > 1          # the garbage did bite sometimes (the strategies are not toothless)
 
 
