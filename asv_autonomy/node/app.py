@@ -209,6 +209,12 @@ class Node:
                                 config.goal.radius_m or self.scenario.goal.radius_m)
         self._initial_goal()
         # the vehicle link last: it may start threads/sockets that a failed start-up would leak
+        if vehicle is None and config.mavlink is not None:
+            from ..mavlink.mission import chart_segment_checker
+
+            # static fallback for mission segments (land only) when no plan-specific check applies
+            vehicle = create_vehicle(config.mavlink, self.datum, segment_ok=chart_segment_checker(
+                self.scenario.chart, self.scenario.limits.land_clearance_m))
         self.vehicle = vehicle if vehicle is not None else create_vehicle(config.mavlink, self.datum)
         wait_scale = 1.0
         if isinstance(self.clock, MessageClock):
@@ -222,6 +228,10 @@ class Node:
                         config.replan.max_result_age_s * wait_scale)
         self.replanner = Replanner(self.world, self.core.planner, self.core.checker, self.clock.now_s,
                                    config.replan, self.vehicle, self, wait_scale=wait_scale, datum=self.datum)
+        if hasattr(self.vehicle, "set_segment_checker_factory"):
+            # mission waypoints are checked against the snapshot the plan was made from (land and
+            # every target's domain at the predicted passing time), not just the static chart
+            self.vehicle.set_segment_checker_factory(self._segment_checker_for)
         self.received: Counter = Counter()
         self.rejected: Counter = Counter()
         self._count_lock = threading.Lock()
@@ -457,6 +467,14 @@ class Node:
             query.reply(query.key_expr, b, encoding=wire.zenoh_encoding("asv.plan/v1"))
 
     # ------------------------------------------------------------------ replanner events
+    def _segment_checker_for(self, plan: Plan):
+        from ..mavlink.mission import plan_segment_checker
+
+        served = self.replanner.served
+        if served is None or served.plan.plan_id != plan.plan_id:
+            return None
+        return plan_segment_checker(plan, served.snapshot)
+
     def on_plan(self, served: ServedPlan) -> None:
         msg = plan_to_msg(served, self.vid, self.clock, self.datum, self.config.publish.plan_max_samples)
         b = wire.encode_plan(msg)

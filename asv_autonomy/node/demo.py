@@ -55,6 +55,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ekf-delay-s", type=float, default=3.0, help="simulated autopilot: seconds until arming is possible")
     parser.add_argument("--out", default=None, help="write the report JSON here")
     parser.add_argument("--keep-logs", default=None, metavar="DIR", help="keep the simulator log here")
+    parser.add_argument("--record", default=None, metavar="FILE",
+                        help="record every Zenoh sample of the run (JSON lines, .gz ok); replay it with "
+                             "'asv-autonomy monitor --replay FILE' or render it with 'asv-autonomy plot'")
 
 
 # --------------------------------------------------------------------------- terminal progress
@@ -156,7 +159,7 @@ def _node_config(args, sc, zport: int, mav_url: str):
         "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{zport}"], "connect": [], "lease_ms": 2000},
         "replan": {"seed": int(args.seed), "max_result_age_s": 1.5 * stretch},
         "ingest": {"ownship_timeout_s": 5.0 * stretch},
-        "publish": {"risk_map": False},
+        "publish": {"risk_map": True, "risk_map_period_s": 2.0},
         "planner": planner,
         "mavlink": {"url": mav_url, "allow_arm": True, "allow_auto": True,
                     **({"signing_key_file": str(args.signing_key)} if args.signing_key else {})},
@@ -200,7 +203,8 @@ def _start_web_monitor(session, args, sc):
         return None
     for port in dict.fromkeys((int(args.monitor_port), 0)):
         try:
-            return start_monitor(None, [args.vessel_id], "127.0.0.1", port, sc, session=session)
+            return start_monitor(None, [args.vessel_id], "127.0.0.1", port, sc, session=session,
+                                 record_path=getattr(args, "record", None))
         except OSError as exc:
             log.warning("web monitor on port %d: %s", port, exc)
         except Exception:
@@ -220,7 +224,7 @@ def _stop_proc(proc: subprocess.Popen) -> None:
 
 
 def run_demo(args, out=sys.stdout) -> dict:
-    from ..mavlink.mission import chart_segment_checker, plan_segment_checker
+    from ..mavlink.mission import chart_segment_checker
     from ..scenario import load_scenario
     from sim_bridge.clock import SimClock
     from .app import Node
@@ -251,12 +255,7 @@ def run_demo(args, out=sys.stdout) -> dict:
         vehicle.close()
         raise
 
-    def checker_for(plan):
-        served = node.replanner.served
-        if served is None or served.plan.plan_id != plan.plan_id:
-            return None
-        return plan_segment_checker(plan, served.snapshot)
-    vehicle.set_segment_checker_factory(checker_for)
+    # (the node installs the plan-specific segment check on the vehicle itself)
     # Plan once before the clock starts: compiling the planner kernels on a cold
     # cache takes wall seconds that would otherwise be simulated minutes at --speedup.
     t0 = time.monotonic()
@@ -268,7 +267,7 @@ def run_demo(args, out=sys.stdout) -> dict:
     epoch = time.time()
     clock = SimClock(epoch, float(args.speedup))
     t_wall0 = time.monotonic()
-    sim = monitor = msession = web = None
+    sim = monitor = msession = web = recorder = None
     result: dict = {}
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
@@ -281,6 +280,12 @@ def run_demo(args, out=sys.stdout) -> dict:
                 web = _start_web_monitor(msession, args, sc)
                 if web is not None:
                     out.write(f"monitor: {web.url}\n")
+            if getattr(args, "record", None) and web is None:
+                from ..monitor.record import start_recorder
+
+                recorder = start_recorder(None, args.record, [args.vessel_id], session=msession)
+            if getattr(args, "record", None):
+                out.write(f"recording to {args.record}\n")
             tty = hasattr(out, "isatty") and out.isatty() and not args.headless
             next_line = 0.0
             arrived_at = None
@@ -313,11 +318,12 @@ def run_demo(args, out=sys.stdout) -> dict:
             pstats = node.replanner.planner_stats()
             mon_min = dict(monitor.min_target_m) if monitor is not None else {}
         finally:
-            if web is not None:
-                try:
-                    web.close()
-                except Exception:
-                    log.exception("web monitor close failed")
+            for closable, what in ((web, "web monitor"), (recorder, "recorder")):
+                if closable is not None:
+                    try:
+                        closable.close()
+                    except Exception:
+                        log.exception("%s close failed", what)
             if monitor is not None:
                 monitor.close()
             if msession is not None:

@@ -74,9 +74,10 @@ class NullVehicle:
             self.calls.append(("close", None))
 
 
-def create_vehicle(mavlink_config: dict | None, datum: Datum) -> VehicleCommander:
-    """NullVehicle without a ``[mavlink]`` section; else the MAVLink factory (imported lazily)."""
+def create_vehicle(mavlink_config: dict | None, datum: Datum, **kwargs) -> VehicleCommander:
+    """NullVehicle without a ``[mavlink]`` section; else the MAVLink factory (imported lazily).
+    ``kwargs`` go to the factory (e.g. ``segment_ok``, the static mission-segment check)."""
     if mavlink_config is None:
         return NullVehicle()
     mod = importlib.import_module("asv_autonomy.node.mavlink_commander")
-    return mod.create(dict(mavlink_config), datum)
+    return mod.create(dict(mavlink_config), datum, **kwargs)
