@@ -115,6 +115,14 @@ def _ms(x):
     return None if x is None else round(1e3 * float(x), 1)
 
 
+def _check_truth(rec: dict) -> dict:
+    """A run without the simulator's ground-truth report (it did not shut down cleanly) is a
+    harness error, not a run that missed its goal."""
+    if not rec.get("error") and rec.get("final_enu_m") is None and rec.get("min_target_m") is None:
+        rec["error"] = "no ground truth: the simulator's report is missing"
+    return rec
+
+
 def failed(rec: dict) -> bool:
     return bool(rec.get("error")) or not rec.get("arrived") or rec.get("collision") or rec.get("groundings", 0) > 0
 
@@ -134,6 +142,7 @@ def run_one(task: dict) -> dict:
             report = demo.run_demo(args, out=io.StringIO())
         rec.update(summarise_run(report, sc))
         rec["error"] = None
+        _check_truth(rec)
     except Exception as exc:   # a crashed run is a failure to record, not a reason to stop the campaign
         log.exception("run %s failed", task["key"])
         rec["error"] = f"{type(exc).__name__}: {exc}"[:500]
@@ -179,8 +188,11 @@ def summarise(records: list[dict], alphas) -> list[dict]:
             "domain_min": _q([r.get("min_domain_m") for r in ok], 0), "domain_p5": _q([r.get("min_domain_m") for r in ok], 5),
             "domain_p50": _q([r.get("min_domain_m") for r in ok], 50),
             "target_p50": _q([r.get("min_target_m") for r in ok], 50),
-            "shore_min": _q([r.get("min_shore_m") for r in ok], 0), "shore_p5": _q([r.get("min_shore_m") for r in ok], 5),
-            "shore_p50": _q([r.get("min_shore_m") for r in ok], 50),
+            # shore distance only where there is a shore near the track (the channel scenes)
+            "shore_min": _q([r.get("min_shore_m") for r in ok if r["template"] == "channel"], 0),
+            "shore_p5": _q([r.get("min_shore_m") for r in ok if r["template"] == "channel"], 5),
+            "shore_p50": _q([r.get("min_shore_m") for r in ok if r["template"] == "channel"], 50),
+            "clearance_min": _q([r.get("min_clearance_m") for r in ok], 0),
             "time_ovh_p50": _q([r.get("time_overhead") for r in ok], 50), "time_ovh_p95": _q([r.get("time_overhead") for r in ok], 95),
             "path_ovh_p50": _q([r.get("path_overhead") for r in ok], 50), "path_ovh_p95": _q([r.get("path_overhead") for r in ok], 95),
             "replans_p50": _q([r.get("replans") for r in ok], 50),
@@ -215,15 +227,15 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
         "the draught.  Domain distance = min over the run of (centre distance - target hull radius).  "
         "Overheads versus the straight line (time at cruise speed, from rest).", "",
         "| alpha | runs | reached goal | collisions | hull contacts | groundings | domain dist. min / p5 / median (m) "
-        "| shore dist. min / p5 / median (m) | time overhead median / p95 | path overhead median / p95 "
+        "| shore dist. (channel runs) min / p5 / median (m) | min clearance to non-navigable water (m) | time overhead median / p95 | path overhead median / p95 "
         "| replans per run median (mean) | errors |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {lab(r['alpha'])} | {r['runs']} | {r['reached']} | {r['collisions']} | {r['hull_contacts']} "
             f"| {r['groundings']} | {f(r['domain_min'])} / {f(r['domain_p5'])} / {f(r['domain_p50'])} "
-            f"| {f(r['shore_min'])} / {f(r['shore_p5'])} / {f(r['shore_p50'])} "
+            f"| {f(r['shore_min'])} / {f(r['shore_p5'])} / {f(r['shore_p50'])} | {f(r['clearance_min'])} "
             f"| {pct(r['time_ovh_p50'])} / {pct(r['time_ovh_p95'])} | {pct(r['path_ovh_p50'])} / {pct(r['path_ovh_p95'])} "
             f"| {f(r['replans_p50'], 0)} ({f(r['replans_mean'])}) | {r['errors']} |")
     lines += ["", "Per template: runs / failed runs / min domain distance (m)", "",
@@ -243,7 +255,7 @@ def load_results(path: Path) -> list[dict]:
     if path.exists():
         for line in path.read_text().splitlines():
             try:
-                out.append(json.loads(line))
+                out.append(_check_truth(json.loads(line)))
             except json.JSONDecodeError:
                 log.warning("%s: skipping a truncated line (interrupted run)", path)
     return out
