@@ -148,7 +148,7 @@ def run_soak(minutes: float, *, window_s: float = 60.0, speedup: float = 4.0, al
             node.start()
             sim = _start_sim(scenario_path, tmp, vid, zport, mport, time.time(), float(speedup), seed)
             next_row = t0 + window_s
-            end = t0 + 60.0 * minutes
+            end = t0 + 60.0 * minutes + 0.25       # so the last full window is reported
             last_state = None
             prev = {"runs": 0, "received": 0, "rejected": 0}
             while time.monotonic() < end:
