@@ -277,3 +277,29 @@ def test_random_scenes_never_yield_a_path_into_land_or_a_target(risk, seed, n_is
     for tg in snap.targets:
         te, tn = tg.position_at(tr.t_s)
         assert np.min(np.hypot(te - tr.east_m, tn - tr.north_m)) >= tg.radius_m + sc.limits.safety_radius_m
+
+
+def test_a_target_that_closed_in_is_escaped_not_a_no_solution(risk, scenes):
+    """The own ship finds itself inside a target's domain (a faster boat came up from astern):
+    the planner must give a way out — separation never below the start's, and the full domain
+    once clear — instead of 'no_solution' (which would leave the boat stopped in its way)."""
+    sc = scenes["harbour"]
+    from asv_autonomy.world.snapshot import OwnShipState
+    base = sc.snapshot(0.0)
+    own = OwnShipState(base.ownship.east_m, base.ownship.north_m, base.ownship.heading_rad, 2.0)  # under way
+    snap = base.with_ownship(own).with_targets(())
+    # overtaking target 6 m astern (domain = hull radius ~3.3 m + 5 m), 3 m/s on our heading
+    tgt = TargetState("overtaker", own.east_m - 6.0 * math.sin(own.heading_rad), own.north_m - 6.0 * math.cos(own.heading_rad),
+                      3.0, own.heading_rad, 0.0, length_m=6.0, beam_m=2.5)
+    snap = snap.with_targets([tgt])
+    r_dom = tgt.radius_m + sc.limits.safety_radius_m
+    assert 6.0 < r_dom
+    p = plan(snap, _settings(sc, alpha=0.5), risk, seed=4)
+    tr = p.trajectory
+    te, tn = tgt.position_at(tr.t_s)
+    sep = np.hypot(te - tr.east_m, tn - tr.north_m)
+    hold = np.hypot(te - own.east_m, tn - own.north_m)          # where a stopped boat would be
+    assert sep[0] == pytest.approx(6.0, abs=1e-6)
+    assert np.all(sep >= np.minimum(r_dom, hold) - 1e-6)           # never worse than holding
+    assert np.all(sep[tr.t_s > 15.0] >= r_dom)                     # and out of the domain soon
+    assert check_plan(p, snap, risk, _settings(sc, alpha=0.5)).valid

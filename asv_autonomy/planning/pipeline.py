@@ -22,7 +22,7 @@ from ..risk.model import RiskModel
 from ..world.snapshot import WorldSnapshot
 from . import rrt_kernel as K
 from .rrt_star import (ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
-                       ValidityChecker, check_reachable, make_cfg)
+                       ValidityChecker, check_reachable, make_cfg, start_separations_m)
 from .settings import PlannerSettings
 from .types import Plan, PlanningError, Trajectory
 
@@ -63,7 +63,7 @@ def prepare_problem(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ri
                                 SAMPLER_RESOLUTION_M, settings.alpha, settings.risk_bias)
     free_area = float(np.count_nonzero(snapshot.chart.clearance_m >= problem.land_clearance_m)) * snapshot.chart.resolution_m ** 2
     cfg = make_cfg(problem, settings, sampler, len(snapshot.targets) > 0, free_area,
-                   lag_s=startup_lag_s(snapshot.ownship.speed_mps, snapshot.limits))
+                   lag_s=startup_lag_s(snapshot.ownship.speed_mps, snapshot.limits), targets=rd.targets)
     K.ensure_compiled(rd, cfg, sampler.weights)
     return PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), sampler, smap)
 
@@ -101,13 +101,21 @@ def profile_curve(prep: PreparedProblem, east, north, t_s, heading_rad, speed_mp
     return tuple(out)
 
 
-def enters_target_domain(targets: np.ndarray, e, n, t) -> bool:
+def enters_target_domain(targets: np.ndarray, e, n, t, start_enu_m=None, t0_s: float | None = None) -> bool:
     """Does any timed sample fall inside any target's hard domain (hull + own safety radius)
-    at that sample's time?  Each target against its own radius, exactly (no planning margin)."""
-    for tj in targets:
-        dx = tj[0] + tj[2] * (t - tj[4]) - e
-        dy = tj[1] + tj[3] * (t - tj[4]) - n
-        if np.any(dx * dx + dy * dy < tj[5] ** 2):
+    at that sample's time?  Each target against its own radius, exactly (no planning margin).
+    With the start (and its time) given, a target whose domain already contains the start only
+    requires the separation to be no worse than holding at the start (the exact twin of
+    rrt_kernel.targets_clear, without its margin)."""
+    sep0 = (start_separations_m(targets, start_enu_m, t0_s) if start_enu_m is not None
+            else np.full(len(targets), np.inf))
+    for tj, s0 in zip(targets, sep0):
+        tx = tj[0] + tj[2] * (t - tj[4])
+        ty = tj[1] + tj[3] * (t - tj[4])
+        req = tj[5]
+        if s0 < tj[5]:
+            req = np.minimum(tj[5], np.hypot(tx - start_enu_m[0], ty - start_enu_m[1]))
+        if np.any((tx - e) ** 2 + (ty - n) ** 2 < req ** 2 - 1e-9):
             return True
     return False
 
@@ -117,7 +125,7 @@ def _curve_ok(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, 
     if np.any(clear < exact_clearance_required(prep.problem.land_clearance_m, prep.problem.start_enu_m,
                                                prep.problem.start_clearance_m, e, n, snapshot.chart.resolution_m)):
         return False   # exact requirement, without the planning margin
-    if enters_target_domain(prep.rd.targets, e, n, t):
+    if enters_target_domain(prep.rd.targets, e, n, t, prep.problem.start_enu_m, prep.problem.t0_s):
         return False
     if settings.hard_risk_limit is not None:
         w = prep.rd.weights
@@ -207,7 +215,7 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
         # timed trajectory and keep whichever timed result is cheaper (both exactly evaluated).
         for _ in range(settings.schedule_passes):
             cfg2 = make_cfg(prep.problem, settings, prep.sampler, True, 1.0, lag_s=startup_lag_s(
-                snapshot.ownship.speed_mps, snapshot.limits), schedule=fitted_schedule(traj))
+                snapshot.ownship.speed_mps, snapshot.limits), schedule=fitted_schedule(traj), targets=prep.rd.targets)
             cfg2 = cfg2._replace(gamma_m=prep.cfg.gamma_m)
             path2, j2 = K.refine_path(prep.rd, cfg2, np.ascontiguousarray(path), int(settings.refine_iterations), rng)
             if not math.isfinite(j2):
@@ -280,7 +288,7 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
                                 float(snapshot.chart.clearance_at(traj.east_m[0], traj.north_m[0])))
     rd = risk.prepare(snapshot)
     dummy = RiskBiasedSampler(np.zeros((1, 1)), b.east_min_m, b.north_min_m, 1.0, 1.0, 0.0)
-    cfg = make_cfg(problem, settings, dummy, len(snapshot.targets) > 0, 1.0, exact=True)
+    cfg = make_cfg(problem, settings, dummy, len(snapshot.targets) > 0, 1.0, exact=True, targets=rd.targets)
     prep = PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), dummy, None)
     e, n, t, hd = traj.east_m[keep], traj.north_m[keep], traj.t_s[keep], traj.heading_rad[keep]
     pc, pg, dtarget, clear = profile_curve(prep, e, n, t, hd)
@@ -290,7 +298,7 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     if np.any(clear < exact_clearance_required(land_req, problem.start_enu_m, problem.start_clearance_m, e, n,
                                                snapshot.chart.resolution_m)):
         return PlanCheck(False, "land_clearance", hmax, dmin)
-    if enters_target_domain(rd.targets, e, n, t):
+    if enters_target_domain(rd.targets, e, n, t, problem.start_enu_m, float(traj.t_s[0])):
         return PlanCheck(False, "target_domain", hmax, dmin)
     if settings.hard_risk_limit is not None and hmax > settings.hard_risk_limit:
         return PlanCheck(False, "hard_risk_limit", hmax, dmin)

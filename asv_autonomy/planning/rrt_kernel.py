@@ -27,8 +27,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..risk.kernels import (clearance_at, heading_bin, min_target_distance, point_clear_of_targets_window,
-                            point_hazard, point_probs, point_probs_binned)
+from ..risk.kernels import (clearance_at, heading_bin, min_target_distance, point_hazard, point_probs,
+                            point_probs_binned)
 
 INF = np.inf
 
@@ -56,6 +56,7 @@ class Cfg(NamedTuple):
     start_east_m: float
     start_north_m: float
     start_clearance_m: float    # clearance at the start (escape ramp), 1e9 when the start is clear
+    target_sep0_m: np.ndarray   # (T,) per target: separation from the start at t0 if inside its domain, else 1e18
     time_dependent: bool        # targets present: edge risk depends on arrival time
     time_margin_s: float        # target domains are swept over +-this around the predicted time
     schedule_speed_mps: float   # mean speed of the schedule (cruise, or fitted to a timed trajectory)
@@ -116,6 +117,7 @@ def randn(state):
 
 # ----------------------------------------------------------------------------- edges
 ESCAPE_SLOPE = 0.5   # required clearance grows this many metres per metre away from a start inside it
+ESCAPE_SLOPE_TARGET = 0.25   # a way out of a target's domain beats holding by this many metres per metre sailed
 
 
 @njit(cache=True, inline="always")
@@ -131,6 +133,54 @@ def clearance_required(rd, cfg, e, n):
         if r2 < req:
             req = r2
     return req
+
+
+@njit(cache=True)
+def targets_clear(rd, cfg, e, n, t):
+    """Clear of every target's domain swept over [t - tau, t + tau].
+
+    A start that is already inside a target's domain (the target closed in faster than we
+    could replan) is allowed out.  The fallback is to stop (HOLD), so a way out must do
+    better than holding: for that target the separation at each predicted time must exceed
+    the separation a boat stopped at the start would have then, by ESCAPE_SLOPE_TARGET per
+    metre sailed, up to the full domain.  (No sweep for it: a swept track through the start
+    would make every direction, even toward the target, look the same.)"""
+    tau = cfg.time_margin_s
+    for j in range(rd.targets.shape[0]):
+        ve = rd.targets[j, 2]
+        vn = rd.targets[j, 3]
+        dt = t - rd.targets[j, 4]
+        req = rd.targets[j, 5]
+        sep0 = cfg.target_sep0_m[j]
+        if sep0 < req:
+            tx = rd.targets[j, 0] + ve * dt
+            ty = rd.targets[j, 1] + vn * dt
+            dx = tx - e
+            dy = ty - n
+            hold = math.hypot(tx - cfg.start_east_m, ty - cfg.start_north_m)
+            r2 = hold + ESCAPE_SLOPE_TARGET * math.hypot(e - cfg.start_east_m, n - cfg.start_north_m)
+            if r2 < req:
+                req = r2
+            if dx * dx + dy * dy < req * req:
+                return False
+            continue
+        ax = rd.targets[j, 0] + ve * (dt - tau) - e
+        ay = rd.targets[j, 1] + vn * (dt - tau) - n
+        sx = 2.0 * tau * ve
+        sy = 2.0 * tau * vn
+        l2 = sx * sx + sy * sy
+        f = 0.0
+        if l2 > 1e-12:
+            f = -(ax * sx + ay * sy) / l2
+            if f < 0.0:
+                f = 0.0
+            elif f > 1.0:
+                f = 1.0
+        dx = ax + f * sx
+        dy = ay + f * sy
+        if dx * dx + dy * dy < req * req:
+            return False
+    return True
 
 
 @njit(cache=True)
@@ -155,7 +205,7 @@ def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
         if clearance_at(rd, e, n) < clearance_required(rd, cfg, e, n):
             return False
         t = t0 + f * length / cfg.schedule_speed_mps
-        if not point_clear_of_targets_window(rd, e, n, t, cfg.time_margin_s):
+        if not targets_clear(rd, cfg, e, n, t):
             return False
         if cfg.hard_risk_limit > 0.0 and point_hazard(rd, e, n, t, ve, vn) > cfg.hard_risk_limit:
             return False

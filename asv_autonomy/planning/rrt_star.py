@@ -149,14 +149,31 @@ class PlannerResult:
         return np.stack([self.tree_xy[self.tree_parent[idx]], self.tree_xy[idx]], axis=1)
 
 
+def start_separations_m(targets: np.ndarray, start_enu_m, t0_s: float, tau_s: float = 0.0) -> np.ndarray:
+    """Distance from the start to each target's track swept over [t0 - tau, t0 + tau]."""
+    if len(targets) == 0:
+        return np.zeros(0)
+    e, n = start_enu_m
+    dt = t0_s - targets[:, 4]
+    ax = targets[:, 0] + targets[:, 2] * (dt - tau_s) - e
+    ay = targets[:, 1] + targets[:, 3] * (dt - tau_s) - n
+    sx, sy = 2.0 * tau_s * targets[:, 2], 2.0 * tau_s * targets[:, 3]
+    l2 = sx * sx + sy * sy
+    f = np.clip(np.where(l2 > 1e-12, -(ax * sx + ay * sy) / np.where(l2 > 1e-12, l2, 1.0), 0.0), 0.0, 1.0)
+    return np.hypot(ax + f * sx, ay + f * sy)
+
+
 def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: RiskBiasedSampler,
              time_dependent: bool, free_area_m2: float, *, exact: bool = False, lag_s: float = 0.0,
-             schedule: tuple[float, float] | None = None) -> K.Cfg:
+             schedule: tuple[float, float] | None = None, targets: np.ndarray | None = None) -> K.Cfg:
     """Compiled-kernel parameters.  ``exact`` drops the planning margins (for re-checks of a
     timed trajectory); ``lag_s`` is how far behind a constant-cruise schedule the timed
     trajectory can fall (acceleration from the start speed), added to the time margin.
     ``schedule`` = (t0_s, mean speed) replaces the constant-cruise arrival schedule, e.g. with
     one fitted to a timed trajectory."""
+    time_margin = 0.0 if exact else float(settings.time_margin_s + lag_s)
+    tg = np.zeros((0, 6)) if targets is None else np.asarray(targets, dtype=np.float64).reshape(-1, 6)
+    sep0 = start_separations_m(tg, problem.start_enu_m, problem.t0_s)   # exact: escape is about real separation
     gamma = settings.gamma_m
     if gamma is None:
         # Karaman & Frazzoli: gamma > 2 (1 + 1/d)^(1/d) (mu(X_free) / zeta_d)^(1/d), d = 2
@@ -177,7 +194,8 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
         start_east_m=problem.start_enu_m[0], start_north_m=problem.start_enu_m[1],
         start_clearance_m=float(min(problem.start_clearance_m, 1e9)),
         time_dependent=bool(time_dependent),
-        time_margin_s=0.0 if exact else float(settings.time_margin_s + lag_s), sw_east_min_m=sampler.east_min_m, sw_north_min_m=sampler.north_min_m,
+        target_sep0_m=np.where(sep0 < tg[:, 5], sep0, 1e18) if len(tg) else np.zeros(0),
+        time_margin_s=time_margin, sw_east_min_m=sampler.east_min_m, sw_north_min_m=sampler.north_min_m,
         sw_resolution_m=sampler.resolution_m)
 
 
