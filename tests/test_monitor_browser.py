@@ -170,7 +170,9 @@ def test_page_shows_and_updates_everything(driver, tmp_path):
             token = node.liveliness().declare_token(keys.alive("asv1", "node"))
             pub(sv.samples(14.0, risk=False))
             wait_js(driver, lambda s: s["banner"] is None, "node back, banner gone")
-            cells = [td.text for td in driver.find_elements("css selector", "#panel td")]
+            # read the panel in one script call: it is re-rendered live, and element handles go stale
+            cells = driver.execute_script(
+                "return Array.from(document.querySelectorAll('#panel td')).map(td => td.textContent.trim())")
             assert cells[cells.index("node restarts seen") + 1] == "1"
             assert_no_js_errors(driver)
         finally:
