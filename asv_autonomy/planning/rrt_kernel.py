@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from ..risk.kernels import (clearance_at, heading_bin, min_target_distance, point_hazard, point_probs,
-                            point_probs_binned)
+                            point_probs_binned, swept_distance_sq)
 
 INF = np.inf
 
@@ -164,21 +164,7 @@ def targets_clear(rd, cfg, e, n, t):
             if dx * dx + dy * dy < req * req:
                 return False
             continue
-        ax = rd.targets[j, 0] + ve * (dt - tau) - e
-        ay = rd.targets[j, 1] + vn * (dt - tau) - n
-        sx = 2.0 * tau * ve
-        sy = 2.0 * tau * vn
-        l2 = sx * sx + sy * sy
-        f = 0.0
-        if l2 > 1e-12:
-            f = -(ax * sx + ay * sy) / l2
-            if f < 0.0:
-                f = 0.0
-            elif f > 1.0:
-                f = 1.0
-        dx = ax + f * sx
-        dy = ay + f * sy
-        if dx * dx + dy * dy < req * req:
+        if swept_distance_sq(rd, j, e, n, t, tau) < req * req:
             return False
     return True
 

@@ -150,6 +150,29 @@ def point_clear_of_targets(rd, e, n, t):
 
 
 @njit(cache=True)
+def swept_distance_sq(rd, j, e, n, t, tau):
+    """Squared distance from (e, n) to target j's track swept over [t - tau, t + tau]."""
+    ve = rd.targets[j, 2]
+    vn = rd.targets[j, 3]
+    dt = t - rd.targets[j, 4]
+    ax = rd.targets[j, 0] + ve * (dt - tau) - e
+    ay = rd.targets[j, 1] + vn * (dt - tau) - n
+    sx = 2.0 * tau * ve
+    sy = 2.0 * tau * vn
+    l2 = sx * sx + sy * sy
+    f = 0.0
+    if l2 > 1e-12:
+        f = -(ax * sx + ay * sy) / l2
+        if f < 0.0:
+            f = 0.0
+        elif f > 1.0:
+            f = 1.0
+    dx = ax + f * sx
+    dy = ay + f * sy
+    return dx * dx + dy * dy
+
+
+@njit(cache=True)
 def point_clear_of_targets_window(rd, e, n, t, tau):
     """Like point_clear_of_targets, but clear of each target's whole track over [t-tau, t+tau].
 
@@ -159,25 +182,7 @@ def point_clear_of_targets_window(rd, e, n, t, tau):
     if tau <= 0.0:
         return point_clear_of_targets(rd, e, n, t)
     for j in range(rd.targets.shape[0]):
-        ve = rd.targets[j, 2]
-        vn = rd.targets[j, 3]
-        dt = t - rd.targets[j, 4]
-        # target track segment from t - tau to t + tau; distance from the point to it
-        ax = rd.targets[j, 0] + ve * (dt - tau) - e
-        ay = rd.targets[j, 1] + vn * (dt - tau) - n
-        sx = 2.0 * tau * ve
-        sy = 2.0 * tau * vn
-        l2 = sx * sx + sy * sy
-        f = 0.0
-        if l2 > 1e-12:
-            f = -(ax * sx + ay * sy) / l2
-            if f < 0.0:
-                f = 0.0
-            elif f > 1.0:
-                f = 1.0
-        dx = ax + f * sx
-        dy = ay + f * sy
-        if dx * dx + dy * dy < rd.targets[j, 5] * rd.targets[j, 5]:
+        if swept_distance_sq(rd, j, e, n, t, tau) < rd.targets[j, 5] * rd.targets[j, 5]:
             return False
     return True
 
