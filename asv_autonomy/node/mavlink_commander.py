@@ -280,7 +280,9 @@ class MavlinkCommander:
         self.counters["holds"] += 1
         if res == "MAV_RESULT_ACCEPTED":
             self._hold_sent = True
-            log.warning("commander: vehicle to %s (%s)", self.cfg.hold_mode.upper(), reason)
+            # arriving is the plan working; anything else is a safety action and says so loudly
+            log.log(logging.INFO if reason == "goal_reached" else logging.WARNING,
+                    "commander: vehicle to %s (%s)", self.cfg.hold_mode.upper(), reason)
         else:
             self.last_error = f"hold refused: {res}"
 
