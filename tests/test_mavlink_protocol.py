@@ -283,3 +283,21 @@ def test_verified_upload_waiting_for_a_dead_link_can_be_aborted():
         with pytest.raises(MissionError) as ei:
             MissionClient(lk).upload_verified(_mission().items, attempts=2, link_wait_s=0.2)
         assert ei.value.code == "no_autopilot"
+
+
+def test_signing_timestamp_is_kept_at_wall_clock_and_never_goes_back():
+    """pymavlink adds one per packet: on a quiet link the timestamp falls behind real time
+    and a rebooted peer would refuse the stream as too old."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    from asv_autonomy.mavlink.signing import keep_timestamp_current, setup_signing, signing_timestamp
+
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)
+    setup_signing(mav, b"k" * 32)
+    mav.signing.timestamp -= 10 * 60 * 100_000          # ten minutes behind (a long quiet link)
+    keep_timestamp_current(mav)
+    assert abs(mav.signing.timestamp - signing_timestamp()) < 5 * 100_000
+    ahead = signing_timestamp() + 3_600 * 100_000        # already ahead (used on a previous stream)
+    mav.signing.timestamp = ahead
+    keep_timestamp_current(mav)
+    assert mav.signing.timestamp == ahead

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import Callable, Iterable
 
 from .dialect import OWN_COMPONENT_ID, mavlink2
-from .signing import setup_signing, signing_counters
+from .signing import keep_timestamp_current, setup_signing, signing_counters
 
 log = logging.getLogger(__name__)
 
@@ -380,6 +380,7 @@ class MavlinkLink:
                 self._dispatch(m)
 
     def _send_heartbeat(self) -> None:
+        keep_timestamp_current(self.mav)    # once a second is plenty: a peer allows a minute of skew
         try:
             self.send(self.mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID,
                                                 0, 0, mavlink2.MAV_STATE_ACTIVE))

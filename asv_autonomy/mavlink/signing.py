@@ -63,6 +63,17 @@ def setup_signing(mav, key: bytes, *, link_id: int = 0, timestamp: int | None = 
     _verify_before_replay_state(mav)
 
 
+def keep_timestamp_current(mav) -> None:
+    """Advance the outgoing signing timestamp to the wall clock when it has fallen behind.
+
+    pymavlink only adds one per signed packet, so on a quiet link the timestamp drifts
+    behind real time; a peer that restarts (ArduPilot after a reboot, behind a router that
+    keeps our socket) rejects a stream more than a minute old.  The spec derives it from
+    system time; it must only never go backwards, which max() guarantees."""
+    if getattr(mav, "signing", None) is not None and mav.signing.sign_outgoing:
+        mav.signing.timestamp = max(int(mav.signing.timestamp), signing_timestamp())
+
+
 def _verify_before_replay_state(mav) -> None:
     """pymavlink (2.4.x) records a stream's timestamp *before* checking the signature, so
     one forged frame -- or line noise in the unprotected signature block -- with a high
