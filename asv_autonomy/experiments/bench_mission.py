@@ -41,19 +41,12 @@ def _mission(n_items: int, datum):
 
 
 def _start_sim(tmp: Path, port: int, key_file: str | None) -> subprocess.Popen:
-    ready = tmp / "ready.json"
-    cmd = [sys.executable, "-m", "asv_autonomy", "sim", "harbour", "--no-zenoh", "--port", str(port),
-           "--ekf-delay-s", "0", "--ready-file", str(ready)]
+    from sim_bridge.process import start_sim_process
+
+    args = ["harbour", "--no-zenoh", "--port", str(port), "--ekf-delay-s", "0"]
     if key_file:
-        cmd += ["--signing-key", key_file]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    end = time.monotonic() + 30
-    while not ready.exists():
-        if proc.poll() is not None or time.monotonic() > end:
-            proc.kill()
-            raise RuntimeError("simulated autopilot did not start")
-        time.sleep(0.05)
-    return proc
+        args += ["--signing-key", key_file]
+    return start_sim_process(args, tmp / "ready.json", timeout_s=30.0)
 
 
 def run_bench(args) -> dict:
@@ -98,12 +91,9 @@ def run_bench(args) -> dict:
                     }
         finally:
             if proc is not None:
-                proc.terminate()
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(5)
+                from sim_bridge.process import stop_process
+
+                stop_process(proc, timeout_s=10.0)
     s50 = results["sizes"].get("50")
     results["goal_50_items_le_150ms"] = None if s50 is None else bool(s50["upload_median_ms"] <= 150.0)
     return results

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sim_bridge.process import start_sim_process, stop_process
+
 log = logging.getLogger(__name__)
 
 
@@ -75,29 +77,11 @@ class _TimedPlanner:
 
 def _start_sim(scenario_path: Path, tmp: Path, vessel_id: str, zport: int, mport: int, epoch: float,
                speedup: float, seed: int) -> subprocess.Popen:
-    ready = tmp / "sim_ready.json"
-    cmd = [sys.executable, "-m", "asv_autonomy", "sim", str(scenario_path), "--vessel-id", vessel_id,
-           "--speedup", repr(speedup), "--clock-epoch", repr(epoch), "--zenoh-mode", "client",
-           "--zenoh-connect", f"tcp/127.0.0.1:{zport}", "--ready-file", str(ready), "--port", str(mport),
-           "--ekf-delay-s", "3.0", "--wp-radius", "1.5", "--seed", str(seed)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(tmp / "sim.log", "w"))
-    end = time.monotonic() + 60.0
-    while not ready.exists():
-        if proc.poll() is not None or time.monotonic() > end:
-            _stop(proc)
-            raise RuntimeError(f"simulator did not start:\n{(tmp / 'sim.log').read_text()[-1500:]}")
-        time.sleep(0.05)
-    return proc
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+    return start_sim_process([str(scenario_path), "--vessel-id", vessel_id, "--speedup", repr(speedup),
+                              "--clock-epoch", repr(epoch), "--zenoh-mode", "client",
+                              "--zenoh-connect", f"tcp/127.0.0.1:{zport}", "--port", str(mport),
+                              "--ekf-delay-s", "3.0", "--wp-radius", "1.5", "--seed", str(seed)],
+                             tmp / "sim_ready.json", tmp / "sim.log")
 
 
 def _q(xs, q):
@@ -184,7 +168,7 @@ def run_soak(minutes: float, *, window_s: float = 60.0, speedup: float = 4.0, al
         finally:
             node.stop()
             if sim is not None:
-                _stop(sim)
+                stop_process(sim)
     return {"minutes": minutes, "window_s": window_s, "speedup": speedup, "alpha": alpha, "rows": rows,
             "legs": legs, "alarms": alarms, "drift": drift(rows)}
 

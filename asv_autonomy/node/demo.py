@@ -169,10 +169,12 @@ def _node_config(args, sc, zport: int, mav_url: str):
 
 def _start_sim(args, tmp: Path, zport: int, mport: int | None, epoch: float,
                goal_radius_m: float) -> tuple[subprocess.Popen, Path, Path]:
+    from sim_bridge.process import start_sim_process
+
     ready, report = tmp / "sim_ready.json", tmp / "sim_report.json"
-    cmd = [sys.executable, "-m", "asv_autonomy", "sim", str(args.scenario), "--vessel-id", args.vessel_id,
+    cmd = [str(args.scenario), "--vessel-id", args.vessel_id,
            "--speedup", repr(float(args.speedup)), "--clock-epoch", repr(epoch), "--zenoh-mode", "client",
-           "--zenoh-connect", f"tcp/127.0.0.1:{zport}", "--ready-file", str(ready), "--report-out", str(report),
+           "--zenoh-connect", f"tcp/127.0.0.1:{zport}", "--report-out", str(report),
            "--ekf-delay-s", repr(float(args.ekf_delay_s)), "--seed", str(args.seed), "--exit-with-parent"]
     if args.signing_key:
         cmd += ["--signing-key", str(args.signing_key)]
@@ -183,13 +185,7 @@ def _start_sim(args, tmp: Path, zport: int, mport: int | None, epoch: float,
         cmd += ["--autopilot", args.telemetry]
     log_path = (Path(args.keep_logs) if args.keep_logs else tmp) / "sim.log"
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(log_path, "w"))
-    end = time.monotonic() + 60
-    while not ready.exists():
-        if proc.poll() is not None or time.monotonic() > end:
-            _stop_proc(proc)
-            raise RuntimeError(f"simulator did not start; see {log_path}:\n{log_path.read_text()[-1500:]}")
-        time.sleep(0.05)
+    proc = start_sim_process(cmd, ready, log_path)
     return proc, ready, report
 
 
@@ -213,20 +209,11 @@ def _start_web_monitor(session, args, sc):
     return None
 
 
-def _stop_proc(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-
-
 def run_demo(args, out=sys.stdout) -> dict:
     from ..mavlink.mission import chart_segment_checker
     from ..scenario import load_scenario
     from sim_bridge.clock import SimClock
+    from sim_bridge.process import stop_process
     from .app import Node
     from .mavlink_commander import create
     from .zenoh_util import free_port, loopback_config, open_session
@@ -330,7 +317,7 @@ def run_demo(args, out=sys.stdout) -> dict:
                 msession.close()
             node.stop()           # first, so the commander does not report the simulator leaving
             if sim is not None:
-                _stop_proc(sim)
+                stop_process(sim)
         truth = json.loads(report_path.read_text()) if report_path.exists() else {}
     result = {
         "scenario": sc.name, "speedup": float(args.speedup), "wall_time_s": round(time.monotonic() - t_wall0, 2),
