@@ -352,9 +352,11 @@ def test_key_provisioning_is_private_and_never_overwrites(tmp_path):
     assert "asv-node" in cn
 
 
-def test_router_refuses_wildcard_listen_address(tmp_path):
-    conf = tmp_path / "router.json5"
-    conf.write_text('{ mode: "router", listen: { endpoints: ["tcp/0.0.0.0:%d"] },'
-                    ' scouting: { multicast: { enabled: false }, gossip: { enabled: false } } }' % _free_port())
-    r = _run_service("router", "--config", str(conf))
-    assert r.returncode == 2 and "wildcard" in r.stderr
+def test_router_refuses_wildcard_listen_address():
+    # the check itself, not a started router: a regression must never be able to bind all interfaces
+    wildcard = {"mode": "router", "listen/endpoints": ["tcp/0.0.0.0:7447"]}
+    assert any("wildcard" in p for p in asv_service.router_config_problems(wildcard))
+    ipv6 = {"mode": "router", "listen/endpoints": ["tcp/[::]:7447"]}
+    assert any("wildcard" in p for p in asv_service.router_config_problems(ipv6))
+    assert asv_service.router_config_problems({"mode": "router", "listen/endpoints": ["tcp/127.0.0.1:7447"]}) == []
+    assert asv_service.router_config_problems({"mode": "peer"}) == ['mode must be "router"']

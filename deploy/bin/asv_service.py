@@ -183,6 +183,16 @@ def run_node(args) -> int:
 
 
 # --------------------------------------------------------------------------- router
+def router_config_problems(items: dict) -> list[str]:
+    """Why a router config must not start (empty: fine).  Checked before any socket opens."""
+    if items.get("mode") != "router":
+        return ['mode must be "router"']
+    problems = tls_problems(items)
+    problems += [f"endpoint {e}: refusing a wildcard address; give an explicit interface"
+                 for e in _endpoints(items, "listen") + _endpoints(items, "connect") if "0.0.0.0" in e or "[::]" in e]
+    return problems
+
+
 def run_router(args) -> int:
     import zenoh
     try:
@@ -190,13 +200,7 @@ def run_router(args) -> int:
     except Exception as exc:
         log.error("%s: %s", args.config, exc)
         return 2
-    items = zenoh_items(conf)
-    if items.get("mode") != "router":
-        log.error("%s: mode must be \"router\"", args.config)
-        return 2
-    problems = tls_problems(items)
-    problems += [f"endpoint {e}: refusing a wildcard address; give an explicit interface"
-                 for e in _endpoints(items, "listen") + _endpoints(items, "connect") if "0.0.0.0" in e or "[::]" in e]
+    problems = router_config_problems(zenoh_items(conf))
     if problems:
         for p in problems:
             log.error("%s: %s", args.config, p)
