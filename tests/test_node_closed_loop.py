@@ -3,7 +3,6 @@ on the harbour scene, with its moving target, until the node reports the goal re
 
 import json
 import math
-import signal
 import subprocess
 import sys
 import threading
@@ -15,6 +14,7 @@ import pytest
 from asv_autonomy.node import keys, wire
 from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_session
 from asv_autonomy.scenario import load_scenario
+from sim_bridge.process import stop_process
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 VID = "loopboat"
@@ -99,13 +99,7 @@ refine_iterations = 150
                 time.sleep(dt / SPEEDUP)
                 sim_t += dt
     finally:
-        if node.poll() is None:
-            node.send_signal(signal.SIGTERM)
-            try:
-                node.wait(15)
-            except subprocess.TimeoutExpired:
-                node.kill()
-                node.wait(5)
+        stop_process(node)
     assert reached, f"goal not reached; last states {states[-3:]}"
     assert not any(alarm for _, alarm, _ in states), [s for s in states if s[1]][:3]
     assert math.hypot(e - sc.goal.east_m, n - sc.goal.north_m) <= sc.goal.radius_m + 0.5

@@ -15,6 +15,7 @@ import pytest
 from asv_autonomy.node import keys, wire
 from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_session
 from asv_autonomy.scenario import load_scenario
+from sim_bridge.process import stop_process
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 VID = "harbourboat"
@@ -80,13 +81,7 @@ time_budget_s = 0.1
                 statuses = list(got["status"])
     finally:
         stop.set()
-        if node.poll() is None:
-            node.send_signal(signal.SIGTERM)
-            try:
-                node.wait(15)
-            except subprocess.TimeoutExpired:
-                node.kill()
-                node.wait(5)
+        stop_process(node)
     jsonschema.validate(plan, wire.json_schema("asv.plan/v1"))
     e, n = sc.datum.to_enu(plan["trajectory"]["lat_deg"][-1], plan["trajectory"]["lon_deg"][-1])
     assert math.hypot(e - sc.goal.east_m, n - sc.goal.north_m) <= sc.goal.radius_m + 1.0

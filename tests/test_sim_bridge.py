@@ -19,6 +19,7 @@ from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_sessio
 from asv_autonomy.scenario import load_scenario
 from sim_bridge.traffic import SimTarget, TrafficModel
 from sim_bridge.truth import TruthRecorder
+from sim_bridge.process import stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -82,13 +83,7 @@ def _start_sim(tmp_path, zport, mport, *extra):
 
 
 def _stop(proc):
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+    stop_process(proc, timeout_s=10.0)
 
 
 @pytest.mark.integration

@@ -27,7 +27,6 @@ import logging
 import math
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -39,6 +38,7 @@ import numpy as np
 
 from ..node import keys, wire
 from ..node.zenoh_util import free_port, loopback_config, open_session
+from sim_bridge.process import stop_process
 
 log = logging.getLogger(__name__)
 VID = "benchboat"
@@ -311,13 +311,7 @@ def run_bench(args) -> dict:
         if flood is not None and flood.poll() is None:
             flood.kill()
             flood.wait(5)
-        if node.poll() is None:
-            node.send_signal(signal.SIGTERM)
-            try:
-                node.wait(15)
-            except subprocess.TimeoutExpired:
-                node.kill()
-                node.wait(5)
+        stop_process(node)
         if ok_run:
             shutil.rmtree(tmp, ignore_errors=True)     # keep node.log only when something failed
     return result
