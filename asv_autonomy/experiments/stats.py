@@ -11,7 +11,3 @@ def median(xs) -> float:
 
 def p95(xs) -> float:
     return float(np.percentile(np.asarray(xs, dtype=float), 95)) if len(xs) else float("nan")
-
-
-def fmt_e(x: float) -> str:
-    return f"{x:.3e}"

@@ -96,12 +96,6 @@ class ValidityChecker:
     def edge_valid(self, p0, p1, t0_s: float) -> bool:
         return bool(K.edge_valid(self.rd, self.cfg, float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]), float(t0_s)))
 
-    def point_navigable(self, p) -> bool:
-        return bool(K.clearance_at(self.rd, float(p[0]), float(p[1])) >= self.cfg.land_clearance_m)
-
-    def path_valid(self, path: np.ndarray) -> bool:
-        return bool(K.evaluate_path(self.rd, self.cfg, np.ascontiguousarray(path, dtype=np.float64))[0])
-
 
 class RiskObjective:
     def __init__(self, rd: RiskData, cfg: K.Cfg):
