@@ -165,13 +165,16 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
 
     def planner(snap, plan_id, seed, should_abort=lambda: False, urgent=False):
         st = urgent_settings if urgent else settings
-        base = Termination.from_settings(st)
 
-        def termination(iterations: int, has_solution: bool) -> bool:
-            if should_abort():
-                raise Superseded()
-            return base(iterations, has_solution)
-        return pipeline.plan(snap, st, risk, seed=seed, plan_id=plan_id, termination=termination)
+        def termination_factory(try_settings):   # one per try of the speed ladder
+            base = Termination.from_settings(try_settings)
+
+            def termination(iterations: int, has_solution: bool) -> bool:
+                if should_abort():
+                    raise Superseded()
+                return base(iterations, has_solution)
+            return termination
+        return pipeline.plan(snap, st, risk, seed=seed, plan_id=plan_id, termination_factory=termination_factory)
 
     def checker(plan, snap, from_time_s):
         return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s)

@@ -153,6 +153,11 @@ def _node_config(args, sc, zport: int, mav_url: str):
     # Freshness limits are in simulated seconds; a wall-clock hiccup (a loaded machine,
     # a GC pause) grows K-fold in simulated time, so they grow with the speed-up.
     stretch = max(1.0, float(args.speedup) / 2.0)
+    # The planner's caps for a search that finds nothing are wall-clock seconds: at speed-up K
+    # a 2 s search would be 2K simulated seconds of sailing on a plan that just failed.  Shrink
+    # them with the speed-up (down to a floor that still leaves a few thousand iterations).
+    planner.setdefault("max_time_s", max(0.4, 2.0 / stretch))
+    planner.setdefault("slow_max_time_s", max(0.25, 0.5 / stretch))
     data = {
         "node": {"vessel_id": args.vessel_id, "scenario": str(args.scenario), "time_source": "messages",
                  "time_rate": float(args.speedup)},

@@ -42,14 +42,18 @@ def _child_main(conn, planner_dict: dict, urgent_overrides: dict, chart, abort) 
         snap, plan_id, seed, urgent = msg
         snap = replace(snap, chart=chart)
         st = urgent_settings if urgent else settings
-        base = Termination.from_settings(st)
 
-        def termination(iterations: int, has_solution: bool) -> bool:
-            if abort.is_set():
-                raise Superseded()
-            return base(iterations, has_solution)
+        def termination_factory(try_settings):
+            base = Termination.from_settings(try_settings)
+
+            def termination(iterations: int, has_solution: bool) -> bool:
+                if abort.is_set():
+                    raise Superseded()
+                return base(iterations, has_solution)
+            return termination
         try:
-            out = ("ok", pipeline.plan(snap, st, risk, seed=seed, plan_id=plan_id, termination=termination))
+            out = ("ok", pipeline.plan(snap, st, risk, seed=seed, plan_id=plan_id,
+                                       termination_factory=termination_factory))
         except Superseded:
             out = ("superseded", None)
         except PlanningError as exc:

@@ -35,7 +35,7 @@ import math
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Protocol
 
 import numpy as np
@@ -264,8 +264,14 @@ class Replanner:
         # never abort twice in a row: a target that keeps changing must not starve planning
         may_abort = not self._last_was_superseded
         self._last_was_superseded = False
+        # Plan consistency: the planner keeps to the path being followed unless a new one is
+        # clearly better (PlannerSettings.path_hysteresis).
+        served = self.served
+        snap_in = snap
+        if served is not None and served.goal_version == gv:
+            snap_in = replace(snap, reference_path_enu_m=served.plan.waypoints_enu_m)
         try:
-            plan = self.planner(snap, plan_id, self.config.seed + seq,
+            plan = self.planner(snap_in, plan_id, self.config.seed + seq,
                                 (lambda: self._should_abort(snap, gv)) if may_abort else (lambda: False),
                                 trigger in URGENT_TRIGGERS)
         except Superseded:

@@ -22,7 +22,7 @@ from ..risk.model import RiskModel
 from ..world.snapshot import WorldSnapshot
 from . import rrt_kernel as K
 from .rrt_star import (ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
-                       ValidityChecker, check_reachable, make_cfg, start_separations_m)
+                       ValidityChecker, check_reachable, escape_mask, make_cfg)
 from .settings import PlannerSettings
 from .types import Plan, PlanningError, Trajectory
 
@@ -41,6 +41,7 @@ class PreparedProblem:
     objective: RiskObjective
     sampler: RiskBiasedSampler
     sampling_map: RiskMapGrid
+    escape_window_s: float = 0.0     # rrt_star.escape_mask window the planner used
 
 
 def _finite(*vals) -> bool:
@@ -62,10 +63,11 @@ def prepare_problem(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ri
     sampler = RiskBiasedSampler(smap.hazard, snapshot.chart.bounds.east_min_m, snapshot.chart.bounds.north_min_m,
                                 SAMPLER_RESOLUTION_M, settings.alpha, settings.risk_bias)
     free_area = float(np.count_nonzero(snapshot.chart.clearance_m >= problem.land_clearance_m)) * snapshot.chart.resolution_m ** 2
-    cfg = make_cfg(problem, settings, sampler, len(snapshot.targets) > 0, free_area,
-                   lag_s=startup_lag_s(snapshot.ownship.speed_mps, snapshot.limits), targets=rd.targets)
+    lag = startup_lag_s(snapshot.ownship.speed_mps, snapshot.limits)
+    cfg = make_cfg(problem, settings, sampler, len(snapshot.targets) > 0, free_area, lag_s=lag, targets=rd.targets)
     K.ensure_compiled(rd, cfg, sampler.weights)
-    return PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), sampler, smap)
+    return PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), sampler, smap,
+                           escape_window_s=float(settings.time_margin_s + lag))
 
 
 def exact_clearance_required(land_req_m, start_enu_m, start_clearance_m, e, n, resolution_m):
@@ -78,9 +80,10 @@ def exact_clearance_required(land_req_m, start_enu_m, start_clearance_m, e, n, r
 
 
 def startup_lag_s(start_speed_mps: float, limits) -> float:
-    """How far (s) a jerk-limited start from start_speed falls behind a constant-cruise schedule."""
-    dv = max(limits.cruise_speed_mps - max(start_speed_mps, 0.0), 0.0)
-    if dv <= 0.0:
+    """How far (s) a jerk-limited start from start_speed falls behind a constant-cruise schedule
+    (or, braking from above cruise speed - a slower plan of the speed ladder - runs ahead of it)."""
+    dv = abs(limits.cruise_speed_mps - max(start_speed_mps, 0.0))
+    if dv <= 1e-9:
         return 0.0
     a_eff = dv / (dv / limits.max_accel_mps2 + limits.max_accel_mps2 / limits.max_jerk_mps3)
     return dv * dv / (2.0 * a_eff * limits.cruise_speed_mps)
@@ -101,19 +104,21 @@ def profile_curve(prep: PreparedProblem, east, north, t_s, heading_rad, speed_mp
     return tuple(out)
 
 
-def enters_target_domain(targets: np.ndarray, e, n, t, start_enu_m=None, t0_s: float | None = None) -> bool:
+def enters_target_domain(targets: np.ndarray, e, n, t, start_enu_m=None, t0_s: float | None = None,
+                         escape_window_s: float = 0.0) -> bool:
     """Does any timed sample fall inside any target's hard domain (hull + own safety radius)
     at that sample's time?  Each target against its own radius, exactly (no planning margin).
-    With the start (and its time) given, a target whose domain already contains the start only
-    requires the separation to be no worse than holding at the start (the exact twin of
+    With the start (and its time) given, a target under the escape rule (its track swept over
+    +-escape_window_s comes within its domain of the start; rrt_star.escape_mask) only requires
+    the separation to be no worse than holding at the start (the exact twin of
     rrt_kernel.targets_clear, without its margin)."""
-    sep0 = (start_separations_m(targets, start_enu_m, t0_s) if start_enu_m is not None
-            else np.full(len(targets), np.inf))
-    for tj, s0 in zip(targets, sep0):
+    escape = (escape_mask(targets, start_enu_m, t0_s, escape_window_s) if start_enu_m is not None
+              else np.zeros(len(targets), dtype=bool))
+    for tj, esc in zip(targets, escape):
         tx = tj[0] + tj[2] * (t - tj[4])
         ty = tj[1] + tj[3] * (t - tj[4])
         req = tj[5]
-        if s0 < tj[5]:
+        if esc:
             req = np.minimum(tj[5], np.hypot(tx - start_enu_m[0], ty - start_enu_m[1]))
         if np.any((tx - e) ** 2 + (ty - n) ** 2 < req ** 2 - 1e-9):
             return True
@@ -125,7 +130,8 @@ def _curve_ok(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, 
     if np.any(clear < exact_clearance_required(prep.problem.land_clearance_m, prep.problem.start_enu_m,
                                                prep.problem.start_clearance_m, e, n, snapshot.chart.resolution_m)):
         return False   # exact requirement, without the planning margin
-    if enters_target_domain(prep.rd.targets, e, n, t, prep.problem.start_enu_m, prep.problem.t0_s):
+    if enters_target_domain(prep.rd.targets, e, n, t, prep.problem.start_enu_m, prep.problem.t0_s,
+                            escape_window_s=prep.escape_window_s):
         return False
     if settings.hard_risk_limit is not None:
         w = prep.rd.weights
@@ -180,6 +186,38 @@ def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
     return curve, traj, j_c
 
 
+def _reference_candidate(snapshot: WorldSnapshot, prep: PreparedProblem, settings: PlannerSettings, rng):
+    """The path being followed, re-joined from the own ship and refined on the new snapshot:
+    (path, J) if it is still valid, else None."""
+    ref = snapshot.reference_path_enu_m
+    if ref is None or settings.path_hysteresis <= 0.0:
+        return None
+    ref = np.asarray(ref, dtype=np.float64).reshape(-1, 2)
+    if len(ref) < 2 or not np.all(np.isfinite(ref)):
+        return None
+    o = np.array(prep.problem.start_enu_m)
+    a, b = ref[:-1], ref[1:]
+    ab = b - a
+    l2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+    f = np.clip(np.einsum("ij,ij->i", o - a, ab) / l2, 0.0, 1.0)
+    q = a + f[:, None] * ab
+    dq = np.hypot(*(q - o).T)
+    i = int(np.argmin(dq))
+    if dq[i] > 2.0 * settings.step_m:
+        return None     # far off the old path: rejoining it is not "keeping" it
+    # rejoin a step ahead of the closest point, not at it (no turn back toward the old track)
+    s_seg = np.concatenate([[0.0], np.cumsum(np.sqrt(l2))])
+    s_ahead = s_seg[i] + f[i] * math.sqrt(l2[i]) + settings.step_m
+    if s_ahead >= s_seg[-1]:
+        cand = np.vstack([o, ref[-1]])
+    else:
+        k = int(np.searchsorted(s_seg, s_ahead, side="right"))   # ref[k] is the first vertex beyond
+        p = ref[k - 1] + (s_ahead - s_seg[k - 1]) / max(s_seg[k] - s_seg[k - 1], 1e-12) * (ref[k] - ref[k - 1])
+        cand = np.vstack([o, p, ref[k:]])
+    path, j = K.refine_path(prep.rd, prep.cfg, np.ascontiguousarray(cand), int(settings.refine_iterations), rng)
+    return (path, float(j)) if math.isfinite(j) else None
+
+
 def fitted_schedule(traj: Trajectory) -> tuple[float, float]:
     """(t0_s, mean speed) of the least-squares line t = t0 + s / v through a timed trajectory."""
     s, t = traj.arc_length_m, traj.t_s
@@ -189,24 +227,74 @@ def fitted_schedule(traj: Trajectory) -> tuple[float, float]:
     return float(intercept), float(1.0 / max(slope, 1e-6))
 
 
+# Failures a slower speed can cure: every route meets traffic at cruise speed.
+SPEED_LADDER_CODES = frozenset({"no_solution", "smoothing_failed"})
+
+
+def at_speed_fraction(snapshot: WorldSnapshot, fraction: float) -> WorldSnapshot:
+    """The snapshot with the own ship's cruise speed scaled by ``fraction`` (speed ladder)."""
+    from dataclasses import replace
+    lim = snapshot.limits
+    return replace(snapshot, limits=replace(lim, cruise_speed_mps=float(lim.cruise_speed_mps) * float(fraction)))
+
+
 def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *, seed: int = 0,
-         termination=None, plan_id: str | None = None, clock=time.perf_counter,
+         termination=None, termination_factory=None, plan_id: str | None = None, clock=time.perf_counter,
          keep_tree: bool = False) -> Plan:
-    """Plan from the own ship to the goal.  Raises PlanningError with a reason code."""
+    """Plan from the own ship to the goal.  Raises PlanningError with a reason code.
+
+    At cruise speed first; among traffic, when that finds no valid plan, at each of
+    ``settings.speed_fractions`` of cruise speed in turn (each try capped at
+    ``settings.slow_max_time_s``): the first validated plan wins, and
+    ``plan.extra["speed_fraction"]`` says which.  ``termination_factory(settings)`` makes
+    each try's termination condition (default: from the settings' budgets);
+    ``termination``, if given, is used for the cruise try only.
+    """
+    make_term = termination_factory or (lambda st: Termination.from_settings(st, clock))
+    t_begin = clock()
+    try:
+        return _plan_at_speed(snapshot, settings, risk, seed, termination or make_term(settings), plan_id,
+                              clock, keep_tree, 1.0, t_begin)
+    except PlanningError as exc:
+        if exc.code not in SPEED_LADDER_CODES or not snapshot.targets or not settings.speed_fractions:
+            raise
+        first = exc
+    slow = settings.with_(max_time_s=min(settings.max_time_s, settings.slow_max_time_s),
+                          time_budget_s=min(settings.time_budget_s, settings.slow_max_time_s))
+    for fraction in settings.speed_fractions:
+        try:
+            return _plan_at_speed(at_speed_fraction(snapshot, fraction), slow, risk, seed, make_term(slow), plan_id,
+                                  clock, keep_tree, fraction, t_begin)
+        except PlanningError as exc:
+            if exc.code not in SPEED_LADDER_CODES:
+                raise
+    raise PlanningError(first.code, first.message + " (also at "
+                        + ", ".join(f"{f:g}" for f in settings.speed_fractions) + " x cruise speed)")
+
+
+def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, seed: int, term,
+                   plan_id, clock, keep_tree: bool, speed_fraction: float, t_begin: float) -> Plan:
     prep = prepare_problem(snapshot, settings, risk)
-    t_begin = clock()   # after preparation: a one-off JIT compile is not planning time
+    if speed_fraction == 1.0:
+        t_begin = clock()   # after preparation: a one-off JIT compile is not planning time
     planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
-    term = termination or Termination.from_settings(settings, clock)
     result = planner.solve(term)
-    if not result.solved:
+    rng = np.array([np.uint64((seed * 0x5851F42D4C957F2D + 7) % (1 << 64) or 1)], dtype=np.uint64)
+    kept = _reference_candidate(snapshot, prep, settings, rng)      # (path, J) of the path being followed
+    if not result.solved and kept is None:
         raise PlanningError("no_solution", f"no valid path to the goal after {result.iterations} iterations "
                             f"({result.tree_size} nodes); the goal may be blocked by traffic or too tight")
-    raw_path = result.path_enu_m
+    j_ref = math.inf
+    if result.solved:
+        raw_path = result.path_enu_m
+        path, j_ref = K.refine_path(prep.rd, prep.cfg, np.ascontiguousarray(raw_path), int(settings.refine_iterations), rng)
+        if not math.isfinite(j_ref):
+            path = raw_path
+    kept_reference = kept is not None and not (j_ref < (1.0 - settings.path_hysteresis) * kept[1])
+    if kept_reference:
+        path, j_ref = kept
+        raw_path = path
     raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
-    rng = np.array([np.uint64((seed * 0x5851F42D4C957F2D + 7) % (1 << 64) or 1)], dtype=np.uint64)
-    path, j_ref = K.refine_path(prep.rd, prep.cfg, np.ascontiguousarray(raw_path), int(settings.refine_iterations), rng)
-    if not math.isfinite(j_ref):
-        path = raw_path
     curve, traj, j_timed = _smooth_and_time(prep, snapshot, settings, path)
     schedule_passes = 0
     if snapshot.targets and settings.schedule_passes > 0:
@@ -254,7 +342,8 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
         tree_edges_enu_m=result.edges() if keep_tree else None,
         # refined_cost: the RA-RRT* output after refinement, on the planner's (cruise) schedule -
         # the quantity the grid reference J* is comparable with.
-        extra={"refined_cost": float(j_ref), "schedule_passes": schedule_passes, "raw_path_enu_m": raw_path, "stats": result.stats,
+        extra={"speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference), "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps),
+               "refined_cost": float(j_ref), "schedule_passes": schedule_passes, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},
     )
 
@@ -277,6 +366,9 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     """
     traj = plan_.trajectory
     t_from = snapshot.stamp_s if from_time_s is None else from_time_s
+    fraction = float(plan_.extra.get("speed_fraction", 1.0)) if plan_.extra else 1.0
+    if fraction != 1.0:   # risk of a slow plan is evaluated at its own speed, as it was planned
+        snapshot = at_speed_fraction(snapshot, fraction)
     keep = traj.t_s >= t_from
     if not np.any(keep):
         return PlanCheck(False, "plan_expired", 0.0, float("inf"))
@@ -288,8 +380,11 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
                                 float(snapshot.chart.clearance_at(traj.east_m[0], traj.north_m[0])))
     rd = risk.prepare(snapshot)
     dummy = RiskBiasedSampler(np.zeros((1, 1)), b.east_min_m, b.north_min_m, 1.0, 1.0, 0.0)
-    cfg = make_cfg(problem, settings, dummy, len(snapshot.targets) > 0, 1.0, exact=True, targets=rd.targets)
-    prep = PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), dummy, None)
+    # the escape window the planner used for this plan's start (time margin + start-up lag)
+    window = float(settings.time_margin_s + startup_lag_s(float(traj.speed_mps[0]), snapshot.limits))
+    cfg = make_cfg(problem, settings, dummy, len(snapshot.targets) > 0, 1.0, exact=True, targets=rd.targets,
+                   escape_window_s=window)
+    prep = PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), dummy, None, window)
     e, n, t, hd = traj.east_m[keep], traj.north_m[keep], traj.t_s[keep], traj.heading_rad[keep]
     pc, pg, dtarget, clear = profile_curve(prep, e, n, t, hd)
     h = rd.weights[0] * pc + rd.weights[1] * pg
@@ -298,7 +393,7 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     if np.any(clear < exact_clearance_required(land_req, problem.start_enu_m, problem.start_clearance_m, e, n,
                                                snapshot.chart.resolution_m)):
         return PlanCheck(False, "land_clearance", hmax, dmin)
-    if enters_target_domain(rd.targets, e, n, t, problem.start_enu_m, float(traj.t_s[0])):
+    if enters_target_domain(rd.targets, e, n, t, problem.start_enu_m, float(traj.t_s[0]), escape_window_s=window):
         return PlanCheck(False, "target_domain", hmax, dmin)
     if settings.hard_risk_limit is not None and hmax > settings.hard_risk_limit:
         return PlanCheck(False, "hard_risk_limit", hmax, dmin)

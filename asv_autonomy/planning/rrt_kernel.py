@@ -161,7 +161,9 @@ def targets_clear(rd, cfg, e, n, t):
             r2 = hold + ESCAPE_SLOPE_TARGET * math.hypot(e - cfg.start_east_m, n - cfg.start_north_m)
             if r2 < req:
                 req = r2
-            if dx * dx + dy * dy < req * req:
+            # Tolerance: at the start itself sep == hold, and hypot(x, y)**2 may round above x*x + y*y,
+            # which would reject every edge (the root) and leave no way out at all.
+            if dx * dx + dy * dy < req * req - 1e-6:
                 return False
             continue
         if swept_distance_sq(rd, j, e, n, t, tau) < req * req:

@@ -157,17 +157,35 @@ def start_separations_m(targets: np.ndarray, start_enu_m, t0_s: float, tau_s: fl
     return np.hypot(ax + f * sx, ay + f * sy)
 
 
+def escape_mask(targets: np.ndarray, start_enu_m, t0_s: float, window_s: float) -> np.ndarray:
+    """Targets under the escape rule: their track swept over [t0 - w, t0 + w] comes within
+    their domain radius of the start.  The planner and the exact checks of its result must
+    use the same window, or the exact check rejects the planner's way out."""
+    tg = np.asarray(targets, dtype=np.float64).reshape(-1, 6)
+    if len(tg) == 0:
+        return np.zeros(0, dtype=bool)
+    return start_separations_m(tg, start_enu_m, t0_s, window_s) < tg[:, 5]
+
+
 def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: RiskBiasedSampler,
              time_dependent: bool, free_area_m2: float, *, exact: bool = False, lag_s: float = 0.0,
-             schedule: tuple[float, float] | None = None, targets: np.ndarray | None = None) -> K.Cfg:
+             schedule: tuple[float, float] | None = None, targets: np.ndarray | None = None,
+             escape_window_s: float | None = None) -> K.Cfg:
     """Compiled-kernel parameters.  ``exact`` drops the planning margins (for re-checks of a
     timed trajectory); ``lag_s`` is how far behind a constant-cruise schedule the timed
     trajectory can fall (acceleration from the start speed), added to the time margin.
     ``schedule`` = (t0_s, mean speed) replaces the constant-cruise arrival schedule, e.g. with
-    one fitted to a timed trajectory."""
+    one fitted to a timed trajectory.  ``escape_window_s`` (default: the planning sweep,
+    time margin + lag, also for ``exact``) is the window over which a target's track near the
+    start puts that target under the escape rule (see :func:`escape_mask`)."""
     time_margin = 0.0 if exact else float(settings.time_margin_s + lag_s)
     tg = np.zeros((0, 6)) if targets is None else np.asarray(targets, dtype=np.float64).reshape(-1, 6)
-    sep0 = start_separations_m(tg, problem.start_enu_m, problem.t0_s)   # exact: escape is about real separation
+    # A target whose swept domain already holds the start gets the escape rule.  The sweep must
+    # be the planner's own: a start just outside the exact domain but inside the swept one
+    # (a target closing in head-on) would otherwise block every edge - and 'no_solution'
+    # leaves the boat stopped in the target's way.
+    window = float(settings.time_margin_s + lag_s) if escape_window_s is None else float(escape_window_s)
+    sep0 = start_separations_m(tg, problem.start_enu_m, problem.t0_s, window)
     gamma = settings.gamma_m
     if gamma is None:
         # Karaman & Frazzoli: gamma > 2 (1 + 1/d)^(1/d) (mu(X_free) / zeta_d)^(1/d), d = 2

@@ -40,13 +40,23 @@ class PlannerSettings:
     # Smoothing / timing.
     sample_step_m: float = 0.5
     dt_s: float = 0.2
+    # Speed ladder.  The tree plans a path at one speed; when no valid path exists at cruise
+    # speed among traffic (every route meets a target - a ferry in the narrows ahead, a boat
+    # crossing), the planner tries again at these fractions of cruise speed, in order, and
+    # the first validated plan wins: give way by slowing down rather than stop (HOLD) in the
+    # target's way.  Each slower try gets at most ``slow_max_time_s``.  () turns it off.
+    speed_fractions: tuple = (0.6, 0.35)
+    slow_max_time_s: float = 0.5
+    # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
+    # path replaces it only if its cost is lower by more than this fraction.  0 turns it off.
+    path_hysteresis: float = 0.15
 
     def __post_init__(self):
         def bad(name, msg):
             raise ValueError(f"planner.{name}: {msg}")
         for f in fields(self):
             v = getattr(self, f.name)
-            if v is None:
+            if v is None or f.name == "speed_fractions":
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
                 bad(f.name, f"expected a finite number, got {v!r}")
@@ -73,6 +83,19 @@ class PlannerSettings:
             bad("refine_iterations", "must be >= 0")
         if self.hard_risk_limit is not None and not 0 < self.hard_risk_limit <= 2.0:
             bad("hard_risk_limit", "must be in (0, 2]")
+        fr = self.speed_fractions
+        if isinstance(fr, (str, bytes)) or not isinstance(fr, (tuple, list)):
+            bad("speed_fractions", f"expected a list of fractions of cruise speed, got {fr!r}")
+        for x in fr:
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not 0.05 <= float(x) < 1.0:
+                bad("speed_fractions", f"each fraction must be a number in [0.05, 1), got {x!r}")
+        if list(fr) != sorted(fr, reverse=True) or len(set(fr)) != len(fr):
+            bad("speed_fractions", f"fractions must be distinct and decreasing, got {list(fr)}")
+        object.__setattr__(self, "speed_fractions", tuple(float(x) for x in fr))
+        if not 0.0 <= self.path_hysteresis < 1.0:
+            bad("path_hysteresis", "must be in [0, 1)")
+        if self.slow_max_time_s <= 0:
+            bad("slow_max_time_s", "must be > 0")
 
     @classmethod
     def from_dict(cls, data: dict, **overrides) -> "PlannerSettings":

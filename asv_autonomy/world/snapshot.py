@@ -61,6 +61,11 @@ class WorldSnapshot:
     ownship: OwnShipState
     goal: Goal
     targets: tuple[TargetState, ...] = field(default=())
+    # The path the vessel is following (the last validated plan's waypoints), or None.  The
+    # planner keeps to it unless a new path is clearly cheaper (settings.path_hysteresis):
+    # without it, two near-equal ways round a target (ahead / astern) can swap at every
+    # replan and the boat, unable to follow either, ends up between them.
+    reference_path_enu_m: object = None
 
     def with_targets(self, targets) -> "WorldSnapshot":
         return replace(self, targets=tuple(targets))
