@@ -300,8 +300,6 @@ def test_clock_jumps_in_stamps_are_rejected_by_reason_and_plan_time_never_jumps(
     assert {t.track_id for t in node.store.targets()} == {"radar:r1"}
 
 
-@pytest.mark.xfail(strict=True, reason="MessageClock anchors on the first own-ship stamp: a bogus first stamp "
-                                       "(e.g. an hour ahead) makes every later genuine stamp 'stamp_past' forever")
 def test_message_clock_recovers_from_a_bogus_first_stamp():
     node, _, _ = _node(node={"time_source": "messages"})
     lat, lon = DATUM.to_wgs84(0.0, 0.0)

@@ -50,6 +50,44 @@ def test_message_clock_follows_ownship_stamps_at_rate_and_never_goes_back():
     assert c.to_utc(4.0) == 1004.0
 
 
+def test_message_clock_reanchors_on_a_consistent_run_of_rejected_stamps():
+    mono = Fake(0.0)
+    c = MessageClock(rate=2.0, monotonic=mono)
+    c.observe_ownship_utc(5000.0)                 # bogus first stamp (an hour ahead)
+    mono.t = 1.0
+    before = c.now_s()
+    for k in range(MessageClock.REANCHOR_AFTER - 1):      # the genuine stream, 10 Hz at 2x
+        mono.t = 1.0 + 0.1 * k
+        c.observe_rejected_ownship_utc(1400.0 + 0.2 * k)
+    assert c.reanchors == 0 and c.now_utc_s() > 4000.0     # not yet: one short of the run
+    mono.t += 0.1
+    c.observe_rejected_ownship_utc(1400.0 + 0.2 * (MessageClock.REANCHOR_AFTER - 1))
+    assert c.reanchors == 1
+    assert c.now_utc_s() == pytest.approx(1400.0 + 0.2 * (MessageClock.REANCHOR_AFTER - 1))
+    assert c.now_s() >= before                    # the plan clock never goes back
+    t = c.now_s()
+    mono.t += 0.5
+    c.observe_ownship_utc(c.to_utc(t) + 1.0)      # genuine stamps now advance it normally
+    assert c.now_s() == pytest.approx(t + 1.0)
+
+
+def test_message_clock_ignores_scattered_or_inconsistent_rejected_stamps():
+    mono = Fake(0.0)
+    c = MessageClock(rate=1.0, monotonic=mono)
+    c.observe_ownship_utc(1000.0)
+    rng = np.random.default_rng(0)
+    for k in range(200):
+        mono.t = 0.1 * k
+        if k % 10 == 0:
+            c.observe_ownship_utc(1000.0 + 0.1 * k)      # a healthy stamp now and then resets the run
+        c.observe_rejected_ownship_utc(1000.0 + 0.1 * k - 3600.0)
+    assert c.reanchors == 0
+    for k in range(200):                                  # garbage stamps all over the place
+        mono.t = 20.0 + 0.1 * k
+        c.observe_rejected_ownship_utc(float(rng.uniform(0.0, 1e9)))
+    assert c.reanchors == 0 and c.now_utc_s() == pytest.approx(1000.0 + mono.t, abs=1.0)
+
+
 def test_make_clock_rejects_unknown_source():
     assert isinstance(make_clock("wall"), WallClock)
     assert isinstance(make_clock("messages", 2.0), MessageClock)

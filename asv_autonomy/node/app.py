@@ -348,6 +348,8 @@ class Node:
                                           now_utc_s=self._now_utc(), limits=self.limits)
         except wire.WireError as exc:
             self._reject("ownship", exc)
+            if exc.stamp_utc_s is not None:      # out of range against the clock: it may be the clock
+                self.clock.observe_rejected_ownship_utc(exc.stamp_utc_s)
             return
         self.clock.observe_ownship_utc(m.stamp_utc_s)
         e, n = self._to_enu(m.lat_deg, m.lon_deg)

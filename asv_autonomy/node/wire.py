@@ -39,10 +39,11 @@ REASONS = (
 class WireError(ValueError):
     """A message was rejected.  ``reason`` is one of :data:`REASONS`."""
 
-    def __init__(self, reason: str, detail: str):
+    def __init__(self, reason: str, detail: str, stamp_utc_s: float | None = None):
         super().__init__(f"{reason}: {detail}")
         self.reason = reason
         self.detail = detail
+        self.stamp_utc_s = stamp_utc_s     # the offending stamp, for stamp_future / stamp_past
 
 
 @dataclass(frozen=True)
@@ -437,9 +438,9 @@ def _check_stamp(stamp: float, now_utc_s: float | None, limits: DecodeLimits, pa
     if now_utc_s is None:
         return
     if stamp > now_utc_s + limits.max_future_s:
-        raise WireError("stamp_future", f"{path} {stamp - now_utc_s:.1f} s ahead of the node clock")
+        raise WireError("stamp_future", f"{path} {stamp - now_utc_s:.1f} s ahead of the node clock", stamp)
     if stamp < now_utc_s - limits.max_age_s:
-        raise WireError("stamp_past", f"{path} {now_utc_s - stamp:.1f} s behind the node clock")
+        raise WireError("stamp_past", f"{path} {now_utc_s - stamp:.1f} s behind the node clock", stamp)
 
 
 def _check_common(obj: dict, vessel_id: str | None, now_utc_s: float | None, limits: DecodeLimits):

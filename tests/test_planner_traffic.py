@@ -1,0 +1,126 @@
+"""Planner behaviour among traffic found by the safety campaign: the speed ladder (slow down
+rather than stop in a target's way), plan consistency between replans (keep the followed
+path), and the escape rule for a start inside a target's swept domain."""
+
+import math
+
+import numpy as np
+import pytest
+
+from asv_autonomy.planning.pipeline import check_plan, enters_target_domain, plan
+from asv_autonomy.planning.settings import PlannerSettings
+from asv_autonomy.planning.types import PlanningError
+from asv_autonomy.risk.model import load_risk_model
+from asv_autonomy.scenario import load_scenario
+from asv_autonomy.world.snapshot import OwnShipState
+from asv_autonomy.world.tracks import TargetState
+
+FAST = dict(iterations=700, time_budget_s=5.0, refine_iterations=200, max_time_s=0.5, slow_max_time_s=3.0)
+
+
+@pytest.fixture(scope="module")
+def risk():
+    return load_risk_model()
+
+
+def _settings(sc, **kw):
+    return PlannerSettings.from_dict(sc.planner, **{**FAST, **kw})
+
+
+def _bulk_carrier_in_the_narrows(sc):
+    """A 25 m x 8 m ship coming down the channel's narrows: its domain (hull radius 13 m + the
+    own 6 m) is wider than the narrows, and at cruise speed the own ship would meet it there."""
+    tgt = TargetState("bulk", 103.0, 200.0, 1.5, math.pi, 0.0, length_m=25.0, beam_m=8.0)
+    return sc.snapshot(0.0).with_targets([tgt]), tgt
+
+
+def test_speed_ladder_slows_down_where_cruise_speed_meets_the_target_in_the_narrows(risk):
+    sc = load_scenario("channel")
+    snap, tgt = _bulk_carrier_in_the_narrows(sc)
+    with pytest.raises(PlanningError) as exc:
+        plan(snap, _settings(sc, alpha=0.5, speed_fractions=()), risk, seed=1)
+    assert exc.value.code == "no_solution"
+
+    p = plan(snap, _settings(sc, alpha=0.5), risk, seed=1)
+    frac = p.extra["speed_fraction"]
+    assert frac < 1.0 and frac in _settings(sc).speed_fractions
+    tr = p.trajectory
+    assert float(np.max(tr.speed_mps)) <= frac * sc.limits.cruise_speed_mps + 1e-6
+    # the slow plan is a validated plan: clear of the target's domain at every timed sample
+    targets = np.array([[tgt.east_m, tgt.north_m, *tgt.velocity_mps, tgt.stamp_s,
+                         tgt.radius_m + sc.limits.safety_radius_m]])
+    assert not enters_target_domain(targets, tr.east_m, tr.north_m, tr.t_s)
+    assert check_plan(p, snap, risk, _settings(sc)).valid
+    assert p.extra["cruise_speed_mps"] == pytest.approx(frac * sc.limits.cruise_speed_mps)
+
+
+def test_a_failure_at_every_speed_names_the_speeds_tried(risk):
+    sc = load_scenario("channel")
+    # a target parked in the narrows: no speed gets past it
+    tgt = TargetState("moored", 103.0, 120.0, 0.0, 0.0, 0.0, length_m=25.0, beam_m=8.0)
+    snap = sc.snapshot(0.0).with_targets([tgt])
+    with pytest.raises(PlanningError) as exc:
+        plan(snap, _settings(sc, alpha=0.5, slow_max_time_s=0.2), risk, seed=1)
+    assert exc.value.code == "no_solution"
+    assert "0.6, 0.35 x cruise speed" in exc.value.message
+
+
+def test_the_followed_path_is_kept_unless_a_new_one_is_clearly_cheaper(risk):
+    sc = load_scenario("harbour")
+    snap = sc.snapshot(0.0)
+    st = _settings(sc, alpha=0.2)
+    first = plan(snap, st, risk, seed=3)
+    ref = first.waypoints_enu_m
+    # replan a few seconds on, from a point on the followed trajectory, with other seeds
+    k = int(np.searchsorted(first.trajectory.t_s, 5.0))
+    tr = first.trajectory
+    own = OwnShipState(float(tr.east_m[k]), float(tr.north_m[k]), float(tr.heading_rad[k]), float(tr.speed_mps[k]),
+                       None, float(tr.t_s[k]))
+    later = snap.with_ownship(own).with_targets([t for t in snap.targets])
+    later = type(later)(**{**later.__dict__, "stamp_s": float(tr.t_s[k]), "reference_path_enu_m": ref})
+    kept = [plan(later, st, risk, seed=s) for s in (10, 11, 12)]
+    assert all(p.extra["kept_reference"] for p in kept)
+    for p in kept:   # it is the old path, rejoined: every vertex after the rejoin lies on it
+        assert np.allclose(p.waypoints_enu_m[-1], ref[-1])
+        assert check_plan(p, later, risk, st).valid
+    # hysteresis 0: the tree's own answer is taken whenever it is cheaper
+    free = [plan(later, st.with_(path_hysteresis=0.0), risk, seed=s) for s in (10, 11, 12)]
+    assert not any(p.extra["kept_reference"] for p in free)
+
+
+def test_a_followed_path_that_became_invalid_is_not_kept(risk):
+    sc = load_scenario("open_water")
+    snap = sc.snapshot(0.0).with_targets(())
+    st = _settings(sc, alpha=0.5)
+    first = plan(snap, st, risk, seed=2)
+    ref = first.waypoints_enu_m
+    # a target now sits on the followed path, halfway along it
+    mid = ref[len(ref) // 2] if len(ref) > 2 else 0.5 * (ref[0] + ref[-1])
+    blocker = TargetState("drifter", float(mid[0]), float(mid[1]), 0.0, 0.0, 0.0, length_m=10.0, beam_m=4.0)
+    later = snap.with_targets([blocker])
+    later = type(later)(**{**later.__dict__, "reference_path_enu_m": ref})
+    p = plan(later, st, risk, seed=2)
+    assert not p.extra["kept_reference"]
+    assert check_plan(p, later, risk, st).valid
+
+
+def test_a_head_on_target_whose_swept_domain_holds_the_start_gets_a_way_out(risk):
+    """Just outside the exact domain but inside the planner's swept one (+-time margin): every
+    edge from the start used to fail ('no_solution', 1 node) and the node held in the target's way."""
+    sc = load_scenario("open_water")
+    base = sc.snapshot(0.0)
+    h = math.radians(45.0)
+    own = OwnShipState(base.ownship.east_m, base.ownship.north_m, h, 2.0, None, 0.0)
+    r_dom_probe = TargetState("x", 0, 0, 0, 0, 0, length_m=8.0, beam_m=3.0).radius_m + sc.limits.safety_radius_m
+    d0 = r_dom_probe + 2.0            # 2 m outside the exact domain; the target closes at 4 m/s
+    tgt = TargetState("ferry", own.east_m + d0 * math.sin(h), own.north_m + d0 * math.cos(h), 2.0, h + math.pi, 0.0,
+                      length_m=8.0, beam_m=3.0)
+    snap = base.with_ownship(own).with_targets([tgt])
+    p = plan(snap, _settings(sc, alpha=0.5, speed_fractions=()), risk, seed=5)
+    tr = p.trajectory
+    te, tn = tgt.position_at(tr.t_s)
+    sep = np.hypot(te - tr.east_m, tn - tr.north_m)
+    hold = np.hypot(te - own.east_m, tn - own.north_m)
+    # never worse than staying put, and clear of the domain once the encounter is over
+    assert np.all(sep >= np.minimum(hold, r_dom_probe) - 1e-6)
+    assert sep[-1] >= r_dom_probe
