@@ -143,7 +143,8 @@ def _curve_ok(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, 
     return True
 
 
-def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings, path: np.ndarray):
+def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings, path: np.ndarray,
+                     start_direction=None):
     """B-spline ladder + ruckig timing with the exact re-check.  Returns (curve, trajectory, timed J)."""
     from .smoothing import polyline_path, smooth_path
     from .timing import time_parameterise
@@ -176,7 +177,7 @@ def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
             timed[id(curve)] = (traj, j_c)
         return ok
 
-    curve = smooth_path(path, is_valid, sample_step_m=settings.sample_step_m)
+    curve = smooth_path(path, is_valid, sample_step_m=settings.sample_step_m, start_direction=start_direction)
     if id(curve) not in timed:   # the ladder returned a candidate it did not validate last; check it here
         ok, j_c, traj = timed_cost(curve)
         if not ok:
@@ -216,6 +217,39 @@ def _reference_candidate(snapshot: WorldSnapshot, prep: PreparedProblem, setting
         cand = np.vstack([o, p, ref[k:]])
     path, j = K.refine_path(prep.rd, prep.cfg, np.ascontiguousarray(cand), int(settings.refine_iterations), rng)
     return (path, float(j)) if math.isfinite(j) else None
+
+
+# A boat under way answers a new course only after its helm and yaw lag: the path leaves the
+# start along the current course for this long (at the current speed) before it turns.
+LEAD_IN_S = 1.0
+LEAD_IN_MIN_TURN_RAD = math.radians(15.0)
+
+
+def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: np.ndarray):
+    """(path, start direction): ``path`` with a short first leg along the own ship's current
+    course when the path turns away from it at the start, and that course as the smoothing's
+    start tangent, so the curve leaves the start the way the boat actually does (the tree plans
+    positions only).  Kept only if the new legs are valid under the planner's own checks;
+    otherwise (path, None)."""
+    own = snapshot.ownship
+    v = float(own.speed_mps)
+    course = own.heading_rad if own.course_rad is None else own.course_rad
+    if not (math.isfinite(v) and v > 0.3 and math.isfinite(course)) or len(path) < 2:
+        return path, None
+    d = path[1] - path[0]
+    if math.hypot(*d) < 1e-6:
+        return path, None
+    u = np.array([math.sin(course), math.cos(course)])
+    turn = abs(math.atan2(math.sin(math.atan2(d[0], d[1]) - course), math.cos(math.atan2(d[0], d[1]) - course)))
+    if turn < LEAD_IN_MIN_TURN_RAD:
+        return path, u
+    for lead_m in (v * LEAD_IN_S, 0.5 * v * LEAD_IN_S):
+        lead = path[0] + lead_m * u
+        cand = np.ascontiguousarray(np.vstack([path[:1], lead[None, :], path[1:]]))
+        valid, _, _, _ = K.evaluate_path(prep.rd, prep.cfg, cand)
+        if valid:
+            return cand, u
+    return path, None
 
 
 def fitted_schedule(traj: Trajectory) -> tuple[float, float]:
@@ -295,7 +329,8 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         path, j_ref = kept
         raw_path = path
     raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
-    curve, traj, j_timed = _smooth_and_time(prep, snapshot, settings, path)
+    path, start_dir = with_heading_lead_in(prep, snapshot, path)
+    curve, traj, j_timed = _smooth_and_time(prep, snapshot, settings, path, start_dir)
     schedule_passes = 0
     if snapshot.targets and settings.schedule_passes > 0:
         # The tree assumed a constant-cruise schedule; the timed trajectory accelerates and slows in
@@ -308,8 +343,9 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
             path2, j2 = K.refine_path(prep.rd, cfg2, np.ascontiguousarray(path), int(settings.refine_iterations), rng)
             if not math.isfinite(j2):
                 break
+            path2, start_dir2 = with_heading_lead_in(prep, snapshot, path2)   # a shortcut may have cut it
             try:
-                curve2, traj2, j_timed2 = _smooth_and_time(prep, snapshot, settings, path2)
+                curve2, traj2, j_timed2 = _smooth_and_time(prep, snapshot, settings, path2, start_dir2)
             except PlanningError:
                 break
             schedule_passes += 1

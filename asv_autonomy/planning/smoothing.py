@@ -200,7 +200,8 @@ def _sample_spline(spl: BSpline, first: np.ndarray, last: np.ndarray, step_m: fl
     return SmoothedPath(pts, s, heading, curvature, method, length)
 
 
-def _smoothing_rung(dense: np.ndarray, rms_m: float, end_dirs, first, last, step: float, method: str) -> SmoothedPath:
+def _smoothing_rung(dense: np.ndarray, rms_m: float, end_dirs, first, last, step: float, method: str,
+                    force_aligned: bool = False) -> SmoothedPath:
     """Least-squares smoothing spline; end tangents aligned with the end legs when that is cheap.
 
     A few-knot fit tends to leave the start at an angle to the first leg (seen:
@@ -221,7 +222,7 @@ def _smoothing_rung(dense: np.ndarray, rms_m: float, end_dirs, first, last, step
         return plain
     aligned = _sample_spline(_pinned(spl.t, spl.c, spl.k, first, last, align_tangents=end_dirs),
                              first, last, step, method)
-    if aligned.max_abs_curvature_1pm <= _ALIGN_MAX_CURVATURE_GAIN * plain.max_abs_curvature_1pm:
+    if force_aligned or aligned.max_abs_curvature_1pm <= _ALIGN_MAX_CURVATURE_GAIN * plain.max_abs_curvature_1pm:
         return aligned
     return plain
 
@@ -304,7 +305,8 @@ def _has_cusp(path: SmoothedPath) -> bool:
     return bool(np.any(np.abs(dpsi - turned) > _CUSP_TOL_RAD + 0.25 * np.abs(turned)))
 
 
-def _candidates(pts: np.ndarray, first, last, step: float) -> Iterator[tuple[str, Callable[[], SmoothedPath]]]:
+def _candidates(pts: np.ndarray, first, last, step: float,
+                start_direction=None) -> Iterator[tuple[str, Callable[[], SmoothedPath]]]:
     """Lazily built ladder, smoothest first.  Each item: (label, builder)."""
     length = float(np.sum(np.hypot(*np.diff(pts, axis=0).T)))
     shortest = float(np.min(np.hypot(*np.diff(pts, axis=0).T)))
@@ -318,10 +320,12 @@ def _candidates(pts: np.ndarray, first, last, step: float) -> Iterator[tuple[str
     for rms in _SMOOTHING_RMS_M:
         tol = min(rms, 0.05 * length)   # short paths: cut corners in proportion
         end_dirs = tuple(leg if np.hypot(*leg) >= _ALIGN_LEG_FACTOR * tol else None for leg in legs)
+        if start_direction is not None:     # the vessel's course: a hard start tangent
+            end_dirs = (np.asarray(start_direction, dtype=float), end_dirs[1])
         name = "bspline" if first_rung else "bspline-relaxed"
         first_rung = False
         yield f"smoothing rms={tol:.3g} m", lambda tol=tol, name=name, end_dirs=end_dirs: _smoothing_rung(
-            dense, tol, end_dirs, first, last, step, name)
+            dense, tol, end_dirs, first, last, step, name, force_aligned=start_direction is not None)
     if pts.shape[0] >= 4:
         yield "interpolating waypoints", lambda: _sample_spline(
             _fit_interpolating(pts), first, last, step, "bspline-relaxed")
@@ -338,8 +342,11 @@ def smooth_path(
     *,
     sample_step_m: float = 0.5,
     max_curvature_1pm: float | None = None,
+    start_direction=None,
 ) -> SmoothedPath:
-    """Smoothest candidate that ``is_valid`` accepts (see module docstring)."""
+    """Smoothest candidate that ``is_valid`` accepts (see module docstring).  ``start_direction``
+    (an ENU vector), if given, is the start tangent of every smoothing rung: the course the
+    vessel is on, so the curve leaves the start the way the boat does."""
     if not (sample_step_m > 0 and math.isfinite(sample_step_m)):
         raise PlanningError("bad_input", f"sample_step_m must be positive, got {sample_step_m!r}")
     raw = np.asarray(waypoints_enu_m, dtype=float)
@@ -356,7 +363,7 @@ def smooth_path(
     k_max = math.inf if max_curvature_1pm is None else float(max_curvature_1pm)
     best: SmoothedPath | None = None   # valid but over the curvature bound
     rejected = 0
-    ladder = list(_candidates(pts, first, last, sample_step_m))
+    ladder = list(_candidates(pts, first, last, sample_step_m, start_direction))
     ladder.append(("polyline", lambda: polyline_path(raw, sample_step_m)))
     for label, build in ladder:
         try:
