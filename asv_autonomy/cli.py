@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "monitor": ("asv_autonomy.monitor.app", "serve the live web monitor for one or more vessels"),
     "plot": ("asv_autonomy.experiments.plot", "render a plan / risk snapshot or a recorded run to PNG/SVG"),
     "bench": ("asv_autonomy.experiments.bench", "benchmarks: paper | planner | node | mission | safety | soak"),
+    "service": ("asv_autonomy.service", "systemd entry points on a boat: node | router | bridge (deploy/README.md)"),
 }
 
 EPILOG = """\

@@ -19,14 +19,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy"
-SERVICE = DEPLOY / "bin" / "asv_service.py"
 PROVISION = DEPLOY / "bin" / "asv-provision-keys.sh"
 NODE_TOMLS = sorted((DEPLOY / "etc" / "asv-autonomy").glob("*.toml"))
 JSON5S = sorted(DEPLOY.rglob("*.json5"))
 UNITS = sorted((DEPLOY / "systemd").glob("*.service"))
 
-sys.path.insert(0, str(DEPLOY / "bin"))
-import asv_service  # noqa: E402
+from asv_autonomy import service as asv_service  # noqa: E402
 
 
 def _free_port() -> int:
@@ -39,7 +37,7 @@ def test_deploy_tree_has_what_an_integrator_needs():
     names = {p.name for p in DEPLOY.rglob("*") if p.is_file()}
     for n in ("README.md", "asv-autonomy-node.service", "asv-zenoh-router.service", "asv-mavlink-router.service",
               "node.toml", "node-sitl.toml", "zenoh-router.json5", "asv-autonomy.env", "main-serial.conf",
-              "main-udp.conf", "asv_service.py", "asv-provision-keys.sh"):
+              "main-udp.conf", "asv-provision-keys.sh"):
         assert n in names, n
     assert NODE_TOMLS and JSON5S and len(UNITS) == 4
 
@@ -82,11 +80,11 @@ def test_node_unit_restarts_watchdogs_limits_and_logs_to_journald():
         assert s.get(k), k
     assert s["StandardOutput"] == "journal" and s["StandardError"] == "journal"
     assert s["User"] != "root" and "dialout" in s["SupplementaryGroups"]
-    assert "--check-config" in s["ExecStartPre"] and "asv_service.py node" in s["ExecStart"]
+    assert "--check-config" in s["ExecStartPre"] and "asv-autonomy service node" in s["ExecStart"]
     assert "asv-zenoh-router.service" in u["Unit"]["Requires"]
     for name, what in (("asv-zenoh-router.service", "router"), ("asv-telemetry-bridge.service", "bridge")):
         r = _unit(DEPLOY / "systemd" / name)["Service"]
-        assert r["Type"] == "notify" and f"asv_service.py {what}" in r["ExecStart"] and int(r["WatchdogSec"]) > 0
+        assert r["Type"] == "notify" and f"asv-autonomy service {what}" in r["ExecStart"] and int(r["WatchdogSec"]) > 0
         assert r["Restart"] == "on-failure" and r["StandardError"] == "journal" and r.get("MemoryMax")
     # every variable the units use is defined in the env file
     env = dict(ln.split("=", 1) for ln in (DEPLOY / "etc/asv-autonomy/asv-autonomy.env").read_text().splitlines()
@@ -208,7 +206,7 @@ def _write_node_toml(tmp_path, port, *, tls=None, mavlink=None) -> Path:
 
 
 def _run_service(*argv, env=None, timeout=60):
-    return subprocess.run([sys.executable, str(SERVICE), *argv], capture_output=True, text=True, timeout=timeout,
+    return subprocess.run([sys.executable, "-m", "asv_autonomy", "service", *argv], capture_output=True, text=True, timeout=timeout,
                           env={**os.environ, **(env or {})}, cwd=ROOT)
 
 
@@ -267,7 +265,7 @@ class _NotifySocket:
 
 def _service_proc(tmp_path, *argv, notify):
     env = {**os.environ, "NOTIFY_SOCKET": notify.path, "WATCHDOG_USEC": "600000"}
-    return subprocess.Popen([sys.executable, str(SERVICE), *argv], env=env, cwd=ROOT,
+    return subprocess.Popen([sys.executable, "-m", "asv_autonomy", "service", *argv], env=env, cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=open(tmp_path / "svc.log", "w"))
 
 

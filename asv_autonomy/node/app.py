@@ -292,6 +292,12 @@ class Node:
         log.info("node %s up: listen=%s connect=%s", v, self.config.zenoh.listen, self.config.zenoh.connect)
         return self
 
+    def healthy(self) -> bool:
+        """Every worker of the node (ingest/publish threads, the replanner) is alive: what a
+        watchdog should check before it says so (asv-autonomy service node)."""
+        rp = self.replanner._thread
+        return bool(self._threads) and all(t.is_alive() for t in self._threads) and rp is not None and rp.is_alive()
+
     def stop(self) -> None:
         self._stop.set()
         self._status_now.set()

@@ -1,10 +1,8 @@
-#!/usr/bin/env python3
-"""systemd entry points for the companion computer (see deploy/README.md).
+"""`asv-autonomy service`: systemd entry points for the companion computer (deploy/README.md).
 
-    asv_service.py node   --config /etc/asv-autonomy/node.toml
-    asv_service.py router --config /etc/asv-autonomy/zenoh-router.json5
-    asv_service.py bridge --config /etc/asv-autonomy/zenoh-client-telemetry.json5 \
-                          --mavlink udpout:127.0.0.1:14552 --signing-key FILE --vessel-id asv1
+    asv-autonomy service node   --config /etc/asv-autonomy/node.toml
+    asv-autonomy service router --config /etc/asv-autonomy/zenoh-router.json5
+    asv-autonomy service bridge --config /etc/asv-autonomy/zenoh-client-telemetry.json5 --mavlink udpout:127.0.0.1:14552 --signing-key FILE
 
 Both speak the sd_notify protocol themselves (no python-systemd dependency):
 READY=1 once up, STATUS=... lines, and WATCHDOG=1 every WatchdogSec/3 -- the node
@@ -30,7 +28,7 @@ import threading
 import time
 from pathlib import Path
 
-log = logging.getLogger("asv_service")
+log = logging.getLogger("asv_autonomy.service")
 
 # Zenoh 1.x TLS settings that name files (transport/link/tls/...).
 TLS_FILE_KEYS = ("root_ca_certificate", "listen_certificate", "listen_private_key",
@@ -170,9 +168,7 @@ def run_node(args) -> int:
     period = watchdog_period_s() or 1.0
     try:
         while not stop.wait(period):
-            healthy = all(t.is_alive() for t in node._threads) and node.replanner._thread is not None \
-                and node.replanner._thread.is_alive()
-            if healthy:
+            if node.healthy():
                 sd_notify(f"WATCHDOG=1\nSTATUS=node {cfg.vessel_id}: {node.replanner.state}")
             else:
                 log.error("a node thread died; withholding the watchdog so systemd restarts the node")
@@ -274,20 +270,22 @@ def run_bridge(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("what", choices=("node", "router", "bridge"))
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.description = (__doc__.split("\n\n")[0] + "\n\n" + __doc__.split("\n\n")[1]
+                     + "\n\nIt refuses (exit 2) configs that are unsafe on a boat: TLS named but its files "
+                     "missing, MAVLink without a 0600 signing key, a router on a wildcard address.")
+    p.add_argument("what", choices=("node", "router", "bridge"),
+                   help="node: the autonomy node; router: a Zenoh router (a Python session in router mode); "
+                        "bridge: autopilot MAVLink telemetry -> Zenoh own-ship state")
     p.add_argument("--config", required=True, help="node TOML, or Zenoh JSON5 for router / bridge")
     p.add_argument("--allow-unsigned", action="store_true", help="allow MAVLink without signing (bench only)")
     p.add_argument("--mavlink", default="udpout:127.0.0.1:14552", help="bridge: autopilot MAVLink url")
     p.add_argument("--signing-key", default=None, help="bridge: MAVLink 2 signing key file")
     p.add_argument("--vessel-id", default="asv1", help="bridge: vessel id (key chunk)")
-    args = p.parse_args(argv)
+
+
+def main(args) -> int:
     # journald adds the time; keep lines short and greppable
     logging.basicConfig(level=os.environ.get("ASV_LOG_LEVEL", "INFO"), stream=sys.stderr,
-                        format="%(levelname)s %(name)s: %(message)s")
+                        format="%(levelname)s %(name)s: %(message)s", force=True)
     return {"node": run_node, "router": run_router, "bridge": run_bridge}[args.what](args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
