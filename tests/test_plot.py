@@ -110,6 +110,27 @@ def test_recording_figure_at_a_time(tmp_path, harbour):
     assert "plan plan-0003" in check_outputs(out_end)
 
 
+def test_a_recording_that_names_its_scenario_is_drawn_with_the_chart(tmp_path, harbour):
+    sv = SyntheticVessel(harbour)
+    clock = [0.0]
+    path = tmp_path / "named.jsonl"
+    rec = Recorder(path, clock=lambda: clock[0], wall=lambda: sv.t0_utc_s + clock[0], meta={"scenario": "harbour"})
+    for t in range(0, 11, 2):
+        clock[0] = float(t)
+        for k, pl, e in sv.samples(float(t), risk=t == 0):
+            rec.tap("data", k, "put", pl, e)
+    rec.close()
+    out = tmp_path / "named"
+    assert plot.main(args(path, out)) == 0            # no --scenario: the header names it
+    assert "Holmen" in check_outputs(out)             # land from the harbour chart is drawn
+    # a header naming a scenario that cannot be loaded: drawn without a chart, not an error
+    lines = path.read_text().splitlines()
+    lines[0] = lines[0].replace('"harbour"', '"/nonexistent/scene.toml"')
+    path.write_text("\n".join(lines) + "\n")
+    assert plot.main(args(path, tmp_path / "unnamed")) == 0
+    assert "Holmen" not in check_outputs(tmp_path / "unnamed")
+
+
 def test_errors_are_reported_not_raised(tmp_path, capsys):
     assert plot.main(args(tmp_path / "missing.jsonl", tmp_path / "x")) == 2
     bad = tmp_path / "bad.jsonl"

@@ -379,6 +379,24 @@ def save(fig, prefix: str | Path, dpi: int = 150) -> list[Path]:
     return out
 
 
+def _recorded_scenario(path: Path):
+    """The scenario a recording's header names (demo --record writes it), or None."""
+    from ..monitor.record import RecordingError, read_recording
+    from ..scenario import ScenarioError, load_scenario
+    try:
+        ref = read_recording(path)[0].get("scenario")
+    except RecordingError:
+        return None
+    if not ref:
+        return None
+    try:
+        return load_scenario(ref)
+    except ScenarioError as exc:
+        log.warning("the recording names scenario %s, which cannot be loaded (%s): no chart; "
+                    "give --scenario", ref, exc)
+        return None
+
+
 def _is_recording(p: Path) -> bool:
     return p.name.endswith((".jsonl", ".jsonl.gz", ".ndjson"))
 
@@ -395,6 +413,8 @@ def main(args) -> int:
         tree = None
         vid = args.vessel
         if _is_recording(src):
+            if scenario is None:
+                scenario = _recorded_scenario(src)
             state, at = state_from_recording(src, scenario, args.at, [vid] if vid else None)
             vids = state.vessel_ids()
             if not vids:

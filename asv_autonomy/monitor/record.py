@@ -46,7 +46,8 @@ def _open(path: Path, mode: str) -> IO[str]:
 class Recorder:
     """Append samples to a recording.  ``tap`` matches the monitor ingest's tap signature."""
 
-    def __init__(self, path: str | Path, *, max_queue: int = 20000, clock=time.monotonic, wall=time.time):
+    def __init__(self, path: str | Path, *, max_queue: int = 20000, clock=time.monotonic, wall=time.time,
+                 meta: dict | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._clock, self._wall = clock, wall
@@ -55,7 +56,10 @@ class Recorder:
         self.written = 0
         self.dropped = 0
         self._file = _open(self.path, "w")
-        self._file.write(json.dumps({"format": FORMAT, "version": VERSION, "started_utc_s": wall()}) + "\n")
+        # meta (e.g. {"scenario": "harbour"}) goes into the header: a replay or a plot can find
+        # the chart without being told
+        header = {**(meta or {}), "format": FORMAT, "version": VERSION, "started_utc_s": wall()}
+        self._file.write(json.dumps(header) + "\n")
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="monitor-recorder", daemon=True)
         self._thread.start()
@@ -126,7 +130,7 @@ class RecorderHandle:
 
 
 def start_recorder(zenoh_config=None, path: str | Path = "run.jsonl.gz", vessel_ids: list[str] | None = None,
-                   *, session=None) -> RecorderHandle:
+                   *, session=None, meta: dict | None = None) -> RecorderHandle:
     """Record every v1 sample (and liveliness change) of the chosen vessels to ``path``
     in background threads.  ``close()`` flushes and closes the file."""
     import zenoh
@@ -135,7 +139,7 @@ def start_recorder(zenoh_config=None, path: str | Path = "run.jsonl.gz", vessel_
     own = session is None
     if own:
         session = zenoh.open(make_config(zenoh_config))
-    rec = Recorder(path)
+    rec = Recorder(path, meta=meta)
     try:
         ing = ZenohIngest(session, _NullSink(), vessel_ids, tap=rec.tap, token_name="recorder")
     except Exception:

@@ -75,7 +75,7 @@ class MonitorHandle:
 def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None, host: str = "127.0.0.1",
                   port: int = 0, scenario=None, *, session=None, record_path: str | Path | None = None,
                   replay_path: str | Path | None = None, replay_speed: float = 1.0, replay_loop: bool = False,
-                  min_interval_s: float = 0.1) -> MonitorHandle:
+                  min_interval_s: float = 0.1, record_meta: dict | None = None) -> MonitorHandle:
     """Start the monitor in background threads and return at once.
 
     zenoh_config: a ``zenoh.Config`` or ``{"path": value}`` inserts as in
@@ -116,7 +116,7 @@ def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None,
             tap = None
             if record_path is not None:
                 from .record import Recorder
-                recorder = Recorder(record_path)
+                recorder = Recorder(record_path, meta=record_meta)
                 tap = recorder.tap
             ingest = ZenohIngest(session, state, vessel_ids, tap=tap)
         except Exception:

@@ -194,6 +194,15 @@ def _start_sim(args, tmp: Path, zport: int, mport: int | None, epoch: float,
     return proc, ready, report
 
 
+def _record_meta(args) -> dict:
+    """What a recording's header says about the run: the scenario as `load_scenario` takes it."""
+    from ..scenario import SHIPPED_SCENES
+    ref = str(args.scenario)
+    if ref not in SHIPPED_SCENES:
+        ref = str(Path(ref).resolve())
+    return {"scenario": ref, "vessel_id": args.vessel_id}
+
+
 def _start_web_monitor(session, args, sc):
     """The web monitor in this process, sharing the demo's Zenoh session; a busy
     port falls back to any free one.  A monitor failure never stops the demo."""
@@ -205,7 +214,7 @@ def _start_web_monitor(session, args, sc):
     for port in dict.fromkeys((int(args.monitor_port), 0)):
         try:
             return start_monitor(None, [args.vessel_id], "127.0.0.1", port, sc, session=session,
-                                 record_path=getattr(args, "record", None))
+                                 record_path=getattr(args, "record", None), record_meta=_record_meta(args))
         except OSError as exc:
             log.warning("web monitor on port %d: %s", port, exc)
         except Exception:
@@ -275,7 +284,8 @@ def run_demo(args, out=sys.stdout) -> dict:
             if getattr(args, "record", None) and web is None:
                 from ..monitor.record import start_recorder
 
-                recorder = start_recorder(None, args.record, [args.vessel_id], session=msession)
+                recorder = start_recorder(None, args.record, [args.vessel_id], session=msession,
+                                          meta=_record_meta(args))
             if getattr(args, "record", None):
                 out.write(f"recording to {args.record}\n")
             tty = hasattr(out, "isatty") and out.isatty() and not args.headless
