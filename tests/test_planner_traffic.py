@@ -124,3 +124,45 @@ def test_a_head_on_target_whose_swept_domain_holds_the_start_gets_a_way_out(risk
     # never worse than staying put, and clear of the domain once the encounter is over
     assert np.all(sep >= np.minimum(hold, r_dom_probe) - 1e-6)
     assert sep[-1] >= r_dom_probe
+
+
+@pytest.mark.parametrize("heading_deg", [45.0, 135.0, 300.0])
+def test_the_trajectory_leaves_the_start_along_the_course_the_boat_is_on(risk, heading_deg):
+    """The tree plans positions; a boat under way cannot jump to a new heading.  The timed
+    trajectory starts tangent to the current course and then turns, and stays valid."""
+    sc = load_scenario("open_water")
+    base = sc.snapshot(0.0).with_targets(())
+    h = math.radians(heading_deg)
+    own = OwnShipState(base.ownship.east_m + 50.0, base.ownship.north_m + 50.0, h, 2.0, None, 0.0)
+    snap = base.with_ownship(own)
+    p = plan(snap, _settings(sc, alpha=0.5), risk, seed=1)
+    tr = p.trajectory
+    off = math.degrees(abs(math.atan2(math.sin(tr.heading_rad[0] - h), math.cos(tr.heading_rad[0] - h))))
+    assert off < 3.0
+    assert check_plan(p, snap, risk, _settings(sc)).valid
+
+
+def test_no_lead_in_where_the_course_runs_into_land(risk):
+    """Heading straight at the shore a metre away: the lead-in leg would be invalid, so the
+    plan turns at once (and stays clear of land) rather than fail."""
+    from asv_autonomy.planning.pipeline import prepare_problem, with_heading_lead_in
+    sc = load_scenario("harbour")
+    base = sc.snapshot(0.0).with_targets(())
+    chart = base.chart
+    # a navigable point about 3.5 m from land, heading toward the nearest land cell
+    ok = (chart.clearance_m > 3.2) & (chart.clearance_m < 3.8)
+    r, c = np.argwhere(ok)[len(np.argwhere(ok)) // 2]
+    e = chart.bounds.east_min_m + (c + 0.5) * chart.resolution_m
+    n = chart.bounds.north_min_m + (r + 0.5) * chart.resolution_m
+    land = np.argwhere(chart.land)
+    le = chart.bounds.east_min_m + (land[:, 1] + 0.5) * chart.resolution_m
+    ln = chart.bounds.north_min_m + (land[:, 0] + 0.5) * chart.resolution_m
+    k = int(np.argmin(np.hypot(le - e, ln - n)))
+    h = math.atan2(le[k] - e, ln[k] - n)
+    own = OwnShipState(float(e), float(n), h, 2.5, None, 0.0)
+    snap = base.with_ownship(own)
+    st = _settings(sc, alpha=0.5)
+    prep = prepare_problem(snap, st, risk)
+    away = np.array([[e, n], [e - 20.0 * math.sin(h), n - 20.0 * math.cos(h)]])
+    path, direction = with_heading_lead_in(prep, snap, away)
+    assert direction is None and np.array_equal(path, away)      # the lead-in would hit land
