@@ -166,3 +166,22 @@ def test_no_lead_in_where_the_course_runs_into_land(risk):
     away = np.array([[e, n], [e - 20.0 * math.sin(h), n - 20.0 * math.cos(h)]])
     path, direction = with_heading_lead_in(prep, snap, away)
     assert direction is None and np.array_equal(path, away)      # the lead-in would hit land
+
+
+def test_while_slowed_for_traffic_the_cruise_try_gets_the_short_budget(risk):
+    from dataclasses import replace
+    from asv_autonomy.planning.rrt_star import Termination
+    sc = load_scenario("channel")
+    snap, _ = _bulk_carrier_in_the_narrows(sc)
+    st = _settings(sc, alpha=0.5, max_time_s=2.0, slow_max_time_s=0.4)
+    seen = []
+
+    def factory(try_settings):
+        seen.append(try_settings.max_time_s)
+        return Termination.from_settings(try_settings)
+    plan(snap, st, risk, seed=1, termination_factory=factory)
+    assert seen[0] == 2.0 and all(t == 0.4 for t in seen[1:]) and len(seen) >= 2
+    seen.clear()
+    p = plan(replace(snap, reference_speed_fraction=0.35), st, risk, seed=1, termination_factory=factory)
+    assert seen and all(t == 0.4 for t in seen)
+    assert p.extra["speed_fraction"] < 1.0

@@ -269,7 +269,8 @@ class Replanner:
         served = self.served
         snap_in = snap
         if served is not None and served.goal_version == gv:
-            snap_in = replace(snap, reference_path_enu_m=served.plan.waypoints_enu_m)
+            snap_in = replace(snap, reference_path_enu_m=served.plan.waypoints_enu_m,
+                              reference_speed_fraction=float((served.plan.extra or {}).get("speed_fraction", 1.0)))
         try:
             plan = self.planner(snap_in, plan_id, self.config.seed + seq,
                                 (lambda: self._should_abort(snap, gv)) if may_abort else (lambda: False),

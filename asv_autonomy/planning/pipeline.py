@@ -286,15 +286,19 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
     """
     make_term = termination_factory or (lambda st: Termination.from_settings(st, clock))
     t_begin = clock()
+    slow = settings.with_(max_time_s=min(settings.max_time_s, settings.slow_max_time_s),
+                          time_budget_s=min(settings.time_budget_s, settings.slow_max_time_s))
+    # Already slowed for traffic (the followed plan was a slow one): cruise speed is likely still
+    # blocked, so its try gets the short budget too and the slow answer comes in time.
+    slowed = float(getattr(snapshot, "reference_speed_fraction", 1.0)) < 1.0 and bool(settings.speed_fractions)
     try:
-        return _plan_at_speed(snapshot, settings, risk, seed, termination or make_term(settings), plan_id,
+        cruise = slow if slowed else settings
+        return _plan_at_speed(snapshot, cruise, risk, seed, termination or make_term(cruise), plan_id,
                               clock, keep_tree, 1.0, t_begin)
     except PlanningError as exc:
         if exc.code not in SPEED_LADDER_CODES or not snapshot.targets or not settings.speed_fractions:
             raise
         first = exc
-    slow = settings.with_(max_time_s=min(settings.max_time_s, settings.slow_max_time_s),
-                          time_budget_s=min(settings.time_budget_s, settings.slow_max_time_s))
     for fraction in settings.speed_fractions:
         try:
             return _plan_at_speed(at_speed_fraction(snapshot, fraction), slow, risk, seed, make_term(slow), plan_id,

@@ -66,6 +66,10 @@ class WorldSnapshot:
     # without it, two near-equal ways round a target (ahead / astern) can swap at every
     # replan and the boat, unable to follow either, ends up between them.
     reference_path_enu_m: object = None
+    # ... and the fraction of cruise speed it was planned at (the planner's speed ladder): while
+    # the boat is slowed for traffic, the cruise-speed try gets only the short budget of a
+    # slower try, so the answer still comes in time.
+    reference_speed_fraction: float = 1.0
 
     def with_targets(self, targets) -> "WorldSnapshot":
         return replace(self, targets=tuple(targets))
