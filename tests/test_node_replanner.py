@@ -363,3 +363,28 @@ def test_goal_change_discard_is_not_an_alarm():
     world.set_ownship(own(1.1))
     rp.step()
     assert rp.discarded == 1 and not rp.alarm
+
+
+def test_the_followed_plan_goes_to_the_planner_and_a_slow_plan_is_reported():
+    """The replanner hands the planner the path being followed (plan consistency) and its speed
+    fraction, and says in its state when the boat is slowed for traffic."""
+    clock, world, store, planner, rp, ev, veh = make()
+    seen = []
+
+    def slow_planner(snapshot, plan_id, seed, should_abort=None, urgent=False):
+        seen.append((snapshot.reference_path_enu_m, snapshot.reference_speed_fraction))
+        p = planner(snapshot, plan_id, seed, should_abort, urgent)
+        p.extra["speed_fraction"] = 0.35
+        return p
+    rp.planner = slow_planner
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    assert rp.step() == "no_plan"
+    assert seen[0] == (None, 1.0)                       # nothing followed yet
+    assert rp.state == "tracking" and "35% of cruise speed for traffic" in rp.reason
+    first = rp.served.plan
+    clock.t = 1.0
+    world.set_ownship(own(1.0, 0.0, 2.0))
+    assert rp.step() == "period"
+    ref, frac = seen[1]
+    assert ref is first.waypoints_enu_m and frac == 0.35

@@ -318,7 +318,9 @@ class Replanner:
             self.served = served
             self.last_error = None
             self._discards_in_row = 0
-        self._set_state("tracking", f"plan {plan_id} ({trigger})", False)
+        frac = float((plan.extra or {}).get("speed_fraction", 1.0))
+        slowed = f", at {frac:.0%} of cruise speed for traffic" if frac < 1.0 else ""
+        self._set_state("tracking", f"plan {plan_id} ({trigger}){slowed}", False)
         self._last_check_s = now
         if self.vehicle is not None:
             if self._holding:
