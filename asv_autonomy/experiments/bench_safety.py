@@ -104,11 +104,22 @@ def summarise_run(report: dict, scenario: dict) -> dict:
         "planning_ms_mean": _ms((report.get("planner") or {}).get("mean_time_s")),
         "planning_ms_max": _ms((report.get("planner") or {}).get("max_time_s")),
         "planning_failures": (report.get("planner") or {}).get("failures"),
+        # HOLD commands (goal reached excluded: the node holds there by design) and plans slowed
+        # for traffic (the speed ladder)
+        "holds": _holds_en_route(report),
+        "slow_plans": (report.get("planner") or {}).get("slow_plans"),
         # where it ended, for runs that did not arrive
         "final_enu_m": (report.get("autopilot") or {}).get("final_enu_m"),
         "autopilot_mode": (report.get("autopilot") or {}).get("mode"),
         "mission_state": (report.get("autopilot") or {}).get("mission_state"),
     }
+
+
+def _holds_en_route(report: dict):
+    h = (report.get("planner") or {}).get("holds")
+    if h is None:
+        return None
+    return max(int(h) - (1 if report.get("arrived") else 0), 0)
 
 
 def _ms(x):
@@ -197,6 +208,8 @@ def summarise(records: list[dict], alphas) -> list[dict]:
             "path_ovh_p50": _q([r.get("path_overhead") for r in ok], 50), "path_ovh_p95": _q([r.get("path_overhead") for r in ok], 95),
             "replans_p50": _q([r.get("replans") for r in ok], 50),
             "replans_mean": float(np.mean([r.get("replans") or 0 for r in ok])) if ok else float("nan"),
+            "hold_runs": sum(int(r.get("holds") or 0) > 0 for r in ok),
+            "slow_runs": sum(int(r.get("slow_plans") or 0) > 0 for r in ok),
             "failed_runs": sorted(r["key"] for r in rs if failed(r)),
         })
     return rows
@@ -228,8 +241,8 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
         "Overheads versus the straight line (time at cruise speed, from rest).", "",
         "| alpha | runs | reached goal | collisions | hull contacts | groundings | domain dist. min / p5 / median (m) "
         "| shore dist. (channel runs) min / p5 / median (m) | min clearance to non-navigable water (m) | time overhead median / p95 | path overhead median / p95 "
-        "| replans per run median (mean) | errors |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| replans per run median (mean) | runs with a HOLD en route | runs slowed for traffic | errors |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
@@ -237,7 +250,8 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
             f"| {r['groundings']} | {f(r['domain_min'])} / {f(r['domain_p5'])} / {f(r['domain_p50'])} "
             f"| {f(r['shore_min'])} / {f(r['shore_p5'])} / {f(r['shore_p50'])} | {f(r['clearance_min'])} "
             f"| {pct(r['time_ovh_p50'])} / {pct(r['time_ovh_p95'])} | {pct(r['path_ovh_p50'])} / {pct(r['path_ovh_p95'])} "
-            f"| {f(r['replans_p50'], 0)} ({f(r['replans_mean'])}) | {r['errors']} |")
+            f"| {f(r['replans_p50'], 0)} ({f(r['replans_mean'])}) | {r.get('hold_runs', '-')} | {r.get('slow_runs', '-')} "
+            f"| {r['errors']} |")
     lines += ["", "Per template: runs / failed runs / min domain distance (m)", "",
               "| template | " + " | ".join(f"alpha {a:g}" for a in alphas) + " |",
               "|---|" + "---|" * len(alphas)]

@@ -129,6 +129,8 @@ class Replanner:
         self._abort_check_s = -math.inf
         self._last_was_superseded = False
         self._last_fail_log: tuple[str, float] = ("", -math.inf)
+        self.holds = 0                 # HOLD commands sent (no validated plan, stale own ship, goal done)
+        self.slow_plans = 0            # adopted plans below cruise speed (the planner's speed ladder)
 
     # ------------------------------------------------------------------ control
     def start(self) -> None:
@@ -320,6 +322,9 @@ class Replanner:
             self._discards_in_row = 0
         frac = float((plan.extra or {}).get("speed_fraction", 1.0))
         slowed = f", at {frac:.0%} of cruise speed for traffic" if frac < 1.0 else ""
+        if frac < 1.0:
+            with self._lock:
+                self.slow_plans += 1
         self._set_state("tracking", f"plan {plan_id} ({trigger}){slowed}", False)
         self._last_check_s = now
         if self.vehicle is not None:
@@ -417,6 +422,8 @@ class Replanner:
         if self.vehicle is not None and not self._holding:
             self.vehicle.hold(reason)
             self._holding = True
+            with self._lock:
+                self.holds += 1
 
     def _set_state(self, state: str, reason: str, alarm: bool) -> None:
         with self._lock:
@@ -430,6 +437,7 @@ class Replanner:
         with self._lock:
             ts = list(self.times_s)
             return {"runs": self.runs, "failures": self.failures, "discarded": self.discarded + self.superseded,
+                    "holds": self.holds, "slow_plans": self.slow_plans,
                     "last_time_s": ts[-1] if ts else None,
                     "mean_time_s": float(np.mean(ts)) if ts else None,
                     "max_time_s": float(np.max(ts)) if ts else None,
