@@ -367,6 +367,8 @@ def format_report(r: dict) -> str:
         lines.append(f"encounter {e['target']}: CPA {f(e['cpa_m'], ' m')} at t={f(e['cpa_time_s'], ' s')}")
     lines += [
         f"replans:              {r['replans']} {r.get('replans_by_trigger') or ''}",
+        f"HOLD commands:        {(r.get('planner') or {}).get('holds', '-')}   plans slowed for traffic: "
+        f"{(r.get('planner') or {}).get('slow_plans', '-')}",
         f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')}, "
         f"{r.get('uploads_skipped')} plans matched the mission on board)",
         f"collisions:           {r.get('collisions')}   groundings: {r.get('groundings')}",
