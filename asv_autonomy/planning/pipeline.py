@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -267,7 +267,6 @@ SPEED_LADDER_CODES = frozenset({"no_solution", "smoothing_failed"})
 
 def at_speed_fraction(snapshot: WorldSnapshot, fraction: float) -> WorldSnapshot:
     """The snapshot with the own ship's cruise speed scaled by ``fraction`` (speed ladder)."""
-    from dataclasses import replace
     lim = snapshot.limits
     return replace(snapshot, limits=replace(lim, cruise_speed_mps=float(lim.cruise_speed_mps) * float(fraction)))
 
@@ -290,7 +289,7 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
                           time_budget_s=min(settings.time_budget_s, settings.slow_max_time_s))
     # Already slowed for traffic (the followed plan was a slow one): cruise speed is likely still
     # blocked, so its try gets the short budget too and the slow answer comes in time.
-    slowed = float(getattr(snapshot, "reference_speed_fraction", 1.0)) < 1.0 and bool(settings.speed_fractions)
+    slowed = float(snapshot.reference_speed_fraction) < 1.0 and bool(settings.speed_fractions)
     try:
         cruise = slow if slowed else settings
         return _plan_at_speed(snapshot, cruise, risk, seed, termination or make_term(cruise), plan_id,
