@@ -108,6 +108,9 @@ def test_campaign_is_resumable_and_writes_reproducing_failures(tmp_path):
     md = bench_safety.markdown(rows, recs, [0.5, 1.0], {"encounters": 4, "templates": enc.TEMPLATES[:4],
                                                         "speedup": 8, "timeout_s": 240, "command": "x"})
     assert "| 1 (baseline, geometry only) | 4 | 4 | 1 |" in md and "`crossing_port-0@1`" in md
+    png = tmp_path / "closest.png"
+    bench_safety.plot_campaign(recs, [0.5, 1.0], png)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_summarise_run_counts_domain_violations_not_only_hull_contact():

@@ -263,6 +263,48 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
     return "\n".join(lines)
 
 
+def plot_campaign(records: list[dict], alphas, path: Path, safety_radius_m: float = 5.0) -> None:
+    """Closest approach per run: box plot per alpha and per template (domain distance), with the
+    own safety radius (a violation below it) and the own hull radius (contact below it)."""
+    from .figures import plt
+    own_r = 0.5 * math.hypot(enc.OWNSHIP["length_m"], enc.OWNSHIP["beam_m"])
+    lab = lambda a: "1 (baseline)" if a == BASELINE_ALPHA else f"{a:g}"
+    ok = [r for r in records if not r.get("error") and r.get("min_domain_m") is not None]
+    templates = sorted({r["template"] for r in ok})
+    fig, axes = plt.subplots(1, 2, figsize=(14, 5), gridspec_kw={"width_ratios": [1, 2.6]})
+    data = [[r["min_domain_m"] for r in ok if abs(r["alpha"] - a) < 1e-9] for a in alphas]
+    axes[0].boxplot(data, tick_labels=[lab(a) for a in alphas], whis=(0, 100))
+    axes[0].set_xlabel("alpha")
+    axes[0].set_title("all encounters")
+    width = 0.8 / max(len(alphas), 1)
+    colors = ["#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b"]
+    for k, a in enumerate(alphas):
+        pos = [i + (k - (len(alphas) - 1) / 2) * width for i in range(len(templates))]
+        d = [[r["min_domain_m"] for r in ok if r["template"] == t and abs(r["alpha"] - a) < 1e-9] or [float("nan")]
+             for t in templates]
+        bp = axes[1].boxplot(d, positions=pos, widths=width * 0.9, whis=(0, 100), patch_artist=True,
+                             manage_ticks=False)
+        for b in bp["boxes"]:
+            b.set_facecolor(colors[k % len(colors)])
+            b.set_alpha(0.55)
+        axes[1].plot([], [], "s", color=colors[k % len(colors)], label=f"alpha {lab(a)}")
+    axes[1].set_xticks(range(len(templates)), templates, rotation=20)
+    axes[1].set_title("per encounter template")
+    axes[1].legend(loc="upper right", fontsize=8)
+    for ax in axes:
+        ax.axhline(safety_radius_m, color="#d62728", lw=1, ls="--")
+        ax.axhline(own_r, color="k", lw=1, ls=":")
+        ax.set_ylabel("closest approach: centre distance - target hull radius [m]")
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].text(0.02, safety_radius_m, " own safety radius", color="#d62728", va="bottom", fontsize=8,
+                 transform=axes[0].get_yaxis_transform())
+    axes[0].text(0.02, own_r, " hull contact", va="bottom", fontsize=8, transform=axes[0].get_yaxis_transform())
+    fig.suptitle(f"bench safety: closest approach per run ({len(ok)} runs; whiskers = min / max)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 # --------------------------------------------------------------------------- campaign
 def load_results(path: Path) -> list[dict]:
     out = []
@@ -360,9 +402,19 @@ def main(args) -> int:
     (out / "table.md").write_text(md)
     (out / "summary.json").write_text(json.dumps({"meta": {**meta, "templates": list(templates)}, "rows": rows},
                                                  indent=2, default=float) + "\n")
+    figure = out / "closest_approach.png"
+    try:
+        plot_campaign(records, alphas, figure)
+        md += f"\n![closest approach per run]({'bench_safety.png' if args.doc else figure.name})\n"
+    except Exception:     # a figure must not lose the table
+        log.exception("campaign figure failed")
+        figure = None
     if args.doc:
         Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
         Path(args.doc).write_text(md)
+        if figure is not None:
+            import shutil
+            shutil.copyfile(figure, Path(args.doc).with_name("bench_safety.png"))
     sys.stdout.write(md + f"\nthis invocation: {wall:.0f} s; results in {out}/\n")   # CLI output
     risk_aware_ok = all(r["collisions"] == 0 and r["groundings"] == 0 and r["errors"] == 0
                         for r in rows if r["alpha"] != BASELINE_ALPHA)
