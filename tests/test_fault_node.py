@@ -347,3 +347,18 @@ def test_track_publisher_session_dies_and_returns_ingest_resumes(tmp_path):
         assert sum(node.rejected.values()) == 0
     finally:
         node.stop()
+
+
+# --------------------------------------------------------------------------- the status message stays encodable
+def test_status_message_encodes_after_planning_holds_and_failures():
+    """Every counter the replanner reports must be in the status contract: a field the
+    schema does not know makes every status publish fail (seen once: planner.holds)."""
+    node, vehicle, planner = _node()
+    lat, lon = DATUM.to_wgs84(0.0, 0.0)
+    node._on_ownship(_Sample(wire.encode_ownship_state(wire.OwnShipStateMsg(VID, time.time(), float(lat),
+                                                                            float(lon), 0.0, 1.0))))
+    node.replanner.step()               # plans (or fails) once, whatever the fake planner does
+    node.replanner._hold("test")        # and one HOLD
+    raw = wire.encode_status(node.status_msg())
+    msg = wire.decode_status(raw)
+    assert msg.planner["holds"] >= 1 and "slow_plans" in msg.planner

@@ -224,7 +224,11 @@ SPECS: dict[str, tuple[F, ...]] = {
             F("last_time_s", "number", "", nullable=True, lo=0.0),
             F("mean_time_s", "number", "", nullable=True, lo=0.0),
             F("max_time_s", "number", "", nullable=True, lo=0.0),
-            F("last_error", "string", "", nullable=True, max_len=512))),
+            F("last_error", "string", "", nullable=True, max_len=512),
+            F("holds", "integer", "HOLD commands sent (no validated plan, stale own ship, goal reached).",
+              required=False, lo=0),
+            F("slow_plans", "integer", "Plans adopted below cruise speed: slowed for traffic (speed ladder).",
+              required=False, lo=0))),
         F("tracks", "object", "Live tracks in the store.", items=(
             F("ais", "integer", "", lo=0), F("radar", "integer", "", lo=0), F("fused", "integer", "", lo=0))),
         F("vehicle", "any", "Vehicle link state as reported by the commander (free-form object)."),
