@@ -41,7 +41,8 @@ class PreparedProblem:
     objective: RiskObjective
     sampler: RiskBiasedSampler
     sampling_map: RiskMapGrid
-    escape_window_s: float = 0.0     # rrt_star.escape_mask window the planner used
+    escape_window_s: float = 0.0     # rrt_star.escape_mask window and margin the planner used
+    escape_margin_m: float = 0.0
 
 
 def _finite(*vals) -> bool:
@@ -67,7 +68,8 @@ def prepare_problem(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ri
     cfg = make_cfg(problem, settings, sampler, len(snapshot.targets) > 0, free_area, lag_s=lag, targets=rd.targets)
     K.ensure_compiled(rd, cfg, sampler.weights)
     return PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), sampler, smap,
-                           escape_window_s=float(settings.time_margin_s + lag))
+                           escape_window_s=float(settings.time_margin_s + lag),
+                           escape_margin_m=float(settings.target_margin_m))
 
 
 def exact_clearance_required(land_req_m, start_enu_m, start_clearance_m, e, n, resolution_m):
@@ -105,14 +107,14 @@ def profile_curve(prep: PreparedProblem, east, north, t_s, heading_rad, speed_mp
 
 
 def enters_target_domain(targets: np.ndarray, e, n, t, start_enu_m=None, t0_s: float | None = None,
-                         escape_window_s: float = 0.0) -> bool:
+                         escape_window_s: float = 0.0, escape_margin_m: float = 0.0) -> bool:
     """Does any timed sample fall inside any target's hard domain (hull + own safety radius)
     at that sample's time?  Each target against its own radius, exactly (no planning margin).
     With the start (and its time) given, a target under the escape rule (its track swept over
     +-escape_window_s comes within its domain of the start; rrt_star.escape_mask) only requires
     the separation to be no worse than holding at the start (the exact twin of
     rrt_kernel.targets_clear, without its margin)."""
-    escape = (escape_mask(targets, start_enu_m, t0_s, escape_window_s) if start_enu_m is not None
+    escape = (escape_mask(targets, start_enu_m, t0_s, escape_window_s, escape_margin_m) if start_enu_m is not None
               else np.zeros(len(targets), dtype=bool))
     for tj, esc in zip(targets, escape):
         tx = tj[0] + tj[2] * (t - tj[4])
@@ -131,7 +133,7 @@ def _curve_ok(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, 
                                                prep.problem.start_clearance_m, e, n, snapshot.chart.resolution_m)):
         return False   # exact requirement, without the planning margin
     if enters_target_domain(prep.rd.targets, e, n, t, prep.problem.start_enu_m, prep.problem.t0_s,
-                            escape_window_s=prep.escape_window_s):
+                            escape_window_s=prep.escape_window_s, escape_margin_m=prep.escape_margin_m):
         return False
     if settings.hard_risk_limit is not None:
         w = prep.rd.weights
@@ -292,16 +294,16 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
     slowed = float(snapshot.reference_speed_fraction) < 1.0 and bool(settings.speed_fractions)
     try:
         cruise = slow if slowed else settings
-        return _plan_at_speed(snapshot, cruise, risk, seed, termination or make_term(cruise), plan_id,
-                              clock, keep_tree, 1.0, t_begin)
+        return _plan_at_speed(snapshot, cruise, risk, seed, (lambda: termination) if termination else
+                              (lambda: make_term(cruise)), plan_id, clock, keep_tree, 1.0, t_begin)
     except PlanningError as exc:
         if exc.code not in SPEED_LADDER_CODES or not snapshot.targets or not settings.speed_fractions:
             raise
         first = exc
     for fraction in settings.speed_fractions:
         try:
-            return _plan_at_speed(at_speed_fraction(snapshot, fraction), slow, risk, seed, make_term(slow), plan_id,
-                                  clock, keep_tree, fraction, t_begin)
+            return _plan_at_speed(at_speed_fraction(snapshot, fraction), slow, risk, seed, lambda: make_term(slow),
+                                  plan_id, clock, keep_tree, fraction, t_begin)
         except PlanningError as exc:
             if exc.code not in SPEED_LADDER_CODES:
                 raise
@@ -309,13 +311,13 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
                         + ", ".join(f"{f:g}" for f in settings.speed_fractions) + " x cruise speed)")
 
 
-def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, seed: int, term,
+def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, seed: int, make_term,
                    plan_id, clock, keep_tree: bool, speed_fraction: float, t_begin: float) -> Plan:
     prep = prepare_problem(snapshot, settings, risk)
     if speed_fraction == 1.0:
         t_begin = clock()   # after preparation: a one-off JIT compile is not planning time
     planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
-    result = planner.solve(term)
+    result = planner.solve(make_term())     # made after preparation: the compile does not eat the budget
     rng = np.array([np.uint64((seed * 0x5851F42D4C957F2D + 7) % (1 << 64) or 1)], dtype=np.uint64)
     kept = _reference_candidate(snapshot, prep, settings, rng)      # (path, J) of the path being followed
     if not result.solved and kept is None:
@@ -423,7 +425,8 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     window = float(settings.time_margin_s + startup_lag_s(float(traj.speed_mps[0]), snapshot.limits))
     cfg = make_cfg(problem, settings, dummy, len(snapshot.targets) > 0, 1.0, exact=True, targets=rd.targets,
                    escape_window_s=window)
-    prep = PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), dummy, None, window)
+    prep = PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), dummy, None, window,
+                           float(settings.target_margin_m))
     e, n, t, hd = traj.east_m[keep], traj.north_m[keep], traj.t_s[keep], traj.heading_rad[keep]
     pc, pg, dtarget, clear = profile_curve(prep, e, n, t, hd)
     h = rd.weights[0] * pc + rd.weights[1] * pg
@@ -432,7 +435,8 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     if np.any(clear < exact_clearance_required(land_req, problem.start_enu_m, problem.start_clearance_m, e, n,
                                                snapshot.chart.resolution_m)):
         return PlanCheck(False, "land_clearance", hmax, dmin)
-    if enters_target_domain(rd.targets, e, n, t, problem.start_enu_m, float(traj.t_s[0]), escape_window_s=window):
+    if enters_target_domain(rd.targets, e, n, t, problem.start_enu_m, float(traj.t_s[0]), escape_window_s=window,
+                            escape_margin_m=float(settings.target_margin_m)):
         return PlanCheck(False, "target_domain", hmax, dmin)
     if settings.hard_risk_limit is not None and hmax > settings.hard_risk_limit:
         return PlanCheck(False, "hard_risk_limit", hmax, dmin)

@@ -63,6 +63,7 @@ class Cfg(NamedTuple):
     sw_east_min_m: float        # sampling-weight raster origin / resolution
     sw_north_min_m: float
     sw_resolution_m: float
+    target_margin_m: float = 0.0    # planning only: target domains grown by this (0 in exact checks)
 
 
 class Tree(NamedTuple):
@@ -150,7 +151,7 @@ def targets_clear(rd, cfg, e, n, t):
         ve = rd.targets[j, 2]
         vn = rd.targets[j, 3]
         dt = t - rd.targets[j, 4]
-        req = rd.targets[j, 5]
+        req = rd.targets[j, 5] + cfg.target_margin_m
         sep0 = cfg.target_sep0_m[j]
         if sep0 < req:
             tx = rd.targets[j, 0] + ve * dt

@@ -33,6 +33,9 @@ class PlannerSettings:
     # slows in turns and cuts corners) still passes the exact checks afterwards.
     clearance_margin_m: float = 1.0   # extra land clearance while planning
     time_margin_s: float = 3.0        # target domains swept over +-this (plus the start-up lag)
+    # ... and grown by this: tracks are noisy and a target may turn, so plan to pass a little
+    # wider than the domain the exact checks (and the safety campaign) hold the result to.
+    target_margin_m: float = 1.0
     # Post-optimisation of the extracted path on the same objective (shortcuts + vertex moves).
     refine_iterations: int = 400
     # Re-refinements on the arrival schedule fitted to the timed trajectory (traffic only).
@@ -75,8 +78,9 @@ class PlannerSettings:
             bad("goal_bias", "must be in [0, 1)")
         if self.risk_bias < 0:
             bad("risk_bias", "must be >= 0")
-        if self.clearance_margin_m < 0 or self.time_margin_s < 0:
-            bad("clearance_margin_m" if self.clearance_margin_m < 0 else "time_margin_s", "must be >= 0")
+        for name in ("clearance_margin_m", "time_margin_s", "target_margin_m"):
+            if getattr(self, name) < 0:
+                bad(name, "must be >= 0")
         if self.schedule_passes < 0:
             bad("schedule_passes", "must be >= 0")
         if self.refine_iterations < 0:
