@@ -66,6 +66,20 @@ def _garbage(tx):
     )
 
 
+def _benign_timestamp(ts: int) -> int:
+    """The next signing timestamp >= ts whose slowly changing bytes hold no start marker.
+
+    A 0xFD/0xFE in byte 1-5 of the timestamp sits in every frame for hundreds of frames (byte 1)
+    or longer, and pymavlink can re-sync on it frame after frame: then "after how many frames does
+    a genuine heartbeat get through" depends on the wall clock at which the test runs.  The
+    recovery bound below is about the garbage, so the stream starts where bytes 1-5 are clear
+    for the next 2,000 frames (byte 0 still sweeps every value)."""
+    ts = (ts | 0xFFFF) + 1                                # bytes 0-1 = 0: byte 1 stays < 8 for 2,048 frames
+    while any(((ts >> (8 * k)) & 0xFF) in (0xFD, 0xFE) for k in range(2, 6)):
+        ts += 1 << 16
+    return ts
+
+
 def test_parser_never_raises_and_genuine_frames_get_through_after_garbage():
     tx = _mav()
     worst = {"frames": 0, "cases": 0}
@@ -76,7 +90,7 @@ def test_parser_never_raises_and_genuine_frames_get_through_after_garbage():
         rx = _mav(component=191)
         # a fresh receiver accepts a new stream only if it is < 1 min behind its clock; a real
         # sender's clock moves on between cases, so move tx's along (it only counts frames)
-        tx.signing.timestamp = max(tx.signing.timestamp, signing_timestamp())
+        tx.signing.timestamp = _benign_timestamp(max(tx.signing.timestamp, signing_timestamp()))
         assert _heartbeats(rx.parse_buffer(_heartbeat(tx))) == 1
         for chunk in junk:
             rx.parse_buffer(chunk)       # must not raise (MavlinkLink would lose the whole chunk)
@@ -178,7 +192,13 @@ def test_link_keeps_hearing_the_autopilot_through_garbage_and_forgeries():
     try:
         link.start()
         assert link.wait_autopilot(5.0)
-        time.sleep(2.5)
+        # at least 2.5 s of hostile traffic, and until both kinds of rejection have been counted
+        # (a loaded machine sends fewer junk frames per second; the counts, not the time, matter)
+        t_end = time.monotonic() + 2.5
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline and (time.monotonic() < t_end or link.dropped["bad_signature"] <= 10
+                                               or link.dropped["unsigned"] <= 10):
+            time.sleep(0.1)
         # never lost the autopilot for longer than the heartbeat timeout
         assert link.autopilot_alive and link.heartbeat_losses == 0 and link.disconnects == 0
         assert link.dropped["bad_signature"] > 10 and link.dropped["unsigned"] > 10
