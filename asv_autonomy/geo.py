@@ -76,3 +76,45 @@ def heading_from_vector(d_east, d_north):
 def course_over_ground_vector(speed_mps, course_rad):
     """(v_east, v_north) for a speed along a course (radians from north, clockwise)."""
     return speed_mps * np.sin(course_rad), speed_mps * np.cos(course_rad)
+
+
+# --------------------------------------------------------------------------- polylines (ENU metres)
+def cumulative_length_m(points: np.ndarray) -> np.ndarray:
+    """Arc length at each vertex of a polyline (N, 2), starting at 0."""
+    d = np.hypot(*np.diff(points, axis=0).T) if len(points) > 1 else np.zeros(0)
+    return np.concatenate([[0.0], np.cumsum(d)])
+
+
+def point_segment_distance(pts: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of each point in ``pts`` (N, 2) to the segment a-b."""
+    ab = b - a
+    L2 = float(ab @ ab)
+    if L2 <= 1e-18:
+        return np.hypot(*(pts - a).T)
+    t = np.clip(((pts - a) @ ab) / L2, 0.0, 1.0)
+    proj = a + t[:, None] * ab
+    return np.hypot(*(pts - proj).T)
+
+
+def polyline_distance(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Distance of each point to the nearest segment of ``poly`` (K, 2)."""
+    pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+    if len(poly) == 1:
+        return np.hypot(*(pts - poly[0]).T)
+    return np.min([point_segment_distance(pts, poly[i], poly[i + 1]) for i in range(len(poly) - 1)], axis=0)
+
+
+def project_arc_length(poly: np.ndarray, east_m: float, north_m: float) -> float:
+    """Arc length along ``poly`` of the point's orthogonal projection (nearest segment)."""
+    p = np.array([east_m, north_m], dtype=float)
+    cum = cumulative_length_m(poly)
+    best_d, best_s = math.inf, 0.0
+    for i in range(len(poly) - 1):
+        a, b = poly[i], poly[i + 1]
+        ab = b - a
+        L2 = float(ab @ ab)
+        t = 0.0 if L2 <= 1e-18 else float(np.clip((p - a) @ ab / L2, 0.0, 1.0))
+        d = float(np.hypot(*(a + t * ab - p)))
+        if d < best_d - 1e-9:
+            best_d, best_s = d, cum[i] + t * math.sqrt(L2)
+    return best_s

@@ -27,7 +27,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ..geo import Datum
+from ..geo import (Datum, cumulative_length_m, point_segment_distance, polyline_distance,
+                   project_arc_length)
 
 # MAVLink numbers used here, spelled out so this module stays import-light and pure.
 MAV_CMD_NAV_WAYPOINT = 16
@@ -109,7 +110,7 @@ class Mission:
         onto the mission polyline.  Never the home item."""
         poly = self.polyline_enu_m()
         s_here = project_arc_length(poly, east_m, north_m)
-        cum = _cumulative(poly)[1:]
+        cum = cumulative_length_m(poly)[1:]
         for k, s_wp in enumerate(cum):
             if s_wp > s_here + ahead_m:
                 return self.leg_first_seqs[k]
@@ -117,46 +118,7 @@ class Mission:
 
 
 # --------------------------------------------------------------------------- geometry helpers
-def _cumulative(points: np.ndarray) -> np.ndarray:
-    d = np.hypot(*np.diff(points, axis=0).T) if len(points) > 1 else np.zeros(0)
-    return np.concatenate([[0.0], np.cumsum(d)])
-
-
-def point_segment_distance(pts: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance of each point in ``pts`` (N, 2) to the segment a-b."""
-    ab = b - a
-    L2 = float(ab @ ab)
-    if L2 <= 1e-18:
-        return np.hypot(*(pts - a).T)
-    t = np.clip(((pts - a) @ ab) / L2, 0.0, 1.0)
-    proj = a + t[:, None] * ab
-    return np.hypot(*(pts - proj).T)
-
-
-def polyline_distance(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Distance of each point to the nearest segment of ``poly`` (K, 2)."""
-    pts = np.asarray(pts, dtype=float).reshape(-1, 2)
-    if len(poly) == 1:
-        return np.hypot(*(pts - poly[0]).T)
-    return np.min([point_segment_distance(pts, poly[i], poly[i + 1]) for i in range(len(poly) - 1)], axis=0)
-
-
-def project_arc_length(poly: np.ndarray, east_m: float, north_m: float) -> float:
-    """Arc length along ``poly`` of the point's orthogonal projection (nearest segment)."""
-    p = np.array([east_m, north_m], dtype=float)
-    cum = _cumulative(poly)
-    best_d, best_s = math.inf, 0.0
-    for i in range(len(poly) - 1):
-        a, b = poly[i], poly[i + 1]
-        ab = b - a
-        L2 = float(ab @ ab)
-        t = 0.0 if L2 <= 1e-18 else float(np.clip((p - a) @ ab / L2, 0.0, 1.0))
-        d = float(np.hypot(*(a + t * ab - p)))
-        if d < best_d - 1e-9:
-            best_d, best_s = d, cum[i] + t * math.sqrt(L2)
-    return best_s
-
-
+# (polyline distance / projection / arc length live in asv_autonomy.geo, shared with the planner)
 def simplify_curve(curve: np.ndarray, tolerance_m: float,
                    segment_ok: SegmentCheck | None = None) -> tuple[list[int], int]:
     """Douglas-Peucker with a validity guard.  Returns (kept indices, number of
@@ -296,7 +258,7 @@ def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | 
 
     kept, rejected = simplify_curve(curve, settings.xtrack_tolerance_m, segment_ok)
     poly = curve[kept]
-    arc_curve = _cumulative(curve)
+    arc_curve = cumulative_length_m(curve)
     wp_arc = arc_curve[kept]
     max_xtrack = float(np.max(polyline_distance(curve, poly))) if len(curve) > 2 else 0.0
 
@@ -308,7 +270,7 @@ def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | 
         arc_t = np.asarray(traj.arc_length_m, dtype=float) if traj.arc_length_m is not None else None
         if arc_t is None or len(arc_t) != len(speed_t) or not np.all(np.isfinite(arc_t)):
             tpts = np.column_stack([traj.east_m, traj.north_m])
-            arc_t = _cumulative(tpts)
+            arc_t = cumulative_length_m(tpts)
 
     wps = poly[1:]
     n_wp = len(wps)
@@ -360,7 +322,7 @@ def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | 
 
 def _remaining_samples(poly: np.ndarray, east_m: float, north_m: float, step_m: float) -> np.ndarray:
     """Points every ``step_m`` along ``poly`` from the projection of (east, north) to its end."""
-    cum = _cumulative(poly)
+    cum = cumulative_length_m(poly)
     s0 = project_arc_length(poly, east_m, north_m)
     if cum[-1] - s0 <= 1e-9:
         return poly[-1:].copy()
@@ -444,7 +406,7 @@ def plan_segment_checker(plan, snapshot, *, land_clearance_m: float | None = Non
     tolerance of that stretch of curve)."""
     traj = plan.trajectory
     curve = np.asarray(plan.smoothed_enu_m, dtype=float).reshape(-1, 2)
-    arc_curve = _cumulative(curve)
+    arc_curve = cumulative_length_m(curve)
     t_arc = np.asarray(traj.arc_length_m, dtype=float)
     t_t = np.asarray(traj.t_s, dtype=float)
     chart = snapshot.chart

@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..geo import cumulative_length_m, heading_from_vector, polyline_distance, project_arc_length, wrap_angle_rad
 from ..risk.map import RiskMapGrid, risk_map
 from ..risk.model import RiskModel
 from ..world.snapshot import WorldSnapshot
@@ -199,18 +200,11 @@ def _reference_candidate(snapshot: WorldSnapshot, prep: PreparedProblem, setting
     if len(ref) < 2 or not np.all(np.isfinite(ref)):
         return None
     o = np.array(prep.problem.start_enu_m)
-    a, b = ref[:-1], ref[1:]
-    ab = b - a
-    l2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
-    f = np.clip(np.einsum("ij,ij->i", o - a, ab) / l2, 0.0, 1.0)
-    q = a + f[:, None] * ab
-    dq = np.hypot(*(q - o).T)
-    i = int(np.argmin(dq))
-    if dq[i] > 2.0 * settings.step_m:
+    if float(polyline_distance(o, ref)[0]) > 2.0 * settings.step_m:
         return None     # far off the old path: rejoining it is not "keeping" it
     # rejoin a step ahead of the closest point, not at it (no turn back toward the old track)
-    s_seg = np.concatenate([[0.0], np.cumsum(np.sqrt(l2))])
-    s_ahead = s_seg[i] + f[i] * math.sqrt(l2[i]) + settings.step_m
+    s_seg = cumulative_length_m(ref)
+    s_ahead = project_arc_length(ref, float(o[0]), float(o[1])) + settings.step_m
     if s_ahead >= s_seg[-1]:
         cand = np.vstack([o, ref[-1]])
     else:
@@ -242,8 +236,7 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
     if math.hypot(*d) < 1e-6:
         return path, None
     u = np.array([math.sin(course), math.cos(course)])
-    turn = abs(math.atan2(math.sin(math.atan2(d[0], d[1]) - course), math.cos(math.atan2(d[0], d[1]) - course)))
-    if turn < LEAD_IN_MIN_TURN_RAD:
+    if abs(float(wrap_angle_rad(heading_from_vector(d[0], d[1]) - course))) < LEAD_IN_MIN_TURN_RAD:
         return path, u
     for lead_m in (v * LEAD_IN_S, 0.5 * v * LEAD_IN_S):
         lead = path[0] + lead_m * u
