@@ -22,7 +22,7 @@ from ..risk.map import RiskMapGrid, risk_map
 from ..risk.model import RiskModel
 from ..world.snapshot import WorldSnapshot
 from . import rrt_kernel as K
-from .rrt_star import (ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
+from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
                        ValidityChecker, check_reachable, escape_mask, make_cfg)
 from .settings import PlannerSettings
 from .types import Plan, PlanningError, Trajectory
@@ -42,8 +42,11 @@ class PreparedProblem:
     objective: RiskObjective
     sampler: RiskBiasedSampler
     sampling_map: RiskMapGrid
-    escape_window_s: float = 0.0     # rrt_star.escape_mask window and margin the planner used
-    escape_margin_m: float = 0.0
+
+    @property
+    def escaping(self) -> np.ndarray:
+        """Targets under the escape rule for this problem's start (as the planner applied it)."""
+        return self.cfg.target_sep0_m < ESCAPE_NONE_M
 
 
 def _finite(*vals) -> bool:
@@ -68,9 +71,7 @@ def prepare_problem(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ri
     lag = startup_lag_s(snapshot.ownship.speed_mps, snapshot.limits)
     cfg = make_cfg(problem, settings, sampler, len(snapshot.targets) > 0, free_area, lag_s=lag, targets=rd.targets)
     K.ensure_compiled(rd, cfg, sampler.weights)
-    return PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), sampler, smap,
-                           escape_window_s=float(settings.time_margin_s + lag),
-                           escape_margin_m=float(settings.target_margin_m))
+    return PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), sampler, smap)
 
 
 def exact_clearance_required(land_req_m, start_enu_m, start_clearance_m, e, n, resolution_m):
@@ -107,16 +108,13 @@ def profile_curve(prep: PreparedProblem, east, north, t_s, heading_rad, speed_mp
     return tuple(out)
 
 
-def enters_target_domain(targets: np.ndarray, e, n, t, start_enu_m=None, t0_s: float | None = None,
-                         escape_window_s: float = 0.0, escape_margin_m: float = 0.0) -> bool:
+def enters_target_domain(targets: np.ndarray, e, n, t, start_enu_m=None, escaping=None) -> bool:
     """Does any timed sample fall inside any target's hard domain (hull + own safety radius)
     at that sample's time?  Each target against its own radius, exactly (no planning margin).
-    With the start (and its time) given, a target under the escape rule (its track swept over
-    +-escape_window_s comes within its domain of the start; rrt_star.escape_mask) only requires
-    the separation to be no worse than holding at the start (the exact twin of
-    rrt_kernel.targets_clear, without its margin)."""
-    escape = (escape_mask(targets, start_enu_m, t0_s, escape_window_s, escape_margin_m) if start_enu_m is not None
-              else np.zeros(len(targets), dtype=bool))
+    A target marked in ``escaping`` (under the escape rule for ``start_enu_m``, see
+    rrt_star.escape_mask) only requires the separation to be no worse than holding at the
+    start (the exact twin of rrt_kernel.targets_clear, without its margin)."""
+    escape = np.zeros(len(targets), dtype=bool) if escaping is None or start_enu_m is None else escaping
     for tj, esc in zip(targets, escape):
         tx = tj[0] + tj[2] * (t - tj[4])
         ty = tj[1] + tj[3] * (t - tj[4])
@@ -133,8 +131,7 @@ def _curve_ok(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, 
     if np.any(clear < exact_clearance_required(prep.problem.land_clearance_m, prep.problem.start_enu_m,
                                                prep.problem.start_clearance_m, e, n, snapshot.chart.resolution_m)):
         return False   # exact requirement, without the planning margin
-    if enters_target_domain(prep.rd.targets, e, n, t, prep.problem.start_enu_m, prep.problem.t0_s,
-                            escape_window_s=prep.escape_window_s, escape_margin_m=prep.escape_margin_m):
+    if enters_target_domain(prep.rd.targets, e, n, t, prep.problem.start_enu_m, prep.escaping):
         return False
     if settings.hard_risk_limit is not None:
         w = prep.rd.weights
@@ -418,8 +415,7 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     window = float(settings.time_margin_s + startup_lag_s(float(traj.speed_mps[0]), snapshot.limits))
     cfg = make_cfg(problem, settings, dummy, len(snapshot.targets) > 0, 1.0, exact=True, targets=rd.targets,
                    escape_window_s=window)
-    prep = PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), dummy, None, window,
-                           float(settings.target_margin_m))
+    prep = PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), dummy, None)
     e, n, t, hd = traj.east_m[keep], traj.north_m[keep], traj.t_s[keep], traj.heading_rad[keep]
     pc, pg, dtarget, clear = profile_curve(prep, e, n, t, hd)
     h = rd.weights[0] * pc + rd.weights[1] * pg
@@ -428,8 +424,9 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     if np.any(clear < exact_clearance_required(land_req, problem.start_enu_m, problem.start_clearance_m, e, n,
                                                snapshot.chart.resolution_m)):
         return PlanCheck(False, "land_clearance", hmax, dmin)
-    if enters_target_domain(rd.targets, e, n, t, problem.start_enu_m, float(traj.t_s[0]), escape_window_s=window,
-                            escape_margin_m=float(settings.target_margin_m)):
+    # escape rule for the plan's own start at its own start time, as the planner applied it
+    escaping = escape_mask(rd.targets, problem.start_enu_m, float(traj.t_s[0]), window, settings.target_margin_m)
+    if enters_target_domain(rd.targets, e, n, t, problem.start_enu_m, escaping):
         return PlanCheck(False, "target_domain", hmax, dmin)
     if settings.hard_risk_limit is not None and hmax > settings.hard_risk_limit:
         return PlanCheck(False, "hard_risk_limit", hmax, dmin)

@@ -56,7 +56,7 @@ class Cfg(NamedTuple):
     start_east_m: float
     start_north_m: float
     start_clearance_m: float    # clearance at the start (escape ramp), 1e9 when the start is clear
-    target_sep0_m: np.ndarray   # (T,) per target: separation from the start at t0 if inside its domain, else 1e18
+    target_sep0_m: np.ndarray   # (T,) separation from the start at t0 if under the escape rule, else ESCAPE_NONE_M (1e18)
     time_dependent: bool        # targets present: edge risk depends on arrival time
     time_margin_s: float        # target domains are swept over +-this around the predicted time
     schedule_speed_mps: float   # mean speed of the schedule (cruise, or fitted to a timed trajectory)

@@ -157,6 +157,10 @@ def start_separations_m(targets: np.ndarray, start_enu_m, t0_s: float, tau_s: fl
     return np.hypot(ax + f * sx, ay + f * sy)
 
 
+# cfg.target_sep0_m for a target not under the escape rule
+ESCAPE_NONE_M = 1e18
+
+
 def escape_mask(targets: np.ndarray, start_enu_m, t0_s: float, window_s: float, margin_m: float = 0.0) -> np.ndarray:
     """Targets under the escape rule: their track swept over [t0 - w, t0 + w] comes within
     their domain radius (+ the planning margin) of the start.  The planner and the exact checks
@@ -188,6 +192,7 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
     window = float(settings.time_margin_s + lag_s) if escape_window_s is None else float(escape_window_s)
     sep0 = start_separations_m(tg, problem.start_enu_m, problem.t0_s, window)
     margin = float(settings.target_margin_m)    # the escape trigger uses it in exact checks too
+    escaping = escape_mask(tg, problem.start_enu_m, problem.t0_s, window, margin)
     gamma = settings.gamma_m
     if gamma is None:
         # Karaman & Frazzoli: gamma > 2 (1 + 1/d)^(1/d) (mu(X_free) / zeta_d)^(1/d), d = 2
@@ -208,7 +213,7 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
         start_east_m=problem.start_enu_m[0], start_north_m=problem.start_enu_m[1],
         start_clearance_m=float(min(problem.start_clearance_m, 1e9)),
         time_dependent=bool(time_dependent),
-        target_sep0_m=np.where(sep0 < tg[:, 5] + margin, sep0, 1e18) if len(tg) else np.zeros(0),
+        target_sep0_m=np.where(escaping, sep0, ESCAPE_NONE_M) if len(tg) else np.zeros(0),
         time_margin_s=time_margin, sw_east_min_m=sampler.east_min_m, sw_north_min_m=sampler.north_min_m,
         sw_resolution_m=sampler.resolution_m, target_margin_m=0.0 if exact else margin)
 
