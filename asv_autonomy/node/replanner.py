@@ -272,7 +272,7 @@ class Replanner:
         snap_in = snap
         if served is not None and served.goal_version == gv:
             snap_in = replace(snap, reference_path_enu_m=served.plan.waypoints_enu_m,
-                              reference_speed_fraction=float((served.plan.extra or {}).get("speed_fraction", 1.0)))
+                              reference_speed_fraction=served.plan.speed_fraction)
         try:
             plan = self.planner(snap_in, plan_id, self.config.seed + seq,
                                 (lambda: self._should_abort(snap, gv)) if may_abort else (lambda: False),
@@ -320,7 +320,7 @@ class Replanner:
             self.served = served
             self.last_error = None
             self._discards_in_row = 0
-        frac = float((plan.extra or {}).get("speed_fraction", 1.0))
+        frac = plan.speed_fraction
         slowed = f", at {frac:.0%} of cruise speed for traffic" if frac < 1.0 else ""
         if frac < 1.0:
             with self._lock:

@@ -271,7 +271,7 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
     At cruise speed first; among traffic, when that finds no valid plan, at each of
     ``settings.speed_fractions`` of cruise speed in turn (each try capped at
     ``settings.slow_max_time_s``): the first validated plan wins, and
-    ``plan.extra["speed_fraction"]`` says which.  ``termination_factory(settings)`` makes
+    ``plan.speed_fraction`` says which.  ``termination_factory(settings)`` makes
     each try's termination condition (default: from the settings' budgets);
     ``termination``, if given, is used for the cruise try only.
     """
@@ -397,7 +397,7 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     """
     traj = plan_.trajectory
     t_from = snapshot.stamp_s if from_time_s is None else from_time_s
-    fraction = float(plan_.extra.get("speed_fraction", 1.0)) if plan_.extra else 1.0
+    fraction = plan_.speed_fraction
     if fraction != 1.0:   # risk of a slow plan is evaluated at its own speed, as it was planned
         snapshot = at_speed_fraction(snapshot, fraction)
     keep = traj.t_s >= t_from

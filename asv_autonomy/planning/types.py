@@ -76,3 +76,8 @@ class Plan:
     hazard_along: np.ndarray | None = None      # h at each smoothed sample
     tree_edges_enu_m: np.ndarray | None = None  # (E, 2, 2) for plots/monitors, optional
     extra: dict = field(default_factory=dict)
+
+    @property
+    def speed_fraction(self) -> float:
+        """Fraction of cruise speed the plan was made for (< 1: slowed for traffic, the speed ladder)."""
+        return float((self.extra or {}).get("speed_fraction", 1.0))
