@@ -31,7 +31,7 @@ from . import keys, wire
 from .ais import AisPosition, AisStatic, NmeaAssembler, interpret
 from .clock import MessageClock, NodeClock, ScaledClock, WallClock, make_clock
 from .config import NodeConfig, load_config, planner_settings
-from .replanner import Replanner, ServedPlan, Superseded
+from .replanner import Replanner, ServedPlan, abortable_terminations
 from .vehicle import VehicleCommander, create_vehicle
 from .world_model import WorldModel
 
@@ -157,7 +157,6 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
     """The real planner (imported lazily: numba/pgmpy stay off the import path).
     With ``replan.executor = "process"`` planning runs in a child process (needs ``chart``)."""
     from ..planning import pipeline
-    from ..planning.rrt_star import Termination
     from ..risk.map import risk_map
     from ..risk.model import load_risk_model
     settings, urgent_settings = planner_settings(cfg)
@@ -165,16 +164,8 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
 
     def planner(snap, plan_id, seed, should_abort=lambda: False, urgent=False):
         st = urgent_settings if urgent else settings
-
-        def termination_factory(try_settings):   # one per try of the speed ladder
-            base = Termination.from_settings(try_settings)
-
-            def termination(iterations: int, has_solution: bool) -> bool:
-                if should_abort():
-                    raise Superseded()
-                return base(iterations, has_solution)
-            return termination
-        return pipeline.plan(snap, st, risk, seed=seed, plan_id=plan_id, termination_factory=termination_factory)
+        return pipeline.plan(snap, st, risk, seed=seed, plan_id=plan_id,
+                             termination_factory=abortable_terminations(should_abort))
 
     def checker(plan, snap, from_time_s):
         return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s)

@@ -18,14 +18,13 @@ from dataclasses import replace
 from typing import Callable
 
 from ..planning.types import PlanningError
-from .replanner import Superseded
+from .replanner import Superseded, abortable_terminations
 
 log = logging.getLogger(__name__)
 
 
 def _child_main(conn, planner_dict: dict, urgent_overrides: dict, chart, abort) -> None:
     from ..planning import pipeline
-    from ..planning.rrt_star import Termination
     from ..planning.settings import PlannerSettings
     from ..risk.model import load_risk_model
     settings = PlannerSettings.from_dict(planner_dict)
@@ -42,18 +41,9 @@ def _child_main(conn, planner_dict: dict, urgent_overrides: dict, chart, abort) 
         snap, plan_id, seed, urgent = msg
         snap = replace(snap, chart=chart)
         st = urgent_settings if urgent else settings
-
-        def termination_factory(try_settings):
-            base = Termination.from_settings(try_settings)
-
-            def termination(iterations: int, has_solution: bool) -> bool:
-                if abort.is_set():
-                    raise Superseded()
-                return base(iterations, has_solution)
-            return termination
         try:
             out = ("ok", pipeline.plan(snap, st, risk, seed=seed, plan_id=plan_id,
-                                       termination_factory=termination_factory))
+                                       termination_factory=abortable_terminations(abort.is_set)))
         except Superseded:
             out = ("superseded", None)
         except PlanningError as exc:

@@ -62,6 +62,22 @@ class Superseded(Exception):
     """The inputs of an in-flight plan changed (new/changed target, goal): stop it early."""
 
 
+def abortable_terminations(should_abort: Callable[[], bool]):
+    """``termination_factory`` for ``planning.pipeline.plan``: each try (of the speed ladder)
+    gets the budgets of its settings, and raises Superseded once ``should_abort()`` is true."""
+    from ..planning.rrt_star import Termination     # lazy: keeps numba off the node's import path
+
+    def factory(try_settings):
+        base = Termination.from_settings(try_settings)
+
+        def termination(iterations: int, has_solution: bool) -> bool:
+            if should_abort():
+                raise Superseded()
+            return base(iterations, has_solution)
+        return termination
+    return factory
+
+
 @dataclass(frozen=True)
 class ServedPlan:
     plan: Plan
