@@ -62,6 +62,14 @@ def watchdog_period_s() -> float | None:
     return max(0.1, int(usec) / 1e6 / 3.0)
 
 
+def stop_on_signals() -> threading.Event:
+    """An event set by SIGTERM (systemd stop) or SIGINT: each service's main loop waits on it."""
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *a: stop.set())
+    signal.signal(signal.SIGINT, lambda *a: stop.set())
+    return stop
+
+
 # --------------------------------------------------------------------------- TLS checks
 def _endpoints(items: dict, which: str) -> list[str]:
     v = items.get(f"{which}/endpoints") or []
@@ -155,9 +163,7 @@ def run_node(args) -> int:
     except (ScenarioError, ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *a: stop.set())
-    signal.signal(signal.SIGINT, lambda *a: stop.set())
+    stop = stop_on_signals()
     try:
         node.start()
     except Exception as exc:
@@ -201,9 +207,7 @@ def run_router(args) -> int:
         for p in problems:
             log.error("%s: %s", args.config, p)
         return 2
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *a: stop.set())
-    signal.signal(signal.SIGINT, lambda *a: stop.set())
+    stop = stop_on_signals()
     try:
         session = zenoh.open(conf)
     except Exception as exc:
@@ -246,9 +250,7 @@ def run_bridge(args) -> int:
             log.error("%s", p)
         return 2
     key = load_key(args.signing_key) if args.signing_key else None
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *a: stop.set())
-    signal.signal(signal.SIGINT, lambda *a: stop.set())
+    stop = stop_on_signals()
     try:
         session = zenoh.open(conf)
     except Exception as exc:
