@@ -381,10 +381,10 @@ def save(fig, prefix: str | Path, dpi: int = 150) -> list[Path]:
 
 def _recorded_scenario(path: Path):
     """The scenario a recording's header names (demo --record writes it), or None."""
-    from ..monitor.record import RecordingError, read_recording
+    from ..monitor.record import RecordingError, read_header
     from ..scenario import ScenarioError, load_scenario
     try:
-        ref = read_recording(path)[0].get("scenario")
+        ref = read_header(path).get("scenario")
     except RecordingError:
         return None
     if not ref:

@@ -150,24 +150,45 @@ def start_recorder(zenoh_config=None, path: str | Path = "run.jsonl.gz", vessel_
     return RecorderHandle(rec, ing, session, own)
 
 
-def read_recording(path: str | Path) -> tuple[dict, list[dict]]:
-    """(header, records) of a recording; raises RecordingError with the line number."""
-    p = Path(path)
+_READ_ERRORS = (OSError, EOFError, UnicodeDecodeError, gzip.BadGzipFile)
+
+
+def _parse_header(p: Path, line: str) -> dict:
     try:
-        with _open(p, "r") as f:
-            lines = f.read().splitlines()
-    except (OSError, EOFError, UnicodeDecodeError, gzip.BadGzipFile) as exc:
-        raise RecordingError(f"{p}: cannot read: {exc}") from None
-    if not lines:
-        raise RecordingError(f"{p}: empty file")
-    try:
-        header = json.loads(lines[0])
+        header = json.loads(line)
     except ValueError:
         header = None
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise RecordingError(f"{p}: line 1: not an {FORMAT} file")
     if header.get("version") != VERSION:
         raise RecordingError(f"{p}: version {header.get('version')!r} not supported (want {VERSION})")
+    return header
+
+
+def read_header(path: str | Path) -> dict:
+    """The header of a recording (its first line only); raises RecordingError."""
+    p = Path(path)
+    try:
+        with _open(p, "r") as f:
+            line = f.readline()
+    except _READ_ERRORS as exc:
+        raise RecordingError(f"{p}: cannot read: {exc}") from None
+    if not line:
+        raise RecordingError(f"{p}: empty file")
+    return _parse_header(p, line)
+
+
+def read_recording(path: str | Path) -> tuple[dict, list[dict]]:
+    """(header, records) of a recording; raises RecordingError with the line number."""
+    p = Path(path)
+    try:
+        with _open(p, "r") as f:
+            lines = f.read().splitlines()
+    except _READ_ERRORS as exc:
+        raise RecordingError(f"{p}: cannot read: {exc}") from None
+    if not lines:
+        raise RecordingError(f"{p}: empty file")
+    header = _parse_header(p, lines[0])
     records = []
     for i, line in enumerate(lines[1:], start=2):
         if not line.strip():
