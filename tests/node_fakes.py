@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,6 +18,26 @@ DATUM = Datum(59.9, 10.7)
 CHART = build_chart(Bounds(-100, 300, -100, 300), (Polygon("rock", ((140, 140), (160, 140), (160, 160), (140, 160))),),
                     resolution_m=2.0)
 LIMITS = OwnShipLimits()
+
+
+def wait_until(pred, timeout_s: float, what: str = "condition") -> None:
+    """Poll ``pred`` every 20 ms; AssertionError naming ``what`` if it is not true in time."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"{what}: not within {timeout_s} s")
+
+
+def densify(points, step: float = 0.5) -> np.ndarray:
+    """A polyline through ``points`` sampled about every ``step`` metres (a fake smoothed curve)."""
+    out = [np.asarray(points[0], dtype=float)]
+    for a, b in zip(points, points[1:]):
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        k = max(2, int(np.hypot(*(b - a)) / step))
+        out.extend(a + (b - a) * t for t in np.linspace(0, 1, k)[1:])
+    return np.array(out)
 
 
 def straight_plan(snapshot, plan_id="p", offset_m=0.0, speed_mps=2.0):

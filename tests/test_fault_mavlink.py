@@ -17,7 +17,6 @@ import threading
 import time
 import tomllib
 
-import numpy as np
 import pytest
 
 from asv_autonomy.geo import Datum
@@ -30,27 +29,11 @@ from sim_bridge.autopilot import AutopilotConfig, SimAutopilot
 from sim_bridge.clock import SimClock
 from sim_bridge.vessel import VesselState
 
+from node_fakes import densify, wait_until
+
 pytestmark = pytest.mark.integration
 DATUM = Datum(59.9, 10.7)
 CUT_S = 5.0
-
-
-def _wait(pred, timeout_s, what):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"{what}: not within {timeout_s} s")
-
-
-def _polyline(points, step=0.5):
-    out = [np.asarray(points[0], dtype=float)]
-    for a, b in zip(points, points[1:]):
-        a, b = np.asarray(a, float), np.asarray(b, float)
-        k = max(2, int(np.hypot(*(b - a)) / step))
-        out.extend(a + (b - a) * t for t in np.linspace(0, 1, k)[1:])
-    return np.array(out)
 
 
 def _sim(key, port=0, speedup=8.0, start=(0.0, 0.0)):
@@ -84,13 +67,13 @@ def test_link_drop_for_5_s_during_an_upload_completes_after_it_returns(key):
             cut["at"] = time.monotonic()
             ap.cut_links(CUT_S)        # synchronously, inside the item handler: the rest cannot slip through
     try:
-        _wait(lambda: cmd.status()["link"] == "up", 10.0, "link up")
+        wait_until(lambda: cmd.status()["link"] == "up", 10.0, "link up")
         ap.on_upload_item = hook
         # a winding plan: many mission items, so the cut lands mid-upload
         pts = [(0, 0)] + [(15.0 * ((-1) ** k), 20.0 * k) for k in range(1, 9)]
-        cmd.send_plan(plan_from_curve(_polyline(pts), 2.0, plan_id="p-cut"), DATUM)
-        _wait(lambda: cut["at"] is not None, 10.0, "upload reached item 2")
-        _wait(lambda: cmd.status()["plan_id"] == "p-cut", 30.0, "upload completed after the link returned")
+        cmd.send_plan(plan_from_curve(densify(pts), 2.0, plan_id="p-cut"), DATUM)
+        wait_until(lambda: cut["at"] is not None, 10.0, "upload reached item 2")
+        wait_until(lambda: cmd.status()["plan_id"] == "p-cut", 30.0, "upload completed after the link returned")
         assert time.monotonic() - cut["at"] >= CUT_S - 0.5     # it really waited the outage out
         st = cmd.status()
         assert st["link"] == "up" and st["heartbeat_losses"] >= 1 and st["mission_items"] > 3
@@ -108,17 +91,17 @@ def test_link_drop_for_5_s_during_a_mission_boat_continues_and_plan_is_resent(ke
     cmd = create({"url": ap.url(), "signing_key_file": key_file, "heartbeat_timeout_s": 1.0,
                   "allow_arm": True, "allow_auto": True}, DATUM)
     try:
-        cmd.send_plan(plan_from_curve(_polyline([(0, 0), (0, 150), (20, 200)]), 3.0, plan_id="p-mission"), DATUM)
-        _wait(lambda: ap.snapshot()["mode"] == 10 and ap.snapshot()["north_m"] > 20.0, 30.0, "underway in AUTO")
+        cmd.send_plan(plan_from_curve(densify([(0, 0), (0, 150), (20, 200)]), 3.0, plan_id="p-mission"), DATUM)
+        wait_until(lambda: ap.snapshot()["mode"] == 10 and ap.snapshot()["north_m"] > 20.0, 30.0, "underway in AUTO")
         resends0 = cmd.status()["resends"]
         n_cut = ap.snapshot()["north_m"]
         ap.cut_links(CUT_S)
-        _wait(lambda: cmd.status()["link"] != "up", 3.0, "link loss noticed")
+        wait_until(lambda: cmd.status()["link"] != "up", 3.0, "link loss noticed")
         time.sleep(CUT_S - 1.5)
         assert ap.snapshot()["north_m"] > n_cut + 10.0      # the autopilot kept driving the mission
-        _wait(lambda: cmd.status()["link"] == "up", 10.0, "link back")
-        _wait(lambda: cmd.status()["resends"] > resends0, 10.0, "plan re-sent after the outage")
-        _wait(lambda: ap.snapshot()["mission_state"] == 5, 60.0, "mission completed")
+        wait_until(lambda: cmd.status()["link"] == "up", 10.0, "link back")
+        wait_until(lambda: cmd.status()["resends"] > resends0, 10.0, "plan re-sent after the outage")
+        wait_until(lambda: ap.snapshot()["mission_state"] == 5, 60.0, "mission completed")
         end = ap.snapshot()
         assert math.hypot(end["east_m"] - 20.0, end["north_m"] - 200.0) < 5.0
     finally:
@@ -133,7 +116,7 @@ def test_autopilot_restart_under_a_running_node_plan_is_resent(key, tmp_path):
     from asv_autonomy.node.config import parse_config
     from asv_autonomy.node import wire
     from asv_autonomy.scenario import parse_scenario
-    from node_fakes import SCENE_TOML, AvoidingPlanner, domain_checker
+    from node_fakes import AvoidingPlanner, SCENE_TOML, domain_checker
 
     key_bytes, key_file = key
     ap = _sim(key_bytes)
@@ -162,14 +145,14 @@ def test_autopilot_restart_under_a_running_node_plan_is_resent(key, tmp_path):
     node.replanner.start()
     t.start()
     try:
-        _wait(lambda: vehicle.status()["uploads"] >= 1, 20.0, "first upload")
+        wait_until(lambda: vehicle.status()["uploads"] >= 1, 20.0, "first upload")
         served = node.replanner.served.plan.plan_id
         runs = node.replanner.runs
         ap.stop()                                         # reboot: the mission is lost
-        _wait(lambda: vehicle.status()["link"] == "down", 5.0, "link loss noticed")
+        wait_until(lambda: vehicle.status()["link"] == "down", 5.0, "link loss noticed")
         ap = _sim(key_bytes, port=port)
         assert ap.snapshot()["items"] == 0
-        _wait(lambda: vehicle.status()["uploads"] >= 2, 20.0, "plan re-sent to the rebooted autopilot")
+        wait_until(lambda: vehicle.status()["uploads"] >= 2, 20.0, "plan re-sent to the rebooted autopilot")
         st = node.status_msg().vehicle
         assert st["resends"] == 1 and st["plan_id"] == served
         assert node.replanner.runs - runs <= 1            # re-sent, not re-planned (period 30 s)

@@ -25,7 +25,7 @@ from asv_autonomy.node.config import parse_config
 from asv_autonomy.node.vehicle import NullVehicle
 from asv_autonomy.planning.types import PlanningError
 from asv_autonomy.scenario import parse_scenario
-from node_fakes import DATUM, SCENE_TOML, AvoidingPlanner, domain_checker
+from node_fakes import AvoidingPlanner, DATUM, SCENE_TOML, domain_checker, wait_until
 
 VID = "faultboat"
 
@@ -41,15 +41,6 @@ class _Payload:
 class _Sample:
     def __init__(self, b):
         self.payload = _Payload(b)
-
-
-def _wait(pred, timeout_s: float, what: str):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"{what}: not within {timeout_s} s")
 
 
 class SwitchablePlanner:
@@ -144,10 +135,10 @@ def _radar_on_path(node, north_m=100.0, track_id="blocker"):
 def test_stale_ownship_commands_hold_says_so_and_recovers(running):
     node, vehicle, _, feeder = running()
     feeder.run.set()
-    _wait(lambda: _calls(vehicle, "send_plan"), 5.0, "first plan")
+    wait_until(lambda: _calls(vehicle, "send_plan"), 5.0, "first plan")
     assert node.replanner.state == "tracking" and not node.replanner.alarm
     feeder.run.clear()                                  # the GNSS / telemetry feed stops
-    _wait(lambda: _calls(vehicle, "hold"), 3.0, "HOLD after own-ship timeout")
+    wait_until(lambda: _calls(vehicle, "hold"), 3.0, "HOLD after own-ship timeout")
     assert _calls(vehicle, "hold")[-1][1] == "own-ship state is stale"
     st = node.status_msg()
     assert st.state == "alarm" and st.alarm and "stale" in st.reason and st.plan_id is None
@@ -155,7 +146,7 @@ def test_stale_ownship_commands_hold_says_so_and_recovers(running):
     time.sleep(0.5)
     assert len(_calls(vehicle, "send_plan")) == n_plans     # no plans from a stale world
     feeder.run.set()                                    # the feed returns
-    _wait(lambda: len(_calls(vehicle, "send_plan")) > n_plans, 5.0, "plan after the feed returns")
+    wait_until(lambda: len(_calls(vehicle, "send_plan")) > n_plans, 5.0, "plan after the feed returns")
     kinds = [c[0] for c in vehicle.calls]
     assert kinds.index("resume", kinds.index("hold")) < len(kinds) - 1 - kinds[::-1].index("send_plan")
     assert node.replanner.state == "tracking" and not node.status_msg().alarm
@@ -166,17 +157,17 @@ def test_stale_ownship_commands_hold_says_so_and_recovers(running):
 def test_planner_fault_keeps_a_valid_plan_and_holds_once_it_is_invalid(running, fault):
     node, vehicle, planner, feeder = running()
     feeder.run.set()
-    _wait(lambda: _calls(vehicle, "send_plan"), 5.0, "first plan")
+    wait_until(lambda: _calls(vehicle, "send_plan"), 5.0, "first plan")
     served = node.replanner.served.plan.plan_id
     planner.mode, planner.delay_s = fault, 0.6           # 0.6 s > max_result_age_s 0.4: results arrive stale
     calls0 = planner.calls
-    _wait(lambda: planner.calls >= calls0 + 3, 10.0, "replans with the faulty planner")
+    wait_until(lambda: planner.calls >= calls0 + 3, 10.0, "replans with the faulty planner")
     # the plan in force is still valid: it is kept, no HOLD
     assert node.replanner.served is not None and node.replanner.served.plan.plan_id == served
     assert not _calls(vehicle, "hold") and not node.replanner.alarm
     # a target parks on the path: the served plan becomes invalid, nothing valid replaces it
     _radar_on_path(node)
-    _wait(lambda: _calls(vehicle, "hold"), 10.0, "HOLD once the kept plan is invalid")
+    wait_until(lambda: _calls(vehicle, "hold"), 10.0, "HOLD once the kept plan is invalid")
     st = node.status_msg()
     assert st.alarm and st.state == "alarm" and "no validated plan" in st.reason and st.plan_id is None
     if fault == "bug":
@@ -185,7 +176,7 @@ def test_planner_fault_keeps_a_valid_plan_and_holds_once_it_is_invalid(running, 
     # the planner recovers: an avoiding plan is adopted and the vehicle resumes
     planner.mode = "ok"
     n = len(_calls(vehicle, "send_plan"))
-    _wait(lambda: len(_calls(vehicle, "send_plan")) > n, 10.0, "new plan after recovery")
+    wait_until(lambda: len(_calls(vehicle, "send_plan")) > n, 10.0, "new plan after recovery")
     assert _calls(vehicle, "resume") and not node.status_msg().alarm
 
 
@@ -252,7 +243,7 @@ polygon = [[60, 160], [140, 160], [140, 240], [60, 240], [60, 230], [130, 230], 
     feeder.run.set()
     node.replanner.start()
     try:
-        _wait(lambda: node.replanner.alarm, 20.0, "alarm for the unreachable goal")
+        wait_until(lambda: node.replanner.alarm, 20.0, "alarm for the unreachable goal")
         st = node.status_msg()
         assert "no validated plan" in st.reason and st.plan_id is None
         assert (node.replanner.last_error or "").startswith(("goal_unreachable", "no_solution"))
@@ -335,14 +326,14 @@ def test_track_publisher_session_dies_and_returns_ingest_resumes(tmp_path):
 
     try:
         sent = publish_for(1.0)
-        _wait(lambda: node.received["radar"] >= sent - 2, 3.0, "first publisher's tracks")
+        wait_until(lambda: node.received["radar"] >= sent - 2, 3.0, "first publisher's tracks")
         assert any(t.track_id == "radar:rt1" for t in node.store.targets())
         # the publisher is gone: the track expires (the store is swept by the publish loop)
-        _wait(lambda: not any(t.track_id == "radar:rt1" for t in node.store.targets(node.clock.now_s())), 5.0,
+        wait_until(lambda: not any(t.track_id == "radar:rt1" for t in node.store.targets(node.clock.now_s())), 5.0,
               "track expiry after the publisher died")
         got_before = node.received["radar"]
         sent2 = publish_for(1.0)                     # it comes back (a new session)
-        _wait(lambda: node.received["radar"] - got_before >= sent2 - 2, 3.0, "tracks after the publisher returned")
+        wait_until(lambda: node.received["radar"] - got_before >= sent2 - 2, 3.0, "tracks after the publisher returned")
         assert any(t.track_id == "radar:rt1" for t in node.store.targets())
         assert sum(node.rejected.values()) == 0
     finally:

@@ -15,31 +15,15 @@ from sim_bridge.autopilot import AutopilotConfig, SimAutopilot
 from sim_bridge.clock import SimClock
 from sim_bridge.vessel import VesselState
 
+from node_fakes import densify, wait_until
+
 DATUM = Datum(59.4, 10.5)
-
-
-def _wait(pred, timeout_s, what="condition"):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"{what} not met within {timeout_s} s")
 
 
 def _sim(port=0, key=None, speedup=16.0):
     return SimAutopilot(SimClock.start_now(speedup), DATUM, VesselState(0.0, 0.0),
                         config=AutopilotConfig(ekf_delay_s=2.0, boot_s=0.5), ports=(port,),
                         signing_key=key).start()
-
-
-def _polyline(points, step=0.5):
-    out = [np.asarray(points[0], dtype=float)]
-    for a, b in zip(points, points[1:]):
-        a, b = np.asarray(a, float), np.asarray(b, float)
-        k = max(2, int(np.hypot(*(b - a)) / step))
-        out.extend(a + (b - a) * t for t in np.linspace(0, 1, k)[1:])
-    return np.array(out)
 
 
 def test_config_errors_name_the_field():
@@ -60,8 +44,8 @@ def test_never_arms_or_engages_auto_unless_allowed():
     cmd = create({"url": ap.url()}, DATUM)
     try:
         assert isinstance(cmd, VehicleCommander)
-        cmd.send_plan(plan_from_curve(_polyline([(0, 0), (0, 40), (30, 60)]), 2.0, plan_id="p1"), DATUM)
-        _wait(lambda: cmd.status()["plan_id"] == "p1", 10.0, "upload")
+        cmd.send_plan(plan_from_curve(densify([(0, 0), (0, 40), (30, 60)]), 2.0, plan_id="p1"), DATUM)
+        wait_until(lambda: cmd.status()["plan_id"] == "p1", 10.0, "upload")
         time.sleep(1.0)
         snap = ap.snapshot()
         assert snap["armed"] is False and snap["mode"] == 0
@@ -76,13 +60,13 @@ def test_replan_mid_mission_continues_forward():
     ap = _sim()
     cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
     try:
-        p1 = plan_from_curve(_polyline([(0, 0), (0, 60), (10, 90), (10, 160)]), 3.0, plan_id="p1")
+        p1 = plan_from_curve(densify([(0, 0), (0, 60), (10, 90), (10, 160)]), 3.0, plan_id="p1")
         cmd.send_plan(p1, DATUM)
-        _wait(lambda: ap.snapshot()["north_m"] > 70.0, 30.0, "boat past the first waypoints")
+        wait_until(lambda: ap.snapshot()["north_m"] > 70.0, 30.0, "boat past the first waypoints")
         s = ap.snapshot()
         start = (s["east_m"], s["north_m"])
         # The replan starts where the boat is and swings east around a (new) obstacle.
-        p2 = plan_from_curve(_polyline([start, (start[0] + 15, start[1] + 25), (40, start[1] + 60)]), 3.0,
+        p2 = plan_from_curve(densify([start, (start[0] + 15, start[1] + 25), (40, start[1] + 60)]), 3.0,
                              plan_id="p2")
         cmd.send_plan(p2, DATUM)
         norths = []
@@ -107,21 +91,21 @@ def test_hold_and_resume():
     ap = _sim()
     cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
     try:
-        cmd.send_plan(plan_from_curve(_polyline([(0, 0), (0, 200)]), 3.0, plan_id="p1"), DATUM)
-        _wait(lambda: ap.snapshot()["speed_mps"] > 2.0, 20.0, "moving")
+        cmd.send_plan(plan_from_curve(densify([(0, 0), (0, 200)]), 3.0, plan_id="p1"), DATUM)
+        wait_until(lambda: ap.snapshot()["speed_mps"] > 2.0, 20.0, "moving")
         cmd.hold("no validated plan")
-        _wait(lambda: ap.snapshot()["mode"] == 4, 5.0, "HOLD")
+        wait_until(lambda: ap.snapshot()["mode"] == 4, 5.0, "HOLD")
         st = cmd.status()
         assert st["holding"] and st["hold_reason"] == "no validated plan"
-        _wait(lambda: ap.snapshot()["speed_mps"] < 0.2, 5.0, "stopped")
+        wait_until(lambda: ap.snapshot()["speed_mps"] < 0.2, 5.0, "stopped")
         # A plan sent while holding is kept, not driven.
-        cmd.send_plan(plan_from_curve(_polyline([(ap.snapshot()["east_m"], ap.snapshot()["north_m"]), (0, 200)]), 3.0,
+        cmd.send_plan(plan_from_curve(densify([(ap.snapshot()["east_m"], ap.snapshot()["north_m"]), (0, 200)]), 3.0,
                                       plan_id="p2"), DATUM)
         time.sleep(0.5)
         assert ap.snapshot()["mode"] == 4
         cmd.resume()
-        _wait(lambda: ap.snapshot()["mode"] == 10 and ap.snapshot()["speed_mps"] > 1.0, 10.0, "AUTO again")
-        _wait(lambda: cmd.status()["plan_id"] == "p2", 5.0, "p2 uploaded")
+        wait_until(lambda: ap.snapshot()["mode"] == 10 and ap.snapshot()["speed_mps"] > 1.0, 10.0, "AUTO again")
+        wait_until(lambda: cmd.status()["plan_id"] == "p2", 5.0, "p2 uploaded")
         assert not cmd.status()["holding"]
     finally:
         cmd.close()
@@ -135,13 +119,13 @@ def test_autopilot_restart_plan_is_resent(tmp_path):
     port = ap.ports[0]
     cmd = create({"url": ap.url(), "signing_key_file": str(tmp_path / "k.hex"), "heartbeat_timeout_s": 1.0}, DATUM)
     try:
-        cmd.send_plan(plan_from_curve(_polyline([(0, 0), (0, 50), (20, 80)]), 2.0, plan_id="p1"), DATUM)
-        _wait(lambda: cmd.status()["uploads"] == 1, 10.0, "first upload")
+        cmd.send_plan(plan_from_curve(densify([(0, 0), (0, 50), (20, 80)]), 2.0, plan_id="p1"), DATUM)
+        wait_until(lambda: cmd.status()["uploads"] == 1, 10.0, "first upload")
         ap.stop()
-        _wait(lambda: cmd.status()["link"] == "down", 5.0, "link down noticed")
+        wait_until(lambda: cmd.status()["link"] == "down", 5.0, "link down noticed")
         ap = _sim(port=port, key=key)             # a fresh autopilot: empty mission
         assert ap.snapshot()["items"] == 0
-        _wait(lambda: cmd.status()["uploads"] == 2, 15.0, "re-sent after restart")
+        wait_until(lambda: cmd.status()["uploads"] == 2, 15.0, "re-sent after restart")
         assert cmd.status()["resends"] == 1
         assert ap.snapshot()["items"] == cmd.status()["mission_items"]
         assert cmd.status()["signed"] and ap.dropped_total["bad_signature"] == 0
@@ -166,7 +150,7 @@ def test_autopilot_process_killed_and_restarted_plan_is_resent(tmp_path):
         p = subprocess.Popen([sys.executable, "-m", "asv_autonomy", "sim", "harbour", "--no-zenoh", "--port", str(port),
                               "--ekf-delay-s", "0.5", "--ready-file", str(ready)], cwd=repo,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        _wait(lambda: ready.exists() or p.poll() is not None, 20.0, "sim process up")
+        wait_until(lambda: ready.exists() or p.poll() is not None, 20.0, "sim process up")
         assert p.poll() is None
         return p
 
@@ -174,14 +158,14 @@ def test_autopilot_process_killed_and_restarted_plan_is_resent(tmp_path):
     cmd = None
     try:
         cmd = create({"url": f"tcp:127.0.0.1:{port}", "heartbeat_timeout_s": 1.0}, DATUM)
-        plan = plan_from_curve(_polyline([(30, 40), (60, 40), (90, 45)]), 2.0, plan_id="p1")
+        plan = plan_from_curve(densify([(30, 40), (60, 40), (90, 45)]), 2.0, plan_id="p1")
         cmd.send_plan(plan, DATUM)
-        _wait(lambda: cmd.status()["uploads"] == 1, 15.0, "first upload")
+        wait_until(lambda: cmd.status()["uploads"] == 1, 15.0, "first upload")
         proc.kill()                                  # a crash, not a clean exit
         proc.wait(5)
-        _wait(lambda: cmd.status()["link"] == "down", 5.0, "link loss noticed")
+        wait_until(lambda: cmd.status()["link"] == "down", 5.0, "link loss noticed")
         proc = start()
-        _wait(lambda: cmd.status()["uploads"] == 2, 20.0, "plan re-sent to the new autopilot process")
+        wait_until(lambda: cmd.status()["uploads"] == 2, 20.0, "plan re-sent to the new autopilot process")
         st = cmd.status()
         assert st["resends"] == 1 and st["plan_id"] == "p1"
     finally:
@@ -192,27 +176,26 @@ def test_autopilot_process_killed_and_restarted_plan_is_resent(tmp_path):
             proc.wait(10)
 
 
-
 @pytest.mark.integration
 def test_equivalent_replan_is_not_reuploaded_but_a_different_one_is():
     ap = _sim()
     cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
     try:
         pts = [(0, 0), (0, 60), (30, 100), (30, 200)]
-        cmd.send_plan(plan_from_curve(_polyline(pts), 3.0, plan_id="p1"), DATUM)
-        _wait(lambda: ap.snapshot()["north_m"] > 20.0 and cmd.status()["mission_state"] == "ACTIVE", 20.0, "driving")
+        cmd.send_plan(plan_from_curve(densify(pts), 3.0, plan_id="p1"), DATUM)
+        wait_until(lambda: ap.snapshot()["north_m"] > 20.0 and cmd.status()["mission_state"] == "ACTIVE", 20.0, "driving")
         s = ap.snapshot()
         here = (s["east_m"], s["north_m"])
         # The periodic replan finds the same path (from where the boat is now, 0.2 m off): nothing to send.
         same = [here] + [(e + 0.2, n) for e, n in pts[1:]]
-        cmd.send_plan(plan_from_curve(_polyline(same), 3.0, plan_id="p2"), DATUM)
-        _wait(lambda: cmd.status()["last_plan_id"] == "p2", 5.0, "p2 handled")
+        cmd.send_plan(plan_from_curve(densify(same), 3.0, plan_id="p2"), DATUM)
+        wait_until(lambda: cmd.status()["last_plan_id"] == "p2", 5.0, "p2 handled")
         st = cmd.status()
         assert st["uploads"] == 1 and st["uploads_skipped"] == 1 and st["plan_id"] == "p1"
         # A real change (swing west) is uploaded.
         other = [here, (here[0] - 20, here[1] + 30), (-20, 200)]
-        cmd.send_plan(plan_from_curve(_polyline(other), 3.0, plan_id="p3"), DATUM)
-        _wait(lambda: cmd.status()["plan_id"] == "p3", 5.0, "p3 uploaded")
+        cmd.send_plan(plan_from_curve(densify(other), 3.0, plan_id="p3"), DATUM)
+        wait_until(lambda: cmd.status()["plan_id"] == "p3", 5.0, "p3 uploaded")
         assert cmd.status()["uploads"] == 2
     finally:
         cmd.close()
