@@ -142,6 +142,30 @@ def test_the_trajectory_leaves_the_start_along_the_course_the_boat_is_on(risk, h
     assert check_plan(p, snap, risk, _settings(sc)).valid
 
 
+@pytest.mark.parametrize("turn_deg, lead_m", [(90.0, 2.5), (45.0, 1.25), (150.0, 2.5)])
+def test_a_stopped_boat_runs_ahead_along_its_heading_before_it_turns(risk, turn_deg, lead_m):
+    """A rudder boat at a standstill has little authority until it makes way: a plan that turns
+    (toward a crossing target, say) must be judged where the boat goes, a little ahead first.
+    (It once turned on the spot on paper, and passed 0.5 m inside the domain in the water.)"""
+    from asv_autonomy.planning.pipeline import prepare_problem, with_heading_lead_in
+    sc = load_scenario("open_water")
+    base = sc.snapshot(0.0).with_targets(())
+    e0, n0 = base.ownship.east_m + 50.0, base.ownship.north_m + 50.0
+    snap = base.with_ownship(OwnShipState(e0, n0, 0.0, 0.0, None, 0.0))       # stopped, heading north
+    prep = prepare_problem(snap, _settings(sc, alpha=0.5), risk)
+    t = math.radians(turn_deg)
+    away = np.array([[e0, n0], [e0 + 20.0 * math.sin(t), n0 + 20.0 * math.cos(t)]])
+    path, direction = with_heading_lead_in(prep, snap, away)
+    assert np.allclose(direction, [0.0, 1.0])
+    assert len(path) == 3 and np.allclose(path[1], [e0, n0 + lead_m])
+    # nearly on the heading already: no lead leg, but the heading is still the start tangent
+    ahead = np.array([[e0, n0], [e0 + 1.0, n0 + 20.0]])
+    path2, direction2 = with_heading_lead_in(prep, snap, ahead)
+    assert np.array_equal(path2, ahead) and np.allclose(direction2, [0.0, 1.0])
+    p = plan(snap.with_goal(type(snap.goal)(e0 + 30.0, n0, 3.0)), _settings(sc, alpha=0.5), risk, seed=1)
+    assert abs(p.trajectory.heading_rad[0]) < math.radians(3.0)      # leaves along the heading, then turns
+
+
 def test_no_lead_in_where_the_course_runs_into_land(risk):
     """Heading straight at the shore a metre away: the lead-in leg would be invalid, so the
     plan turns at once (and stays clear of land) rather than fail."""

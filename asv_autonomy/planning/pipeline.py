@@ -216,6 +216,12 @@ def _reference_candidate(snapshot: WorldSnapshot, prep: PreparedProblem, setting
 # start along the current course for this long (at the current speed) before it turns.
 LEAD_IN_S = 1.0
 LEAD_IN_MIN_TURN_RAD = math.radians(15.0)
+# A rudder-steered boat at (near) standstill cannot turn on the spot either: it has little rudder
+# authority until it makes way, so it runs ahead along its heading while it comes round.  The
+# path leaves a stopped boat along the heading for up to this far (a full 90-degree turn or
+# more), so a plan that turns toward a target from a standstill is judged where the boat goes.
+STANDSTILL_LEAD_M = 2.5
+STANDSTILL_SPEED_MPS = 0.3
 
 
 def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: np.ndarray):
@@ -226,16 +232,26 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
     otherwise (path, None)."""
     own = snapshot.ownship
     v = float(own.speed_mps)
-    course = own.heading_rad if own.course_rad is None else own.course_rad
-    if not (math.isfinite(v) and v > 0.3 and math.isfinite(course)) or len(path) < 2:
+    if not math.isfinite(v) or len(path) < 2:
+        return path, None
+    under_way = v > STANDSTILL_SPEED_MPS
+    # under way the boat goes where it is going (course over ground); stopped, where it points
+    course = own.heading_rad if (own.course_rad is None or not under_way) else own.course_rad
+    if not math.isfinite(course):
         return path, None
     d = path[1] - path[0]
     if math.hypot(*d) < 1e-6:
         return path, None
     u = np.array([math.sin(course), math.cos(course)])
-    if abs(float(wrap_angle_rad(heading_from_vector(d[0], d[1]) - course))) < LEAD_IN_MIN_TURN_RAD:
+    turn = abs(float(wrap_angle_rad(heading_from_vector(d[0], d[1]) - course)))
+    if turn < LEAD_IN_MIN_TURN_RAD:
         return path, u
-    for lead_m in (v * LEAD_IN_S, 0.5 * v * LEAD_IN_S):
+    if under_way:
+        leads = (v * LEAD_IN_S, 0.5 * v * LEAD_IN_S)
+    else:
+        full = STANDSTILL_LEAD_M * min(1.0, turn / (0.5 * math.pi))
+        leads = (full, 0.5 * full)
+    for lead_m in leads:
         lead = path[0] + lead_m * u
         cand = np.ascontiguousarray(np.vstack([path[:1], lead[None, :], path[1:]]))
         valid, _, _, _ = K.evaluate_path(prep.rd, prep.cfg, cand)
