@@ -1,6 +1,7 @@
 """The paper's trade-off, asserted on a small N with fixed seeds; and the plan command end to end."""
 
 import json
+import math
 import subprocess
 import sys
 
@@ -73,7 +74,13 @@ def test_replanning_sequence_follows_the_moving_target(tmp_path):
         assert abs(p.trajectory.t_s[0] - snap.stamp_s) < 1e-9
         tg = snap.targets[0]
         assert tg.stamp_s == snap.stamp_s            # the target has moved on with time
-    # each plan is shorter than the last: the ship makes progress toward the goal
-    assert seq[0][1].length_m > seq[1][1].length_m > seq[2][1].length_m
+    # the ship makes progress toward the goal: each plan starts closer to it than the last
+    # (not "each plan is shorter": an anytime planner may find a longer way round a moved target)
+    to_goal = [math.hypot(s.goal.east_m - s.ownship.east_m, s.goal.north_m - s.ownship.north_m) for s, _ in seq]
+    assert to_goal[0] > to_goal[1] + 5.0 and to_goal[1] > to_goal[2] + 5.0
+    for (s0, p0), (s1, _) in zip(seq, seq[1:]):
+        # and it starts where the previous plan had the ship at that time
+        i = int(np.searchsorted(p0.trajectory.t_s, s1.stamp_s))
+        assert math.hypot(p0.trajectory.east_m[i] - s1.ownship.east_m, p0.trajectory.north_m[i] - s1.ownship.north_m) < 1e-6
     plot_replanning(str(tmp_path / "r.png"), sc, risk, seq)
     assert (tmp_path / "r.png").stat().st_size > 1000

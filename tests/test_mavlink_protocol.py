@@ -1,6 +1,7 @@
 """Mission protocol client against the simulated ArduPilot autopilot over real loopback TCP."""
 
 import math
+import threading
 import time
 
 import pytest
@@ -301,3 +302,26 @@ def test_signing_timestamp_is_kept_at_wall_clock_and_never_goes_back():
     mav.signing.timestamp = ahead
     keep_timestamp_current(mav)
     assert mav.signing.timestamp == ahead
+
+
+def test_supervisor_survives_the_link_dropping_between_its_check_and_its_heartbeat():
+    """The link can go down between 'connected?' and the heartbeat send; the supervisor thread
+    (the link's watchdog: heartbeats out, heartbeat loss in) once died of that LinkDown."""
+    from asv_autonomy.node.zenoh_util import free_port
+
+    class RacyLink(MavlinkLink):
+        connected = True               # says "connected" - but there is no socket behind it
+
+    lk = RacyLink(f"tcp:127.0.0.1:{free_port()}")       # never started, never connected
+    lk._send_heartbeat()                                # no LinkDown escapes
+    lk.autopilot_alive = True
+    lk.last_rx_s["HEARTBEAT"] = time.monotonic() - 10.0
+    t = threading.Thread(target=lk._supervisor_loop, daemon=True)
+    t.start()
+    try:
+        time.sleep(0.3)
+        assert t.is_alive()
+        assert lk.autopilot_alive is False and lk.heartbeat_losses == 1     # the watchdog still works
+    finally:
+        lk._stop.set()
+        t.join(2.0)

@@ -380,8 +380,9 @@ class MavlinkLink:
                 self._dispatch(m)
 
     def _send_heartbeat(self) -> None:
-        keep_timestamp_current(self.mav)    # once a second is plenty: a peer allows a minute of skew
         try:
+            # the link can drop between the caller's "connected" and here: that is not an error
+            keep_timestamp_current(self.mav)    # once a second is plenty: a peer allows a minute of skew
             self.send(self.mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID,
                                                 0, 0, mavlink2.MAV_STATE_ACTIVE))
         except LinkDown:
@@ -390,16 +391,25 @@ class MavlinkLink:
     def _supervisor_loop(self) -> None:
         next_hb = time.monotonic()
         while not self._stop.wait(0.05):
-            now = time.monotonic()
-            if self.send_heartbeat and self.connected and now >= next_hb:
-                self._send_heartbeat()
-                next_hb = now + self.heartbeat_period_s
-            if self.autopilot_alive:
-                last = self.last_rx_s.get("HEARTBEAT", now)
-                if now - last > self.heartbeat_timeout_s:
-                    self.autopilot_alive = False
-                    self.heartbeat_losses += 1
-                    log.warning("%s: autopilot heartbeat lost (%.1f s silent)", self.name, now - last)
+            try:
+                next_hb = self._supervise_once(next_hb)
+            except Exception:     # the supervisor must outlive any one bad turn: it is the link's watchdog
+                log.exception("%s: supervisor step failed", self.name)
+
+    def _supervise_once(self, next_hb: float) -> float:
+        """One turn of the supervisor: own heartbeat when due, autopilot heartbeat-loss check.
+        Returns when the next own heartbeat is due."""
+        now = time.monotonic()
+        if self.send_heartbeat and self.connected and now >= next_hb:
+            self._send_heartbeat()
+            next_hb = now + self.heartbeat_period_s
+        if self.autopilot_alive:
+            last = self.last_rx_s.get("HEARTBEAT", now)
+            if now - last > self.heartbeat_timeout_s:
+                self.autopilot_alive = False
+                self.heartbeat_losses += 1
+                log.warning("%s: autopilot heartbeat lost (%.1f s silent)", self.name, now - last)
+        return next_hb
 
     # ------------------------------------------------------------------ status
     def status(self) -> dict:
