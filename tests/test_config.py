@@ -28,6 +28,7 @@ def test_empty_config_gives_defaults():
     ({"replan": {"period_s": "fast"}}, "replan.period_s"),
     ({"replan": {"seed": 1.5}}, "replan.seed"),
     ({"replan": {"executor": "gpu"}}, "replan.executor"),
+    ({"replan": {"late_factor": 0.5}}, "replan.late_factor"),
     ({"ingest": {"max_speed_mps": float("nan")}}, "ingest.max_speed_mps"),
     ({"ingest": {"max_payload_bytes": 10}}, "ingest.max_payload_bytes"),
     ({"zenoh": {"mode": "router2"}}, "zenoh.mode"),

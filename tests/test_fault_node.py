@@ -93,7 +93,8 @@ class OwnShipFeeder:
 def _node(planner=None, **sections):
     sc = parse_scenario(tomllib.loads(SCENE_TOML), "scene.toml")
     data = {"node": {"vessel_id": VID}, "ingest": {"ownship_timeout_s": 0.5},
-            "replan": {"period_s": 0.3, "check_period_s": 0.05, "max_result_age_s": 0.4, "min_interval_s": 0.01},
+            "replan": {"period_s": 0.3, "check_period_s": 0.05, "max_result_age_s": 0.4, "min_interval_s": 0.01,
+                       "late_factor": 1.0},     # stale means stale here: no late adoption
             "publish": {"risk_map": False}}
     for k, v in sections.items():
         data[k] = {**data.get(k, {}), **v}

@@ -314,7 +314,7 @@ def test_results_that_keep_arriving_stale_raise_the_alarm():
     inner = rp.planner
 
     def slow(snap, pid, seed, should_abort, urgent=False):
-        clock.t += 1.0                               # always slower than max_result_age_s
+        clock.t += 2.0          # always slower than max_result_age_s, and than late_factor (3) times it
         world.set_ownship(own(clock.t))
         return inner(snap, pid, seed)
 
@@ -324,6 +324,46 @@ def test_results_that_keep_arriving_stale_raise_the_alarm():
         assert not rp.alarm
     rp.step()
     assert rp.alarm and "stale" in rp.reason and veh.holding
+
+
+@pytest.mark.parametrize("boat_at, adopted", [((0.0, 1.0), True),     # 1 m from where the plan has it
+                                               ((10.0, 1.0), False),    # pushed 10 m off meanwhile
+                                               ((0.0, 6.0), False)])    # ran on 4 m past it
+def test_a_late_result_is_adopted_only_if_the_boat_is_still_on_it(boat_at, adopted):
+    """A loaded computer plans a little slower than max_result_age_s: the result is used (after
+    the check against the newest snapshot) if the boat is still where its trajectory has it."""
+    clock, world, store, planner, rp, ev, veh = make(max_result_age_s=0.5)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    inner = rp.planner
+
+    def slow(snap, pid, seed, should_abort, urgent=False):
+        clock.t += 1.0                   # late (> 0.5 s), but not hopeless (< 3 x 0.5 s)
+        world.set_ownship(own(clock.t, *boat_at))
+        return inner(snap, pid, seed)    # 2 m/s from (0, 0): at (0, 2) when it arrives
+
+    rp.planner = slow
+    rp.step()
+    assert (rp.served is not None) is adopted
+    assert rp.late_plans == int(adopted) and rp.discarded == int(not adopted)
+    assert rp.planner_stats()["late_plans"] == int(adopted)
+
+
+def test_a_late_result_that_fails_the_check_against_the_newest_snapshot_is_dropped():
+    clock, world, store, planner, rp, ev, veh = make(max_result_age_s=0.5)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    inner = rp.planner
+
+    def slow(snap, pid, seed, should_abort, urgent=False):
+        clock.t += 1.0
+        world.set_ownship(own(clock.t, 0.0, 1.0))
+        store.update_radar("t1", 0.0, 60.0, 0.0, 0.0, clock.t)     # a target stopped on the path meanwhile
+        return inner(snap, pid, seed)
+
+    rp.planner = slow
+    rp.step()
+    assert rp.served is None and rp.late_plans == 0 and rp.discarded == 1
 
 
 def test_invalid_served_plan_is_dropped_when_its_replacement_is_discarded():

@@ -108,6 +108,10 @@ def summarise_run(report: dict, scenario: dict) -> dict:
         # for traffic (the speed ladder)
         "holds": _holds_en_route(report),
         "slow_plans": (report.get("planner") or {}).get("slow_plans"),
+        # results adopted after max_result_age_s / dropped (stale, invalid on arrival, superseded):
+        # how much the machine's load cost the loop
+        "late_plans": (report.get("planner") or {}).get("late_plans"),
+        "discarded_plans": (report.get("planner") or {}).get("discarded"),
         # where it ended, for runs that did not arrive
         "final_enu_m": (report.get("autopilot") or {}).get("final_enu_m"),
         "autopilot_mode": (report.get("autopilot") or {}).get("mode"),

@@ -77,7 +77,13 @@ class ReplanConfig:
     risk_threshold: float = 0.3        # replan when hazard along the rest of the path exceeds this
     deviation_m: float = 10.0          # replan when the own ship is this far off the trajectory
     target_change_m: float = 10.0      # ...or a target's prediction moved this far since plan time
-    max_result_age_s: float = 1.5      # a result planned from an older snapshot is discarded
+    max_result_age_s: float = 1.5      # a result planned from an older snapshot is discarded...
+    # ...unless it is late by at most late_factor * max_result_age_s and its trajectory still has
+    # the boat (at the time of adoption) within late_offset_m of where it is: then it is adopted
+    # after the same check against the newest snapshot.  A loaded computer that plans a little
+    # slower than the limit then steers late rather than stops in the traffic's way (HOLD).
+    late_factor: float = 3.0
+    late_offset_m: float = 3.0
     min_interval_s: float = 0.01       # debounce bursts of pokes (a 5 kHz track burst -> <= 100 evaluations/s)
     check_period_s: float = 0.25       # re-validate the served plan this often
     seed: int = 0
@@ -259,6 +265,8 @@ def _parse(data: dict, label: str) -> NodeConfig:
     for f in fields(ReplanConfig):
         if f.name not in ("seed", "executor", "urgent_planner"):
             _positive(f"replan.{f.name}", getattr(rp, f.name))
+    if rp.late_factor < 1.0:
+        _fail("replan.late_factor", f"expected >= 1 (1 = never adopt a late plan), got {rp.late_factor!r}")
     if rp.executor not in ("thread", "process"):
         _fail("replan.executor", f"expected 'thread' or 'process', got {rp.executor!r}")
     pb = _section(PublishConfig, data.get("publish"), "publish")

@@ -368,7 +368,8 @@ def format_report(r: dict) -> str:
     lines += [
         f"replans:              {r['replans']} {r.get('replans_by_trigger') or ''}",
         f"HOLD commands:        {(r.get('planner') or {}).get('holds', '-')}   plans slowed for traffic: "
-        f"{(r.get('planner') or {}).get('slow_plans', '-')}",
+        f"{(r.get('planner') or {}).get('slow_plans', '-')}   adopted late: "
+        f"{(r.get('planner') or {}).get('late_plans', '-')}   discarded: {(r.get('planner') or {}).get('discarded', '-')}",
         f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')}, "
         f"{r.get('uploads_skipped')} plans matched the mission on board)",
         f"collisions:           {r.get('collisions')}   groundings: {r.get('groundings')}",

@@ -147,6 +147,7 @@ class Replanner:
         self._last_fail_log: tuple[str, float] = ("", -math.inf)
         self.holds = 0                 # HOLD commands sent (no validated plan, stale own ship, goal done)
         self.slow_plans = 0            # adopted plans below cruise speed (the planner's speed ladder)
+        self.late_plans = 0            # adopted after max_result_age_s: the boat was still on them
 
     # ------------------------------------------------------------------ control
     def start(self) -> None:
@@ -315,24 +316,34 @@ class Replanner:
                 if len(self.times_s) > 1000:
                     del self.times_s[:500]
         now = self.clock()
-        if now - snap.stamp_s > self.config.max_result_age_s or self.world.goal_version != gv:
-            why = "goal changed" if self.world.goal_version != gv else f"snapshot {now - snap.stamp_s:.2f} s old"
-            log.info("discarding plan %s: %s", plan_id, why)
-            self._discarded(goal_changed=self.world.goal_version != gv)
+        if self.world.goal_version != gv:
+            log.info("discarding plan %s: goal changed", plan_id)
+            self._discarded(goal_changed=True)
             return
+        try:
+            newest, gv2 = self.world.snapshot(now)[:2]
+        except NotReady:
+            newest, gv2 = snap, gv
+        late = now - snap.stamp_s > self.config.max_result_age_s
+        if late:
+            why = self._too_late(plan, snap, newest, now)
+            if why:
+                log.info("discarding plan %s: %s", plan_id, why)
+                self._discarded()
+                return
         if self.checker is not None:
-            try:
-                newest, gv2, _ = self.world.snapshot(now)
-            except NotReady:
-                newest, gv2 = snap, gv
-            if gv2 == gv and newest is not snap:
+            if gv2 == gv and (newest is not snap or late):
                 chk = self.checker(plan, newest, now)
                 if not chk.valid:
                     log.info("discarding plan %s: invalid against newer snapshot (%s)", plan_id, chk.reason)
                     self._discarded()
                     return
         served = ServedPlan(plan, snap, route.goal_id, gv, trigger, now)
+        if late:
+            log.info("plan %s adopted late (snapshot %.2f s old): the boat is still on it and it passed the "
+                     "check against the newest snapshot", plan_id, now - snap.stamp_s)
         with self._lock:
+            self.late_plans += int(late)
             self.served = served
             self.last_error = None
             self._discards_in_row = 0
@@ -349,6 +360,25 @@ class Replanner:
                 self._holding = False
             self.vehicle.send_plan(plan, self.datum)
         self.events.on_plan(served)
+
+    def _too_late(self, plan: Plan, snap: WorldSnapshot, newest: WorldSnapshot, now: float) -> str:
+        """Why a result older than max_result_age_s cannot be used ("" if it can, after the check):
+        far too old, or the boat, which sailed on meanwhile, is no longer where its trajectory
+        has it now."""
+        c = self.config
+        age = now - snap.stamp_s
+        if age > c.late_factor * c.max_result_age_s or newest is snap:
+            return f"snapshot {age:.2f} s old"
+        tr = plan.trajectory
+        if len(tr) == 0 or not tr.t_s[0] <= now <= tr.t_s[-1]:
+            return f"snapshot {age:.2f} s old (the plan does not cover now)"
+        o = newest.ownship
+        e = float(np.interp(now, tr.t_s, tr.east_m))
+        n = float(np.interp(now, tr.t_s, tr.north_m))
+        off = math.hypot(e - o.east_m, n - o.north_m)
+        if off > c.late_offset_m:
+            return f"snapshot {age:.2f} s old and the boat is {off:.1f} m from where the plan has it now"
+        return ""
 
     def _should_abort(self, snap: WorldSnapshot, gv: int) -> bool:
         """Called from inside the planner: has a target appeared/changed or the goal moved
@@ -453,7 +483,7 @@ class Replanner:
         with self._lock:
             ts = list(self.times_s)
             return {"runs": self.runs, "failures": self.failures, "discarded": self.discarded + self.superseded,
-                    "holds": self.holds, "slow_plans": self.slow_plans,
+                    "holds": self.holds, "slow_plans": self.slow_plans, "late_plans": self.late_plans,
                     "last_time_s": ts[-1] if ts else None,
                     "mean_time_s": float(np.mean(ts)) if ts else None,
                     "max_time_s": float(np.max(ts)) if ts else None,

@@ -228,7 +228,9 @@ SPECS: dict[str, tuple[F, ...]] = {
             F("holds", "integer", "HOLD commands sent (no validated plan, stale own ship, goal reached).",
               required=False, lo=0),
             F("slow_plans", "integer", "Plans adopted below cruise speed: slowed for traffic (speed ladder).",
-              required=False, lo=0))),
+              required=False, lo=0),
+            F("late_plans", "integer", "Plans adopted although older than replan.max_result_age_s: the boat "
+              "was still on them and they passed the check against the newest snapshot.", required=False, lo=0))),
         F("tracks", "object", "Live tracks in the store.", items=(
             F("ais", "integer", "", lo=0), F("radar", "integer", "", lo=0), F("fused", "integer", "", lo=0))),
         F("vehicle", "any", "Vehicle link state as reported by the commander (free-form object)."),
