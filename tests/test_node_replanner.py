@@ -52,6 +52,20 @@ def own(t, e=0.0, n=0.0):
     return OwnShipState(e, n, 0.0, 0.0, None, t)
 
 
+def make_slow(rp, clock, world, delay_s, boat_at=(0.0, 0.0), meanwhile=None):
+    """Wrap the planner: each plan takes ``delay_s`` on the plan clock, during which the boat
+    ends up at ``boat_at`` (and ``meanwhile(t)`` happens, e.g. a target appears)."""
+    inner = rp.planner
+
+    def slow(snap, pid, seed, should_abort, urgent=False):
+        clock.t += delay_s
+        world.set_ownship(own(clock.t, *boat_at))
+        if meanwhile is not None:
+            meanwhile(clock.t)
+        return inner(snap, pid, seed)
+    rp.planner = slow
+
+
 def test_waits_for_ownship_and_goal_then_plans():
     clock, world, store, planner, rp, ev, veh = make()
     assert rp.step() is None and rp.state == "waiting"
@@ -136,13 +150,7 @@ def test_stale_result_is_discarded_and_previous_plan_kept():
     world.set_route("g", [(0.0, 200.0)])
     rp.step()
     kept = rp.served
-    inner = rp.planner
-
-    def slow(snap, pid, seed, should_abort, urgent=False):
-        clock.t += 2.0                               # the planner took too long
-        return inner(snap, pid, seed)
-
-    rp.planner = slow
+    make_slow(rp, clock, world, 2.0)                 # the planner took far too long (> 3 x 0.5 s)
     clock.t = 1.5
     world.set_ownship(own(1.5))
     assert rp.step() == "period"
@@ -311,14 +319,7 @@ def test_results_that_keep_arriving_stale_raise_the_alarm():
     clock, world, store, planner, rp, ev, veh = make(max_result_age_s=0.5)
     world.set_ownship(own(0.0))
     world.set_route("g", [(0.0, 200.0)])
-    inner = rp.planner
-
-    def slow(snap, pid, seed, should_abort, urgent=False):
-        clock.t += 2.0          # always slower than max_result_age_s, and than late_factor (3) times it
-        world.set_ownship(own(clock.t))
-        return inner(snap, pid, seed)
-
-    rp.planner = slow
+    make_slow(rp, clock, world, 2.0)    # always slower than max_result_age_s, and than late_factor (3) times it
     for _ in range(rp.MAX_DISCARDS_WITHOUT_PLAN - 1):
         rp.step()
         assert not rp.alarm
@@ -335,14 +336,8 @@ def test_a_late_result_is_adopted_only_if_the_boat_is_still_on_it(boat_at, adopt
     clock, world, store, planner, rp, ev, veh = make(max_result_age_s=0.5)
     world.set_ownship(own(0.0))
     world.set_route("g", [(0.0, 200.0)])
-    inner = rp.planner
-
-    def slow(snap, pid, seed, should_abort, urgent=False):
-        clock.t += 1.0                   # late (> 0.5 s), but not hopeless (< 3 x 0.5 s)
-        world.set_ownship(own(clock.t, *boat_at))
-        return inner(snap, pid, seed)    # 2 m/s from (0, 0): at (0, 2) when it arrives
-
-    rp.planner = slow
+    # late (> 0.5 s), but not hopeless (< 3 x 0.5 s); the plan, 2 m/s from (0, 0), has the boat at (0, 2)
+    make_slow(rp, clock, world, 1.0, boat_at)
     rp.step()
     assert (rp.served is not None) is adopted
     assert rp.late_plans == int(adopted) and rp.discarded == int(not adopted)
@@ -353,15 +348,8 @@ def test_a_late_result_that_fails_the_check_against_the_newest_snapshot_is_dropp
     clock, world, store, planner, rp, ev, veh = make(max_result_age_s=0.5)
     world.set_ownship(own(0.0))
     world.set_route("g", [(0.0, 200.0)])
-    inner = rp.planner
-
-    def slow(snap, pid, seed, should_abort, urgent=False):
-        clock.t += 1.0
-        world.set_ownship(own(clock.t, 0.0, 1.0))
-        store.update_radar("t1", 0.0, 60.0, 0.0, 0.0, clock.t)     # a target stopped on the path meanwhile
-        return inner(snap, pid, seed)
-
-    rp.planner = slow
+    # a target stopped on the path meanwhile
+    make_slow(rp, clock, world, 1.0, (0.0, 1.0), lambda t: store.update_radar("t1", 0.0, 60.0, 0.0, 0.0, t))
     rp.step()
     assert rp.served is None and rp.late_plans == 0 and rp.discarded == 1
 
@@ -372,15 +360,8 @@ def test_invalid_served_plan_is_dropped_when_its_replacement_is_discarded():
     world.set_ownship(own(0.0))
     world.set_route("g", [(0.0, 200.0)])
     rp.step()
-    inner = rp.planner
     rp.checker = lambda plan, snap, t: Check(False, "land_clearance", 0.5, 99.0)   # everything is now invalid
-
-    def slow(snap, pid, seed, should_abort, urgent=False):
-        clock.t += 1.0
-        world.set_ownship(own(clock.t))
-        return inner(snap, pid, seed)
-
-    rp.planner = slow
+    make_slow(rp, clock, world, 1.0)
     clock.t = 0.3                                                # past check_period_s
     world.set_ownship(own(0.3))
     assert rp.step() == "invalid"
