@@ -132,3 +132,63 @@ def test_fusion_invariants(updates):
     assert len(set(assoc.values())) == len(assoc)        # one radar per AIS target
     ids = [t.track_id for t in s.targets()]
     assert len(ids) == len(set(ids)) == len(s)
+
+
+def _sail(store, kind, key, e, n, course_deg, t, speed=2.0):
+    upd = store.update_radar if kind == "radar" else store.update_ais
+    upd(key, e, n, speed, math.radians(course_deg), t)
+
+
+def test_a_target_that_turns_gets_the_manoeuvre_berth_for_the_window_then_loses_it():
+    import random
+    rnd = random.Random(3)
+    store = TrackStore(TrackStoreConfig(manoeuvre_window_s=30.0, manoeuvre_course_change_deg=30.0,
+                                        manoeuvre_berth_m=3.0))
+    for k in range(30):                       # south-bound, radar course noise of +-8 degrees
+        _sail(store, "radar", "r1", 0.0, 100.0 - 2.0 * k, 180.0 + rnd.uniform(-8, 8), float(k))
+    (tg,) = store.targets(29.0)
+    assert tg.berth_extra_m == 0.0 and store.manoeuvring(29.0) == []
+    assert tg.domain_radius_m(5.0) == pytest.approx(tg.radius_m + 5.0)
+    for k in range(30, 36):                   # the turn: west in five steps
+        _sail(store, "radar", "r1", -2.0 * (k - 30), 40.0, 180.0 + 18.0 * (k - 30), float(k))
+    (tg,) = store.targets(35.0)
+    assert tg.berth_extra_m == 3.0 and store.manoeuvring(35.0) == ["radar:r1"]
+    assert tg.domain_radius_m(5.0) == pytest.approx(tg.radius_m + 8.0)
+    for k in range(36, 70):                   # steady on the new course: the berth goes after the window
+        _sail(store, "radar", "r1", -2.0 * (k - 30), 40.0, 270.0, float(k))
+        if k < 60:
+            assert store.targets(float(k))[0].berth_extra_m == 3.0
+    assert store.targets(69.0)[0].berth_extra_m == 0.0
+
+
+def test_manoeuvre_berth_ignores_a_drifting_target_and_can_be_turned_off():
+    store = TrackStore()
+    for k, c in enumerate((0.0, 90.0, 200.0, 310.0)):     # 0.2 m/s: its course is noise
+        _sail(store, "ais", 257000001, 0.0, 0.0, c, float(k), speed=0.2)
+    assert store.targets(3.0)[0].berth_extra_m == 0.0
+    off = TrackStore(TrackStoreConfig(manoeuvre_berth_m=0.0))
+    for k, c in enumerate((0.0, 90.0)):
+        _sail(off, "ais", 257000001, 0.0, 0.0, c, float(k))
+    assert off.targets(1.0)[0].berth_extra_m == 0.0
+
+
+def test_a_fused_target_gets_the_berth_when_either_sensor_sees_the_turn():
+    store = TrackStore()
+    _sail(store, "ais", 257000001, 0.0, 100.0, 180.0, 0.0)        # AIS: one report, before the turn
+    for k, c in enumerate((180.0, 200.0, 230.0, 260.0)):          # radar sees it turn
+        _sail(store, "radar", "r1", 0.5, 100.0 - k, c, 0.5 + k, speed=2.0)
+        if k == 0:
+            assert store.association() == {"r1": 257000001}
+    (tg,) = store.targets(3.5)
+    assert tg.source == "fused" and tg.berth_extra_m == 3.0
+
+
+def test_the_planner_keeps_the_berth_from_a_manoeuvring_target():
+    """The berth is part of the hard domain the planner and the exact checks use."""
+    from dataclasses import replace
+
+    from asv_autonomy.risk.layers import traffic_arrays
+    from asv_autonomy.world.tracks import TargetState
+    t = TargetState("x", 0.0, 0.0, 2.0, 0.0, 0.0, length_m=8.0, beam_m=3.0)
+    plain, turned = traffic_arrays([t, replace(t, berth_extra_m=3.0)], 5.0)[:, 5]
+    assert turned == pytest.approx(plain + 3.0)

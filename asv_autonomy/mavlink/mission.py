@@ -411,7 +411,7 @@ def plan_segment_checker(plan, snapshot, *, land_clearance_m: float | None = Non
     t_t = np.asarray(traj.t_s, dtype=float)
     chart = snapshot.chart
     need = float(snapshot.limits.land_clearance_m if land_clearance_m is None else land_clearance_m)
-    tg = [(t.east_m, t.north_m, *t.velocity_mps, t.stamp_s, t.radius_m + snapshot.limits.safety_radius_m)
+    tg = [(t.east_m, t.north_m, *t.velocity_mps, t.stamp_s, t.domain_radius_m(snapshot.limits.safety_radius_m))
           for t in snapshot.targets]
 
     def arc_of(e: float, n: float) -> float:

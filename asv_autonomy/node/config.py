@@ -50,13 +50,16 @@ class IngestConfig:
     gate_speed_mps: float = 2.0
     ownship_timeout_s: float = 5.0     # older own-ship state: no snapshot, no plan, alarm
     log_window_s: float = 10.0         # one log line per rejection reason per window
+    # extra berth (m) kept from a target that turned recently (TrackStoreConfig; 0 = off)
+    manoeuvre_berth_m: float = 3.0
 
     def decode_limits(self) -> DecodeLimits:
         return DecodeLimits(self.max_payload_bytes, self.max_speed_mps, self.max_future_s, self.max_age_s)
 
     def track_store(self) -> TrackStoreConfig:
         return TrackStoreConfig(ais_timeout_s=self.ais_timeout_s, radar_timeout_s=self.radar_timeout_s,
-                                gate_m=self.gate_m, gate_speed_mps=self.gate_speed_mps)
+                                gate_m=self.gate_m, gate_speed_mps=self.gate_speed_mps,
+                                manoeuvre_berth_m=self.manoeuvre_berth_m)
 
 
 @dataclass(frozen=True)
@@ -243,7 +246,7 @@ def _parse(data: dict, label: str) -> NodeConfig:
         _fail("ingest.max_payload_bytes", f"expected >= 256, got {ing.max_payload_bytes}")
     for f in fields(IngestConfig):
         if f.name != "max_payload_bytes":
-            _positive(f"ingest.{f.name}", getattr(ing, f.name))
+            _positive(f"ingest.{f.name}", getattr(ing, f.name), allow_zero=f.name == "manoeuvre_berth_m")
 
     goal = _section(GoalConfig, data.get("goal"), "goal")
     if goal.source not in ("scenario", "config", "none"):

@@ -107,8 +107,9 @@ def build_static_layers(chart: Chart, bbn, settings: EvidenceSettings) -> Static
     return layers
 
 
-def traffic_arrays(targets, hard_radius_extra_m: float) -> np.ndarray:
-    """(T, 6) float64: east, north, v_east, v_north, stamp, hard radius (target hull + own domain)."""
-    rows = [(t.east_m, t.north_m, *t.velocity_mps, t.stamp_s, t.radius_m + hard_radius_extra_m) for t in targets]
+def traffic_arrays(targets, safety_radius_m: float) -> np.ndarray:
+    """(T, 6) float64: east, north, v_east, v_north, stamp, hard radius (target hull + own domain
+    + any extra berth for a manoeuvring target)."""
+    rows = [(t.east_m, t.north_m, *t.velocity_mps, t.stamp_s, t.domain_radius_m(safety_radius_m)) for t in targets]
     arr = np.array(rows, dtype=np.float64).reshape(-1, 6)
     return np.ascontiguousarray(arr)

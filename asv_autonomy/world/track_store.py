@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass, replace
+from collections import deque
+from dataclasses import dataclass, field, replace
 
 from .snapshot import OwnShipState
 from .tracks import TargetState, cpa
@@ -30,6 +31,15 @@ class TrackStoreConfig:
     default_length_m: float = 10.0
     default_beam_m: float = 3.0
     max_tracks: int = 2000              # bounded memory under a flood of fresh ids
+    # Manoeuvre berth: a target whose course over ground changed by more than
+    # manoeuvre_course_change_deg within the last manoeuvre_window_s (while making at least
+    # manoeuvre_min_speed_mps: a slow target's course is mostly noise) gets manoeuvre_berth_m
+    # on top of the own safety radius.  A constant-velocity prediction of a turning ship is the
+    # least trustworthy one, and a ship that just turned may turn again.  0 turns it off.
+    manoeuvre_window_s: float = 30.0
+    manoeuvre_course_change_deg: float = 30.0
+    manoeuvre_min_speed_mps: float = 0.5
+    manoeuvre_berth_m: float = 3.0
 
     def __post_init__(self):
         for name in ("ais_timeout_s", "radar_timeout_s", "gate_m", "gate_speed_mps", "default_length_m",
@@ -41,6 +51,16 @@ class TrackStoreConfig:
             raise ValueError(f"release_factor: expected >= 1, got {self.release_factor!r}")
         if self.max_tracks < 1:
             raise ValueError(f"max_tracks: expected >= 1, got {self.max_tracks!r}")
+        for name in ("manoeuvre_window_s", "manoeuvre_course_change_deg", "manoeuvre_min_speed_mps",
+                     "manoeuvre_berth_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: expected a number >= 0, got {v!r}")
+
+
+# Course history kept per track for manoeuvre detection: bounded, one entry per update
+# (AIS every 2-10 s, radar about 1 Hz), older entries beyond the window are dropped.
+COURSE_HISTORY_MAX = 64
 
 
 @dataclass
@@ -48,6 +68,21 @@ class _Track:
     key: str                 # "ais:<mmsi>" or "radar:<id>"
     state: TargetState
     updates: int = 1
+    # (stamp_s, course_rad) of recent updates made under way
+    courses: deque = field(default_factory=lambda: deque(maxlen=COURSE_HISTORY_MAX))
+
+    def record(self, st: TargetState, c: "TrackStoreConfig") -> None:
+        if st.speed_mps >= c.manoeuvre_min_speed_mps:
+            self.courses.append((st.stamp_s, st.course_rad))
+        while self.courses and self.courses[0][0] < st.stamp_s - c.manoeuvre_window_s:
+            self.courses.popleft()
+
+    def course_change_rad(self) -> float:
+        """Largest course change between the latest update and any within the window."""
+        if len(self.courses) < 2:
+            return 0.0
+        c_now = self.courses[-1][1]
+        return max(abs(math.remainder(c_now - c, 2.0 * math.pi)) for _, c in self.courses)
 
 
 @dataclass(frozen=True)
@@ -91,12 +126,14 @@ class TrackStore:
                              float(stamp_s), ln or self.config.default_length_m, bm or self.config.default_beam_m,
                              "ais", int(mmsi))
             if old is None:
-                self._ais[mmsi] = _Track(f"ais:{mmsi}", st)
+                self._ais[mmsi] = tr = _Track(f"ais:{mmsi}", st)
+                tr.record(st, self.config)
                 self._associate_ais(mmsi)
                 self.structure_version += 1
                 return "new"
             old.state = st
             old.updates += 1
+            old.record(st, self.config)
             return "update"
 
     def update_ais_static(self, mmsi: int, *, length_m: float | None = None, beam_m: float | None = None,
@@ -122,11 +159,13 @@ class TrackStore:
                              float(course_rad), float(stamp_s), length_m or self.config.default_length_m,
                              beam_m or self.config.default_beam_m, "radar", None)
             if old is None:
-                self._radar[track_id] = _Track(f"radar:{track_id}", st)
+                self._radar[track_id] = tr = _Track(f"radar:{track_id}", st)
+                tr.record(st, self.config)
                 event = "new"
             else:
                 old.state = st
                 old.updates += 1
+                old.record(st, self.config)
                 event = "update"
             was = self._radar_to_mmsi.get(track_id)
             self._associate_radar(track_id)
@@ -171,9 +210,11 @@ class TrackStore:
                 if now_s is not None and now_s - t.state.stamp_s > c.ais_timeout_s:
                     continue
                 st = t.state
+                turned = t.course_change_rad()
                 rid = self._mmsi_to_radar.get(mmsi)
                 if rid is not None:
-                    r = self._radar[rid].state
+                    rt = self._radar[rid]
+                    r = rt.state
                     fresh = now_s is None or now_s - r.stamp_s <= c.radar_timeout_s
                     if fresh and r.stamp_s > st.stamp_s:
                         # the newer kinematics win; identity and hull size come from AIS
@@ -181,13 +222,14 @@ class TrackStore:
                                      course_rad=r.course_rad, stamp_s=r.stamp_s)
                     if fresh:
                         st = replace(st, source="fused")
-                out.append(st)
+                        turned = max(turned, rt.course_change_rad())    # either sensor seeing the turn counts
+                out.append(self._with_berth(st, turned))
             for rid, t in self._radar.items():
                 if rid in self._radar_to_mmsi:
                     continue
                 if now_s is not None and now_s - t.state.stamp_s > c.radar_timeout_s:
                     continue
-                out.append(t.state)
+                out.append(self._with_berth(t.state, t.course_change_rad()))
         out.sort(key=lambda s: s.track_id)
         return tuple(out)
 
@@ -220,6 +262,16 @@ class TrackStore:
             return len(self._ais) + len(self._radar) - len(self._radar_to_mmsi)
 
     # ------------------------------------------------------------------ internals (lock held)
+    def _with_berth(self, st: TargetState, course_change_rad: float) -> TargetState:
+        c = self.config
+        if c.manoeuvre_berth_m > 0 and course_change_rad > math.radians(c.manoeuvre_course_change_deg):
+            return replace(st, berth_extra_m=c.manoeuvre_berth_m)
+        return st
+
+    def manoeuvring(self, now_s: float | None = None) -> list[str]:
+        """Ids of the targets that currently get the manoeuvre berth."""
+        return [t.track_id for t in self.targets(now_s) if t.berth_extra_m > 0]
+
     def _full(self) -> bool:
         return len(self._ais) + len(self._radar) >= self.config.max_tracks
 

@@ -33,10 +33,18 @@ class TargetState:
     # Optional future route (waypoints in ENU metres) for simulated traffic; the
     # planner still predicts with constant velocity, as it would for real traffic.
     route_enu_m: tuple[tuple[float, float], ...] = field(default=())
+    # Extra berth (m) the own ship keeps from this target on top of its safety radius: set by
+    # the track store for a target that has turned recently (its constant-velocity prediction
+    # is the least trustworthy then, and it may keep turning).
+    berth_extra_m: float = 0.0
 
     @property
     def radius_m(self) -> float:
         return 0.5 * math.hypot(self.length_m, self.beam_m)
+
+    def domain_radius_m(self, safety_radius_m: float) -> float:
+        """Centre distance the own ship must keep: hull radius + own safety radius + extra berth."""
+        return self.radius_m + safety_radius_m + self.berth_extra_m
 
     @property
     def velocity_mps(self) -> tuple[float, float]:
