@@ -104,24 +104,17 @@ def polyline_distance(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return np.min([point_segment_distance(pts, poly[i], poly[i + 1]) for i in range(len(poly) - 1)], axis=0)
 
 
-def project_arc_length(poly: np.ndarray, east_m: float, north_m: float, earliest_within_m: float | None = None) -> float:
-    """Arc length along ``poly`` of the point's orthogonal projection (nearest segment).
-
-    With ``earliest_within_m``: the projection on the *earliest* segment that is within that
-    much of the nearest one.  A path that doubles back (a loop round a target's stern) passes
-    close to itself; a vessel that has just started along it is on the first pass, not on
-    the return leg that happens to run a metre nearer."""
+def project_arc_length(poly: np.ndarray, east_m: float, north_m: float) -> float:
+    """Arc length along ``poly`` of the point's orthogonal projection (nearest segment)."""
     p = np.array([east_m, north_m], dtype=float)
     cum = cumulative_length_m(poly)
-    cands = []
+    best_d, best_s = math.inf, 0.0
     for i in range(len(poly) - 1):
         a, b = poly[i], poly[i + 1]
         ab = b - a
         L2 = float(ab @ ab)
         t = 0.0 if L2 <= 1e-18 else float(np.clip((p - a) @ ab / L2, 0.0, 1.0))
-        cands.append((float(np.hypot(*(a + t * ab - p))), cum[i] + t * math.sqrt(L2)))
-    if not cands:
-        return 0.0
-    best_d = min(d for d, _ in cands)
-    slack = 1e-9 if earliest_within_m is None else max(float(earliest_within_m), 1e-9)
-    return next(s_ for d, s_ in cands if d <= best_d + slack)
+        d = float(np.hypot(*(a + t * ab - p)))
+        if d < best_d - 1e-9:
+            best_d, best_s = d, cum[i] + t * math.sqrt(L2)
+    return best_s

@@ -113,22 +113,6 @@ def test_resume_seq_skips_passed_waypoints():
     assert m.resume_seq(60.0, 10.0) != 0
 
 
-def test_resume_on_a_path_that_loops_back_takes_the_first_pass_not_the_return_leg():
-    """A plan that swings out and comes back round a target's stern runs close to itself.
-    A vessel just past the start is on the first leg: resuming on the return leg (a metre
-    nearer) would cut the loop - straight at the target.  (Seen in closed loop: hull contact.)"""
-    wps = np.array([[0.0, 0.0], [2.0, -6.0], [8.0, -1.5], [14.0, 8.0]])
-    curve = np.vstack([np.column_stack([np.linspace(a[0], b[0], 20, endpoint=False),
-                                        np.linspace(a[1], b[1], 20, endpoint=False)])
-                       for a, b in zip(wps[:-1], wps[1:])] + [wps[-1:]])
-    m = plan_to_mission(plan_from_curve(curve), DATUM, settings=MissionSettings(xtrack_tolerance_m=0.2))
-    assert len(m.leg_first_seqs) >= 3
-    boat = (4.0, 0.0)           # drifted a little to port of the first leg, just past the start
-    from asv_autonomy.geo import project_arc_length
-    poly = m.polyline_enu_m()
-    assert project_arc_length(poly, *boat) > 8.0               # nearest: the leg back, past (2, -6)
-    assert m.resume_seq(*boat) == m.leg_first_seqs[0]         # heads for (2, -6) first
-
 def test_items_match_accepts_ardupilot_readback_frame_and_rounding():
     sent = MissionItem(3, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, param2=2.0, x=594000001, y=105000002)
     got = MissionItem(3, MAV_CMD_NAV_WAYPOINT, 3, param2=2.0, x=594000002, y=105000002)

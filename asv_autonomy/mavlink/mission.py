@@ -109,18 +109,12 @@ class Mission:
         the first waypoint more than ``ahead_m`` beyond the vessel's projection
         onto the mission polyline.  Never the home item."""
         poly = self.polyline_enu_m()
-        s_here = project_arc_length(poly, east_m, north_m, ALONG_SLACK_M)
+        s_here = project_arc_length(poly, east_m, north_m)
         cum = cumulative_length_m(poly)[1:]
         for k, s_wp in enumerate(cum):
             if s_wp > s_here + ahead_m:
                 return self.leg_first_seqs[k]
         return self.leg_first_seqs[-1]
-
-
-# Where a vessel is along a mission: the earliest stretch within this much of the nearest one
-# (a path that loops back round a target runs close to itself; resuming on the return leg
-# would cut the loop - straight toward the target it was planned to avoid).
-ALONG_SLACK_M = 3.0
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -329,7 +323,7 @@ def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | 
 def _remaining_samples(poly: np.ndarray, east_m: float, north_m: float, step_m: float) -> np.ndarray:
     """Points every ``step_m`` along ``poly`` from the projection of (east, north) to its end."""
     cum = cumulative_length_m(poly)
-    s0 = project_arc_length(poly, east_m, north_m, ALONG_SLACK_M)
+    s0 = project_arc_length(poly, east_m, north_m)
     if cum[-1] - s0 <= 1e-9:
         return poly[-1:].copy()
     s = np.append(np.arange(s0, cum[-1], step_m), cum[-1])
@@ -338,7 +332,7 @@ def _remaining_samples(poly: np.ndarray, east_m: float, north_m: float, step_m: 
 
 def _remaining_speeds(m: Mission, east_m: float, north_m: float) -> list[float]:
     poly = m.polyline_enu_m()
-    s0 = project_arc_length(poly, east_m, north_m, ALONG_SLACK_M)
+    s0 = project_arc_length(poly, east_m, north_m)
     out = []
     for arc, v in zip(m.waypoint_arc_m, m.leg_speeds_mps):
         if arc > s0 + 1e-6 and (not out or abs(out[-1] - v) > 1e-6):
