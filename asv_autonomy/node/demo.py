@@ -365,11 +365,11 @@ def format_report(r: dict) -> str:
                      f"{f((r.get('min_hull_margin_m') or {}).get(k), ' m')} (safety radius {r['safety_radius_m']:g} m)")
     for e in r.get("encounters") or []:
         lines.append(f"encounter {e['target']}: CPA {f(e['cpa_m'], ' m')} at t={f(e['cpa_time_s'], ' s')}")
+    pl = r.get("planner") or {}
     lines += [
         f"replans:              {r['replans']} {r.get('replans_by_trigger') or ''}",
-        f"HOLD commands:        {(r.get('planner') or {}).get('holds', '-')}   plans slowed for traffic: "
-        f"{(r.get('planner') or {}).get('slow_plans', '-')}   adopted late: "
-        f"{(r.get('planner') or {}).get('late_plans', '-')}   discarded: {(r.get('planner') or {}).get('discarded', '-')}",
+        f"HOLD commands:        {pl.get('holds', '-')}   plans slowed for traffic: {pl.get('slow_plans', '-')}   "
+        f"adopted late: {pl.get('late_plans', '-')}   discarded: {pl.get('discarded', '-')}",
         f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')}, "
         f"{r.get('uploads_skipped')} plans matched the mission on board)",
         f"collisions:           {r.get('collisions')}   groundings: {r.get('groundings')}",

@@ -332,7 +332,7 @@ class Replanner:
                 self._discarded()
                 return
         if self.checker is not None:
-            if gv2 == gv and (newest is not snap or late):
+            if gv2 == gv and newest is not snap:    # (a late result always has a newer one)
                 chk = self.checker(plan, newest, now)
                 if not chk.valid:
                     log.info("discarding plan %s: invalid against newer snapshot (%s)", plan_id, chk.reason)

@@ -70,19 +70,25 @@ class _Track:
     updates: int = 1
     # (stamp_s, course_rad) of recent updates made under way
     courses: deque = field(default_factory=lambda: deque(maxlen=COURSE_HISTORY_MAX))
+    # largest course change between the latest of them and any other; kept at update time
+    # because the store is queried (every snapshot) far more often than a track is updated
+    course_change_rad: float = 0.0
+
+    def update(self, st: TargetState, c: "TrackStoreConfig") -> None:
+        self.state = st
+        self.updates += 1
+        self.record(st, c)
 
     def record(self, st: TargetState, c: "TrackStoreConfig") -> None:
         if st.speed_mps >= c.manoeuvre_min_speed_mps:
             self.courses.append((st.stamp_s, st.course_rad))
         while self.courses and self.courses[0][0] < st.stamp_s - c.manoeuvre_window_s:
             self.courses.popleft()
-
-    def course_change_rad(self) -> float:
-        """Largest course change between the latest update and any within the window."""
         if len(self.courses) < 2:
-            return 0.0
-        c_now = self.courses[-1][1]
-        return max(abs(math.remainder(c_now - c, 2.0 * math.pi)) for _, c in self.courses)
+            self.course_change_rad = 0.0
+        else:
+            c_now = self.courses[-1][1]
+            self.course_change_rad = max(abs(math.remainder(c_now - x, 2.0 * math.pi)) for _, x in self.courses)
 
 
 @dataclass(frozen=True)
@@ -131,9 +137,7 @@ class TrackStore:
                 self._associate_ais(mmsi)
                 self.structure_version += 1
                 return "new"
-            old.state = st
-            old.updates += 1
-            old.record(st, self.config)
+            old.update(st, self.config)
             return "update"
 
     def update_ais_static(self, mmsi: int, *, length_m: float | None = None, beam_m: float | None = None,
@@ -163,9 +167,7 @@ class TrackStore:
                 tr.record(st, self.config)
                 event = "new"
             else:
-                old.state = st
-                old.updates += 1
-                old.record(st, self.config)
+                old.update(st, self.config)
                 event = "update"
             was = self._radar_to_mmsi.get(track_id)
             self._associate_radar(track_id)
@@ -210,7 +212,7 @@ class TrackStore:
                 if now_s is not None and now_s - t.state.stamp_s > c.ais_timeout_s:
                     continue
                 st = t.state
-                turned = t.course_change_rad()
+                turned = t.course_change_rad
                 rid = self._mmsi_to_radar.get(mmsi)
                 if rid is not None:
                     rt = self._radar[rid]
@@ -222,14 +224,14 @@ class TrackStore:
                                      course_rad=r.course_rad, stamp_s=r.stamp_s)
                     if fresh:
                         st = replace(st, source="fused")
-                        turned = max(turned, rt.course_change_rad())    # either sensor seeing the turn counts
+                        turned = max(turned, rt.course_change_rad)    # either sensor seeing the turn counts
                 out.append(self._with_berth(st, turned))
             for rid, t in self._radar.items():
                 if rid in self._radar_to_mmsi:
                     continue
                 if now_s is not None and now_s - t.state.stamp_s > c.radar_timeout_s:
                     continue
-                out.append(self._with_berth(t.state, t.course_change_rad()))
+                out.append(self._with_berth(t.state, t.course_change_rad))
         out.sort(key=lambda s: s.track_id)
         return tuple(out)
 
