@@ -63,6 +63,7 @@ class Check:
     reason: str
     hazard_max: float
     min_target_distance_m: float
+    later: str = ""
 
 
 def domain_checker(plan, snapshot, from_time_s, radius_m=15.0):

@@ -301,6 +301,33 @@ def test_risk_rise_and_invalid_plan_trigger_replans():
     assert rp.discarded >= 1
 
 
+def test_a_conflict_beyond_the_check_horizon_replans_but_keeps_the_plan_and_never_holds():
+    """The checker says the served plan meets a target only beyond its horizon: the node
+    replans at once (trigger 'invalid'); when the planner fails, the plan stays in force - no
+    alarm, no HOLD - because it is still valid for now."""
+    from node_fakes import Check
+    clock, world, store, planner, rp, ev, veh = make(period_s=100.0, check_period_s=0.1)
+    verdict = {"v": Check(True, "", 0.01, 99.0)}
+    rp.checker = lambda plan, snap, t: verdict["v"]
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    kept = rp.served
+    verdict["v"] = Check(True, "", 0.01, 99.0, later="target_domain_later")
+    planner.fail = True
+    clock.t = 0.2
+    world.set_ownship(own(0.2))
+    assert rp.step() == "invalid"
+    assert rp.served is kept and not rp.alarm and rp.failures == 1
+    assert "hold" not in [c[0] for c in veh.calls]
+    # the conflict comes within the horizon: now the plan is invalid and, with no new plan, HOLD
+    verdict["v"] = Check(False, "target_domain", 0.5, 10.0)
+    clock.t = 0.4
+    world.set_ownship(own(0.4))
+    assert rp.step() == "invalid"
+    assert rp.alarm and rp.served is None and veh.calls[-1][0] == "hold"
+
+
 def test_urgent_flag_for_reactive_triggers_only():
     clock, world, store, planner, rp, ev, veh = make(period_s=1.0)
     world.set_ownship(own(0.0))

@@ -209,3 +209,28 @@ def test_while_slowed_for_traffic_the_cruise_try_gets_the_short_budget(risk):
     p = plan(replace(snap, reference_speed_fraction=0.35), st, risk, seed=1, termination_factory=factory)
     assert seen and all(t == 0.4 for t in seen)
     assert p.extra["speed_fraction"] < 1.0
+
+
+def test_a_conflict_beyond_the_target_horizon_keeps_the_plan_valid_but_says_so(risk):
+    """A target parked on the far end of a plan: with the whole plan checked it is invalid;
+    with a horizon shorter than the time to get there it is valid and reports the later
+    conflict; once the conflict is within the horizon it is invalid again."""
+    sc = load_scenario("open_water")
+    snap = sc.snapshot(0.0).with_targets(())
+    st = _settings(sc, alpha=0.5)
+    first = plan(snap, st, risk, seed=2)
+    tr = first.trajectory
+    k = int(0.8 * len(tr.t_s))            # a point 80 % of the way along in time
+    t_conflict = float(tr.t_s[k])
+    blocker = TargetState("moored", float(tr.east_m[k]), float(tr.north_m[k]), 0.0, 0.0, 0.0,
+                          length_m=10.0, beam_m=4.0)
+    later = snap.with_targets([blocker])
+    whole = check_plan(first, later, risk, st)
+    assert not whole.valid and whole.reason == "target_domain"
+    short = check_plan(first, later, risk, st, target_horizon_s=0.5 * t_conflict)
+    assert short.valid and short.later == "target_domain_later"
+    long = check_plan(first, later, risk, st, target_horizon_s=1.2 * t_conflict)
+    assert not long.valid and long.reason == "target_domain"
+    # without traffic in the way there is nothing to report
+    clear = check_plan(first, snap, risk, st, target_horizon_s=0.5 * t_conflict)
+    assert clear.valid and clear.later == ""

@@ -168,7 +168,8 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
                              termination_factory=abortable_terminations(should_abort))
 
     def checker(plan, snap, from_time_s):
-        return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s)
+        return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s,
+                                   target_horizon_s=cfg.replan.check_horizon_s)
 
     def risk_mapper(snap):
         # monitors get a downsampled raster: at most MAX_MAP_CELLS_PER_AXIS cells a side

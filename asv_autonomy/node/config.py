@@ -89,6 +89,12 @@ class ReplanConfig:
     late_offset_m: float = 3.0
     min_interval_s: float = 0.01       # debounce bursts of pokes (a 5 kHz track burst -> <= 100 evaluations/s)
     check_period_s: float = 0.25       # re-validate the served plan this often
+    # A plan is invalid when its trajectory enters a target's domain within this many seconds
+    # (or goes too near land anywhere).  A conflict predicted further ahead triggers a replan
+    # while the plan is still followed: a minute-ahead constant-velocity prediction moves by
+    # metres with every track update, and stopping (HOLD) in the channel for it puts the boat
+    # in the traffic's way.  The conflict invalidates the plan once it comes within the horizon.
+    check_horizon_s: float = 20.0
     seed: int = 0
     executor: str = "thread"           # "process": plan in a child process (no GIL contention with ingest)
     # [planner] overrides for replans that react to traffic or an invalid plan (triggers in

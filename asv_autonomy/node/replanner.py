@@ -238,6 +238,9 @@ class Replanner:
             if not chk.valid:
                 log.info("plan %s no longer valid: %s", served.plan.plan_id, chk.reason)
                 return "invalid"
+            if chk.later:     # still valid for now: followed while the replan looks for a way clear
+                log.debug("plan %s: %s; replanning", served.plan.plan_id, chk.later)
+                return "invalid"
             baseline = float(served.plan.hazard_max) if math.isfinite(served.plan.hazard_max) else 0.0
             if chk.hazard_max > max(c.risk_threshold, 1.2 * baseline):
                 return "risk"
@@ -289,7 +292,8 @@ class Replanner:
         snap_in = snap
         if served is not None and served.goal_version == gv:
             snap_in = replace(snap, reference_path_enu_m=served.plan.waypoints_enu_m,
-                              reference_speed_fraction=served.plan.speed_fraction)
+                              reference_speed_fraction=served.plan.speed_fraction,
+                              reference_sides=tuple(served.plan.extra.get("passing_sides", ())))
         try:
             plan = self.planner(snap_in, plan_id, self.config.seed + seq,
                                 (lambda: self._should_abort(snap, gv)) if may_abort else (lambda: False),

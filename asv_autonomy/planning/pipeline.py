@@ -22,6 +22,7 @@ from ..risk.map import RiskMapGrid, risk_map
 from ..risk.model import RiskModel
 from ..world.snapshot import WorldSnapshot
 from . import rrt_kernel as K
+from .passing import passing_sides, side_rays
 from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
                        ValidityChecker, check_reachable, escape_mask, make_cfg)
 from .settings import PlannerSettings
@@ -260,6 +261,19 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
     return path, None
 
 
+def with_side_rays(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings
+                   ) -> tuple[PreparedProblem, tuple[str, ...]]:
+    """``prep`` with the side rays of the plan being followed (planning.passing) in its planning
+    checks, and the ids of the targets whose side is kept; ``prep`` itself when none is."""
+    if not settings.keep_passing_side or not snapshot.reference_sides or not snapshot.targets:
+        return prep, ()
+    rays, ids = side_rays(snapshot.reference_sides, snapshot.targets)
+    if not ids:
+        return prep, ()
+    cfg = prep.cfg._replace(side_rays=np.ascontiguousarray(rays))
+    return replace(prep, cfg=cfg, checker=ValidityChecker(prep.rd, cfg), objective=RiskObjective(prep.rd, cfg)), ids
+
+
 def fitted_schedule(traj: Trajectory) -> tuple[float, float]:
     """(t0_s, mean speed) of the least-squares line t = t0 + s / v through a timed trajectory."""
     s, t = traj.arc_length_m, traj.t_s
@@ -322,10 +336,19 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     prep = prepare_problem(snapshot, settings, risk)
     if speed_fraction == 1.0:
         t_begin = clock()   # after preparation: a one-off JIT compile is not planning time
-    planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
-    result = planner.solve(make_term())     # made after preparation: the compile does not eat the budget
     rng = np.array([np.uint64((seed * 0x5851F42D4C957F2D + 7) % (1 << 64) or 1)], dtype=np.uint64)
-    kept = _reference_candidate(snapshot, prep, settings, rng)      # (path, J) of the path being followed
+    # Keep to the side of each target the plan being followed passes it on; when no path on
+    # that side is valid any more (the target's move closed it), plan freely.
+    free_prep = prep
+    prep, side_kept = with_side_rays(prep, snapshot, settings)
+    side_released = False
+    while True:
+        planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
+        result = planner.solve(make_term())     # made after preparation: the compile does not eat the budget
+        kept = _reference_candidate(snapshot, prep, settings, rng)      # (path, J) of the path being followed
+        if result.solved or kept is not None or not side_kept or side_released:
+            break
+        prep, side_released = free_prep, True
     if not result.solved and kept is None:
         raise PlanningError("no_solution", f"no valid path to the goal after {result.iterations} iterations "
                             f"({result.tree_size} nodes); the goal may be blocked by traffic or too tight")
@@ -349,7 +372,8 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # timed trajectory and keep whichever timed result is cheaper (both exactly evaluated).
         for _ in range(settings.schedule_passes):
             cfg2 = make_cfg(prep.problem, settings, prep.sampler, True, 1.0, lag_s=startup_lag_s(
-                snapshot.ownship.speed_mps, snapshot.limits), schedule=fitted_schedule(traj), targets=prep.rd.targets)
+                snapshot.ownship.speed_mps, snapshot.limits), schedule=fitted_schedule(traj), targets=prep.rd.targets,
+                            side_rays=prep.cfg.side_rays if len(prep.cfg.side_rays) else None)
             cfg2 = cfg2._replace(gamma_m=prep.cfg.gamma_m)
             path2, j2 = K.refine_path(prep.rd, cfg2, np.ascontiguousarray(path), int(settings.refine_iterations), rng)
             if not math.isfinite(j2):
@@ -375,6 +399,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     d_smooth = float(curve.length_m)
     j_smooth = settings.alpha * d_smooth + (1 - settings.alpha) * settings.beta * b_smooth
     planning_time = clock() - t_begin
+    sides = passing_sides(traj.east_m, traj.north_m, traj.t_s, snapshot.targets, float(snapshot.limits.safety_radius_m))
     return Plan(
         plan_id=plan_id or uuid.uuid4().hex[:12],
         snapshot_stamp_s=float(snapshot.stamp_s), alpha=settings.alpha, beta=settings.beta,
@@ -390,7 +415,9 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # refined_cost: the RA-RRT* output after refinement, on the planner's (cruise) schedule -
         # the quantity the grid reference J* is comparable with.
         extra={"speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference), "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps),
-               "refined_cost": float(j_ref), "schedule_passes": schedule_passes, "raw_path_enu_m": raw_path, "stats": result.stats,
+               "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
+               "passing_sides": sides, "side_kept": () if side_released else side_kept,
+               "side_released": side_released, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},
     )
 
@@ -401,15 +428,24 @@ class PlanCheck:
     reason: str
     hazard_max: float
     min_target_distance_m: float
+    # a valid plan whose trajectory enters a target's domain beyond the target horizon: follow
+    # it, but replan now ("target_domain_later"; "" otherwise)
+    later: str = ""
 
 
 def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: PlannerSettings, *,
-               from_time_s: float | None = None) -> PlanCheck:
+               from_time_s: float | None = None, target_horizon_s: float | None = None) -> PlanCheck:
     """Re-validate what is left of a plan against a newer snapshot.
 
     Checks the remaining timed samples (t >= from_time_s, default the snapshot stamp)
     for land clearance, target safety domains at their predicted positions at those
     times, and the hard risk limit.  ``reason`` is "" when valid.
+
+    With ``target_horizon_s``, a target's domain makes the plan invalid only where it is
+    entered within that horizon: a conflict predicted further ahead (a constant-velocity
+    prediction a minute out, which the next track update moves by metres) is reported in
+    ``later`` and the plan stays valid - the caller replans now, and the plan becomes invalid
+    in earnest when the conflict comes within the horizon.  Land is checked to the end.
     """
     traj = plan_.trajectory
     t_from = snapshot.stamp_s if from_time_s is None else from_time_s
@@ -442,8 +478,17 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
         return PlanCheck(False, "land_clearance", hmax, dmin)
     # escape rule for the plan's own start at its own start time, as the planner applied it
     escaping = escape_mask(rd.targets, problem.start_enu_m, float(traj.t_s[0]), window, settings.target_margin_m)
-    if enters_target_domain(rd.targets, e, n, t, problem.start_enu_m, escaping):
-        return PlanCheck(False, "target_domain", hmax, dmin)
+    later = ""
+    if target_horizon_s is None:
+        if enters_target_domain(rd.targets, e, n, t, problem.start_enu_m, escaping):
+            return PlanCheck(False, "target_domain", hmax, dmin)
+    else:
+        soon = t <= t_from + float(target_horizon_s)
+        if enters_target_domain(rd.targets, e[soon], n[soon], t[soon], problem.start_enu_m, escaping):
+            return PlanCheck(False, "target_domain", hmax, dmin)
+        if not np.all(soon) and enters_target_domain(rd.targets, e[~soon], n[~soon], t[~soon],
+                                                     problem.start_enu_m, escaping):
+            later = "target_domain_later"
     if settings.hard_risk_limit is not None and hmax > settings.hard_risk_limit:
         return PlanCheck(False, "hard_risk_limit", hmax, dmin)
-    return PlanCheck(True, "", hmax, dmin)
+    return PlanCheck(True, "", hmax, dmin, later)

@@ -64,6 +64,9 @@ class Cfg(NamedTuple):
     sw_north_min_m: float
     sw_resolution_m: float
     target_margin_m: float = 0.0    # planning only: target domains grown by this (0 in exact checks)
+    # planning only: (T, 3) rays [unit east, unit north, length] in each target's frame that no
+    # edge may cross (planning.passing: keep the side the followed plan passes on); (0, 3): none
+    side_rays: np.ndarray = np.zeros((0, 3))
 
 
 class Tree(NamedTuple):
@@ -173,10 +176,42 @@ def targets_clear(rd, cfg, e, n, t):
 
 
 @njit(cache=True)
+def crosses_side_ray(rd, cfg, e0, n0, e1, n1, t0, t1):
+    """Does the edge, seen from a target (own position minus the target's predicted position:
+    a straight segment, both move uniformly), cross that target's side ray?"""
+    for j in range(cfg.side_rays.shape[0]):
+        length = cfg.side_rays[j, 2]
+        if length <= 0.0:
+            continue
+        ue = cfg.side_rays[j, 0]
+        un = cfg.side_rays[j, 1]
+        ve = rd.targets[j, 2]
+        vn = rd.targets[j, 3]
+        ts = rd.targets[j, 4]
+        x0 = e0 - (rd.targets[j, 0] + ve * (t0 - ts))
+        y0 = n0 - (rd.targets[j, 1] + vn * (t0 - ts))
+        dx = e1 - (rd.targets[j, 0] + ve * (t1 - ts)) - x0
+        dy = n1 - (rd.targets[j, 1] + vn * (t1 - ts)) - y0
+        den = dx * un - dy * ue
+        if abs(den) < 1e-12:
+            continue
+        s = -(x0 * un - y0 * ue) / den
+        if s < 0.0 or s > 1.0:
+            continue
+        lam = (x0 + s * dx) * ue + (y0 + s * dy) * un
+        if 0.0 <= lam <= length:
+            return True
+    return False
+
+
+@njit(cache=True)
 def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
     """Hard validity: inside bounds, clear of land/shallows, clear of target domains at the
-    predicted time, and (optionally) below the hard risk limit."""
+    predicted time, (optionally) below the hard risk limit, and not across a side ray."""
     length = math.hypot(e1 - e0, n1 - n0)
+    if cfg.side_rays.shape[0] > 0 and crosses_side_ray(rd, cfg, e0, n0, e1, n1, t0,
+                                                       t0 + length / cfg.schedule_speed_mps):
+        return False
     m = int(math.ceil(length / cfg.edge_step_m))
     if m < 1:
         m = 1

@@ -175,14 +175,15 @@ def escape_mask(targets: np.ndarray, start_enu_m, t0_s: float, window_s: float, 
 def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: RiskBiasedSampler,
              time_dependent: bool, free_area_m2: float, *, exact: bool = False, lag_s: float = 0.0,
              schedule: tuple[float, float] | None = None, targets: np.ndarray | None = None,
-             escape_window_s: float | None = None) -> K.Cfg:
+             escape_window_s: float | None = None, side_rays: np.ndarray | None = None) -> K.Cfg:
     """Compiled-kernel parameters.  ``exact`` drops the planning margins (for re-checks of a
     timed trajectory); ``lag_s`` is how far behind a constant-cruise schedule the timed
     trajectory can fall (acceleration from the start speed), added to the time margin.
     ``schedule`` = (t0_s, mean speed) replaces the constant-cruise arrival schedule, e.g. with
     one fitted to a timed trajectory.  ``escape_window_s`` (default: the planning sweep,
     time margin + lag, also for ``exact``) is the window over which a target's track near the
-    start puts that target under the escape rule (see :func:`escape_mask`)."""
+    start puts that target under the escape rule (see :func:`escape_mask`).  ``side_rays``
+    ((T, 3), planning.passing.side_rays) are rays no edge may cross; never in exact checks."""
     time_margin = 0.0 if exact else float(settings.time_margin_s + lag_s)
     tg = np.zeros((0, 6)) if targets is None else np.asarray(targets, dtype=np.float64).reshape(-1, 6)
     # A target whose swept domain already holds the start gets the escape rule.  The sweep must
@@ -215,7 +216,9 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
         time_dependent=bool(time_dependent),
         target_sep0_m=np.where(escaping, sep0, ESCAPE_NONE_M) if len(tg) else np.zeros(0),
         time_margin_s=time_margin, sw_east_min_m=sampler.east_min_m, sw_north_min_m=sampler.north_min_m,
-        sw_resolution_m=sampler.resolution_m, target_margin_m=0.0 if exact else margin)
+        sw_resolution_m=sampler.resolution_m, target_margin_m=0.0 if exact else margin,
+        side_rays=np.zeros((0, 3)) if (exact or side_rays is None or not len(tg))
+        else np.ascontiguousarray(side_rays, dtype=np.float64).reshape(len(tg), 3))
 
 
 class RARRTStar:
@@ -230,6 +233,22 @@ class RARRTStar:
         self.tree = K.new_tree(capacity, self.seed)
         K.init_root(self.tree, *problem.start_enu_m)
 
+    def path_to(self, node: int) -> np.ndarray:
+        """The tree path from the start to ``node``, finished at the goal point itself when the
+        last short hop to it is valid."""
+        tree, cfg = self.tree, self.cfg
+        idx = []
+        i = int(node)
+        while i >= 0:
+            idx.append(i)
+            i = int(tree.parent[i])
+        path = tree.xy[idx[::-1]].copy()
+        goal = np.array(self.problem.goal_enu_m)
+        t_last = cfg.t0_s + tree.dist[node] / cfg.schedule_speed_mps
+        if np.hypot(*(path[-1] - goal)) > 1e-6 and self.checker.edge_valid(path[-1], goal, t_last):
+            path = np.vstack([path, goal])
+        return path
+
     def solve(self, termination: Callable[[int, bool], bool]) -> PlannerResult:
         tree, rd, cfg = self.tree, self.checker.rd, self.cfg
         while True:
@@ -240,17 +259,7 @@ class RARRTStar:
         best, cost = K.best_goal_node(tree)
         path = None
         if best >= 0 and math.isfinite(cost):
-            idx = []
-            i = best
-            while i >= 0:
-                idx.append(i)
-                i = int(tree.parent[i])
-            path = tree.xy[idx[::-1]].copy()
-            goal = np.array(self.problem.goal_enu_m)
-            # Finish at the goal point itself when the last short hop is valid.
-            t_last = cfg.t0_s + tree.dist[best] / cfg.schedule_speed_mps
-            if np.hypot(*(path[-1] - goal)) > 1e-6 and self.checker.edge_valid(path[-1], goal, t_last):
-                path = np.vstack([path, goal])
+            path = self.path_to(best)
             cost = self.objective.path_cost(path)[0]
         n = int(tree.count[0])
         stats = dict(zip(("iterations", "sample_rejects", "invalid_edges", "rewires", "added", "propagated"),

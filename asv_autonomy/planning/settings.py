@@ -53,13 +53,16 @@ class PlannerSettings:
     # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
     # path replaces it only if its cost is lower by more than this fraction.  0 turns it off.
     path_hysteresis: float = 0.15
+    # ... and keeps, round each target, the side the plan being followed passes it on (ahead /
+    # astern, port / starboard; planning.passing) while any path on that side is valid.
+    keep_passing_side: bool = True
 
     def __post_init__(self):
         def bad(name, msg):
             raise ValueError(f"planner.{name}: {msg}")
         for f in fields(self):
             v = getattr(self, f.name)
-            if v is None or f.name == "speed_fractions":
+            if v is None or f.name in ("speed_fractions", "keep_passing_side"):
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
                 bad(f.name, f"expected a finite number, got {v!r}")
@@ -98,6 +101,8 @@ class PlannerSettings:
         object.__setattr__(self, "speed_fractions", tuple(float(x) for x in fr))
         if not 0.0 <= self.path_hysteresis < 1.0:
             bad("path_hysteresis", "must be in [0, 1)")
+        if not isinstance(self.keep_passing_side, bool):
+            bad("keep_passing_side", f"expected true or false, got {self.keep_passing_side!r}")
         if self.slow_max_time_s <= 0:
             bad("slow_max_time_s", "must be > 0")
 

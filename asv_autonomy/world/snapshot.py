@@ -70,6 +70,9 @@ class WorldSnapshot:
     # the boat is slowed for traffic, the cruise-speed try gets only the short budget of a
     # slower try, so the answer still comes in time.
     reference_speed_fraction: float = 1.0
+    # ... and the side it passes each target on (planning.passing.PassingSide, with the target's
+    # motion then): the planner keeps to those sides unless they cost clearly more.
+    reference_sides: tuple = ()
 
     def with_targets(self, targets) -> "WorldSnapshot":
         return replace(self, targets=tuple(targets))

@@ -1,0 +1,138 @@
+"""Which way round each target a path goes: its passing side, and keeping to it between replans.
+
+Round a moving target a path has two classes - ahead of a crosser or astern of it, port to port
+with a head-on vessel or starboard to starboard.  The class is the sign of the angle the own
+ship's position *relative to the target* sweeps while it passes (the winding round the target in
+the target's frame): +1 counter-clockwise, -1 clockwise.  Near-equal paths of the two classes
+swap between replans after a target manoeuvres (every new snapshot and seed draws another way
+round), and a boat that answers its helm with a lag follows neither and ends up between them,
+in the target's way.  A good watch-keeper, having chosen a side, keeps it while it remains
+open: the planner keeps the served plan's side for each target (``PlannerSettings.keep_passing_side``)
+by forbidding the other class - a path of the other class must cross, in the target's frame,
+the ray opposite the arc the kept path swept (for a crosser passed astern, the ray off its bow)
+- and plans freely again when no path keeps the side, or when the target itself changes course
+or speed (the old side was chosen against a prediction that no longer holds).
+
+Pure functions over plain arrays and :class:`~asv_autonomy.world.tracks.TargetState`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# A target counts only if the path comes within this many domain radii of it: the side of a
+# target passed far off is no decision anyone needs to keep.
+RELEVANCE_DOMAINS = 2.5
+# The relative bearing must sweep at least this much for the pass to have a side (a path that
+# ends, or turns away, before it draws level with the target has none).
+MIN_WINDING_RAD = math.radians(30.0)
+# The ray reaches this many domain radii out: a path of the other class that goes round its
+# tip passes so far off that it is no near-swap of the kept one.
+RAY_DOMAINS = 2.0 * RELEVANCE_DOMAINS
+# The side is forgotten when the target's course changes by more than this, or its speed by
+# more than SPEED_CHANGE_MPS, since the side was chosen (course ignored below STEADY_SPEED_MPS).
+COURSE_CHANGE_RAD = math.radians(20.0)
+SPEED_CHANGE_MPS = 0.7
+STEADY_SPEED_MPS = 0.3
+
+
+@dataclass(frozen=True)
+class PassingSide:
+    """The side a plan passes one target on, and the target's motion it was chosen against."""
+    track_id: str
+    side: int              # +1 / -1 (winding sign), never 0
+    course_rad: float
+    speed_mps: float
+    # the ray (in the target's frame, from its centre) a path of the other class must cross:
+    # opposite the middle of the arc the kept path swept; relative to the target's course
+    # (nautical: clockwise from its heading) unless the target lies still, then from north
+    ray_rad: float = 0.0
+    ray_length_m: float = 0.0
+
+
+def resample(path_enu_m: np.ndarray, step_m: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """(points (K, 2), arc length (K,)) of a polyline at about ``step_m`` spacing."""
+    p = np.asarray(path_enu_m, dtype=np.float64).reshape(-1, 2)
+    seg = np.hypot(*np.diff(p, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if len(p) < 2 or s[-1] <= 0.0:
+        return p[:1], s[:1]
+    q = np.linspace(0.0, s[-1], max(2, int(math.ceil(s[-1] / step_m)) + 1))
+    return np.column_stack([np.interp(q, s, p[:, 0]), np.interp(q, s, p[:, 1])]), q
+
+
+def passing_sides(east_m, north_m, t_s, targets, safety_radius_m: float) -> tuple[PassingSide, ...]:
+    """The side the timed track (east_m, north_m at t_s) passes each relevant target on."""
+    e, n, t = (np.asarray(x, dtype=np.float64) for x in (east_m, north_m, t_s))
+    out = []
+    if len(e) < 2:
+        return ()
+    for tg in targets:
+        te, tn = tg.position_at(t)
+        re, rn = e - te, n - tn
+        if float(np.min(np.hypot(re, rn))) > RELEVANCE_DOMAINS * tg.domain_radius_m(safety_radius_m):
+            continue
+        theta = np.arctan2(rn, re)
+        winding = float(np.sum((np.diff(theta) + math.pi) % (2.0 * math.pi) - math.pi))
+        if abs(winding) >= MIN_WINDING_RAD:
+            # opposite the middle of the swept arc, as a nautical bearing from the target
+            ray_math = float(theta[0]) + 0.5 * winding + math.pi
+            bearing = 0.5 * math.pi - ray_math
+            ref = float(tg.course_rad) if float(tg.speed_mps) >= STEADY_SPEED_MPS else 0.0
+            out.append(PassingSide(tg.track_id, 1 if winding > 0 else -1, float(tg.course_rad), float(tg.speed_mps),
+                                   _wrap(bearing - ref), RAY_DOMAINS * tg.domain_radius_m(safety_radius_m)))
+    return tuple(out)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def side_rays(kept_sides, targets) -> tuple[np.ndarray, tuple[str, ...]]:
+    """((T, 3) rays [unit east, unit north, length m] in ``targets`` order - length 0 for a
+    target with no side to keep - and the ids of the targets that have one)."""
+    rays = np.zeros((len(targets), 3))
+    by_id = {k.track_id: k for k in kept_sides or ()}
+    ids = []
+    for j, tg in enumerate(targets):
+        k = by_id.get(tg.track_id)
+        if k is None or k.ray_length_m <= 0.0 or not still_applies(k, tg):
+            continue
+        ref = float(tg.course_rad) if float(tg.speed_mps) >= STEADY_SPEED_MPS else 0.0
+        b = ref + k.ray_rad
+        rays[j] = (math.sin(b), math.cos(b), k.ray_length_m)
+        ids.append(tg.track_id)
+    return rays, tuple(ids)
+
+
+def path_sides(path_enu_m, t0_s: float, speed_mps: float, targets, safety_radius_m: float) -> tuple[PassingSide, ...]:
+    """Passing sides of an untimed polyline on the constant-speed schedule t = t0 + s / v."""
+    pts, s = resample(path_enu_m)
+    return passing_sides(pts[:, 0], pts[:, 1], t0_s + s / max(float(speed_mps), 1e-6), targets, safety_radius_m)
+
+
+def still_applies(kept: PassingSide, target) -> bool:
+    """Is a side chosen against ``kept``'s view of the target still meaningful for ``target``?"""
+    if abs(float(target.speed_mps) - kept.speed_mps) > SPEED_CHANGE_MPS:
+        return False
+    if min(float(target.speed_mps), kept.speed_mps) < STEADY_SPEED_MPS:
+        return True
+    d = (float(target.course_rad) - kept.course_rad + math.pi) % (2.0 * math.pi) - math.pi
+    return abs(d) <= COURSE_CHANGE_RAD
+
+
+def conflicts(kept_sides, sides, targets) -> tuple[str, ...]:
+    """Track ids that ``sides`` passes on the other side from ``kept_sides``, among the targets
+    whose motion has not changed since the kept side was chosen."""
+    now = {tg.track_id: tg for tg in targets}
+    mine = {s.track_id: s.side for s in sides}
+    out = []
+    for k in kept_sides or ():
+        tg = now.get(k.track_id)
+        side = mine.get(k.track_id)
+        if tg is not None and side is not None and side != k.side and still_applies(k, tg):
+            out.append(k.track_id)
+    return tuple(out)

@@ -1,0 +1,188 @@
+"""Passing sides (planning.passing) and the planner keeping the followed plan's side."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from asv_autonomy.planning.passing import PassingSide, conflicts, path_sides, side_rays, still_applies
+from asv_autonomy.world.tracks import TargetState
+
+# A crosser from starboard: 40 m east of the own ship's track, heading west at 2 m/s, crossing
+# the track (east 0) at north 50 at t = 20 s.  The own ship goes north at 2 m/s from (0, 0).
+CROSSER = TargetState("x", 40.0, 50.0, 2.0, math.radians(270.0), 0.0, 10.0, 3.0)
+SAFETY_M = 5.0
+
+
+def sides_of(path, targets=(CROSSER,)):
+    return {s.track_id: s.side for s in path_sides(np.array(path, float), 0.0, 2.0, targets, SAFETY_M)}
+
+
+def test_ahead_and_astern_of_a_crosser_are_opposite_sides():
+    track = [(0, 0), (0, 100)]
+    # CROSSER reaches the own ship's track at 20 s, 5 s before the own ship gets there: astern
+    astern = sides_of(track)
+    # the same crosser 40 m further east reaches the track at 40 s: the own ship crosses ahead
+    late = replace(CROSSER, track_id="late", east_m=80.0)
+    ahead = sides_of(track, (late,))
+    assert set(astern) == {"x"} and set(ahead) == {"late"}
+    assert astern["x"] == -ahead["late"]
+    # and the two classes are what their names say: astern is counter-clockwise round a crosser
+    # from starboard (the own ship goes round its stern), ahead clockwise
+    assert astern["x"] == 1
+
+
+def test_head_on_port_to_port_and_starboard_to_starboard_are_opposite_sides():
+    head_on = TargetState("h", 0.0, 80.0, 2.0, math.pi, 0.0, 10.0, 3.0)
+    to_starboard = sides_of([(0, 0), (0, 20), (15, 40), (15, 60), (0, 100)], (head_on,))
+    to_port = sides_of([(0, 0), (0, 20), (-15, 40), (-15, 60), (0, 100)], (head_on,))
+    assert to_starboard["h"] == -to_port["h"]
+
+
+def test_a_target_passed_far_off_has_no_side():
+    far = TargetState("far", 300.0, 50.0, 2.0, math.radians(270.0), 0.0, 10.0, 3.0)
+    assert sides_of([(0, 0), (0, 100)], (far,)) == {}
+
+
+def test_a_path_that_stops_before_drawing_level_has_no_side():
+    # the crosser is still 40 m off when this short path ends
+    assert sides_of([(0, 0), (0, 6)]) == {}
+
+
+def test_a_side_is_forgotten_when_the_target_changes_course_or_speed():
+    kept = PassingSide("x", 1, CROSSER.course_rad, CROSSER.speed_mps)
+    assert still_applies(kept, CROSSER)
+    assert still_applies(kept, replace(CROSSER, course_rad=CROSSER.course_rad + math.radians(10)))
+    assert not still_applies(kept, replace(CROSSER, course_rad=CROSSER.course_rad + math.radians(40)))
+    assert not still_applies(kept, replace(CROSSER, speed_mps=0.5))
+    # a target lying still has no meaningful course: only its speed matters
+    still = PassingSide("x", 1, 0.0, 0.1)
+    assert still_applies(still, replace(CROSSER, speed_mps=0.2, course_rad=2.0))
+
+
+def test_conflicts_name_only_flipped_targets_whose_motion_is_unchanged():
+    other = TargetState("y", -40.0, 50.0, 2.0, math.radians(90.0), 0.0, 10.0, 3.0)
+    kept = (PassingSide("x", 1, CROSSER.course_rad, 2.0), PassingSide("y", 1, other.course_rad, 2.0))
+    now = (PassingSide("x", -1, CROSSER.course_rad, 2.0), PassingSide("y", 1, other.course_rad, 2.0))
+    assert conflicts(kept, now, (CROSSER, other)) == ("x",)
+    turned = replace(CROSSER, course_rad=0.0)
+    assert conflicts(kept, now, (turned, other)) == ()
+    assert conflicts(kept, now, (other,)) == ()         # the flipped target is gone
+    assert conflicts((), now, (CROSSER, other)) == ()
+
+
+def test_the_side_ray_of_an_astern_pass_lies_off_the_crossers_bow():
+    (kept,) = path_sides(np.array([(0, 0), (0, 100)], float), 0.0, 2.0, (CROSSER,), SAFETY_M)
+    rays, ids = side_rays((kept,), (CROSSER,))
+    assert ids == ("x",)
+    ue, un, length = rays[0]
+    heading = np.array([math.sin(CROSSER.course_rad), math.cos(CROSSER.course_rad)])   # west
+    # within 60 degrees of the bow, pointing ahead of it, as long as the relevance range
+    assert float(np.dot([ue, un], heading)) > 0.5
+    assert length == pytest.approx(5.0 * CROSSER.domain_radius_m(SAFETY_M))
+    # a target that has since turned keeps no side
+    turned = replace(CROSSER, course_rad=0.0)
+    assert side_rays((kept,), (turned,))[1] == ()
+
+
+def test_an_edge_across_the_side_ray_is_invalid_in_planning_only():
+    """The kernel's planning check rejects an edge that crosses ahead of the crosser's bow when
+    the kept side is astern; the same edge is valid without the ray, and an astern edge is
+    valid with it."""
+    from asv_autonomy.planning import rrt_kernel as K
+    from asv_autonomy.risk.model import load_risk_model
+    from asv_autonomy.scenario import load_scenario
+    from asv_autonomy.planning.pipeline import prepare_problem, with_side_rays
+    from asv_autonomy.planning.settings import PlannerSettings
+    from asv_autonomy.world.snapshot import Goal, OwnShipState
+    sc = load_scenario("open_water")
+    o = sc.snapshot(0.0).ownship
+    tg = replace(CROSSER, east_m=o.east_m + 120.0, north_m=o.north_m + 50.0)   # in open water to its NW
+    snap = (sc.snapshot(0.0).with_ownship(OwnShipState(o.east_m, o.north_m, 0.0, 2.0, None, 0.0))
+            .with_goal(Goal(o.east_m, o.north_m + 100.0, 3.0)).with_targets([tg]))
+    # at 0.5 m/s straight on, the own ship passes astern (the crosser is over the track at 60 s)
+    (kept,) = path_sides(np.array([(o.east_m, o.north_m), (o.east_m, o.north_m + 100)], float), 0.0,
+                         0.5, (tg,), snap.limits.safety_radius_m)
+    assert kept.side == 1
+    st = PlannerSettings.from_dict(sc.planner)
+    prep = prepare_problem(snap, st, load_risk_model())
+    with_ray, ids = with_side_rays(prep, replace(snap, reference_sides=(kept,)), st)
+    assert ids == ("x",)
+    ue, un, length = with_ray.cfg.side_rays[0]
+    u = np.array([ue, un])
+    w = np.array([-un, ue])                     # across the ray
+    t0 = 10.0
+    speed = with_ray.cfg.schedule_speed_mps
+    te, tn = tg.position_at(t0)
+
+    def hop(at_m, half_m):
+        """An edge across the ray's line at at_m from the target (seen at t0), 2 half_m long."""
+        c = np.array([te, tn]) + at_m * u
+        return (*(c - half_m * w), *(c + half_m * w))
+
+    def crosses_by_sampling(e0, n0, e1, n1):
+        f = np.linspace(0.0, 1.0, 2001)
+        t = t0 + f * math.hypot(e1 - e0, n1 - n0) / speed
+        xe, xn = tg.position_at(t)
+        r = np.column_stack([e0 + f * (e1 - e0) - xe, n0 + f * (n1 - n0) - xn])
+        across = r @ w
+        k = np.flatnonzero(np.diff(np.sign(across)) != 0)
+        return any(0.0 <= float(r[i] @ u) <= length for i in k)
+
+    near = hop(30.0, 10.0)       # across the ray, 30 m out
+    beyond = hop(length + 10.0, 5.0)    # across its line beyond the tip
+    assert crosses_by_sampling(*near) and not crosses_by_sampling(*beyond)
+    assert K.edge_valid(prep.rd, prep.cfg, *near, t0)              # no ray: a valid hop
+    assert not K.edge_valid(with_ray.rd, with_ray.cfg, *near, t0)
+    assert K.edge_valid(prep.rd, prep.cfg, *beyond, t0)
+    assert K.edge_valid(with_ray.rd, with_ray.cfg, *beyond, t0)
+    # the exact checks never carry the rays
+    from asv_autonomy.planning.rrt_star import make_cfg
+    exact = make_cfg(prep.problem, st, prep.sampler, True, 1.0, exact=True, targets=prep.rd.targets,
+                     side_rays=with_ray.cfg.side_rays)
+    assert exact.side_rays.shape == (0, 3)
+
+
+# ----------------------------------------------------------------------------- in the planner
+@pytest.fixture(scope="module")
+def crossing_world():
+    from asv_autonomy.risk.model import load_risk_model
+    from asv_autonomy.scenario import load_scenario
+    sc = load_scenario("open_water")
+    return sc, load_risk_model()
+
+
+def test_the_planner_keeps_the_side_of_the_plan_being_followed(crossing_world):
+    """Told that the plan being followed passes the crosser on the side the planner would not
+    pick by itself, a replan with the same seed keeps that side; with keep_passing_side off it
+    picks its own side again."""
+    from asv_autonomy.planning.pipeline import plan
+    from asv_autonomy.planning.settings import PlannerSettings
+    from asv_autonomy.world.snapshot import Goal, OwnShipState
+    sc, risk = crossing_world
+    # open water, a 15 m crosser from starboard that reaches the own ship's track about when the
+    # own ship does: ahead and astern cost much the same (J about 70 and 76 at alpha 0.5)
+    o = sc.snapshot(0.0).ownship
+    tg = TargetState("x", o.east_m + 40.0, o.north_m + 60.0, 1.5, math.radians(270.0), 0.0, 15.0, 3.5)
+    snap = (sc.snapshot(0.0).with_ownship(OwnShipState(o.east_m, o.north_m, 0.0, 2.0, None, 0.0))
+            .with_goal(Goal(o.east_m, o.north_m + 120.0, 3.0)).with_targets([tg]))
+    # an iteration budget, not a wall-time one: the same seed grows the same tree on any machine
+    st = PlannerSettings.from_dict(sc.planner, alpha=0.5, iterations=1500, max_iterations=1500,
+                                   time_budget_s=60.0, max_time_s=60.0, slow_max_time_s=60.0)
+
+    def side(p):
+        return {s.track_id: s.side for s in p.extra["passing_sides"]}.get("x")
+
+    for seed in (0, 1, 2):
+        free = plan(snap, st, risk, seed=seed)
+        assert side(free) in (1, -1) and free.extra["side_kept"] == ()
+        # the followed plan: the other side (a free plan on it, from a scene that forces it)
+        flipped = [s for s in free.extra["passing_sides"]]
+        other = replace(snap, reference_sides=tuple(replace(s, side=-s.side, ray_rad=s.ray_rad + math.pi)
+                                                    for s in flipped))
+        kept = plan(other, st, risk, seed=seed)
+        assert kept.extra["side_kept"] == ("x",) and not kept.extra["side_released"]
+        assert side(kept) == -side(free), seed
+        off = plan(other, st.with_(keep_passing_side=False), risk, seed=seed)
+        assert side(off) == side(free) and off.extra["side_kept"] == ()
