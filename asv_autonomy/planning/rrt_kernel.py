@@ -573,7 +573,7 @@ def refine_path(rd, cfg, path, n_iter, rng):
     m = cur.shape[0]
     pd = np.empty(m)
     pj = np.empty(m)
-    j_cur = _eval_from(rd, cfg, cur, 0, 0.0, 0.0, pd, pj)
+    j_cur = _eval_from(rd, cfg, cur, np.int64(0), 0.0, 0.0, pd, pj)   # int64, not Literal[int](0): one compiled variant
     if j_cur == INF:
         return cur, j_cur
     n_short = n_iter // 3
@@ -594,7 +594,7 @@ def refine_path(rd, cfg, path, n_iter, rng):
     dense[q] = cur[cur.shape[0] - 1]
     dd = np.empty(dense.shape[0])
     dj = np.empty(dense.shape[0])
-    jd = _eval_from(rd, cfg, dense, 0, 0.0, 0.0, dd, dj)
+    jd = _eval_from(rd, cfg, dense, np.int64(0), 0.0, 0.0, dd, dj)
     if jd <= j_cur + 1e-9:
         cur = dense
         pd = dd

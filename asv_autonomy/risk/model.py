@@ -18,6 +18,15 @@ from .kernels import RiskData
 from .layers import EvidenceSettings, StaticLayers, build_static_layers, traffic_arrays
 
 
+def _readonly_view(a: np.ndarray) -> np.ndarray:
+    """A C-contiguous read-only view: the compiled kernels are specialised on the array's
+    writeability, and a chart that arrives writable (unpickled in a planner process, built by
+    hand) would otherwise compile every kernel a second time."""
+    v = np.ascontiguousarray(a).view()
+    v.setflags(write=False)
+    return v
+
+
 @dataclass(eq=False)
 class RiskModel:
     bbn: object                                   # asv_autonomy.risk.bbn.CompiledBBN
@@ -56,7 +65,7 @@ class RiskModel:
             shore_state=layers.shore_state,
             depth_state=layers.depth_state,
             grounding_state=layers.grounding_state,
-            clearance_m=np.ascontiguousarray(chart.clearance_m),
+            clearance_m=_readonly_view(chart.clearance_m),
             east_min_m=float(chart.bounds.east_min_m),
             north_min_m=float(chart.bounds.north_min_m),
             resolution_m=float(chart.resolution_m),
