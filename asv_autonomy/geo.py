@@ -104,12 +104,13 @@ def polyline_distance(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return np.min([point_segment_distance(pts, poly[i], poly[i + 1]) for i in range(len(poly) - 1)], axis=0)
 
 
-def project_arc_length(poly: np.ndarray, east_m: float, north_m: float) -> float:
-    """Arc length along ``poly`` of the point's orthogonal projection (nearest segment)."""
+def project_arc_length(poly: np.ndarray, east_m: float, north_m: float, segments=None) -> float:
+    """Arc length along ``poly`` of the point's orthogonal projection (nearest segment; among
+    the segments indexed by ``segments`` only, if given)."""
     p = np.array([east_m, north_m], dtype=float)
     cum = cumulative_length_m(poly)
     best_d, best_s = math.inf, 0.0
-    for i in range(len(poly) - 1):
+    for i in (range(len(poly) - 1) if segments is None else segments):
         a, b = poly[i], poly[i + 1]
         ab = b - a
         L2 = float(ab @ ab)

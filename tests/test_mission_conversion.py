@@ -195,3 +195,29 @@ def test_equivalent_remaining_both_ways_end_and_speed():
     longer = np.vstack([base, [[100.0, 45.0]]])
     assert not equivalent_remaining(m1, plan_to_mission(plan_from_curve(longer, 2.0), DATUM), 10.0, 0.0, 0.5)
     assert not equivalent_remaining(m1, plan_to_mission(plan_from_curve(base, 1.0), DATUM), 10.0, 0.0, 0.5)
+
+
+def test_resume_on_a_loop_takes_the_leg_the_trajectory_is_due_on():
+    """A path that loops back round a target's stern: south 20 m, east 8 m, back north past the
+    start.  A boat on the outbound leg that has been pushed 5 m off it toward the return leg is
+    nearer the return leg: by position alone the resume skips the loop; with the plan clock it
+    stays on the leg the trajectory is due on."""
+    out = np.column_stack([np.zeros(41), np.linspace(0, -20, 41)])
+    across = np.column_stack([np.linspace(0, 8, 17)[1:], np.full(16, -20.0)])
+    back = np.column_stack([np.full(61, 8.0)[1:], np.linspace(-20, 40, 61)[1:]])
+    curve = np.vstack([out, across, back])
+    m = plan_from_curve(curve, 2.0, stamp_s=100.0)
+    mission = plan_to_mission(m, DATUM)
+    assert mission.start_t_s == pytest.approx(100.0) and mission.waypoint_t_s[-1] == pytest.approx(100.0 + 88.0 / 2.0)
+    # 5 s in the boat is due 10 m down the outbound leg; it is 5 m east of it (blown toward the
+    # return leg, which is 3 m further east)
+    boat = (5.0, -10.0)
+    by_position = mission.resume_seq(*boat)
+    by_time = mission.resume_seq(*boat, now_s=105.0)
+    first_leg = mission.leg_first_seqs[0]
+    assert by_time == first_leg                 # head for the end of the outbound leg first
+    assert by_position != first_leg             # the old rule would have cut the loop
+    # long after, on the return leg, both agree
+    assert mission.resume_seq(8.0, 20.0, now_s=100.0 + 68.0 / 2.0) == mission.resume_seq(8.0, 20.0)
+    # untimed (no clock, a clock before the plan started, or NaN): position alone, no error
+    assert mission.resume_seq(*boat, now_s=float("nan")) == by_position

@@ -77,6 +77,11 @@ class MissionItem:
         return self.y * 1e-7
 
 
+# How far (m of curve) from where the trajectory is due now the resume looks for the vessel's leg:
+# a boat 1-2 s behind its trajectory at a few m/s, with room to spare.
+RESUME_WINDOW_M = 15.0
+
+
 @dataclass(frozen=True, eq=False)
 class Mission:
     """A mission ready to upload, with the geometry it came from."""
@@ -93,6 +98,9 @@ class Mission:
     curve_points: int = 0
     invalid_segments: int = 0                 # segments the guard rejected but could not split
     extra: dict = field(default_factory=dict)
+    # plan-clock time (s) the trajectory is due at the start and at each waypoint; None if untimed
+    start_t_s: float | None = None
+    waypoint_t_s: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.items)
@@ -104,17 +112,37 @@ class Mission:
     def polyline_enu_m(self) -> np.ndarray:
         return np.vstack([np.asarray(self.start_enu_m, dtype=float)[None, :], self.waypoints_enu_m])
 
-    def resume_seq(self, east_m: float, north_m: float, *, ahead_m: float = 1.0) -> int:
+    def resume_seq(self, east_m: float, north_m: float, *, ahead_m: float = 1.0, now_s: float | None = None,
+                   window_m: float = RESUME_WINDOW_M) -> int:
         """The seq to make current for a vessel at (east, north): the leg group of
         the first waypoint more than ``ahead_m`` beyond the vessel's projection
-        onto the mission polyline.  Never the home item."""
+        onto the mission polyline.  Never the home item.
+
+        With ``now_s`` (plan clock) and a timed mission, the projection is onto the legs within
+        ``window_m`` of where the trajectory is due now: on a path that loops back round a
+        target's stern, the return leg can pass nearer the vessel than the leg it is on, and
+        the nearest-leg projection alone would cut the loop short."""
         poly = self.polyline_enu_m()
-        s_here = project_arc_length(poly, east_m, north_m)
+        s_here = project_arc_length(poly, east_m, north_m, segments=self._legs_due(now_s, window_m))
         cum = cumulative_length_m(poly)[1:]
         for k, s_wp in enumerate(cum):
             if s_wp > s_here + ahead_m:
                 return self.leg_first_seqs[k]
         return self.leg_first_seqs[-1]
+
+
+    def _legs_due(self, now_s: float | None, window_m: float):
+        """Indices of the polyline legs whose stretch of curve lies within ``window_m`` of the
+        trajectory's position due at ``now_s``; None (all legs) if untimed or none is."""
+        if now_s is None or self.start_t_s is None or self.waypoint_t_s is None or not math.isfinite(now_s):
+            return None
+        t = np.concatenate([[self.start_t_s], self.waypoint_t_s])
+        arc = np.concatenate([[0.0], self.waypoint_arc_m])
+        if len(t) != len(arc) or not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+            return None
+        due = float(np.interp(now_s, t, arc))
+        legs = [i for i in range(len(arc) - 1) if arc[i + 1] >= due - window_m and arc[i] <= due + window_m]
+        return legs or None
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -240,6 +268,17 @@ class MissionSettings:
         return s
 
 
+def _schedule(traj, wp_arc: np.ndarray) -> dict:
+    """start_t_s / waypoint_t_s: when the timed trajectory passes the start and each waypoint."""
+    if traj is None or len(traj) < 2 or traj.arc_length_m is None:
+        return {}
+    arc_t, t = np.asarray(traj.arc_length_m, dtype=float), np.asarray(traj.t_s, dtype=float)
+    if len(arc_t) != len(t) or not (np.all(np.isfinite(arc_t)) and np.all(np.isfinite(t))) or np.any(np.diff(arc_t) < 0):
+        return {}
+    at = np.interp(wp_arc, arc_t, t)
+    return {"start_t_s": float(at[0]), "waypoint_t_s": at[1:].copy()}
+
+
 def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | None = None, *,
                     segment_ok: SegmentCheck | None = None,
                     settings: MissionSettings = MissionSettings()) -> Mission:
@@ -317,7 +356,7 @@ def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | 
                    waypoints_enu_m=wps.copy(), waypoint_seqs=tuple(wp_seqs),
                    leg_first_seqs=tuple(leg_firsts), leg_speeds_mps=tuple(leg_speeds),
                    waypoint_arc_m=wp_arc[1:].copy(), max_xtrack_m=max_xtrack,
-                   curve_points=len(curve), invalid_segments=rejected)
+                   curve_points=len(curve), invalid_segments=rejected, **_schedule(traj, wp_arc))
 
 
 def _remaining_samples(poly: np.ndarray, east_m: float, north_m: float, step_m: float) -> np.ndarray:

@@ -209,7 +209,7 @@ class Node:
 
             # static fallback for mission segments (land only) when no plan-specific check applies
             vehicle = create_vehicle(config.mavlink, self.datum, segment_ok=chart_segment_checker(
-                self.scenario.chart, self.scenario.limits.land_clearance_m))
+                self.scenario.chart, self.scenario.limits.land_clearance_m), plan_clock=self.clock.now_s)
         self.vehicle = vehicle if vehicle is not None else create_vehicle(config.mavlink, self.datum)
         wait_scale = 1.0
         if isinstance(self.clock, MessageClock):

@@ -33,6 +33,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, fields
+from typing import Callable
 
 from ..geo import Datum
 from ..mavlink.dialect import MISSION_STATE_NAMES, ROVER_MODES, mavlink2, mode_name
@@ -112,8 +113,11 @@ class CommanderConfig:
 
 class MavlinkCommander:
     def __init__(self, config: CommanderConfig, datum: Datum, *, segment_ok: SegmentCheck | None = None,
-                 segment_checker_for=None, link: MavlinkLink | None = None):
+                 segment_checker_for=None, link: MavlinkLink | None = None,
+                 plan_clock: Callable[[], float] | None = None):
         self.cfg = config
+        # the node's plan clock: where along a (re-)uploaded mission the boat is due now
+        self._plan_clock = plan_clock
         self.datum = datum
         self._segment_ok = segment_ok
         # Optional plan -> SegmentCheck factory (e.g. land + targets at the plan's predicted times).
@@ -369,7 +373,13 @@ class MavlinkCommander:
             self.client.set_mode(ROVER_MODES["AUTO"])
             self.counters["mode_changes"] += 2
         pos = self._vehicle_enu()
-        seq = mission.resume_seq(*pos) if pos is not None else mission.leg_first_seqs[0]
+        now = None
+        if self._plan_clock is not None:
+            try:
+                now = float(self._plan_clock())
+            except Exception:      # a clock that cannot tell: resume by position alone
+                now = None
+        seq = mission.resume_seq(*pos, now_s=now) if pos is not None else mission.leg_first_seqs[0]
         res = self.client.set_current(seq)
         self.counters["set_current"] += 1
         if res != "MAV_RESULT_ACCEPTED":
@@ -424,8 +434,9 @@ class MavlinkCommander:
 
 
 def create(config_dict: dict, datum: Datum, *, segment_ok: SegmentCheck | None = None,
-           segment_checker_for=None) -> MavlinkCommander:
+           segment_checker_for=None, plan_clock: Callable[[], float] | None = None) -> MavlinkCommander:
     """Factory used by the node (``[mavlink]`` table).  ``segment_ok`` is a static
-    check for mission segments; ``segment_checker_for(plan)`` builds one per plan."""
+    check for mission segments; ``segment_checker_for(plan)`` builds one per plan;
+    ``plan_clock`` is the node's plan clock (for resuming a mission where it is due)."""
     return MavlinkCommander(CommanderConfig.from_dict(config_dict or {}), datum, segment_ok=segment_ok,
-                            segment_checker_for=segment_checker_for).start()
+                            segment_checker_for=segment_checker_for, plan_clock=plan_clock).start()
