@@ -234,3 +234,33 @@ def test_a_conflict_beyond_the_target_horizon_keeps_the_plan_valid_but_says_so(r
     # without traffic in the way there is nothing to report
     clear = check_plan(first, snap, risk, st, target_horizon_s=0.5 * t_conflict)
     assert clear.valid and clear.later == ""
+
+
+def test_a_boat_under_way_comes_round_on_an_arc_of_its_turning_radius(risk):
+    """At 2 m/s with 0.4 m/s^2 of lateral acceleration the boat turns on a 10 m radius: a path
+    that turns 90 degrees at the start is planned (and checked) along that arc, not round a
+    corner the boat would overshoot - the corner once ran it aground on a shore 5 m off."""
+    from asv_autonomy.planning.pipeline import prepare_problem, with_heading_lead_in
+    sc = load_scenario("open_water")
+    base = sc.snapshot(0.0).with_targets(())
+    e0, n0 = base.ownship.east_m + 50.0, base.ownship.north_m + 50.0
+    snap = base.with_ownship(OwnShipState(e0, n0, 0.0, 2.0, None, 0.0))       # 2 m/s, heading north
+    prep = prepare_problem(snap, _settings(sc, alpha=0.5), risk)
+    aim = np.array([e0 + 40.0, n0])
+    path, direction = with_heading_lead_in(prep, snap, np.array([[e0, n0], aim]))
+    assert np.allclose(direction, [0.0, 1.0])
+    assert np.allclose(path[1], [e0, n0 + 2.0])          # a second of helm lag straight on
+    radius = 2.0 ** 2 / snap.limits.max_lateral_accel_mps2
+    centre = np.array([e0 + radius, n0 + 2.0])           # turning to starboard
+    arc = path[1:-1]
+    assert len(arc) >= 5
+    assert np.allclose(np.hypot(*(arc - centre).T), radius, atol=0.05)
+    # it stops turning once it heads at the aim point, and ends there
+    last = arc[-1] - arc[-2]
+    to_aim = aim - arc[-1]
+    off = math.degrees(math.acos(float(last @ to_aim) / (np.hypot(*last) * np.hypot(*to_aim))))
+    assert off < 10.0 + 6.0 and np.allclose(path[-1], aim)     # (the last chord lags the tangent by half a step)
+    # to port: the mirror image
+    aim_w = np.array([e0 - 40.0, n0])
+    path_w, _ = with_heading_lead_in(prep, snap, np.array([[e0, n0], aim_w]))
+    assert np.allclose(np.hypot(*(path_w[1:-1] - [e0 - radius, n0 + 2.0]).T), radius, atol=0.05)

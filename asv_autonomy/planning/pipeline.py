@@ -225,12 +225,46 @@ STANDSTILL_LEAD_M = 2.5
 STANDSTILL_SPEED_MPS = 0.3
 
 
+MIN_TURN_RADIUS_M = 2.0
+ARC_STEP_M = 1.0
+ARC_AIMED_RAD = math.radians(10.0)
+
+
+def turning_arc(p0: np.ndarray, course_rad: float, aim: np.ndarray, *, lead_m: float, radius_m: float) -> np.ndarray:
+    """(K, 2) points a boat at ``p0`` on ``course_rad`` sails to come round toward ``aim``:
+    ``lead_m`` straight on (helm lag), then an arc of ``radius_m`` turning the short way until it
+    heads at ``aim`` (within 10 degrees), at most half a circle."""
+    u = np.array([math.sin(course_rad), math.cos(course_rad)])
+    p = np.asarray(p0, dtype=np.float64) + lead_m * u
+    pts = [p.copy()]
+    d = np.asarray(aim, dtype=np.float64) - p
+    left = u[0] * d[1] - u[1] * d[0] > 0.0           # aim to port (counter-clockwise in ENU)
+    dphi = (1.0 if left else -1.0) * ARC_STEP_M / radius_m
+    c, s_ = math.cos(dphi), math.sin(dphi)
+    turned = 0.0
+    while turned < math.pi:
+        d = np.asarray(aim, dtype=np.float64) - p
+        if math.hypot(*d) < 1e-6:
+            break
+        off = math.atan2(u[0] * d[1] - u[1] * d[0], float(u @ d))
+        if abs(off) <= ARC_AIMED_RAD:
+            break
+        half = np.array([u[0] * math.cos(0.5 * dphi) - u[1] * math.sin(0.5 * dphi),
+                         u[0] * math.sin(0.5 * dphi) + u[1] * math.cos(0.5 * dphi)])
+        p = p + ARC_STEP_M * half
+        u = np.array([u[0] * c - u[1] * s_, u[0] * s_ + u[1] * c])
+        turned += abs(dphi)
+        pts.append(p.copy())
+    return np.array(pts)
+
+
 def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: np.ndarray):
-    """(path, start direction): ``path`` with a short first leg along the own ship's current
-    course when the path turns away from it at the start, and that course as the smoothing's
-    start tangent, so the curve leaves the start the way the boat actually does (the tree plans
-    positions only).  Kept only if the new legs are valid under the planner's own checks;
-    otherwise (path, None)."""
+    """(path, start direction): ``path`` with a first stretch along the own ship's current
+    course when the path turns away from it at the start - under way, the arc the boat turns on
+    (:func:`turning_arc`), else (or if the arc is not valid) a short straight leg - and that
+    course as the smoothing's start tangent, so the curve leaves the start the way the boat
+    actually does (the tree plans positions only).  Kept only if the new legs are valid under
+    the planner's own checks; otherwise (path, None)."""
     own = snapshot.ownship
     v = float(own.speed_mps)
     if not math.isfinite(v) or len(path) < 2:
@@ -248,6 +282,17 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
     if turn < LEAD_IN_MIN_TURN_RAD:
         return path, u
     if under_way:
+        # The boat comes round on an arc, not on the spot: at speed v with lateral acceleration
+        # a it turns on a radius of about v^2 / a (10 m at 2 m/s), and a plan drawn as a sharp
+        # corner is judged (land, targets) where the boat does not go - a hard turn toward a
+        # shore 5 m off ran it aground in the safety campaign.  Try the arc first.
+        arc = turning_arc(path[0], course, path[1], lead_m=v * LEAD_IN_S,
+                          radius_m=max(v * v / max(float(snapshot.limits.max_lateral_accel_mps2), 1e-3),
+                                       MIN_TURN_RADIUS_M))
+        cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[1:]]))
+        valid, _, _, _ = K.evaluate_path(prep.rd, prep.cfg, cand)
+        if valid:
+            return cand, u
         leads = (v * LEAD_IN_S, 0.5 * v * LEAD_IN_S)
     else:
         full = STANDSTILL_LEAD_M * min(1.0, turn / (0.5 * math.pi))

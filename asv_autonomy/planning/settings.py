@@ -34,8 +34,11 @@ class PlannerSettings:
     clearance_margin_m: float = 1.0   # extra land clearance while planning
     time_margin_s: float = 3.0        # target domains swept over +-this (plus the start-up lag)
     # ... and grown by this: tracks are noisy and a target may turn, so plan to pass a little
-    # wider than the domain the exact checks (and the safety campaign) hold the result to.
-    target_margin_m: float = 1.0
+    # wider than the domain the exact checks (and the safety campaign) hold the result to.  The
+    # boat sails the mission, not the curve: the mission polyline may lie up to its cross-track
+    # tolerance (1 m) off the curve and the autopilot tracks it to about a metre, so 1 m of
+    # margin left close passes 0.1-0.3 m inside the domain (safety campaign 5a: four channel runs).
+    target_margin_m: float = 2.0
     # Post-optimisation of the extracted path on the same objective (shortcuts + vertex moves).
     refine_iterations: int = 400
     # Re-refinements on the arrival schedule fitted to the timed trajectory (traffic only).
