@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from asv_autonomy.planning.passing import PassingSide, conflicts, path_sides, side_rays, still_applies
+from asv_autonomy.planning.passing import PassingSide, path_sides, side_rays, still_applies
 from asv_autonomy.world.tracks import TargetState
 
 # A crosser from starboard: 40 m east of the own ship's track, heading west at 2 m/s, crossing
@@ -59,17 +59,6 @@ def test_a_side_is_forgotten_when_the_target_changes_course_or_speed():
     # a target lying still has no meaningful course: only its speed matters
     still = PassingSide("x", 1, 0.0, 0.1)
     assert still_applies(still, replace(CROSSER, speed_mps=0.2, course_rad=2.0))
-
-
-def test_conflicts_name_only_flipped_targets_whose_motion_is_unchanged():
-    other = TargetState("y", -40.0, 50.0, 2.0, math.radians(90.0), 0.0, 10.0, 3.0)
-    kept = (PassingSide("x", 1, CROSSER.course_rad, 2.0), PassingSide("y", 1, other.course_rad, 2.0))
-    now = (PassingSide("x", -1, CROSSER.course_rad, 2.0), PassingSide("y", 1, other.course_rad, 2.0))
-    assert conflicts(kept, now, (CROSSER, other)) == ("x",)
-    turned = replace(CROSSER, course_rad=0.0)
-    assert conflicts(kept, now, (turned, other)) == ()
-    assert conflicts(kept, now, (other,)) == ()         # the flipped target is gone
-    assert conflicts((), now, (CROSSER, other)) == ()
 
 
 def test_the_side_ray_of_an_astern_pass_lies_off_the_crossers_bow():

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geo import cumulative_length_m, wrap_angle_rad
+
 # A target counts only if the path comes within this many domain radii of it: the side of a
 # target passed far off is no decision anyone needs to keep.
 RELEVANCE_DOMAINS = 2.5
@@ -56,8 +58,7 @@ class PassingSide:
 def resample(path_enu_m: np.ndarray, step_m: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """(points (K, 2), arc length (K,)) of a polyline at about ``step_m`` spacing."""
     p = np.asarray(path_enu_m, dtype=np.float64).reshape(-1, 2)
-    seg = np.hypot(*np.diff(p, axis=0).T)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
+    s = cumulative_length_m(p)
     if len(p) < 2 or s[-1] <= 0.0:
         return p[:1], s[:1]
     q = np.linspace(0.0, s[-1], max(2, int(math.ceil(s[-1] / step_m)) + 1))
@@ -81,14 +82,15 @@ def passing_sides(east_m, north_m, t_s, targets, safety_radius_m: float) -> tupl
             # opposite the middle of the swept arc, as a nautical bearing from the target
             ray_math = float(theta[0]) + 0.5 * winding + math.pi
             bearing = 0.5 * math.pi - ray_math
-            ref = float(tg.course_rad) if float(tg.speed_mps) >= STEADY_SPEED_MPS else 0.0
             out.append(PassingSide(tg.track_id, 1 if winding > 0 else -1, float(tg.course_rad), float(tg.speed_mps),
-                                   _wrap(bearing - ref), RAY_DOMAINS * tg.domain_radius_m(safety_radius_m)))
+                                   float(wrap_angle_rad(bearing - _ray_reference_rad(tg))),
+                                   RAY_DOMAINS * tg.domain_radius_m(safety_radius_m)))
     return tuple(out)
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+def _ray_reference_rad(target) -> float:
+    """What a ray's bearing is relative to: the target's course, or north for a target lying still."""
+    return float(target.course_rad) if float(target.speed_mps) >= STEADY_SPEED_MPS else 0.0
 
 
 def side_rays(kept_sides, targets) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -101,8 +103,7 @@ def side_rays(kept_sides, targets) -> tuple[np.ndarray, tuple[str, ...]]:
         k = by_id.get(tg.track_id)
         if k is None or k.ray_length_m <= 0.0 or not still_applies(k, tg):
             continue
-        ref = float(tg.course_rad) if float(tg.speed_mps) >= STEADY_SPEED_MPS else 0.0
-        b = ref + k.ray_rad
+        b = _ray_reference_rad(tg) + k.ray_rad
         rays[j] = (math.sin(b), math.cos(b), k.ray_length_m)
         ids.append(tg.track_id)
     return rays, tuple(ids)
@@ -120,19 +121,5 @@ def still_applies(kept: PassingSide, target) -> bool:
         return False
     if min(float(target.speed_mps), kept.speed_mps) < STEADY_SPEED_MPS:
         return True
-    d = (float(target.course_rad) - kept.course_rad + math.pi) % (2.0 * math.pi) - math.pi
-    return abs(d) <= COURSE_CHANGE_RAD
+    return abs(float(wrap_angle_rad(float(target.course_rad) - kept.course_rad))) <= COURSE_CHANGE_RAD
 
-
-def conflicts(kept_sides, sides, targets) -> tuple[str, ...]:
-    """Track ids that ``sides`` passes on the other side from ``kept_sides``, among the targets
-    whose motion has not changed since the kept side was chosen."""
-    now = {tg.track_id: tg for tg in targets}
-    mine = {s.track_id: s.side for s in sides}
-    out = []
-    for k in kept_sides or ():
-        tg = now.get(k.track_id)
-        side = mine.get(k.track_id)
-        if tg is not None and side is not None and side != k.side and still_applies(k, tg):
-            out.append(k.track_id)
-    return tuple(out)

@@ -235,23 +235,23 @@ def turning_arc(p0: np.ndarray, course_rad: float, aim: np.ndarray, *, lead_m: f
     ``lead_m`` straight on (helm lag), then an arc of ``radius_m`` turning the short way until it
     heads at ``aim`` (within 10 degrees), at most half a circle."""
     u = np.array([math.sin(course_rad), math.cos(course_rad)])
+    aim = np.asarray(aim, dtype=np.float64)
     p = np.asarray(p0, dtype=np.float64) + lead_m * u
     pts = [p.copy()]
-    d = np.asarray(aim, dtype=np.float64) - p
+    d = aim - p
     left = u[0] * d[1] - u[1] * d[0] > 0.0           # aim to port (counter-clockwise in ENU)
     dphi = (1.0 if left else -1.0) * ARC_STEP_M / radius_m
     c, s_ = math.cos(dphi), math.sin(dphi)
+    ch, sh = math.cos(0.5 * dphi), math.sin(0.5 * dphi)     # each step is sailed along its mid-heading
     turned = 0.0
     while turned < math.pi:
-        d = np.asarray(aim, dtype=np.float64) - p
+        d = aim - p
         if math.hypot(*d) < 1e-6:
             break
         off = math.atan2(u[0] * d[1] - u[1] * d[0], float(u @ d))
         if abs(off) <= ARC_AIMED_RAD:
             break
-        half = np.array([u[0] * math.cos(0.5 * dphi) - u[1] * math.sin(0.5 * dphi),
-                         u[0] * math.sin(0.5 * dphi) + u[1] * math.cos(0.5 * dphi)])
-        p = p + ARC_STEP_M * half
+        p = p + ARC_STEP_M * np.array([u[0] * ch - u[1] * sh, u[0] * sh + u[1] * ch])
         u = np.array([u[0] * c - u[1] * s_, u[0] * s_ + u[1] * c])
         turned += abs(dphi)
         pts.append(p.copy())
@@ -524,16 +524,12 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     # escape rule for the plan's own start at its own start time, as the planner applied it
     escaping = escape_mask(rd.targets, problem.start_enu_m, float(traj.t_s[0]), window, settings.target_margin_m)
     later = ""
-    if target_horizon_s is None:
-        if enters_target_domain(rd.targets, e, n, t, problem.start_enu_m, escaping):
-            return PlanCheck(False, "target_domain", hmax, dmin)
-    else:
-        soon = t <= t_from + float(target_horizon_s)
-        if enters_target_domain(rd.targets, e[soon], n[soon], t[soon], problem.start_enu_m, escaping):
-            return PlanCheck(False, "target_domain", hmax, dmin)
-        if not np.all(soon) and enters_target_domain(rd.targets, e[~soon], n[~soon], t[~soon],
-                                                     problem.start_enu_m, escaping):
-            later = "target_domain_later"
+    soon = t <= t_from + (math.inf if target_horizon_s is None else float(target_horizon_s))
+    if enters_target_domain(rd.targets, e[soon], n[soon], t[soon], problem.start_enu_m, escaping):
+        return PlanCheck(False, "target_domain", hmax, dmin)
+    if not np.all(soon) and enters_target_domain(rd.targets, e[~soon], n[~soon], t[~soon],
+                                                 problem.start_enu_m, escaping):
+        later = "target_domain_later"
     if settings.hard_risk_limit is not None and hmax > settings.hard_risk_limit:
         return PlanCheck(False, "hard_risk_limit", hmax, dmin)
     return PlanCheck(True, "", hmax, dmin, later)

@@ -71,7 +71,7 @@ class WorldSnapshot:
     # slower try, so the answer still comes in time.
     reference_speed_fraction: float = 1.0
     # ... and the side it passes each target on (planning.passing.PassingSide, with the target's
-    # motion then): the planner keeps to those sides unless they cost clearly more.
+    # motion then): the planner keeps to those sides while any path on them is valid.
     reference_sides: tuple = ()
 
     def with_targets(self, targets) -> "WorldSnapshot":
