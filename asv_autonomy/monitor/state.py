@@ -460,6 +460,8 @@ class MonitorState:
             return {"level": "alarm", "text": f"ALARM - no validated plan, vessel asked to hold: {st.reason}"}
         if st.state == "holding":
             return {"level": "warn", "text": f"HOLDING - {st.reason}"}
+        if st.state == "giving_way":
+            return {"level": "warn", "text": f"GIVING WAY - {st.reason}"}
         if st.state in ("starting", "waiting", "planning"):
             return {"level": "info", "text": f"{st.state}: {st.reason}"}
         return None

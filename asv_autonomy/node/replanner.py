@@ -148,6 +148,8 @@ class Replanner:
         self.holds = 0                 # HOLD commands sent (no validated plan, stale own ship, goal done)
         self.slow_plans = 0            # adopted plans below cruise speed (the planner's speed ladder)
         self.late_plans = 0            # adopted after max_result_age_s: the boat was still on them
+        self.give_way_plans = 0        # validated plans not followed: they advised holding for traffic
+        self._give_way_since: float | None = None   # plan clock when the current give-way hold began
 
     # ------------------------------------------------------------------ control
     def start(self) -> None:
@@ -206,6 +208,7 @@ class Replanner:
             self._set_state("goal_reached", f"goal {route.goal_id} reached", False)
             with self._lock:
                 self.served = None
+            self._give_way_since = None
             self._hold("goal_reached")
             return None
         if adv == "next":
@@ -277,7 +280,7 @@ class Replanner:
             self._plan_seq += 1
             seq = self._plan_seq
             self.replans[trigger] += 1
-            first = self.served is None and not self.alarm
+            first = self.served is None and not self.alarm and self._give_way_since is None
         if first:
             self._set_state("planning", f"first plan ({trigger})", False)
         self._last_start_s = snap.stamp_s
@@ -294,6 +297,8 @@ class Replanner:
             snap_in = replace(snap, reference_path_enu_m=served.plan.waypoints_enu_m,
                               reference_speed_fraction=served.plan.speed_fraction,
                               reference_sides=tuple(served.plan.extra.get("passing_sides", ())))
+        if self._give_way_since is not None:
+            snap_in = replace(snap_in, giving_way=True)
         try:
             plan = self.planner(snap_in, plan_id, self.config.seed + seq,
                                 (lambda: self._should_abort(snap, gv)) if may_abort else (lambda: False),
@@ -342,6 +347,8 @@ class Replanner:
                     log.info("discarding plan %s: invalid against newer snapshot (%s)", plan_id, chk.reason)
                     self._discarded()
                     return
+        if self._gives_way(plan, now):
+            return
         served = ServedPlan(plan, snap, route.goal_id, gv, trigger, now)
         if late:
             log.info("plan %s adopted late (snapshot %.2f s old): the boat is still on it and it passed the "
@@ -356,6 +363,9 @@ class Replanner:
         if frac < 1.0:
             with self._lock:
                 self.slow_plans += 1
+        if self._give_way_since is not None:
+            log.info("plan %s: resuming after giving way for %.1f s", plan_id, now - self._give_way_since)
+            self._give_way_since = None
         self._set_state("tracking", f"plan {plan_id} ({trigger}){slowed}", False)
         self._last_check_s = now
         if self.vehicle is not None:
@@ -364,6 +374,29 @@ class Replanner:
                 self._holding = False
             self.vehicle.send_plan(plan, self.datum)
         self.events.on_plan(served)
+
+    def _gives_way(self, plan: Plan, now: float) -> bool:
+        """Hold instead of following a validated plan that advises waiting for traffic to pass
+        (planning.give_way), for at most replan.max_give_way_s in a row.  True if held."""
+        advice = plan.extra.get("give_way")
+        if advice is None or not advice.wait:
+            return False
+        since = self._give_way_since
+        if since is not None and now - since > self.config.max_give_way_s:
+            log.warning("plan %s: gave way for %.0f s (replan.max_give_way_s); following it although %s",
+                        plan.plan_id, now - since, advice.describe())
+            return False
+        with self._lock:
+            self.served = None
+            self.give_way_plans += 1
+        if since is None:
+            self._give_way_since = now
+            log.warning("giving way to %s: holding instead of following plan %s - %s",
+                        advice.target_id, plan.plan_id, advice.describe())
+        self._set_state("giving_way", f"holding for {advice.target_id} to pass: {advice.describe()}", False)
+        self._hold(f"giving way to {advice.target_id}")
+        self.poke()
+        return True
 
     def _too_late(self, plan: Plan, snap: WorldSnapshot, newest: WorldSnapshot, now: float) -> str:
         """Why a result older than max_result_age_s cannot be used ("" if it can, after the check):
@@ -447,6 +480,7 @@ class Replanner:
     def _alarm(self, reason: str) -> None:
         with self._lock:
             self.served = None
+        self._give_way_since = None
         self._set_state("alarm", reason, True)
         self._hold(reason)
 
@@ -488,6 +522,7 @@ class Replanner:
             ts = list(self.times_s)
             return {"runs": self.runs, "failures": self.failures, "discarded": self.discarded + self.superseded,
                     "holds": self.holds, "slow_plans": self.slow_plans, "late_plans": self.late_plans,
+                    "give_way_plans": self.give_way_plans,
                     "last_time_s": ts[-1] if ts else None,
                     "mean_time_s": float(np.mean(ts)) if ts else None,
                     "max_time_s": float(np.max(ts)) if ts else None,

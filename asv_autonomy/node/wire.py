@@ -207,7 +207,7 @@ SPECS: dict[str, tuple[F, ...]] = {
     ),
     "asv.status/v1": _envelope("asv.status/v1", ("none",), "the status") + (
         F("state", "string", "Node state.", enum=("starting", "waiting", "planning", "tracking", "holding",
-                                                  "alarm", "goal_reached", "stopping")),
+                                                  "giving_way", "alarm", "goal_reached", "stopping")),
         F("alarm", "boolean", "True when no validated plan can be served (the vehicle is asked to hold)."),
         F("reason", "string", "Human-readable reason for the state.", max_len=512),
         F("uptime_s", "number", "Seconds since the node started.", lo=0.0),
@@ -230,7 +230,9 @@ SPECS: dict[str, tuple[F, ...]] = {
             F("slow_plans", "integer", "Plans adopted below cruise speed: slowed for traffic (speed ladder).",
               required=False, lo=0),
             F("late_plans", "integer", "Plans adopted although older than replan.max_result_age_s: the boat "
-              "was still on them and they passed the check against the newest snapshot.", required=False, lo=0))),
+              "was still on them and they passed the check against the newest snapshot.", required=False, lo=0),
+            F("give_way_plans", "integer", "Validated plans not followed because they advised holding for "
+              "traffic to pass (planning.give_way).", required=False, lo=0))),
         F("tracks", "object", "Live tracks in the store.", items=(
             F("ais", "integer", "", lo=0), F("radar", "integer", "", lo=0), F("fused", "integer", "", lo=0))),
         F("vehicle", "any", "Vehicle link state as reported by the commander (free-form object)."),

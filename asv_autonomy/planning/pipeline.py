@@ -22,6 +22,7 @@ from ..risk.map import RiskMapGrid, risk_map
 from ..risk.model import RiskModel
 from ..world.snapshot import WorldSnapshot
 from . import rrt_kernel as K
+from .give_way import advise as give_way_advice
 from .passing import passing_sides, side_rays
 from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
                        ValidityChecker, check_reachable, escape_mask, make_cfg)
@@ -445,6 +446,12 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     j_smooth = settings.alpha * d_smooth + (1 - settings.alpha) * settings.beta * b_smooth
     planning_time = clock() - t_begin
     sides = passing_sides(traj.east_m, traj.north_m, traj.t_s, snapshot.targets, float(snapshot.limits.safety_radius_m))
+    wait = None
+    if snapshot.targets:
+        wait = give_way_advice(traj, snapshot.ownship, snapshot.limits, prep.rd.targets,
+                               [t.track_id for t in snapshot.targets], horizon_s=settings.give_way_horizon_s,
+                               close_m=settings.give_way_close_m, gain_m=settings.give_way_gain_m,
+                               waiting=bool(snapshot.giving_way), resume_extra_m=settings.give_way_resume_m)
     return Plan(
         plan_id=plan_id or uuid.uuid4().hex[:12],
         snapshot_stamp_s=float(snapshot.stamp_s), alpha=settings.alpha, beta=settings.beta,
@@ -462,7 +469,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         extra={"speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference), "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps),
                "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
                "passing_sides": sides, "side_kept": () if side_released else side_kept,
-               "side_released": side_released, "raw_path_enu_m": raw_path, "stats": result.stats,
+               "side_released": side_released, "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},
     )
 

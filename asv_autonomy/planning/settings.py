@@ -59,6 +59,16 @@ class PlannerSettings:
     # ... and keeps, round each target, the side the plan being followed passes it on (ahead /
     # astern, port / starboard; planning.passing) while any path on that side is valid.
     keep_passing_side: bool = True
+    # Give way by stopping (planning.give_way, COLREG rule 8(e)): a plan that passes a moving
+    # target's domain by less than give_way_close_m within give_way_horizon_s, when braking to a
+    # stop now would keep give_way_gain_m more from every moving target, advises waiting - the
+    # node holds and re-plans instead of following it.  While waiting, a plan must pass by
+    # give_way_close_m + give_way_resume_m to be followed (no stop-go at the threshold).
+    # give_way_close_m = 0 turns it off.
+    give_way_close_m: float = 4.0
+    give_way_gain_m: float = 3.0
+    give_way_horizon_s: float = 30.0
+    give_way_resume_m: float = 1.0
 
     def __post_init__(self):
         def bad(name, msg):
@@ -84,7 +94,8 @@ class PlannerSettings:
             bad("goal_bias", "must be in [0, 1)")
         if self.risk_bias < 0:
             bad("risk_bias", "must be >= 0")
-        for name in ("clearance_margin_m", "time_margin_s", "target_margin_m"):
+        for name in ("clearance_margin_m", "time_margin_s", "target_margin_m", "give_way_close_m", "give_way_gain_m",
+                     "give_way_resume_m"):
             if getattr(self, name) < 0:
                 bad(name, "must be >= 0")
         if self.schedule_passes < 0:
@@ -108,6 +119,8 @@ class PlannerSettings:
             bad("keep_passing_side", f"expected true or false, got {self.keep_passing_side!r}")
         if self.slow_max_time_s <= 0:
             bad("slow_max_time_s", "must be > 0")
+        if self.give_way_horizon_s <= 0:
+            bad("give_way_horizon_s", "must be > 0")
 
     @classmethod
     def from_dict(cls, data: dict, **overrides) -> "PlannerSettings":

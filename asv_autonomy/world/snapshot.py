@@ -73,6 +73,9 @@ class WorldSnapshot:
     # ... and the side it passes each target on (planning.passing.PassingSide, with the target's
     # motion then): the planner keeps to those sides while any path on them is valid.
     reference_sides: tuple = ()
+    # ... and whether the boat is holding to give way (planning.give_way): a plan must then pass
+    # traffic by a wider margin to be followed.
+    giving_way: bool = False
 
     def with_targets(self, targets) -> "WorldSnapshot":
         return replace(self, targets=tuple(targets))
