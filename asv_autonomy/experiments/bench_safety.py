@@ -108,6 +108,8 @@ def summarise_run(report: dict, scenario: dict) -> dict:
         # for traffic (the speed ladder)
         "holds": _holds_en_route(report),
         "slow_plans": (report.get("planner") or {}).get("slow_plans"),
+        # validated plans not followed because holding kept clearer of traffic (planning.give_way)
+        "give_way_plans": (report.get("planner") or {}).get("give_way_plans"),
         # results adopted after max_result_age_s / dropped (stale, invalid on arrival, superseded):
         # how much the machine's load cost the loop
         "late_plans": (report.get("planner") or {}).get("late_plans"),
@@ -214,6 +216,7 @@ def summarise(records: list[dict], alphas) -> list[dict]:
             "replans_mean": float(np.mean([r.get("replans") or 0 for r in ok])) if ok else float("nan"),
             "hold_runs": sum(int(r.get("holds") or 0) > 0 for r in ok),
             "slow_runs": sum(int(r.get("slow_plans") or 0) > 0 for r in ok),
+            "give_way_runs": sum(int(r.get("give_way_plans") or 0) > 0 for r in ok),
             "failed_runs": sorted(r["key"] for r in rs if failed(r)),
         })
     return rows
@@ -245,8 +248,9 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
         "Overheads versus the straight line (time at cruise speed, from rest).", "",
         "| alpha | runs | reached goal | collisions | hull contacts | groundings | domain dist. min / p5 / median (m) "
         "| shore dist. (channel runs) min / p5 / median (m) | min clearance to non-navigable water (m) | time overhead median / p95 | path overhead median / p95 "
-        "| replans per run median (mean) | runs with a HOLD en route | runs slowed for traffic | errors |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| replans per run median (mean) | runs with a HOLD en route | runs slowed for traffic | runs that gave way "
+        "(held for traffic) | errors |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
@@ -255,7 +259,7 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
             f"| {f(r['shore_min'])} / {f(r['shore_p5'])} / {f(r['shore_p50'])} | {f(r['clearance_min'])} "
             f"| {pct(r['time_ovh_p50'])} / {pct(r['time_ovh_p95'])} | {pct(r['path_ovh_p50'])} / {pct(r['path_ovh_p95'])} "
             f"| {f(r['replans_p50'], 0)} ({f(r['replans_mean'])}) | {r.get('hold_runs', '-')} | {r.get('slow_runs', '-')} "
-            f"| {r['errors']} |")
+            f"| {r.get('give_way_runs', '-')} | {r['errors']} |")
     lines += ["", "Per template: runs / failed runs / min domain distance (m)", "",
               "| template | " + " | ".join(f"alpha {a:g}" for a in alphas) + " |",
               "|---|" + "---|" * len(alphas)]
