@@ -486,3 +486,12 @@ def test_a_plan_that_advises_waiting_is_not_followed_the_boat_holds_then_resumes
     assert rp.step() == "no_plan"
     assert rp.state == "tracking" and veh.calls[-1][0] == "send_plan"
     assert rp.planner_stats()["give_way_plans"] == 3
+    # ... and for as long again plans are followed even if they advise waiting
+    verdicts[:] = [True]
+    clock.t = 25.0
+    world.set_ownship(own(25.0))
+    assert rp.step(forced={"risk"}) == "risk" and rp.state == "tracking" and veh.calls[-1][0] == "send_plan"
+    verdicts[:] = [True]
+    clock.t = 29.0
+    world.set_ownship(own(29.0))
+    assert rp.step(forced={"risk"}) == "risk" and rp.state == "giving_way"

@@ -96,8 +96,8 @@ class ReplanConfig:
     # in the traffic's way.  The conflict invalidates the plan once it comes within the horizon.
     check_horizon_s: float = 20.0
     # Giving way by stopping (planning.give_way): the node holds instead of following a plan that
-    # advises waiting - for at most this long per encounter, then it follows the (validated) plan:
-    # a target that loiters must not keep the boat stopped for ever.
+    # advises waiting - for at most this long in a row, then it follows the (validated) plan and
+    # does not give way again for as long: a target that loiters must not keep the boat stopped.
     max_give_way_s: float = 60.0
     seed: int = 0
     executor: str = "thread"           # "process": plan in a child process (no GIL contention with ingest)

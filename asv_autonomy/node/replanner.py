@@ -150,6 +150,7 @@ class Replanner:
         self.late_plans = 0            # adopted after max_result_age_s: the boat was still on them
         self.give_way_plans = 0        # validated plans not followed: they advised holding for traffic
         self._give_way_since: float | None = None   # plan clock when the current give-way hold began
+        self._give_way_off_until = -math.inf         # after holding max_give_way_s: no giving way until then
 
     # ------------------------------------------------------------------ control
     def start(self) -> None:
@@ -381,10 +382,17 @@ class Replanner:
         advice = plan.extra.get("give_way")
         if advice is None or not advice.wait:
             return False
+        if now < self._give_way_off_until:
+            return False
         since = self._give_way_since
         if since is not None and now - since > self.config.max_give_way_s:
-            log.warning("plan %s: gave way for %.0f s (replan.max_give_way_s); following it although %s",
-                        plan.plan_id, now - since, advice.describe())
+            # ... and for as long again: a target loitering nearby must not stop the boat every
+            # other second either
+            log.warning("plan %s: gave way for %.0f s (replan.max_give_way_s); following it although %s; "
+                        "no giving way for the next %.0f s", plan.plan_id, now - since, advice.describe(),
+                        self.config.max_give_way_s)
+            self._give_way_since = None
+            self._give_way_off_until = now + self.config.max_give_way_s
             return False
         with self._lock:
             self.served = None
