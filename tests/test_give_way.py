@@ -72,9 +72,10 @@ def test_no_wait_when_stopping_is_worse_the_pass_is_wide_or_it_is_off():
     wide = np.array([row(40.0, 30.0, 270.0, 2.0, 5.0 * math.sqrt(2.0) - 5.0)])
     a = advise(tr, OWN, LIMITS, wide, ["tgt-1"], horizon_s=30.0, close_m=4.0, gain_m=3.0)
     assert a.plan_margin_m == pytest.approx(5.0, abs=0.05) and not a.wait
-    # switched off
+    # switched off: no verdict, the margins are still reported
     close = np.array([row(40.0, 30.0, 270.0, 2.0, 6.0)])
-    assert not advise(tr, OWN, LIMITS, close, ["tgt-1"], horizon_s=30.0, close_m=0.0, gain_m=3.0).wait
+    off = advise(tr, OWN, LIMITS, close, ["tgt-1"], horizon_s=30.0, close_m=0.0, gain_m=3.0)
+    assert not off.wait and off.plan_margin_m == pytest.approx(5.0 * math.sqrt(2.0) - 6.0, abs=0.05)
     # the pass is beyond the horizon: nothing to wait for yet
     assert not advise(tr, OWN, LIMITS, close, ["tgt-1"], horizon_s=8.0, close_m=4.0, gain_m=3.0).wait
 
@@ -110,7 +111,7 @@ def test_the_pipeline_attaches_advice_to_plans_among_traffic():
     ship = TargetState("tgt-1", 30.0, 26.0, 1.8, math.radians(270.0), 0.0, length_m=14.9, beam_m=3.5)
     snap = WorldSnapshot(0.0, Datum(63.44, 10.4), chart, LIMITS, own, Goal(0.0, 120.0), (ship,))
     risk = load_risk_model()
-    settings = PlannerSettings(alpha=0.5, max_time_s=1.0, time_budget_s=0.3)
+    settings = PlannerSettings(alpha=0.5, max_time_s=1.0, time_budget_s=0.3, give_way_close_m=4.0)
     p = plan(snap, settings, risk, seed=3)
     a = p.extra["give_way"]
     assert isinstance(a, WaitAdvice)
@@ -123,5 +124,6 @@ def test_the_pipeline_attaches_advice_to_plans_among_traffic():
     # stopped about 5 m on, the boat is ~21 m from the crossing ship's track: 8 m beyond its domain
     assert a.hold_margin_m == pytest.approx(26.0 - 5.0 - tg[0, 5], abs=0.6)
     assert a.wait == (a.plan_margin_m < settings.give_way_close_m and a.hold_margin_m >= a.plan_margin_m + 3.0)
-    # no traffic, no advice
+    # no traffic, no advice; off by default
     assert plan(snap.with_targets(()), settings, risk, seed=3).extra["give_way"] is None
+    assert PlannerSettings().give_way_close_m == 0.0

@@ -11,8 +11,8 @@ pass well clear.
 
 So every plan among traffic carries a :class:`WaitAdvice`: the plan's closest approach
 beyond any moving target's domain within the horizon, the same for the boat braking to a
-stop now on its present course, and the verdict ``wait``.  The node does not follow a plan
-that advises waiting: it holds (state ``giving_way``) and re-plans, and follows the first
+stop now on its present course, and the verdict ``wait`` (never, with the default settings:
+see ``PlannerSettings.give_way_close_m``).  The node does not follow a plan that advises waiting: it holds (state ``giving_way``) and re-plans, and follows the first
 plan that no longer advises it.  Pure functions over the snapshot and the timed trajectory.
 """
 
@@ -75,12 +75,12 @@ def advise(trajectory, ownship, limits, targets: np.ndarray, target_ids, *, hori
            close_m: float, gain_m: float, waiting: bool = False, resume_extra_m: float = 0.0) -> WaitAdvice:
     """Wait if the plan passes a moving target's domain by less than ``close_m`` (plus
     ``resume_extra_m`` while already waiting: no stop-go at the threshold) and stopping now
-    keeps at least ``gain_m`` more from every moving target's domain.  ``close_m`` <= 0 turns it
-    off.  ``ownship`` is the state the plan starts from; the trajectory starts at its stamp."""
+    keeps at least ``gain_m`` more from every moving target's domain.  ``close_m`` <= 0 turns the
+    verdict off (the margins are still reported).  ``ownship`` is the state the plan starts from; the trajectory starts at its stamp."""
     tg = np.asarray(targets, dtype=np.float64).reshape(-1, 6)
     moving = np.hypot(tg[:, 2], tg[:, 3]) >= MIN_TARGET_SPEED_MPS if len(tg) else np.zeros(0, dtype=bool)
     t = np.asarray(trajectory.t_s, dtype=float)
-    if not np.any(moving) or len(t) == 0 or close_m <= 0:
+    if not np.any(moving) or len(t) == 0:
         return WaitAdvice(False, "", math.inf, math.inf, float(horizon_s))
     t0 = float(t[0])
     # The trajectory's samples are 0.2 s apart; extend them to the horizon at the end (a plan
@@ -98,5 +98,5 @@ def advise(trajectory, ownship, limits, targets: np.ndarray, target_ids, *, hori
     j = int(np.argmin(plan_m))
     plan_min, hold_min = float(plan_m[j]), float(np.min(hold_m))
     close = close_m + (resume_extra_m if waiting else 0.0)
-    wait = plan_min < close and hold_min >= plan_min + gain_m
+    wait = close_m > 0 and plan_min < close and hold_min >= plan_min + gain_m
     return WaitAdvice(bool(wait), str(ids[j]), plan_min, hold_min, float(horizon_s))

@@ -64,12 +64,14 @@ class PlannerSettings:
     # stop now would keep give_way_gain_m more from every moving target, advises waiting - the
     # node holds and re-plans instead of following it.  While waiting, a plan must pass by
     # give_way_close_m + give_way_resume_m to be followed (no stop-go at the threshold).
-    # give_way_close_m = 0 turns it off.  The horizon is short on purpose: with 30 s the node
-    # stopped for a ferry 115 m off, which the next replans would have passed clear anyway
-    # (safety campaign 6a: the baseline's time overhead went from 9 % to 41 %).
-    give_way_close_m: float = 4.0
+    # Off by default (give_way_close_m = 0): safety campaign 6 (docs/bench_safety_6.md) showed
+    # no gain - 4 risk-aware domain violations in 150 runs with it (30 s horizon) against 2
+    # without, and worse with a 15 s horizon.  Stopping trusts the constant-velocity prediction:
+    # a stopped boat cannot get out of the way of a target that does not do what it predicts.
+    # Try give_way_close_m = 4, give_way_horizon_s = 30.
+    give_way_close_m: float = 0.0
     give_way_gain_m: float = 3.0
-    give_way_horizon_s: float = 15.0
+    give_way_horizon_s: float = 30.0
     give_way_resume_m: float = 1.0
 
     def __post_init__(self):
