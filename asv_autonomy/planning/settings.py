@@ -65,9 +65,9 @@ class PlannerSettings:
     # node holds and re-plans instead of following it.  While waiting, a plan must pass by
     # give_way_close_m + give_way_resume_m to be followed (no stop-go at the threshold).
     # Off by default (give_way_close_m = 0): safety campaign 6 (docs/bench_safety_6.md) showed
-    # no gain - pooled, 4 risk-aware domain violations in 200 runs with it (30 s horizon) against
-    # 5 in 208 without, 3 in 58 with a 15 s horizon - and the baseline's median time overhead
-    # went from 9 % to 41 %.  Stopping trusts the constant-velocity prediction:
+    # no significant gain - pooled, 4 risk-aware domain violations in 200 runs with it (30 s
+    # horizon) against 9 in 300 without, 3 in 58 with a 15 s horizon - and the baseline's median
+    # time overhead went from 9 % to 41 %.  Stopping trusts the constant-velocity prediction:
     # a stopped boat cannot get out of the way of a target that does not do what it predicts.
     # Try give_way_close_m = 4, give_way_horizon_s = 30.
     give_way_close_m: float = 0.0
