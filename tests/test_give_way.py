@@ -58,7 +58,7 @@ def test_a_target_crossing_close_ahead_advises_waiting():
     assert a.wait and a.target_id == "tgt-1"
     assert a.plan_margin_m == pytest.approx(5.0 * math.sqrt(2.0) - 6.0, abs=0.05)
     assert a.hold_margin_m == pytest.approx(25.0 - 6.0, abs=0.05)
-    assert "tgt-1" in a.describe() and a.as_dict()["wait"] is True
+    assert "tgt-1" in a.describe()
 
 
 def test_no_wait_when_stopping_is_worse_the_pass_is_wide_or_it_is_off():

@@ -12,8 +12,9 @@ pass well clear.
 So every plan among traffic carries a :class:`WaitAdvice`: the plan's closest approach
 beyond any moving target's domain within the horizon, the same for the boat braking to a
 stop now on its present course, and the verdict ``wait`` (never, with the default settings:
-see ``PlannerSettings.give_way_close_m``).  The node does not follow a plan that advises waiting: it holds (state ``giving_way``) and re-plans, and follows the first
-plan that no longer advises it.  Pure functions over the snapshot and the timed trajectory.
+see ``PlannerSettings.give_way_close_m``).  The node does not follow a plan that advises
+waiting: it holds (state ``giving_way``) and re-plans, and follows the first plan that no
+longer advises it.  Pure functions over the snapshot and the timed trajectory.
 """
 
 from __future__ import annotations
@@ -41,10 +42,6 @@ class WaitAdvice:
     def describe(self) -> str:
         return (f"holding keeps {self.hold_margin_m:.1f} m clear of the domains of moving traffic, the best "
                 f"path only {self.plan_margin_m:.1f} m (closest to {self.target_id}) within {self.horizon_s:.0f} s")
-
-    def as_dict(self) -> dict:
-        return {"wait": self.wait, "target_id": self.target_id, "plan_margin_m": self.plan_margin_m,
-                "hold_margin_m": self.hold_margin_m, "horizon_s": self.horizon_s}
 
 
 def stopping_track(east_m: float, north_m: float, speed_mps: float, course_rad: float, t_rel_s,
@@ -76,7 +73,8 @@ def advise(trajectory, ownship, limits, targets: np.ndarray, target_ids, *, hori
     """Wait if the plan passes a moving target's domain by less than ``close_m`` (plus
     ``resume_extra_m`` while already waiting: no stop-go at the threshold) and stopping now
     keeps at least ``gain_m`` more from every moving target's domain.  ``close_m`` <= 0 turns the
-    verdict off (the margins are still reported).  ``ownship`` is the state the plan starts from; the trajectory starts at its stamp."""
+    verdict off (the margins are still reported).  ``ownship`` is the state the plan starts
+    from; the trajectory starts at its stamp."""
     tg = np.asarray(targets, dtype=np.float64).reshape(-1, 6)
     moving = np.hypot(tg[:, 2], tg[:, 3]) >= MIN_TARGET_SPEED_MPS if len(tg) else np.zeros(0, dtype=bool)
     t = np.asarray(trajectory.t_s, dtype=float)
