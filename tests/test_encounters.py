@@ -113,6 +113,41 @@ def test_campaign_is_resumable_and_writes_reproducing_failures(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_a_failing_run_keeps_its_recording_beside_its_scenario(tmp_path, monkeypatch):
+    """run_one records the run; a failing one's recording is kept in failures/ with a header that
+    names the scenario file beside it (so `plot` finds the chart), a passing one's is not kept."""
+    from asv_autonomy.experiments import plot as plot_mod
+    from asv_autonomy.monitor.record import Recorder, read_header
+    from asv_autonomy.node import demo
+
+    arrive = {"value": False}
+
+    def fake_run_demo(args, out=None):
+        assert args.record, "the campaign asked for a recording"
+        r = Recorder(args.record, meta={"scenario": args.scenario, "vessel_id": args.vessel_id})
+        r.tap("sample", "asv/x/status", "put", b'{"state": "tracking"}', None)
+        r.close()
+        return {"arrived": arrive["value"], "arrival_time_s": 80.0, "path_length_m": 140.0,
+                "min_distance_target_m": {"tgt-1": 30.0}, "min_hull_margin_m": {"tgt-1": 20.0}, "collisions": 0,
+                "groundings": 0, "replans": 3, "planner": {}, "autopilot": {"final_enu_m": [0.0, 1.0]}}
+
+    monkeypatch.setattr(demo, "run_demo", fake_run_demo)
+    task = bench_safety.tasks_for(1, [0.5], 0, enc.TEMPLATES, 8.0, 240.0)[0]
+    rec = bench_safety.run_one({**task, "keep_failed_recording": str(tmp_path)})
+    assert rec["error"] is None and not rec["arrived"] and rec["recording"] == f"{task['encounter']}-a0.5.jsonl.gz"
+    kept = tmp_path / "failures" / rec["recording"]
+    bench_safety.write_failure(rec, tmp_path, 8.0)
+    toml = tmp_path / "failures" / f"{task['encounter']}-a0.5.toml"
+    assert read_header(kept)["scenario"] == toml.name and rec["recording"] in toml.read_text()
+    sc = plot_mod._recorded_scenario(kept)
+    assert sc is not None and sc.name == task["encounter"]
+    arrive["value"] = True
+    task2 = bench_safety.tasks_for(2, [0.5], 0, enc.TEMPLATES, 8.0, 240.0)[1]
+    rec2 = bench_safety.run_one({**task2, "keep_failed_recording": str(tmp_path)})
+    assert rec2["arrived"] and "recording" not in rec2
+    assert sorted(p.name for p in (tmp_path / "failures").iterdir()) == sorted([kept.name, toml.name])
+
+
 def test_summarise_run_counts_domain_violations_not_only_hull_contact():
     sc = enc.make_encounter("head_on", 0)
     rep = {"arrived": True, "arrival_time_s": 80.0, "path_length_m": 140.0, "min_distance_target_m": {"tgt-1": 9.0},

@@ -57,6 +57,10 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-runs", type=int, default=None, help="do at most this many new runs, then stop (chunking)")
     p.add_argument("--out", default="out/bench_safety", help="output directory (results.jsonl, failures/, table)")
     p.add_argument("--doc", default=None, metavar="FILE", help="also write the table as Markdown here (docs/bench_safety.md)")
+    p.add_argument("--no-record", action="store_true",
+                   help="do not keep a recording of each failing run (by default every run is recorded "
+                        "and a failing run's recording is kept beside its scenario file in failures/; "
+                        "replay or plot it with `asv-autonomy plot FILE.jsonl.gz --at T`)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -65,12 +69,15 @@ def run_key(encounter_id: str, alpha: float) -> str:
     return f"{encounter_id}@{alpha:g}"
 
 
-def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, timeout_s: float):
+def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, timeout_s: float,
+               record_path: str | None = None):
     from ..node import demo
     p = argparse.ArgumentParser()
     demo.configure_parser(p)
+    extra = ["--record", record_path] if record_path else []
     return p.parse_args([scenario_path, "--alpha", repr(float(alpha)), "--seed", str(seed), "--speedup",
-                         repr(float(speedup)), "--timeout-s", repr(float(timeout_s)), "--no-monitor", "--headless"])
+                         repr(float(speedup)), "--timeout-s", repr(float(timeout_s)), "--no-monitor", "--headless",
+                         *extra])
 
 
 def summarise_run(report: dict, scenario: dict) -> dict:
@@ -144,27 +151,60 @@ def failed(rec: dict) -> bool:
     return bool(rec.get("error")) or not rec.get("arrived") or rec.get("collision") or rec.get("groundings", 0) > 0
 
 
+def failure_stem(rec: dict) -> str:
+    """File name (without suffix) of a failing run's scenario and recording under failures/."""
+    return f"{rec['encounter']}-a{rec['alpha']:g}"
+
+
 def run_one(task: dict) -> dict:
-    """One closed-loop run (worker entry point; also called in-process).  Never raises."""
+    """One closed-loop run (worker entry point; also called in-process).  Never raises.
+
+    With ``task["keep_failed_recording"]`` (an output directory) the run is recorded and, if it
+    fails, the recording is kept as ``failures/<stem>.jsonl.gz`` there: a closed-loop run is not
+    bit-for-bit repeatable (the anytime planner's budget is wall-clock time, so a replay on a
+    differently loaded machine plans differently), and the recording is what actually happened."""
     import tempfile
     from ..node import demo
     t0 = time.monotonic()
     sc = enc.make_encounter(task["template"], task["seed"])
     rec = {"key": task["key"], "encounter": task["encounter"], "template": task["template"], "seed": task["seed"],
            "alpha": task["alpha"]}
-    try:
-        with tempfile.TemporaryDirectory(prefix="asv-safety-") as td:
+    keep_dir = task.get("keep_failed_recording")
+    with tempfile.TemporaryDirectory(prefix="asv-safety-") as td:
+        recording = Path(td) / "run.jsonl.gz" if keep_dir else None
+        try:
             path = enc.write_scenario(sc, Path(td) / f"{task['encounter']}.toml")
-            args = _demo_args(str(path), task["alpha"], task["seed"], task["speedup"], task["timeout_s"])
+            args = _demo_args(str(path), task["alpha"], task["seed"], task["speedup"], task["timeout_s"],
+                              str(recording) if recording else None)
             report = demo.run_demo(args, out=io.StringIO())
-        rec.update(summarise_run(report, sc))
-        rec["error"] = None
-        _check_truth(rec)
-    except Exception as exc:   # a crashed run is a failure to record, not a reason to stop the campaign
-        log.exception("run %s failed", task["key"])
-        rec["error"] = f"{type(exc).__name__}: {exc}"[:500]
+            rec.update(summarise_run(report, sc))
+            rec["error"] = None
+            _check_truth(rec)
+        except Exception as exc:   # a crashed run is a failure to record, not a reason to stop the campaign
+            log.exception("run %s failed", task["key"])
+            rec["error"] = f"{type(exc).__name__}: {exc}"[:500]
+        if recording is not None and failed(rec) and recording.exists():
+            try:
+                rec["recording"] = keep_recording(recording, Path(keep_dir) / "failures", failure_stem(rec))
+            except OSError as exc:
+                log.warning("run %s: could not keep its recording: %s", task["key"], exc)
     rec["wall_s"] = round(time.monotonic() - t0, 2)
     return rec
+
+
+def keep_recording(src: Path, dest_dir: Path, stem: str) -> str:
+    """Copy a run's recording to ``dest_dir/stem.jsonl.gz`` with its header naming the scenario
+    file beside it (``stem.toml``, relative: the pair can be moved together).  Returns the name."""
+    import gzip
+    import shutil
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    dest = dest_dir / f"{stem}.jsonl.gz"
+    with gzip.open(src, "rt", encoding="utf-8") as fin, gzip.open(dest, "wt", encoding="utf-8") as fout:
+        header = json.loads(fin.readline())
+        header["scenario"] = f"{stem}.toml"
+        fout.write(json.dumps(header) + "\n")
+        shutil.copyfileobj(fin, fout)
+    return dest.name
 
 
 def write_failure(rec: dict, out_dir: Path, speedup: float) -> Path:
@@ -176,10 +216,13 @@ def write_failure(rec: dict, out_dir: Path, speedup: float) -> Path:
                          ("safety domain violated (min %.2f m)" % (rec.get("min_domain_m") or float("nan")),
                           rec.get("collision")),
                          ("grounded", rec.get("groundings", 0) > 0)) if bad)
-    name = f"{rec['encounter']}-a{rec['alpha']:g}.toml"
+    name = failure_stem(rec) + ".toml"
     comment = (f"Failing run of `asv-autonomy bench safety`: {rec['key']}: {why}\n"
                f"reproduce: asv-autonomy demo FILE --alpha {rec['alpha']:g} --seed {rec['seed']} --speedup {speedup:g}\n"
                f"offline:   asv-autonomy plan FILE")
+    if rec.get("recording"):
+        comment += (f"\nthe failing run as it happened: {rec['recording']} (a rerun plans afresh and may pass); "
+                    f"asv-autonomy plot {rec['recording']} --at T")
     return enc.write_scenario(sc, out_dir / "failures" / name, comment)
 
 
@@ -337,8 +380,9 @@ def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: 
 
 def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templates=enc.TEMPLATES,
                  speedup: float = 8.0, timeout_s: float = 240.0, jobs: int = 1, max_runs: int | None = None,
-                 progress: bool = True, runner=run_one) -> tuple[list[dict], list[dict]]:
-    """Run (or resume) the campaign; returns (table rows, all records)."""
+                 progress: bool = True, runner=run_one, record_failures: bool = True) -> tuple[list[dict], list[dict]]:
+    """Run (or resume) the campaign; returns (table rows, all records).  With ``record_failures``
+    every run is recorded and a failing run's recording kept in ``out_dir/failures/``."""
     from tqdm import tqdm
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -348,6 +392,8 @@ def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templat
     todo = [t for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s) if t["key"] not in done]
     if max_runs is not None:
         todo = todo[:max(0, max_runs)]
+    if record_failures:
+        todo = [{**t, "keep_failed_recording": str(out.resolve())} for t in todo]
     wanted = {t["key"] for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s)}
     bar = tqdm(total=len(todo), desc="bench safety", unit="run", disable=not progress)
     fails = sum(failed(r) for r in records if r["key"] in wanted)
@@ -395,7 +441,8 @@ def main(args) -> int:
     t0 = time.monotonic()
     rows, records = run_campaign(args.encounters, alphas, out_dir=args.out, seed0=args.seed0, templates=templates,
                                  speedup=args.speedup, timeout_s=args.timeout_s, jobs=args.jobs,
-                                 max_runs=args.max_runs, progress=not args.no_progress)
+                                 max_runs=args.max_runs, progress=not args.no_progress,
+                                 record_failures=not args.no_record)
     wall = time.monotonic() - t0
     cmd = (f"asv-autonomy bench safety -n {args.encounters} --alphas {','.join(f'{a:g}' for a in alphas if a != BASELINE_ALPHA)}"
            f" --speedup {args.speedup:g} --jobs {args.jobs}")

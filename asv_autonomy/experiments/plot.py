@@ -389,6 +389,9 @@ def _recorded_scenario(path: Path):
         return None
     if not ref:
         return None
+    beside = path.parent / ref    # a relative name is the file beside the recording (bench safety's failures/)
+    if not Path(ref).is_absolute() and beside.is_file():
+        ref = str(beside)
     try:
         return load_scenario(ref)
     except ScenarioError as exc:
