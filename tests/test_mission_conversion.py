@@ -64,13 +64,57 @@ def test_validity_guard_splits_segment_that_cuts_land():
     chart = build_chart(bounds, (island,), resolution_m=0.5)
     curve = arc_curve(25.0, 1.6 * math.pi, 400)
     check = chart_segment_checker(chart, 2.0)
-    loose = MissionSettings(xtrack_tolerance_m=20.0)
+    loose = MissionSettings(xtrack_tolerance_m=20.0, max_leg_turn_deg=180.0)   # only the guard splits
     unguarded = plan_to_mission(plan_from_curve(curve), DATUM, settings=loose)
     guarded = plan_to_mission(plan_from_curve(curve), DATUM, settings=loose, segment_ok=check)
     seg_ok = lambda poly: all(check(*poly[i], *poly[i + 1]) for i in range(len(poly) - 1))
     assert not seg_ok(np.vstack([curve[:1], _nav_enu(unguarded)]))
     assert seg_ok(np.vstack([curve[:1], _nav_enu(guarded)]))
     assert guarded.invalid_segments == 0
+
+
+def _reversal_at_the_start():
+    """A boat heading north at 0.8 m/s comes round 120 degrees to starboard on a 1 m radius
+    (the timed profile keeps it slow there), then runs 20 m east-south-east at 2 m/s."""
+    lead = np.column_stack([np.zeros(3), np.linspace(0.0, 0.5, 3)])
+    a = np.linspace(math.pi, math.pi - math.radians(120.0), 25)      # centre (1, 0.5), from its west side
+    arc = np.column_stack([1.0 + 1.0 * np.cos(a), 0.5 + 1.0 * np.sin(a)])
+    u = np.array([math.sin(math.radians(120.0)), math.cos(math.radians(120.0))])
+    run = arc[-1] + np.linspace(0.0, 20.0, 41)[1:, None] * u
+    curve = np.vstack([lead, arc[1:], run])
+    speed = np.concatenate([np.full(len(lead) + len(arc) - 1, 0.8), np.full(len(run), 2.0)])
+    return curve, speed
+
+
+def test_a_tight_turn_at_the_start_is_kept_as_slow_legs():
+    """Within 1 m of the curve, a first leg heading 67 degrees off the boat's course would do;
+    an autopilot given it swings round on its own circle.  Every leg heads within
+    max_leg_turn_deg of the curve it replaces, and the turn keeps its slow speed."""
+    curve, speed = _reversal_at_the_start()
+    heading = np.arctan2(*np.diff(curve, axis=0).T)
+
+    def worst_turn_deg(m):
+        poly = np.vstack([curve[:1], _nav_enu(m)])
+        worst = 0.0
+        for a, b in zip(poly[:-1], poly[1:]):
+            ia = int(np.argmin(np.hypot(*(curve - a).T)))
+            ib = int(np.argmin(np.hypot(*(curve - b).T)))
+            chord = math.atan2(b[0] - a[0], b[1] - a[1])
+            off = np.abs((heading[ia:ib] - chord + np.pi) % (2 * np.pi) - np.pi)
+            worst = max(worst, math.degrees(float(np.max(off))) if ib > ia else 0.0)
+        return worst
+
+    def first_speed(m):
+        return next(it.param2 for it in m.items[1:] if it.command == MAV_CMD_DO_CHANGE_SPEED)
+
+    old = plan_to_mission(plan_from_curve(curve, speed), DATUM, settings=MissionSettings(max_leg_turn_deg=180.0))
+    assert worst_turn_deg(old) > 60.0       # within 1 m of the curve, but 67 degrees off it
+    m = plan_to_mission(plan_from_curve(curve, speed), DATUM)
+    assert worst_turn_deg(m) <= 30.0 + 1.0
+    assert first_speed(m) <= 1.0
+    assert m.nav_count <= 8
+    with pytest.raises(ValueError, match="max_leg_turn_deg"):
+        MissionSettings.from_dict({"max_leg_turn_deg": 0})
 
 
 def test_speed_changes_emitted_where_profile_changes():

@@ -264,3 +264,32 @@ def test_a_boat_under_way_comes_round_on_an_arc_of_its_turning_radius(risk):
     aim_w = np.array([e0 - 40.0, n0])
     path_w, _ = with_heading_lead_in(prep, snap, np.array([[e0, n0], aim_w]))
     assert np.allclose(np.hypot(*(path_w[1:-1] - [e0 - radius, n0 + 2.0]).T), radius, atol=0.05)
+
+
+def test_a_boat_under_way_does_not_leave_the_start_behind_its_beam(risk):
+    """Under way at 2 m/s heading north with the goal 60 m astern, the shortest path is straight
+    back - a corner the boat cannot sail.  The tree's first leg leaves within max_start_turn_deg
+    of the course, the plan leaves along the course and comes round; with the limit off the tree
+    joins the start straight to a point astern."""
+    from asv_autonomy.world.snapshot import Goal
+    sc = load_scenario("open_water")
+    base = sc.snapshot(0.0).with_targets(())
+    e0, n0 = base.ownship.east_m + 50.0, base.ownship.north_m + 80.0
+    snap = base.with_ownship(OwnShipState(e0, n0, 0.0, 2.0, None, 0.0)).with_goal(Goal(e0, n0 - 60.0, 3.0))
+
+    def first_leg_off_course_deg(path):
+        d = np.asarray(path[1]) - np.asarray(path[0])
+        return abs(math.degrees(math.atan2(d[0], d[1])))
+
+    for seed in (1, 2):
+        p = plan(snap, _settings(sc, alpha=1.0), risk, seed=seed)
+        assert first_leg_off_course_deg(p.extra["raw_path_enu_m"]) <= 60.0 + 1e-6
+        assert abs(math.degrees(float(p.trajectory.heading_rad[0]))) < 15.0    # leaves along the course
+        assert p.trajectory.north_m[-1] < n0 - 50.0                             # and does turn back
+    free = plan(snap, _settings(sc, alpha=1.0, max_start_turn_deg=180.0), risk, seed=1)
+    assert first_leg_off_course_deg(free.extra["raw_path_enu_m"]) > 120.0
+    # at standstill the boat turns on the spot: no limit
+    stopped = snap.with_ownship(OwnShipState(e0, n0, 0.0, 0.0, None, 0.0))
+    assert first_leg_off_course_deg(plan(stopped, _settings(sc, alpha=1.0), risk, seed=1).extra["raw_path_enu_m"]) > 120.0
+    with pytest.raises(ValueError, match="max_start_turn_deg"):
+        PlannerSettings(max_start_turn_deg=0.0)

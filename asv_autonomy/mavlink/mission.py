@@ -5,6 +5,11 @@ reduced to the fewest waypoints we can find such that
 
 * every sample of the curve lies within ``xtrack_tolerance_m`` of the polyline
   through the chosen waypoints (Douglas-Peucker, which splits at the worst point),
+* every stretch of curve a leg replaces heads within ``max_leg_turn_deg`` of the leg's
+  bearing: a tight turn (the turning arc at the start of a plan that reverses course) is
+  close to its chord, but an autopilot given the chord turns at the leg's speed instead,
+  sweeping a circle the plan never checked - kept as waypoints, the turn gets the slow legs
+  of the timed profile;
 * and every polyline segment passes ``segment_ok(e0, n0, e1, n1)`` (land / target
   domains; a segment that fails is split further even if it is close enough).
 
@@ -147,14 +152,41 @@ class Mission:
 
 # --------------------------------------------------------------------------- geometry helpers
 # (polyline distance / projection / arc length live in asv_autonomy.geo, shared with the planner)
+class _LegTurn:
+    """Worst heading deviation of the curve between two of its points from their chord."""
+
+    def __init__(self, curve: np.ndarray, max_turn_deg: float | None):
+        self.limit = None if max_turn_deg is None or max_turn_deg >= 180.0 else math.radians(max_turn_deg)
+        if self.limit is not None:
+            d = np.diff(curve, axis=0)
+            self.heading = np.arctan2(d[:, 0], d[:, 1])     # of curve step k -> k+1
+            self.curve = curve
+
+    def worst(self, i: int, j: int) -> tuple[float, int]:
+        """(largest |curve heading - chord bearing| over the steps i..j-1, the point after it)."""
+        if self.limit is None or j - i < 2:
+            return 0.0, i
+        a, b = self.curve[i], self.curve[j]
+        chord = math.atan2(float(b[0] - a[0]), float(b[1] - a[1]))
+        off = np.abs((self.heading[i:j] - chord + np.pi) % (2.0 * np.pi) - np.pi)
+        k = int(np.argmax(off))
+        return float(off[k]), i + k
+
+    def ok(self, i: int, j: int) -> bool:
+        return self.limit is None or self.worst(i, j)[0] <= self.limit
+
+
 def simplify_curve(curve: np.ndarray, tolerance_m: float,
-                   segment_ok: SegmentCheck | None = None) -> tuple[list[int], int]:
-    """Douglas-Peucker with a validity guard.  Returns (kept indices, number of
-    single-step segments the guard rejected; those are kept as they are, since
+                   segment_ok: SegmentCheck | None = None,
+                   max_leg_turn_deg: float | None = None) -> tuple[list[int], int]:
+    """Douglas-Peucker with a validity guard (and, with ``max_leg_turn_deg``, a limit on how
+    far the curve a leg replaces may head off the leg's bearing).  Returns (kept indices,
+    number of single-step segments the guard rejected; those are kept as they are, since
     they are pieces of the validated curve itself)."""
     n = len(curve)
     if n <= 2:
         return list(range(n)), 0
+    turn = _LegTurn(curve, max_leg_turn_deg)
     keep = np.zeros(n, dtype=bool)
     keep[0] = keep[-1] = True
     rejected = 0
@@ -171,6 +203,11 @@ def simplify_curve(curve: np.ndarray, tolerance_m: float,
             k = int(np.argmax(d))
             if d[k] > tolerance_m:
                 split = i + 1 + k
+            else:
+                off, at = turn.worst(i, j)
+                if turn.limit is not None and off > turn.limit:
+                    # split where the curve heads furthest off (an end of the step, inside)
+                    split = min(max(at if at > i else at + 1, i + 1), j - 1)
         if split is None and segment_ok is not None and not segment_ok(float(a[0]), float(a[1]), float(b[0]), float(b[1])):
             if j - i >= 2:
                 d = point_segment_distance(curve[i + 1:j], a, b)
@@ -183,14 +220,16 @@ def simplify_curve(curve: np.ndarray, tolerance_m: float,
             stack.append((split, j))
             stack.append((i, split))
     kept = [int(k) for k in np.flatnonzero(keep)]
-    return _prune(curve, kept, tolerance_m, segment_ok), rejected
+    return _prune(curve, kept, tolerance_m, segment_ok, turn), rejected
 
 
-def _prune(curve: np.ndarray, kept: list[int], tolerance_m: float, segment_ok: SegmentCheck | None) -> list[int]:
+def _prune(curve: np.ndarray, kept: list[int], tolerance_m: float, segment_ok: SegmentCheck | None,
+           turn: _LegTurn | None = None) -> list[int]:
     """Drop every kept vertex whose neighbours can be joined directly (within the
     tolerance of the curve between them, and valid).  Douglas-Peucker splits at
     the worst point, which can leave vertices that are not needed once the rest
     is fixed; this pass removes them, so the result is never longer than DP's."""
+    turn = turn or _LegTurn(curve, None)
     out = list(kept)
     changed = True
     while changed and len(out) > 2:
@@ -199,7 +238,7 @@ def _prune(curve: np.ndarray, kept: list[int], tolerance_m: float, segment_ok: S
         while i < len(out) - 1:
             a, b = out[i - 1], out[i + 1]
             d = point_segment_distance(curve[a + 1:b], curve[a], curve[b]) if b - a >= 2 else np.zeros(0)
-            if (d.size == 0 or float(np.max(d)) <= tolerance_m) and (
+            if (d.size == 0 or float(np.max(d)) <= tolerance_m) and turn.ok(a, b) and (
                     segment_ok is None or segment_ok(float(curve[a, 0]), float(curve[a, 1]),
                                                      float(curve[b, 0]), float(curve[b, 1]))):
                 del out[i]
@@ -241,6 +280,7 @@ def _leg_speed(s0: float, s1: float, arc: np.ndarray, speed: np.ndarray, min_spe
 @dataclass(frozen=True)
 class MissionSettings:
     xtrack_tolerance_m: float = 1.0
+    max_leg_turn_deg: float = 30.0            # curve heading vs leg bearing along every leg
     acceptance_radius_m: float = 2.0          # per waypoint, shrunk on short legs
     min_acceptance_radius_m: float = 0.5
     final_acceptance_radius_m: float | None = None   # None: same rule as the others
@@ -265,6 +305,8 @@ class MissionSettings:
             raise ValueError(f"mavlink.xtrack_tolerance_m: expected > 0, got {s.xtrack_tolerance_m:g}")
         if s.acceptance_radius_m <= 0:
             raise ValueError(f"mavlink.acceptance_radius_m: expected > 0, got {s.acceptance_radius_m:g}")
+        if not 0 < s.max_leg_turn_deg <= 180:
+            raise ValueError(f"mavlink.max_leg_turn_deg: expected 0 < x <= 180, got {s.max_leg_turn_deg:g}")
         return s
 
 
@@ -295,7 +337,7 @@ def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | 
     if len(curve) < 2:
         raise ValueError(f"plan {plan.plan_id}: needs at least two distinct curve points for a mission")
 
-    kept, rejected = simplify_curve(curve, settings.xtrack_tolerance_m, segment_ok)
+    kept, rejected = simplify_curve(curve, settings.xtrack_tolerance_m, segment_ok, settings.max_leg_turn_deg)
     poly = curve[kept]
     arc_curve = cumulative_length_m(curve)
     wp_arc = arc_curve[kept]

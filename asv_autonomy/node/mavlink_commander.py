@@ -22,6 +22,7 @@ Config (the node's ``[mavlink]`` table), all optional::
     mission_timeout_s = 1.5        item_timeout_s = 0.25        retries = 5
     upload_attempts = 3            command_timeout_s = 1.0      source_system = 1
     source_component = 191         signing_link_id = 1          fixed_speed_mps = (unset)
+    max_leg_turn_deg = 30.0 (each mission leg heads within this of the curve it replaces)
     skip_equivalent_fraction = 0.5 (a plan whose remaining mission matches the one flown
                                     within this fraction of the tolerance is not re-uploaded)
 """
@@ -54,6 +55,7 @@ class CommanderConfig:
     allow_auto: bool = False
     hold_mode: str = "hold"            # "hold" (Rover 4) or "loiter" (Rover 5)
     xtrack_tolerance_m: float = 1.0
+    max_leg_turn_deg: float = 30.0     # mission legs head within this of the curve they replace
     acceptance_radius_m: float = 2.0
     speed_step_mps: float = 0.25
     fixed_speed_mps: float | None = None
@@ -95,6 +97,8 @@ class CommanderConfig:
                 raise ValueError(f"mavlink.{k}: expected a string, got {v!r}")
             vals[k] = v
         cfg = cls(**vals)
+        if not 0 < cfg.max_leg_turn_deg <= 180:
+            raise ValueError(f"mavlink.max_leg_turn_deg: expected 0 < x <= 180, got {cfg.max_leg_turn_deg:g}")
         if cfg.hold_mode not in ("hold", "loiter"):
             raise ValueError(f"mavlink.hold_mode: expected 'hold' or 'loiter', got {cfg.hold_mode!r}")
         from ..mavlink.link import parse_url
@@ -107,7 +111,8 @@ class CommanderConfig:
         return cfg
 
     def mission_settings(self) -> MissionSettings:
-        return MissionSettings(xtrack_tolerance_m=self.xtrack_tolerance_m, acceptance_radius_m=self.acceptance_radius_m,
+        return MissionSettings(xtrack_tolerance_m=self.xtrack_tolerance_m, max_leg_turn_deg=self.max_leg_turn_deg,
+                               acceptance_radius_m=self.acceptance_radius_m,
                                speed_step_mps=self.speed_step_mps, fixed_speed_mps=self.fixed_speed_mps)
 
 

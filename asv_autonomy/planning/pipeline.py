@@ -25,7 +25,7 @@ from . import rrt_kernel as K
 from .give_way import advise as give_way_advice
 from .passing import passing_sides, side_rays
 from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
-                       ValidityChecker, check_reachable, escape_mask, make_cfg)
+                       ValidityChecker, check_reachable, escape_mask, make_cfg, start_course, under_way)
 from .settings import PlannerSettings
 from .types import Plan, PlanningError, Trajectory
 
@@ -223,7 +223,6 @@ LEAD_IN_MIN_TURN_RAD = math.radians(15.0)
 # path leaves a stopped boat along the heading for up to this far (a full 90-degree turn or
 # more), so a plan that turns toward a target from a standstill is judged where the boat goes.
 STANDSTILL_LEAD_M = 2.5
-STANDSTILL_SPEED_MPS = 0.3
 
 
 MIN_TURN_RADIUS_M = 2.0
@@ -270,10 +269,9 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
     v = float(own.speed_mps)
     if not math.isfinite(v) or len(path) < 2:
         return path, None
-    under_way = v > STANDSTILL_SPEED_MPS
-    # under way the boat goes where it is going (course over ground); stopped, where it points
-    course = own.heading_rad if (own.course_rad is None or not under_way) else own.course_rad
-    if not math.isfinite(course):
+    moving = under_way(own)
+    course = start_course(own)
+    if course is None:
         return path, None
     d = path[1] - path[0]
     if math.hypot(*d) < 1e-6:
@@ -282,7 +280,7 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
     turn = abs(float(wrap_angle_rad(heading_from_vector(d[0], d[1]) - course)))
     if turn < LEAD_IN_MIN_TURN_RAD:
         return path, u
-    if under_way:
+    if moving:
         # The boat comes round on an arc, not on the spot: at speed v with lateral acceleration
         # a it turns on a radius of about v^2 / a (10 m at 2 m/s), and a plan drawn as a sharp
         # corner is judged (land, targets) where the boat does not go - a hard turn toward a

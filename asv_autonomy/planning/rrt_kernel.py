@@ -67,6 +67,11 @@ class Cfg(NamedTuple):
     # planning only: (T, 3) rays [unit east, unit north, length] in each target's frame that no
     # edge may cross (planning.passing: keep the side the followed plan passes on); (0, 3): none
     side_rays: np.ndarray = np.zeros((0, 3))
+    # planning only: an edge leaving the start must head within acos(start_cone_cos) of the unit
+    # vector start_dir (the own ship's course when under way); start_cone_cos < -1: no limit
+    start_dir_east: float = 0.0
+    start_dir_north: float = 0.0
+    start_cone_cos: float = -2.0
 
 
 class Tree(NamedTuple):
@@ -207,8 +212,12 @@ def crosses_side_ray(rd, cfg, e0, n0, e1, n1, t0, t1):
 @njit(cache=True)
 def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
     """Hard validity: inside bounds, clear of land/shallows, clear of target domains at the
-    predicted time, (optionally) below the hard risk limit, and not across a side ray."""
+    predicted time, (optionally) below the hard risk limit, not across a side ray, and (leaving
+    the start) within the start cone."""
     length = math.hypot(e1 - e0, n1 - n0)
+    if (cfg.start_cone_cos >= -1.0 and e0 == cfg.start_east_m and n0 == cfg.start_north_m and length > 1e-9
+            and (e1 - e0) * cfg.start_dir_east + (n1 - n0) * cfg.start_dir_north < cfg.start_cone_cos * length):
+        return False    # leaves the start further off the course than a boat under way can turn
     if cfg.side_rays.shape[0] > 0 and crosses_side_ray(rd, cfg, e0, n0, e1, n1, t0,
                                                        t0 + length / cfg.schedule_speed_mps):
         return False

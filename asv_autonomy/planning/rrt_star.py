@@ -48,6 +48,9 @@ class ProblemDefinition:
     # drifted, or was manoeuvred there by hand) may leave: the requirement ramps up from this
     # value at ESCAPE_SLOPE metres per metre sailed (see rrt_kernel.clearance_required).
     start_clearance_m: float = float("inf")
+    # The own ship's course over ground when it is under way (None at standstill): the first
+    # leg must leave within PlannerSettings.max_start_turn_deg of it.
+    start_course_rad: float | None = None
 
     @classmethod
     def from_snapshot(cls, snapshot, start_enu_m=None) -> "ProblemDefinition":
@@ -57,7 +60,24 @@ class ProblemDefinition:
                    b.east_min_m, b.east_max_m, b.north_min_m, b.north_max_m, float(snapshot.stamp_s),
                    float(snapshot.limits.cruise_speed_mps),
                    float(snapshot.limits.land_clearance_m + snapshot.chart.lookup_margin_m),
-                   float(snapshot.chart.clearance_at(float(s[0]), float(s[1]))))
+                   float(snapshot.chart.clearance_at(float(s[0]), float(s[1]))),
+                   start_course(snapshot.ownship) if under_way(snapshot.ownship) else None)
+
+
+# At or below this speed a boat is treated as stopped: it turns (slowly) on the spot.
+STANDSTILL_SPEED_MPS = 0.3
+
+
+def under_way(own) -> bool:
+    v = float(own.speed_mps)
+    return math.isfinite(v) and v > STANDSTILL_SPEED_MPS
+
+
+def start_course(own) -> float | None:
+    """Where the boat is going: under way its course over ground, stopped where it points;
+    None if that is not finite."""
+    c = own.heading_rad if (own.course_rad is None or not under_way(own)) else own.course_rad
+    return float(c) if c is not None and math.isfinite(c) else None
 
 
 class Termination:
@@ -218,7 +238,19 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
         time_margin_s=time_margin, sw_east_min_m=sampler.east_min_m, sw_north_min_m=sampler.north_min_m,
         sw_resolution_m=sampler.resolution_m, target_margin_m=0.0 if exact else margin,
         side_rays=np.zeros((0, 3)) if (exact or side_rays is None or not len(tg))
-        else np.ascontiguousarray(side_rays, dtype=np.float64).reshape(len(tg), 3))
+        else np.ascontiguousarray(side_rays, dtype=np.float64).reshape(len(tg), 3),
+        **_start_cone(problem, settings, exact, bool(np.any(escaping)) if len(tg) else False))
+
+
+def _start_cone(problem: ProblemDefinition, settings: PlannerSettings, exact: bool, escaping: bool) -> dict:
+    """The start cone's Cfg fields.  None at standstill, in exact checks, or when the start is
+    under the escape rule for a target: getting out of a domain that closed in on the boat
+    may need any direction (the lead-in is still tried; see pipeline.with_heading_lead_in)."""
+    c = problem.start_course_rad
+    if exact or escaping or c is None or settings.max_start_turn_deg >= 180.0:
+        return {}
+    return {"start_dir_east": math.sin(c), "start_dir_north": math.cos(c),
+            "start_cone_cos": math.cos(math.radians(settings.max_start_turn_deg))}
 
 
 class RARRTStar:

@@ -39,6 +39,15 @@ class PlannerSettings:
     # tolerance (1 m) off the curve and the autopilot tracks it to about a metre, so 1 m of
     # margin left close passes 0.1-0.3 m inside the domain (safety campaign 5a: four channel runs).
     target_margin_m: float = 2.0
+    # A boat under way cannot turn on the spot: the first leg of a path may leave the start at
+    # most this far off the own ship's course (a larger turn is planned as legs, each within
+    # it, which the smoothing rounds and the timing slows for).  Without it the tree joined the
+    # start straight to points behind the boat; the plan, drawn as a sharp corner the boat
+    # cannot sail, was validated where the boat does not go (safety campaign 7: plans starting
+    # 90-160 degrees off the heading at 1.5-2 m/s in the runs that violated a target's domain,
+    # none in runs that passed).  Not applied at standstill (speed <= 0.3 m/s), nor when the start
+    # is already inside a target's swept domain (the escape rule: any way out).  180 = off.
+    max_start_turn_deg: float = 60.0
     # Post-optimisation of the extracted path on the same objective (shortcuts + vertex moves).
     refine_iterations: int = 400
     # Re-refinements on the arrival schedule fitted to the timed trajectory (traffic only).
@@ -103,6 +112,8 @@ class PlannerSettings:
                      "give_way_resume_m"):
             if getattr(self, name) < 0:
                 bad(name, "must be >= 0")
+        if not 0.0 < self.max_start_turn_deg <= 180.0:
+            bad("max_start_turn_deg", f"must be in (0, 180], got {self.max_start_turn_deg}")
         if self.schedule_passes < 0:
             bad("schedule_passes", "must be >= 0")
         if self.refine_iterations < 0:
