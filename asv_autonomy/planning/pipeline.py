@@ -318,6 +318,11 @@ def with_side_rays(prep: PreparedProblem, snapshot: WorldSnapshot, settings: Pla
     return replace(prep, cfg=cfg, checker=ValidityChecker(prep.rd, cfg), objective=RiskObjective(prep.rd, cfg)), ids
 
 
+def without_start_cone(prep: PreparedProblem) -> PreparedProblem:
+    cfg = prep.cfg._replace(start_cone_cos=-2.0)
+    return replace(prep, cfg=cfg, checker=ValidityChecker(prep.rd, cfg), objective=RiskObjective(prep.rd, cfg))
+
+
 def fitted_schedule(traj: Trajectory) -> tuple[float, float]:
     """(t0_s, mean speed) of the least-squares line t = t0 + s / v through a timed trajectory."""
     s, t = traj.arc_length_m, traj.t_s
@@ -386,13 +391,21 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     free_prep = prep
     prep, side_kept = with_side_rays(prep, snapshot, settings)
     side_released = False
+    cone_released = False
     while True:
         planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
         result = planner.solve(make_term())     # made after preparation: the compile does not eat the budget
         kept = _reference_candidate(snapshot, prep, settings, rng)      # (path, J) of the path being followed
-        if result.solved or kept is not None or not side_kept or side_released:
+        if result.solved or kept is not None:
             break
-        prep, side_released = free_prep, True
+        if side_kept and not side_released:
+            prep, side_released = free_prep, True
+        elif not cone_released and prep.escaping.any() and prep.cfg.start_cone_cos >= -1.0:
+            # Inside a target's swept domain, a way out that starts with a turn the boat cannot
+            # make on the spot beats holding in the target's way; the lead-in is still tried.
+            prep, free_prep, cone_released = without_start_cone(prep), without_start_cone(free_prep), True
+        else:
+            break
     if not result.solved and kept is None:
         raise PlanningError("no_solution", f"no valid path to the goal after {result.iterations} iterations "
                             f"({result.tree_size} nodes); the goal may be blocked by traffic or too tight")
@@ -418,7 +431,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
             cfg2 = make_cfg(prep.problem, settings, prep.sampler, True, 1.0, lag_s=startup_lag_s(
                 snapshot.ownship.speed_mps, snapshot.limits), schedule=fitted_schedule(traj), targets=prep.rd.targets,
                             side_rays=prep.cfg.side_rays if len(prep.cfg.side_rays) else None)
-            cfg2 = cfg2._replace(gamma_m=prep.cfg.gamma_m)
+            cfg2 = cfg2._replace(gamma_m=prep.cfg.gamma_m, start_cone_cos=prep.cfg.start_cone_cos)
             path2, j2 = K.refine_path(prep.rd, cfg2, np.ascontiguousarray(path), int(settings.refine_iterations), rng)
             if not math.isfinite(j2):
                 break
@@ -467,7 +480,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         extra={"speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference), "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps),
                "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
                "passing_sides": sides, "side_kept": () if side_released else side_kept,
-               "side_released": side_released, "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
+               "side_released": side_released, "start_cone_released": cone_released, "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},
     )
 

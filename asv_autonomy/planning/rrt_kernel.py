@@ -72,6 +72,10 @@ class Cfg(NamedTuple):
     start_dir_east: float = 0.0
     start_dir_north: float = 0.0
     start_cone_cos: float = -2.0
+    # planning only: (T,) growth (m per s of prediction) of each target's domain, capped at
+    # target_growth_cap_m - a manoeuvring target's course is uncertain (see make_cfg)
+    target_growth_mps: np.ndarray = np.zeros(0)
+    target_growth_cap_m: float = 0.0
 
 
 class Tree(NamedTuple):
@@ -175,6 +179,8 @@ def targets_clear(rd, cfg, e, n, t):
             if dx * dx + dy * dy < req * req - 1e-6:
                 return False
             continue
+        if cfg.target_growth_mps.shape[0] > j and dt > 0.0:
+            req += min(cfg.target_growth_mps[j] * dt, cfg.target_growth_cap_m)
         if swept_distance_sq(rd, j, e, n, t, tau) < req * req:
             return False
     return True

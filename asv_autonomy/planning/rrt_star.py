@@ -51,6 +51,9 @@ class ProblemDefinition:
     # The own ship's course over ground when it is under way (None at standstill): the first
     # leg must leave within PlannerSettings.max_start_turn_deg of it.
     start_course_rad: float | None = None
+    # Per snapshot target: its speed if it is manoeuvring (it turned recently: the track store's
+    # manoeuvre berth), else 0 - its domain grows with the prediction time (make_cfg).
+    manoeuvring_speeds_mps: tuple = ()
 
     @classmethod
     def from_snapshot(cls, snapshot, start_enu_m=None) -> "ProblemDefinition":
@@ -61,7 +64,9 @@ class ProblemDefinition:
                    float(snapshot.limits.cruise_speed_mps),
                    float(snapshot.limits.land_clearance_m + snapshot.chart.lookup_margin_m),
                    float(snapshot.chart.clearance_at(float(s[0]), float(s[1]))),
-                   start_course(snapshot.ownship) if under_way(snapshot.ownship) else None)
+                   start_course(snapshot.ownship) if under_way(snapshot.ownship) else None,
+                   tuple(float(t.speed_mps) if t.berth_extra_m > 0 and math.isfinite(t.speed_mps) else 0.0
+                         for t in snapshot.targets))
 
 
 # At or below this speed a boat is treated as stopped: it turns (slowly) on the spot.
@@ -239,15 +244,28 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
         sw_resolution_m=sampler.resolution_m, target_margin_m=0.0 if exact else margin,
         side_rays=np.zeros((0, 3)) if (exact or side_rays is None or not len(tg))
         else np.ascontiguousarray(side_rays, dtype=np.float64).reshape(len(tg), 3),
-        **_start_cone(problem, settings, exact, bool(np.any(escaping)) if len(tg) else False))
+        **_start_cone(problem, settings, exact),
+        **_manoeuvre_growth(problem, settings, exact, len(tg)))
 
 
-def _start_cone(problem: ProblemDefinition, settings: PlannerSettings, exact: bool, escaping: bool) -> dict:
-    """The start cone's Cfg fields.  None at standstill, in exact checks, or when the start is
-    under the escape rule for a target: getting out of a domain that closed in on the boat
-    may need any direction (the lead-in is still tried; see pipeline.with_heading_lead_in)."""
+def _manoeuvre_growth(problem: ProblemDefinition, settings: PlannerSettings, exact: bool, n_targets: int) -> dict:
+    """A target that just turned may go on turning: within manoeuvre_course_deg of its course its
+    position t seconds ahead can lie v t sin(manoeuvre_course_deg) off the straight prediction.
+    Planning keeps that much more clear (capped), so the next track update, with the course
+    turned on, does not invalidate every plan in turn (which left the boat with no validated
+    plan - a HOLD - in the middle of the encounter)."""
+    v = np.asarray(problem.manoeuvring_speeds_mps, dtype=np.float64)
+    if exact or n_targets == 0 or len(v) != n_targets or not np.any(v > 0) or settings.manoeuvre_course_deg <= 0:
+        return {}
+    return {"target_growth_mps": np.ascontiguousarray(v * math.sin(math.radians(settings.manoeuvre_course_deg))),
+            "target_growth_cap_m": float(settings.manoeuvre_growth_cap_m)}
+
+
+def _start_cone(problem: ProblemDefinition, settings: PlannerSettings, exact: bool) -> dict:
+    """The start cone's Cfg fields: none at standstill or in exact checks (and the pipeline
+    drops it when the start is under the escape rule and no path within it exists)."""
     c = problem.start_course_rad
-    if exact or escaping or c is None or settings.max_start_turn_deg >= 180.0:
+    if exact or c is None or settings.max_start_turn_deg >= 180.0:
         return {}
     return {"start_dir_east": math.sin(c), "start_dir_north": math.cos(c),
             "start_cone_cos": math.cos(math.radians(settings.max_start_turn_deg))}

@@ -48,6 +48,11 @@ class PlannerSettings:
     # none in runs that passed).  Not applied at standstill (speed <= 0.3 m/s), nor when the start
     # is already inside a target's swept domain (the escape rule: any way out).  180 = off.
     max_start_turn_deg: float = 60.0
+    # A target that turned recently (the track store's manoeuvre berth) may go on turning: its
+    # domain grows with the prediction time by v * sin(manoeuvre_course_deg) per second, up to
+    # manoeuvre_growth_cap_m (planning only).  0 turns it off.
+    manoeuvre_course_deg: float = 20.0
+    manoeuvre_growth_cap_m: float = 6.0
     # Post-optimisation of the extracted path on the same objective (shortcuts + vertex moves).
     refine_iterations: int = 400
     # Re-refinements on the arrival schedule fitted to the timed trajectory (traffic only).
@@ -112,6 +117,10 @@ class PlannerSettings:
                      "give_way_resume_m"):
             if getattr(self, name) < 0:
                 bad(name, "must be >= 0")
+        if not 0.0 <= self.manoeuvre_course_deg <= 90.0:
+            bad("manoeuvre_course_deg", f"must be in [0, 90], got {self.manoeuvre_course_deg}")
+        if self.manoeuvre_growth_cap_m < 0:
+            bad("manoeuvre_growth_cap_m", "must be >= 0")
         if not 0.0 < self.max_start_turn_deg <= 180.0:
             bad("max_start_turn_deg", f"must be in (0, 180], got {self.max_start_turn_deg}")
         if self.schedule_passes < 0:
