@@ -117,6 +117,33 @@ def test_a_tight_turn_at_the_start_is_kept_as_slow_legs():
         MissionSettings.from_dict({"max_leg_turn_deg": 0})
 
 
+def test_a_plan_leaving_far_off_the_boats_course_starts_slowly():
+    """No valid lead-in was found, so the plan leaves 90 degrees off the course the boat is on
+    (Plan.extra["start_course_rad"]): the first 3 m are commanded at the turning speed, then the
+    plan's speed - an autopilot told 2 m/s at once accelerates through the turn."""
+    import dataclasses
+    curve = np.column_stack([np.zeros(101), np.linspace(0.0, 50.0, 101)])      # due north
+    plain = plan_from_curve(curve, 2.0)
+    facing_east = dataclasses.replace(plain, extra={"start_course_rad": math.pi / 2})
+    facing_north = dataclasses.replace(plain, extra={"start_course_rad": 0.1})
+
+    def legs(m):
+        out, v = [], None
+        for it in m.items[1:]:
+            if it.command == MAV_CMD_DO_CHANGE_SPEED:
+                v = it.param2
+            else:
+                out.append((v, tuple(np.round(_nav_enu(m)[len(out)], 1))))
+        return out
+
+    assert legs(plan_to_mission(plain, DATUM)) == [(2.0, (0.0, 50.0))]
+    assert legs(plan_to_mission(facing_north, DATUM)) == [(2.0, (0.0, 50.0))]
+    turned = legs(plan_to_mission(facing_east, DATUM))
+    assert turned == [(0.5, (0.0, 3.0)), (2.0, (0.0, 50.0))]
+    off = plan_to_mission(facing_east, DATUM, settings=MissionSettings(start_turn_speed_mps=0.0))
+    assert legs(off) == [(2.0, (0.0, 50.0))]
+
+
 def test_speed_changes_emitted_where_profile_changes():
     curve = np.column_stack([np.linspace(0, 120, 241), np.zeros(241)])
     # 2 m/s, then 1 m/s on a slow stretch, then 2 m/s again; bends make waypoints at the changes.

@@ -281,6 +281,13 @@ def _leg_speed(s0: float, s1: float, arc: np.ndarray, speed: np.ndarray, min_spe
 class MissionSettings:
     xtrack_tolerance_m: float = 1.0
     max_leg_turn_deg: float = 30.0            # curve heading vs leg bearing along every leg
+    # A plan whose first leg heads more than max_leg_turn_deg off the course the boat was on
+    # (Plan.extra["start_course_rad"]: the planner found no valid lead-in) starts with a short
+    # leg at this speed: an autopilot told to make the leg's speed accelerates through the turn
+    # and sweeps a wide circle (safety campaign 7: a stopped boat told 2 m/s on a leg 90 deg
+    # off its heading ran 7 m on, onto the bank).  0 turns it off.
+    start_turn_speed_mps: float = 0.5
+    start_turn_leg_m: float = 3.0
     acceptance_radius_m: float = 2.0          # per waypoint, shrunk on short legs
     min_acceptance_radius_m: float = 0.5
     final_acceptance_radius_m: float | None = None   # None: same rule as the others
@@ -305,6 +312,8 @@ class MissionSettings:
             raise ValueError(f"mavlink.xtrack_tolerance_m: expected > 0, got {s.xtrack_tolerance_m:g}")
         if s.acceptance_radius_m <= 0:
             raise ValueError(f"mavlink.acceptance_radius_m: expected > 0, got {s.acceptance_radius_m:g}")
+        if s.start_turn_speed_mps < 0 or s.start_turn_leg_m <= 0:
+            raise ValueError("mavlink.start_turn_speed_mps / start_turn_leg_m: expected >= 0 / > 0")
         if not 0 < s.max_leg_turn_deg <= 180:
             raise ValueError(f"mavlink.max_leg_turn_deg: expected 0 < x <= 180, got {s.max_leg_turn_deg:g}")
         return s
@@ -319,6 +328,22 @@ def _schedule(traj, wp_arc: np.ndarray) -> dict:
         return {}
     at = np.interp(wp_arc, arc_t, t)
     return {"start_t_s": float(at[0]), "waypoint_t_s": at[1:].copy()}
+
+
+def _start_turn(plan, poly: np.ndarray, settings: MissionSettings):
+    """(point, fraction of the first leg) of the end of a slow first leg when the plan starts with a turn the boat
+    cannot make at speed (its first leg heads more than max_leg_turn_deg off the start course),
+    else None."""
+    course = (getattr(plan, "extra", None) or {}).get("start_course_rad")
+    if course is None or not math.isfinite(course) or settings.start_turn_speed_mps <= 0 or len(poly) < 2:
+        return None
+    d = poly[1] - poly[0]
+    length = float(math.hypot(d[0], d[1]))
+    off = abs((math.atan2(float(d[0]), float(d[1])) - course + math.pi) % (2.0 * math.pi) - math.pi)
+    if length < 2.0 * settings.min_acceptance_radius_m or off <= math.radians(settings.max_leg_turn_deg):
+        return None
+    f = min(settings.start_turn_leg_m, 0.5 * length) / length
+    return poly[0] + f * d, f
 
 
 def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | None = None, *,
@@ -353,6 +378,10 @@ def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | 
             tpts = np.column_stack([traj.east_m, traj.north_m])
             arc_t = cumulative_length_m(tpts)
 
+    turn_first = _start_turn(plan, poly, settings)
+    if turn_first is not None:
+        poly = np.vstack([poly[:1], turn_first[0][None, :], poly[1:]])
+        wp_arc = np.concatenate([wp_arc[:1], [wp_arc[0] + turn_first[1] * (wp_arc[1] - wp_arc[0])], wp_arc[1:]])
     wps = poly[1:]
     n_wp = len(wps)
     leg_len = np.diff(wp_arc)
@@ -374,6 +403,8 @@ def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | 
             v = _leg_speed(wp_arc[k], wp_arc[k + 1], arc_t, speed_t, settings.min_speed_mps, final=(k == n_wp - 1))
         else:
             v = float("nan")
+        if turn_first is not None and k == 0:
+            v = min(v, settings.start_turn_speed_mps) if math.isfinite(v) else settings.start_turn_speed_mps
         if math.isfinite(v):
             v = round(v / settings.speed_quantum_mps) * settings.speed_quantum_mps
             if commanded is None or abs(v - commanded) > settings.speed_step_mps:

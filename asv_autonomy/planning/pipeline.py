@@ -477,7 +477,9 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         tree_edges_enu_m=result.edges() if keep_tree else None,
         # refined_cost: the RA-RRT* output after refinement, on the planner's (cruise) schedule -
         # the quantity the grid reference J* is comparable with.
-        extra={"speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference), "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps),
+        # the course the boat was on (None if unknown): plan_to_mission starts slowly when the
+        # plan leaves it by more than a leg may turn (no valid lead-in was found)
+        extra={"start_course_rad": start_course(snapshot.ownship), "speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference), "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps),
                "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
                "passing_sides": sides, "side_kept": () if side_released else side_kept,
                "side_released": side_released, "start_cone_released": cone_released, "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
