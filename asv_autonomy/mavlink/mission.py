@@ -331,9 +331,9 @@ def _schedule(traj, wp_arc: np.ndarray) -> dict:
 
 
 def _start_turn(plan, poly: np.ndarray, settings: MissionSettings):
-    """(point, fraction of the first leg) of the end of a slow first leg when the plan starts with a turn the boat
-    cannot make at speed (its first leg heads more than max_leg_turn_deg off the start course),
-    else None."""
+    """(point, fraction of the first leg) where a slow first leg ends, when the plan starts with
+    a turn the boat cannot make at speed (its first leg heads more than max_leg_turn_deg off the
+    start course); else None."""
     course = (getattr(plan, "extra", None) or {}).get("start_course_rad")
     if course is None or not math.isfinite(course) or settings.start_turn_speed_mps <= 0 or len(poly) < 2:
         return None
