@@ -33,7 +33,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..geo import (Datum, cumulative_length_m, point_segment_distance, polyline_distance,
-                   project_arc_length)
+                   project_arc_length, wrap_angle_rad)
 
 # MAVLink numbers used here, spelled out so this module stays import-light and pure.
 MAV_CMD_NAV_WAYPOINT = 16
@@ -168,7 +168,7 @@ class _LegTurn:
             return 0.0, i
         a, b = self.curve[i], self.curve[j]
         chord = math.atan2(float(b[0] - a[0]), float(b[1] - a[1]))
-        off = np.abs((self.heading[i:j] - chord + np.pi) % (2.0 * np.pi) - np.pi)
+        off = np.abs(wrap_angle_rad(self.heading[i:j] - chord))
         k = int(np.argmax(off))
         return float(off[k]), i + k
 
@@ -339,7 +339,7 @@ def _start_turn(plan, poly: np.ndarray, settings: MissionSettings):
         return None
     d = poly[1] - poly[0]
     length = float(math.hypot(d[0], d[1]))
-    off = abs((math.atan2(float(d[0]), float(d[1])) - course + math.pi) % (2.0 * math.pi) - math.pi)
+    off = abs(float(wrap_angle_rad(math.atan2(float(d[0]), float(d[1])) - course)))
     if length < 2.0 * settings.min_acceptance_radius_m or off <= math.radians(settings.max_leg_turn_deg):
         return None
     f = min(settings.start_turn_leg_m, 0.5 * length) / length

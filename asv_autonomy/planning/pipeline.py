@@ -314,12 +314,15 @@ def with_side_rays(prep: PreparedProblem, snapshot: WorldSnapshot, settings: Pla
     rays, ids = side_rays(snapshot.reference_sides, snapshot.targets)
     if not ids:
         return prep, ()
-    cfg = prep.cfg._replace(side_rays=np.ascontiguousarray(rays))
-    return replace(prep, cfg=cfg, checker=ValidityChecker(prep.rd, cfg), objective=RiskObjective(prep.rd, cfg)), ids
+    return with_cfg(prep, prep.cfg._replace(side_rays=np.ascontiguousarray(rays))), ids
 
 
 def without_start_cone(prep: PreparedProblem) -> PreparedProblem:
-    cfg = prep.cfg._replace(start_cone_cos=-2.0)
+    return with_cfg(prep, prep.cfg._replace(start_cone_cos=-2.0))
+
+
+def with_cfg(prep: PreparedProblem, cfg: K.Cfg) -> PreparedProblem:
+    """``prep`` planning under ``cfg``: its validity checker and objective rebuilt on it."""
     return replace(prep, cfg=cfg, checker=ValidityChecker(prep.rd, cfg), objective=RiskObjective(prep.rd, cfg))
 
 
