@@ -58,6 +58,7 @@ def test_tree_invariants_cost_equals_parent_plus_edge_and_no_cycles(risk, scenes
     cfg, rd = prep.cfg, prep.rd
     n = res.tree_size
     assert res.stats["rewires"] > 0
+    assert np.any(res.tree_lag > 0)      # stopped at the start among traffic: branches that turn start late
     for v in range(1, n):
         u = int(res.tree_parent[v])
         assert 0 <= u < n
@@ -75,7 +76,10 @@ def test_tree_invariants_cost_equals_parent_plus_edge_and_no_cycles(risk, scenes
         p0, p1 = res.tree_xy[u], res.tree_xy[v]
         length = float(np.hypot(*(p1 - p0)))
         assert abs(res.tree_dist[v] - (res.tree_dist[u] + length)) < 1e-6
-        t_u = cfg.t0_s + res.tree_dist[u] / cfg.speed_mps
+        # leaving the root the boat first comes round onto the edge (its start-turn lag)
+        t_u = cfg.t0_s + res.tree_dist[u] / cfg.speed_mps + (res.tree_lag[v] if u == 0 else res.tree_lag[u])
+        if u != 0:
+            assert res.tree_lag[v] == res.tree_lag[u]      # a branch keeps its first leg's lag
         b = K.edge_risk(rd, cfg, p0[0], p0[1], p1[0], p1[1], t_u)
         expected = res.tree_cost[u] + cfg.alpha * length + (1 - cfg.alpha) * cfg.beta * b
         assert abs(res.tree_cost[v] - expected) < 1e-6 * max(1.0, expected)

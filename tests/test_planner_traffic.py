@@ -2,6 +2,7 @@
 rather than stop in a target's way), plan consistency between replans (keep the followed
 path), and the escape rule for a start inside a target's swept domain."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,7 +13,7 @@ from asv_autonomy.planning.settings import PlannerSettings
 from asv_autonomy.planning.types import PlanningError
 from asv_autonomy.risk.model import load_risk_model
 from asv_autonomy.scenario import load_scenario
-from asv_autonomy.world.snapshot import OwnShipState
+from asv_autonomy.world.snapshot import OwnShipLimits, OwnShipState
 from asv_autonomy.world.tracks import TargetState
 
 FAST = dict(iterations=700, time_budget_s=5.0, refine_iterations=200, max_time_s=0.5, slow_max_time_s=3.0)
@@ -319,3 +320,65 @@ def test_a_manoeuvring_targets_domain_grows_with_the_prediction_time(risk):
     assert clear_at(3.0, 20.0, 2.0, 3.0)               # 1.4 m of growth 2 s ahead
     with pytest.raises(ValueError, match="manoeuvre_course_deg"):
         PlannerSettings(manoeuvre_course_deg=120.0)
+
+
+@pytest.mark.parametrize("turn_deg", [135.0, 170.0])
+def test_a_stopped_boat_that_must_come_round_is_scheduled_as_late_as_it_sails(risk, turn_deg):
+    """A stopped boat turning far round runs many seconds behind a cruise schedule (campaign 7,
+    channel-8: 7-8 s, so the ferry was where the tree thought the boat had left).  The tree
+    schedules the branch with the start-turn lag: its arrival time at the first vertex then
+    matches the timed trajectory up to the start-up lag the time margin sweeps (and without the
+    lag it would be off by more than that margin)."""
+    from asv_autonomy.planning.pipeline import startup_lag_s, start_turn_lags_s
+    sc = load_scenario("open_water")
+    base = sc.snapshot(0.0)
+    far = TargetState("far", 390.0, 390.0, 1.0, math.radians(45.0), 0.0, length_m=5.0, beam_m=2.0)
+    e0, n0 = 150.0, 200.0
+    t = math.radians(turn_deg)
+    snap = (base.with_ownship(OwnShipState(e0, n0, 0.0, 0.0, None, 0.0))
+            .with_goal(type(base.goal)(e0 + 50.0 * math.sin(t), n0 + 50.0 * math.cos(t), 3.0)).with_targets([far]))
+    st = _settings(sc)
+    p = plan(snap, st, risk, seed=1)
+    assert p.speed_fraction == 1.0
+    raw, tr, lim = p.extra["raw_path_enu_m"], p.trajectory, snap.limits
+    p1 = raw[1]
+    d1 = float(np.hypot(*(p1 - raw[0])))
+    off_deg = math.degrees(abs(math.atan2(p1[0] - e0, p1[1] - n0)))
+    lags = start_turn_lags_s(lim)
+    assert lags[0] == 0.0 and all(b >= a - 0.05 for a, b in zip(lags, lags[1:]))    # later the further round
+    lag = float(np.interp(off_deg, np.arange(0.0, 181.0, 15.0), lags))
+    k = int(np.argmin(np.hypot(tr.east_m - p1[0], tr.north_m - p1[1])))
+    assert math.hypot(tr.east_m[k] - p1[0], tr.north_m[k] - p1[1]) < 2.5
+    sailed = float(tr.t_s[k] - snap.stamp_s)
+    scheduled = d1 / lim.cruise_speed_mps + lag
+    margin = st.time_margin_s + startup_lag_s(0.0, lim)
+    assert sailed - d1 / lim.cruise_speed_mps > margin             # a cruise schedule is off by more than the sweep
+    assert abs(sailed - scheduled - startup_lag_s(0.0, lim)) < 1.5
+
+
+def test_a_branch_that_leaves_after_its_turn_must_find_the_start_clear_meanwhile(risk):
+    """The start-turn lag is not free waiting: while the boat comes round it is at the start,
+    so a fast target crossing the start during the turn - clear of it at t0 and gone by the
+    departure - still makes the branch invalid."""
+    from asv_autonomy.planning import rrt_kernel as K
+    from asv_autonomy.planning.pipeline import prepare_problem
+    sc = load_scenario("open_water")
+    base = sc.snapshot(0.0)
+    e0, n0 = 150.0, 200.0
+    # 8 m/s east along the start's parallel, over the start at t = 6 s (domain 7.7 m: inside it
+    # for 5.0-7.0 s - after the escape window [0, 3.5] s, before the departure sweep from 7.6 s)
+    tgt = TargetState("fast", e0 - 48.0, n0, 8.0, math.pi / 2, 0.0, length_m=5.0, beam_m=2.0)
+    snap = dataclasses.replace(base.with_ownship(OwnShipState(e0, n0, 0.0, 0.0, None, 0.0)).with_targets([tgt]),
+                               limits=OwnShipLimits())      # 2 m/s cruise, 5 m own safety radius
+    prep = prepare_problem(snap, _settings(sc, time_margin_s=1.0), risk)
+    cfg, rd = prep.cfg, prep.rd
+    assert not prep.escaping.any() and len(cfg.start_lag_s) > 0
+    astern = (e0, n0 - 8.0)                                         # 180 degrees round
+    lag = float(K.start_lag(cfg, *astern))
+    assert lag > 2.0 * cfg.time_margin_s + 2.0
+    t_dep = cfg.t0_s + lag
+    assert not K.edge_valid(rd, cfg, e0, n0, *astern, t_dep)
+    # the same edge from a start that is not waiting (the schedule begins at the departure)
+    assert K.edge_valid(rd, cfg._replace(t0_s=t_dep), e0, n0, *astern, t_dep)
+    # a first leg along the heading has no lag (it leaves at t0)
+    assert K.start_lag(cfg, e0, n0 + 8.0) == 0.0

@@ -10,6 +10,7 @@ time budget and to report planning time.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import uuid
@@ -25,7 +26,8 @@ from . import rrt_kernel as K
 from .give_way import advise as give_way_advice
 from .passing import passing_sides, side_rays
 from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
-                       ValidityChecker, check_reachable, escape_mask, make_cfg, start_course, under_way)
+                       ValidityChecker, check_reachable, escape_mask, make_cfg, start_course,
+                       under_way)
 from .settings import PlannerSettings
 from .types import Plan, PlanningError, Trajectory
 
@@ -63,7 +65,11 @@ def prepare_problem(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ri
     for t in snapshot.targets:
         if not _finite(t.east_m, t.north_m, t.speed_mps, t.course_rad, t.stamp_s):
             raise PlanningError("bad_input", f"target {t.track_id!r} has a non-finite state")
-    problem = ProblemDefinition.from_snapshot(snapshot, start_enu_m)
+    lags = ()
+    if (settings.start_turn_lag and snapshot.targets and not under_way(snapshot.ownship)
+            and start_course(snapshot.ownship) is not None):
+        lags = start_turn_lags_s(snapshot.limits)
+    problem = ProblemDefinition.from_snapshot(snapshot, start_enu_m, lags)
     check_reachable(snapshot.chart, problem)
     rd = risk.prepare(snapshot)
     smap = risk_map(snapshot, risk, resolution_m=SAMPLER_RESOLUTION_M, heading_mode="goal")
@@ -93,6 +99,49 @@ def startup_lag_s(start_speed_mps: float, limits) -> float:
         return 0.0
     a_eff = dv / (dv / limits.max_accel_mps2 + limits.max_accel_mps2 / limits.max_jerk_mps3)
     return dv * dv / (2.0 * a_eff * limits.cruise_speed_mps)
+
+
+START_LAG_STEP_DEG = 15.0
+START_LAG_TAIL_M = 40.0
+
+
+def start_turn_lags_s(limits) -> tuple:
+    """Extra time (s) a stopped boat needs, beyond a straight start, to reach a point 40 m out
+    along a first leg 0, 15, ... 180 degrees off its heading: it sails the standstill lead-in
+    (with_heading_lead_in: a run along the heading, then a tight arc) under the same
+    jerk-limited timing as a plan.  The tree plans positions on a constant-cruise schedule;
+    this is how late each branch really is.  Under way there is none: the start cone keeps
+    the first leg within 60 degrees and the lead-in arc is sailed at speed - the boat does not
+    wait at the start, so a lag there would let the tree "wait" for a target to pass."""
+    return _start_turn_lags(limits)
+
+
+@functools.lru_cache(maxsize=64)
+def _start_turn_lags(limits) -> tuple:
+    from .smoothing import SmoothedPath
+    from .timing import time_parameterise
+
+    def late_s(theta: float) -> float:
+        lead, radius = STANDSTILL_LEAD_M * min(1.0, theta / (0.5 * math.pi)), MIN_TURN_RADIUS_M
+        step = 0.25
+        s_lead = np.linspace(0.0, lead, max(2, int(math.ceil(lead / step)) + 1))
+        a = np.linspace(0.0, theta, max(2, int(math.ceil(radius * theta / step)) + 1))[1:]
+        s_tail = np.linspace(0.0, START_LAG_TAIL_M, int(START_LAG_TAIL_M / step) + 1)[1:]
+        arc_end = np.array([radius * (1.0 - math.cos(theta)), lead + radius * math.sin(theta)])
+        pts = np.vstack([np.c_[np.zeros_like(s_lead), s_lead],
+                         np.c_[radius * (1.0 - np.cos(a)), lead + radius * np.sin(a)],
+                         arc_end + np.outer(s_tail, [math.sin(theta), math.cos(theta)])])
+        heading = np.r_[np.zeros_like(s_lead), a, np.full(len(s_tail), theta)]
+        kappa = np.r_[np.zeros_like(s_lead), np.full(len(a), 1.0 / radius if theta > 0 else 0.0), np.zeros(len(s_tail))]
+        s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(pts, axis=0).T))]
+        traj = time_parameterise(SmoothedPath(pts, s, heading, kappa, "polyline", float(s[-1])), limits,
+                                 start_speed_mps=0.0, end_speed_mps=float(limits.cruise_speed_mps), dt_s=0.5)
+        return float(traj.t_s[-1]) - float(np.hypot(*pts[-1])) / float(limits.cruise_speed_mps)
+
+    angles = np.radians(np.arange(0.0, 180.0 + 1e-9, START_LAG_STEP_DEG))
+    late = np.array([late_s(float(th)) for th in angles])
+    # coming further round never takes less time (the lead-in's length steps at 90 degrees)
+    return tuple(float(x) for x in np.maximum.accumulate(np.maximum(late - late[0], 0.0)))
 
 
 def profile_curve(prep: PreparedProblem, east, north, t_s, heading_rad, speed_mps=None):
@@ -280,6 +329,12 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
     turn = abs(float(wrap_angle_rad(heading_from_vector(d[0], d[1]) - course)))
     if turn < LEAD_IN_MIN_TURN_RAD:
         return path, u
+    cfg = prep.cfg
+    if len(cfg.start_lag_s):
+        # the lead-in starts along the heading, but the boat is as late as the turn the tree
+        # scheduled for the path's first leg: judge the candidates on that schedule
+        lag = float(K.path_lag(cfg, np.ascontiguousarray(path, dtype=np.float64)))
+        cfg = cfg._replace(start_lag_s=np.array([lag, lag]))
     if moving:
         # The boat comes round on an arc, not on the spot: at speed v with lateral acceleration
         # a it turns on a radius of about v^2 / a (10 m at 2 m/s), and a plan drawn as a sharp
@@ -289,7 +344,7 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
                           radius_m=max(v * v / max(float(snapshot.limits.max_lateral_accel_mps2), 1e-3),
                                        MIN_TURN_RADIUS_M))
         cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[1:]]))
-        valid, _, _, _ = K.evaluate_path(prep.rd, prep.cfg, cand)
+        valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
         if valid:
             return cand, u
         leads = (v * LEAD_IN_S, 0.5 * v * LEAD_IN_S)
@@ -299,7 +354,7 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
     for lead_m in leads:
         lead = path[0] + lead_m * u
         cand = np.ascontiguousarray(np.vstack([path[:1], lead[None, :], path[1:]]))
-        valid, _, _, _ = K.evaluate_path(prep.rd, prep.cfg, cand)
+        valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
         if valid:
             return cand, u
     return path, None

@@ -9,7 +9,8 @@ clock is read only by the caller between chunks (the core reads no clock).
 
 Objective per edge (u -> v), the paper's J = alpha*D + (1-alpha)*beta*B:
     cost(u, v) = alpha * |v - u| + (1 - alpha) * beta * integral_u^v h(x, t(x)) ds
-with t(x) = t0 + (distance-to-come of u + s) / cruise_speed (arrival-time-indexed risk)
+with t(x) = t0 + (distance-to-come of u + s) / cruise_speed + lag (arrival-time-indexed risk;
+lag: the time the boat needs to come round onto its branch's first leg, Cfg.start_lag_s)
 and h evaluated with the own velocity along the edge.  Risk is integrated with the
 midpoint rule at ``risk_step_m``; hard validity is checked every ``edge_step_m``.
 
@@ -76,13 +77,19 @@ class Cfg(NamedTuple):
     # target_growth_cap_m - a manoeuvring target's course is uncertain (see make_cfg)
     target_growth_mps: np.ndarray = np.zeros(0)
     target_growth_cap_m: float = 0.0
+    # planning only: (K,) extra time (s) the boat needs, beyond a straight start, to come round
+    # onto a first leg that leaves the start k * 180 / (K - 1) degrees off start_dir (a stopped
+    # boat turning 170 degrees runs ~9 s behind the cruise schedule); every node's arrival time
+    # carries the lag of its branch's first leg (Tree.lag).  (0,): no lag
+    start_lag_s: np.ndarray = np.zeros(0)
 
 
 class Tree(NamedTuple):
     xy: np.ndarray          # (Nmax, 2)
     parent: np.ndarray      # (Nmax,) int64, -1 for the root
     cost: np.ndarray        # (Nmax,) J to come
-    dist: np.ndarray        # (Nmax,) D to come (arrival time = t0 + dist / speed)
+    dist: np.ndarray        # (Nmax,) D to come (arrival time = t0 + dist / speed + lag)
+    lag: np.ndarray         # (Nmax,) start-turn lag (s) of the node's branch (Cfg.start_lag_s)
     edge_len: np.ndarray    # (Nmax,) length of the edge from the parent
     edge_risk: np.ndarray   # (Nmax,) B of the edge from the parent
     first_child: np.ndarray
@@ -100,6 +107,7 @@ def new_tree(capacity: int, seed: int) -> Tree:
     state = np.array([(int(seed) * 0x9E3779B97F4A7C15 + 0x2545F4914F6CDD1D) % (1 << 64) or 1], dtype=np.uint64)
     return Tree(
         xy=np.zeros((cap, 2)), parent=np.full(cap, -1, np.int64), cost=np.full(cap, INF), dist=np.zeros(cap),
+        lag=np.zeros(cap),
         edge_len=np.zeros(cap), edge_risk=np.zeros(cap),
         first_child=np.full(cap, -1, np.int64), next_sibling=np.full(cap, -1, np.int64),
         is_goal=np.zeros(cap, np.bool_), count=np.zeros(1, np.int64), rng=state,
@@ -215,6 +223,50 @@ def crosses_side_ray(rd, cfg, e0, n0, e1, n1, t0, t1):
     return False
 
 
+@njit(cache=True, inline="always")
+def start_lag(cfg, e1, n1):
+    """Start-turn lag (s) of a first leg from the start toward (e1, n1): Cfg.start_lag_s
+    interpolated at the leg's angle off the start direction."""
+    k = cfg.start_lag_s.shape[0]
+    if k == 0:
+        return 0.0
+    de = e1 - cfg.start_east_m
+    dn = n1 - cfg.start_north_m
+    length = math.hypot(de, dn)
+    if length < 1e-9:
+        return 0.0
+    c = (de * cfg.start_dir_east + dn * cfg.start_dir_north) / length
+    c = min(max(c, -1.0), 1.0)
+    x = math.acos(c) / math.pi * (k - 1)
+    i = int(x)
+    if i >= k - 1:
+        return cfg.start_lag_s[k - 1]
+    f = x - i
+    return cfg.start_lag_s[i] * (1.0 - f) + cfg.start_lag_s[i + 1] * f
+
+
+@njit(cache=True, inline="always")
+def node_time(cfg, tree, u):
+    """Scheduled arrival time at tree node u."""
+    return cfg.t0_s + tree.dist[u] / cfg.schedule_speed_mps + tree.lag[u]
+
+
+@njit(cache=True, inline="always")
+def depart_time(cfg, tree, u, e1, n1):
+    """When the boat leaves node u toward (e1, n1): at the root, after coming round onto it."""
+    if u == 0:
+        return cfg.t0_s + start_lag(cfg, e1, n1)
+    return node_time(cfg, tree, u)
+
+
+@njit(cache=True, inline="always")
+def path_lag(cfg, path):
+    """Start-turn lag of a path that begins at the start (0 for one that does not)."""
+    if path.shape[0] < 2 or path[0, 0] != cfg.start_east_m or path[0, 1] != cfg.start_north_m:
+        return 0.0
+    return start_lag(cfg, path[1, 0], path[1, 1])
+
+
 @njit(cache=True)
 def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
     """Hard validity: inside bounds, clear of land/shallows, clear of target domains at the
@@ -224,6 +276,14 @@ def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
     if (cfg.start_cone_cos >= -1.0 and e0 == cfg.start_east_m and n0 == cfg.start_north_m and length > 1e-9
             and (e1 - e0) * cfg.start_dir_east + (n1 - n0) * cfg.start_dir_north < cfg.start_cone_cos * length):
         return False    # leaves the start further off the course than a boat under way can turn
+    if t0 > cfg.t0_s and e0 == cfg.start_east_m and n0 == cfg.start_north_m:
+        # leaving the start after a start-turn lag: the boat comes round near the start meanwhile
+        k = 0.0
+        dt = max(cfg.time_margin_s, 0.5)
+        while k * dt < t0 - cfg.t0_s:
+            if not targets_clear(rd, cfg, e0, n0, cfg.t0_s + k * dt):
+                return False
+            k += 1.0
     if cfg.side_rays.shape[0] > 0 and crosses_side_ray(rd, cfg, e0, n0, e1, n1, t0,
                                                        t0 + length / cfg.schedule_speed_mps):
         return False
@@ -318,10 +378,11 @@ def propagate(rd, cfg, tree, root):
         v = tree.stack[top]
         u = tree.parent[v]
         tree.dist[v] = tree.dist[u] + tree.edge_len[v]
+        tree.lag[v] = tree.lag[u]    # u is never the root here: root's children do not move
         if tree.cost[u] == INF:
             tree.cost[v] = INF
         elif cfg.time_dependent:
-            t_u = cfg.t0_s + tree.dist[u] / cfg.schedule_speed_mps
+            t_u = node_time(cfg, tree, u)
             e0 = tree.xy[u, 0]
             n0 = tree.xy[u, 1]
             e1 = tree.xy[v, 0]
@@ -348,6 +409,7 @@ def init_root(tree, e, n):
     tree.parent[0] = -1
     tree.cost[0] = 0.0
     tree.dist[0] = 0.0
+    tree.lag[0] = 0.0
     tree.count[0] = 1
 
 
@@ -405,7 +467,7 @@ def grow(rd, cfg, sw, tree, n_iter):
         if d > cfg.step_m:
             en = tree.xy[i_near, 0] + (er - tree.xy[i_near, 0]) * cfg.step_m / d
             nn = tree.xy[i_near, 1] + (nr - tree.xy[i_near, 1]) * cfg.step_m / d
-        t_near = cfg.t0_s + tree.dist[i_near] / cfg.schedule_speed_mps
+        t_near = depart_time(cfg, tree, i_near, en, nn)
         if not edge_valid(rd, cfg, tree.xy[i_near, 0], tree.xy[i_near, 1], en, nn, t_near):
             tree.stats[2] += 1
             continue
@@ -447,7 +509,7 @@ def grow(rd, cfg, sw, tree, n_iter):
             if i == i_near:
                 continue
             li = math.hypot(en - tree.xy[i, 0], nn - tree.xy[i, 1])
-            t_i = cfg.t0_s + tree.dist[i] / cfg.schedule_speed_mps
+            t_i = depart_time(cfg, tree, i, en, nn)
             ri = edge_risk(rd, cfg, tree.xy[i, 0], tree.xy[i, 1], en, nn, t_i)
             ci = tree.cost[i] + combine(cfg, li, ri)
             if ci < best_cost and edge_valid(rd, cfg, tree.xy[i, 0], tree.xy[i, 1], en, nn, t_i):
@@ -464,12 +526,13 @@ def grow(rd, cfg, sw, tree, n_iter):
         tree.edge_len[v] = best_len
         tree.edge_risk[v] = best_risk
         tree.dist[v] = tree.dist[parent] + best_len
+        tree.lag[v] = start_lag(cfg, en, nn) if parent == 0 else tree.lag[parent]
         tree.cost[v] = best_cost
         tree.is_goal[v] = math.hypot(en - cfg.goal_east_m, nn - cfg.goal_north_m) <= cfg.goal_radius_m
         tree.count[0] = n_nodes + 1
         tree.stats[4] += 1
         # rewire: route neighbours through the new node where that is cheaper
-        t_v = cfg.t0_s + tree.dist[v] / cfg.schedule_speed_mps
+        t_v = node_time(cfg, tree, v)
         for q in range(k):
             i = tree.near[q]
             if i == parent or i == 0:
@@ -485,6 +548,7 @@ def grow(rd, cfg, sw, tree, n_iter):
                 tree.edge_len[i] = li
                 tree.edge_risk[i] = ri
                 tree.dist[i] = tree.dist[v] + li
+                tree.lag[i] = tree.lag[v]
                 tree.cost[i] = ci
                 tree.stats[3] += 1
                 propagate(rd, cfg, tree, i)
@@ -508,12 +572,13 @@ def evaluate_path(rd, cfg, path):
     dist = 0.0
     risk = 0.0
     valid = True
+    lag = path_lag(cfg, path)
     for i in range(path.shape[0] - 1):
         e0 = path[i, 0]
         n0 = path[i, 1]
         e1 = path[i + 1, 0]
         n1 = path[i + 1, 1]
-        t0 = cfg.t0_s + dist / cfg.schedule_speed_mps
+        t0 = cfg.t0_s + dist / cfg.schedule_speed_mps + lag
         if valid and not edge_valid(rd, cfg, e0, n0, e1, n1, t0):
             valid = False
         risk += edge_risk(rd, cfg, e0, n0, e1, n1, t0)
@@ -535,12 +600,13 @@ def _eval_from(rd, cfg, path, s, d_s, j_s, out_d, out_j):
     j = j_s
     out_d[s] = d
     out_j[s] = j
+    lag = path_lag(cfg, path)   # depends on path[1] only: a move of it re-evaluates from s = 0
     for i in range(s, path.shape[0] - 1):
         e0 = path[i, 0]
         n0 = path[i, 1]
         e1 = path[i + 1, 0]
         n1 = path[i + 1, 1]
-        t0 = cfg.t0_s + d / cfg.schedule_speed_mps
+        t0 = cfg.t0_s + d / cfg.schedule_speed_mps + lag
         if not edge_valid(rd, cfg, e0, n0, e1, n1, t0):
             return INF
         length = math.hypot(e1 - e0, n1 - n0)

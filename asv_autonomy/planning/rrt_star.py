@@ -54,9 +54,14 @@ class ProblemDefinition:
     # Per snapshot target: its speed if it is manoeuvring (it turned recently: the track store's
     # manoeuvre berth), else 0 - its domain grows with the prediction time (make_cfg).
     manoeuvring_speeds_mps: tuple = ()
+    # Where the boat is heading at the start at any speed (start_course; None if unknown) and the
+    # extra time (s) it needs to come round onto a first leg 0, 180/(K-1), ... 180 degrees off it
+    # (pipeline.start_turn_lags_s; empty: none).  The tree schedules each branch that late.
+    start_heading_rad: float | None = None
+    start_turn_lags_s: tuple = ()
 
     @classmethod
-    def from_snapshot(cls, snapshot, start_enu_m=None) -> "ProblemDefinition":
+    def from_snapshot(cls, snapshot, start_enu_m=None, start_turn_lags_s: tuple = ()) -> "ProblemDefinition":
         b = snapshot.chart.bounds
         s = (snapshot.ownship.east_m, snapshot.ownship.north_m) if start_enu_m is None else start_enu_m
         return cls((float(s[0]), float(s[1])), (snapshot.goal.east_m, snapshot.goal.north_m), snapshot.goal.radius_m,
@@ -66,7 +71,8 @@ class ProblemDefinition:
                    float(snapshot.chart.clearance_at(float(s[0]), float(s[1]))),
                    start_course(snapshot.ownship) if under_way(snapshot.ownship) else None,
                    tuple(float(t.speed_mps) if t.berth_extra_m > 0 and math.isfinite(t.speed_mps) else 0.0
-                         for t in snapshot.targets))
+                         for t in snapshot.targets),
+                   start_course(snapshot.ownship), tuple(float(x) for x in start_turn_lags_s))
 
 
 # At or below this speed a boat is treated as stopped: it turns (slowly) on the spot.
@@ -157,6 +163,7 @@ class PlannerResult:
     tree_dist: np.ndarray
     tree_edge_len: np.ndarray
     tree_edge_risk: np.ndarray
+    tree_lag: np.ndarray              # start-turn lag (s) of each node's branch (rrt_kernel.Tree.lag)
 
     @property
     def solved(self) -> bool:
@@ -244,7 +251,7 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
         sw_resolution_m=sampler.resolution_m, target_margin_m=0.0 if exact else margin,
         side_rays=np.zeros((0, 3)) if (exact or side_rays is None or not len(tg))
         else np.ascontiguousarray(side_rays, dtype=np.float64).reshape(len(tg), 3),
-        **_start_cone(problem, settings, exact),
+        **_start_cone(problem, settings, exact, time_dependent and schedule is None),
         **_manoeuvre_growth(problem, settings, exact, len(tg)))
 
 
@@ -261,14 +268,24 @@ def _manoeuvre_growth(problem: ProblemDefinition, settings: PlannerSettings, exa
             "target_growth_cap_m": float(settings.manoeuvre_growth_cap_m)}
 
 
-def _start_cone(problem: ProblemDefinition, settings: PlannerSettings, exact: bool) -> dict:
-    """The start cone's Cfg fields: none at standstill or in exact checks (and the pipeline
-    drops it when the start is under the escape rule and no path within it exists)."""
+def _start_cone(problem: ProblemDefinition, settings: PlannerSettings, exact: bool, with_lag: bool) -> dict:
+    """The start direction's Cfg fields: the start cone (none at standstill or in exact checks;
+    the pipeline drops it when the start is under the escape rule and no path within it
+    exists) and, with ``with_lag`` (planning among traffic on the cruise schedule), the
+    start-turn lags of the problem."""
+    out: dict = {}
     c = problem.start_course_rad
-    if exact or c is None or settings.max_start_turn_deg >= 180.0:
-        return {}
-    return {"start_dir_east": math.sin(c), "start_dir_north": math.cos(c),
-            "start_cone_cos": math.cos(math.radians(settings.max_start_turn_deg))}
+    if not exact and c is not None and settings.max_start_turn_deg < 180.0:
+        out["start_cone_cos"] = math.cos(math.radians(settings.max_start_turn_deg))
+    else:
+        c = None
+    h = problem.start_heading_rad if c is None else c
+    if not exact and with_lag and h is not None and len(problem.start_turn_lags_s) >= 2:
+        c = h
+        out["start_lag_s"] = np.ascontiguousarray(problem.start_turn_lags_s, dtype=np.float64)
+    if c is not None:
+        out["start_dir_east"], out["start_dir_north"] = math.sin(c), math.cos(c)
+    return out
 
 
 class RARRTStar:
@@ -294,7 +311,7 @@ class RARRTStar:
             i = int(tree.parent[i])
         path = tree.xy[idx[::-1]].copy()
         goal = np.array(self.problem.goal_enu_m)
-        t_last = cfg.t0_s + tree.dist[node] / cfg.schedule_speed_mps
+        t_last = cfg.t0_s + tree.dist[node] / cfg.schedule_speed_mps + tree.lag[node]
         if np.hypot(*(path[-1] - goal)) > 1e-6 and self.checker.edge_valid(path[-1], goal, t_last):
             path = np.vstack([path, goal])
         return path
@@ -316,7 +333,7 @@ class RARRTStar:
                          (int(x) for x in tree.stats)))
         return PlannerResult(path, float(cost), int(tree.stats[0]), n, stats, tree.xy[:n].copy(),
                              tree.parent[:n].copy(), tree.cost[:n].copy(), tree.dist[:n].copy(),
-                             tree.edge_len[:n].copy(), tree.edge_risk[:n].copy())
+                             tree.edge_len[:n].copy(), tree.edge_risk[:n].copy(), tree.lag[:n].copy())
 
 
 def navigable_components(chart: Chart, land_clearance_m: float) -> tuple[np.ndarray, int]:

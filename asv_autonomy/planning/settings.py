@@ -48,6 +48,11 @@ class PlannerSettings:
     # none in runs that passed).  Not applied at standstill (speed <= 0.3 m/s), nor when the start
     # is already inside a target's swept domain (the escape rule: any way out).  180 = off.
     max_start_turn_deg: float = 60.0
+    # Among traffic the tree schedules each branch as late as the boat will be after coming round
+    # onto its first leg (pipeline.start_turn_lags_s): a stopped boat turning 170 degrees runs
+    # ~9 s behind a cruise schedule, more than the time margin sweeps, so plans checked on that
+    # schedule met the ferry in the exact check (smoothing_failed) or ran into it.  False = off.
+    start_turn_lag: bool = True
     # A target that turned recently (the track store's manoeuvre berth) may go on turning: its
     # domain grows with the prediction time by v * sin(manoeuvre_course_deg) per second, up to
     # manoeuvre_growth_cap_m (planning only).  0 turns it off.
@@ -94,7 +99,7 @@ class PlannerSettings:
             raise ValueError(f"planner.{name}: {msg}")
         for f in fields(self):
             v = getattr(self, f.name)
-            if v is None or f.name in ("speed_fractions", "keep_passing_side"):
+            if v is None or f.name in ("speed_fractions", "keep_passing_side", "start_turn_lag"):
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
                 bad(f.name, f"expected a finite number, got {v!r}")
@@ -140,6 +145,8 @@ class PlannerSettings:
         object.__setattr__(self, "speed_fractions", tuple(float(x) for x in fr))
         if not 0.0 <= self.path_hysteresis < 1.0:
             bad("path_hysteresis", "must be in [0, 1)")
+        if not isinstance(self.start_turn_lag, bool):
+            bad("start_turn_lag", f"expected true or false, got {self.start_turn_lag!r}")
         if not isinstance(self.keep_passing_side, bool):
             bad("keep_passing_side", f"expected true or false, got {self.keep_passing_side!r}")
         if self.slow_max_time_s <= 0:
