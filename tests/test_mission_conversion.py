@@ -117,15 +117,17 @@ def test_a_tight_turn_at_the_start_is_kept_as_slow_legs():
         MissionSettings.from_dict({"max_leg_turn_deg": 0})
 
 
-def test_a_plan_leaving_far_off_the_boats_course_starts_slowly():
-    """No valid lead-in was found, so the plan leaves 90 degrees off the course the boat is on
-    (Plan.extra["start_course_rad"]): the first 3 m are commanded at the turning speed, then the
-    plan's speed - an autopilot told 2 m/s at once accelerates through the turn."""
+def test_a_plan_timed_with_a_slow_start_is_commanded_with_it():
+    """The planner found no valid lead-in, so the plan starts with a turn and its trajectory was
+    timed slowly over the first 3 m (Plan.extra["start_turn"]): the mission splits the first leg
+    there and commands the slow speed, then the plan's speed - an autopilot told 2 m/s at once
+    accelerates through the turn, away from what was validated.  No slow start, no split."""
     import dataclasses
     curve = np.column_stack([np.zeros(101), np.linspace(0.0, 50.0, 101)])      # due north
     plain = plan_from_curve(curve, 2.0)
-    facing_east = dataclasses.replace(plain, extra={"start_course_rad": math.pi / 2})
-    facing_north = dataclasses.replace(plain, extra={"start_course_rad": 0.1})
+    slow = dataclasses.replace(plain, extra={"start_turn": {"leg_m": 3.0, "speed_mps": 0.5}})
+    long_slow = dataclasses.replace(plain, extra={"start_turn": {"leg_m": 80.0, "speed_mps": 0.7}})
+    hostile = dataclasses.replace(plain, extra={"start_turn": {"leg_m": float("nan"), "speed_mps": 0.5}})
 
     def legs(m):
         out, v = [], None
@@ -137,11 +139,12 @@ def test_a_plan_leaving_far_off_the_boats_course_starts_slowly():
         return out
 
     assert legs(plan_to_mission(plain, DATUM)) == [(2.0, (0.0, 50.0))]
-    assert legs(plan_to_mission(facing_north, DATUM)) == [(2.0, (0.0, 50.0))]
-    turned = legs(plan_to_mission(facing_east, DATUM))
-    assert turned == [(0.5, (0.0, 3.0)), (2.0, (0.0, 50.0))]
-    off = plan_to_mission(facing_east, DATUM, settings=MissionSettings(start_turn_speed_mps=0.0))
-    assert legs(off) == [(2.0, (0.0, 50.0))]
+    assert legs(plan_to_mission(slow, DATUM)) == [(0.5, (0.0, 3.0)), (2.0, (0.0, 50.0))]
+    assert legs(plan_to_mission(long_slow, DATUM)) == [(pytest.approx(0.7), (0.0, 50.0))]     # slow all the way: no split
+    assert legs(plan_to_mission(hostile, DATUM)) == [(2.0, (0.0, 50.0))]
+    from asv_autonomy.node.mavlink_commander import CommanderConfig
+    with pytest.raises(ValueError, match="moved to planner.start_turn_speed_mps"):
+        CommanderConfig.from_dict({"start_turn_speed_mps": 0.5})
 
 
 def test_speed_changes_emitted_where_profile_changes():

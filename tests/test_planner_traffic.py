@@ -382,3 +382,40 @@ def test_a_branch_that_leaves_after_its_turn_must_find_the_start_clear_meanwhile
     assert K.edge_valid(rd, cfg._replace(t0_s=t_dep), e0, n0, *astern, t_dep)
     # a first leg along the heading has no lag (it leaves at t0)
     assert K.start_lag(cfg, e0, n0 + 8.0) == 0.0
+
+
+def test_a_plan_that_must_turn_first_is_timed_with_the_slow_start_it_is_sent_with(risk):
+    """Stopped facing the quay 3.5 m off, goal behind: no lead-in is valid, the plan leaves far
+    off the heading, and its trajectory - the one validated, and the one the mission commands
+    (Plan.extra["start_turn"]) - keeps to the turning speed over the first 3 m.  A plan that
+    leaves along the heading has no slow start."""
+    from asv_autonomy.planning.pipeline import slow_start
+    from asv_autonomy.planning.smoothing import polyline_path
+    sc = load_scenario("harbour")
+    base = sc.snapshot(0.0)
+    chart = base.chart
+    ok = (chart.clearance_m > 3.2) & (chart.clearance_m < 3.8)
+    r, c = np.argwhere(ok)[len(np.argwhere(ok)) // 2]
+    e = chart.bounds.east_min_m + (c + 0.5) * chart.resolution_m
+    n = chart.bounds.north_min_m + (r + 0.5) * chart.resolution_m
+    land = np.argwhere(chart.land)
+    le = chart.bounds.east_min_m + (land[:, 1] + 0.5) * chart.resolution_m
+    ln = chart.bounds.north_min_m + (land[:, 0] + 0.5) * chart.resolution_m
+    k = int(np.argmin(np.hypot(le - e, ln - n)))
+    h = math.atan2(le[k] - e, ln[k] - n)
+    goal = type(base.goal)(float(e - 25.0 * math.sin(h)), float(n - 25.0 * math.cos(h)), 3.0)
+    snap = base.with_ownship(OwnShipState(float(e), float(n), h, 0.0, None, 0.0)).with_goal(goal).with_targets(())
+    st = _settings(sc, alpha=1.0)
+    p = plan(snap, st, risk, seed=2)
+    assert p.extra["start_turn"] == {"leg_m": 3.0, "speed_mps": 0.5}
+    tr = p.trajectory
+    assert np.all(tr.speed_mps[tr.arc_length_m < 3.0] <= 0.5 + 1e-6)
+    assert np.max(tr.speed_mps) > 1.0                               # then it goes
+    assert np.all(chart.clearance_at(tr.east_m, tr.north_m) >= sc.limits.land_clearance_m)
+    off = plan(snap, _settings(sc, alpha=1.0, start_turn_speed_mps=0.0), risk, seed=2)
+    assert off.extra["start_turn"] is None
+    # along the heading: none; and the rule itself, on a straight curve 90 degrees off
+    along = polyline_path(np.array([[0.0, 0.0], [0.0, 20.0]]), 0.5)
+    assert slow_start(along, 0.2, st) is None
+    assert slow_start(along, math.pi / 2, st) == (3.0, 0.5)
+    assert slow_start(along, None, st) is None

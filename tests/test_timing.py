@@ -131,6 +131,23 @@ def test_straight_line_reaches_cruise_speed_and_end_speed():
     check_trajectory(fly, path, LIMITS, dt=0.1, v0=1.5, v1=1.0)
 
 
+def test_slow_start_caps_the_first_metres_then_cruises():
+    """A plan that must turn first is timed slowly over its first metres (and so commanded)."""
+    path = straight(60.0)
+    tr = time_parameterise(path, LIMITS, slow_start=(3.0, 0.5))
+    check_trajectory(tr, path, LIMITS, dt=0.1, v0=0.0, v1=0.0)
+    assert np.all(tr.speed_mps[tr.arc_length_m < 3.0] <= 0.5 + 1e-9)
+    assert tr.speed_mps.max() == pytest.approx(LIMITS.cruise_speed_mps, abs=1e-6)
+    assert tr.duration_s > time_parameterise(path, LIMITS).duration_s + 2.0     # 3 m at 0.5 m/s costs time
+    # a boat already faster brakes as hard as it may over that stretch (the only place a cap may
+    # be exceeded), as it will when commanded the slow speed there, then goes on
+    fast = time_parameterise(path, LIMITS, start_speed_mps=2.0, slow_start=(3.0, 0.5))
+    check_trajectory(fast, path, LIMITS, dt=0.1, v0=2.0, v1=0.0)
+    first = fast.arc_length_m <= 3.0
+    assert np.all(np.diff(fast.speed_mps[first]) <= 1e-9) and fast.speed_mps[first][-1] < 1.8
+    assert fast.duration_s > time_parameterise(path, LIMITS, start_speed_mps=2.0).duration_s
+
+
 def test_speed_override_and_max_speed():
     path = straight(150.0)
     fast = time_parameterise(path, LIMITS, speed_mps=2.5)
@@ -226,7 +243,8 @@ def test_zero_length_and_tiny_paths():
 
 def test_bad_arguments():
     path = straight(10.0)
-    for kwargs in ({"dt_s": 0.0}, {"start_speed_mps": -1.0}, {"end_speed_mps": float("nan")}):
+    for kwargs in ({"dt_s": 0.0}, {"start_speed_mps": -1.0}, {"end_speed_mps": float("nan")},
+                   {"slow_start": (3.0, 0.0)}, {"slow_start": (float("nan"), 0.5)}):
         with pytest.raises(PlanningError) as exc:
             time_parameterise(path, LIMITS, **kwargs)
         assert exc.value.code == "bad_input"

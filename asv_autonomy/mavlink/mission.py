@@ -13,6 +13,10 @@ reduced to the fewest waypoints we can find such that
 * and every polyline segment passes ``segment_ok(e0, n0, e1, n1)`` (land / target
   domains; a segment that fails is split further even if it is close enough).
 
+Leg speeds come from the timed trajectory; a plan timed with a slow start
+(``Plan.extra["start_turn"]``: it starts with a turn the boat cannot make at speed) gets its
+first leg split where the slow stretch ends and commanded at the slow speed.
+
 The mission layout follows ArduPilot: item 0 is home (its contents are ignored
 by ArduPilot but must be present), then ``MAV_CMD_DO_CHANGE_SPEED`` items placed
 *before* the waypoint whose leg they govern (ArduPilot starts the DO items that
@@ -281,13 +285,6 @@ def _leg_speed(s0: float, s1: float, arc: np.ndarray, speed: np.ndarray, min_spe
 class MissionSettings:
     xtrack_tolerance_m: float = 1.0
     max_leg_turn_deg: float = 30.0            # curve heading vs leg bearing along every leg
-    # A plan whose first leg heads more than max_leg_turn_deg off the course the boat was on
-    # (Plan.extra["start_course_rad"]: the planner found no valid lead-in) starts with a short
-    # leg at this speed: an autopilot told to make the leg's speed accelerates through the turn
-    # and sweeps a wide circle (safety campaign 7: a stopped boat told 2 m/s on a leg 90 deg
-    # off its heading ran 7 m on, onto the bank).  0 turns it off.
-    start_turn_speed_mps: float = 0.5
-    start_turn_leg_m: float = 3.0
     acceptance_radius_m: float = 2.0          # per waypoint, shrunk on short legs
     min_acceptance_radius_m: float = 0.5
     final_acceptance_radius_m: float | None = None   # None: same rule as the others
@@ -312,8 +309,6 @@ class MissionSettings:
             raise ValueError(f"mavlink.xtrack_tolerance_m: expected > 0, got {s.xtrack_tolerance_m:g}")
         if s.acceptance_radius_m <= 0:
             raise ValueError(f"mavlink.acceptance_radius_m: expected > 0, got {s.acceptance_radius_m:g}")
-        if s.start_turn_speed_mps < 0 or s.start_turn_leg_m <= 0:
-            raise ValueError("mavlink.start_turn_speed_mps / start_turn_leg_m: expected >= 0 / > 0")
         if not 0 < s.max_leg_turn_deg <= 180:
             raise ValueError(f"mavlink.max_leg_turn_deg: expected 0 < x <= 180, got {s.max_leg_turn_deg:g}")
         return s
@@ -331,19 +326,26 @@ def _schedule(traj, wp_arc: np.ndarray) -> dict:
 
 
 def _start_turn(plan, poly: np.ndarray, settings: MissionSettings):
-    """(point, fraction of the first leg) where a slow first leg ends, when the plan starts with
-    a turn the boat cannot make at speed (its first leg heads more than max_leg_turn_deg off the
-    start course); else None."""
-    course = (getattr(plan, "extra", None) or {}).get("start_course_rad")
-    if course is None or not math.isfinite(course) or settings.start_turn_speed_mps <= 0 or len(poly) < 2:
+    """(point or None, fraction of the first leg, speed) of the slow start the plan's trajectory
+    was timed with (Plan.extra["start_turn"], set by the planner when the plan starts with a turn
+    the boat cannot make at speed: no valid lead-in); None when it has none.  The first leg is
+    split where the slow stretch ends (not when it is too short to split) and commanded at the
+    slow speed: the autopilot must sail what was validated, not accelerate through the turn."""
+    st = (getattr(plan, "extra", None) or {}).get("start_turn")
+    if not isinstance(st, dict) or len(poly) < 2:
+        return None
+    try:
+        leg_m, speed = float(st["leg_m"]), float(st["speed_mps"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    if not (math.isfinite(leg_m) and math.isfinite(speed) and leg_m > 0.0 and speed > 0.0):
         return None
     d = poly[1] - poly[0]
     length = float(math.hypot(d[0], d[1]))
-    off = abs(float(wrap_angle_rad(math.atan2(float(d[0]), float(d[1])) - course)))
-    if length < 2.0 * settings.min_acceptance_radius_m or off <= math.radians(settings.max_leg_turn_deg):
-        return None
-    f = min(settings.start_turn_leg_m, 0.5 * length) / length
-    return poly[0] + f * d, f
+    if length < 2.0 * settings.min_acceptance_radius_m or leg_m >= length:
+        return None if length <= 0.0 else (None, 1.0, speed)
+    f = min(leg_m, 0.5 * length) / length
+    return poly[0] + f * d, f, speed
 
 
 def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | None = None, *,
@@ -379,7 +381,7 @@ def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | 
             arc_t = cumulative_length_m(tpts)
 
     turn_first = _start_turn(plan, poly, settings)
-    if turn_first is not None:
+    if turn_first is not None and turn_first[0] is not None:
         poly = np.vstack([poly[:1], turn_first[0][None, :], poly[1:]])
         wp_arc = np.concatenate([wp_arc[:1], [wp_arc[0] + turn_first[1] * (wp_arc[1] - wp_arc[0])], wp_arc[1:]])
     wps = poly[1:]
@@ -404,7 +406,7 @@ def plan_to_mission(plan, datum: Datum, home_lat_lon_deg: tuple[float, float] | 
         else:
             v = float("nan")
         if turn_first is not None and k == 0:
-            v = min(v, settings.start_turn_speed_mps) if math.isfinite(v) else settings.start_turn_speed_mps
+            v = min(v, turn_first[2]) if math.isfinite(v) else turn_first[2]
         if math.isfinite(v):
             v = round(v / settings.speed_quantum_mps) * settings.speed_quantum_mps
             if commanded is None or abs(v - commanded) > settings.speed_step_mps:

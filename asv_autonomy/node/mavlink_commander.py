@@ -23,7 +23,6 @@ Config (the node's ``[mavlink]`` table), all optional::
     upload_attempts = 3            command_timeout_s = 1.0      source_system = 1
     source_component = 191         signing_link_id = 1          fixed_speed_mps = (unset)
     max_leg_turn_deg = 30.0 (each mission leg heads within this of the curve it replaces)
-    start_turn_speed_mps = 0.5 (a plan leaving 30+ deg off the boat's course starts this slowly)
     skip_equivalent_fraction = 0.5 (a plan whose remaining mission matches the one flown
                                     within this fraction of the tolerance is not re-uploaded)
 """
@@ -48,6 +47,11 @@ from ..planning.types import Plan
 log = logging.getLogger(__name__)
 
 
+# Settings that moved out of [mavlink]: a config that still sets one gets told where it went.
+MOVED_SETTINGS = {"start_turn_speed_mps": "planner.start_turn_speed_mps",
+                  "start_turn_leg_m": "planner.start_turn_leg_m"}
+
+
 @dataclass(frozen=True)
 class CommanderConfig:
     url: str = "tcp:127.0.0.1:5760"
@@ -57,7 +61,6 @@ class CommanderConfig:
     hold_mode: str = "hold"            # "hold" (Rover 4) or "loiter" (Rover 5)
     xtrack_tolerance_m: float = 1.0
     max_leg_turn_deg: float = 30.0     # mission legs head within this of the curve they replace
-    start_turn_speed_mps: float = 0.5  # first leg far off the boat's course: this slow for 3 m
     acceptance_radius_m: float = 2.0
     speed_step_mps: float = 0.25
     fixed_speed_mps: float | None = None
@@ -80,6 +83,9 @@ class CommanderConfig:
         known = {f.name: f for f in fields(cls)}
         vals = {}
         for k, v in (d or {}).items():
+            if k in MOVED_SETTINGS:
+                raise ValueError(f"mavlink.{k}: moved to {MOVED_SETTINGS[k]} (the plan is timed with it, and the "
+                                 "mission commands what the plan was validated on)")
             if k not in known:
                 raise ValueError(f"mavlink.{k}: unknown setting (allowed: {', '.join(sorted(known))})")
             default = known[k].default
@@ -90,7 +96,7 @@ class CommanderConfig:
                 if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                     raise ValueError(f"mavlink.{k}: expected a non-negative integer, got {v!r}")
             elif isinstance(default, float) or k == "fixed_speed_mps":
-                zero_ok = k in ("skip_equivalent_fraction", "start_turn_speed_mps")
+                zero_ok = k in ("skip_equivalent_fraction",)
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
                         or (v == 0 and not zero_ok):
                     raise ValueError(f"mavlink.{k}: expected a number {'>=' if zero_ok else '>'} 0, got {v!r}")
@@ -114,7 +120,6 @@ class CommanderConfig:
 
     def mission_settings(self) -> MissionSettings:
         return MissionSettings(xtrack_tolerance_m=self.xtrack_tolerance_m, max_leg_turn_deg=self.max_leg_turn_deg,
-                               start_turn_speed_mps=self.start_turn_speed_mps,
                                acceptance_radius_m=self.acceptance_radius_m,
                                speed_step_mps=self.speed_step_mps, fixed_speed_mps=self.fixed_speed_mps)
 

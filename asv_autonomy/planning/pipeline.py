@@ -194,6 +194,33 @@ def _curve_ok(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, 
     return True
 
 
+# A curve whose first metres head further than this off the course the boat is on starts with a
+# turn the boat cannot make at speed (no valid lead-in was found): it is timed - and commanded
+# (mavlink.mission, Plan.extra["start_turn"]) - at planner.start_turn_speed_mps over its first
+# planner.start_turn_leg_m.  Same angle as the mission's max_leg_turn_deg default.
+START_TURN_OFF_RAD = math.radians(30.0)
+
+
+def slow_start(curve, course_rad: float | None, settings: PlannerSettings) -> tuple[float, float] | None:
+    """(length_m, speed_mps) of the slow start ``curve`` needs, or None: when the chord over its
+    first start_turn_leg_m (at most half the curve) heads more than 30 degrees off ``course_rad``.
+    An autopilot told a leg's full speed there accelerates through the turn and sweeps a wide
+    circle (safety campaign 7: a stopped boat told 2 m/s on a leg 90 deg off its heading ran
+    7 m on, onto the bank); the plan must be validated on the slow start it is sent with."""
+    v = float(settings.start_turn_speed_mps)
+    if course_rad is None or not math.isfinite(course_rad) or v <= 0.0 or curve.length_m <= 1e-6:
+        return None
+    leg = min(float(settings.start_turn_leg_m), 0.5 * float(curve.length_m))
+    pts, s = curve.points_enu_m, curve.arc_length_m
+    e = float(np.interp(leg, s, pts[:, 0])) - float(pts[0, 0])
+    n = float(np.interp(leg, s, pts[:, 1])) - float(pts[0, 1])
+    if math.hypot(e, n) < 1e-6:
+        return None
+    if abs(float(wrap_angle_rad(heading_from_vector(e, n) - course_rad))) <= START_TURN_OFF_RAD:
+        return None
+    return leg, v
+
+
 def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings, path: np.ndarray,
                      start_direction=None):
     """B-spline ladder + ruckig timing with the exact re-check.  Returns (curve, trajectory, timed J)."""
@@ -203,10 +230,12 @@ def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
     limits = snapshot.limits
     start_speed = float(min(max(snapshot.ownship.speed_mps, 0.0), limits.max_speed_mps))
     t0 = float(snapshot.stamp_s)
+    course = start_course(snapshot.ownship)
 
     def timed_cost(curve):
         """(valid, J, trajectory) of a candidate curve under its own ruckig timing."""
-        traj = time_parameterise(curve, limits, t0_s=t0, start_speed_mps=start_speed, dt_s=settings.dt_s)
+        traj = time_parameterise(curve, limits, t0_s=t0, start_speed_mps=start_speed, dt_s=settings.dt_s,
+                                 slow_start=slow_start(curve, course, settings))
         if not _curve_ok(prep, snapshot, traj.east_m, traj.north_m, traj.t_s, traj.heading_rad, settings):
             return False, math.inf, traj
         t_at_s = np.interp(curve.arc_length_m, traj.arc_length_m, traj.t_s)
@@ -535,14 +564,20 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         tree_edges_enu_m=result.edges() if keep_tree else None,
         # refined_cost: the RA-RRT* output after refinement, on the planner's (cruise) schedule -
         # the quantity the grid reference J* is comparable with.
-        # the course the boat was on (None if unknown): plan_to_mission starts slowly when the
-        # plan leaves it by more than a leg may turn (no valid lead-in was found)
-        extra={"start_course_rad": start_course(snapshot.ownship), "speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference), "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps),
+        # the course the boat was on (None if unknown); start_turn: the slow start the trajectory
+        # was timed with ({"leg_m", "speed_mps"}, None if none) - plan_to_mission commands it
+        extra={"start_course_rad": start_course(snapshot.ownship),
+               "start_turn": _start_turn_extra(curve, snapshot, settings), "speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference), "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps),
                "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
                "passing_sides": sides, "side_kept": () if side_released else side_kept,
                "side_released": side_released, "start_cone_released": cone_released, "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},
     )
+
+
+def _start_turn_extra(curve, snapshot: WorldSnapshot, settings: PlannerSettings) -> dict | None:
+    slow = slow_start(curve, start_course(snapshot.ownship), settings)
+    return None if slow is None else {"leg_m": float(slow[0]), "speed_mps": float(slow[1])}
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,11 @@ class PlannerSettings:
     # ~9 s behind a cruise schedule, more than the time margin sweeps, so plans checked on that
     # schedule met the ferry in the exact check (smoothing_failed) or ran into it.  False = off.
     start_turn_lag: bool = True
+    # A plan whose first metres head more than 30 degrees off the boat's course (no valid
+    # lead-in) is timed - and the mission commands it - at start_turn_speed_mps over its first
+    # start_turn_leg_m: turn first, then go.  0 = off.
+    start_turn_speed_mps: float = 0.5
+    start_turn_leg_m: float = 3.0
     # A target that turned recently (the track store's manoeuvre berth) may go on turning: its
     # domain grows with the prediction time by v * sin(manoeuvre_course_deg) per second, up to
     # manoeuvre_growth_cap_m (planning only).  0 turns it off.
@@ -145,6 +150,8 @@ class PlannerSettings:
         object.__setattr__(self, "speed_fractions", tuple(float(x) for x in fr))
         if not 0.0 <= self.path_hysteresis < 1.0:
             bad("path_hysteresis", "must be in [0, 1)")
+        if self.start_turn_speed_mps < 0.0 or self.start_turn_leg_m <= 0.0:
+            bad("start_turn_speed_mps", "start_turn_speed_mps must be >= 0 and start_turn_leg_m > 0")
         if not isinstance(self.start_turn_lag, bool):
             bad("start_turn_lag", f"expected true or false, got {self.start_turn_lag!r}")
         if not isinstance(self.keep_passing_side, bool):

@@ -306,10 +306,13 @@ def time_parameterise(
     end_speed_mps: float = 0.0,
     dt_s: float = 0.1,
     speed_mps: float | None = None,
+    slow_start: tuple[float, float] | None = None,
 ) -> Trajectory:
     """Jerk-limited s(t) along ``path`` sampled every ``dt_s`` (plus the exact end).
 
-    See the module docstring for the guarantees.  Raises PlanningError
+    ``slow_start`` = (length_m, speed_mps) caps the speed over the first ``length_m`` (a boat
+    that must come round first: the mission commands that leg that slowly, so the timing the
+    plan is validated on must too).  See the module docstring for the guarantees.  Raises PlanningError
     ``bad_input`` for nonsensical arguments and ``timing_failed`` if ruckig
     refuses a segment (not expected for inputs that pass the checks).
     """
@@ -338,6 +341,11 @@ def time_parameterise(
 
     cap_pt = speed_cap_mps(kappa, limits, v_target)
     interval_cap = np.minimum(cap_pt[:-1], cap_pt[1:])
+    if slow_start is not None:
+        slow_m, slow_mps = float(slow_start[0]), float(slow_start[1])
+        if not (math.isfinite(slow_m) and math.isfinite(slow_mps) and slow_m >= 0.0 and slow_mps > 0.0):
+            raise PlanningError("bad_input", f"slow_start must be (length >= 0, speed > 0), got {slow_start!r}")
+        interval_cap = np.where(s_path[:-1] < slow_m, np.minimum(interval_cap, slow_mps), interval_cap)
     bounds, caps = _segments(s_path, interval_cap, v_target)
     s_bound = s_path[bounds]
     s_bound[-1] = length
