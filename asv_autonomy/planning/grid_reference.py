@@ -79,7 +79,10 @@ class ReferenceSolution:
 
 def solve_reference(snapshot, settings: PlannerSettings, risk, *, grid_m: float = 1.0,
                     refine_iterations: int = 4000, seed: int = 12345) -> ReferenceSolution:
-    prep = prepare_problem(snapshot, settings, risk)
+    # The grid's node times come from geodesic distance; a stopped boat's per-branch start-turn
+    # lag (PlannerSettings.start_turn_lag) has no place in them, so J* is on the lag-free schedule:
+    # compare it with plans made with start_turn_lag off (bench paper / bench planner do).
+    prep = prepare_problem(snapshot, settings.with_(start_turn_lag=False), risk)
     cfg, rd, prob = prep.cfg, prep.rd, prep.problem
     b = snapshot.chart.bounds
     e0 = b.east_min_m + 0.5 * grid_m

@@ -26,8 +26,7 @@ from . import rrt_kernel as K
 from .give_way import advise as give_way_advice
 from .passing import passing_sides, side_rays
 from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
-                       ValidityChecker, check_reachable, escape_mask, make_cfg, start_course,
-                       under_way)
+                       ValidityChecker, check_reachable, escape_mask, make_cfg, start_course, under_way)
 from .settings import PlannerSettings
 from .types import Plan, PlanningError, Trajectory
 
