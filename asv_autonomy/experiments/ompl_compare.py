@@ -146,6 +146,9 @@ def run_ompl(snapshot, settings, risk, planner_name: str, time_budget_s: float, 
     ou.setLogLevel(ou.LOG_ERROR)   # BIT* warns on every run that the informed sampler has no heuristic
     prep = prep if prep is not None else prepare_problem(snapshot, settings, risk)
     rd, cfg = prep.rd, prep.cfg
+    # OMPL's motions are timed by distance to come, without our per-branch start-turn lag: score
+    # its paths on the same lag-free schedule (as the grid reference J* is)
+    cfg = cfg._replace(start_lag_s=np.zeros(0))
     se, sn = (float(v) for v in prep.problem.start_enu_m)
     ge, gn = (float(v) for v in prep.problem.goal_enu_m)
     alpha, beta = float(cfg.alpha), float(cfg.beta)
@@ -251,7 +254,8 @@ def run_ompl(snapshot, settings, risk, planner_name: str, time_budget_s: float, 
 def refine_cost(prep, settings, path: np.ndarray, seed: int) -> float:
     """J after the same local post-optimisation RA-RRT*'s output gets (for a like-for-like column)."""
     rng = np.array([np.uint64((seed * 0x5851F42D4C957F2D + 7) % (1 << 64) or 1)], dtype=np.uint64)
-    _, j = K.refine_path(prep.rd, prep.cfg, np.ascontiguousarray(path), int(settings.refine_iterations), rng)
+    cfg = prep.cfg._replace(start_lag_s=np.zeros(0))      # lag-free, as run_ompl scores
+    _, j = K.refine_path(prep.rd, cfg, np.ascontiguousarray(path), int(settings.refine_iterations), rng)
     return float(j)
 
 
