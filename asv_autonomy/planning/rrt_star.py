@@ -274,16 +274,15 @@ def _start_cone(problem: ProblemDefinition, settings: PlannerSettings, exact: bo
     exists) and, with ``with_lag`` (planning among traffic on the cruise schedule), the
     start-turn lags of the problem."""
     out: dict = {}
-    c = problem.start_course_rad
-    if not exact and c is not None and settings.max_start_turn_deg < 180.0:
+    cone = not exact and problem.start_course_rad is not None and settings.max_start_turn_deg < 180.0
+    lag = (not exact and with_lag and problem.start_heading_rad is not None
+           and len(problem.start_turn_lags_s) >= 2)
+    if cone:
         out["start_cone_cos"] = math.cos(math.radians(settings.max_start_turn_deg))
-    else:
-        c = None
-    h = problem.start_heading_rad if c is None else c
-    if not exact and with_lag and h is not None and len(problem.start_turn_lags_s) >= 2:
-        c = h
+    if lag:
         out["start_lag_s"] = np.ascontiguousarray(problem.start_turn_lags_s, dtype=np.float64)
-    if c is not None:
+    if cone or lag:
+        c = problem.start_course_rad if cone else problem.start_heading_rad
         out["start_dir_east"], out["start_dir_north"] = math.sin(c), math.cos(c)
     return out
 
@@ -311,7 +310,7 @@ class RARRTStar:
             i = int(tree.parent[i])
         path = tree.xy[idx[::-1]].copy()
         goal = np.array(self.problem.goal_enu_m)
-        t_last = cfg.t0_s + tree.dist[node] / cfg.schedule_speed_mps + tree.lag[node]
+        t_last = float(K.node_time(cfg, tree, int(node)))
         if np.hypot(*(path[-1] - goal)) > 1e-6 and self.checker.edge_valid(path[-1], goal, t_last):
             path = np.vstack([path, goal])
         return path
