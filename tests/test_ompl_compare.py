@@ -33,7 +33,7 @@ def problem():
     sc = parse_scenario(TINY, "tiny")
     snap = sc.snapshot(0.0)
     risk = load_risk_model()
-    st = PlannerSettings(alpha=0.5, start_turn_lag=False)     # OMPL's paths are scored lag-free
+    st = PlannerSettings(alpha=0.5, start_turn_lag=False, colreg_sides=False)   # as OMPL: lag-free, no rule sides
     return snap, st, risk, prepare_problem(snap, st, risk)
 
 

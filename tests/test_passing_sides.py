@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from asv_autonomy.planning.passing import PassingSide, path_sides, side_rays, still_applies
+from asv_autonomy.planning.passing import RAY_DOMAINS, PassingSide, colreg_sides, path_sides, side_rays, still_applies
 from asv_autonomy.world.tracks import TargetState
 
 # A crosser from starboard: 40 m east of the own ship's track, heading west at 2 m/s, crossing
@@ -96,8 +96,8 @@ def test_an_edge_across_the_side_ray_is_invalid_in_planning_only():
     assert kept.side == 1
     st = PlannerSettings.from_dict(sc.planner)
     prep = prepare_problem(snap, st, load_risk_model())
-    with_ray, ids = with_side_rays(prep, replace(snap, reference_sides=(kept,)), st)
-    assert ids == ("x",)
+    with_ray, ids, rule_ids = with_side_rays(prep, replace(snap, reference_sides=(kept,)), st)
+    assert ids == ("x",) and rule_ids == ()
     ue, un, length = with_ray.cfg.side_rays[0]
     u = np.array([ue, un])
     w = np.array([-un, ue])                     # across the ray
@@ -131,6 +131,47 @@ def test_an_edge_across_the_side_ray_is_invalid_in_planning_only():
     exact = make_cfg(prep.problem, st, prep.sampler, True, 1.0, exact=True, targets=prep.rd.targets,
                      side_rays=with_ray.cfg.side_rays)
     assert exact.side_rays.shape == (0, 3)
+
+
+# ----------------------------------------------------------------------------- rules of the road
+def rule_sides(target, goal=(0.0, 100.0), speed_mps=2.0):
+    return {c.track_id: c for c in colreg_sides((0.0, 0.0), goal, speed_mps, (target,), SAFETY_M, 0.0)}
+
+
+def ray_bearing_deg(side, target):
+    """Nautical bearing (deg) of a side's ray from its target."""
+    return math.degrees(side.ray_rad + target.course_rad) % 360.0
+
+
+def test_rules_of_the_road_give_way_to_a_crosser_from_starboard_astern():
+    # CROSSER is on a collision course from starboard: we give way, passing astern (side +1,
+    # the side path_sides gives an astern pass) - a path ahead must cross the ray off its bow
+    rule = rule_sides(CROSSER)["x"]
+    assert rule.side == 1 == sides_of([(0, 0), (0, 100)])["x"]
+    assert 270.0 < ray_bearing_deg(rule, CROSSER) < 360.0        # ahead of it, toward our side
+    # as long as a kept side's: a pass the other way round beyond its tip is no near-swap
+    assert rule.ray_length_m == pytest.approx(RAY_DOMAINS * CROSSER.domain_radius_m(SAFETY_M))
+
+
+def test_rules_of_the_road_meet_head_on_port_to_port():
+    head_on = TargetState("h", 2.0, 80.0, 2.0, math.pi, 0.0, 10.0, 3.0)
+    rule = rule_sides(head_on)["h"]
+    # port to port: we pass east of a south-going target - the side the starboard detour has
+    assert rule.side == 1 == sides_of([(0, 0), (0, 20), (15, 40), (15, 60), (0, 100)], (head_on,))["h"]
+    assert 240.0 < ray_bearing_deg(rule, head_on) < 300.0        # the ray lies off its starboard (west) beam
+
+
+def test_rules_of_the_road_give_no_side_where_we_stand_on_or_nothing_is_at_stake():
+    from_port = replace(CROSSER, east_m=-40.0, course_rad=math.radians(90.0))
+    we_overtake = TargetState("o", 0.0, 30.0, 0.8, 0.0, 0.0, 10.0, 3.0)
+    overtaking_us = TargetState("u", 3.0, -30.0, 3.5, 0.0, 0.0, 10.0, 3.0)
+    far = replace(CROSSER, east_m=200.0)                       # crosses our track long after us
+    past = replace(CROSSER, east_m=-20.0, north_m=-20.0)       # already astern, going away
+    lying_still = replace(CROSSER, speed_mps=0.1)
+    for target in (from_port, we_overtake, overtaking_us, far, past, lying_still):
+        assert rule_sides(target) == {}, target.track_id
+    # and a crosser that reaches our track only after we have reached the goal
+    assert rule_sides(CROSSER, goal=(0.0, 20.0)) == {}
 
 
 # ----------------------------------------------------------------------------- in the planner
@@ -175,3 +216,52 @@ def test_the_planner_keeps_the_side_of_the_plan_being_followed(crossing_world):
         assert side(kept) == -side(free), seed
         off = plan(other, st.with_(keep_passing_side=False), risk, seed=seed)
         assert side(off) == side(free) and off.extra["side_kept"] == ()
+
+
+def _crosser_scene(sc, east_off_m, **own):
+    from asv_autonomy.world.snapshot import Goal, OwnShipState
+    o = sc.snapshot(0.0).ownship
+    tg = TargetState("x", o.east_m + east_off_m, o.north_m + 60.0, 1.5, math.radians(270.0), 0.0, 15.0, 3.5)
+    return (sc.snapshot(0.0).with_ownship(OwnShipState(o.east_m, o.north_m, 0.0, 2.0, None, 0.0))
+            .with_goal(Goal(o.east_m, o.north_m + 120.0, 3.0)).with_targets([tg]), o)
+
+
+def test_the_planner_gives_way_to_a_crosser_from_starboard_astern(crossing_world):
+    """On its own the tree crosses ahead of this crosser (the shorter way); under the rules of
+    the road every seed passes astern, and the side is reported as the rule's."""
+    from asv_autonomy.planning.pipeline import plan
+    from asv_autonomy.planning.settings import PlannerSettings
+    sc, risk = crossing_world
+    snap, _ = _crosser_scene(sc, 40.0)
+    st = PlannerSettings.from_dict(sc.planner, alpha=0.5, iterations=1500, max_iterations=1500,
+                                   time_budget_s=60.0, max_time_s=60.0, slow_max_time_s=60.0)
+
+    def side(p):
+        return {s.track_id: s.side for s in p.extra["passing_sides"]}.get("x")
+
+    free_sides = {side(plan(snap, st.with_(colreg_sides=False), risk, seed=seed)) for seed in (0, 1, 2)}
+    assert -1 in free_sides                                    # the rule has something to change
+    for seed in (0, 1, 2):
+        p = plan(snap, st, risk, seed=seed)
+        assert side(p) == 1 and p.extra["side_colreg"] == ("x",) and not p.extra["side_released"], seed
+
+
+def test_the_rule_side_is_released_when_no_path_keeps_it():
+    """Met head-on in the channel's narrows by a boat hugging the east bank, no path passes port
+    to port (east of it, on land) nor the other way round wide of it: the planner releases the
+    rule and passes starboard to starboard rather than fail."""
+    from asv_autonomy.planning.pipeline import plan
+    from asv_autonomy.planning.settings import PlannerSettings
+    from asv_autonomy.risk.model import load_risk_model
+    from asv_autonomy.scenario import load_scenario
+    from asv_autonomy.world.snapshot import OwnShipState
+    sc = load_scenario("channel")
+    head_on = TargetState("h", 108.0, 170.0, 1.0, math.pi, 0.0, 6.0, 2.0)
+    snap = sc.snapshot(0.0).with_ownship(OwnShipState(100.0, 20.0, 0.0, 2.0, None, 0.0)).with_targets([head_on])
+    st = PlannerSettings.from_dict(sc.planner, alpha=0.5, iterations=1500, max_iterations=1500,
+                                   time_budget_s=60.0, max_time_s=60.0, slow_max_time_s=60.0)
+    goal = (snap.goal.east_m, snap.goal.north_m)
+    assert [c.track_id for c in colreg_sides((100.0, 20.0), goal, 2.5, (head_on,), 6.0, 0.0)] == ["h"]
+    p = plan(snap, st, load_risk_model(), seed=0)
+    assert p.extra["side_released"] and p.extra["side_colreg"] == ()
+    assert {s.track_id: s.side for s in p.extra["passing_sides"]}.get("h") == -1

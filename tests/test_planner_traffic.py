@@ -210,7 +210,9 @@ def test_while_slowed_for_traffic_the_cruise_try_gets_the_short_budget(risk):
         seen.append(try_settings.max_time_s)
         return Termination.from_settings(try_settings)
     plan(snap, st, risk, seed=1, termination_factory=factory)
-    assert seen[0] == 2.0 and all(t == 0.4 for t in seen[1:]) and len(seen) >= 2
+    # the free cruise try gets the full budget; a try under a rule-of-the-road side and the
+    # slower tries the short one
+    assert seen.count(2.0) == 1 and set(seen) == {2.0, 0.4} and seen.index(2.0) <= 1
     seen.clear()
     p = plan(replace(snap, reference_speed_fraction=0.35), st, risk, seed=1, termination_factory=factory)
     assert seen and all(t == 0.4 for t in seen)

@@ -55,8 +55,10 @@ def run(scenario_name: str, alphas, trials: int, seed0: int = 0, reference: bool
     records, rows = [], []
     bar = tqdm(total=len(alphas) * trials, desc="bench paper", unit="plan", disable=not progress)
     for alpha in alphas:
-        # the paper's planner and the grid reference J* schedule without a start-turn lag
-        settings = PlannerSettings.from_dict(scenario.planner, alpha=alpha, start_turn_lag=False)
+        # the paper's planner and the grid reference J* schedule without a start-turn lag and
+        # know no rules of the road (a side constraint J* cannot hold)
+        settings = PlannerSettings.from_dict(scenario.planner, alpha=alpha, start_turn_lag=False,
+                                              colreg_sides=False)
         j_star = float("nan")
         if reference:
             j_star = solve_reference(snapshot, settings, risk).cost

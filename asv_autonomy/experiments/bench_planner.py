@@ -125,8 +125,9 @@ def main(args) -> int:
         sc = load_scenario(name)
         snap = sc.snapshot(0.0)
         for alpha in alphas:
-            # J* (grid reference) schedules without a start-turn lag: plan the same way to compare
-            st = PlannerSettings.from_dict(sc.planner, alpha=alpha, start_turn_lag=False)
+            # J* (grid reference) schedules without a start-turn lag and holds no rule sides: plan
+            # the same way to compare
+            st = PlannerSettings.from_dict(sc.planner, alpha=alpha, start_turn_lag=False, colreg_sides=False)
             t0 = time.perf_counter()
             ref = solve_reference(snap, st, risk)
             t_ref = time.perf_counter() - t0

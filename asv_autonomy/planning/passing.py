@@ -13,6 +13,14 @@ the ray opposite the arc the kept path swept (for a crosser passed astern, the r
 - and plans freely again when no path keeps the side, or when the target itself changes course
 or speed (the old side was chosen against a prediction that no longer holds).
 
+Before any plan has a side for a target, the rules of the road give one
+(``PlannerSettings.colreg_sides``, :func:`colreg_sides`): a vessel meeting us head-on is passed
+port to port (rule 14) and one crossing from starboard is passed astern (rules 15, 16) - both
+by the own ship turning to starboard.  Without it the first side is whatever the tree draws,
+and when the two ways round cost about the same the choice flips from replan to replan while
+the boat, following each plan's first metres, goes on toward the target (safety campaign 9,
+turning-4: a crosser's turn put it across the course and the plans swapped side for 15 s).
+
 Pure functions over plain arrays and :class:`~asv_autonomy.world.tracks.TargetState`.
 """
 
@@ -91,6 +99,65 @@ def passing_sides(east_m, north_m, t_s, targets, safety_radius_m: float) -> tupl
 def _ray_reference_rad(target) -> float:
     """What a ray's bearing is relative to: the target's course, or north for a target lying still."""
     return float(target.course_rad) if float(target.speed_mps) >= STEADY_SPEED_MPS else 0.0
+
+
+# Encounter sectors (COLREG rules 13-15), on the relative bearing of the target from the own
+# ship's intended course and on the two courses.
+HEAD_ON_BEARING_RAD = math.radians(30.0)     # target this near the bow ...
+HEAD_ON_COURSE_RAD = math.radians(30.0)      # ... on a course this near the reciprocal
+ABAFT_BEAM_RAD = math.radians(112.5)         # 22.5 deg abaft the beam: the overtaking sector
+
+
+def colreg_sides(start_enu_m, goal_enu_m, speed_mps: float, targets, safety_radius_m: float,
+                 t0_s: float) -> tuple[PassingSide, ...]:
+    """The side the rules of the road give for each target we must give way to, judged on the
+    straight course from ``start_enu_m`` to ``goal_enu_m`` at ``speed_mps`` (the voyage's intended
+    course, not the heading of the moment: an avoiding turn does not change the encounter).
+
+    Only targets under way whose closest approach on that course comes within the relevance
+    distance (RELEVANCE_DOMAINS domain radii) before the goal: head-on (port to port) and
+    crossing from starboard (pass astern).  Both are side +1 - the target on the own ship's left
+    of its track relative to the target - with the ray to the left of the relative track, which
+    a path passing the other way must cross.  Overtaking, being overtaken and a crosser from port
+    (we stand on) give none.  The ray is as long as a kept side's (RAY_DOMAINS domain radii): a
+    shorter one lets the tree cross ahead just beyond its tip, so wide that the pass records
+    no side, and the next replan may go astern again - the swap the rule is there to stop."""
+    p0 = np.asarray(start_enu_m, dtype=np.float64)
+    leg = np.asarray(goal_enu_m, dtype=np.float64) - p0
+    dist = float(math.hypot(leg[0], leg[1]))
+    if dist < 1e-6 or not speed_mps > 0.0:
+        return ()
+    course = math.atan2(leg[0], leg[1])                  # nautical: clockwise from north
+    v_own = np.array([math.sin(course), math.cos(course)]) * float(speed_mps)
+    horizon_s = dist / float(speed_mps)
+    out = []
+    for tg in targets:
+        if float(tg.speed_mps) < STEADY_SPEED_MPS:
+            continue
+        te, tn = tg.position_at(t0_s)
+        r = np.array([float(te), float(tn)]) - p0        # target relative to the own ship
+        v_rel = v_own - np.array(tg.velocity_mps)        # own ship relative to the target
+        vv = float(v_rel @ v_rel)
+        if vv < 1e-9:
+            continue
+        tcpa = float(r @ v_rel) / vv
+        dcpa = float(np.hypot(*(r - v_rel * tcpa)))
+        if not 0.0 < tcpa <= horizon_s or dcpa > RELEVANCE_DOMAINS * tg.domain_radius_m(safety_radius_m):
+            continue
+        bearing = float(wrap_angle_rad(math.atan2(r[0], r[1]) - course))       # + starboard
+        reciprocal = abs(float(wrap_angle_rad(float(tg.course_rad) - course - math.pi)))
+        head_on = abs(bearing) <= HEAD_ON_BEARING_RAD and reciprocal <= HEAD_ON_COURSE_RAD
+        # we overtake it when we come up from more than 22.5 deg abaft its beam
+        aspect = float(wrap_angle_rad(math.atan2(-r[0], -r[1]) - float(tg.course_rad)))
+        crossing_from_starboard = 0.0 < bearing < ABAFT_BEAM_RAD and abs(aspect) <= ABAFT_BEAM_RAD
+        if not (head_on or crossing_from_starboard):
+            continue
+        left = (-v_rel[1], v_rel[0])                     # v_rel turned 90 deg to the left
+        ray_bearing = math.atan2(left[0], left[1])
+        out.append(PassingSide(tg.track_id, 1, float(tg.course_rad), float(tg.speed_mps),
+                               float(wrap_angle_rad(ray_bearing - _ray_reference_rad(tg))),
+                               RAY_DOMAINS * tg.domain_radius_m(safety_radius_m)))
+    return tuple(out)
 
 
 def side_rays(kept_sides, targets) -> tuple[np.ndarray, tuple[str, ...]]:

@@ -24,7 +24,7 @@ from ..risk.model import RiskModel
 from ..world.snapshot import WorldSnapshot
 from . import rrt_kernel as K
 from .give_way import advise as give_way_advice
-from .passing import passing_sides, side_rays
+from .passing import PassingSide, colreg_sides, passing_sides, side_rays
 from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
                        ValidityChecker, check_reachable, escape_mask, make_cfg, start_course, under_way)
 from .settings import PlannerSettings
@@ -389,15 +389,27 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
 
 
 def with_side_rays(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings
-                   ) -> tuple[PreparedProblem, tuple[str, ...]]:
-    """``prep`` with the side rays of the plan being followed (planning.passing) in its planning
-    checks, and the ids of the targets whose side is kept; ``prep`` itself when none is."""
-    if not settings.keep_passing_side or not snapshot.reference_sides or not snapshot.targets:
-        return prep, ()
-    rays, ids = side_rays(snapshot.reference_sides, snapshot.targets)
-    if not ids:
-        return prep, ()
-    return with_cfg(prep, prep.cfg._replace(side_rays=np.ascontiguousarray(rays))), ids
+                   ) -> tuple[PreparedProblem, tuple[str, ...], tuple[PassingSide, ...]]:
+    """``prep`` with side rays (planning.passing) in its planning checks: the side the plan being
+    followed passes each target on, and for a target it has none for, the side the rules of the
+    road give (``settings.colreg_sides``).  Also the ids of the kept sides' targets and the rule
+    sides."""
+    if not snapshot.targets:
+        return prep, (), ()
+    kept = tuple(snapshot.reference_sides) if settings.keep_passing_side else ()
+    _, kept_ids = side_rays(kept, snapshot.targets)
+    rules = ()
+    if settings.colreg_sides:
+        pb = prep.problem
+        # a target whose domain the start is already in: getting out comes before the rules
+        escaping = {t.track_id for t, e in zip(snapshot.targets, prep.escaping) if e}
+        rules = tuple(c for c in colreg_sides(pb.start_enu_m, pb.goal_enu_m, pb.speed_mps, snapshot.targets,
+                                              float(snapshot.limits.safety_radius_m), pb.t0_s)
+                      if c.track_id not in kept_ids and c.track_id not in escaping)
+    if not kept_ids and not rules:
+        return prep, (), ()
+    rays, _ = side_rays(kept + rules, snapshot.targets)      # a rule side only where none is kept
+    return with_cfg(prep, prep.cfg._replace(side_rays=np.ascontiguousarray(rays))), kept_ids, rules
 
 
 def without_start_cone(prep: PreparedProblem) -> PreparedProblem:
@@ -449,21 +461,29 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
     slowed = float(snapshot.reference_speed_fraction) < 1.0 and bool(settings.speed_fractions)
     try:
         cruise = slow if slowed else settings
-        return _plan_at_speed(snapshot, cruise, risk, seed, (lambda: termination) if termination else
-                              (lambda: make_term(cruise)), plan_id, clock, keep_tree, 1.0, t_begin)
+        return _plan_at_speed(snapshot, cruise, risk, seed, (lambda cap_s=None: termination) if termination else
+                              (lambda cap_s=None: make_term(_capped(cruise, cap_s))), plan_id, clock, keep_tree,
+                              1.0, t_begin)
     except PlanningError as exc:
         if exc.code not in SPEED_LADDER_CODES or not snapshot.targets or not settings.speed_fractions:
             raise
         first = exc
     for fraction in settings.speed_fractions:
         try:
-            return _plan_at_speed(at_speed_fraction(snapshot, fraction), slow, risk, seed, lambda: make_term(slow),
+            return _plan_at_speed(at_speed_fraction(snapshot, fraction), slow, risk, seed,
+                                  lambda cap_s=None: make_term(_capped(slow, cap_s)),
                                   plan_id, clock, keep_tree, fraction, t_begin)
         except PlanningError as exc:
             if exc.code not in SPEED_LADDER_CODES:
                 raise
     raise PlanningError(first.code, first.message + " (also at "
                         + ", ".join(f"{f:g}" for f in settings.speed_fractions) + " x cruise speed)")
+
+
+def _capped(settings: PlannerSettings, max_time_s: float | None) -> PlannerSettings:
+    if max_time_s is None or max_time_s >= settings.max_time_s:
+        return settings
+    return settings.with_(max_time_s=float(max_time_s))
 
 
 def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, seed: int, make_term,
@@ -475,16 +495,19 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     # Keep to the side of each target the plan being followed passes it on; when no path on
     # that side is valid any more (the target's move closed it), plan freely.
     free_prep = prep
-    prep, side_kept = with_side_rays(prep, snapshot, settings)
+    prep, side_kept, side_rule = with_side_rays(prep, snapshot, settings)
     side_released = False
     cone_released = False
     while True:
         planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
-        result = planner.solve(make_term())     # made after preparation: the compile does not eat the budget
+        # made after preparation: the compile does not eat the budget.  A try under a rule-of-the-
+        # road side searches for its first path no longer than a slow try: a rule that closes
+        # every way (a head-on boat hugging the other bank) must not cost the full max_time_s.
+        result = planner.solve(make_term(settings.slow_max_time_s if side_rule and not side_released else None))
         kept = _reference_candidate(snapshot, prep, settings, rng)      # (path, J) of the path being followed
         if result.solved or kept is not None:
             break
-        if side_kept and not side_released:
+        if (side_kept or side_rule) and not side_released:
             prep, side_released = free_prep, True
         elif not cone_released and prep.escaping.any() and prep.cfg.start_cone_cos >= -1.0:
             # Inside a target's swept domain, a way out that starts with a turn the boat cannot
@@ -543,6 +566,12 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     j_smooth = settings.alpha * d_smooth + (1 - settings.alpha) * settings.beta * b_smooth
     planning_time = clock() - t_begin
     sides = passing_sides(traj.east_m, traj.north_m, traj.t_s, snapshot.targets, float(snapshot.limits.safety_radius_m))
+    if side_rule and not side_released:
+        # A rule side the path kept but passes too wide to show (no winding within the relevance
+        # distance) is recorded all the same: the next replan keeps it instead of judging afresh
+        # from wherever the avoiding turn has taken the boat.
+        shown = {x.track_id for x in sides}
+        sides = sides + tuple(r for r in side_rule if r.track_id not in shown)
     wait = None
     if snapshot.targets:
         wait = give_way_advice(traj, snapshot.ownship, snapshot.limits, prep.rd.targets,
@@ -569,6 +598,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                "start_turn": _start_turn_extra(curve, snapshot, settings), "speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference), "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps),
                "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
                "passing_sides": sides, "side_kept": () if side_released else side_kept,
+               "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),
                "side_released": side_released, "start_cone_released": cone_released, "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},
     )

@@ -83,6 +83,10 @@ class PlannerSettings:
     # ... and keeps, round each target, the side the plan being followed passes it on (ahead /
     # astern, port / starboard; planning.passing) while any path on that side is valid.
     keep_passing_side: bool = True
+    # ... and, round a target no followed plan has a side for yet, the side the rules of the road
+    # give (planning.passing.colreg_sides): a vessel met head-on passed port to port, one crossing
+    # from starboard passed astern.  Released like a kept side when no path on it is valid.
+    colreg_sides: bool = True
     # Give way by stopping (planning.give_way, COLREG rule 8(e)): a plan that passes a moving
     # target's domain by less than give_way_close_m within give_way_horizon_s, when braking to a
     # stop now would keep give_way_gain_m more from every moving target, advises waiting - the
@@ -104,7 +108,7 @@ class PlannerSettings:
             raise ValueError(f"planner.{name}: {msg}")
         for f in fields(self):
             v = getattr(self, f.name)
-            if v is None or f.name in ("speed_fractions", "keep_passing_side", "start_turn_lag"):
+            if v is None or f.name in ("speed_fractions", "keep_passing_side", "colreg_sides", "start_turn_lag"):
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
                 bad(f.name, f"expected a finite number, got {v!r}")
@@ -154,8 +158,9 @@ class PlannerSettings:
             bad("start_turn_speed_mps", "start_turn_speed_mps must be >= 0 and start_turn_leg_m > 0")
         if not isinstance(self.start_turn_lag, bool):
             bad("start_turn_lag", f"expected true or false, got {self.start_turn_lag!r}")
-        if not isinstance(self.keep_passing_side, bool):
-            bad("keep_passing_side", f"expected true or false, got {self.keep_passing_side!r}")
+        for name in ("keep_passing_side", "colreg_sides"):
+            if not isinstance(getattr(self, name), bool):
+                bad(name, f"expected true or false, got {getattr(self, name)!r}")
         if self.slow_max_time_s <= 0:
             bad("slow_max_time_s", "must be > 0")
         if self.give_way_horizon_s <= 0:
