@@ -153,22 +153,15 @@ def test_rules_of_the_road_give_way_to_a_crosser_from_starboard_astern():
     assert rule.ray_length_m == pytest.approx(RAY_DOMAINS * CROSSER.domain_radius_m(SAFETY_M))
 
 
-def test_rules_of_the_road_meet_head_on_port_to_port():
-    head_on = TargetState("h", 2.0, 80.0, 2.0, math.pi, 0.0, 10.0, 3.0)
-    rule = rule_sides(head_on)["h"]
-    # port to port: we pass east of a south-going target - the side the starboard detour has
-    assert rule.side == 1 == sides_of([(0, 0), (0, 20), (15, 40), (15, 60), (0, 100)], (head_on,))["h"]
-    assert 240.0 < ray_bearing_deg(rule, head_on) < 300.0        # the ray lies off its starboard (west) beam
-
-
 def test_rules_of_the_road_give_no_side_where_we_stand_on_or_nothing_is_at_stake():
     from_port = replace(CROSSER, east_m=-40.0, course_rad=math.radians(90.0))
     we_overtake = TargetState("o", 0.0, 30.0, 0.8, 0.0, 0.0, 10.0, 3.0)
     overtaking_us = TargetState("u", 3.0, -30.0, 3.5, 0.0, 0.0, 10.0, 3.0)
+    head_on = TargetState("h", -2.0, 80.0, 2.0, math.pi, 0.0, 10.0, 3.0)   # left to the planner
     far = replace(CROSSER, east_m=200.0)                       # crosses our track long after us
     past = replace(CROSSER, east_m=-20.0, north_m=-20.0)       # already astern, going away
     lying_still = replace(CROSSER, speed_mps=0.1)
-    for target in (from_port, we_overtake, overtaking_us, far, past, lying_still):
+    for target in (from_port, we_overtake, overtaking_us, head_on, far, past, lying_still):
         assert rule_sides(target) == {}, target.track_id
     # and a crosser that reaches our track only after we have reached the goal
     assert rule_sides(CROSSER, goal=(0.0, 20.0)) == {}
@@ -246,10 +239,10 @@ def test_the_planner_gives_way_to_a_crosser_from_starboard_astern(crossing_world
         assert side(p) == 1 and p.extra["side_colreg"] == ("x",) and not p.extra["side_released"], seed
 
 
-def test_the_rule_side_is_released_when_no_path_keeps_it():
-    """Met head-on in the channel's narrows by a boat hugging the east bank, no path passes port
-    to port (east of it, on land) nor the other way round wide of it: the planner releases the
-    rule and passes starboard to starboard rather than fail."""
+def test_a_side_is_released_when_no_path_keeps_it():
+    """Met head-on in the channel's narrows by a boat hugging the east bank, with a followed
+    plan passing it east of it (on land now): the planner releases the side and passes west
+    rather than fail."""
     from asv_autonomy.planning.pipeline import plan
     from asv_autonomy.planning.settings import PlannerSettings
     from asv_autonomy.risk.model import load_risk_model
@@ -258,10 +251,11 @@ def test_the_rule_side_is_released_when_no_path_keeps_it():
     sc = load_scenario("channel")
     head_on = TargetState("h", 108.0, 170.0, 1.0, math.pi, 0.0, 6.0, 2.0)
     snap = sc.snapshot(0.0).with_ownship(OwnShipState(100.0, 20.0, 0.0, 2.0, None, 0.0)).with_targets([head_on])
+    east = path_sides(np.array([(100.0, 20.0), (100.0, 60.0), (125.0, 100.0), (125.0, 180.0), (100.0, 220.0)]),
+                      0.0, 2.5, (head_on,), 6.0)
+    assert [s.side for s in east] == [1]
     st = PlannerSettings.from_dict(sc.planner, alpha=0.5, iterations=1500, max_iterations=1500,
                                    time_budget_s=60.0, max_time_s=60.0, slow_max_time_s=60.0)
-    goal = (snap.goal.east_m, snap.goal.north_m)
-    assert [c.track_id for c in colreg_sides((100.0, 20.0), goal, 2.5, (head_on,), 6.0, 0.0)] == ["h"]
-    p = plan(snap, st, load_risk_model(), seed=0)
-    assert p.extra["side_released"] and p.extra["side_colreg"] == ()
+    p = plan(replace(snap, reference_sides=east), st, load_risk_model(), seed=0)
+    assert p.extra["side_released"] and p.extra["side_kept"] == ()
     assert {s.track_id: s.side for s in p.extra["passing_sides"]}.get("h") == -1

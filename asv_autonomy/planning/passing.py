@@ -13,10 +13,9 @@ the ray opposite the arc the kept path swept (for a crosser passed astern, the r
 - and plans freely again when no path keeps the side, or when the target itself changes course
 or speed (the old side was chosen against a prediction that no longer holds).
 
-Before any plan has a side for a target, the rules of the road give one
-(``PlannerSettings.colreg_sides``, :func:`colreg_sides`): a vessel meeting us head-on is passed
-port to port (rule 14) and one crossing from starboard is passed astern (rules 15, 16) - both
-by the own ship turning to starboard.  Without it the first side is whatever the tree draws,
+Before any plan has a side for a crosser from starboard, the rules of the road give one
+(``PlannerSettings.colreg_sides``, :func:`colreg_sides`): we give way and pass astern (rules
+15, 16).  Without it the first side is whatever the tree draws,
 and when the two ways round cost about the same the choice flips from replan to replan while
 the boat, following each plan's first metres, goes on toward the target (safety campaign 9,
 turning-4: a crosser's turn put it across the course and the plans swapped side for 15 s).
@@ -104,24 +103,30 @@ def _ray_reference_rad(target) -> float:
 # Encounter sectors (COLREG rules 13-15), on the relative bearing of the target from the own
 # ship's intended course and on the two courses.
 HEAD_ON_BEARING_RAD = math.radians(30.0)     # target this near the bow ...
-HEAD_ON_COURSE_RAD = math.radians(30.0)      # ... on a course this near the reciprocal
+HEAD_ON_COURSE_RAD = math.radians(30.0)      # ... on a course this near the reciprocal: head-on
 ABAFT_BEAM_RAD = math.radians(112.5)         # 22.5 deg abaft the beam: the overtaking sector
 
 
 def colreg_sides(start_enu_m, goal_enu_m, speed_mps: float, targets, safety_radius_m: float,
                  t0_s: float) -> tuple[PassingSide, ...]:
-    """The side the rules of the road give for each target we must give way to, judged on the
-    straight course from ``start_enu_m`` to ``goal_enu_m`` at ``speed_mps`` (the voyage's intended
-    course, not the heading of the moment: an avoiding turn does not change the encounter).
+    """The side the rules of the road give for each target crossing from starboard - we give
+    way and pass astern (rules 15, 16) - judged on the straight course from ``start_enu_m`` to
+    ``goal_enu_m`` at ``speed_mps`` (the voyage's intended course, not the heading of the
+    moment: an avoiding turn does not change the encounter).
 
     Only targets under way whose closest approach on that course comes within the relevance
-    distance (RELEVANCE_DOMAINS domain radii) before the goal: head-on (port to port) and
-    crossing from starboard (pass astern).  Both are side +1 - the target on the own ship's left
-    of its track relative to the target - with the ray to the left of the relative track, which
-    a path passing the other way must cross.  Overtaking, being overtaken and a crosser from port
-    (we stand on) give none.  The ray is as long as a kept side's (RAY_DOMAINS domain radii): a
-    shorter one lets the tree cross ahead just beyond its tip, so wide that the pass records
-    no side, and the next replan may go astern again - the swap the rule is there to stop."""
+    distance (RELEVANCE_DOMAINS domain radii) before the goal.  The side is +1 - the target on
+    the own ship's left of its track relative to the target - with the ray to the left of the
+    relative track (off the crosser's bow), which a path crossing ahead must cross.  The ray is
+    as long as a kept side's (RAY_DOMAINS domain radii): a shorter one lets the tree cross
+    ahead just beyond its tip, so wide that the pass records no side, and the next replan may
+    go astern again - the swap the rule is there to stop.
+
+    Overtaking, being overtaken, a crosser from port (we stand on) and a vessel met head-on
+    give none.  Head-on, port to port (rule 14) was tried and did harm: in safety campaign 10
+    (channel-14@0.2, channel-23@0.5) a head-on target drifting across the narrows toward the
+    boat's side squeezed a boat held to port to port against the drying patch on that side;
+    the free planner, keeping whichever side its first plan took, had passed both."""
     p0 = np.asarray(start_enu_m, dtype=np.float64)
     leg = np.asarray(goal_enu_m, dtype=np.float64) - p0
     dist = float(math.hypot(leg[0], leg[1]))
@@ -149,8 +154,7 @@ def colreg_sides(start_enu_m, goal_enu_m, speed_mps: float, targets, safety_radi
         head_on = abs(bearing) <= HEAD_ON_BEARING_RAD and reciprocal <= HEAD_ON_COURSE_RAD
         # we overtake it when we come up from more than 22.5 deg abaft its beam
         aspect = float(wrap_angle_rad(math.atan2(-r[0], -r[1]) - float(tg.course_rad)))
-        crossing_from_starboard = 0.0 < bearing < ABAFT_BEAM_RAD and abs(aspect) <= ABAFT_BEAM_RAD
-        if not (head_on or crossing_from_starboard):
+        if head_on or not (0.0 < bearing < ABAFT_BEAM_RAD and abs(aspect) <= ABAFT_BEAM_RAD):
             continue
         left = (-v_rel[1], v_rel[0])                     # v_rel turned 90 deg to the left
         ray_bearing = math.atan2(left[0], left[1])

@@ -502,7 +502,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
         # made after preparation: the compile does not eat the budget.  A try under a rule-of-the-
         # road side searches for its first path no longer than a slow try: a rule that closes
-        # every way (a head-on boat hugging the other bank) must not cost the full max_time_s.
+        # every way (no room astern of the crosser) must not cost the full max_time_s.
         result = planner.solve(make_term(settings.slow_max_time_s if side_rule and not side_released else None))
         kept = _reference_candidate(snapshot, prep, settings, rng)      # (path, J) of the path being followed
         if result.solved or kept is not None:

@@ -84,8 +84,8 @@ class PlannerSettings:
     # astern, port / starboard; planning.passing) while any path on that side is valid.
     keep_passing_side: bool = True
     # ... and, round a target no followed plan has a side for yet, the side the rules of the road
-    # give (planning.passing.colreg_sides): a vessel met head-on passed port to port, one crossing
-    # from starboard passed astern.  Released like a kept side when no path on it is valid.
+    # give (planning.passing.colreg_sides): a vessel crossing from starboard is passed astern.
+    # Released like a kept side when no path on it is valid.
     colreg_sides: bool = True
     # Give way by stopping (planning.give_way, COLREG rule 8(e)): a plan that passes a moving
     # target's domain by less than give_way_close_m within give_way_horizon_s, when braking to a
