@@ -167,3 +167,28 @@ def test_scaled_clock_shares_the_simulator_epoch():
     assert c.from_utc(c.to_utc(12.5)) == 12.5
     wall.t = 999.0                                # wall clock stepped back: never goes backwards
     assert c.now_s() == 40.0
+
+
+def test_plan_to_msg_says_which_side_each_target_is_passed_on_and_why():
+    from dataclasses import replace
+    from asv_autonomy.planning.passing import PassingSide
+    snap = _snap()
+    plan = straight_plan(snap, "p8")
+    sides = (PassingSide("ais:1", 1, 0.0, 2.0), PassingSide("radar:7", -1, 0.0, 2.0), PassingSide("radar:9", 1, 0.0, 2.0))
+    c = WallClock(Fake(0.0), Fake(1.7e9))
+
+    def msg(**extra):
+        p = replace(plan, extra={**(plan.extra or {}), "passing_sides": sides, **extra})
+        return plan_to_msg(ServedPlan(p, snap, "g", 1, "period", 10.5), "boat", c, DATUM, max_samples=10)
+    m = msg(side_kept=("ais:1",), side_colreg=("radar:9",), side_released=False)
+    assert m.passing == [{"track_id": "ais:1", "hand": "port", "basis": "kept"},
+                         {"track_id": "radar:7", "hand": "starboard", "basis": "free"},
+                         {"track_id": "radar:9", "hand": "port", "basis": "rule"}]
+    d = wire.to_dict(m)
+    jsonschema.validate(d, wire.json_schema("asv.plan/v1"))
+    assert wire.decode_plan(wire.encode_plan(m)) == m
+    assert {x["basis"] for x in msg(side_kept=("ais:1",), side_released=True).passing} == {"released"}
+    # no side to report: the field is left out, and a v1 plan without it still decodes
+    bare = plan_to_msg(ServedPlan(plan, snap, "g", 1, "period", 10.5), "boat", c, DATUM, max_samples=10)
+    assert bare.passing is None and "passing" not in wire.to_dict(bare)
+    assert wire.decode_plan(wire.encode_plan(bare)).passing is None

@@ -85,7 +85,24 @@ def plan_to_msg(served: ServedPlan, vessel_id: str, clock: NodeClock, datum: Dat
         max(0.0, float(plan.cost)), max(0.0, float(plan.hazard_mean)), max(0.0, float(plan.hazard_max)),
         float(np.clip(plan.p_collision_max, 0, 1)), float(np.clip(plan.p_grounding_max, 0, 1)),
         _none_if_inf(plan.min_clearance_land_m), _none_if_inf(plan.min_distance_target_m),
-        float(plan.planning_time_s), int(plan.iterations), str(plan.smoothing))
+        float(plan.planning_time_s), int(plan.iterations), str(plan.smoothing), _passing(plan.extra or {}))
+
+
+def _passing(extra: dict) -> list | None:
+    """The plan's passing sides for the wire: hand (+1 winding = the target on our port hand)
+    and basis (planner choice, kept from the followed plan, rules of the road, released)."""
+    sides = extra.get("passing_sides") or ()
+    if not sides:
+        return None
+    kept, rule = set(extra.get("side_kept") or ()), set(extra.get("side_colreg") or ())
+    released = bool(extra.get("side_released"))
+
+    def basis(track_id):
+        if released:
+            return "released"
+        return "kept" if track_id in kept else "rule" if track_id in rule else "free"
+    return [{"track_id": str(x.track_id)[:80], "hand": "port" if x.side > 0 else "starboard", "basis": basis(x.track_id)}
+            for x in sides[:50]]
 
 
 def risk_map_to_msg(grid: Any, vessel_id: str, clock: NodeClock, datum: Datum, now_s: float) -> wire.RiskMapMsg:

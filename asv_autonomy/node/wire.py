@@ -188,6 +188,14 @@ SPECS: dict[str, tuple[F, ...]] = {
         F("planning_time_s", "number", "Wall time the planner took, s.", lo=0.0),
         F("iterations", "integer", "RA-RRT* iterations run.", lo=0),
         F("smoothing", "string", "bspline, bspline-relaxed or polyline.", max_len=32),
+        F("passing", "array", "The side the plan passes each nearby target on, and why that side.",
+          required=False, max_len=50, items=F("", "object", "", items=(
+              F("track_id", "string", "Target id as in the snapshot planned from.", max_len=80),
+              F("hand", "string", "The target passes on our port or starboard hand (relative to the target).",
+                enum=("port", "starboard")),
+              F("basis", "string", "free: the planner's choice; kept: the followed plan's side; rule: "
+                "the rules of the road (a crosser from starboard, passed astern); released: the kept "
+                "or rule side could not be kept.", enum=("free", "kept", "rule", "released"))))),
     ),
     "asv.risk_map/v1": _envelope("asv.risk_map/v1", ("local_grid",), "publication") + (
         F("snapshot_utc_s", "number", "UTC time of the snapshot the map was computed from.", **_STAMP),
@@ -575,6 +583,7 @@ class PlanMsg:
     planning_time_s: float
     iterations: int
     smoothing: str
+    passing: list | None = None
     frame: str = "wgs84"
     schema: str = "asv.plan/v1"
 
