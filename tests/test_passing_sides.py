@@ -158,10 +158,12 @@ def test_rules_of_the_road_give_no_side_where_we_stand_on_or_nothing_is_at_stake
     we_overtake = TargetState("o", 0.0, 30.0, 0.8, 0.0, 0.0, 10.0, 3.0)
     overtaking_us = TargetState("u", 3.0, -30.0, 3.5, 0.0, 0.0, 10.0, 3.0)
     head_on = TargetState("h", -2.0, 80.0, 2.0, math.pi, 0.0, 10.0, 3.0)   # left to the planner
+    # on a reciprocal course, 40 deg on our starboard bow and closing: meeting, not crossing
+    abeam = TargetState("a", 8.0, 9.5, 2.0, math.radians(185.0), 0.0, 10.0, 3.0)
     far = replace(CROSSER, east_m=200.0)                       # crosses our track long after us
     past = replace(CROSSER, east_m=-20.0, north_m=-20.0)       # already astern, going away
     lying_still = replace(CROSSER, speed_mps=0.1)
-    for target in (from_port, we_overtake, overtaking_us, head_on, far, past, lying_still):
+    for target in (from_port, we_overtake, overtaking_us, head_on, abeam, far, past, lying_still):
         assert rule_sides(target) == {}, target.track_id
     # and a crosser that reaches our track only after we have reached the goal
     assert rule_sides(CROSSER, goal=(0.0, 20.0)) == {}

@@ -102,8 +102,7 @@ def _ray_reference_rad(target) -> float:
 
 # Encounter sectors (COLREG rules 13-15), on the relative bearing of the target from the own
 # ship's intended course and on the two courses.
-HEAD_ON_BEARING_RAD = math.radians(30.0)     # target this near the bow ...
-HEAD_ON_COURSE_RAD = math.radians(30.0)      # ... on a course this near the reciprocal: head-on
+HEAD_ON_COURSE_RAD = math.radians(30.0)      # a course this near the reciprocal: meeting, not crossing
 ABAFT_BEAM_RAD = math.radians(112.5)         # 22.5 deg abaft the beam: the overtaking sector
 
 
@@ -151,10 +150,12 @@ def colreg_sides(start_enu_m, goal_enu_m, speed_mps: float, targets, safety_radi
             continue
         bearing = float(wrap_angle_rad(math.atan2(r[0], r[1]) - course))       # + starboard
         reciprocal = abs(float(wrap_angle_rad(float(tg.course_rad) - course - math.pi)))
-        head_on = abs(bearing) <= HEAD_ON_BEARING_RAD and reciprocal <= HEAD_ON_COURSE_RAD
-        # we overtake it when we come up from more than 22.5 deg abaft its beam
+        # Courses within 30 deg of the reciprocal do not cross, wherever the target bears: a
+        # vessel met head-on - or one on a reciprocal course drawing abeam to starboard at close
+        # range - is no crosser to be passed astern (its "astern" is across its bow).
+        # We overtake it when we come up from more than 22.5 deg abaft its beam.
         aspect = float(wrap_angle_rad(math.atan2(-r[0], -r[1]) - float(tg.course_rad)))
-        if head_on or not (0.0 < bearing < ABAFT_BEAM_RAD and abs(aspect) <= ABAFT_BEAM_RAD):
+        if reciprocal <= HEAD_ON_COURSE_RAD or not (0.0 < bearing < ABAFT_BEAM_RAD and abs(aspect) <= ABAFT_BEAM_RAD):
             continue
         left = (-v_rel[1], v_rel[0])                     # v_rel turned 90 deg to the left
         ray_bearing = math.atan2(left[0], left[1])
