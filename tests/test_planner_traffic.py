@@ -421,34 +421,3 @@ def test_a_plan_that_must_turn_first_is_timed_with_the_slow_start_it_is_sent_wit
     assert slow_start(along, 0.2, st) is None
     assert slow_start(along, math.pi / 2, st) == (3.0, 0.5)
     assert slow_start(along, None, st) is None
-
-
-def test_escaping_under_way_gets_out_without_a_slow_start(risk):
-    """Under way at 0.45 m/s with a crosser's domain already over the boat (the escape rule),
-    a way out that turns more than 30 degrees off the course is not slowed to the start-turn
-    speed (safety campaign 10, turning-22@0.5: a slow start at every replan kept the boat
-    crawling in the target's way): the timed trajectory is past 1 m/s within 5 s."""
-    from types import SimpleNamespace
-    from asv_autonomy.planning.pipeline import prepare_problem, slow_start, slow_start_course
-    from asv_autonomy.planning.rrt_star import start_course
-    from asv_autonomy.world.snapshot import Goal
-    sc = load_scenario("open_water")
-    o = sc.snapshot(0.0).ownship
-    e0, n0 = o.east_m + 100.0, o.north_m + 100.0
-    own = OwnShipState(e0, n0, math.radians(122.0), 0.45, None, 0.0)
-    crosser = TargetState("x", e0 - 16.0, n0 + 8.6, 1.64, math.radians(110.0), 0.0, 13.5, 3.4)
-    snap = sc.snapshot(0.0).with_ownship(own).with_goal(Goal(e0 - 17.0, n0 + 58.0, 3.0)).with_targets([crosser])
-    st = PlannerSettings.from_dict(sc.planner, alpha=0.5, iterations=1500, max_iterations=1500,
-                                   time_budget_s=60.0, max_time_s=60.0, slow_max_time_s=60.0)
-    prep = prepare_problem(snap, st, risk)
-    assert prep.escaping.all() and slow_start_course(prep, snap) is None
-    p = plan(snap, st, risk, seed=1)
-    s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(p.smoothed_enu_m, axis=0).T))]
-    curve = SimpleNamespace(points_enu_m=p.smoothed_enu_m, arc_length_m=s, length_m=float(s[-1]))
-    assert slow_start(curve, start_course(own), st) is not None      # judged on the course, it would crawl
-    assert p.extra["start_turn"] is None
-    v, t = p.trajectory.speed_mps, p.trajectory.t_s
-    assert np.any(v > 1.0) and t[np.argmax(v > 1.0)] - t[0] < 5.0
-    # from a standstill the slow start is judged as before (one plan's worth, then under way)
-    stopped = snap.with_ownship(dataclasses.replace(own, speed_mps=0.0))
-    assert slow_start_course(prepare_problem(stopped, st, risk), stopped) == pytest.approx(own.heading_rad)

@@ -220,18 +220,6 @@ def slow_start(curve, course_rad: float | None, settings: PlannerSettings) -> tu
     return leg, v
 
 
-def slow_start_course(prep: PreparedProblem, snapshot: WorldSnapshot) -> float | None:
-    """The course a plan's slow start is judged against (:func:`slow_start`), or None for none:
-    under way inside a target's swept domain (the escape rule) the boat gets out at the speed
-    the curve allows.  Safety campaign 10, turning-22@0.5: escaping under way at 0.46 m/s, every
-    replan 1.3 s apart turned more than 30 degrees off the course and began with another slow
-    start, and the boat crawled in the target's way for 20 s (hull contact).  From a standstill
-    the slow start stays: it lasts one plan, after which the boat is under way."""
-    if under_way(snapshot.ownship) and bool(np.any(prep.escaping)):
-        return None
-    return start_course(snapshot.ownship)
-
-
 def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings, path: np.ndarray,
                      start_direction=None):
     """B-spline ladder + ruckig timing with the exact re-check.  Returns (curve, trajectory, timed J)."""
@@ -241,7 +229,7 @@ def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
     limits = snapshot.limits
     start_speed = float(min(max(snapshot.ownship.speed_mps, 0.0), limits.max_speed_mps))
     t0 = float(snapshot.stamp_s)
-    course = slow_start_course(prep, snapshot)
+    course = start_course(snapshot.ownship)
 
     def timed_cost(curve):
         """(valid, J, trajectory) of a candidate curve under its own ruckig timing."""
@@ -607,7 +595,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # the course the boat was on (None if unknown); start_turn: the slow start the trajectory
         # was timed with ({"leg_m", "speed_mps"}, None if none) - plan_to_mission commands it
         extra={"start_course_rad": start_course(snapshot.ownship),
-               "start_turn": _start_turn_extra(curve, prep, snapshot, settings), "speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference), "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps),
+               "start_turn": _start_turn_extra(curve, snapshot, settings), "speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference), "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps),
                "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
                "passing_sides": sides, "side_kept": () if side_released else side_kept,
                "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),
@@ -616,8 +604,8 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     )
 
 
-def _start_turn_extra(curve, prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings) -> dict | None:
-    slow = slow_start(curve, slow_start_course(prep, snapshot), settings)
+def _start_turn_extra(curve, snapshot: WorldSnapshot, settings: PlannerSettings) -> dict | None:
+    slow = slow_start(curve, start_course(snapshot.ownship), settings)
     return None if slow is None else {"leg_m": float(slow[0]), "speed_mps": float(slow[1])}
 
 
