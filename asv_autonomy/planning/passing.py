@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geo import cumulative_length_m, wrap_angle_rad
+from ..world.tracks import cpa
 
 # A target counts only if the path comes within this many domain radii of it: the side of a
 # target passed far off is no decision anyone needs to keep.
@@ -141,11 +142,7 @@ def colreg_sides(start_enu_m, goal_enu_m, speed_mps: float, targets, safety_radi
         te, tn = tg.position_at(t0_s)
         r = np.array([float(te), float(tn)]) - p0        # target relative to the own ship
         v_rel = v_own - np.array(tg.velocity_mps)        # own ship relative to the target
-        vv = float(v_rel @ v_rel)
-        if vv < 1e-9:
-            continue
-        tcpa = float(r @ v_rel) / vv
-        dcpa = float(np.hypot(*(r - v_rel * tcpa)))
+        tcpa, dcpa = (float(x) for x in cpa(r[0], r[1], -v_rel[0], -v_rel[1]))   # 0 when opening
         if not 0.0 < tcpa <= horizon_s or dcpa > RELEVANCE_DOMAINS * tg.domain_radius_m(safety_radius_m):
             continue
         bearing = float(wrap_angle_rad(math.atan2(r[0], r[1]) - course))       # + starboard

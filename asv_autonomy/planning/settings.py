@@ -6,6 +6,10 @@ import math
 from dataclasses import dataclass, fields, replace
 
 
+# The true/false settings (every other scalar setting is a finite number).
+_SWITCHES = ("start_turn_lag", "keep_passing_side", "colreg_sides")
+
+
 @dataclass(frozen=True)
 class PlannerSettings:
     # Objective J = alpha*D + (1-alpha)*beta*B.  D in metres; B = integral of hazard h over
@@ -108,7 +112,7 @@ class PlannerSettings:
             raise ValueError(f"planner.{name}: {msg}")
         for f in fields(self):
             v = getattr(self, f.name)
-            if v is None or f.name in ("speed_fractions", "keep_passing_side", "colreg_sides", "start_turn_lag"):
+            if v is None or f.name == "speed_fractions" or f.name in _SWITCHES:
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
                 bad(f.name, f"expected a finite number, got {v!r}")
@@ -156,9 +160,7 @@ class PlannerSettings:
             bad("path_hysteresis", "must be in [0, 1)")
         if self.start_turn_speed_mps < 0.0 or self.start_turn_leg_m <= 0.0:
             bad("start_turn_speed_mps", "start_turn_speed_mps must be >= 0 and start_turn_leg_m > 0")
-        if not isinstance(self.start_turn_lag, bool):
-            bad("start_turn_lag", f"expected true or false, got {self.start_turn_lag!r}")
-        for name in ("keep_passing_side", "colreg_sides"):
+        for name in _SWITCHES:
             if not isinstance(getattr(self, name), bool):
                 bad(name, f"expected true or false, got {getattr(self, name)!r}")
         if self.slow_max_time_s <= 0:
