@@ -13,7 +13,7 @@ courses/headings from north clockwise; see README "Scenario files")::
     [goal]      east_m, north_m, radius_m = 3
     [ownship]   cruise_speed_mps, max_speed_mps, max_accel_mps2, max_jerk_mps3,
                 max_lateral_accel_mps2, safety_radius_m, land_clearance_m, draught_m,
-                length_m, beam_m
+                length_m, beam_m, min_turn_radius_m
     [[targets]] id, east_m, north_m, course_deg, speed_mps, length_m = 10, beam_m = 3,
                 mmsi (optional), route = [[e, n], ...] (optional, simulator only)
     [planner]   optional defaults for the planner (alpha, iterations, time_budget_s, ...)

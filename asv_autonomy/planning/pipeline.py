@@ -26,7 +26,8 @@ from . import rrt_kernel as K
 from .give_way import advise as give_way_advice
 from .passing import PassingSide, colreg_sides, passing_sides, side_rays
 from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
-                       ValidityChecker, check_reachable, escape_mask, make_cfg, start_course, under_way)
+                       START_CORNER_CHECK_RADII, ValidityChecker, check_reachable, escape_mask, make_cfg, start_course,
+                       under_way)
 from .settings import PlannerSettings
 from .types import Plan, PlanningError, Trajectory
 
@@ -121,7 +122,7 @@ def _start_turn_lags(limits) -> tuple:
     from .timing import time_parameterise
 
     def late_s(theta: float) -> float:
-        lead, radius = STANDSTILL_LEAD_M * min(1.0, theta / (0.5 * math.pi)), MIN_TURN_RADIUS_M
+        lead, radius = STANDSTILL_LEAD_M * min(1.0, theta / (0.5 * math.pi)), STANDSTILL_TURN_RADIUS_M
         step = 0.25
         s_lead = np.linspace(0.0, lead, max(2, int(math.ceil(lead / step)) + 1))
         a = np.linspace(0.0, theta, max(2, int(math.ceil(radius * theta / step)) + 1))[1:]
@@ -256,7 +257,9 @@ def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
             timed[id(curve)] = (traj, j_c)
         return ok
 
-    curve = smooth_path(path, is_valid, sample_step_m=settings.sample_step_m, start_direction=start_direction)
+    # the boat's turning circle bounds the curvature it can follow: among valid rungs, one within it
+    curve = smooth_path(path, is_valid, sample_step_m=settings.sample_step_m, start_direction=start_direction,
+                        max_curvature_1pm=1.0 / float(limits.min_turn_radius_m))
     if id(curve) not in timed:   # the ladder returned a candidate it did not validate last; check it here
         ok, j_c, traj = timed_cost(curve)
         if not ok:
@@ -302,7 +305,11 @@ LEAD_IN_MIN_TURN_RAD = math.radians(15.0)
 STANDSTILL_LEAD_M = 2.5
 
 
-MIN_TURN_RADIUS_M = 2.0
+# The arc the standstill lag model (start_turn_lags_s) comes round on: from rest, at a crawl,
+# a hull turns tighter than its low-speed circle (OwnShipLimits.min_turn_radius_m).
+STANDSTILL_TURN_RADIUS_M = 2.0
+# How many vertices beyond the start the turning circle may aim at to join a path.
+JOIN_MAX_VERTICES = 8
 ARC_STEP_M = 1.0
 ARC_AIMED_RAD = math.radians(10.0)
 
@@ -313,7 +320,8 @@ def turning_arc(p0: np.ndarray, course_rad: float, aim: np.ndarray, *, lead_m: f
     heads at ``aim`` (within 10 degrees), at most half a circle."""
     u = np.array([math.sin(course_rad), math.cos(course_rad)])
     aim = np.asarray(aim, dtype=np.float64)
-    p = np.asarray(p0, dtype=np.float64) + lead_m * u
+    # at least half a step: the first corner onto the arc must fit the circle (rrt_kernel.corner_fits)
+    p = np.asarray(p0, dtype=np.float64) + max(lead_m, 0.5 * ARC_STEP_M) * u
     pts = [p.copy()]
     d = aim - p
     left = u[0] * d[1] - u[1] * d[0] > 0.0           # aim to port (counter-clockwise in ENU)
@@ -355,9 +363,12 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
         return path, None
     u = np.array([math.sin(course), math.cos(course)])
     turn = abs(float(wrap_angle_rad(heading_from_vector(d[0], d[1]) - course)))
-    if turn < LEAD_IN_MIN_TURN_RAD:
-        return path, u
+    r_min = float(snapshot.limits.min_turn_radius_m)
+    radius = max(v * v / max(float(snapshot.limits.max_lateral_accel_mps2), 1e-3), r_min)
     cfg = prep.cfg
+    if turn < LEAD_IN_MIN_TURN_RAD:
+        # leaves along the course - but a corner just ahead can still be a turn on the spot
+        return (_sailable_start(prep, cfg, path, path, course, v, radius, r_min) if moving else path), u
     if len(cfg.start_lag_s):
         # the lead-in starts along the heading, but the boat is as late as the turn the tree
         # scheduled for the path's first leg: judge the candidates on that schedule
@@ -368,13 +379,11 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
         # a it turns on a radius of about v^2 / a (10 m at 2 m/s), and a plan drawn as a sharp
         # corner is judged (land, targets) where the boat does not go - a hard turn toward a
         # shore 5 m off ran it aground in the safety campaign.  Try the arc first.
-        arc = turning_arc(path[0], course, path[1], lead_m=v * LEAD_IN_S,
-                          radius_m=max(v * v / max(float(snapshot.limits.max_lateral_accel_mps2), 1e-3),
-                                       MIN_TURN_RADIUS_M))
+        arc = turning_arc(path[0], course, path[1], lead_m=v * LEAD_IN_S, radius_m=radius)
         cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[1:]]))
         valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
         if valid:
-            return cand, u
+            return _sailable_start(prep, cfg, cand, path, course, v, radius, r_min), u
         leads = (v * LEAD_IN_S, 0.5 * v * LEAD_IN_S)
     else:
         full = STANDSTILL_LEAD_M * min(1.0, turn / (0.5 * math.pi))
@@ -384,8 +393,55 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
         cand = np.ascontiguousarray(np.vstack([path[:1], lead[None, :], path[1:]]))
         valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
         if valid:
-            return cand, u
+            return (_sailable_start(prep, cfg, cand, path, course, v, radius, r_min) if moving else cand), u
+    if moving:
+        joined = _join_on_turning_circle(prep, cfg, path, course, v, radius, r_min)
+        if joined is not None:
+            return joined, u
     return path, None
+
+
+def start_corner_too_sharp(path: np.ndarray, radius_m: float, near_m: float) -> bool:
+    """Is any corner of ``path`` within ``near_m`` (along it) of the start too sharp for a boat
+    whose tightest circle is ``radius_m`` (rrt_kernel.corner_fits)?"""
+    p = np.asarray(path, dtype=np.float64)
+    s = 0.0
+    for j in range(1, len(p) - 1):
+        s += math.hypot(*(p[j] - p[j - 1]))
+        if s > near_m:
+            break
+        if not K.corner_fits(radius_m, p[j - 1, 0], p[j - 1, 1], p[j, 0], p[j, 1], p[j + 1, 0], p[j + 1, 1]):
+            return True
+    return False
+
+
+def _sailable_start(prep: PreparedProblem, cfg, cand: np.ndarray, path: np.ndarray, course: float, v: float,
+                    radius: float, r_min: float) -> np.ndarray:
+    """``cand`` (``path`` with its lead-in), or - when its first corners are tighter than the
+    boat's turning circle (the tree plans positions only: a short first leg and then a reversal
+    is a pirouette the boat cannot make, and the crawl the timing would give it leaves it in a
+    target's way; safety campaign 12) - ``path`` joined on that circle further out, if valid."""
+    if not start_corner_too_sharp(cand, r_min, START_CORNER_CHECK_RADII * r_min):
+        return cand
+    joined = _join_on_turning_circle(prep, cfg, path, course, v, radius, r_min)
+    return cand if joined is None else joined
+
+
+def _join_on_turning_circle(prep: PreparedProblem, cfg, path: np.ndarray, course: float, v: float, radius: float,
+                            r_min: float) -> np.ndarray | None:
+    """The boat's turning arc from the start toward the first vertex of ``path`` it can aim at
+    and then follow with no corner too sharp near the start (:func:`start_corner_too_sharp`),
+    joined to the rest of ``path``; valid under the planner's checks, or None."""
+    near = START_CORNER_CHECK_RADII * r_min
+    for k in range(1, min(len(path), 1 + JOIN_MAX_VERTICES)):
+        arc = turning_arc(path[0], course, path[k], lead_m=v * LEAD_IN_S, radius_m=radius)
+        cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[k:]]))
+        if start_corner_too_sharp(cand, r_min, near):
+            continue
+        valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
+        if valid:
+            return cand
+    return None
 
 
 def with_side_rays(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings
@@ -413,7 +469,13 @@ def with_side_rays(prep: PreparedProblem, snapshot: WorldSnapshot, settings: Pla
 
 
 def without_start_cone(prep: PreparedProblem) -> PreparedProblem:
-    return with_cfg(prep, prep.cfg._replace(start_cone_cos=-2.0))
+    """``prep`` with no start cone and no turning circle for the corners near the start."""
+    return with_cfg(prep, prep.cfg._replace(start_cone_cos=-2.0, corner_radius_m=0.0))
+
+
+def without_turning_circle(prep: PreparedProblem) -> PreparedProblem:
+    """``prep`` with no turning circle for the corners near the start (the start cone stays)."""
+    return with_cfg(prep, prep.cfg._replace(corner_radius_m=0.0))
 
 
 def with_cfg(prep: PreparedProblem, cfg: K.Cfg) -> PreparedProblem:
@@ -498,6 +560,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     prep, side_kept, side_rule = with_side_rays(prep, snapshot, settings)
     side_released = False
     cone_released = False
+    circle_released = False
     while True:
         planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
         # made after preparation: the compile does not eat the budget.  A try under a rule-of-the-
@@ -513,6 +576,12 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
             # Inside a target's swept domain, a way out that starts with a turn the boat cannot
             # make on the spot beats holding in the target's way; the lead-in is still tried.
             prep, free_prep, cone_released = without_start_cone(prep), without_start_cone(free_prep), True
+            circle_released = True
+        elif not circle_released and prep.cfg.corner_radius_m > 0.0:
+            # No path whose first corners fit the turning circle: one with a tighter turn (timed
+            # slow, and joined on the circle where that is valid) beats no plan - as before the
+            # circle was modelled.  The start cone stays.
+            prep, free_prep, circle_released = without_turning_circle(prep), without_turning_circle(free_prep), True
         else:
             break
     if not result.solved and kept is None:
@@ -540,7 +609,8 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
             cfg2 = make_cfg(prep.problem, settings, prep.sampler, True, 1.0, lag_s=startup_lag_s(
                 snapshot.ownship.speed_mps, snapshot.limits), schedule=fitted_schedule(traj), targets=prep.rd.targets,
                             side_rays=prep.cfg.side_rays if len(prep.cfg.side_rays) else None)
-            cfg2 = cfg2._replace(gamma_m=prep.cfg.gamma_m, start_cone_cos=prep.cfg.start_cone_cos)
+            cfg2 = cfg2._replace(gamma_m=prep.cfg.gamma_m, start_cone_cos=prep.cfg.start_cone_cos,
+                                 corner_radius_m=prep.cfg.corner_radius_m)
             path2, j2 = K.refine_path(prep.rd, cfg2, np.ascontiguousarray(path), int(settings.refine_iterations), rng)
             if not math.isfinite(j2):
                 break
@@ -599,7 +669,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
                "passing_sides": sides, "side_kept": () if side_released else side_kept,
                "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),
-               "side_released": side_released, "start_cone_released": cone_released, "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
+               "side_released": side_released, "start_cone_released": cone_released, "turning_circle_released": circle_released, "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},
     )
 

@@ -82,6 +82,11 @@ class Cfg(NamedTuple):
     # boat turning 170 degrees runs ~9 s behind the cruise schedule); every node's arrival time
     # carries the lag of its branch's first leg (Tree.lag).  (0,): no lag
     start_lag_s: np.ndarray = np.zeros(0)
+    # planning only: a corner of a branch within corner_near_m (distance to come) of the start
+    # must be one a boat whose tightest circle is corner_radius_m can round (corner_fits): a
+    # short first edge and then a reversal is a turn on the spot.  0: no limit (standstill)
+    corner_radius_m: float = 0.0
+    corner_near_m: float = 0.0
 
 
 class Tree(NamedTuple):
@@ -265,6 +270,51 @@ def path_lag(cfg, path):
     if path.shape[0] < 2 or path[0, 0] != cfg.start_east_m or path[0, 1] != cfg.start_north_m:
         return 0.0
     return start_lag(cfg, path[1, 0], path[1, 1])
+
+
+# Slack on a corner's rounding room (corner_fits): a turning arc drawn in 1 m steps on the
+# tightest circle needs just over half of each step (r tan(1 m / 2r)).
+CORNER_ROOM_SLACK = 1.2
+
+
+@njit(cache=True, inline="always")
+def corner_fits(r, ea, na, eb, nb, ec, nc):
+    """Can a boat whose tightest circle is r round the corner at b (from a, toward c)?  The
+    rounding starts r tan(theta / 2) before b and ends as far after it: that must fit in half
+    of each leg beside it (neighbouring corners share a leg).  A reversal never fits."""
+    ae = eb - ea
+    an = nb - na
+    be = ec - eb
+    bn = nc - nb
+    la = math.hypot(ae, an)
+    lb = math.hypot(be, bn)
+    if la < 1e-9 or lb < 1e-9:
+        return True
+    theta = abs(math.atan2(ae * bn - an * be, ae * be + an * bn))
+    if theta > math.pi - 1e-6:
+        return False
+    return r * math.tan(0.5 * theta) <= CORNER_ROOM_SLACK * 0.5 * min(la, lb)
+
+
+@njit(cache=True, inline="always")
+def corner_ok(cfg, tree, u, e1, n1):
+    """Does leaving node u toward (e1, n1) make a corner at u the boat can round (Cfg.corner_radius_m)?"""
+    if cfg.corner_radius_m <= 0.0 or u == 0 or tree.dist[u] > cfg.corner_near_m:
+        return True
+    p = tree.parent[u]
+    if p < 0:
+        return True
+    return corner_fits(cfg.corner_radius_m, tree.xy[p, 0], tree.xy[p, 1], tree.xy[u, 0], tree.xy[u, 1], e1, n1)
+
+
+@njit(cache=True, inline="always")
+def path_corner_ok(cfg, path, i, d_i):
+    """The corner at vertex i of a path from the start, d_i along it (Cfg.corner_radius_m)."""
+    if (cfg.corner_radius_m <= 0.0 or i < 1 or i >= path.shape[0] - 1 or d_i > cfg.corner_near_m
+            or path[0, 0] != cfg.start_east_m or path[0, 1] != cfg.start_north_m):
+        return True
+    return corner_fits(cfg.corner_radius_m, path[i - 1, 0], path[i - 1, 1], path[i, 0], path[i, 1],
+                       path[i + 1, 0], path[i + 1, 1])
 
 
 @njit(cache=True)
@@ -468,7 +518,8 @@ def grow(rd, cfg, sw, tree, n_iter):
             en = tree.xy[i_near, 0] + (er - tree.xy[i_near, 0]) * cfg.step_m / d
             nn = tree.xy[i_near, 1] + (nr - tree.xy[i_near, 1]) * cfg.step_m / d
         t_near = depart_time(cfg, tree, i_near, en, nn)
-        if not edge_valid(rd, cfg, tree.xy[i_near, 0], tree.xy[i_near, 1], en, nn, t_near):
+        if not corner_ok(cfg, tree, i_near, en, nn) or not edge_valid(rd, cfg, tree.xy[i_near, 0], tree.xy[i_near, 1],
+                                                                      en, nn, t_near):
             tree.stats[2] += 1
             continue
         # neighbourhood: RRT* radius shrinking with the tree, never below one step
@@ -512,7 +563,8 @@ def grow(rd, cfg, sw, tree, n_iter):
             t_i = depart_time(cfg, tree, i, en, nn)
             ri = edge_risk(rd, cfg, tree.xy[i, 0], tree.xy[i, 1], en, nn, t_i)
             ci = tree.cost[i] + combine(cfg, li, ri)
-            if ci < best_cost and edge_valid(rd, cfg, tree.xy[i, 0], tree.xy[i, 1], en, nn, t_i):
+            if ci < best_cost and corner_ok(cfg, tree, i, en, nn) and edge_valid(rd, cfg, tree.xy[i, 0], tree.xy[i, 1],
+                                                                                 en, nn, t_i):
                 parent = i
                 best_cost = ci
                 best_len = li
@@ -542,7 +594,8 @@ def grow(rd, cfg, sw, tree, n_iter):
                 continue
             ri = edge_risk(rd, cfg, en, nn, tree.xy[i, 0], tree.xy[i, 1], t_v)
             ci = best_cost + combine(cfg, li, ri)
-            if ci < tree.cost[i] - 1e-9 and edge_valid(rd, cfg, en, nn, tree.xy[i, 0], tree.xy[i, 1], t_v):
+            if ci < tree.cost[i] - 1e-9 and _rewire_corners_ok(cfg, tree, v, i, li) and edge_valid(
+                    rd, cfg, en, nn, tree.xy[i, 0], tree.xy[i, 1], t_v):
                 _unlink(tree, i)
                 _link(tree, v, i)
                 tree.edge_len[i] = li
@@ -552,6 +605,24 @@ def grow(rd, cfg, sw, tree, n_iter):
                 tree.cost[i] = ci
                 tree.stats[3] += 1
                 propagate(rd, cfg, tree, i)
+
+
+@njit(cache=True)
+def _rewire_corners_ok(cfg, tree, v, i, li):
+    """Routing node i through v (edge length li) changes the corners at v and at i."""
+    if cfg.corner_radius_m <= 0.0:
+        return True
+    if not corner_ok(cfg, tree, v, tree.xy[i, 0], tree.xy[i, 1]):
+        return False
+    if tree.dist[v] + li > cfg.corner_near_m:
+        return True
+    c = tree.first_child[i]
+    while c >= 0:
+        if not corner_fits(cfg.corner_radius_m, tree.xy[v, 0], tree.xy[v, 1], tree.xy[i, 0], tree.xy[i, 1],
+                           tree.xy[c, 0], tree.xy[c, 1]):
+            return False
+        c = tree.next_sibling[c]
+    return True
 
 
 @njit(cache=True)
@@ -579,7 +650,7 @@ def evaluate_path(rd, cfg, path):
         e1 = path[i + 1, 0]
         n1 = path[i + 1, 1]
         t0 = cfg.t0_s + dist / cfg.schedule_speed_mps + lag
-        if valid and not edge_valid(rd, cfg, e0, n0, e1, n1, t0):
+        if valid and not (path_corner_ok(cfg, path, i, dist) and edge_valid(rd, cfg, e0, n0, e1, n1, t0)):
             valid = False
         risk += edge_risk(rd, cfg, e0, n0, e1, n1, t0)
         dist += math.hypot(e1 - e0, n1 - n0)
@@ -607,7 +678,7 @@ def _eval_from(rd, cfg, path, s, d_s, j_s, out_d, out_j):
         e1 = path[i + 1, 0]
         n1 = path[i + 1, 1]
         t0 = cfg.t0_s + d / cfg.schedule_speed_mps + lag
-        if not edge_valid(rd, cfg, e0, n0, e1, n1, t0):
+        if not (path_corner_ok(cfg, path, i, d) and edge_valid(rd, cfg, e0, n0, e1, n1, t0)):
             return INF
         length = math.hypot(e1 - e0, n1 - n0)
         j += combine(cfg, length, edge_risk(rd, cfg, e0, n0, e1, n1, t0))

@@ -59,6 +59,9 @@ class ProblemDefinition:
     # (pipeline.start_turn_lags_s; empty: none).  The tree schedules each branch that late.
     start_heading_rad: float | None = None
     start_turn_lags_s: tuple = ()
+    # Under way, the tightest circle the boat sails (OwnShipLimits.min_turn_radius_m): the
+    # branches' corners near the start must fit it (rrt_kernel.corner_ok).  0 at standstill.
+    start_turn_radius_m: float = 0.0
 
     @classmethod
     def from_snapshot(cls, snapshot, start_enu_m=None, start_turn_lags_s: tuple = ()) -> "ProblemDefinition":
@@ -72,8 +75,13 @@ class ProblemDefinition:
                    start_course(snapshot.ownship) if under_way(snapshot.ownship) else None,
                    tuple(float(t.speed_mps) if t.berth_extra_m > 0 and math.isfinite(t.speed_mps) else 0.0
                          for t in snapshot.targets),
-                   start_course(snapshot.ownship), tuple(float(x) for x in start_turn_lags_s))
+                   start_course(snapshot.ownship), tuple(float(x) for x in start_turn_lags_s),
+                   float(snapshot.limits.min_turn_radius_m) if under_way(snapshot.ownship) else 0.0)
 
+
+# A path's corners within this many turning radii (along it) of the start must fit the boat's
+# turning circle; further out, the next replans redraw them as the boat comes closer.
+START_CORNER_CHECK_RADII = 4.0
 
 # At or below this speed a boat is treated as stopped: it turns (slowly) on the spot.
 STANDSTILL_SPEED_MPS = 0.3
@@ -269,9 +277,9 @@ def _manoeuvre_growth(problem: ProblemDefinition, settings: PlannerSettings, exa
 
 
 def _start_cone(problem: ProblemDefinition, settings: PlannerSettings, exact: bool, with_lag: bool) -> dict:
-    """The start direction's Cfg fields: the start cone (none at standstill or in exact checks;
-    the pipeline drops it when the start is under the escape rule and no path within it
-    exists) and, with ``with_lag`` (planning among traffic on the cruise schedule), the
+    """The start direction's Cfg fields: the start cone and the turning circle for the corners
+    near the start (none at standstill or in exact checks; the pipeline drops both when the
+    start is under the escape rule and no path within them exists) and, with ``with_lag`` (planning among traffic on the cruise schedule), the
     start-turn lags of the problem."""
     out: dict = {}
     cone = not exact and problem.start_course_rad is not None and settings.max_start_turn_deg < 180.0
@@ -279,6 +287,9 @@ def _start_cone(problem: ProblemDefinition, settings: PlannerSettings, exact: bo
            and len(problem.start_turn_lags_s) >= 2)
     if cone:
         out["start_cone_cos"] = math.cos(math.radians(settings.max_start_turn_deg))
+    if not exact and problem.start_turn_radius_m > 0.0:
+        out["corner_radius_m"] = float(problem.start_turn_radius_m)
+        out["corner_near_m"] = START_CORNER_CHECK_RADII * float(problem.start_turn_radius_m)
     if lag:
         out["start_lag_s"] = np.ascontiguousarray(problem.start_turn_lags_s, dtype=np.float64)
     if cone or lag:

@@ -28,6 +28,12 @@ class OwnShipLimits:
     draught_m: float = 0.5
     length_m: float = 2.0
     beam_m: float = 1.0
+    # The tightest circle the boat sails at low speed (ArduPilot Rover's TURN_RADIUS): a
+    # rudder-steered hull loses authority as it slows, so below some speed the circle stops
+    # shrinking.  Paths whose first corners are tighter are re-drawn on this circle
+    # (planning.pipeline.with_heading_lead_in); at speed v the circle is v^2 /
+    # max_lateral_accel_mps2 where that is larger.  The simulator's hull sails 3.3 m.
+    min_turn_radius_m: float = 3.5
 
 
 @dataclass(frozen=True)
