@@ -348,8 +348,10 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
     course when the path turns away from it at the start - under way, the arc the boat turns on
     (:func:`turning_arc`), else (or if the arc is not valid) a short straight leg - and that
     course as the smoothing's start tangent, so the curve leaves the start the way the boat
-    actually does (the tree plans positions only).  Kept only if the new legs are valid under
-    the planner's own checks; otherwise (path, None)."""
+    actually does (the tree plans positions only).  Under way, a path whose corners near the
+    start are still tighter than the boat's turning circle is joined on that circle further out
+    (:func:`_join_on_turning_circle`).  Kept only if the new legs are valid under the planner's
+    own checks; otherwise (path, None)."""
     own = snapshot.ownship
     v = float(own.speed_mps)
     if not math.isfinite(v) or len(path) < 2:
