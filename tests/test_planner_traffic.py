@@ -376,13 +376,15 @@ def test_a_branch_that_leaves_after_its_turn_must_find_the_start_clear_meanwhile
     base = sc.snapshot(0.0)
     e0, n0 = 150.0, 200.0
     # 8 m/s east along the start's parallel, over the start at t = 6 s (domain 7.7 m: inside it
-    # for 5.0-7.0 s - after the escape window [0, 3.5] s, before the departure sweep from 7.6 s)
+    # for 5.0-7.0 s - before the departure sweep from 7.6 s).  Its track crosses the start within
+    # the longest turn lag, so the start is under the escape rule (rrt_star.escape_window_for) -
+    # but "no worse than holding" does not let a branch wait at the start while it runs over it.
     tgt = TargetState("fast", e0 - 48.0, n0, 8.0, math.pi / 2, 0.0, length_m=5.0, beam_m=2.0)
     snap = dataclasses.replace(base.with_ownship(OwnShipState(e0, n0, 0.0, 0.0, None, 0.0)).with_targets([tgt]),
                                limits=OwnShipLimits())      # 2 m/s cruise, 5 m own safety radius
     prep = prepare_problem(snap, _settings(sc, time_margin_s=1.0), risk)
     cfg, rd = prep.cfg, prep.rd
-    assert not prep.escaping.any() and len(cfg.start_lag_s) > 0
+    assert prep.escaping.all() and len(cfg.start_lag_s) > 0
     astern = (e0, n0 - 8.0)                                         # 180 degrees round
     lag = float(K.start_lag(cfg, *astern))
     assert lag > 2.0 * cfg.time_margin_s + 2.0
@@ -421,3 +423,25 @@ def test_a_plan_that_must_turn_first_is_timed_with_the_slow_start_it_is_sent_wit
     assert slow_start(along, 0.2, st) is None
     assert slow_start(along, math.pi / 2, st) == (3.0, 0.5)
     assert slow_start(along, None, st) is None
+
+
+@pytest.mark.parametrize("dist_m", [30.0, 33.0])
+def test_a_stopped_boat_a_target_closes_on_head_on_gets_a_way_out(risk, dist_m):
+    """Stopped, heading north, a 11 m ferry 30-33 m ahead coming south at 2.1 m/s straight at it:
+    the start is just outside the ferry's swept domain now, inside it within the time the boat
+    needs to come round - so every turning branch was invalid (the start not clear while it
+    turns), the one along the heading runs at the ferry, and there was no plan (safety campaign
+    13, channel-8@0.5: stopped for 8 s in the ferry's way).  The longest turn lag is part of the
+    escape window now: the boat turns away, and passes further off than holding would (1 m)."""
+    sc = load_scenario("open_water")
+    base = sc.snapshot(0.0)
+    e0, n0 = 150.0, 200.0
+    tgt = TargetState("ferry", e0 + 1.0, n0 + dist_m, 2.1, math.pi, 0.0, length_m=11.0, beam_m=2.3)
+    snap = base.with_ownship(OwnShipState(e0, n0, 0.0, 0.0, None, 0.0)).with_targets([tgt]).with_goal(
+        type(base.goal)(e0, n0 + 80.0, 3.0))
+    for seed in (0, 1):
+        p = plan(snap, _settings(sc, alpha=0.5), risk, seed=seed)
+        assert p.min_distance_target_m > 8.0
+        assert p.extra["escape_window_s"] > _settings(sc).time_margin_s + 5.0
+        # the plan is re-validated with the window it was made with
+        assert check_plan(p, snap, risk, _settings(sc, alpha=0.5)).valid

@@ -26,8 +26,8 @@ from . import rrt_kernel as K
 from .give_way import advise as give_way_advice
 from .passing import PassingSide, colreg_sides, passing_sides, side_rays
 from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
-                       START_CORNER_CHECK_RADII, ValidityChecker, check_reachable, escape_mask, make_cfg, start_course,
-                       under_way)
+                       START_CORNER_CHECK_RADII, ValidityChecker, check_reachable, escape_mask, escape_window_for,
+                       make_cfg, start_course, under_way)
 from .settings import PlannerSettings
 from .types import Plan, PlanningError, Trajectory
 
@@ -671,7 +671,9 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
                "passing_sides": sides, "side_kept": () if side_released else side_kept,
                "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),
-               "side_released": side_released, "start_cone_released": cone_released, "turning_circle_released": circle_released, "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
+               "side_released": side_released, "start_cone_released": cone_released, "turning_circle_released": circle_released,
+               "escape_window_s": escape_window_for(prep.problem, settings, startup_lag_s(
+                   snapshot.ownship.speed_mps, snapshot.limits)), "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},
     )
 
@@ -722,8 +724,12 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
                                 float(snapshot.chart.clearance_at(traj.east_m[0], traj.north_m[0])))
     rd = risk.prepare(snapshot)
     dummy = RiskBiasedSampler(np.zeros((1, 1)), b.east_min_m, b.north_min_m, 1.0, 1.0, 0.0)
-    # the escape window the planner used for this plan's start (time margin + start-up lag)
-    window = float(settings.time_margin_s + startup_lag_s(float(traj.speed_mps[0]), snapshot.limits))
+    # the escape window the planner used for this plan's start (rrt_star.escape_window_for;
+    # plans made before it was recorded: time margin + start-up lag)
+    window = (plan_.extra or {}).get("escape_window_s")
+    if window is None:
+        window = settings.time_margin_s + startup_lag_s(float(traj.speed_mps[0]), snapshot.limits)
+    window = float(window)
     cfg = make_cfg(problem, settings, dummy, len(snapshot.targets) > 0, 1.0, exact=True, targets=rd.targets,
                    escape_window_s=window)
     prep = PreparedProblem(problem, rd, cfg, ValidityChecker(rd, cfg), RiskObjective(rd, cfg), dummy, None)

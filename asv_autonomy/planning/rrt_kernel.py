@@ -200,6 +200,32 @@ def targets_clear(rd, cfg, e, n, t):
 
 
 @njit(cache=True)
+def start_clear_while_turning(rd, cfg, t):
+    """Is the start clear at time t for a boat still coming round on it (start-turn lag)?  As
+    targets_clear, except for a target under the escape rule whose domain (+ the planning
+    margin) does not hold the start yet at t0 - only its swept track does: "no worse than
+    holding" holds trivially at the start, so it would let a branch wait there while the
+    target runs over it; the start must stay outside that domain while the boat waits.  Its
+    position is known - the boat is there - so the domain is not swept.  (A start already
+    inside the domain at t0 keeps the escape rule: waiting to turn away beats holding.)"""
+    for j in range(rd.targets.shape[0]):
+        req = rd.targets[j, 5] + cfg.target_margin_m
+        if cfg.target_sep0_m[j] < req:
+            d0 = cfg.t0_s - rd.targets[j, 4]
+            e0 = rd.targets[j, 0] + rd.targets[j, 2] * d0 - cfg.start_east_m
+            n0 = rd.targets[j, 1] + rd.targets[j, 3] * d0 - cfg.start_north_m
+            if e0 * e0 + n0 * n0 < req * req:
+                continue
+            dt = t - rd.targets[j, 4]
+            dx = rd.targets[j, 0] + rd.targets[j, 2] * dt - cfg.start_east_m
+            dy = rd.targets[j, 1] + rd.targets[j, 3] * dt - cfg.start_north_m
+            if dx * dx + dy * dy < req * req:
+                return False
+    # the targets not under the escape rule, as everywhere
+    return targets_clear(rd, cfg, cfg.start_east_m, cfg.start_north_m, t)
+
+
+@njit(cache=True)
 def crosses_side_ray(rd, cfg, e0, n0, e1, n1, t0, t1):
     """Does the edge, seen from a target (own position minus the target's predicted position:
     a straight segment, both move uniformly), cross that target's side ray?"""
@@ -331,7 +357,7 @@ def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
         k = 0.0
         dt = max(cfg.time_margin_s, 0.5)
         while k * dt < t0 - cfg.t0_s:
-            if not targets_clear(rd, cfg, e0, n0, cfg.t0_s + k * dt):
+            if not start_clear_while_turning(rd, cfg, cfg.t0_s + k * dt):
                 return False
             k += 1.0
     if cfg.side_rays.shape[0] > 0 and crosses_side_ray(rd, cfg, e0, n0, e1, n1, t0,

@@ -201,6 +201,17 @@ def start_separations_m(targets: np.ndarray, start_enu_m, t0_s: float, tau_s: fl
 ESCAPE_NONE_M = 1e18
 
 
+def escape_window_for(problem: ProblemDefinition, settings: PlannerSettings, lag_s: float) -> float:
+    """The window (s) over which a target's track near the start puts it under the escape rule:
+    the planning sweep (time margin + start-up lag) and, for a stopped boat among traffic, the
+    longest start-turn lag - it may sit at the start that long while it comes round, and every
+    branch must find the start clear meanwhile (rrt_kernel.edge_valid).  Without it a target
+    closing on a stopped boat, just outside the sweep, blocked every branch and left no plan
+    for 8 s (safety campaign 13, channel-8@0.5: 27 m ahead of a target at 2.1 m/s)."""
+    turn = max(problem.start_turn_lags_s) if problem.start_turn_lags_s else 0.0
+    return float(settings.time_margin_s + lag_s + turn)
+
+
 def escape_mask(targets: np.ndarray, start_enu_m, t0_s: float, window_s: float, margin_m: float = 0.0) -> np.ndarray:
     """Targets under the escape rule: their track swept over [t0 - w, t0 + w] comes within
     their domain radius (+ the planning margin) of the start.  The planner and the exact checks
@@ -220,8 +231,8 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
     timed trajectory); ``lag_s`` is how far behind a constant-cruise schedule the timed
     trajectory can fall (acceleration from the start speed), added to the time margin.
     ``schedule`` = (t0_s, mean speed) replaces the constant-cruise arrival schedule, e.g. with
-    one fitted to a timed trajectory.  ``escape_window_s`` (default: the planning sweep,
-    time margin + lag, also for ``exact``) is the window over which a target's track near the
+    one fitted to a timed trajectory.  ``escape_window_s`` (default: :func:`escape_window_for`,
+    also for ``exact``) is the window over which a target's track near the
     start puts that target under the escape rule (see :func:`escape_mask`).  ``side_rays``
     ((T, 3), planning.passing.side_rays) are rays no edge may cross; never in exact checks."""
     time_margin = 0.0 if exact else float(settings.time_margin_s + lag_s)
@@ -230,7 +241,7 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
     # be the planner's own: a start just outside the exact domain but inside the swept one
     # (a target closing in head-on) would otherwise block every edge - and 'no_solution'
     # leaves the boat stopped in the target's way.
-    window = float(settings.time_margin_s + lag_s) if escape_window_s is None else float(escape_window_s)
+    window = escape_window_for(problem, settings, lag_s) if escape_window_s is None else float(escape_window_s)
     sep0 = start_separations_m(tg, problem.start_enu_m, problem.t0_s, window)
     margin = float(settings.target_margin_m)    # the escape trigger uses it in exact checks too
     escaping = escape_mask(tg, problem.start_enu_m, problem.t0_s, window, margin)
