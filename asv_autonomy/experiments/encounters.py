@@ -39,7 +39,7 @@ TEMPLATES = ("head_on", "crossing_starboard", "crossing_port", "overtaking", "ov
 # Own-ship model of a 2 m survey ASV (the harbour scene's).
 OWNSHIP = {"cruise_speed_mps": 2.0, "max_speed_mps": 3.0, "max_accel_mps2": 0.5, "max_jerk_mps3": 0.5,
            "max_lateral_accel_mps2": 0.4, "safety_radius_m": 5.0, "land_clearance_m": 2.0, "draught_m": 0.5,
-           "length_m": 2.0, "beam_m": 1.0}
+           "length_m": 2.0, "beam_m": 1.0, "min_turn_radius_m": 3.5}
 # Simulated seconds between the traffic starting and the own ship reaching cruise speed
 # (EKF delay, first plan, arming, acceleration) in the demo loop: nominal, it varies by a
 # few seconds with machine load and speed-up (so do the actual miss distances).
