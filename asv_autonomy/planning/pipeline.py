@@ -566,9 +566,11 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     while True:
         planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
         # made after preparation: the compile does not eat the budget.  A try under a rule-of-the-
-        # road side searches for its first path no longer than a slow try: a rule that closes
-        # every way (no room astern of the crosser) must not cost the full max_time_s.
-        result = planner.solve(make_term(settings.slow_max_time_s if side_rule and not side_released else None))
+        # road side or the turning circle searches for its first path no longer than a slow try:
+        # a rule that closes every way (no room astern of the crosser), or a circle no path fits,
+        # must not cost the full max_time_s before the try without it (the result would be stale).
+        capped = (side_rule and not side_released) or prep.cfg.corner_radius_m > 0.0
+        result = planner.solve(make_term(settings.slow_max_time_s if capped else None))
         kept = _reference_candidate(snapshot, prep, settings, rng)      # (path, J) of the path being followed
         if result.solved or kept is not None:
             break
