@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import signal
 import sys
+import threading
 
 # name -> (module, one-line help).  Keep in the order a new user meets them.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -63,10 +65,28 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     module = importlib.import_module(args._module)
+    restore = _stop_like_ctrl_c()
     try:
         return int(module.main(args) or 0)
     except KeyboardInterrupt:
         return 130
+    finally:
+        restore()
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def _stop_like_ctrl_c():
+    """SIGTERM (kill, timeout, systemd) and SIGINT stop a command like Ctrl-C: its ``finally``
+    blocks stop the simulator and close the Zenoh sessions.  SIGINT too, because a shell starts a
+    background job with SIGINT ignored and Python keeps it so: ``kill -INT`` would do nothing.
+    Commands with their own handlers (``run``, the services) install them over these."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    old = {s: signal.signal(s, _interrupt) for s in (signal.SIGTERM, signal.SIGINT)}
+    return lambda: [signal.signal(s, h) for s, h in old.items()]
 
 
 if __name__ == "__main__":

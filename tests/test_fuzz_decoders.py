@@ -11,7 +11,6 @@ through; memory and the track store stay bounded under a flood of junk.
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import os
@@ -71,16 +70,34 @@ def _paths(obj, prefix=()):
             yield from _paths(v, prefix + (i,))
 
 
+_PATHS: dict[int, tuple] = {}
+
+
+def _copy_along(obj, path):
+    """``obj`` with fresh shallow copies of the containers along ``path`` (all else shared with
+    the valid example, which is never written to), and the container holding ``path[-1]``."""
+    root = obj.copy()
+    parent = root
+    for k in path[:-1]:
+        child = parent[k]
+        if not isinstance(child, (dict, list)):
+            raise TypeError(k)
+        parent[k] = parent = child.copy()
+    return root, parent
+
+
 def mutate(rng, base: dict) -> bytes:
     """A structurally mutated, possibly truncated / bit-flipped copy of a valid message."""
-    obj = copy.deepcopy(base)
-    paths = list(_paths(obj))
+    # a deep copy and a path walk of each example per case cost more than the decoding
+    hit = _PATHS.get(id(base))
+    if hit is None or hit[0] is not base:          # (holding the example keeps its id unique)
+        hit = _PATHS[id(base)] = (base, list(_paths(base)))
+    paths = hit[1]
+    obj = base
     for _ in range(rng.randint(1, 3)):
         path = rng.choice(paths)
-        parent = obj
         try:
-            for k in path[:-1]:
-                parent = parent[k]
+            new, parent = _copy_along(obj, path)
             op = rng.random()
             if op < 0.6:
                 parent[path[-1]] = _rand_json(rng)
@@ -89,6 +106,7 @@ def mutate(rng, base: dict) -> bytes:
                     parent.pop(path[-1], None)
                 else:
                     parent["extra_" + str(rng.randint(0, 9))] = _rand_json(rng)
+            obj = new
         except (KeyError, IndexError, TypeError):
             pass                   # an earlier mutation removed or replaced this path
     raw = json.dumps(obj).encode()
@@ -195,9 +213,11 @@ def test_ingest_counts_every_sample_and_valid_traffic_survives_garbage(node):
     accepted0 = {k: node.received[k] for k in handlers}
 
     @FUZZ
-    @given(kind=st.sampled_from(sorted(handlers)), seed=seeds, i=st.integers(0, 10**6))
-    def case(kind, seed, i):
-        junk = payload(seed, ex[random.Random(seed).choice(sorted(ex))])
+    @given(seed=seeds)         # one draw: hypothesis's own cost per drawn value outweighs the handlers
+    def case(seed):
+        rng = random.Random(seed)
+        kind, i = rng.choice(sorted(handlers)), rng.randrange(10**6)
+        junk = payload(seed, ex[rng.choice(sorted(ex))])
         before = _total(node)
         handlers[kind](_Sample(junk))
         assert _total(node) == before + 1          # counted exactly once, one way or the other

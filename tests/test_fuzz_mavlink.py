@@ -10,6 +10,7 @@ heartbeats -- the link stays up, counts what it drops and keeps hearing the auto
 from __future__ import annotations
 
 import os
+import random
 import socket
 import threading
 import time
@@ -50,20 +51,26 @@ def _heartbeats(msgs) -> int:
     return sum(m.get_type() == "HEARTBEAT" for m in msgs)
 
 
-# One hostile chunk: what a noisy UART or an attacker can put on the wire.
-def _garbage(tx):
-    frame = st.builds(lambda: _heartbeat(tx))
-    return st.one_of(
-        st.binary(max_size=300),                                                     # random bytes
-        st.tuples(frame, st.integers(0, 33)).map(lambda t: t[0][:t[1]]),            # truncated
-        st.tuples(frame, st.integers(0, 33), st.integers(0, 7)).map(                 # one bit flipped
-            lambda t: t[0][:t[1]] + bytes([t[0][t[1]] ^ (1 << t[2])]) + t[0][t[1] + 1:]),
-        st.tuples(frame, st.integers(0, 20)).map(                                    # wrong CRC
-            lambda t: t[0][:-15] + bytes([t[0][-15] ^ 0xFF]) + t[0][-14:]),
-        st.builds(lambda k: _heartbeat(_mav(k)), st.binary(min_size=32, max_size=32)),   # wrong signature
-        st.builds(lambda: _heartbeat(_mav(None))),                                   # unsigned
-        st.builds(lambda b: b"\xfd" + b, st.binary(max_size=40)),                    # fake start markers
-    )
+# One hostile chunk: what a noisy UART or an attacker can put on the wire.  Built from a
+# hypothesis-drawn seed with a plain PRNG (as the decoder fuzz does): drawing nested strategies
+# cost hypothesis ~4 ms a case, five times the parsing under test.
+def _garbage(rng, tx) -> bytes:
+    kind = rng.randrange(7)
+    if kind == 0:                                                    # random bytes
+        return rng.randbytes(rng.randint(0, 300))
+    if kind == 4:                                                    # wrong signature
+        return _heartbeat(_mav(rng.randbytes(32)))
+    if kind == 5:                                                    # unsigned
+        return _heartbeat(_mav(None))
+    if kind == 6:                                                    # fake start markers
+        return b"\xfd" + rng.randbytes(rng.randint(0, 40))
+    frame = _heartbeat(tx)
+    if kind == 1:                                                    # truncated
+        return frame[:rng.randint(0, 33)]
+    if kind == 2:                                                    # one bit flipped
+        k = rng.randint(0, 33)
+        return frame[:k] + bytes([frame[k] ^ (1 << rng.randint(0, 7))]) + frame[k + 1:]
+    return frame[:-15] + bytes([frame[-15] ^ 0xFF]) + frame[-14:]   # wrong CRC
 
 
 def _benign_timestamp(ts: int) -> int:
@@ -85,8 +92,10 @@ def test_parser_never_raises_and_genuine_frames_get_through_after_garbage():
     worst = {"frames": 0, "cases": 0}
 
     @FUZZ
-    @given(junk=st.lists(_garbage(tx), min_size=1, max_size=4))
-    def case(junk):
+    @given(seed=st.integers(0, 2**63))
+    def case(seed):
+        rng = random.Random(seed)
+        junk = [_garbage(rng, tx) for _ in range(rng.randint(1, 4))]
         rx = _mav(component=191)
         # a fresh receiver accepts a new stream only if it is < 1 min behind its clock; a real
         # sender's clock moves on between cases, so move tx's along (it only counts frames)

@@ -56,6 +56,7 @@ def demo():
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+                raise AssertionError("the demo did not stop within 30 s of SIGINT") from None
 
 
 def test_demo_monitor_in_a_browser(demo, driver, tmp_path):
