@@ -696,13 +696,51 @@ class PlanCheck:
     later: str = ""
 
 
+# How far either side of "now" on a plan's schedule the boat's position is looked for: a path
+# that comes back near itself must not match the other pass.
+SCHEDULE_SEARCH_S = 30.0
+
+
+def schedule_lag_s(traj: Trajectory, east_m: float, north_m: float, at_s: float,
+                   search_s: float = SCHEDULE_SEARCH_S) -> float:
+    """How late (s; negative: early) a boat at (east_m, north_m) at time ``at_s`` is on the
+    timed trajectory: ``at_s`` minus the time the trajectory passes the boat's projection on it
+    (where the trajectory stands still there, a boat inside that wait is on time).  0 if no
+    sample lies within ``search_s`` of ``at_s``."""
+    t = np.asarray(traj.t_s, dtype=float)
+    if len(t) < 2 or not (math.isfinite(east_m) and math.isfinite(north_m) and math.isfinite(at_s)):
+        return 0.0
+    near = np.flatnonzero(np.abs(t - at_s) <= search_s)
+    segs = [int(i) for i in near if i + 1 < len(t)]
+    if not segs:
+        return 0.0
+    poly = np.column_stack([traj.east_m, traj.north_m])
+    s_boat = project_arc_length(poly, east_m, north_m, segments=range(segs[0], segs[-1] + 1))
+    cum = cumulative_length_m(poly)
+
+    def passes_at(side: str) -> float:      # first ("left") / last ("right") time at s_boat
+        j = int(np.clip(np.searchsorted(cum, s_boat, side=side), 1, len(t) - 1))
+        ds = cum[j] - cum[j - 1]
+        f = 0.0 if ds <= 1e-9 else float(np.clip((s_boat - cum[j - 1]) / ds, 0.0, 1.0))
+        return float(t[j - 1] + f * (t[j] - t[j - 1]))
+
+    return float(at_s - np.clip(at_s, passes_at("left"), passes_at("right")))
+
+
 def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: PlannerSettings, *,
-               from_time_s: float | None = None, target_horizon_s: float | None = None) -> PlanCheck:
+               from_time_s: float | None = None, target_horizon_s: float | None = None,
+               as_sailed: bool = True) -> PlanCheck:
     """Re-validate what is left of a plan against a newer snapshot.
 
     Checks the remaining timed samples (t >= from_time_s, default the snapshot stamp)
     for land clearance, target safety domains at their predicted positions at those
     times, and the hard risk limit.  ``reason`` is "" when valid.
+
+    ``as_sailed``: the schedule is shifted by how late (or early) the snapshot's own ship is
+    on it (:func:`schedule_lag_s`) - the rest of the plan is checked as the boat will sail it
+    from where it is, not where the plan said it would be by now.  An autopilot that slows in
+    turns more than the plan was timed with, a current, a slow start: a boat 5 s behind a plan
+    that clears a crosser ahead by 5 s meets it, and "valid on schedule" would keep it going.
 
     With ``target_horizon_s``, a target's domain makes the plan invalid only where it is
     entered within that horizon: a conflict predicted further ahead (a constant-velocity
@@ -712,6 +750,11 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     """
     traj = plan_.trajectory
     t_from = snapshot.stamp_s if from_time_s is None else from_time_s
+    if as_sailed and len(traj) >= 2:
+        own = snapshot.ownship
+        lag = schedule_lag_s(traj, float(own.east_m), float(own.north_m), float(own.stamp_s))
+        if lag != 0.0:
+            traj = replace(traj, t_s=np.asarray(traj.t_s, dtype=float) + lag)
     fraction = plan_.speed_fraction
     if fraction != 1.0:   # risk of a slow plan is evaluated at its own speed, as it was planned
         snapshot = at_speed_fraction(snapshot, fraction)
@@ -744,7 +787,8 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
                                                snapshot.chart.resolution_m)):
         return PlanCheck(False, "land_clearance", hmax, dmin)
     # escape rule for the plan's own start at its own start time, as the planner applied it
-    escaping = escape_mask(rd.targets, problem.start_enu_m, float(traj.t_s[0]), window, settings.target_margin_m)
+    escaping = escape_mask(rd.targets, problem.start_enu_m, float(plan_.trajectory.t_s[0]), window,
+                           settings.target_margin_m)
     later = ""
     soon = t <= t_from + (math.inf if target_horizon_s is None else float(target_horizon_s))
     if enters_target_domain(rd.targets, e[soon], n[soon], t[soon], problem.start_enu_m, escaping):
