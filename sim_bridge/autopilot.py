@@ -19,7 +19,8 @@ frame) for the subset this project uses.  Behaviour copied from ArduPilot Rover
   deleted target.  After "Mission Complete" the boat stays in AUTO and loiters; an
   upload then does not move it until the mode goes HOLD -> AUTO.
 * MISSION_CLEAR_ALL while in AUTO -> MISSION_ACK ERROR and the mission carries on.
-* WP_SPEED (default 5 m/s; DO_CHANGE_SPEED overrides), WP_RADIUS (default 3 m),
+* WP_SPEED (default 5 m/s; DO_CHANGE_SPEED overrides, as a mission item or a COMMAND_LONG
+  until the next speed item), WP_RADIUS (default 3 m),
   slowing in turns; HOLD stops and keeps position; LOITER keeps position;
   GUIDED follows SET_POSITION_TARGET_GLOBAL_INT.
 
@@ -464,6 +465,16 @@ class SimAutopilot:
                 self._send_mission_current(c)
             else:
                 self._ack(c, cmd, M.MAV_RESULT_UNSUPPORTED)
+        elif cmd == M.MAV_CMD_DO_CHANGE_SPEED:
+            # as Rover: param2 the new target speed (m/s) until the next mission speed item;
+            # a negative speed means "no change"
+            if math.isfinite(p[1]) and p[1] > 0.0:
+                self.speed_cmd_mps = float(p[1])
+                self._ack(c, cmd, M.MAV_RESULT_ACCEPTED)
+            elif math.isfinite(p[1]) and p[1] < 0.0:
+                self._ack(c, cmd, M.MAV_RESULT_ACCEPTED)
+            else:
+                self._ack(c, cmd, M.MAV_RESULT_DENIED)
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             self._ack(c, cmd, M.MAV_RESULT_ACCEPTED)
         else:

@@ -200,3 +200,47 @@ def test_equivalent_replan_is_not_reuploaded_but_a_different_one_is():
     finally:
         cmd.close()
         ap.stop()
+
+
+def _zigzag(n_legs: int = 24, leg_m: float = 4.0, swing_deg: float = 22.0) -> np.ndarray:
+    """North-going zig-zag: a 44-degree turn every 4 m, so the autopilot is always slowing for one."""
+    pts, p = [np.zeros(2)], np.zeros(2)
+    for i in range(n_legs):
+        a = math.radians(swing_deg if i % 2 else -swing_deg)
+        p = p + leg_m * np.array([math.sin(a), math.cos(a)])
+        pts.append(p)
+    return densify(pts, 0.25)
+
+
+def _sail_late(keep: bool) -> tuple[float, dict]:
+    """Sail the zig-zag timed at 1.5 m/s (cruise 2 m/s); the boat's lag on the plan at its end."""
+    import dataclasses
+    from asv_autonomy.planning.schedule import schedule_lag_s
+    ap = _sim(speedup=8.0)
+    clock = ap.clock
+    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True, "keep_schedule": keep}, DATUM,
+                 plan_clock=clock.now_s)
+    try:
+        wait_until(lambda: ap.snapshot()["ekf_ready"], 20.0, "EKF")
+        curve = _zigzag()
+        p = plan_from_curve(curve, 1.5, plan_id="zz", stamp_s=clock.now_s() + 2.0)
+        p = dataclasses.replace(p, extra={"cruise_speed_mps": 2.0})
+        cmd.send_plan(p, DATUM)
+        wait_until(lambda: ap.snapshot()["north_m"] > 0.8 * curve[-1, 1], 60.0, "boat near the end of the zig-zag")
+        s = ap.snapshot()
+        return schedule_lag_s(p.trajectory, s["east_m"], s["north_m"], clock.now_s()), cmd.status()
+    finally:
+        cmd.close()
+        ap.stop()
+
+
+@pytest.mark.integration
+def test_schedule_keeping_holds_the_boat_to_the_validated_schedule_where_the_autopilot_slows():
+    """The autopilot slows for every corner of a zig-zag the plan was timed through at 1.5 m/s:
+    left alone the boat falls seconds behind the schedule the plan was validated on; with
+    schedule keeping (DO_CHANGE_SPEED, up to the plan's cruise speed) it stays near it."""
+    late_alone, st_alone = _sail_late(False)
+    late_kept, st_kept = _sail_late(True)
+    assert st_alone["schedule_nudges"] == 0 and st_kept["schedule_nudges"] >= 2
+    assert late_alone > 4.0, late_alone
+    assert abs(late_kept) < 2.0 and late_kept < 0.5 * late_alone, (late_kept, late_alone)

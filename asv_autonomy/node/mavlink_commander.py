@@ -25,6 +25,14 @@ Config (the node's ``[mavlink]`` table), all optional::
     max_leg_turn_deg = 30.0 (each mission leg heads within this of the curve it replaces)
     skip_equivalent_fraction = 0.5 (a plan whose remaining mission matches the one flown
                                     within this fraction of the tolerance is not re-uploaded)
+    keep_schedule = true, schedule_deadband_s = 1.0, schedule_recover_s = 5.0,
+    schedule_period_s = 1.0 (nudge the speed so the boat keeps to the validated schedule)
+
+Schedule keeping: in AUTO on the served plan's mission, the worker compares where the boat is
+with where the plan's timed trajectory has it now (:func:`~asv_autonomy.planning.schedule.schedule_lag_s`,
+on the node's plan clock) and, beyond the dead band, commands the current leg's speed scaled by
+``1 + lag / schedule_recover_s`` (MAV_CMD_DO_CHANGE_SPEED, within min speed and the plan's cruise
+speed); back on time, the leg's own speed.  Off with ``fixed_speed_mps`` or without a plan clock.
 """
 
 from __future__ import annotations
@@ -39,9 +47,11 @@ from typing import Callable
 from ..geo import Datum
 from ..mavlink.dialect import MISSION_STATE_NAMES, ROVER_MODES, mavlink2, mode_name
 from ..mavlink.link import LinkDown, MavlinkLink
-from ..mavlink.mission import Mission, MissionSettings, SegmentCheck, equivalent_remaining, plan_to_mission
+from ..mavlink.mission import (MAV_CMD_DO_CHANGE_SPEED, Mission, MissionSettings, SegmentCheck, equivalent_remaining,
+                               plan_to_mission)
 from ..mavlink.protocol import CommandError, MissionClient, MissionError
 from ..mavlink.signing import load_key
+from ..planning.schedule import schedule_lag_s
 from ..planning.types import Plan
 
 log = logging.getLogger(__name__)
@@ -77,6 +87,16 @@ class CommanderConfig:
     # Skip uploading a plan whose remaining mission matches the one being flown
     # (within this fraction of xtrack_tolerance_m); 0 uploads every plan.
     skip_equivalent_fraction: float = 0.5
+    # Schedule keeping: the plan was validated against traffic on its timed trajectory; an
+    # autopilot that slows at every waypoint of a tight arc (or a current) leaves the boat
+    # seconds behind it.  Every schedule_period_s, a boat more than schedule_deadband_s late
+    # (or early) gets its leg's speed scaled to make the difference up over about
+    # schedule_recover_s (DO_CHANGE_SPEED; never above the plan's cruise speed), and the
+    # leg's own speed back once it is on time.
+    keep_schedule: bool = True
+    schedule_deadband_s: float = 1.0
+    schedule_recover_s: float = 5.0
+    schedule_period_s: float = 1.0
 
     @classmethod
     def from_dict(cls, d: dict) -> "CommanderConfig":
@@ -161,9 +181,14 @@ class MavlinkCommander:
         self.uploaded_plan_id: str | None = None     # the plan the mission on board came from
         self.last_plan_seen: str | None = None       # newest plan handled (uploaded or found equivalent)
         self.counters = {"plans_received": 0, "uploads": 0, "uploads_skipped": 0, "upload_failures": 0, "resends": 0,
-                         "set_current": 0, "holds": 0, "arm_attempts": 0, "mode_changes": 0}
+                         "set_current": 0, "holds": 0, "arm_attempts": 0, "mode_changes": 0,
+                         "schedule_nudges": 0}
         self.last_error: str | None = None
         self.last_upload_s: float | None = None
+        self.schedule_lag_s: float | None = None     # last measured (s; negative: early)
+        self._next_schedule_s = -math.inf     # next check, on the plan clock
+        self._nudge: tuple[str, int, float] | None = None   # (plan, current item, speed) we commanded
+        self._schedule_refused = False
         self._started = False
         self._thread = threading.Thread(target=self._run, name="mavlink-commander", daemon=True)
 
@@ -231,7 +256,8 @@ class MavlinkCommander:
             "mission_items": len(self.mission) if self.mission else 0,
             "last_upload_s": self.last_upload_s, "last_error": self.last_error,
             "signed": link["signed"], "dropped": link["dropped"], "heartbeat_losses": link["heartbeat_losses"],
-            "operator_override": self._override, "allow_arm": self.cfg.allow_arm, "allow_auto": self.cfg.allow_auto, **self.counters,
+            "operator_override": self._override, "allow_arm": self.cfg.allow_arm, "allow_auto": self.cfg.allow_auto,
+            "schedule_lag_s": self.schedule_lag_s, **self.counters,
         }
 
     # ------------------------------------------------------------------ worker
@@ -290,6 +316,66 @@ class MavlinkCommander:
         if job is not None:
             self._push(*job)
         self._ensure_running()
+        self._keep_schedule()
+
+    def _keep_schedule(self) -> None:
+        """Nudge the autopilot's speed so the boat keeps to the schedule its plan was validated on."""
+        cfg = self.cfg
+        if not cfg.keep_schedule or cfg.fixed_speed_mps is not None or self._plan_clock is None \
+                or self.mission is None or self._schedule_refused:
+            return
+        try:
+            now = float(self._plan_clock())     # the plan's own time base (simulated under a speed-up)
+        except Exception:          # a clock that cannot tell: no schedule to keep
+            return
+        if self._next_schedule_s - cfg.schedule_period_s <= now < self._next_schedule_s:
+            return
+        self._next_schedule_s = now + cfg.schedule_period_s
+        with self._lock:
+            current = self._current
+        hb, mc = self.link.last.get("HEARTBEAT"), self.link.last.get("MISSION_CURRENT")
+        pos = self._vehicle_enu()
+        if current is None or current[0].plan_id != self.uploaded_plan_id or self._mission_epoch != self.link.epoch \
+                or hb is None or hb.custom_mode != ROVER_MODES["AUTO"] or mc is None or mc.mission_state != 3 \
+                or pos is None:
+            self.schedule_lag_s = None
+            return
+        plan, m = current[0], self.mission
+        lag = schedule_lag_s(plan.trajectory, pos[0], pos[1], now)
+        self.schedule_lag_s = lag
+        # the leg being sailed: the first waypoint at or after the active item
+        k = next((i for i, q in enumerate(m.waypoint_seqs) if q >= mc.seq), None)
+        if k is None or not math.isfinite(m.leg_speeds_mps[k]):
+            return
+        leg_speed = float(m.leg_speeds_mps[k])      # what the mission's own speed items command here
+        settings = cfg.mission_settings()
+        commanded = leg_speed
+        if self._nudge is not None:
+            nplan, nseq, nspeed = self._nudge
+            if nplan == plan.plan_id and any(it.command == MAV_CMD_DO_CHANGE_SPEED for it in m.items[nseq + 1:mc.seq]):
+                self._nudge = None      # a speed item of the mission has taken over since
+            else:
+                commanded = nspeed      # (a new plan's mission may not have reset it: resend)
+        slow_start = k == 0 and bool((plan.extra or {}).get("start_turn"))
+        if abs(lag) <= cfg.schedule_deadband_s or slow_start:
+            # on time - or in a slow start, whose turn must come first at its speed: the mission's speed
+            want = leg_speed
+        else:
+            cruise = float((plan.extra or {}).get("cruise_speed_mps") or max(plan.trajectory.speed_mps))
+            want = min(max(leg_speed * (1.0 + lag / cfg.schedule_recover_s), settings.min_speed_mps),
+                       max(cruise, leg_speed))
+            want = round(want / settings.speed_quantum_mps) * settings.speed_quantum_mps
+        if abs(want - commanded) < settings.speed_quantum_mps - 1e-9:
+            return
+        res = self.client.command(mavlink2.MAV_CMD_DO_CHANGE_SPEED, 1.0, float(want), -1.0)
+        if res != "MAV_RESULT_ACCEPTED":
+            self._schedule_refused = True
+            log.warning("commander: DO_CHANGE_SPEED -> %s: schedule keeping off for this autopilot", res)
+            return
+        self.counters["schedule_nudges"] += 1
+        self._nudge = None if want == leg_speed else (plan.plan_id, mc.seq, want)
+        log.info("commander: plan %s: %.1f s %s schedule: speed %.1f m/s (leg %.1f m/s)", plan.plan_id, abs(lag),
+                 "behind" if lag > 0 else "ahead of", want, leg_speed)
 
     def _command_hold(self, reason: str) -> None:
         mode = ROVER_MODES["HOLD"] if self.cfg.hold_mode == "hold" else ROVER_MODES["LOITER"]

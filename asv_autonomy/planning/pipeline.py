@@ -28,6 +28,7 @@ from .passing import PassingSide, colreg_sides, passing_sides, side_rays
 from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
                        START_CORNER_CHECK_RADII, ValidityChecker, check_reachable, escape_mask, escape_window_for,
                        make_cfg, start_course, under_way)
+from .schedule import schedule_lag_s
 from .settings import PlannerSettings
 from .types import Plan, PlanningError, Trajectory
 
@@ -694,37 +695,6 @@ class PlanCheck:
     # a valid plan whose trajectory enters a target's domain beyond the target horizon: follow
     # it, but replan now ("target_domain_later"; "" otherwise)
     later: str = ""
-
-
-# How far either side of "now" on a plan's schedule the boat's position is looked for: a path
-# that comes back near itself must not match the other pass.
-SCHEDULE_SEARCH_S = 30.0
-
-
-def schedule_lag_s(traj: Trajectory, east_m: float, north_m: float, at_s: float,
-                   search_s: float = SCHEDULE_SEARCH_S) -> float:
-    """How late (s; negative: early) a boat at (east_m, north_m) at time ``at_s`` is on the
-    timed trajectory: ``at_s`` minus the time the trajectory passes the boat's projection on it
-    (where the trajectory stands still there, a boat inside that wait is on time).  0 if no
-    sample lies within ``search_s`` of ``at_s``."""
-    t = np.asarray(traj.t_s, dtype=float)
-    if len(t) < 2 or not (math.isfinite(east_m) and math.isfinite(north_m) and math.isfinite(at_s)):
-        return 0.0
-    near = np.flatnonzero(np.abs(t - at_s) <= search_s)
-    segs = [int(i) for i in near if i + 1 < len(t)]
-    if not segs:
-        return 0.0
-    poly = np.column_stack([traj.east_m, traj.north_m])
-    s_boat = project_arc_length(poly, east_m, north_m, segments=range(segs[0], segs[-1] + 1))
-    cum = cumulative_length_m(poly)
-
-    def passes_at(side: str) -> float:      # first ("left") / last ("right") time at s_boat
-        j = int(np.clip(np.searchsorted(cum, s_boat, side=side), 1, len(t) - 1))
-        ds = cum[j] - cum[j - 1]
-        f = 0.0 if ds <= 1e-9 else float(np.clip((s_boat - cum[j - 1]) / ds, 0.0, 1.0))
-        return float(t[j - 1] + f * (t[j] - t[j - 1]))
-
-    return float(at_s - np.clip(at_s, passes_at("left"), passes_at("right")))
 
 
 def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: PlannerSettings, *,
