@@ -244,6 +244,10 @@ class Node:
             # mission waypoints are checked against the snapshot the plan was made from (land and
             # every target's domain at the predicted passing time), not just the static chart
             self.vehicle.set_segment_checker_factory(self._segment_checker_for)
+        if hasattr(self.vehicle, "set_plan_clock"):
+            # a vehicle made before the node (the demo, the soak) learns the plans' time base here:
+            # resuming a mission where the boat is due, and keeping to the schedule, need it
+            self.vehicle.set_plan_clock(self.clock.now_s)
         self.received: Counter = Counter()
         self.rejected: Counter = Counter()
         self._count_lock = threading.Lock()

@@ -227,6 +227,10 @@ class MavlinkCommander:
     def set_segment_checker(self, segment_ok: SegmentCheck | None) -> None:
         self._segment_ok = segment_ok
 
+    def set_plan_clock(self, plan_clock: Callable[[], float] | None) -> None:
+        """The node's plan clock (the time base of its plans' trajectories)."""
+        self._plan_clock = plan_clock
+
     def set_segment_checker_factory(self, factory) -> None:
         """``factory(plan) -> SegmentCheck | None``; None falls back to the static check."""
         self._checker_for = factory
@@ -335,7 +339,8 @@ class MavlinkCommander:
             current = self._current
         hb, mc = self.link.last.get("HEARTBEAT"), self.link.last.get("MISSION_CURRENT")
         pos = self._vehicle_enu()
-        if current is None or current[0].plan_id != self.uploaded_plan_id or self._mission_epoch != self.link.epoch \
+        # the newest plan handed over, once on board: uploaded, or matched by the mission flown
+        if current is None or current[0].plan_id != self.last_plan_seen or self._mission_epoch != self.link.epoch \
                 or hb is None or hb.custom_mode != ROVER_MODES["AUTO"] or mc is None or mc.mission_state != 3 \
                 or pos is None:
             self.schedule_lag_s = None
@@ -374,8 +379,12 @@ class MavlinkCommander:
             return
         self.counters["schedule_nudges"] += 1
         self._nudge = None if want == leg_speed else (plan.plan_id, mc.seq, want)
-        log.info("commander: plan %s: %.1f s %s schedule: speed %.1f m/s (leg %.1f m/s)", plan.plan_id, abs(lag),
-                 "behind" if lag > 0 else "ahead of", want, leg_speed)
+        if self._nudge is None:
+            log.info("commander: plan %s: on schedule (%+.1f s): the leg's speed %.1f m/s again", plan.plan_id, lag,
+                     leg_speed)
+        else:
+            log.info("commander: plan %s: %.1f s %s schedule: speed %.1f m/s (leg %.1f m/s)", plan.plan_id, abs(lag),
+                     "behind" if lag > 0 else "ahead of", want, leg_speed)
 
     def _command_hold(self, reason: str) -> None:
         mode = ROVER_MODES["HOLD"] if self.cfg.hold_mode == "hold" else ROVER_MODES["LOITER"]
