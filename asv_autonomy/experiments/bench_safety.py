@@ -419,8 +419,16 @@ def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templat
             # spawn, not fork: the parent may hold Zenoh/numba threads
             with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
                 futs = [pool.submit(runner, t) for t in todo]
-                for fu in as_completed(futs):
-                    record(fu.result())
+                try:
+                    for fu in as_completed(futs):
+                        record(fu.result())
+                except BaseException:
+                    # Ctrl-C / SIGTERM (or a failure): the runs not started yet are dropped and the
+                    # running ones stopped - leaving the pool would sail the whole campaign first
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    for proc in list(getattr(pool, "_processes", {}).values()):
+                        proc.terminate()
+                    raise
     finally:
         bar.close()
     mine = [r for r in records if r["key"] in wanted]

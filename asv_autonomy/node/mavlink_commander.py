@@ -293,6 +293,7 @@ class MavlinkCommander:
             self._next_home_try = 0.0
             self._hold_sent = False
             self._we_engaged = False
+            self._nudge, self._schedule_refused = None, False      # (a restarted autopilot: WP_SPEED again)
             with self._lock:
                 if self._current is not None and self._pending is None:
                     self._pending = self._current
@@ -374,8 +375,11 @@ class MavlinkCommander:
             return
         res = self.client.command(mavlink2.MAV_CMD_DO_CHANGE_SPEED, 1.0, float(want), -1.0)
         if res != "MAV_RESULT_ACCEPTED":
-            self._schedule_refused = True
-            log.warning("commander: DO_CHANGE_SPEED -> %s: schedule keeping off for this autopilot", res)
+            if res == "MAV_RESULT_UNSUPPORTED":
+                self._schedule_refused = True
+                log.warning("commander: DO_CHANGE_SPEED -> %s: schedule keeping off for this autopilot", res)
+            else:       # e.g. FAILED in a mode that takes no speed: try again next period
+                log.info("commander: DO_CHANGE_SPEED -> %s", res)
             return
         self.counters["schedule_nudges"] += 1
         self._nudge = None if want == leg_speed else (plan.plan_id, mc.seq, want)

@@ -368,10 +368,17 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
     turn = abs(float(wrap_angle_rad(heading_from_vector(d[0], d[1]) - course)))
     r_min = float(snapshot.limits.min_turn_radius_m)
     radius = max(v * v / max(float(snapshot.limits.max_lateral_accel_mps2), 1e-3), r_min)
+    # the band near the start whose corners must fit the circle (also with the circle released
+    # in the tree's checks: the lead-in is still joined on it where that is valid)
+    near = START_CORNER_CHECK_RADII * r_min
     cfg = prep.cfg
+
+    def sailable(cand: np.ndarray) -> np.ndarray:       # (cfg as it is when called)
+        return _sailable_start(prep, cfg, cand, path, course, v, radius, r_min, near) if moving else cand
+
     if turn < LEAD_IN_MIN_TURN_RAD:
         # leaves along the course - but a corner just ahead can still be a turn on the spot
-        return (_sailable_start(prep, cfg, path, path, course, v, radius, r_min) if moving else path), u
+        return sailable(path), u
     if len(cfg.start_lag_s):
         # the lead-in starts along the heading, but the boat is as late as the turn the tree
         # scheduled for the path's first leg: judge the candidates on that schedule
@@ -386,7 +393,7 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
         cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[1:]]))
         valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
         if valid:
-            return _sailable_start(prep, cfg, cand, path, course, v, radius, r_min), u
+            return sailable(cand), u
         leads = (v * LEAD_IN_S, 0.5 * v * LEAD_IN_S)
     else:
         full = STANDSTILL_LEAD_M * min(1.0, turn / (0.5 * math.pi))
@@ -396,9 +403,9 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
         cand = np.ascontiguousarray(np.vstack([path[:1], lead[None, :], path[1:]]))
         valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
         if valid:
-            return (_sailable_start(prep, cfg, cand, path, course, v, radius, r_min) if moving else cand), u
+            return sailable(cand), u
     if moving:
-        joined = _join_on_turning_circle(prep, cfg, path, course, v, radius, r_min)
+        joined = _join_on_turning_circle(prep, cfg, path, course, v, radius, r_min, near)
         if joined is not None:
             return joined, u
     return path, None
@@ -419,27 +426,26 @@ def start_corner_too_sharp(path: np.ndarray, radius_m: float, near_m: float) -> 
 
 
 def _sailable_start(prep: PreparedProblem, cfg, cand: np.ndarray, path: np.ndarray, course: float, v: float,
-                    radius: float, r_min: float) -> np.ndarray:
+                    radius: float, r_min: float, near_m: float) -> np.ndarray:
     """``cand`` (``path`` with its lead-in), or - when its first corners are tighter than the
     boat's turning circle (the tree plans positions only: a short first leg and then a reversal
     is a pirouette the boat cannot make, and the crawl the timing would give it leaves it in a
     target's way; safety campaign 12) - ``path`` joined on that circle further out, if valid."""
-    if not start_corner_too_sharp(cand, r_min, START_CORNER_CHECK_RADII * r_min):
+    if not start_corner_too_sharp(cand, r_min, near_m):
         return cand
-    joined = _join_on_turning_circle(prep, cfg, path, course, v, radius, r_min)
+    joined = _join_on_turning_circle(prep, cfg, path, course, v, radius, r_min, near_m)
     return cand if joined is None else joined
 
 
 def _join_on_turning_circle(prep: PreparedProblem, cfg, path: np.ndarray, course: float, v: float, radius: float,
-                            r_min: float) -> np.ndarray | None:
+                            r_min: float, near_m: float) -> np.ndarray | None:
     """The boat's turning arc from the start toward the first vertex of ``path`` it can aim at
     and then follow with no corner too sharp near the start (:func:`start_corner_too_sharp`),
     joined to the rest of ``path``; valid under the planner's checks, or None."""
-    near = START_CORNER_CHECK_RADII * r_min
     for k in range(1, min(len(path), 1 + JOIN_MAX_VERTICES)):
         arc = turning_arc(path[0], course, path[k], lead_m=v * LEAD_IN_S, radius_m=radius)
         cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[k:]]))
-        if start_corner_too_sharp(cand, r_min, near):
+        if start_corner_too_sharp(cand, r_min, near_m):
             continue
         valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
         if valid:
@@ -706,11 +712,14 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     for land clearance, target safety domains at their predicted positions at those
     times, and the hard risk limit.  ``reason`` is "" when valid.
 
-    ``as_sailed``: the schedule is shifted by how late (or early) the snapshot's own ship is
-    on it (:func:`schedule_lag_s`) - the rest of the plan is checked as the boat will sail it
-    from where it is, not where the plan said it would be by now.  An autopilot that slows in
-    turns more than the plan was timed with, a current, a slow start: a boat 5 s behind a plan
-    that clears a crosser ahead by 5 s meets it, and "valid on schedule" would keep it going.
+    ``as_sailed``: the schedule is shifted by how late the snapshot's own ship is on it
+    (:func:`schedule_lag_s`) - the rest of the plan is checked as the boat will sail it from
+    where it is, not where the plan said it would be by now.  An autopilot that slows in turns
+    more than the plan was timed with, a current, a slow start: a boat 5 s behind a plan that
+    clears a crosser ahead by 5 s meets it, and "valid on schedule" would keep it going.  A boat
+    *ahead* of the schedule is not shifted: slowing down is always possible (the commander's
+    schedule keeping does it), and a boat is ahead of every fresh plan slower than the one it
+    was on - shifting those made good plans look invalid (safety campaign 16).
 
     With ``target_horizon_s``, a target's domain makes the plan invalid only where it is
     entered within that horizon: a conflict predicted further ahead (a constant-velocity
@@ -722,8 +731,8 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     t_from = snapshot.stamp_s if from_time_s is None else from_time_s
     if as_sailed and len(traj) >= 2:
         own = snapshot.ownship
-        lag = schedule_lag_s(traj, float(own.east_m), float(own.north_m), float(own.stamp_s))
-        if lag != 0.0:
+        lag = max(0.0, schedule_lag_s(traj, float(own.east_m), float(own.north_m), float(own.stamp_s)))
+        if lag > 0.0:
             traj = replace(traj, t_s=np.asarray(traj.t_s, dtype=float) + lag)
     fraction = plan_.speed_fraction
     if fraction != 1.0:   # risk of a slow plan is evaluated at its own speed, as it was planned
