@@ -31,8 +31,9 @@ Config (the node's ``[mavlink]`` table), all optional::
 Schedule keeping: in AUTO on the served plan's mission, the worker compares where the boat is
 with where the plan's timed trajectory has it now (:func:`~asv_autonomy.planning.schedule.schedule_lag_s`,
 on the node's plan clock) and, beyond the dead band, commands the current leg's speed scaled by
-``1 + lag / schedule_recover_s`` (MAV_CMD_DO_CHANGE_SPEED, within min speed and the plan's cruise
-speed); back on time, the leg's own speed.  Off with ``fixed_speed_mps`` or without a plan clock.
+``1 + lag / schedule_recover_s`` (MAV_CMD_DO_CHANGE_SPEED, within min speed and the top speed
+the plan's trajectory sails over the stretch ahead - never faster than it was timed and checked
+there); back on time, the leg's own speed.  Off with ``fixed_speed_mps`` or without a plan clock.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ from ..mavlink.mission import (MAV_CMD_DO_CHANGE_SPEED, Mission, MissionSettings
                                plan_to_mission)
 from ..mavlink.protocol import CommandError, MissionClient, MissionError
 from ..mavlink.signing import load_key
-from ..planning.schedule import schedule_lag_s
+from ..planning.schedule import schedule_position, top_speed_ahead_mps
 from ..planning.types import Plan
 
 log = logging.getLogger(__name__)
@@ -60,6 +61,10 @@ log = logging.getLogger(__name__)
 # Settings that moved out of [mavlink]: a config that still sets one gets told where it went.
 MOVED_SETTINGS = {"start_turn_speed_mps": "planner.start_turn_speed_mps",
                   "start_turn_leg_m": "planner.start_turn_leg_m"}
+
+
+# Schedule keeping looks at least this far ahead along the plan for the speed it may command.
+SCHEDULE_AHEAD_MIN_M = 10.0
 
 
 @dataclass(frozen=True)
@@ -91,8 +96,8 @@ class CommanderConfig:
     # autopilot that slows at every waypoint of a tight arc (or a current) leaves the boat
     # seconds behind it.  Every schedule_period_s, a boat more than schedule_deadband_s late
     # (or early) gets its leg's speed scaled to make the difference up over about
-    # schedule_recover_s (DO_CHANGE_SPEED; never above the plan's cruise speed), and the
-    # leg's own speed back once it is on time.
+    # schedule_recover_s (DO_CHANGE_SPEED; never above the top speed the plan sails over the
+    # stretch ahead), and the leg's own speed back once it is on time.
     keep_schedule: bool = True
     schedule_deadband_s: float = 1.0
     schedule_recover_s: float = 5.0
@@ -347,7 +352,7 @@ class MavlinkCommander:
             self.schedule_lag_s = None
             return
         plan, m = current[0], self.mission
-        lag = schedule_lag_s(plan.trajectory, pos[0], pos[1], now)
+        arc, lag = schedule_position(plan.trajectory, pos[0], pos[1], now)
         self.schedule_lag_s = lag
         # the leg being sailed: the first waypoint at or after the active item
         k = next((i for i, q in enumerate(m.waypoint_seqs) if q >= mc.seq), None)
@@ -367,10 +372,13 @@ class MavlinkCommander:
             # on time - or in a slow start, whose turn must come first at its speed: the mission's speed
             want = leg_speed
         else:
-            cruise = float((plan.extra or {}).get("cruise_speed_mps") or max(plan.trajectory.speed_mps))
+            # Never above what the plan itself sails over the stretch ahead: a boat pushed faster
+            # than it was timed through a turn comes round wider than the path that was checked.
+            top = leg_speed if arc is None else top_speed_ahead_mps(
+                plan.trajectory, arc, max(SCHEDULE_AHEAD_MIN_M, cfg.schedule_recover_s * leg_speed))
             want = min(max(leg_speed * (1.0 + lag / cfg.schedule_recover_s), settings.min_speed_mps),
-                       max(cruise, leg_speed))
-            want = round(want / settings.speed_quantum_mps) * settings.speed_quantum_mps
+                       max(top, leg_speed))
+            want = math.floor(want / settings.speed_quantum_mps + 1e-9) * settings.speed_quantum_mps
         if abs(want - commanded) < settings.speed_quantum_mps - 1e-9:
             return
         res = self.client.command(mavlink2.MAV_CMD_DO_CHANGE_SPEED, 1.0, float(want), -1.0)
