@@ -100,3 +100,10 @@ def test_shipped_boat_example_is_valid_and_loopback_free_of_wildcards():
     assert not any("0.0.0.0" in ep for ep in c.zenoh.listen + c.zenoh.connect)
     assert c.goal.source == "none"
     validate_planner_section(c)
+
+
+def test_the_as_sailed_check_is_an_option_off_by_default():
+    assert parse_config({}).replan.check_as_sailed is False
+    assert parse_config({"replan": {"check_as_sailed": True}}).replan.check_as_sailed is True
+    with pytest.raises(ConfigError, match="replan.check_as_sailed"):
+        parse_config({"replan": {"check_as_sailed": 1}})

@@ -36,6 +36,9 @@ def test_config_errors_name_the_field():
     with pytest.raises(ValueError, match="mavlink.xtrack_tolerance_m"):
         CommanderConfig.from_dict({"xtrack_tolerance_m": -1})
     assert CommanderConfig.from_dict({"allow_auto": True, "retries": 3}).retries == 3
+    assert CommanderConfig.from_dict({}).keep_schedule is False        # an option (safety campaign 16)
+    with pytest.raises(ValueError, match="mavlink.keep_schedule"):
+        CommanderConfig.from_dict({"keep_schedule": "yes"})
 
 
 @pytest.mark.integration

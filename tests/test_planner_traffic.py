@@ -248,7 +248,7 @@ def test_a_boat_behind_its_schedule_is_checked_where_it_is_not_where_the_plan_sa
         later = snap.with_ownship(own).with_targets([crosser])
         assert schedule_lag_s(tr, own.east_m, own.north_m, own.stamp_s) == pytest.approx(lag, abs=0.3)
         assert check_plan(first, later, risk, st, from_time_s=own.stamp_s, as_sailed=False).valid
-        chk = check_plan(first, later, risk, st, from_time_s=own.stamp_s)
+        chk = check_plan(first, later, risk, st, from_time_s=own.stamp_s, as_sailed=True)
         assert chk.valid == (lag == 0.0), (lag, chk)
         if lag:
             assert chk.reason == "target_domain"

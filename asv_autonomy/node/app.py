@@ -186,7 +186,8 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
 
     def checker(plan, snap, from_time_s):
         return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s,
-                                   target_horizon_s=cfg.replan.check_horizon_s)
+                                   target_horizon_s=cfg.replan.check_horizon_s,
+                                   as_sailed=cfg.replan.check_as_sailed)
 
     def risk_mapper(snap):
         # monitors get a downsampled raster: at most MAX_MAP_CELLS_PER_AXIS cells a side

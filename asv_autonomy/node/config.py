@@ -95,6 +95,10 @@ class ReplanConfig:
     # metres with every track update, and stopping (HOLD) in the channel for it puts the boat
     # in the traffic's way.  The conflict invalidates the plan once it comes within the horizon.
     check_horizon_s: float = 20.0
+    # Check the followed plan as sailed: its schedule shifted by how late the boat is on it
+    # (pipeline.check_plan as_sailed).  Off by default: in safety campaign 16's A/B pairs the
+    # node held more often with it and had no fewer violations (docs/bench_safety_16.md).
+    check_as_sailed: bool = False
     # Giving way by stopping (planning.give_way): the node holds instead of following a plan that
     # advises waiting - for at most this long in a row, then it follows the (validated) plan and
     # does not give way again for as long: a target that loiters must not keep the boat stopped.
@@ -276,7 +280,7 @@ def _parse(data: dict, label: str) -> NodeConfig:
 
     rp = _section(ReplanConfig, data.get("replan"), "replan")
     for f in fields(ReplanConfig):
-        if f.name not in ("seed", "executor", "urgent_planner"):
+        if f.name not in ("seed", "executor", "urgent_planner", "check_as_sailed"):
             _positive(f"replan.{f.name}", getattr(rp, f.name))
     if rp.late_factor < 1.0:
         _fail("replan.late_factor", f"expected >= 1 (1 = never adopt a late plan), got {rp.late_factor!r}")

@@ -25,7 +25,7 @@ Config (the node's ``[mavlink]`` table), all optional::
     max_leg_turn_deg = 30.0 (each mission leg heads within this of the curve it replaces)
     skip_equivalent_fraction = 0.5 (a plan whose remaining mission matches the one flown
                                     within this fraction of the tolerance is not re-uploaded)
-    keep_schedule = true, schedule_deadband_s = 1.0, schedule_recover_s = 5.0,
+    keep_schedule = false, schedule_deadband_s = 1.0, schedule_recover_s = 5.0,
     schedule_period_s = 1.0 (nudge the speed so the boat keeps to the validated schedule)
 
 Schedule keeping: in AUTO on the served plan's mission, the worker compares where the boat is
@@ -97,8 +97,9 @@ class CommanderConfig:
     # seconds behind it.  Every schedule_period_s, a boat more than schedule_deadband_s late
     # (or early) gets its leg's speed scaled to make the difference up over about
     # schedule_recover_s (DO_CHANGE_SPEED; never above the top speed the plan sails over the
-    # stretch ahead), and the leg's own speed back once it is on time.
-    keep_schedule: bool = True
+    # stretch ahead), and the leg's own speed back once it is on time.  Off by default: in safety
+    # campaign 16's A/B pairs it was not better (docs/bench_safety_16.md).
+    keep_schedule: bool = False
     schedule_deadband_s: float = 1.0
     schedule_recover_s: float = 5.0
     schedule_period_s: float = 1.0

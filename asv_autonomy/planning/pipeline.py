@@ -705,7 +705,7 @@ class PlanCheck:
 
 def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: PlannerSettings, *,
                from_time_s: float | None = None, target_horizon_s: float | None = None,
-               as_sailed: bool = True) -> PlanCheck:
+               as_sailed: bool = False) -> PlanCheck:
     """Re-validate what is left of a plan against a newer snapshot.
 
     Checks the remaining timed samples (t >= from_time_s, default the snapshot stamp)
