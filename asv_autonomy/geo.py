@@ -105,17 +105,17 @@ def polyline_distance(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
 
 
 def project_arc_length(poly: np.ndarray, east_m: float, north_m: float, segments=None) -> float:
-    """Arc length along ``poly`` of the point's orthogonal projection (nearest segment; among
-    the segments indexed by ``segments`` only, if given)."""
+    """Arc length along ``poly`` of the point's orthogonal projection (nearest segment - the
+    first of those within 1 nm of the nearest; among the segments indexed by ``segments`` only,
+    if given)."""
+    poly = np.asarray(poly, dtype=float)
+    idx = np.arange(len(poly) - 1) if segments is None else np.fromiter(segments, dtype=np.int64)
+    if len(idx) == 0:
+        return 0.0
     p = np.array([east_m, north_m], dtype=float)
-    cum = cumulative_length_m(poly)
-    best_d, best_s = math.inf, 0.0
-    for i in (range(len(poly) - 1) if segments is None else segments):
-        a, b = poly[i], poly[i + 1]
-        ab = b - a
-        L2 = float(ab @ ab)
-        t = 0.0 if L2 <= 1e-18 else float(np.clip((p - a) @ ab / L2, 0.0, 1.0))
-        d = float(np.hypot(*(a + t * ab - p)))
-        if d < best_d - 1e-9:
-            best_d, best_s = d, cum[i] + t * math.sqrt(L2)
-    return best_s
+    a, ab = poly[idx], poly[idx + 1] - poly[idx]
+    l2 = np.einsum("ij,ij->i", ab, ab)
+    t = np.where(l2 <= 1e-18, 0.0, np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(l2, 1e-18), 0.0, 1.0))
+    d = np.hypot(*(a + t[:, None] * ab - p).T)
+    k = int(np.flatnonzero(d <= d.min() + 1e-9)[0])
+    return float(cumulative_length_m(poly)[idx[k]] + t[k] * math.sqrt(l2[k]))

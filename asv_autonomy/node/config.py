@@ -280,7 +280,8 @@ def _parse(data: dict, label: str) -> NodeConfig:
 
     rp = _section(ReplanConfig, data.get("replan"), "replan")
     for f in fields(ReplanConfig):
-        if f.name not in ("seed", "executor", "urgent_planner", "check_as_sailed"):
+        # every number must be > 0 (a switch is a bool, not a number)
+        if f.name not in ("seed", "executor", "urgent_planner") and not isinstance(getattr(rp, f.name), bool):
             _positive(f"replan.{f.name}", getattr(rp, f.name))
     if rp.late_factor < 1.0:
         _fail("replan.late_factor", f"expected >= 1 (1 = never adopt a late plan), got {rp.late_factor!r}")

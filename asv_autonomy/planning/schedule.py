@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ..geo import cumulative_length_m
+from ..geo import cumulative_length_m, project_arc_length
 from .types import Trajectory
 
 # How far either side of "now" on a plan's schedule the boat's position is looked for: a path
@@ -39,14 +39,7 @@ def schedule_position(traj: Trajectory, east_m: float, north_m: float, at_s: flo
         return None, 0.0
     poly = np.column_stack([traj.east_m, traj.north_m]).astype(float)
     cum = cumulative_length_m(poly)
-    # the boat's projection on the nearest segment among those (vectorised project_arc_length)
-    i = np.arange(segs[0], segs[-1] + 1)
-    a, ab = poly[i], poly[i + 1] - poly[i]
-    l2 = np.einsum("ij,ij->i", ab, ab)
-    f = np.clip(np.einsum("ij,ij->i", np.array([east_m, north_m]) - a, ab) / np.maximum(l2, 1e-18), 0.0, 1.0)
-    d2 = np.sum((a + f[:, None] * ab - np.array([east_m, north_m])) ** 2, axis=1)
-    k = int(np.argmin(d2))
-    s_boat = float(cum[i[k]] + f[k] * math.sqrt(l2[k]))
+    s_boat = project_arc_length(poly, east_m, north_m, segments=range(segs[0], segs[-1] + 1))
 
     def passes_at(side: str) -> float:      # first ("left") / last ("right") time at s_boat
         j = int(np.clip(np.searchsorted(cum, s_boat, side=side), 1, len(t) - 1))
