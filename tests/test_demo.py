@@ -39,3 +39,35 @@ def test_harbour_closed_loop_reaches_goal_without_collision(tmp_path):
 def test_bad_speedup_and_unknown_scene_are_clean_errors():
     assert demo.main(_args("harbour", "--speedup", "0")) == 2
     assert demo.main(_args("no-such-scene")) == 2
+
+
+def test_node_log_capture_keeps_info_off_a_warning_console(tmp_path, capsys):
+    """--node-log writes the package's INFO records, stamped with simulated time, to a file; the
+    console still gets only what it got before (warnings), and closing restores the logger."""
+    import gzip
+    import logging
+
+    lg = logging.getLogger("asv_autonomy")
+    before = (lg.level, lg.propagate, list(lg.handlers))
+    console = logging.StreamHandler()          # stands in for the CLI's basicConfig handler (stderr)
+    root = logging.getLogger()
+    old_root_level = root.level
+    root.addHandler(console)
+    root.setLevel(logging.WARNING)
+    try:
+        cap = demo.capture_log(tmp_path / "node.log.gz", lambda: 42.5)
+        child = logging.getLogger("asv_autonomy.node.replanner")
+        child.info("discarding plan p-7: invalid against newer snapshot")
+        child.warning("planning failed: no_solution")
+        child.debug("not wanted anywhere")
+        cap.close()
+        child.info("after close: nowhere")
+    finally:
+        root.removeHandler(console)
+        root.setLevel(old_root_level)
+    text = gzip.open(tmp_path / "node.log.gz", "rt").read().splitlines()
+    assert text == ["t=42.50 INFO asv_autonomy.node.replanner: discarding plan p-7: invalid against newer snapshot",
+                    "t=42.50 WARNING asv_autonomy.node.replanner: planning failed: no_solution"]
+    err = capsys.readouterr().err
+    assert "planning failed: no_solution" in err and "discarding plan" not in err and "after close" not in err
+    assert (lg.level, lg.propagate, list(lg.handlers)) == before

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import math
 import tomllib
@@ -127,6 +128,9 @@ def test_a_failing_run_keeps_its_recording_beside_its_scenario(tmp_path, monkeyp
         r = Recorder(args.record, meta={"scenario": args.scenario, "vessel_id": args.vessel_id})
         r.tap("sample", "asv/x/status", "put", b'{"state": "tracking"}', None)
         r.close()
+        assert args.node_log, "the campaign asked for the node's log"
+        with gzip.open(args.node_log, "wt") as f:
+            f.write("t=12.00 INFO asv_autonomy.node.replanner: discarding plan p-3: why\n")
         return {"arrived": arrive["value"], "arrival_time_s": 80.0, "path_length_m": 140.0,
                 "min_distance_target_m": {"tgt-1": 30.0}, "min_hull_margin_m": {"tgt-1": 20.0}, "collisions": 0,
                 "groundings": 0, "replans": 3, "planner": {}, "autopilot": {"final_enu_m": [0.0, 1.0]}}
@@ -141,11 +145,15 @@ def test_a_failing_run_keeps_its_recording_beside_its_scenario(tmp_path, monkeyp
     assert read_header(kept)["scenario"] == toml.name and rec["recording"] in toml.read_text()
     sc = plot_mod._recorded_scenario(kept)
     assert sc is not None and sc.name == task["encounter"]
+    assert rec["node_log"] == f"{task['encounter']}-a0.5.log.gz" and rec["node_log"] in toml.read_text()
+    with gzip.open(tmp_path / "failures" / rec["node_log"], "rt") as f:
+        assert "discarding plan p-3" in f.read()
     arrive["value"] = True
     task2 = bench_safety.tasks_for(2, [0.5], 0, enc.TEMPLATES, 8.0, 240.0)[1]
     rec2 = bench_safety.run_one({**task2, "keep_failed_recording": str(tmp_path)})
     assert rec2["arrived"] and "recording" not in rec2
-    assert sorted(p.name for p in (tmp_path / "failures").iterdir()) == sorted([kept.name, toml.name])
+    assert sorted(p.name for p in (tmp_path / "failures").iterdir()) == sorted([kept.name, toml.name,
+                                                                                rec["node_log"]])
 
 
 def test_summarise_run_counts_domain_violations_not_only_hull_contact():
@@ -175,3 +183,28 @@ def test_closed_loop_campaign_on_a_handful_of_seeds(tmp_path):
         assert r["replans"] >= 2 and r["min_domain_m"] is not None
     risk_aware = [r for r in recs if r["alpha"] == 0.5]
     assert all(not r["collision"] for r in risk_aware), risk_aware
+
+
+def _slow_runner(task):
+    """Campaign runner for the stop test (module level: spawned workers import it)."""
+    import time as _time
+    if task["seed"] != 0:
+        _time.sleep(120.0)
+    return {"key": task["key"], "template": task["template"], "seed": task["seed"], "alpha": task["alpha"],
+            "error": "stop test", "arrived": False}
+
+
+def test_a_failing_campaign_with_jobs_stops_its_running_workers(tmp_path, monkeypatch):
+    """An exception (or Ctrl-C / SIGTERM) in the parent drops the runs not started and terminates
+    the ones running, instead of waiting for them (here 120 s each)."""
+    import time as _time
+
+    def boom(rec, out, speedup):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(bench_safety, "write_failure", boom)
+    t0 = _time.monotonic()
+    with pytest.raises(RuntimeError, match="disk full"):
+        bench_safety.run_campaign(3, [0.5], out_dir=tmp_path, jobs=2, progress=False, runner=_slow_runner,
+                                  record_failures=False)
+    assert _time.monotonic() - t0 < 60.0

@@ -21,7 +21,9 @@ Results go to ``OUT/results.jsonl`` one line per run as they finish; a second
 invocation with the same ``--out`` skips runs already there (resumable; use
 ``--max-runs`` to work in chunks).  Every failing run is written out as a scenario
 TOML under ``OUT/failures/`` that reproduces it with ``asv-autonomy demo FILE``
-(and plans offline with ``asv-autonomy plan FILE``).
+(and plans offline with ``asv-autonomy plan FILE``), beside the run's recording
+(``.jsonl.gz``) and the node's log at INFO (``.log.gz``: why plans were discarded,
+held or slowed, stamped with the simulated time).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import io
 import json
 import logging
 import math
+import shutil
 import time
 from pathlib import Path
 
@@ -70,11 +73,12 @@ def run_key(encounter_id: str, alpha: float) -> str:
 
 
 def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, timeout_s: float,
-               record_path: str | None = None):
+               record_path: str | None = None, log_path: str | None = None):
     from ..node import demo
     p = argparse.ArgumentParser()
     demo.configure_parser(p)
     extra = ["--record", record_path] if record_path else []
+    extra += ["--node-log", log_path] if log_path else []
     return p.parse_args([scenario_path, "--alpha", repr(float(alpha)), "--seed", str(seed), "--speedup",
                          repr(float(speedup)), "--timeout-s", repr(float(timeout_s)), "--no-monitor", "--headless",
                          *extra])
@@ -172,10 +176,11 @@ def run_one(task: dict) -> dict:
     keep_dir = task.get("keep_failed_recording")
     with tempfile.TemporaryDirectory(prefix="asv-safety-") as td:
         recording = Path(td) / "run.jsonl.gz" if keep_dir else None
+        node_log = Path(td) / "node.log.gz" if keep_dir else None
         try:
             path = enc.write_scenario(sc, Path(td) / f"{task['encounter']}.toml")
             args = _demo_args(str(path), task["alpha"], task["seed"], task["speedup"], task["timeout_s"],
-                              str(recording) if recording else None)
+                              str(recording) if recording else None, str(node_log) if node_log else None)
             report = demo.run_demo(args, out=io.StringIO())
             rec.update(summarise_run(report, sc))
             rec["error"] = None
@@ -186,6 +191,10 @@ def run_one(task: dict) -> dict:
         if recording is not None and failed(rec) and recording.exists():
             try:
                 rec["recording"] = keep_recording(recording, Path(keep_dir) / "failures", failure_stem(rec))
+                if node_log.exists():    # why the node discarded, held, slowed: not in the recording
+                    dest = Path(keep_dir) / "failures" / f"{failure_stem(rec)}.log.gz"
+                    shutil.copyfile(node_log, dest)
+                    rec["node_log"] = dest.name
             except OSError as exc:
                 log.warning("run %s: could not keep its recording: %s", task["key"], exc)
     rec["wall_s"] = round(time.monotonic() - t0, 2)
@@ -223,6 +232,8 @@ def write_failure(rec: dict, out_dir: Path, speedup: float) -> Path:
     if rec.get("recording"):
         comment += (f"\nthe failing run as it happened: {rec['recording']} (a rerun plans afresh and may pass); "
                     f"asv-autonomy plot {rec['recording']} --at T")
+    if rec.get("node_log"):
+        comment += f"\nthe node's log of that run (INFO, stamped with simulated time): {rec['node_log']}"
     return enc.write_scenario(sc, out_dir / "failures" / name, comment)
 
 
@@ -425,8 +436,10 @@ def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templat
                 except BaseException:
                     # Ctrl-C / SIGTERM (or a failure): the runs not started yet are dropped and the
                     # running ones stopped - leaving the pool would sail the whole campaign first
+                    # (the workers are taken first: shutdown() drops the pool's table of them)
+                    running = list((getattr(pool, "_processes", None) or {}).values())
                     pool.shutdown(wait=False, cancel_futures=True)
-                    for proc in list(getattr(pool, "_processes", {}).values()):
+                    for proc in running:
                         proc.terminate()
                     raise
     finally:

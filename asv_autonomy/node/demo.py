@@ -32,6 +32,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Callable
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +59,10 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", default=None, metavar="FILE",
                         help="record every Zenoh sample of the run (JSON lines, .gz ok); replay it with "
                              "'asv-autonomy monitor --replay FILE' or render it with 'asv-autonomy plot'")
+    parser.add_argument("--node-log", default=None, metavar="FILE",
+                        help="write the node's log at INFO level here (.gz ok), each line stamped with the "
+                             "simulated time (t=...) the recording and 'plot --at' use: why plans were "
+                             "discarded, held, slowed")
 
 
 # --------------------------------------------------------------------------- terminal progress
@@ -223,6 +228,59 @@ def _start_web_monitor(session, args, sc):
     return None
 
 
+class capture_log:
+    """Copy the package's log records at INFO and above into ``path`` (gzip if it ends in .gz),
+    each stamped with the simulated time ``now_s()``, without changing what reaches the console:
+    records below the level the console had keep off it.  ``close()`` undoes it."""
+
+    def __init__(self, path, now_s: Callable[[], float], logger_name: str = "asv_autonomy"):
+        import gzip
+        self.logger = logging.getLogger(logger_name)
+        stream = gzip.open(path, "wt", encoding="utf-8") if str(path).endswith(".gz") else \
+            open(path, "w", encoding="utf-8")
+        self.file = logging.StreamHandler(stream)
+        self.file.setLevel(logging.INFO)
+        self.file.setFormatter(_SimTimeFormatter(now_s))
+        self.console_level = self.logger.getEffectiveLevel()
+        self.old_level, self.old_propagate = self.logger.level, self.logger.propagate
+        self.to_console = _Forward(self.console_level)
+        self.logger.addHandler(self.file)
+        self.logger.addHandler(self.to_console)
+        self.logger.setLevel(min(self.console_level, logging.INFO))
+        self.logger.propagate = False      # the console gets what it got before, through _Forward
+
+    def close(self) -> None:
+        self.logger.removeHandler(self.file)
+        self.logger.removeHandler(self.to_console)
+        self.logger.setLevel(self.old_level)
+        self.logger.propagate = self.old_propagate
+        self.file.close()
+        self.file.stream.close()
+
+
+class _SimTimeFormatter(logging.Formatter):
+    def __init__(self, now_s):
+        super().__init__("t=%(sim_t).2f %(levelname)s %(name)s: %(message)s")
+        self.now_s = now_s
+
+    def format(self, record):
+        record.sim_t = self.now_s()
+        return super().format(record)
+
+
+class _Forward(logging.Handler):
+    """Hands records at ``level`` and above to the root logger's handlers (or Python's last
+    resort), as propagation would have."""
+
+    def emit(self, record):
+        if record.levelno < self.level:
+            return
+        handlers = logging.getLogger().handlers or ([logging.lastResort] if logging.lastResort else [])
+        for h in handlers:
+            if record.levelno >= h.level:
+                h.handle(record)
+
+
 def run_demo(args, out=sys.stdout) -> dict:
     from ..mavlink.mission import chart_segment_checker
     from ..scenario import load_scenario
@@ -268,6 +326,7 @@ def run_demo(args, out=sys.stdout) -> dict:
     epoch = time.time()
     clock = SimClock(epoch, float(args.speedup))
     t_wall0 = time.monotonic()
+    node_log = capture_log(args.node_log, clock.now_s) if getattr(args, "node_log", None) else None
     sim = monitor = msession = web = recorder = None
     result: dict = {}
     with tempfile.TemporaryDirectory() as td:
@@ -333,6 +392,8 @@ def run_demo(args, out=sys.stdout) -> dict:
             node.stop()           # first, so the commander does not report the simulator leaving
             if sim is not None:
                 stop_process(sim)
+            if node_log is not None:
+                node_log.close()
         truth = json.loads(report_path.read_text()) if report_path.exists() else {}
     result = {
         "scenario": sc.name, "speedup": float(args.speedup), "wall_time_s": round(time.monotonic() - t_wall0, 2),
