@@ -46,6 +46,8 @@ def test_node_log_capture_keeps_info_off_a_warning_console(tmp_path, capsys):
     console still gets only what it got before (warnings), and closing restores the logger."""
     import gzip
     import logging
+    import re
+    import time
 
     lg = logging.getLogger("asv_autonomy")
     before = (lg.level, lg.propagate, list(lg.handlers))
@@ -66,8 +68,11 @@ def test_node_log_capture_keeps_info_off_a_warning_console(tmp_path, capsys):
         root.removeHandler(console)
         root.setLevel(old_root_level)
     text = gzip.open(tmp_path / "node.log.gz", "rt").read().splitlines()
-    assert text == ["t=42.50 INFO asv_autonomy.node.replanner: discarding plan p-7: invalid against newer snapshot",
-                    "t=42.50 WARNING asv_autonomy.node.replanner: planning failed: no_solution"]
+    assert [re.sub(r"utc=[0-9.]+ ", "", line) for line in text] == [
+        "t=42.50 INFO asv_autonomy.node.replanner: discarding plan p-7: invalid against newer snapshot",
+        "t=42.50 WARNING asv_autonomy.node.replanner: planning failed: no_solution"]
+    utc = float(re.search(r"utc=([0-9.]+)", text[0]).group(1))
+    assert abs(utc - time.time()) < 60.0
     err = capsys.readouterr().err
     assert "planning failed: no_solution" in err and "discarding plan" not in err and "after close" not in err
     assert (lg.level, lg.propagate, list(lg.handlers)) == before

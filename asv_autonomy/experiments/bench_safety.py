@@ -23,7 +23,8 @@ invocation with the same ``--out`` skips runs already there (resumable; use
 TOML under ``OUT/failures/`` that reproduces it with ``asv-autonomy demo FILE``
 (and plans offline with ``asv-autonomy plan FILE``), beside the run's recording
 (``.jsonl.gz``) and the node's log at INFO (``.log.gz``: why plans were discarded,
-held or slowed, stamped with the simulated time).
+held or slowed, stamped with the simulated time and the wall-clock UTC
+(a recording's ``utc``)).
 """
 
 from __future__ import annotations
@@ -233,7 +234,7 @@ def write_failure(rec: dict, out_dir: Path, speedup: float) -> Path:
         comment += (f"\nthe failing run as it happened: {rec['recording']} (a rerun plans afresh and may pass); "
                     f"asv-autonomy plot {rec['recording']} --at T")
     if rec.get("node_log"):
-        comment += f"\nthe node's log of that run (INFO, stamped with simulated time): {rec['node_log']}"
+        comment += f"\nthe node's log of that run (INFO, stamped with simulated time t= and utc= as in the recording): {rec['node_log']}"
     return enc.write_scenario(sc, out_dir / "failures" / name, comment)
 
 

@@ -61,8 +61,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                              "'asv-autonomy monitor --replay FILE' or render it with 'asv-autonomy plot'")
     parser.add_argument("--node-log", default=None, metavar="FILE",
                         help="write the node's log at INFO level here (.gz ok), each line stamped with the "
-                             "simulated time (t=...) the recording and 'plot --at' use: why plans were "
-                             "discarded, held, slowed")
+                             "simulated time (t=...) and the wall-clock UTC (utc=..., as in a recording): "
+                             "why plans were discarded, held, slowed")
 
 
 # --------------------------------------------------------------------------- terminal progress
@@ -260,7 +260,8 @@ class capture_log:
 
 class _SimTimeFormatter(logging.Formatter):
     def __init__(self, now_s):
-        super().__init__("t=%(sim_t).2f %(levelname)s %(name)s: %(message)s")
+        # simulated seconds (the node's and the simulator's time) and wall-clock UTC (a recording's "utc")
+        super().__init__("t=%(sim_t).2f utc=%(created).3f %(levelname)s %(name)s: %(message)s")
         self.now_s = now_s
 
     def format(self, record):
