@@ -142,6 +142,7 @@ def test_goal_change_discards_in_flight_result():
     rp.planner = planner_that_sees_goal_change
     rp.step()
     assert rp.discarded == 1 and ev.plans == [] and rp.served is None
+    assert rp.planner_stats()["last_discard"].endswith(": goal changed")
 
 
 def test_stale_result_is_discarded_and_previous_plan_kept():
@@ -155,6 +156,7 @@ def test_stale_result_is_discarded_and_previous_plan_kept():
     world.set_ownship(own(1.5))
     assert rp.step() == "period"
     assert rp.discarded == 1 and rp.served is kept
+    assert "s old" in rp.planner_stats()["last_discard"]         # the status says why: stale
 
 
 def test_failure_with_invalid_plan_raises_alarm_and_holds_then_recovers():
@@ -247,6 +249,7 @@ def test_planner_stats():
     rp.step()
     s = rp.planner_stats()
     assert s["runs"] == 1 and s["failures"] == 0 and s["last_time_s"] >= 0 and math.isfinite(s["mean_time_s"])
+    assert s["last_discard"] is None
 
 
 def test_in_flight_plan_is_superseded_by_a_changed_target_but_never_twice_in_a_row():
@@ -276,6 +279,7 @@ def test_in_flight_plan_is_superseded_by_a_changed_target_but_never_twice_in_a_r
     assert rp.step() == "target_changed"
     assert rp.superseded == 1 and len(ev.plans) == 2             # second attempt may not abort
     assert rp.planner_stats()["discarded"] == 1
+    assert "superseded" in rp.planner_stats()["last_discard"]
 
 
 def test_risk_rise_and_invalid_plan_trigger_replans():
@@ -379,6 +383,7 @@ def test_a_late_result_that_fails_the_check_against_the_newest_snapshot_is_dropp
     make_slow(rp, clock, world, 1.0, (0.0, 1.0), lambda t: store.update_radar("t1", 0.0, 60.0, 0.0, 0.0, t))
     rp.step()
     assert rp.served is None and rp.late_plans == 0 and rp.discarded == 1
+    assert "invalid against newer snapshot" in rp.planner_stats()["last_discard"]
 
 
 def test_invalid_served_plan_is_dropped_when_its_replacement_is_discarded():

@@ -134,6 +134,7 @@ class Replanner:
         self.runs = 0
         self.failures = 0
         self.discarded = 0
+        self.last_discard: str | None = None   # why the newest dropped result was dropped (status)
         self.times_s: list[float] = []
         self.last_error: str | None = None
         self._plan_seq = 0
@@ -308,6 +309,7 @@ class Replanner:
             log.debug("plan %s superseded by newer input", plan_id)
             with self._lock:
                 self.superseded += 1
+                self.last_discard = f"plan {plan_id}: superseded by newer input while planning"
             self._last_was_superseded = True
             self.poke()
             return
@@ -328,7 +330,7 @@ class Replanner:
         now = self.clock()
         if self.world.goal_version != gv:
             log.info("discarding plan %s: goal changed", plan_id)
-            self._discarded(goal_changed=True)
+            self._discarded(f"plan {plan_id}: goal changed", goal_changed=True)
             return
         try:
             newest, gv2 = self.world.snapshot(now)[:2]
@@ -339,14 +341,14 @@ class Replanner:
             why = self._too_late(plan, snap, newest, now)
             if why:
                 log.info("discarding plan %s: %s", plan_id, why)
-                self._discarded()
+                self._discarded(f"plan {plan_id}: {why}")
                 return
         if self.checker is not None:
             if gv2 == gv and newest is not snap:    # (a late result always has a newer one)
                 chk = self.checker(plan, newest, now)
                 if not chk.valid:
                     log.info("discarding plan %s: invalid against newer snapshot (%s)", plan_id, chk.reason)
-                    self._discarded()
+                    self._discarded(f"plan {plan_id}: invalid against newer snapshot ({chk.reason})")
                     return
         if self._gives_way(plan, now):
             return
@@ -462,9 +464,10 @@ class Replanner:
     # in a row the node raises the alarm rather than wait silently.
     MAX_DISCARDS_WITHOUT_PLAN = 3
 
-    def _discarded(self, goal_changed: bool = False) -> None:
+    def _discarded(self, why: str, goal_changed: bool = False) -> None:
         with self._lock:
             self.discarded += 1
+            self.last_discard = why[:500]
             self._discards_in_row += 0 if goal_changed else 1
             n = self._discards_in_row
         if not goal_changed and not self._served_still_valid():
@@ -534,4 +537,4 @@ class Replanner:
                     "last_time_s": ts[-1] if ts else None,
                     "mean_time_s": float(np.mean(ts)) if ts else None,
                     "max_time_s": float(np.max(ts)) if ts else None,
-                    "last_error": self.last_error}
+                    "last_error": self.last_error, "last_discard": self.last_discard}

@@ -228,7 +228,8 @@ SPECS: dict[str, tuple[F, ...]] = {
         F("replans", "map", "Replans started, per trigger.", items=F("", "integer", "", lo=0)),
         F("planner", "object", "Planner timing and outcome counters.", items=(
             F("runs", "integer", "", lo=0), F("failures", "integer", "", lo=0),
-            F("discarded", "integer", "Results dropped as stale (snapshot too old or goal changed).", lo=0),
+            F("discarded", "integer", "Results dropped: stale (snapshot too old), invalid against a newer "
+              "snapshot, goal changed, or superseded by newer input while planning.", lo=0),
             F("last_time_s", "number", "", nullable=True, lo=0.0),
             F("mean_time_s", "number", "", nullable=True, lo=0.0),
             F("max_time_s", "number", "", nullable=True, lo=0.0),
@@ -240,7 +241,10 @@ SPECS: dict[str, tuple[F, ...]] = {
             F("late_plans", "integer", "Plans adopted although older than replan.max_result_age_s: the boat "
               "was still on them and they passed the check against the newest snapshot.", required=False, lo=0),
             F("give_way_plans", "integer", "Validated plans not followed because they advised holding for "
-              "traffic to pass (planning.give_way).", required=False, lo=0))),
+              "traffic to pass (planning.give_way).", required=False, lo=0),
+            F("last_discard", "string", "Why the newest result that was not adopted was dropped (stale, "
+              "invalid against a newer snapshot, goal changed), null if none yet.", nullable=True,
+              required=False, max_len=512))),
         F("tracks", "object", "Live tracks in the store.", items=(
             F("ais", "integer", "", lo=0), F("radar", "integer", "", lo=0), F("fused", "integer", "", lo=0))),
         F("vehicle", "any", "Vehicle link state as reported by the commander (free-form object)."),

@@ -500,6 +500,7 @@
       h += row("planner runs / fails", `${pl.runs ?? "-"} / ${pl.failures ?? "-"}`);
       h += row("planner mean / max", `${fmt((pl.mean_time_s ?? NaN) * 1000, 0)} / ${fmt((pl.max_time_s ?? NaN) * 1000, 0)} ms`);
       if (pl.last_error) h += row("last error", esc(pl.last_error), "bad");
+      if (pl.discarded) h += row("discarded", `${pl.discarded}` + (pl.last_discard ? ` (last: ${esc(pl.last_discard)})` : ""));
     }
     h += "</table><h2>own ship</h2><table>";
     const o = v.ownship;
