@@ -307,3 +307,46 @@ def test_a_target_that_closed_in_is_escaped_not_a_no_solution(risk, scenes):
     assert np.all(sep >= np.minimum(r_dom, hold) - 1e-6)           # never worse than holding
     assert np.all(sep[tr.t_s > 15.0] >= r_dom)                     # and out of the domain soon
     assert check_plan(p, snap, risk, _settings(sc, alpha=0.5)).valid
+
+
+def _boxed_in(sc):
+    """Open water, the own ship stopped in a ring of anchored boats whose domains close the ring
+    and leave it a pocket about 2 m across: no edge leaves the pocket."""
+    base = sc.snapshot(0.0)
+    o = base.ownship
+    r_dom = 0.5 * math.hypot(10.0, 3.0) + sc.limits.safety_radius_m
+    ring = r_dom + 1.0
+    tg = [TargetState(f"anchored-{k}", o.east_m + ring * math.sin(a), o.north_m + ring * math.cos(a), 0.0, 0.0, 0.0)
+          for k, a in enumerate(np.linspace(0.0, 2 * math.pi, 12, endpoint=False))]
+    return base.with_targets(tg)
+
+
+def test_a_boxed_in_tree_stops_searching_early_with_a_reason(risk, scenes):
+    """Without a solution the tree that stopped growing ends after stall_iterations, not at
+    max_iterations: a failing try must not eat the time a fresher snapshot's try needs."""
+    sc = scenes["open_water"]
+    snap = _boxed_in(sc)
+    st = _settings(sc, alpha=0.5, max_iterations=20000, max_time_s=60.0, stall_iterations=1500)
+    prep = prepare_problem(snap, st, risk)
+    planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, st, 1)
+    res = planner.solve(Termination(st.iterations, 1e9, st.max_iterations, 1e9))
+    assert not res.solved and planner.stalled
+    assert 1500 <= res.iterations < 5000 and res.tree_size < 20
+    off = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, st.with_(stall_iterations=0), 1)
+    res_off = off.solve(Termination(st.iterations, 1e9, st.max_iterations, 1e9))
+    assert not res_off.solved and not off.stalled and res_off.iterations >= 20000
+    with pytest.raises(PlanningError) as e:
+        plan(snap, st.with_(speed_fractions=()), risk, seed=1)
+    assert e.value.code == "no_solution" and "stopped growing" in e.value.message
+    with pytest.raises(ValueError, match="planner.stall_iterations"):
+        PlannerSettings(stall_iterations=-1)
+
+
+def test_a_tree_that_grows_is_not_stopped_by_the_stall_rule(risk, scenes):
+    """Open water, nothing in the way: the stall rule never fires while nodes keep being added."""
+    sc = scenes["open_water"]
+    st = _settings(sc, alpha=0.5, stall_iterations=200)
+    prep = prepare_problem(sc.snapshot(0.0), st, risk)
+    planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, st, 2)
+    res = planner.solve(Termination(st.iterations, 1e9, st.max_iterations, 1e9))
+    assert res.solved and not planner.stalled

@@ -596,8 +596,9 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         else:
             break
     if not result.solved and kept is None:
+        boxed = " - the tree stopped growing (planner.stall_iterations)" if planner.stalled else ""
         raise PlanningError("no_solution", f"no valid path to the goal after {result.iterations} iterations "
-                            f"({result.tree_size} nodes); the goal may be blocked by traffic or too tight")
+                            f"({result.tree_size} nodes{boxed}); the goal may be blocked by traffic or too tight")
     j_ref = math.inf
     if result.solved:
         raw_path = result.path_enu_m

@@ -339,9 +339,22 @@ class RARRTStar:
 
     def solve(self, termination: Callable[[int, bool], bool]) -> PlannerResult:
         tree, rd, cfg = self.tree, self.checker.rd, self.cfg
+        # A tree that has stopped growing without reaching the goal is boxed in (a start hemmed
+        # in by traffic: every edge out of it meets a target's domain in time); the search then
+        # ends after stall_iterations more, not at max_iterations - a failing try must not eat
+        # the time the next one (slower, relaxed, or on a fresher snapshot) needs.
+        stall = int(getattr(self.settings, "stall_iterations", 0) or 0)
+        grown_n, grown_at = int(tree.count[0]), 0
+        self.stalled = False
         while True:
             best, _ = K.best_goal_node(tree)
-            if termination(int(tree.stats[0]), best >= 0) or tree.count[0] >= tree.xy.shape[0]:
+            it = int(tree.stats[0])
+            if termination(it, best >= 0) or tree.count[0] >= tree.xy.shape[0]:
+                break
+            if tree.count[0] != grown_n:
+                grown_n, grown_at = int(tree.count[0]), it
+            elif stall and best < 0 and it - grown_at >= stall:
+                self.stalled = True
                 break
             K.grow(rd, cfg, self.sampler.weights, tree, self.CHUNK)
         best, cost = K.best_goal_node(tree)

@@ -24,6 +24,9 @@ class PlannerSettings:
     time_budget_s: float = 0.25
     max_iterations: int = 20000
     max_time_s: float = 2.0
+    # Without a solution, stop once this many iterations in a row have added no node: the tree
+    # is boxed in (a start hemmed in by traffic) and more samples will not free it.  0 = off.
+    stall_iterations: int = 3000
     # Tree growth.
     step_m: float = 8.0               # steer: longest new edge
     goal_bias: float = 0.05           # probability of sampling the goal point
@@ -145,6 +148,8 @@ class PlannerSettings:
             bad("schedule_passes", "must be >= 0")
         if self.refine_iterations < 0:
             bad("refine_iterations", "must be >= 0")
+        if self.stall_iterations < 0:
+            bad("stall_iterations", "must be >= 0 (0 = off)")
         if self.hard_risk_limit is not None and not 0 < self.hard_risk_limit <= 2.0:
             bad("hard_risk_limit", "must be in (0, 2]")
         fr = self.speed_fractions
@@ -175,7 +180,7 @@ class PlannerSettings:
         if unknown:
             raise ValueError(f"planner.{unknown[0]}: unknown setting (known: {', '.join(sorted(known))})")
         merged = {**data, **{k: v for k, v in overrides.items() if v is not None}}
-        for k in ("iterations", "max_iterations", "refine_iterations", "schedule_passes"):
+        for k in ("iterations", "max_iterations", "refine_iterations", "schedule_passes", "stall_iterations"):
             if k in merged and isinstance(merged[k], float) and merged[k].is_integer():
                 merged[k] = int(merged[k])
         return cls(**merged)
