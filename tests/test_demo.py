@@ -76,3 +76,14 @@ def test_node_log_capture_keeps_info_off_a_warning_console(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "planning failed: no_solution" in err and "discarding plan" not in err and "after close" not in err
     assert (lg.level, lg.propagate, list(lg.handlers)) == before
+
+
+def test_a_recording_header_names_the_scene_and_the_settings_the_node_ran_with(tmp_path):
+    meta = demo._record_meta(_args("harbour", "--speedup", "4", "--alpha", "0.3", "--seed", "7"))
+    assert meta == {"scenario": "harbour", "vessel_id": meta["vessel_id"], "speedup": 4.0, "alpha": 0.3,
+                    "seed": 7}
+    f = tmp_path / "x.toml"
+    f.write_text("")
+    meta = demo._record_meta(_args(str(f)))
+    assert meta["scenario"] == str(f.resolve()) and meta["alpha"] is None    # a file: by absolute path
+    json.dumps(meta)

@@ -1,4 +1,5 @@
 """Node clocks (wall / messages) and the Plan / risk map -> wire conversions."""
+import json
 
 import math
 
@@ -192,3 +193,25 @@ def test_plan_to_msg_says_which_side_each_target_is_passed_on_and_why():
     bare = plan_to_msg(ServedPlan(plan, snap, "g", 1, "period", 10.5), "boat", c, DATUM, max_samples=10)
     assert bare.passing is None and "passing" not in wire.to_dict(bare)
     assert wire.decode_plan(wire.encode_plan(bare)).passing is None
+
+
+def test_plan_to_msg_says_how_slow_the_plan_was_timed():
+    from dataclasses import replace
+    snap = _snap()
+    plan = straight_plan(snap, "p9")
+    c = WallClock(Fake(0.0), Fake(1.7e9))
+
+    def msg(p):
+        return plan_to_msg(ServedPlan(p, snap, "g", 1, "period", 10.5), "boat", c, DATUM, max_samples=10)
+    assert msg(plan).speed_fraction == 1.0                        # no ladder step: cruise speed
+    slowed = msg(replace(plan, extra={**(plan.extra or {}), "speed_fraction": 0.35}))
+    d = wire.to_dict(slowed)
+    jsonschema.validate(d, wire.json_schema("asv.plan/v1"))
+    assert d["speed_fraction"] == 0.35 and wire.decode_plan(wire.encode_plan(slowed)) == slowed
+    # a plan from a v1 publisher that does not send the field still decodes
+    d.pop("speed_fraction")
+    jsonschema.validate(d, wire.json_schema("asv.plan/v1"))
+    assert wire.decode_plan(json.dumps(d).encode()).speed_fraction is None
+    bad = {**d, "speed_fraction": 1.5}
+    with pytest.raises(wire.WireError):
+        wire.decode_plan(json.dumps(bad).encode())

@@ -85,7 +85,8 @@ def plan_to_msg(served: ServedPlan, vessel_id: str, clock: NodeClock, datum: Dat
         max(0.0, float(plan.cost)), max(0.0, float(plan.hazard_mean)), max(0.0, float(plan.hazard_max)),
         float(np.clip(plan.p_collision_max, 0, 1)), float(np.clip(plan.p_grounding_max, 0, 1)),
         _none_if_inf(plan.min_clearance_land_m), _none_if_inf(plan.min_distance_target_m),
-        float(plan.planning_time_s), int(plan.iterations), str(plan.smoothing), _passing(plan.extra or {}))
+        float(plan.planning_time_s), int(plan.iterations), str(plan.smoothing), _passing(plan.extra or {}),
+        float(np.clip(plan.speed_fraction, 0.0, 1.0)))
 
 
 def _passing(extra: dict) -> list | None:

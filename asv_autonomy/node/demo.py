@@ -200,12 +200,15 @@ def _start_sim(args, tmp: Path, zport: int, mport: int | None, epoch: float,
 
 
 def _record_meta(args) -> dict:
-    """What a recording's header says about the run: the scenario as `load_scenario` takes it."""
+    """What a recording's header says about the run: the scenario as `load_scenario` takes it, and
+    the demo's settings the node's configuration follows from."""
     from ..scenario import SHIPPED_SCENES
     ref = str(args.scenario)
     if ref not in SHIPPED_SCENES:
         ref = str(Path(ref).resolve())
-    return {"scenario": ref, "vessel_id": args.vessel_id}
+    # speed-up, alpha and seed: what `plan RECORDING --at T` needs to plan as the node did
+    return {"scenario": ref, "vessel_id": args.vessel_id, "speedup": float(args.speedup),
+            "alpha": None if args.alpha is None else float(args.alpha), "seed": int(args.seed)}
 
 
 def _start_web_monitor(session, args, sc):

@@ -196,6 +196,8 @@ SPECS: dict[str, tuple[F, ...]] = {
               F("basis", "string", "free: the planner's choice; kept: the followed plan's side; rule: "
                 "the rules of the road (a crosser from starboard, passed astern); released: the kept "
                 "or rule side could not be kept.", enum=("free", "kept", "rule", "released"))))),
+        F("speed_fraction", "number", "Fraction of the cruise speed the plan was timed at: below 1 it was "
+          "slowed for traffic (the speed ladder).", required=False, lo=0.0, hi=1.0),
     ),
     "asv.risk_map/v1": _envelope("asv.risk_map/v1", ("local_grid",), "publication") + (
         F("snapshot_utc_s", "number", "UTC time of the snapshot the map was computed from.", **_STAMP),
@@ -588,6 +590,7 @@ class PlanMsg:
     iterations: int
     smoothing: str
     passing: list | None = None
+    speed_fraction: float | None = None
     frame: str = "wgs84"
     schema: str = "asv.plan/v1"
 
