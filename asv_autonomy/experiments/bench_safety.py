@@ -232,7 +232,8 @@ def write_failure(rec: dict, out_dir: Path, speedup: float) -> Path:
                f"offline:   asv-autonomy plan FILE")
     if rec.get("recording"):
         comment += (f"\nthe failing run as it happened: {rec['recording']} (a rerun plans afresh and may pass); "
-                    f"asv-autonomy plot {rec['recording']} --at T")
+                    f"asv-autonomy plot {rec['recording']} --at S (wall seconds since the recording started)\n"
+                    f"re-plan its moment T (simulated s, the log's t=): asv-autonomy plan {rec['recording']} --at T")
     if rec.get("node_log"):
         comment += f"\nthe node's log of that run (INFO, stamped with simulated time t= and utc= as in the recording): {rec['node_log']}"
     return enc.write_scenario(sc, out_dir / "failures" / name, comment)

@@ -44,7 +44,10 @@ def draw_targets(ax, targets, t_s: float, *, horizon_s: float = 60.0, color="#ff
         ax.text(float(e) + 2, float(n) + 2, tg.track_id, color=color, fontsize=8, zorder=8)
 
 
-def plot_plan(path_png: str, scenario, snapshot, plan, risk_grid, *, title: str | None = None) -> None:
+def plot_plan(path_png: str, scenario, snapshot, plan, risk_grid, *, title: str | None = None,
+              followed=None) -> None:
+    """The chart, risk, tree and plan; ``followed`` (a Plan) is drawn dashed: the plan being
+    followed when this one was made (a re-planned recording)."""
     fig, ax = plt.subplots(figsize=(8.5, 7.5))
     draw_chart(ax, snapshot.chart, risk=risk_grid)
     if plan.tree_edges_enu_m is not None and len(plan.tree_edges_enu_m):
@@ -54,6 +57,10 @@ def plot_plan(path_png: str, scenario, snapshot, plan, risk_grid, *, title: str 
         ax.plot(raw[:, 0], raw[:, 1], color="#555555", lw=1.0, ls=":", label="RA-RRT* tree path", zorder=5)
     ax.plot(plan.waypoints_enu_m[:, 0], plan.waypoints_enu_m[:, 1], "o-", color="#2b8cbe", ms=2.5, lw=1.0,
             label="refined waypoints", zorder=5)
+    if followed is not None:
+        ft = followed.trajectory
+        ax.plot(ft.east_m, ft.north_m, color="#7b3294", lw=1.6, ls="--", label=f"followed ({followed.plan_id})",
+                zorder=6)
     tr = plan.trajectory
     ax.plot(tr.east_m, tr.north_m, color="#d62728", lw=2.2, label=f"smoothed ({plan.smoothing})", zorder=6)
     draw_targets(ax, snapshot.targets, snapshot.stamp_s)

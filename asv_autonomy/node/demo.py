@@ -199,19 +199,23 @@ def _start_sim(args, tmp: Path, zport: int, mport: int | None, epoch: float,
     return proc, ready, report
 
 
-def _record_meta(args) -> dict:
-    """What a recording's header says about the run: the scenario as `load_scenario` takes it, and
-    the demo's settings the node's configuration follows from."""
+def _record_meta(args, clock_epoch_utc_s: float | None = None) -> dict:
+    """What a recording's header says about the run: the scenario as `load_scenario` takes it, the
+    demo's settings the node's configuration follows from, and the simulated clock's epoch (a
+    message stamped ``u`` UTC is ``u - epoch`` simulated seconds into the run, the node log's t)."""
     from ..scenario import SHIPPED_SCENES
     ref = str(args.scenario)
     if ref not in SHIPPED_SCENES:
         ref = str(Path(ref).resolve())
     # speed-up, alpha and seed: what `plan RECORDING --at T` needs to plan as the node did
-    return {"scenario": ref, "vessel_id": args.vessel_id, "speedup": float(args.speedup),
+    meta = {"scenario": ref, "vessel_id": args.vessel_id, "speedup": float(args.speedup),
             "alpha": None if args.alpha is None else float(args.alpha), "seed": int(args.seed)}
+    if clock_epoch_utc_s is not None:
+        meta["clock_epoch_utc_s"] = float(clock_epoch_utc_s)
+    return meta
 
 
-def _start_web_monitor(session, args, sc):
+def _start_web_monitor(session, args, sc, epoch: float | None = None):
     """The web monitor in this process, sharing the demo's Zenoh session; a busy
     port falls back to any free one.  A monitor failure never stops the demo."""
     try:
@@ -222,7 +226,7 @@ def _start_web_monitor(session, args, sc):
     for port in dict.fromkeys((int(args.monitor_port), 0)):
         try:
             return start_monitor(None, [args.vessel_id], "127.0.0.1", port, sc, session=session,
-                                 record_path=getattr(args, "record", None), record_meta=_record_meta(args))
+                                 record_path=getattr(args, "record", None), record_meta=_record_meta(args, epoch))
         except OSError as exc:
             log.warning("web monitor on port %d: %s", port, exc)
         except Exception:
@@ -341,14 +345,14 @@ def run_demo(args, out=sys.stdout) -> dict:
             msession = open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{zport}"]))
             monitor = Monitor(msession, args.vessel_id, sc.datum, sc.goal)
             if not args.no_monitor:
-                web = _start_web_monitor(msession, args, sc)
+                web = _start_web_monitor(msession, args, sc, epoch)
                 if web is not None:
                     out.write(f"monitor: {web.url}\n")
             if getattr(args, "record", None) and web is None:
                 from ..monitor.record import start_recorder
 
                 recorder = start_recorder(None, args.record, [args.vessel_id], session=msession,
-                                          meta=_record_meta(args))
+                                          meta=_record_meta(args, epoch))
             if getattr(args, "record", None):
                 out.write(f"recording to {args.record}\n")
             tty = hasattr(out, "isatty") and out.isatty() and not args.headless

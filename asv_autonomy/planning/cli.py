@@ -19,6 +19,12 @@ smooth it with a B-spline, time it with ruckig, and write:
 
 alpha selects the mode: 1 = shortest path (classical RRT*), 0 = minimum risk,
 in between = J = alpha*D + (1-alpha)*beta*B.  Same seed + same inputs -> same path.
+
+Given a recording of a demo run (demo --record RUN.jsonl.gz, or a failing seed kept by
+bench safety) and --at T, it re-plans that run's moment T instead: the node's world at T
+is rebuilt from the recorded messages through the node's own ingest, the plan the node was
+following is re-checked, and the planner runs with the node's settings (changed with
+--set planner.KEY=VALUE).  T is simulated seconds into the run: the node log's t=.
 """
 
 EXAMPLES = """\
@@ -26,16 +32,19 @@ examples:
   asv-autonomy plan harbour --alpha 0.5 --seed 1 --out out/harbour
   asv-autonomy plan channel --alpha 0.9 --iterations 3000
   asv-autonomy plan my_scene.toml --bbn my_network.xdsl --out out/mine
+  asv-autonomy plan failures/turning-3-a0.5.jsonl.gz --at 44.5 --out out/why
+  asv-autonomy plan run.jsonl.gz --at 44.5 --set planner.stall_iterations=0 --urgent
 """
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
     p.description = DESCRIPTION
     p.epilog = EXAMPLES
-    p.add_argument("scenario", help="shipped scene name (harbour, channel, open_water) or a scenario TOML file")
+    p.add_argument("scenario", help="shipped scene name (harbour, channel, open_water), a scenario TOML file, "
+                   "or a demo recording (.jsonl / .jsonl.gz) with --at")
     p.add_argument("--alpha", type=float, default=None, help="weight of length vs risk in [0, 1] (default: scene's, else 0.5)")
     p.add_argument("--beta", type=float, default=None, help="risk normalisation beta (default 10 = 1/h_ref, h_ref 0.1)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default 0; a recording: the node's)")
     p.add_argument("--iterations", type=int, default=None, help="RA-RRT* iteration budget")
     p.add_argument("--time-budget", type=float, default=None, dest="time_budget_s", help="planner wall-time budget [s]")
     p.add_argument("--hard-risk-limit", type=float, default=None, help="reject edges with hazard above this")
@@ -45,11 +54,31 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--t", type=float, default=0.0, dest="t_s", help="scenario time of the snapshot [s] (targets move)")
     p.add_argument("--out", default="out/plan", help="output directory (default out/plan)")
     p.add_argument("--no-png", action="store_true", help="skip the figure")
+    g = p.add_argument_group("re-planning a recorded run")
+    g.add_argument("--at", type=float, default=None, dest="at_s", metavar="T",
+                   help="simulated seconds into the recorded run (the node log's t=)")
+    g.add_argument("--set", action="append", default=[], metavar="planner.KEY=VALUE",
+                   help="change one planner setting (repeatable; VALUE as in TOML)")
+    g.add_argument("--urgent", action="store_true",
+                   help="plan with the node's urgent settings (its replans after an invalid plan)")
+    g.add_argument("--speedup", type=float, default=None,
+                   help="the demo's speed-up, for a recording whose header does not say it")
 
 
 def main(args) -> int:
+    from ..experiments.replay_plan import is_recording
     from ..scenario import ScenarioError, load_scenario
     from .types import PlanningError
+
+    if is_recording(args.scenario):
+        from ..experiments.replay_plan import run
+        return run(args)
+    if args.at_s is not None or args.set or args.urgent:
+        print("error: --at, --set and --urgent re-plan a recorded run: give a .jsonl / .jsonl.gz recording",
+              file=sys.stderr)
+        return 2
+    if args.seed is None:
+        args.seed = 0
 
     try:
         scenario = load_scenario(args.scenario)

@@ -1,0 +1,353 @@
+"""Re-plan one moment of a recorded demo run: `asv-autonomy plan RUN.jsonl.gz --at T`.
+
+A failing seed of `bench safety` leaves a recording (and the node's log) behind.  The log
+says *that* a plan was discarded or a search failed at simulated time T; this rebuilds the
+node's world at T from the recorded messages and plans there again, so *why* can be looked
+at - with the node's settings, or with some changed (``--set planner.KEY=VALUE``).
+
+The world is rebuilt the way the node built it: every own-ship, AIS, radar and NMEA sample
+recorded up to T goes through the node's own ingest handlers (the same decoders, range
+checks, track store and message clock) in recorded order, with the clock driven by the
+recorded arrival times.  The plan the node was following at T is rebuilt from the newest plan
+message before T (its decimated trajectory, waypoints, speed fraction; its passing sides are
+recomputed from its trajectory against the tracks held when it arrived) and re-checked with
+the node's plan check, then handed to the planner as the reference path, as the replanner
+does.  Not reproduced: the replanner's give-way state and the planner's wall-clock budgets
+(a search cut by time on the boat may get further here, or less far).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..monitor.record import RecordingError, payload_of, read_recording
+from ..node import keys, wire
+
+RECORDING_SUFFIXES = (".jsonl", ".jsonl.gz")
+
+
+class ReplayError(ValueError):
+    """The recording cannot be replayed at that time (a clear message for the user)."""
+
+
+def is_recording(ref: str) -> bool:
+    return str(ref).endswith(RECORDING_SUFFIXES)
+
+
+@dataclass(frozen=True)
+class ReplayPoint:
+    """The node's world at ``at_s`` simulated seconds into a recorded run."""
+    at_s: float
+    header: dict
+    config: object                # NodeConfig the demo's node ran with (no MAVLink link)
+    scenario: object
+    snapshot: object              # WorldSnapshot at at_s, with the followed plan as its reference
+    followed: object | None       # Plan rebuilt from the newest plan message before at_s
+    followed_msg: wire.PlanMsg | None
+    next_msg: wire.PlanMsg | None  # the node's first plan published after at_s
+    fed: dict                     # source -> samples fed; "rejected" -> node's reject counts
+    sim_s_of_utc: object          # simulated seconds of a UTC stamp (the node log's t)
+
+
+class _Sample:
+    """What a Zenoh subscriber callback reads off a sample: ``payload.to_bytes()``."""
+
+    def __init__(self, raw: bytes):
+        self.payload = self
+        self._raw = raw
+
+    def to_bytes(self) -> bytes:
+        return self._raw
+
+
+def _header_settings(header: dict, speedup: float | None, alpha: float | None, seed: int | None):
+    missing = [k for k in ("scenario", "vessel_id") if k not in header]
+    if missing:
+        raise ReplayError(f"the recording's header lacks {', '.join(missing)}: it was not made by "
+                          "`asv-autonomy demo --record`")
+    speedup = header.get("speedup") if speedup is None else speedup
+    if speedup is None:
+        raise ReplayError("the recording's header does not say the demo's speed-up: give --speedup")
+    if not (isinstance(speedup, (int, float)) and speedup > 0):
+        raise ReplayError(f"speed-up must be > 0, got {speedup!r}")
+    return argparse.Namespace(scenario=header["scenario"], vessel_id=header["vessel_id"],
+                              speedup=float(speedup), alpha=header.get("alpha") if alpha is None else alpha,
+                              seed=int(header.get("seed", 0) if seed is None else seed), signing_key=None)
+
+
+def clock_epoch_utc_s(header: dict, records: list[dict], ownship_key: str, speedup: float) -> float:
+    """The simulated clock's epoch: from the header, or (recordings made before it was written
+    there) from the own-ship samples, each stamped ``epoch + t`` and arriving at wall time
+    ``epoch + t / K``: ``epoch = (K * arrival - stamp) / (K - 1)``, the median over the first
+    samples (delivery latency shifts it by milliseconds)."""
+    if "clock_epoch_utc_s" in header:
+        return float(header["clock_epoch_utc_s"])
+    if speedup <= 1.0:
+        raise ReplayError("the recording's header does not give the clock epoch, and at speed-up 1 it "
+                          "cannot be told from the messages")
+    est = []
+    for rec in records:
+        if rec.get("key") == ownship_key and rec.get("kind") == "put" and "utc" in rec and "text" in rec:
+            try:
+                stamp = float(json.loads(rec["text"])["stamp_utc_s"])
+            except (ValueError, KeyError, TypeError):
+                continue
+            est.append((speedup * float(rec["utc"]) - stamp) / (speedup - 1.0))
+            if len(est) >= 50:
+                break
+    if not est:
+        raise ReplayError("no own-ship state in the recording")
+    return float(np.median(est))
+
+
+def node_config_for(ns: argparse.Namespace, scenario, planner_overrides: dict | None = None):
+    """The demo node's configuration (demo._node_config), without its MAVLink link, with
+    ``planner_overrides`` applied and validated as the node validates its own."""
+    from ..node.config import planner_settings
+    from ..node.demo import _node_config
+    cfg = _node_config(ns, scenario, 0, "tcp:127.0.0.1:1")
+    cfg = replace(cfg, mavlink=None, planner={**cfg.planner, **(planner_overrides or {})})
+    planner_settings(cfg)          # raises ConfigError (a ValueError) on a bad override
+    return cfg
+
+
+def plan_from_msg(msg: wire.PlanMsg, datum, from_utc, targets=(), safety_radius_m: float = 0.0):
+    """A :class:`Plan` from a published plan message: what the replanner holds as "served", to
+    the resolution the message carries (``publish.plan_max_samples`` trajectory samples)."""
+    from ..planning.passing import passing_sides
+    from ..planning.types import Plan, Trajectory
+    tr = msg.trajectory
+    east, north = (np.atleast_1d(np.asarray(a, dtype=float)) for a in datum.to_enu(np.asarray(tr.lat_deg),
+                                                                                   np.asarray(tr.lon_deg)))
+    t_s = np.array([from_utc(u) for u in tr.t_utc_s], dtype=float)
+    traj = Trajectory(t_s, east, north, np.radians(np.asarray(tr.heading_deg, dtype=float)),
+                      np.asarray(tr.speed_mps, dtype=float), np.asarray(tr.curvature_1pm, dtype=float),
+                      np.asarray(tr.arc_length_m, dtype=float))
+    we, wn = datum.to_enu(np.array([w.lat_deg for w in msg.waypoints]), np.array([w.lon_deg for w in msg.waypoints]))
+    wps = np.column_stack([np.atleast_1d(we), np.atleast_1d(wn)])
+    sides = passing_sides(east, north, t_s, targets, safety_radius_m) if len(targets) else ()
+    inf = float("inf")
+    return Plan(msg.plan_id, from_utc(msg.snapshot_utc_s), msg.alpha, msg.beta, wps, np.column_stack([east, north]),
+                traj, msg.length_m, msg.risk_integral, msg.cost, msg.hazard_mean, msg.hazard_max,
+                msg.p_collision_max, msg.p_grounding_max,
+                inf if msg.min_clearance_land_m is None else msg.min_clearance_land_m,
+                inf if msg.min_distance_target_m is None else msg.min_distance_target_m,
+                msg.planning_time_s, msg.iterations, 0, msg.smoothing,
+                hazard_along=np.asarray(msg.hazard_along, dtype=float),
+                extra={"speed_fraction": 1.0 if msg.speed_fraction is None else float(msg.speed_fraction),
+                       "passing_sides": tuple(sides), "from_message": True})
+
+
+def replay_point(path: str | Path, at_s: float, *, speedup: float | None = None, alpha: float | None = None,
+                 seed: int | None = None, planner_overrides: dict | None = None) -> ReplayPoint:
+    """The node's world ``at_s`` simulated seconds into the recorded run at ``path``."""
+    from ..node.app import Core, Node
+    from ..node.clock import MessageClock
+    from ..node.world_model import NotReady
+    from ..scenario import load_scenario
+
+    if not (math.isfinite(at_s) and at_s >= 0):
+        raise ReplayError(f"--at must be a time >= 0 s into the run, got {at_s!r}")
+    try:
+        header, records = read_recording(path)
+    except RecordingError as exc:
+        raise ReplayError(str(exc)) from None
+    ns = _header_settings(header, speedup, alpha, seed)
+    epoch = clock_epoch_utc_s(header, records, keys.ownship_state(ns.vessel_id), ns.speedup)
+    ref = Path(ns.scenario)
+    if not ref.is_absolute() and not ref.exists() and (Path(path).parent / ref).exists():
+        ns.scenario = str(Path(path).parent / ref)     # bench safety keeps the scene beside the recording
+    scenario = load_scenario(ns.scenario)
+    cfg = node_config_for(ns, scenario, planner_overrides)
+
+    wall = [0.0]
+    clock = MessageClock(ns.speedup, monotonic=lambda: wall[0])
+    # no planner, checker or vehicle: only the node's ingest is used
+    node = Node(cfg, scenario=scenario, clock=clock, core=Core(None, None, None))
+    v = ns.vessel_id
+    handlers = {keys.ownship_state(v): ("ownship", node._on_ownship), keys.ais_nmea(v): ("nmea", node._on_nmea)}
+    prefixes = ((keys.ais_tracks_all(v)[:-1], "ais", node._on_ais),
+                (keys.radar_tracks_all(v)[:-1], "radar", node._on_radar))
+    plan_key = keys.plan(v)
+    node.replanner.poke = lambda *a, **k: None      # nothing plans while the world is rebuilt
+
+    def sim_s(utc: float) -> float:
+        return (utc - epoch) * ns.speedup
+
+    fed: dict = {"ownship": 0, "ais": 0, "radar": 0, "nmea": 0, "plan": 0}
+    followed_msg = next_msg = None
+    followed_targets: tuple = ()
+    last_utc = None
+    for rec in records:
+        if rec.get("ch") != "data" or rec.get("kind") != "put" or "utc" not in rec:
+            continue
+        utc = float(rec["utc"])
+        key = rec["key"]
+        if sim_s(utc) > at_s:
+            if key == plan_key and next_msg is None:
+                try:
+                    next_msg = wire.decode_plan(payload_of(rec))
+                except wire.WireError:
+                    pass
+                break
+            continue
+        wall[0] = utc
+        last_utc = utc
+        raw = payload_of(rec)
+        if raw is None:
+            continue
+        hit = handlers.get(key)
+        if hit is None:
+            hit = next(((name, fn) for pre, name, fn in prefixes if key.startswith(pre)), None)
+        if hit is not None:
+            fed[hit[0]] += 1
+            hit[1](_Sample(raw))
+        elif key == plan_key:
+            try:
+                followed_msg = wire.decode_plan(raw)
+            except wire.WireError:
+                continue
+            fed["plan"] += 1
+            followed_targets = node.store.targets(clock.from_utc(followed_msg.snapshot_utc_s))
+    if last_utc is None or fed["ownship"] == 0:
+        raise ReplayError(f"no own-ship state recorded before t={at_s:g} s")
+    wall[0] = epoch + at_s / ns.speedup          # the node's clock at T (extrapolated past the last sample)
+    try:
+        snap, gv, route = node.world.snapshot(clock.now_s())
+    except NotReady as exc:
+        raise ReplayError(f"the node had no world to plan in at t={at_s:g} s: {exc.reason}") from None
+    followed = None
+    if followed_msg is not None and followed_msg.goal_id == route.goal_id:
+        followed = plan_from_msg(followed_msg, scenario.datum, clock.from_utc, followed_targets,
+                                 float(scenario.limits.safety_radius_m))
+        snap = replace(snap, reference_path_enu_m=followed.waypoints_enu_m,
+                       reference_speed_fraction=followed.speed_fraction,
+                       reference_sides=tuple(followed.extra["passing_sides"]))
+    fed["rejected"] = dict(node.rejected)
+    node.vehicle.close()
+
+    def sim_of_utc(u: float) -> float:
+        return u - epoch
+
+    return ReplayPoint(float(at_s), header, cfg, scenario, snap, followed, followed_msg, next_msg, fed, sim_of_utc)
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``planner.KEY=VALUE`` (or ``KEY=VALUE``) -> {KEY: value}; the value is read as TOML."""
+    import tomllib
+    out = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        key = key.strip().removeprefix("planner.")
+        if not sep or not key:
+            raise ReplayError(f"--set {item!r}: expected planner.KEY=VALUE")
+        try:
+            out[key] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = value.strip()           # a bare word: a string
+    return out
+
+
+def describe(point: ReplayPoint) -> list[str]:
+    """Lines on the world at T: own ship, goal, each target's range and closest approach."""
+    s = point.snapshot
+    o = s.ownship
+    lines = [f"t={point.at_s:.1f} s: own ship ({o.east_m:.1f}, {o.north_m:.1f}) m, {o.speed_mps:.2f} m/s, "
+             f"heading {math.degrees(o.heading_rad) % 360:.0f} deg; goal ({s.goal.east_m:.0f}, "
+             f"{s.goal.north_m:.0f}) m; safety radius {s.limits.safety_radius_m:g} m"]
+    ve, vn = o.velocity_mps
+    for t in s.targets:
+        te, tn = t.speed_mps * math.sin(t.course_rad), t.speed_mps * math.cos(t.course_rad)   # course from north
+        dt = s.stamp_s - t.stamp_s                 # a track is as old as its last report
+        de, dn = t.east_m + te * dt - o.east_m, t.north_m + tn * dt - o.north_m
+        rve, rvn = te - ve, tn - vn
+        v2 = rve * rve + rvn * rvn
+        tcpa = max(0.0, -(de * rve + dn * rvn) / v2) if v2 > 1e-9 else 0.0
+        dcpa = math.hypot(de + rve * tcpa, dn + rvn * tcpa)
+        lines.append(f"  {t.track_id}: range {math.hypot(de, dn):.1f} m, {t.speed_mps:.2f} m/s course "
+                     f"{math.degrees(t.course_rad) % 360:.0f} deg, "
+                     f"DCPA {dcpa:.1f} m in {tcpa:.1f} s (constant velocity)"
+                     + (f", extra berth {t.berth_extra_m:g} m (turned)" if t.berth_extra_m else ""))
+    f = point.fed
+    rej = f.get("rejected") or {}
+    lines.append("  fed: " + ", ".join(f"{k} {f[k]}" for k in ("ownship", "ais", "radar", "nmea", "plan"))
+                 + (f"; rejected {sum(rej.values())} ({', '.join(f'{k} {n}' for k, n in rej.items())})" if rej else ""))
+    return lines
+
+
+def run(args) -> int:
+    """`asv-autonomy plan RECORDING --at T`; returns the exit code."""
+    import json
+    import sys
+    from ..node.config import planner_settings
+    from ..planning import pipeline
+    from ..planning.export import plan_to_dict, plan_to_geojson
+    from ..planning.types import PlanningError
+    from ..risk.model import load_risk_model
+
+    if args.at_s is None:
+        print("error: a recording needs --at T (simulated seconds into the run, the node log's t)", file=sys.stderr)
+        return 2
+    try:
+        overrides = parse_overrides(args.set)
+        for name, value in (("alpha", args.alpha), ("beta", args.beta), ("iterations", args.iterations),
+                            ("time_budget_s", args.time_budget_s), ("hard_risk_limit", args.hard_risk_limit)):
+            if value is not None:
+                overrides[name] = value
+        point = replay_point(args.scenario, args.at_s, speedup=args.speedup, seed=args.seed, planner_overrides=overrides)
+        settings, urgent_settings = planner_settings(point.config)
+        risk = load_risk_model(args.bbn, cache_dir=args.bbn_cache)
+    except (ValueError, OSError) as exc:      # ReplayError, ScenarioError, ConfigError are ValueErrors
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for line in describe(point):
+        print(line)
+    snap, cfg = point.snapshot, point.config
+    if point.followed is not None:
+        f = point.followed
+        chk = pipeline.check_plan(f, snap, risk, settings, from_time_s=snap.stamp_s,
+                                  target_horizon_s=cfg.replan.check_horizon_s, as_sailed=cfg.replan.check_as_sailed)
+        made = point.sim_s_of_utc(point.followed_msg.snapshot_utc_s)
+        verdict = "still valid" if chk.valid else f"INVALID: {chk.reason}"
+        print(f"followed plan {f.plan_id} (made at t={made:.1f} s, speed fraction {f.speed_fraction:g}): {verdict}; "
+              f"min distance to target {chk.min_target_distance_m:.1f} m" + (f"; later: {chk.later}" if chk.later else ""))
+    else:
+        print("followed plan: none (no plan of this goal was published before t)")
+    if point.next_msg is not None:
+        n = point.next_msg
+        print(f"the node's next plan: {n.plan_id} ({n.trigger}) made at t={point.sim_s_of_utc(n.snapshot_utc_s):.1f} s")
+    st = urgent_settings if args.urgent else settings
+    seed = int(cfg.replan.seed) if args.seed is None else int(args.seed)
+    try:
+        p = pipeline.plan(snap, st, risk, seed=seed, plan_id=f"replay-{args.at_s:g}", keep_tree=not args.no_png)
+    except PlanningError as exc:
+        print(f"no plan at t={args.at_s:g} s: {exc.code}: {exc.message}")
+        return 3
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    sc = point.scenario
+    doc = plan_to_dict(p, sc.datum, scenario=sc.name, seed=seed)
+    doc["replay"] = {"recording": str(args.scenario), "at_s": args.at_s, "urgent": bool(args.urgent),
+                     "planner_overrides": overrides,
+                     "followed_plan": None if point.followed is None else point.followed.plan_id}
+    (out / "plan.json").write_text(json.dumps(doc, indent=1, default=str))
+    (out / "plan.geojson").write_text(json.dumps(plan_to_geojson(p, sc.datum, sc.chart, goal=sc.goal,
+                                                                 targets=snap.targets)))
+    if not args.no_png:
+        from ..risk.map import risk_map
+        from .figures import plot_plan
+        plot_plan(str(out / "plan.png"), sc, snap, p, risk_map(snap, risk, resolution_m=1.0),
+                  title=f"{sc.name}: re-planned at t={args.at_s:g} s of {Path(args.scenario).name}",
+                  followed=point.followed)
+    m = doc["metrics"]
+    print(f"re-planned: D={m['D_m']:.1f} m  J={m['J']:.2f}  max h={m['hazard_max']:.3f}  min distance to target "
+          f"{p.min_distance_target_m:.1f} m  speed fraction {p.speed_fraction:g}  "
+          f"{1000 * m['planning_time_s']:.0f} ms ({p.iterations} it, {p.smoothing})")
+    print(f"wrote {out / 'plan.json'}, {out / 'plan.geojson'}" + ("" if args.no_png else f", {out / 'plan.png'}"))
+    return 0
