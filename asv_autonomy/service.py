@@ -25,7 +25,6 @@ import signal
 import socket
 import sys
 import threading
-import time
 from pathlib import Path
 
 log = logging.getLogger("asv_autonomy.service")

@@ -17,7 +17,7 @@ SCHEMAS = ROOT / "interfaces" / "schemas"
 @pytest.mark.parametrize("name", list(wire.SPECS))
 def test_schema_file_equals_generated(name):
     on_disk = json.loads((SCHEMAS / wire.schema_filename(name)).read_text())
-    assert on_disk == wire.json_schema(name), f"regenerate: python -m asv_autonomy.node.wire --write-schemas interfaces/schemas"
+    assert on_disk == wire.json_schema(name), "regenerate: python -m asv_autonomy.node.wire --write-schemas interfaces/schemas"
     jsonschema.Draft202012Validator.check_schema(on_disk)
 
 

@@ -1,7 +1,6 @@
 """Node clocks (wall / messages) and the Plan / risk map -> wire conversions."""
 import json
 
-import math
 
 import numpy as np
 import jsonschema

@@ -6,7 +6,6 @@ connect as clients.  Multicast scouting and gossip are off.
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys

@@ -1,6 +1,5 @@
 """Risk layers + compiled kernels agree with a plain evaluation through the BBN table."""
 
-import math
 
 import numpy as np
 import pytest

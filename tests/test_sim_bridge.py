@@ -3,7 +3,6 @@ Zenoh and MAVLink.  Messages are checked with the node's own decoders (the wire 
 
 import json
 import math
-import os
 import subprocess
 import sys
 import threading

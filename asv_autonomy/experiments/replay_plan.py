@@ -283,11 +283,11 @@ def describe(point: ReplayPoint) -> list[str]:
 
 def run(args) -> int:
     """`asv-autonomy plan RECORDING --at T`; returns the exit code."""
-    import json
     import sys
     from ..node.config import planner_settings
     from ..planning import pipeline
-    from ..planning.export import plan_to_dict, plan_to_geojson
+    from ..planning.cli import write_plan_files
+    from ..planning.export import plan_to_dict
     from ..planning.types import PlanningError
     from ..risk.model import load_risk_model
 
@@ -329,25 +329,16 @@ def run(args) -> int:
     except PlanningError as exc:
         print(f"no plan at t={args.at_s:g} s: {exc.code}: {exc.message}")
         return 3
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     sc = point.scenario
     doc = plan_to_dict(p, sc.datum, scenario=sc.name, seed=seed)
     doc["replay"] = {"recording": str(args.scenario), "at_s": args.at_s, "urgent": bool(args.urgent),
                      "planner_overrides": overrides,
                      "followed_plan": None if point.followed is None else point.followed.plan_id}
-    (out / "plan.json").write_text(json.dumps(doc, indent=1, default=str))
-    (out / "plan.geojson").write_text(json.dumps(plan_to_geojson(p, sc.datum, sc.chart, goal=sc.goal,
-                                                                 targets=snap.targets)))
-    if not args.no_png:
-        from ..risk.map import risk_map
-        from .figures import plot_plan
-        plot_plan(str(out / "plan.png"), sc, snap, p, risk_map(snap, risk, resolution_m=1.0),
-                  title=f"{sc.name}: re-planned at t={args.at_s:g} s of {Path(args.scenario).name}",
-                  followed=point.followed)
+    wrote = write_plan_files(Path(args.out), p, doc, sc, snap, risk, png=not args.no_png, followed=point.followed,
+                             title=f"{sc.name}: re-planned at t={args.at_s:g} s of {Path(args.scenario).name}")
     m = doc["metrics"]
     print(f"re-planned: D={m['D_m']:.1f} m  J={m['J']:.2f}  max h={m['hazard_max']:.3f}  min distance to target "
           f"{p.min_distance_target_m:.1f} m  speed fraction {p.speed_fraction:g}  "
           f"{1000 * m['planning_time_s']:.0f} ms ({p.iterations} it, {p.smoothing})")
-    print(f"wrote {out / 'plan.json'}, {out / 'plan.geojson'}" + ("" if args.no_png else f", {out / 'plan.png'}"))
+    print(wrote)
     return 0

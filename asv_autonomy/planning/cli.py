@@ -86,9 +86,8 @@ def main(args) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
-        from ..risk.map import risk_map
         from ..risk.model import load_risk_model
-        from .export import plan_to_dict, plan_to_geojson
+        from .export import plan_to_dict
         from .pipeline import plan
         from .settings import PlannerSettings
 
@@ -105,19 +104,28 @@ def main(args) -> int:
     except PlanningError as exc:
         print(f"error: no plan: {exc.code}: {exc.message}", file=sys.stderr)
         return 3
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     doc = plan_to_dict(p, scenario.datum, scenario=scenario.name, seed=args.seed)
-    (out / "plan.json").write_text(json.dumps(doc, indent=1))
-    gj = plan_to_geojson(p, scenario.datum, scenario.chart, goal=scenario.goal, targets=snapshot.targets)
-    (out / "plan.geojson").write_text(json.dumps(gj))
-    if not args.no_png:
-        from ..experiments.figures import plot_plan
-
-        plot_plan(str(out / "plan.png"), scenario, snapshot, p, risk_map(snapshot, risk, resolution_m=1.0))
+    wrote = write_plan_files(Path(args.out), p, doc, scenario, snapshot, risk, png=not args.no_png)
     m = doc["metrics"]
     print(f"{scenario.name}: alpha={p.alpha:g} seed={args.seed}  D={m['D_m']:.1f} m  B={m['B_m']:.3f} m  J={m['J']:.2f}  "
           f"mean h={m['hazard_mean']:.4f}  max h={m['hazard_max']:.3f}  duration {m['duration_s']:.1f} s  "
           f"planned in {1000 * m['planning_time_s']:.0f} ms ({p.iterations} it, {p.smoothing})")
-    print(f"wrote {out / 'plan.json'}, {out / 'plan.geojson'}" + ("" if args.no_png else f", {out / 'plan.png'}"))
+    print(wrote)
     return 0
+
+
+def write_plan_files(out: Path, p, doc: dict, scenario, snapshot, risk, *, png: bool = True, title: str | None = None,
+                     followed=None) -> str:
+    """OUT/plan.json (``doc``), plan.geojson and (``png``) plan.png; returns the line that says so."""
+    from ..risk.map import risk_map
+    from .export import plan_to_geojson
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "plan.json").write_text(json.dumps(doc, indent=1, default=str))
+    gj = plan_to_geojson(p, scenario.datum, scenario.chart, goal=scenario.goal, targets=snapshot.targets)
+    (out / "plan.geojson").write_text(json.dumps(gj))
+    if png:
+        from ..experiments.figures import plot_plan
+
+        plot_plan(str(out / "plan.png"), scenario, snapshot, p, risk_map(snapshot, risk, resolution_m=1.0),
+                  title=title, followed=followed)
+    return f"wrote {out / 'plan.json'}, {out / 'plan.geojson'}" + (f", {out / 'plan.png'}" if png else "")
