@@ -493,3 +493,28 @@ def test_a_stopped_boat_a_target_closes_on_head_on_gets_a_way_out(risk, dist_m):
         assert p.extra["escape_window_s"] > _settings(sc).time_margin_s + 5.0
         # the plan is re-validated with the window it was made with
         assert check_plan(p, snap, risk, _settings(sc, alpha=0.5)).valid
+
+
+def test_an_exact_check_failure_says_what_failed_where_and_when(risk):
+    """curve_fault (the timed re-check of every smoothing rung and the polyline) names the first
+    fault: the target whose domain is entered and how far in, or land; "" when clean."""
+    from asv_autonomy.planning.pipeline import curve_fault, prepare_problem
+    sc = load_scenario("open_water")
+    base = sc.snapshot(0.0).with_targets([])
+    o, g = base.ownship, base.goal
+    k = np.linspace(0.0, 1.0, 200)
+    e, n = o.east_m + k * (g.east_m - o.east_m), o.north_m + k * (g.north_m - o.north_m)
+    length = math.hypot(g.east_m - o.east_m, g.north_m - o.north_m)
+    t = k * length / 2.0                                   # 2 m/s from t = 0
+    hd = np.full_like(k, math.atan2(g.east_m - o.east_m, g.north_m - o.north_m))
+    st = _settings(sc)
+    assert curve_fault(prepare_problem(base, st, risk), base, e, n, t, hd, st) == ""
+    # an anchored boat on the line, 60 % of the way along
+    i = 120
+    boat = TargetState("anchored", float(e[i]), float(n[i]), 0.0, 0.0, 0.0, length_m=6.0, beam_m=2.0)
+    snap = base.with_targets([boat])
+    why = curve_fault(prepare_problem(snap, st, risk), snap, e, n, t, hd, st)
+    assert why.startswith("enters anchored's domain ")
+    t_in = float(why.split("domain ")[1].split(" s in")[0])
+    reach = boat.radius_m + sc.limits.safety_radius_m       # its domain's edge, on the line
+    assert t_in == pytest.approx((k[i] * length - reach) / 2.0, abs=0.2)

@@ -166,33 +166,56 @@ def enters_target_domain(targets: np.ndarray, e, n, t, start_enu_m=None, escapin
     A target marked in ``escaping`` (under the escape rule for ``start_enu_m``, see
     rrt_star.escape_mask) only requires the separation to be no worse than holding at the
     start (the exact twin of rrt_kernel.targets_clear, without its margin)."""
+    return target_domain_entry(targets, e, n, t, start_enu_m, escaping) is not None
+
+
+def target_domain_entry(targets: np.ndarray, e, n, t, start_enu_m=None, escaping=None) -> tuple[int, int] | None:
+    """(target index, first sample inside its domain) for the first target whose domain the
+    timed samples enter (as :func:`enters_target_domain`), or None."""
     escape = np.zeros(len(targets), dtype=bool) if escaping is None or start_enu_m is None else escaping
-    for tj, esc in zip(targets, escape):
+    for j, (tj, esc) in enumerate(zip(targets, escape)):
         tx = tj[0] + tj[2] * (t - tj[4])
         ty = tj[1] + tj[3] * (t - tj[4])
         req = tj[5]
         if esc:
             req = np.minimum(tj[5], np.hypot(tx - start_enu_m[0], ty - start_enu_m[1]))
-        if np.any((tx - e) ** 2 + (ty - n) ** 2 < req ** 2 - 1e-9):
-            return True
-    return False
+        inside = (tx - e) ** 2 + (ty - n) ** 2 < req ** 2 - 1e-9
+        if np.any(inside):
+            return j, int(np.argmax(inside))
+    return None
 
 
 def _curve_ok(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, settings: PlannerSettings) -> bool:
+    return not curve_fault(prep, snapshot, e, n, t, heading, settings)
+
+
+def curve_fault(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, settings: PlannerSettings) -> str:
+    """Why a timed curve fails the exact check (the first fault, where and when), or ""."""
     pc, pg, dtarget, clear = profile_curve(prep, e, n, t, heading)
-    if np.any(clear < exact_clearance_required(prep.problem.land_clearance_m, prep.problem.start_enu_m,
-                                               prep.problem.start_clearance_m, e, n, snapshot.chart.resolution_m)):
-        return False   # exact requirement, without the planning margin
-    if enters_target_domain(prep.rd.targets, e, n, t, prep.problem.start_enu_m, prep.escaping):
-        return False
+    need = exact_clearance_required(prep.problem.land_clearance_m, prep.problem.start_enu_m,
+                                    prep.problem.start_clearance_m, e, n, snapshot.chart.resolution_m)
+    bad = clear < need                 # exact requirement, without the planning margin
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        return f"land clearance {float(clear[i]):.1f} m < {float(np.broadcast_to(need, bad.shape)[i]):.1f} m " \
+               f"at ({float(e[i]):.1f}, {float(n[i]):.1f}) m"
+    hit = target_domain_entry(prep.rd.targets, e, n, t, prep.problem.start_enu_m, prep.escaping)
+    if hit is not None:
+        j, i = hit
+        name = snapshot.targets[j].track_id if j < len(snapshot.targets) else f"#{j}"
+        return f"enters {name}'s domain {float(t[i] - t[0]):.1f} s in, at ({float(e[i]):.1f}, {float(n[i]):.1f}) m"
     if settings.hard_risk_limit is not None:
         w = prep.rd.weights
-        if np.any(w[0] * pc + w[1] * pg > settings.hard_risk_limit):
-            return False
+        h = w[0] * pc + w[1] * pg
+        if np.any(h > settings.hard_risk_limit):
+            i = int(np.argmax(h > settings.hard_risk_limit))
+            return f"hazard {float(h[i]):.2f} over the hard limit at ({float(e[i]):.1f}, {float(n[i]):.1f}) m"
     b = prep.problem
-    if np.any((e < b.east_min_m) | (e > b.east_max_m) | (n < b.north_min_m) | (n > b.north_max_m)):
-        return False
-    return True
+    out = (e < b.east_min_m) | (e > b.east_max_m) | (n < b.north_min_m) | (n > b.north_max_m)
+    if np.any(out):
+        i = int(np.argmax(out))
+        return f"leaves the chart at ({float(e[i]):.1f}, {float(n[i]):.1f}) m"
+    return ""
 
 
 # A curve whose first metres head further than this off the course the boat is on starts with a
@@ -233,11 +256,15 @@ def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
     t0 = float(snapshot.stamp_s)
     course = start_course(snapshot.ownship)
 
+    faults: dict = {}
+
     def timed_cost(curve):
         """(valid, J, trajectory) of a candidate curve under its own ruckig timing."""
         traj = time_parameterise(curve, limits, t0_s=t0, start_speed_mps=start_speed, dt_s=settings.dt_s,
                                  slow_start=slow_start(curve, course, settings))
-        if not _curve_ok(prep, snapshot, traj.east_m, traj.north_m, traj.t_s, traj.heading_rad, settings):
+        fault = curve_fault(prep, snapshot, traj.east_m, traj.north_m, traj.t_s, traj.heading_rad, settings)
+        if fault:
+            faults[curve.method] = fault
             return False, math.inf, traj
         t_at_s = np.interp(curve.arc_length_m, traj.arc_length_m, traj.t_s)
         pc_, pg_, _, _ = profile_curve(prep, curve.points_enu_m[:, 0], curve.points_enu_m[:, 1], t_at_s, curve.heading_rad)
@@ -259,8 +286,16 @@ def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
         return ok
 
     # the boat's turning circle bounds the curvature it can follow: among valid rungs, one within it
-    curve = smooth_path(path, is_valid, sample_step_m=settings.sample_step_m, start_direction=start_direction,
-                        max_curvature_1pm=1.0 / float(limits.min_turn_radius_m))
+    try:
+        curve = smooth_path(path, is_valid, sample_step_m=settings.sample_step_m, start_direction=start_direction,
+                            max_curvature_1pm=1.0 / float(limits.min_turn_radius_m))
+    except PlanningError as exc:
+        # say why the last resort failed: the tree's path, timed from the boat's speed, is checked
+        # exactly (no planning margin) at the times the boat would really be there
+        if exc.code == "smoothing_failed" and "polyline" in faults:
+            raise PlanningError(exc.code, f"{exc.message}; the polyline timed from {start_speed:.2f} m/s "
+                                          f"{faults['polyline']}") from None
+        raise
     if id(curve) not in timed:   # the ladder returned a candidate it did not validate last; check it here
         ok, j_c, traj = timed_cost(curve)
         if not ok:
