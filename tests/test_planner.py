@@ -310,15 +310,9 @@ def test_a_target_that_closed_in_is_escaped_not_a_no_solution(risk, scenes):
 
 
 def _boxed_in(sc):
-    """Open water, the own ship stopped in a ring of anchored boats whose domains close the ring
-    and leave it a pocket about 2 m across: no edge leaves the pocket."""
-    base = sc.snapshot(0.0)
-    o = base.ownship
-    r_dom = 0.5 * math.hypot(10.0, 3.0) + sc.limits.safety_radius_m
-    ring = r_dom + 1.0
-    tg = [TargetState(f"anchored-{k}", o.east_m + ring * math.sin(a), o.north_m + ring * math.cos(a), 0.0, 0.0, 0.0)
-          for k, a in enumerate(np.linspace(0.0, 2 * math.pi, 12, endpoint=False))]
-    return base.with_targets(tg)
+    """Open water, the own ship stopped in a ring of anchored boats: no edge leaves the pocket."""
+    from asv_autonomy.experiments.bench_planner import boxed_in_snapshot
+    return boxed_in_snapshot(sc)
 
 
 def test_a_boxed_in_tree_stops_searching_early_with_a_reason(risk, scenes):
@@ -350,3 +344,12 @@ def test_a_tree_that_grows_is_not_stopped_by_the_stall_rule(risk, scenes):
     planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, st, 2)
     res = planner.solve(Termination(st.iterations, 1e9, st.max_iterations, 1e9))
     assert res.solved and not planner.stalled
+
+
+def test_the_time_to_fail_benchmark_times_two_failing_arms(risk):
+    """bench planner's time-to-fail section: both arms really fail on the boxed-in start (it
+    raises if one plans a way out), and it reports per-arm medians and their ratio."""
+    from asv_autonomy.experiments.bench_planner import time_to_fail
+    r = time_to_fail(risk, 1)
+    assert r["runs"] == 1 and set(r["median_s"]) == {"stall rule", "no stall rule"}
+    assert all(v > 0 for v in r["median_s"].values()) and r["ratio"] > 0

@@ -88,6 +88,50 @@ print([int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmH
 """
 
 
+def boxed_in_snapshot(scenario):
+    """``scenario`` at t = 0 with the own ship stopped in a ring of 12 anchored 10 m boats whose
+    domains close the ring and leave it a pocket about 2 m across: no edge leaves the pocket,
+    every plan fails (no_solution)."""
+    import math
+
+    from ..world.tracks import TargetState
+    base = scenario.snapshot(0.0)
+    o = base.ownship
+    ring = 0.5 * math.hypot(10.0, 3.0) + scenario.limits.safety_radius_m + 1.0
+    tg = [TargetState(f"anchored-{k}", o.east_m + ring * math.sin(a), o.north_m + ring * math.cos(a), 0.0, 0.0, 0.0)
+          for k, a in enumerate(np.linspace(0.0, 2 * math.pi, 12, endpoint=False))]
+    return base.with_targets(tg)
+
+
+def time_to_fail(risk, runs: int, on_run=lambda: None) -> dict:
+    """How long the whole pipeline (speed ladder included) takes to give up on a start boxed
+    in by traffic (open water, :func:`boxed_in_snapshot`), with the stall rule
+    (planner.stall_iterations, default) and without it (0), the two interleaved run by run."""
+    from ..planning.pipeline import plan
+    from ..planning.settings import PlannerSettings
+    from ..planning.types import PlanningError
+    from ..scenario import load_scenario
+
+    sc = load_scenario("open_water")
+    snap = boxed_in_snapshot(sc)
+    arms = {"stall rule": PlannerSettings.from_dict(sc.planner, alpha=0.5),
+            "no stall rule": PlannerSettings.from_dict(sc.planner, alpha=0.5, stall_iterations=0)}
+    times: dict = {k: [] for k in arms}
+    for seed in range(runs):
+        for name, st in arms.items():
+            t0 = time.perf_counter()
+            try:
+                plan(snap, st, risk, seed=seed)
+                raise RuntimeError("a boxed-in start was planned out of: the benchmark's premise is broken")
+            except PlanningError:
+                pass
+            times[name].append(time.perf_counter() - t0)
+            on_run()
+    med = {k: median(v) for k, v in times.items()}
+    return {"runs": runs, "median_s": med, "p95_s": {k: p95(v) for k, v in times.items()},
+            "ratio": med["stall rule"] / med["no stall rule"]}
+
+
 def pipeline_peak_rss_mb(scenes) -> float:
     """Peak RSS of a fresh process that only plans (what a node pays), without the grid reference."""
     import subprocess
@@ -120,7 +164,7 @@ def main(args) -> int:
             print("--ompl: the 'ompl' package is not installed (pip install 'asv-autonomy[ompl]'); skipping OMPL")
             use_ompl = False
     per_alpha = args.runs + 1 + (args.runs * len(PLANNERS) * len(BUDGETS_S) if use_ompl else 0)
-    bar = tqdm(total=len(scenes) * len(alphas) * per_alpha, desc="bench planner", unit="plan")
+    bar = tqdm(total=len(scenes) * len(alphas) * per_alpha + 2 * args.runs, desc="bench planner", unit="plan")
     for name in scenes:
         sc = load_scenario(name)
         snap = sc.snapshot(0.0)
@@ -161,6 +205,7 @@ def main(args) -> int:
                                   "time_median_ms": 1000 * median(times), "iterations_median": median(iters),
                                   "failures": f"no_solution: {fails}" if fails else ""})
                 ompl_rows += bench_rows(name, snap, st, risk, ref.cost, args.runs, on_run=lambda: bar.update(1))
+    fail = time_to_fail(risk, args.runs, on_run=lambda: bar.update(1))
     bar.close()
     tp = map_throughput(risk, load_scenario("harbour").snapshot(0.0))
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -182,9 +227,15 @@ def main(args) -> int:
               f"{tp['raster_eval_points_per_s'] / 1e6:.1f} M points/s (full evaluation of a map raster); "
               f"peak RSS of the planning pipeline alone (fresh process, all scenes) {pipeline_mb:.0f} MB; "
               f"of this benchmark incl. the grid reference {peak_mb:.0f} MB")
+    fm, fp = fail["median_s"], fail["p95_s"]
+    md.append("")
+    md.append(f"time to fail, a start boxed in by anchored boats (open water, speed ladder included, "
+              f"{fail['runs']} runs each, interleaved): {1000 * fm['stall rule']:.0f} ms median "
+              f"(p95 {1000 * fp['stall rule']:.0f}) with the stall rule, {1000 * fm['no stall rule']:.0f} ms "
+              f"(p95 {1000 * fp['no stall rule']:.0f}) without (planner.stall_iterations = 0): ratio {fail['ratio']:.2f}")
     text = "\n".join(md)
     (out / "table.md").write_text(text + "\n")
-    (out / "meta.json").write_text(json.dumps({"throughput": tp, "peak_rss_mb": peak_mb,
+    (out / "meta.json").write_text(json.dumps({"throughput": tp, "peak_rss_mb": peak_mb, "time_to_fail": fail,
                                                    "pipeline_peak_rss_mb": pipeline_mb}, indent=1))
     print(text)
     if ompl_rows:
