@@ -490,6 +490,8 @@
       h += row("max P(col) / P(gr)", `${fmt(p.p_collision_max, 3)} / ${fmt(p.p_grounding_max, 3)}`);
       h += row("min clearance land", fmt(p.min_clearance_land_m, 1, " m"));
       h += row("min dist. target", fmt(p.min_distance_target_m, 1, " m"));
+      if (p.speed_fraction !== undefined && p.speed_fraction !== null && p.speed_fraction < 1)
+        h += row("timed at", `${fmt(p.speed_fraction * 100, 0, " %")} of cruise (slowed for traffic)`, "warn");
       h += row("planning time", fmt(p.planning_time_s * 1000, 0, " ms"));
       h += row("iterations", p.iterations) + row("trigger", esc(p.trigger)) + row("smoothing", esc(p.smoothing));
     }
