@@ -114,6 +114,40 @@ def test_campaign_is_resumable_and_writes_reproducing_failures(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_a_campaign_with_planner_overrides_runs_reproduces_and_resumes_with_them(tmp_path, monkeypatch):
+    """--set planner.KEY=VALUE reaches every run's scenario and a failing run's TOML; a results
+    directory of one setting is not resumed with another (the table would mix two planners)."""
+    from asv_autonomy.node import demo
+    seen = []
+
+    def fake_run_demo(args, out=None):
+        seen.append(load_scenario(args.scenario).planner)
+        raise RuntimeError("stop after reading the scenario")
+    monkeypatch.setattr(demo, "run_demo", fake_run_demo)
+    task = bench_safety.tasks_for(1, [0.5], 0, enc.TEMPLATES, 8.0, 240.0, {"deadline_s": 0.75})[0]
+    assert task["planner"] == {"deadline_s": 0.75}
+    rec = bench_safety.run_one(task)
+    assert rec["error"] and seen[0]["deadline_s"] == 0.75
+    first = bench_safety.tasks_for(2, [0.5], 0, enc.TEMPLATES, 8.0, 240.0)[0]
+    bad = {first["key"]}
+    bench_safety.run_campaign(2, [0.5], out_dir=tmp_path, progress=False, runner=_fake_runner(bad),
+                              planner={"deadline_s": 0.75, "stall_iterations": 0})
+    f = tmp_path / "failures" / f"{first['encounter']}-a0.5.toml"
+    text = f.read_text()
+    assert "the campaign changed planner settings" in text and "deadline_s = 0.75" in text
+    assert load_scenario(f).planner["deadline_s"] == 0.75 and load_scenario(f).planner["stall_iterations"] == 0
+    with pytest.raises(ValueError, match="use another --out"):
+        bench_safety.run_campaign(2, [0.5], out_dir=tmp_path, progress=False, runner=_fake_runner(bad))
+    bench_safety.run_campaign(3, [0.5], out_dir=tmp_path, progress=False, runner=_fake_runner(bad),
+                              planner={"deadline_s": 0.75, "stall_iterations": 0})     # same ones: resumes
+    assert len((tmp_path / "results.jsonl").read_text().splitlines()) == 3
+    # a bad key stops the command before any run
+    p = argparse.ArgumentParser()
+    bench_safety.configure_parser(p)
+    args = p.parse_args(["-n", "1", "--out", str(tmp_path / "x"), "--set", "planner.no_such=1"])
+    assert bench_safety.main(args) == 2 and not (tmp_path / "x").exists()
+
+
 def test_a_failing_run_keeps_its_recording_beside_its_scenario(tmp_path, monkeypatch):
     """run_one records the run; a failing one's recording is kept in failures/ with a header that
     names the scenario file beside it (so `plot` finds the chart), a passing one's is not kept."""
@@ -199,7 +233,7 @@ def test_a_failing_campaign_with_jobs_stops_its_running_workers(tmp_path, monkey
     the ones running, instead of waiting for them (here 120 s each)."""
     import time as _time
 
-    def boom(rec, out, speedup):
+    def boom(rec, out, speedup, *rest):
         raise RuntimeError("disk full")
 
     monkeypatch.setattr(bench_safety, "write_failure", boom)

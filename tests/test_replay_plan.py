@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from asv_autonomy import cli
-from asv_autonomy.experiments.replay_plan import ReplayError, parse_overrides, replay_point
+from asv_autonomy.experiments.replay_plan import ReplayError, replay_point
+from asv_autonomy.planning.settings import parse_overrides
 from asv_autonomy.monitor.record import FORMAT, VERSION
 from asv_autonomy.node import keys, wire
 from asv_autonomy.scenario import load_scenario
@@ -162,5 +163,5 @@ def test_bad_requests_are_clean_errors(tmp_path, harbour_plan, capsys):
         replay_point(rec, float("nan"))
     assert parse_overrides(["planner.alpha=0.3", "stall_iterations=0", "rewire=true"]) == {
         "alpha": 0.3, "stall_iterations": 0, "rewire": True}
-    with pytest.raises(ReplayError):
+    with pytest.raises(ValueError, match="planner.KEY=VALUE"):
         parse_overrides(["alpha"])

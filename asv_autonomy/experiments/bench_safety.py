@@ -65,6 +65,10 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                    help="do not keep a recording of each failing run (by default every run is recorded "
                         "and a failing run's recording is kept beside its scenario file in failures/; "
                         "replay or plot it with `asv-autonomy plot FILE.jsonl.gz --at T`)")
+    p.add_argument("--set", action="append", default=[], dest="planner_set", metavar="planner.KEY=VALUE",
+                   help="change one planner setting in every run (repeatable; VALUE as in TOML), e.g. "
+                        "--set planner.deadline_s=0.75: an A/B pair is two campaigns side by side, "
+                        "with and without it, in two --out directories")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -171,7 +175,7 @@ def run_one(task: dict) -> dict:
     import tempfile
     from ..node import demo
     t0 = time.monotonic()
-    sc = enc.make_encounter(task["template"], task["seed"])
+    sc = with_planner(enc.make_encounter(task["template"], task["seed"]), task.get("planner"))
     rec = {"key": task["key"], "encounter": task["encounter"], "template": task["template"], "seed": task["seed"],
            "alpha": task["alpha"]}
     keep_dir = task.get("keep_failed_recording")
@@ -217,9 +221,17 @@ def keep_recording(src: Path, dest_dir: Path, stem: str) -> str:
     return dest.name
 
 
-def write_failure(rec: dict, out_dir: Path, speedup: float) -> Path:
-    """The failing run's scenario, with its alpha, as a reproducible TOML file."""
-    sc = enc.make_encounter(rec["template"], rec["seed"])
+def with_planner(scenario: dict, overrides: dict | None) -> dict:
+    """The encounter with the campaign's planner overrides (``--set``) in its [planner] table."""
+    if overrides:
+        scenario["planner"] = {**scenario.get("planner", {}), **overrides}
+    return scenario
+
+
+def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None = None) -> Path:
+    """The failing run's scenario, with its alpha and the campaign's planner overrides, as a
+    reproducible TOML file."""
+    sc = with_planner(enc.make_encounter(rec["template"], rec["seed"]), planner)
     sc["planner"] = {**sc.get("planner", {}), "alpha": float(rec["alpha"])}
     why = ("error: " + rec["error"]) if rec.get("error") else ", ".join(
         w for w, bad in (("did not reach the goal", not rec.get("arrived")),
@@ -230,6 +242,9 @@ def write_failure(rec: dict, out_dir: Path, speedup: float) -> Path:
     comment = (f"Failing run of `asv-autonomy bench safety`: {rec['key']}: {why}\n"
                f"reproduce: asv-autonomy demo FILE --alpha {rec['alpha']:g} --seed {rec['seed']} --speedup {speedup:g}\n"
                f"offline:   asv-autonomy plan FILE")
+    if planner:
+        comment += "\nthe campaign changed planner settings (in [planner] below): " + ", ".join(
+            f"{k} = {json.dumps(v)}" for k, v in planner.items())
     if rec.get("recording"):
         comment += (f"\nthe failing run as it happened: {rec['recording']} (a rerun plans afresh and may pass); "
                     f"asv-autonomy plot {rec['recording']} --at S (wall seconds since the recording started)\n"
@@ -381,28 +396,39 @@ def load_results(path: Path) -> list[dict]:
     return out
 
 
-def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: float) -> list[dict]:
+def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: float,
+              planner: dict | None = None) -> list[dict]:
     tasks = []
     for eid, seed, _ in enc.campaign(n, seed0, templates):
         tpl = eid.rsplit("-", 1)[0]
         for a in alphas:      # interleaved: a partial campaign covers every alpha equally
             tasks.append({"key": run_key(eid, a), "encounter": eid, "template": tpl, "seed": seed, "alpha": float(a),
-                          "speedup": speedup, "timeout_s": timeout_s})
+                          "speedup": speedup, "timeout_s": timeout_s, **({"planner": planner} if planner else {})})
     return tasks
 
 
 def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templates=enc.TEMPLATES,
                  speedup: float = 8.0, timeout_s: float = 240.0, jobs: int = 1, max_runs: int | None = None,
-                 progress: bool = True, runner=run_one, record_failures: bool = True) -> tuple[list[dict], list[dict]]:
+                 progress: bool = True, runner=run_one, record_failures: bool = True,
+                 planner: dict | None = None) -> tuple[list[dict], list[dict]]:
     """Run (or resume) the campaign; returns (table rows, all records).  With ``record_failures``
-    every run is recorded and a failing run's recording kept in ``out_dir/failures/``."""
+    every run is recorded and a failing run's recording kept in ``out_dir/failures/``.
+    ``planner``: settings changed in every run (``--set``); a campaign is resumed only with the
+    same ones (ValueError otherwise: the results would mix two planners)."""
     from tqdm import tqdm
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / "results.jsonl"
     records = load_results(results_path)
+    planner = dict(planner or {})
+    ov_path = out / "planner_overrides.json"
+    before = json.loads(ov_path.read_text()) if ov_path.exists() else {}
+    if records and before != planner:
+        raise ValueError(f"{out} holds results of a campaign with planner overrides {before or 'none'}, "
+                         f"not {planner or 'none'}: use another --out")
+    ov_path.write_text(json.dumps(planner) + "\n")
     done = {r["key"] for r in records}
-    todo = [t for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s) if t["key"] not in done]
+    todo = [t for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s, planner) if t["key"] not in done]
     if max_runs is not None:
         todo = todo[:max(0, max_runs)]
     if record_failures:
@@ -418,7 +444,7 @@ def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templat
         records.append(rec)
         if failed(rec):
             fails += 1
-            write_failure(rec, out, speedup)
+            write_failure(rec, out, speedup, planner)
         bar.update(1)
         bar.set_postfix(failed=fails, last=rec["key"])
 
@@ -461,16 +487,28 @@ def main(args) -> int:
         log.error("bench safety: bad arguments (templates %s, alphas %s, encounters %d, speedup %g)",
                   bad or "ok", alphas, args.encounters, args.speedup)
         return 2
+    from ..planning.settings import PlannerSettings, parse_overrides
+    try:
+        planner = parse_overrides(getattr(args, "planner_set", None))
+        PlannerSettings.from_dict(planner)          # a bad key or value stops here, not in 600 runs
+    except (ValueError, TypeError) as exc:
+        log.error("bench safety: --set: %s", exc)
+        return 2
     t0 = time.monotonic()
-    rows, records = run_campaign(args.encounters, alphas, out_dir=args.out, seed0=args.seed0, templates=templates,
-                                 speedup=args.speedup, timeout_s=args.timeout_s, jobs=args.jobs,
-                                 max_runs=args.max_runs, progress=not args.no_progress,
-                                 record_failures=not args.no_record)
+    try:
+        rows, records = run_campaign(args.encounters, alphas, out_dir=args.out, seed0=args.seed0, templates=templates,
+                                     speedup=args.speedup, timeout_s=args.timeout_s, jobs=args.jobs,
+                                     max_runs=args.max_runs, progress=not args.no_progress,
+                                     record_failures=not args.no_record, planner=planner)
+    except ValueError as exc:
+        log.error("bench safety: %s", exc)
+        return 2
     wall = time.monotonic() - t0
     cmd = (f"asv-autonomy bench safety -n {args.encounters} --alphas {','.join(f'{a:g}' for a in alphas if a != BASELINE_ALPHA)}"
-           f" --speedup {args.speedup:g} --jobs {args.jobs}")
+           f" --speedup {args.speedup:g} --jobs {args.jobs}"
+           + "".join(f" --set planner.{k}={json.dumps(v)}" for k, v in planner.items()))
     meta = {"encounters": args.encounters, "templates": templates, "speedup": args.speedup,
-            "timeout_s": args.timeout_s, "command": cmd}
+            "timeout_s": args.timeout_s, "command": cmd, "planner": planner}
     md = markdown(rows, records, alphas, meta)
     total = len(tasks_for(args.encounters, alphas, args.seed0, templates, args.speedup, args.timeout_s))
     wall_sum = sum(r.get("wall_s") or 0 for r in records)

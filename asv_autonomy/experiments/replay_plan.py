@@ -238,22 +238,6 @@ def replay_point(path: str | Path, at_s: float, *, speedup: float | None = None,
     return ReplayPoint(float(at_s), header, cfg, scenario, snap, followed, followed_msg, next_msg, fed, sim_of_utc)
 
 
-def parse_overrides(items: list[str]) -> dict:
-    """``planner.KEY=VALUE`` (or ``KEY=VALUE``) -> {KEY: value}; the value is read as TOML."""
-    import tomllib
-    out = {}
-    for item in items or ():
-        key, sep, value = item.partition("=")
-        key = key.strip().removeprefix("planner.")
-        if not sep or not key:
-            raise ReplayError(f"--set {item!r}: expected planner.KEY=VALUE")
-        try:
-            out[key] = tomllib.loads(f"v = {value.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[key] = value.strip()           # a bare word: a string
-    return out
-
-
 def describe(point: ReplayPoint) -> list[str]:
     """Lines on the world at T: own ship, goal, each target's range and closest approach."""
     s = point.snapshot
@@ -294,6 +278,7 @@ def run(args) -> int:
     if args.at_s is None:
         print("error: a recording needs --at T (simulated seconds into the run, the node log's t)", file=sys.stderr)
         return 2
+    from ..planning.settings import parse_overrides
     try:
         overrides = parse_overrides(args.set)
         for name, value in (("alpha", args.alpha), ("beta", args.beta), ("iterations", args.iterations),
@@ -324,6 +309,13 @@ def run(args) -> int:
         print(f"the node's next plan: {n.plan_id} ({n.trigger}) made at t={point.sim_s_of_utc(n.snapshot_utc_s):.1f} s")
     st = urgent_settings if args.urgent else settings
     seed = int(cfg.replan.seed) if args.seed is None else int(args.seed)
+    # The planner's budgets are wall-clock: a first plan in a fresh process also loads the
+    # compiled kernels it needs (seconds on a cold cache) and would be cut short by its own
+    # budgets.  The node plans warm (the demo warms it up): so plan once here first.
+    try:
+        pipeline.plan(snap, st, risk, seed=seed + 1, plan_id="warm-up")
+    except PlanningError:
+        pass
     try:
         p = pipeline.plan(snap, st, risk, seed=seed, plan_id=f"replay-{args.at_s:g}", keep_tree=not args.no_png)
     except PlanningError as exc:

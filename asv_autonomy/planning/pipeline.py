@@ -560,6 +560,7 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
     """
     make_term = termination_factory or (lambda st: Termination.from_settings(st, clock))
     t_begin = clock()
+    deadline_at = None if settings.deadline_s is None else t_begin + float(settings.deadline_s)
     slow = settings.with_(max_time_s=min(settings.max_time_s, settings.slow_max_time_s),
                           time_budget_s=min(settings.time_budget_s, settings.slow_max_time_s))
     # Already slowed for traffic (the followed plan was a slow one): cruise speed is likely still
@@ -569,31 +570,41 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
         cruise = slow if slowed else settings
         return _plan_at_speed(snapshot, cruise, risk, seed, (lambda cap_s=None: termination) if termination else
                               (lambda cap_s=None: make_term(_capped(cruise, cap_s))), plan_id, clock, keep_tree,
-                              1.0, t_begin)
+                              1.0, t_begin, deadline_at)
     except PlanningError as exc:
         if exc.code not in SPEED_LADDER_CODES or not snapshot.targets or not settings.speed_fractions:
             raise
         first = exc
+    tried = []
     for fraction in settings.speed_fractions:
+        if deadline_at is not None and clock() >= deadline_at:
+            break
+        tried.append(fraction)
         try:
             return _plan_at_speed(at_speed_fraction(snapshot, fraction), slow, risk, seed,
                                   lambda cap_s=None: make_term(_capped(slow, cap_s)),
-                                  plan_id, clock, keep_tree, fraction, t_begin)
+                                  plan_id, clock, keep_tree, fraction, t_begin, deadline_at)
         except PlanningError as exc:
             if exc.code not in SPEED_LADDER_CODES:
                 raise
-    raise PlanningError(first.code, first.message + " (also at "
-                        + ", ".join(f"{f:g}" for f in settings.speed_fractions) + " x cruise speed)")
+    also = f" (also at {', '.join(f'{f:g}' for f in tried)} x cruise speed)" if tried else ""
+    if len(tried) < len(settings.speed_fractions):
+        rest = ", ".join(f"{f:g}" for f in settings.speed_fractions[len(tried):])
+        also += f" (no time left for {rest} x cruise speed"
+        also += ")" if "planner.deadline_s" in first.message else f": planner.deadline_s = {settings.deadline_s:g} s)"
+    raise PlanningError(first.code, first.message + also)
 
 
 def _capped(settings: PlannerSettings, max_time_s: float | None) -> PlannerSettings:
     if max_time_s is None or max_time_s >= settings.max_time_s:
         return settings
-    return settings.with_(max_time_s=float(max_time_s))
+    # the soft budget too: a termination never stops before it (Termination.from_settings)
+    return settings.with_(max_time_s=float(max_time_s), time_budget_s=min(settings.time_budget_s, float(max_time_s)))
 
 
 def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, seed: int, make_term,
-                   plan_id, clock, keep_tree: bool, speed_fraction: float, t_begin: float) -> Plan:
+                   plan_id, clock, keep_tree: bool, speed_fraction: float, t_begin: float,
+                   deadline_at: float | None = None) -> Plan:
     prep = prepare_problem(snapshot, settings, risk)
     if speed_fraction == 1.0:
         t_begin = clock()   # after preparation: a one-off JIT compile is not planning time
@@ -605,6 +616,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     side_released = False
     cone_released = False
     circle_released = False
+    out_of_time = False
     while True:
         planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
         # made after preparation: the compile does not eat the budget.  A try under a rule-of-the-
@@ -612,9 +624,16 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # a rule that closes every way (no room astern of the crosser), or a circle no path fits,
         # must not cost the full max_time_s before the try without it (the result would be stale).
         capped = (side_rule and not side_released) or prep.cfg.corner_radius_m > 0.0
-        result = planner.solve(make_term(settings.slow_max_time_s if capped else None))
+        cap = settings.slow_max_time_s if capped else None
+        if deadline_at is not None:       # what is left of the plan's deadline (a few ms at least)
+            left = max(deadline_at - clock(), 0.005)
+            cap = left if cap is None else min(cap, left)
+        result = planner.solve(make_term(cap))
         kept = _reference_candidate(snapshot, prep, settings, rng)      # (path, J) of the path being followed
         if result.solved or kept is not None:
+            break
+        if deadline_at is not None and clock() >= deadline_at:
+            out_of_time = True
             break
         if (side_kept or side_rule) and not side_released:
             prep, side_released = free_prep, True
@@ -632,8 +651,9 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
             break
     if not result.solved and kept is None:
         boxed = " - the tree stopped growing (planner.stall_iterations)" if planner.stalled else ""
+        late = f"; out of time (planner.deadline_s = {settings.deadline_s:g} s)" if out_of_time else ""
         raise PlanningError("no_solution", f"no valid path to the goal after {result.iterations} iterations "
-                            f"({result.tree_size} nodes{boxed}); the goal may be blocked by traffic or too tight")
+                            f"({result.tree_size} nodes{boxed}); the goal may be blocked by traffic or too tight{late}")
     j_ref = math.inf
     if result.solved:
         raw_path = result.path_enu_m

@@ -27,6 +27,14 @@ class PlannerSettings:
     # Without a solution, stop once this many iterations in a row have added no node: the tree
     # is boxed in (a start hemmed in by traffic) and more samples will not free it.  0 = off.
     stall_iterations: int = 3000
+    # One plan's whole search - the cruise try and its retries (a released side, start cone or
+    # turning circle), then each speed-ladder try - stops this many wall seconds after it began:
+    # each try gets at most what is left, and no try starts after it.  Without it a plan that
+    # finds nothing at cruise speed may search several max_time_s / slow_max_time_s caps in a row
+    # (safety campaign 17, channel-8@0.2: 1.9 s for one plan at a 0.5 s cap, its snapshot 15 s
+    # simulated old when it came).  A node sets it from how old a result may be (its
+    # max_result_age_s); None = off.
+    deadline_s: float | None = None
     # Tree growth.
     step_m: float = 8.0               # steer: longest new edge
     goal_bias: float = 0.05           # probability of sampling the goal point
@@ -150,6 +158,8 @@ class PlannerSettings:
             bad("refine_iterations", "must be >= 0")
         if self.stall_iterations < 0:
             bad("stall_iterations", "must be >= 0 (0 = off)")
+        if self.deadline_s is not None and not self.deadline_s > 0:
+            bad("deadline_s", f"must be > 0 seconds (or absent: off), got {self.deadline_s!r}")
         if self.hard_risk_limit is not None and not 0 < self.hard_risk_limit <= 2.0:
             bad("hard_risk_limit", "must be in (0, 2]")
         fr = self.speed_fractions
@@ -187,3 +197,21 @@ class PlannerSettings:
 
     def with_(self, **kw) -> "PlannerSettings":
         return replace(self, **kw)
+
+
+def parse_overrides(items) -> dict:
+    """``planner.KEY=VALUE`` (or ``KEY=VALUE``) items of a command line -> {KEY: value}, the value
+    read as TOML (``0.5``, ``true``, ``[0.6, 0.35]``; a bare word is a string).  Raises ValueError
+    on an item without ``=``; the keys are checked where the settings are built."""
+    import tomllib
+    out = {}
+    for item in items or ():
+        key, sep, value = str(item).partition("=")
+        key = key.strip().removeprefix("planner.")
+        if not sep or not key:
+            raise ValueError(f"--set {item!r}: expected planner.KEY=VALUE")
+        try:
+            out[key] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = value.strip()
+    return out
