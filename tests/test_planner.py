@@ -357,8 +357,8 @@ def test_the_time_to_fail_benchmark_times_two_failing_arms(risk):
 
 def test_a_plan_deadline_bounds_the_whole_search_retries_and_speed_ladder_included(risk, scenes, monkeypatch):
     """planner.deadline_s: on a start no path leaves, the cruise try's retries and the speed
-    ladder's tries each get only what is left of one deadline, and none starts after it; the
-    error says so.  A fake clock (1 ms per reading) makes it exact."""
+    ladder's tries each get only what is left of one deadline (the cruise try half of it), and
+    none starts after it; the error says so.  A fake clock (1 ms per reading) makes it exact."""
     from asv_autonomy.experiments.bench_planner import boxed_in_snapshot
     from asv_autonomy.planning import rrt_star
     sc = scenes["open_water"]
@@ -387,7 +387,9 @@ def test_a_plan_deadline_bounds_the_whole_search_retries_and_speed_ladder_includ
         plan(snap, st.with_(deadline_s=0.2), risk, seed=1, clock=clock)
     msg = bounded.value.message
     assert bounded.value.code == "no_solution" and "planner.deadline_s = 0.2 s" in msg and "out of time" in msg
-    assert len(solves) == 1 and solves[0] <= 0.2           # the first try got what was left, no retry
+    # among traffic the cruise try gets half the deadline (no retry after it), the ladder the rest
+    assert solves[0] <= 0.1 + 1e-9 and 2 <= len(solves) <= 3 and sum(solves) <= 0.2 + 0.01
+    assert "also at 0.6" in msg and "no time left for 0.35" in msg
     assert clock.t < 0.2 + 0.05                             # and the plan ended at its deadline
     with pytest.raises(ValueError, match="planner.deadline_s"):
         PlannerSettings(deadline_s=0.0)

@@ -538,6 +538,8 @@ def fitted_schedule(traj: Trajectory) -> tuple[float, float]:
 
 # Failures a slower speed can cure: every route meets traffic at cruise speed.
 SPEED_LADDER_CODES = frozenset({"no_solution", "smoothing_failed"})
+# With planner.deadline_s among traffic: the cruise try's share of the deadline (the rest: the ladder).
+CRUISE_DEADLINE_SHARE = 0.5
 
 
 def at_speed_fraction(snapshot: WorldSnapshot, fraction: float) -> WorldSnapshot:
@@ -561,6 +563,11 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
     make_term = termination_factory or (lambda st: Termination.from_settings(st, clock))
     t_begin = clock()
     deadline_at = None if settings.deadline_s is None else t_begin + float(settings.deadline_s)
+    ladder = bool(snapshot.targets) and bool(settings.speed_fractions)
+    # among traffic the cruise try and its retries get part of the deadline: the rest is the
+    # speed ladder's, or a cruise search that finds nothing would leave no time to slow down
+    cruise_deadline_at = deadline_at if deadline_at is None or not ladder else \
+        t_begin + CRUISE_DEADLINE_SHARE * float(settings.deadline_s)
     slow = settings.with_(max_time_s=min(settings.max_time_s, settings.slow_max_time_s),
                           time_budget_s=min(settings.time_budget_s, settings.slow_max_time_s))
     # Already slowed for traffic (the followed plan was a slow one): cruise speed is likely still
@@ -570,9 +577,9 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
         cruise = slow if slowed else settings
         return _plan_at_speed(snapshot, cruise, risk, seed, (lambda cap_s=None: termination) if termination else
                               (lambda cap_s=None: make_term(_capped(cruise, cap_s))), plan_id, clock, keep_tree,
-                              1.0, t_begin, deadline_at)
+                              1.0, t_begin, cruise_deadline_at)
     except PlanningError as exc:
-        if exc.code not in SPEED_LADDER_CODES or not snapshot.targets or not settings.speed_fractions:
+        if exc.code not in SPEED_LADDER_CODES or not ladder:
             raise
         first = exc
     tried = []
