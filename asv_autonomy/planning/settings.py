@@ -32,8 +32,10 @@ class PlannerSettings:
     # each try gets at most what is left, and no try starts after it.  Without it a plan that
     # finds nothing at cruise speed may search several max_time_s / slow_max_time_s caps in a row
     # (safety campaign 17, channel-8@0.2: 1.9 s for one plan at a 0.5 s cap, its snapshot 15 s
-    # simulated old when it came).  A node sets it from how old a result may be (its
-    # max_result_age_s); None = off.
+    # simulated old when it came).  Set it from how old a result may be (the node's
+    # max_result_age_s, in wall seconds).  None = off: in safety campaign 18 (75 hard encounters,
+    # side by side) 0.75 s at speed-up 8 bounded the longest plan (753 ms against 1807 ms) but
+    # did not reduce holds or violations (1 against 0) and slowed more plans (30 against 8).
     deadline_s: float | None = None
     # Tree growth.
     step_m: float = 8.0               # steer: longest new edge
