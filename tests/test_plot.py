@@ -110,6 +110,34 @@ def test_recording_figure_at_a_time(tmp_path, harbour):
     assert "plan plan-0003" in check_outputs(out_end)
 
 
+def test_a_demo_recording_is_drawn_at_a_simulated_time(tmp_path, harbour, capsys):
+    """--sim-at T: the moment T simulated seconds into the demo run (the node log's t=), from the
+    header's clock epoch and speed-up; a recording that cannot say is a clean error."""
+    sv = SyntheticVessel(harbour)
+    clock = [0.0]
+    path = tmp_path / "demo.jsonl.gz"
+    epoch = sv.t0_utc_s - 1.0           # the demo's clock started 1 s before the recording
+    rec = Recorder(path, clock=lambda: clock[0], wall=lambda: sv.t0_utc_s + clock[0],
+                   meta={"scenario": "harbour", "vessel_id": "asv1", "speedup": 4.0, "clock_epoch_utc_s": epoch})
+    for t in range(0, 31, 2):
+        clock[0] = float(t)
+        for k, pl, e in sv.samples(float(t), risk=t % 10 == 0):
+            rec.tap("data", k, "put", pl, e)
+    rec.close()
+    out = tmp_path / "sim"
+    assert plot.main(args(path, out, sim_at=58.0)) == 0
+    svg = check_outputs(out)
+    # simulated 58 s = wall epoch + 14.5 s = 13.5 s into the recording
+    assert "t = 13.5 s (simulated 58.0 s)" in svg
+    state, _ = plot.state_from_recording(path, harbour, at_s=13.5)
+    assert len(state.snapshot()["live"]["vessels"]["asv1"]["trail"]) == 7     # samples at 0 .. 12 s
+    bare = tmp_path / "bare.jsonl"
+    r2 = Recorder(bare, meta={"scenario": "harbour"})
+    r2.close()
+    assert plot.main(args(bare, tmp_path / "b", sim_at=10.0)) == 2
+    assert "speed-up" in capsys.readouterr().err
+
+
 def test_a_recording_that_names_its_scenario_is_drawn_with_the_chart(tmp_path, harbour):
     sv = SyntheticVessel(harbour)
     clock = [0.0]

@@ -247,7 +247,7 @@ def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None
             f"{k} = {json.dumps(v)}" for k, v in planner.items())
     if rec.get("recording"):
         comment += (f"\nthe failing run as it happened: {rec['recording']} (a rerun plans afresh and may pass); "
-                    f"asv-autonomy plot {rec['recording']} --at S (wall seconds since the recording started)\n"
+                    f"asv-autonomy plot {rec['recording']} --sim-at T\n"
                     f"re-plan its moment T (simulated s, the log's t=): asv-autonomy plan {rec['recording']} --at T")
     if rec.get("node_log"):
         comment += f"\nthe node's log of that run (INFO, stamped with simulated time t= and utc= as in the recording): {rec['node_log']}"

@@ -40,6 +40,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--layer", choices=LAYERS, default="hazard", help="risk layer (default hazard = P(col)+P(gr))")
     p.add_argument("--vessel", help="vessel id in a recording (default: the first)")
     p.add_argument("--at", type=float, metavar="S", help="recording: seconds from its start (default: the end)")
+    p.add_argument("--sim-at", type=float, metavar="T", help="recording of a demo run: at simulated time T of the "
+                   "run instead (the node log's t=, what `plan RUN --at T` takes)")
     p.add_argument("--alpha", type=float, help="scenario: planner alpha (default from the scenario)")
     p.add_argument("--seed", type=int, default=0, help="scenario: planner seed (default 0)")
     p.add_argument("--tree", action="store_true", help="scenario: draw the RA-RRT* tree")
@@ -418,7 +420,14 @@ def main(args) -> int:
         if _is_recording(src):
             if scenario is None:
                 scenario = _recorded_scenario(src)
-            state, at = state_from_recording(src, scenario, args.at, [vid] if vid else None)
+            at_s, sim_note = args.at, ""
+            if getattr(args, "sim_at", None) is not None:
+                from ..monitor.record import read_recording
+                from .replay_plan import recording_t_of_sim_s
+                header, records = read_recording(src)
+                at_s = recording_t_of_sim_s(header, records, args.sim_at, vid)
+                sim_note = f" (simulated {args.sim_at:.1f} s)"
+            state, at = state_from_recording(src, scenario, at_s, [vid] if vid else None)
             vids = state.vessel_ids()
             if not vids:
                 sys.stderr.write(f"plot: {src}: no vessel in the recording\n")
@@ -426,7 +435,7 @@ def main(args) -> int:
             vid = vid or vids[0]
             name = src.name.split(".")[0]
             snap = state.snapshot()
-            snap_title = f"{src.name} at t = {at:.1f} s"
+            snap_title = f"{src.name} at t = {at:.1f} s{sim_note}"
         elif src.suffix == ".json":
             state = state_from_files(src, args.risk, scenario)
             snap = state.snapshot()

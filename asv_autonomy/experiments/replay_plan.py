@@ -106,6 +106,18 @@ def clock_epoch_utc_s(header: dict, records: list[dict], ownship_key: str, speed
     return float(np.median(est))
 
 
+def recording_t_of_sim_s(header: dict, records: list[dict], sim_s: float, vessel_id: str | None = None) -> float:
+    """A recording's ``t`` (wall seconds since it started) of simulated time ``sim_s`` of the demo
+    run it recorded: the sample that arrived then (``plot --sim-at``)."""
+    if header.get("speedup") is None:
+        raise ReplayError("the recording's header does not say the demo's speed-up (made before it was "
+                          "written there): use --at S, wall seconds since the recording started")
+    ns = _header_settings({"scenario": "", "vessel_id": vessel_id or header.get("vessel_id", ""), **header},
+                          None, None, None)
+    epoch = clock_epoch_utc_s(header, records, keys.ownship_state(ns.vessel_id), ns.speedup)
+    return epoch + float(sim_s) / ns.speedup - float(header.get("started_utc_s", 0.0))
+
+
 def node_config_for(ns: argparse.Namespace, scenario, planner_overrides: dict | None = None):
     """The demo node's configuration (demo._node_config), without its MAVLink link, with
     ``planner_overrides`` applied and validated as the node validates its own."""
