@@ -261,3 +261,34 @@ def test_a_side_is_released_when_no_path_keeps_it():
     p = plan(replace(snap, reference_sides=east), st, load_risk_model(), seed=0)
     assert p.extra["side_released"] and p.extra["side_kept"] == ()
     assert {s.track_id: s.side for s in p.extra["passing_sides"]}.get("h") == -1
+
+
+def test_a_try_held_to_a_side_is_not_cut_by_the_stall_rule(monkeypatch):
+    """The stall rule (planner.stall_iterations) ends a tree that stopped growing - for a start no
+    edge leaves.  A try held to a kept side that stalls would release the side and the boat turn
+    the other way, so that try runs without it; the free try after a release keeps it."""
+    from asv_autonomy.planning import pipeline, rrt_star
+    from asv_autonomy.planning.settings import PlannerSettings
+    from asv_autonomy.risk.model import load_risk_model
+    from asv_autonomy.scenario import load_scenario
+    from asv_autonomy.world.snapshot import OwnShipState
+    sc = load_scenario("channel")
+    head_on = TargetState("h", 108.0, 170.0, 1.0, math.pi, 0.0, 6.0, 2.0)
+    snap = sc.snapshot(0.0).with_ownship(OwnShipState(100.0, 20.0, 0.0, 2.0, None, 0.0)).with_targets([head_on])
+    east = path_sides(np.array([(100.0, 20.0), (100.0, 60.0), (125.0, 100.0), (125.0, 180.0), (100.0, 220.0)]),
+                      0.0, 2.5, (head_on,), 6.0)
+    seen = []
+    real_init = rrt_star.RARRTStar.__init__
+
+    def recording(self, problem, checker, objective, sampler, settings, seed):
+        seen.append(settings.stall_iterations)
+        real_init(self, problem, checker, objective, sampler, settings, seed)
+    monkeypatch.setattr(rrt_star.RARRTStar, "__init__", recording)
+    st = PlannerSettings.from_dict(sc.planner, alpha=0.5, iterations=1500, max_iterations=1500,
+                                   time_budget_s=60.0, max_time_s=60.0, slow_max_time_s=60.0, stall_iterations=500)
+    p = pipeline.plan(replace(snap, reference_sides=east), st, load_risk_model(), seed=0)
+    assert p.extra["side_released"]                     # the kept side is on land now (the test above)
+    assert seen[0] == 0 and seen[1] == 500              # held try: no stall rule; the free try: the rule
+    seen.clear()
+    pipeline.plan(snap, st, load_risk_model(), seed=0)  # no side to hold: the rule from the first try
+    assert seen[0] == 500

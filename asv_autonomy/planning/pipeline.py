@@ -625,7 +625,13 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     circle_released = False
     out_of_time = False
     while True:
-        planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler, settings, seed)
+        # The stall rule is for a start no edge leaves; a try held to a side (kept or by rule)
+        # that stalls would release the side, and the free try then takes the other one: the boat
+        # turns the other way (campaign 17's channel-23@0.5 flipped sides four times in 27 s;
+        # replayed at t = 53.7 s, 2 of 12 seeds released its kept side with the rule, 0 without).
+        sided = bool(side_kept or side_rule) and not side_released
+        planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler,
+                            settings.with_(stall_iterations=0) if sided else settings, seed)
         # made after preparation: the compile does not eat the budget.  A try under a rule-of-the-
         # road side or the turning circle searches for its first path no longer than a slow try:
         # a rule that closes every way (no room astern of the crosser), or a circle no path fits,
