@@ -25,7 +25,8 @@ class PlannerSettings:
     max_iterations: int = 20000
     max_time_s: float = 2.0
     # Without a solution, stop once this many iterations in a row have added no node: the tree
-    # is boxed in (a start hemmed in by traffic) and more samples will not free it.  0 = off.
+    # is boxed in (a start hemmed in by traffic) and more samples will not free it.  Not in a try
+    # held to a passing side: there stalling released the side (safety campaign 19).  0 = off.
     stall_iterations: int = 3000
     # One plan's whole search - the cruise try and its retries (a released side, start cone or
     # turning circle), then each speed-ladder try - stops this many wall seconds after it began:
