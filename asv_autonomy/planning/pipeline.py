@@ -624,6 +624,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     cone_released = False
     circle_released = False
     out_of_time = False
+    kept_retries = 0
     while True:
         # The stall rule is for a start no edge leaves; a try held to a side (kept or by rule)
         # that stalls would release the side, and the free try then takes the other one: the boat
@@ -631,7 +632,8 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # replayed at t = 53.7 s, 2 of 12 seeds released its kept side with the rule, 0 without).
         sided = bool(side_kept or side_rule) and not side_released
         planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler,
-                            settings.with_(stall_iterations=0) if sided else settings, seed)
+                            settings.with_(stall_iterations=0) if sided else settings,
+                            seed + 104729 * kept_retries)
         # made after preparation: the compile does not eat the budget.  A try under a rule-of-the-
         # road side or the turning circle searches for its first path no longer than a slow try:
         # a rule that closes every way (no room astern of the crosser), or a circle no path fits,
@@ -649,6 +651,9 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
             out_of_time = True
             break
         if (side_kept or side_rule) and not side_released:
+            if side_kept and kept_retries < int(settings.kept_side_retries):
+                kept_retries += 1      # another search (another seed) on the kept side before giving it up
+                continue
             prep, side_released = free_prep, True
         elif not cone_released and prep.escaping.any() and prep.cfg.start_cone_cos >= -1.0:
             # Inside a target's swept domain, a way out that starts with a turn the boat cannot
@@ -749,7 +754,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
                "passing_sides": sides, "side_kept": () if side_released else side_kept,
                "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),
-               "side_released": side_released, "start_cone_released": cone_released, "turning_circle_released": circle_released,
+               "side_released": side_released, "kept_side_retries": kept_retries, "start_cone_released": cone_released, "turning_circle_released": circle_released,
                "escape_window_s": escape_window_for(prep.problem, settings, startup_lag_s(
                    snapshot.ownship.speed_mps, snapshot.limits)), "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},

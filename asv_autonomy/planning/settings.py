@@ -101,6 +101,11 @@ class PlannerSettings:
     # ... and keeps, round each target, the side the plan being followed passes it on (ahead /
     # astern, port / starboard; planning.passing) while any path on that side is valid.
     keep_passing_side: bool = True
+    # ... and, when no path on the kept side is found, searches it this many more times (other
+    # seeds) before releasing it: replaying safety campaign 19's channel-2 at two of its three
+    # releases, only 1-2 of 12 seeds released the side - most flips were an unlucky search while
+    # the side was still open.  Each retry is a full try where the side is really closed.  0 = off.
+    kept_side_retries: int = 0
     # ... and, round a target no followed plan has a side for yet, the side the rules of the road
     # give (planning.passing.colreg_sides): a vessel crossing from starboard is passed astern.
     # Released like a kept side when no path on it is valid.
@@ -159,6 +164,8 @@ class PlannerSettings:
             bad("schedule_passes", "must be >= 0")
         if self.refine_iterations < 0:
             bad("refine_iterations", "must be >= 0")
+        if self.kept_side_retries < 0:
+            bad("kept_side_retries", "must be >= 0 (0 = off)")
         if self.stall_iterations < 0:
             bad("stall_iterations", "must be >= 0 (0 = off)")
         if self.deadline_s is not None and not self.deadline_s > 0:
@@ -193,7 +200,8 @@ class PlannerSettings:
         if unknown:
             raise ValueError(f"planner.{unknown[0]}: unknown setting (known: {', '.join(sorted(known))})")
         merged = {**data, **{k: v for k, v in overrides.items() if v is not None}}
-        for k in ("iterations", "max_iterations", "refine_iterations", "schedule_passes", "stall_iterations"):
+        for k in ("iterations", "max_iterations", "refine_iterations", "schedule_passes", "stall_iterations",
+                  "kept_side_retries"):
             if k in merged and isinstance(merged[k], float) and merged[k].is_integer():
                 merged[k] = int(merged[k])
         return cls(**merged)
