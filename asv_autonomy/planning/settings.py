@@ -104,7 +104,9 @@ class PlannerSettings:
     # ... and, when no path on the kept side is found, searches it this many more times (other
     # seeds) before releasing it: replaying safety campaign 19's channel-2 at two of its three
     # releases, only 1-2 of 12 seeds released the side - most flips were an unlucky search while
-    # the side was still open.  Each retry is a full try where the side is really closed.  0 = off.
+    # the side was still open.  Each retry is a full try where the side is really closed.  0 = off:
+    # in safety campaign 20 (75 hard encounters, side by side) 1 retry gave fewer planning failures
+    # (17 against 23), holds (17 against 22) and discards, and the same violations (2 and 2).
     kept_side_retries: int = 0
     # ... and, round a target no followed plan has a side for yet, the side the rules of the road
     # give (planning.passing.colreg_sides): a vessel crossing from starboard is passed astern.
