@@ -248,13 +248,7 @@ def test_a_side_is_released_when_no_path_keeps_it():
     from asv_autonomy.planning.pipeline import plan
     from asv_autonomy.planning.settings import PlannerSettings
     from asv_autonomy.risk.model import load_risk_model
-    from asv_autonomy.scenario import load_scenario
-    from asv_autonomy.world.snapshot import OwnShipState
-    sc = load_scenario("channel")
-    head_on = TargetState("h", 108.0, 170.0, 1.0, math.pi, 0.0, 6.0, 2.0)
-    snap = sc.snapshot(0.0).with_ownship(OwnShipState(100.0, 20.0, 0.0, 2.0, None, 0.0)).with_targets([head_on])
-    east = path_sides(np.array([(100.0, 20.0), (100.0, 60.0), (125.0, 100.0), (125.0, 180.0), (100.0, 220.0)]),
-                      0.0, 2.5, (head_on,), 6.0)
+    sc, snap, east = _head_on_in_the_narrows_with_a_closed_side()
     assert [s.side for s in east] == [1]
     st = PlannerSettings.from_dict(sc.planner, alpha=0.5, iterations=1500, max_iterations=1500,
                                    time_budget_s=60.0, max_time_s=60.0, slow_max_time_s=60.0)
@@ -270,13 +264,7 @@ def test_a_try_held_to_a_side_is_not_cut_by_the_stall_rule(monkeypatch):
     from asv_autonomy.planning import pipeline, rrt_star
     from asv_autonomy.planning.settings import PlannerSettings
     from asv_autonomy.risk.model import load_risk_model
-    from asv_autonomy.scenario import load_scenario
-    from asv_autonomy.world.snapshot import OwnShipState
-    sc = load_scenario("channel")
-    head_on = TargetState("h", 108.0, 170.0, 1.0, math.pi, 0.0, 6.0, 2.0)
-    snap = sc.snapshot(0.0).with_ownship(OwnShipState(100.0, 20.0, 0.0, 2.0, None, 0.0)).with_targets([head_on])
-    east = path_sides(np.array([(100.0, 20.0), (100.0, 60.0), (125.0, 100.0), (125.0, 180.0), (100.0, 220.0)]),
-                      0.0, 2.5, (head_on,), 6.0)
+    sc, snap, east = _head_on_in_the_narrows_with_a_closed_side()
     seen = []
     real_init = rrt_star.RARRTStar.__init__
 
@@ -300,13 +288,7 @@ def test_kept_side_retries_search_the_kept_side_again_before_releasing_it(monkey
     from asv_autonomy.planning import pipeline, rrt_star
     from asv_autonomy.planning.settings import PlannerSettings
     from asv_autonomy.risk.model import load_risk_model
-    from asv_autonomy.scenario import load_scenario
-    from asv_autonomy.world.snapshot import OwnShipState
-    sc = load_scenario("channel")
-    head_on = TargetState("h", 108.0, 170.0, 1.0, math.pi, 0.0, 6.0, 2.0)
-    snap = sc.snapshot(0.0).with_ownship(OwnShipState(100.0, 20.0, 0.0, 2.0, None, 0.0)).with_targets([head_on])
-    east = path_sides(np.array([(100.0, 20.0), (100.0, 60.0), (125.0, 100.0), (125.0, 180.0), (100.0, 220.0)]),
-                      0.0, 2.5, (head_on,), 6.0)
+    sc, snap, east = _head_on_in_the_narrows_with_a_closed_side()
     seeds = []
     real_init = rrt_star.RARRTStar.__init__
 
@@ -327,3 +309,16 @@ def test_kept_side_retries_search_the_kept_side_again_before_releasing_it(monkey
     assert {s.track_id: s.side for s in p.extra["passing_sides"]}.get("h") == -1
     with pytest.raises(ValueError, match="kept_side_retries"):
         PlannerSettings(kept_side_retries=-1)
+
+
+def _head_on_in_the_narrows_with_a_closed_side():
+    """The channel, a boat met head-on in the narrows, and a followed plan's side (passing it east
+    of it) that is on land now: (scenario, snapshot, the side)."""
+    from asv_autonomy.scenario import load_scenario
+    from asv_autonomy.world.snapshot import OwnShipState
+    sc = load_scenario("channel")
+    head_on = TargetState("h", 108.0, 170.0, 1.0, math.pi, 0.0, 6.0, 2.0)
+    snap = sc.snapshot(0.0).with_ownship(OwnShipState(100.0, 20.0, 0.0, 2.0, None, 0.0)).with_targets([head_on])
+    east = path_sides(np.array([(100.0, 20.0), (100.0, 60.0), (125.0, 100.0), (125.0, 180.0), (100.0, 220.0)]),
+                      0.0, 2.5, (head_on,), 6.0)
+    return sc, snap, east
