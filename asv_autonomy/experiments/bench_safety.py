@@ -64,7 +64,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-record", action="store_true",
                    help="do not keep a recording of each failing run (by default every run is recorded "
                         "and a failing run's recording is kept beside its scenario file in failures/; "
-                        "replay or plot it with `asv-autonomy plot FILE.jsonl.gz --at T`)")
+                        "replay or plot it with `asv-autonomy plot FILE.jsonl.gz --sim-at T`, re-plan a moment "
+                        "of it with `asv-autonomy plan FILE.jsonl.gz --at T`)")
     p.add_argument("--set", action="append", default=[], dest="planner_set", metavar="planner.KEY=VALUE",
                    help="change one planner setting in every run (repeatable; VALUE as in TOML), e.g. "
                         "--set planner.deadline_s=0.75: an A/B pair is two campaigns side by side, "

@@ -191,10 +191,12 @@ def state_from_files(plan_path, risk_path=None, scenario=None):
     return state
 
 
-def state_from_recording(path, scenario=None, at_s=None, vessel_ids=None):
+def state_from_recording(path, scenario=None, at_s=None, vessel_ids=None, recording=None):
+    """(monitor state, time) of a recording at ``at_s`` s from its start; ``recording`` =
+    (header, records) already read from ``path``."""
     from ..monitor.record import feed, iter_until, read_recording
     from ..monitor.state import MonitorState
-    header, records = read_recording(path)
+    header, records = recording if recording is not None else read_recording(path)
     now = [float(header.get("started_utc_s", 0.0))]
     state = MonitorState(scenario=scenario, vessel_ids=vessel_ids, clock=lambda: now[0],
                          trail_points=100_000)
@@ -420,14 +422,14 @@ def main(args) -> int:
         if _is_recording(src):
             if scenario is None:
                 scenario = _recorded_scenario(src)
-            at_s, sim_note = args.at, ""
+            at_s, sim_note, recording = args.at, "", None
             if getattr(args, "sim_at", None) is not None:
                 from ..monitor.record import read_recording
                 from .replay_plan import recording_t_of_sim_s
-                header, records = read_recording(src)
-                at_s = recording_t_of_sim_s(header, records, args.sim_at, vid)
+                recording = read_recording(src)
+                at_s = recording_t_of_sim_s(*recording, args.sim_at, vid)
                 sim_note = f" (simulated {args.sim_at:.1f} s)"
-            state, at = state_from_recording(src, scenario, at_s, [vid] if vid else None)
+            state, at = state_from_recording(src, scenario, at_s, [vid] if vid else None, recording)
             vids = state.vessel_ids()
             if not vids:
                 sys.stderr.write(f"plot: {src}: no vessel in the recording\n")

@@ -52,7 +52,7 @@ class ReplayPoint:
     followed_msg: wire.PlanMsg | None
     next_msg: wire.PlanMsg | None  # the node's first plan published after at_s
     fed: dict                     # source -> samples fed; "rejected" -> node's reject counts
-    sim_s_of_utc: object          # simulated seconds of a UTC stamp (the node log's t)
+    clock_epoch_utc_s: float      # a message stamped u UTC is u - epoch simulated seconds into the run
 
 
 class _Sample:
@@ -109,13 +109,13 @@ def clock_epoch_utc_s(header: dict, records: list[dict], ownship_key: str, speed
 def recording_t_of_sim_s(header: dict, records: list[dict], sim_s: float, vessel_id: str | None = None) -> float:
     """A recording's ``t`` (wall seconds since it started) of simulated time ``sim_s`` of the demo
     run it recorded: the sample that arrived then (``plot --sim-at``)."""
-    if header.get("speedup") is None:
+    speedup = header.get("speedup")
+    if not (isinstance(speedup, (int, float)) and speedup > 0):
         raise ReplayError("the recording's header does not say the demo's speed-up (made before it was "
                           "written there): use --at S, wall seconds since the recording started")
-    ns = _header_settings({"scenario": "", "vessel_id": vessel_id or header.get("vessel_id", ""), **header},
-                          None, None, None)
-    epoch = clock_epoch_utc_s(header, records, keys.ownship_state(ns.vessel_id), ns.speedup)
-    return epoch + float(sim_s) / ns.speedup - float(header.get("started_utc_s", 0.0))
+    vid = vessel_id or header.get("vessel_id", "")
+    epoch = clock_epoch_utc_s(header, records, keys.ownship_state(vid), float(speedup))
+    return epoch + float(sim_s) / float(speedup) - float(header.get("started_utc_s", 0.0))
 
 
 def node_config_for(ns: argparse.Namespace, scenario, planner_overrides: dict | None = None):
@@ -195,7 +195,6 @@ def replay_point(path: str | Path, at_s: float, *, speedup: float | None = None,
     fed: dict = {"ownship": 0, "ais": 0, "radar": 0, "nmea": 0, "plan": 0}
     followed_msg = next_msg = None
     followed_targets: tuple = ()
-    last_utc = None
     for rec in records:
         if rec.get("ch") != "data" or rec.get("kind") != "put" or "utc" not in rec:
             continue
@@ -210,7 +209,6 @@ def replay_point(path: str | Path, at_s: float, *, speedup: float | None = None,
                 break
             continue
         wall[0] = utc
-        last_utc = utc
         raw = payload_of(rec)
         if raw is None:
             continue
@@ -227,7 +225,7 @@ def replay_point(path: str | Path, at_s: float, *, speedup: float | None = None,
                 continue
             fed["plan"] += 1
             followed_targets = node.store.targets(clock.from_utc(followed_msg.snapshot_utc_s))
-    if last_utc is None or fed["ownship"] == 0:
+    if fed["ownship"] == 0:
         raise ReplayError(f"no own-ship state recorded before t={at_s:g} s")
     wall[0] = epoch + at_s / ns.speedup          # the node's clock at T (extrapolated past the last sample)
     try:
@@ -243,11 +241,7 @@ def replay_point(path: str | Path, at_s: float, *, speedup: float | None = None,
                        reference_sides=tuple(followed.extra["passing_sides"]))
     fed["rejected"] = dict(node.rejected)
     node.vehicle.close()
-
-    def sim_of_utc(u: float) -> float:
-        return u - epoch
-
-    return ReplayPoint(float(at_s), header, cfg, scenario, snap, followed, followed_msg, next_msg, fed, sim_of_utc)
+    return ReplayPoint(float(at_s), header, cfg, scenario, snap, followed, followed_msg, next_msg, fed, epoch)
 
 
 def describe(point: ReplayPoint) -> list[str]:
@@ -257,15 +251,13 @@ def describe(point: ReplayPoint) -> list[str]:
     lines = [f"t={point.at_s:.1f} s: own ship ({o.east_m:.1f}, {o.north_m:.1f}) m, {o.speed_mps:.2f} m/s, "
              f"heading {math.degrees(o.heading_rad) % 360:.0f} deg; goal ({s.goal.east_m:.0f}, "
              f"{s.goal.north_m:.0f}) m; safety radius {s.limits.safety_radius_m:g} m"]
+    from ..world.tracks import cpa
     ve, vn = o.velocity_mps
     for t in s.targets:
-        te, tn = t.speed_mps * math.sin(t.course_rad), t.speed_mps * math.cos(t.course_rad)   # course from north
-        dt = s.stamp_s - t.stamp_s                 # a track is as old as its last report
-        de, dn = t.east_m + te * dt - o.east_m, t.north_m + tn * dt - o.north_m
-        rve, rvn = te - ve, tn - vn
-        v2 = rve * rve + rvn * rvn
-        tcpa = max(0.0, -(de * rve + dn * rvn) / v2) if v2 > 1e-9 else 0.0
-        dcpa = math.hypot(de + rve * tcpa, dn + rvn * tcpa)
+        te, tn = t.velocity_mps
+        e, n = t.position_at(s.stamp_s)            # a track is as old as its last report
+        de, dn = float(e) - o.east_m, float(n) - o.north_m
+        tcpa, dcpa = (float(x) for x in cpa(de, dn, te - ve, tn - vn))
         lines.append(f"  {t.track_id}: range {math.hypot(de, dn):.1f} m, {t.speed_mps:.2f} m/s course "
                      f"{math.degrees(t.course_rad) % 360:.0f} deg, "
                      f"DCPA {dcpa:.1f} m in {tcpa:.1f} s (constant velocity)"
@@ -280,6 +272,7 @@ def describe(point: ReplayPoint) -> list[str]:
 def run(args) -> int:
     """`asv-autonomy plan RECORDING --at T`; returns the exit code."""
     import sys
+    from ..node.app import plan_checker
     from ..node.config import planner_settings
     from ..planning import pipeline
     from ..planning.cli import write_plan_files
@@ -308,9 +301,8 @@ def run(args) -> int:
     snap, cfg = point.snapshot, point.config
     if point.followed is not None:
         f = point.followed
-        chk = pipeline.check_plan(f, snap, risk, settings, from_time_s=snap.stamp_s,
-                                  target_horizon_s=cfg.replan.check_horizon_s, as_sailed=cfg.replan.check_as_sailed)
-        made = point.sim_s_of_utc(point.followed_msg.snapshot_utc_s)
+        chk = plan_checker(cfg, risk, settings)(f, snap, snap.stamp_s)
+        made = point.followed_msg.snapshot_utc_s - point.clock_epoch_utc_s
         verdict = "still valid" if chk.valid else f"INVALID: {chk.reason}"
         print(f"followed plan {f.plan_id} (made at t={made:.1f} s, speed fraction {f.speed_fraction:g}): {verdict}; "
               f"min distance to target {chk.min_target_distance_m:.1f} m" + (f"; later: {chk.later}" if chk.later else ""))
@@ -318,7 +310,7 @@ def run(args) -> int:
         print("followed plan: none (no plan of this goal was published before t)")
     if point.next_msg is not None:
         n = point.next_msg
-        print(f"the node's next plan: {n.plan_id} ({n.trigger}) made at t={point.sim_s_of_utc(n.snapshot_utc_s):.1f} s")
+        print(f"the node's next plan: {n.plan_id} ({n.trigger}) made at t={n.snapshot_utc_s - point.clock_epoch_utc_s:.1f} s")
     st = urgent_settings if args.urgent else settings
     seed = int(cfg.replan.seed) if args.seed is None else int(args.seed)
     # The planner's budgets are wall-clock: a first plan in a fresh process also loads the

@@ -8,13 +8,15 @@ File format (JSON lines, gzip if the name ends in ``.gz``)::
     {"t": 0.020, "utc": ..., "ch": "alive", "key": "asv/@v1/asv1/alive/node", "kind": "put"}
 
 ``t`` is seconds since the start of the recording (monotonic clock), ``utc`` the
-wall time the sample arrived.  A recording made by ``asv-autonomy demo --record`` also has
-in its header the scenario, ``vessel_id``, ``speedup``, ``alpha``, ``seed`` and
-``clock_epoch_utc_s`` (the simulated clock's epoch: a message stamped ``u`` is ``u - epoch``
-simulated seconds into the run), which ``plan RUN --at T`` and ``plot RUN --sim-at T`` use.  Payloads are stored as ``text`` when they are
+wall time the sample arrived.  Payloads are stored as ``text`` when they are
 UTF-8 (all v1 messages are), else as ``b64``.  Samples are queued and written by
 a thread, so recording never slows the subscriber; if the queue overflows,
 samples are dropped and counted (``Recorder.dropped``).
+
+A recording made by ``asv-autonomy demo --record`` also has in its header the scenario,
+``vessel_id``, ``speedup``, ``alpha``, ``seed`` and ``clock_epoch_utc_s`` (the simulated
+clock's epoch: a message stamped ``u`` is ``u - epoch`` simulated seconds into the run),
+which ``plan RUN --at T`` and ``plot RUN --sim-at T`` use.
 """
 
 from __future__ import annotations

@@ -171,6 +171,18 @@ class Core:
     close: Callable[[], None] = lambda: None
 
 
+def plan_checker(cfg: NodeConfig, risk, settings) -> Callable:
+    """The node's check of a plan against a newer snapshot: ``checker(plan, snap, from_time_s)``
+    (pipeline.check_plan with the replan section's horizon and as-sailed switch)."""
+    from ..planning import pipeline
+
+    def checker(plan, snap, from_time_s):
+        return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s,
+                                   target_horizon_s=cfg.replan.check_horizon_s,
+                                   as_sailed=cfg.replan.check_as_sailed)
+    return checker
+
+
 def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
     """The real planner (imported lazily: numba/pgmpy stay off the import path).
     With ``replan.executor = "process"`` planning runs in a child process (needs ``chart``)."""
@@ -185,10 +197,7 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
         return pipeline.plan(snap, st, risk, seed=seed, plan_id=plan_id,
                              termination_factory=abortable_terminations(should_abort))
 
-    def checker(plan, snap, from_time_s):
-        return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s,
-                                   target_horizon_s=cfg.replan.check_horizon_s,
-                                   as_sailed=cfg.replan.check_as_sailed)
+    checker = plan_checker(cfg, risk, settings)
 
     def risk_mapper(snap):
         # monitors get a downsampled raster: at most MAX_MAP_CELLS_PER_AXIS cells a side

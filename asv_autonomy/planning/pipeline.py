@@ -185,10 +185,6 @@ def target_domain_entry(targets: np.ndarray, e, n, t, start_enu_m=None, escaping
     return None
 
 
-def _curve_ok(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, settings: PlannerSettings) -> bool:
-    return not curve_fault(prep, snapshot, e, n, t, heading, settings)
-
-
 def curve_fault(prep: PreparedProblem, snapshot: WorldSnapshot, e, n, t, heading, settings: PlannerSettings) -> str:
     """Why a timed curve fails the exact check (the first fault, where and when), or ""."""
     pc, pg, dtarget, clear = profile_curve(prep, e, n, t, heading)
