@@ -25,8 +25,22 @@ Config (the node's ``[mavlink]`` table), all optional::
     max_leg_turn_deg = 30.0 (each mission leg heads within this of the curve it replaces)
     skip_equivalent_fraction = 0.5 (a plan whose remaining mission matches the one flown
                                     within this fraction of the tolerance is not re-uploaded)
+    join_check = true (see below)
     keep_schedule = false, schedule_deadband_s = 1.0, schedule_recover_s = 5.0,
     schedule_period_s = 1.0 (nudge the speed so the boat keeps to the validated schedule)
+
+Joining from where the boat is (``join_check``, on by default): before a waypoint is made
+current, and on every tick while the boat sails the mission, the commander asks
+:func:`~asv_autonomy.mavlink.join.plan_join` whether the boat - where the autopilot says it is,
+at its heading and speed - is on the plan it was validated on, or else whether the turn it must
+make onto the leg passes the node's check (land, target domains) at the leg's speed or, after
+braking, at the slow speed.  On the plan or passing: as before.  Passing only slowly: it commands
+that speed (DO_CHANGE_SPEED) until the boat heads for the waypoint, then the leg's own speed.
+Neither: the vessel is not sent along an unchecked path - HOLD, a WARNING, and the node is asked
+for a plan from where the boat is (``set_join_hold_callback``); AUTO is engaged again for the next
+plan, not this one.  (Safety campaign 20's channel-0 grounding: an upload that landed 4 s late
+found the boat stopped 96 degrees off the new leg; at the leg's speed it came round wide into a
+drying patch.)
 
 Schedule keeping: in AUTO on the served plan's mission, the worker compares where the boat is
 with where the plan's timed trajectory has it now (:func:`~asv_autonomy.planning.schedule.schedule_lag_s`,
@@ -46,6 +60,7 @@ from dataclasses import dataclass, fields
 from typing import Callable
 
 from ..geo import Datum
+from ..mavlink.join import Join, JoinCheck, JoinModel, VehiclePose, aligned, plan_join
 from ..mavlink.dialect import MISSION_STATE_NAMES, ROVER_MODES, mavlink2, mode_name
 from ..mavlink.link import LinkDown, MavlinkLink
 from ..mavlink.mission import (MAV_CMD_DO_CHANGE_SPEED, Mission, MissionSettings, SegmentCheck, equivalent_remaining,
@@ -100,6 +115,8 @@ class CommanderConfig:
     # stretch ahead), and the leg's own speed back once it is on time.  Off by default: in safety
     # campaign 16's A/B pairs it was not better (docs/bench_safety_16.md).
     keep_schedule: bool = False
+    # Check the join from where the boat is to the leg it is sent along (module docstring).
+    join_check: bool = True
     schedule_deadband_s: float = 1.0
     schedule_recover_s: float = 5.0
     schedule_period_s: float = 1.0
@@ -188,13 +205,19 @@ class MavlinkCommander:
         self.last_plan_seen: str | None = None       # newest plan handled (uploaded or found equivalent)
         self.counters = {"plans_received": 0, "uploads": 0, "uploads_skipped": 0, "upload_failures": 0, "resends": 0,
                          "set_current": 0, "holds": 0, "arm_attempts": 0, "mode_changes": 0,
-                         "schedule_nudges": 0}
+                         "schedule_nudges": 0, "join_slow": 0, "join_holds": 0}
         self.last_error: str | None = None
         self.last_upload_s: float | None = None
         self.schedule_lag_s: float | None = None     # last measured (s; negative: early)
         self._next_schedule_s = -math.inf     # next check, on the plan clock
         self._nudge: tuple[str, int, float] | None = None   # (plan, current item, speed) we commanded
         self._schedule_refused = False
+        # plan -> (JoinCheck, JoinModel) | None: the node's check of the boat's join (set_join_checker_factory)
+        self._join_checker_for: Callable[[Plan], tuple[JoinCheck, JoinModel] | None] | None = None
+        self._on_join_hold: Callable[[str], None] | None = None
+        self._slow_join: tuple[str, Join] | None = None     # (plan id, the slow join being sailed)
+        self._join_refused: str | None = None                # plan whose join failed: not engaged again
+        self.last_join: str | None = None                    # the last join that was not plain following
         self._started = False
         self._thread = threading.Thread(target=self._run, name="mavlink-commander", daemon=True)
 
@@ -241,6 +264,16 @@ class MavlinkCommander:
         """``factory(plan) -> SegmentCheck | None``; None falls back to the static check."""
         self._checker_for = factory
 
+    def set_join_checker_factory(self, factory) -> None:
+        """``factory(plan) -> (JoinCheck, JoinModel) | None``: how the node checks the path from where
+        the boat is onto a leg of ``plan`` (None: not checked)."""
+        self._join_checker_for = factory
+
+    def set_join_hold_callback(self, callback: Callable[[str], None] | None) -> None:
+        """Called (worker thread) with the reason when the commander holds because the boat cannot
+        join its mission from where it is: the node re-plans from there."""
+        self._on_join_hold = callback
+
     def close(self) -> None:
         self._stop.set()
         self._wake.set()
@@ -267,13 +300,15 @@ class MavlinkCommander:
             "last_upload_s": self.last_upload_s, "last_error": self.last_error,
             "signed": link["signed"], "dropped": link["dropped"], "heartbeat_losses": link["heartbeat_losses"],
             "operator_override": self._override, "allow_arm": self.cfg.allow_arm, "allow_auto": self.cfg.allow_auto,
-            "schedule_lag_s": self.schedule_lag_s, **self.counters,
+            "schedule_lag_s": self.schedule_lag_s, "join_refused_plan_id": self._join_refused,
+            "slow_join": self._slow_join is not None, "last_join": self.last_join, **self.counters,
         }
 
     # ------------------------------------------------------------------ worker
     def _run(self) -> None:
         while not self._stop.is_set():
-            self._wake.wait(0.2)
+            # a slow join is watched closely: the leg's speed comes back once the boat heads right
+            self._wake.wait(0.05 if self._slow_join is not None else 0.2)
             self._wake.clear()
             if self._stop.is_set():
                 break
@@ -300,6 +335,7 @@ class MavlinkCommander:
             self._hold_sent = False
             self._we_engaged = False
             self._nudge, self._schedule_refused = None, False      # (a restarted autopilot: WP_SPEED again)
+            self._slow_join = None
             with self._lock:
                 if self._current is not None and self._pending is None:
                     self._pending = self._current
@@ -327,13 +363,14 @@ class MavlinkCommander:
         if job is not None:
             self._push(*job)
         self._ensure_running()
+        self._guard_join()
         self._keep_schedule()
 
     def _keep_schedule(self) -> None:
         """Nudge the autopilot's speed so the boat keeps to the schedule its plan was validated on."""
         cfg = self.cfg
         if not cfg.keep_schedule or cfg.fixed_speed_mps is not None or self._plan_clock is None \
-                or self.mission is None or self._schedule_refused:
+                or self.mission is None or self._schedule_refused or self._slow_join is not None:
             return
         try:
             now = float(self._plan_clock())     # the plan's own time base (simulated under a speed-up)
@@ -484,23 +521,27 @@ class MavlinkCommander:
                                     speed_tol_mps=self.cfg.speed_step_mps)
 
     def _continue_along(self, mission: Mission) -> None:
-        """In AUTO: make the vehicle head for the first new waypoint ahead of it."""
+        """In AUTO: make the vehicle head for the first new waypoint ahead of it - if it can get
+        there from where it is (the join check): at the leg's speed, slowly, or not at all (HOLD)."""
         mc = self.link.last.get("MISSION_CURRENT")
-        if mc is not None and mc.mission_state == 5:
+        complete = mc is not None and mc.mission_state == 5
+        if complete and not self.cfg.allow_auto:
+            return      # after Mission Complete an upload does not move ArduPilot, and we may not
+        seq = self._resume_seq(mission)
+        join = self._decide_join(mission, seq)
+        if join is not None and join.action == "hold":
+            self._join_hold(mission, join)
+            return
+        if complete:
             # After Mission Complete an upload does not move ArduPilot: HOLD -> AUTO does.
-            if not self.cfg.allow_auto:
-                return
             self.client.set_mode(ROVER_MODES["HOLD"])
             self.client.set_mode(ROVER_MODES["AUTO"])
             self.counters["mode_changes"] += 2
-        pos = self._vehicle_enu()
-        now = None
-        if self._plan_clock is not None:
-            try:
-                now = float(self._plan_clock())
-            except Exception:      # a clock that cannot tell: resume by position alone
-                now = None
-        seq = mission.resume_seq(*pos, now_s=now) if pos is not None else mission.leg_first_seqs[0]
+        if join is not None and join.action == "slow":
+            # slow first (the boat may still be on the old leg), then the waypoint itself: its leg's
+            # speed item would undo the slow speed
+            self._command_speed(join.speed_mps)
+            seq = join.seq
         res = self.client.set_current(seq)
         self.counters["set_current"] += 1
         if res != "MAV_RESULT_ACCEPTED":
@@ -508,6 +549,133 @@ class MavlinkCommander:
             ts, tc = self.link.targets()
             self.link.send(self.link.mav.mission_set_current_encode(ts, tc, seq))
             log.info("commander: DO_SET_MISSION_CURRENT -> %s; sent MISSION_SET_CURRENT(%d)", res, seq)
+        if join is not None and join.action == "slow":
+            self._start_slow_join(mission, join)
+
+    def _resume_seq(self, mission: Mission) -> int:
+        pos = self._vehicle_enu()
+        now = None
+        if self._plan_clock is not None:
+            try:
+                now = float(self._plan_clock())
+            except Exception:      # a clock that cannot tell: resume by position alone
+                now = None
+        return mission.resume_seq(*pos, now_s=now) if pos is not None else mission.leg_first_seqs[0]
+
+    # ------------------------------------------------------------------ the join (module docstring)
+    def _pose(self) -> VehiclePose | None:
+        """Where the autopilot says the boat is and goes (GLOBAL_POSITION_INT, VFR_HUD, ATTITUDE)."""
+        gp = self.link.last.get("GLOBAL_POSITION_INT")
+        if gp is None or (gp.lat == 0 and gp.lon == 0):
+            return None
+        e, n = self.datum.to_enu(gp.lat * 1e-7, gp.lon * 1e-7)
+        vn, ve = gp.vx * 0.01, gp.vy * 0.01
+        speed = math.hypot(ve, vn)
+        hud = self.link.last.get("VFR_HUD")
+        if hud is not None and math.isfinite(hud.groundspeed) and hud.groundspeed >= 0:
+            speed = float(hud.groundspeed)
+        if gp.hdg != 65535:
+            heading = math.radians(gp.hdg * 0.01)
+        else:
+            att = self.link.last.get("ATTITUDE")
+            if att is None:
+                return None
+            heading = float(att.yaw)
+        course = math.atan2(ve, vn) if math.hypot(ve, vn) > 0.2 else None
+        return VehiclePose(float(e), float(n), heading, speed, course)
+
+    def _decide_join(self, mission: Mission, seq: int) -> Join | None:
+        """The join check for making ``seq`` current, or None when it does not apply (switched off,
+        no check from the node, a mission that is not the current plan's, no vehicle state)."""
+        if not self.cfg.join_check or self._join_checker_for is None:
+            return None
+        with self._lock:
+            current = self._current
+        if current is None or current[0].plan_id != mission.plan_id:
+            return None
+        pose = self._pose()
+        if pose is None:
+            return None
+        plan = current[0]
+        try:
+            got = self._join_checker_for(plan)
+            if got is None:
+                return None
+            check, model = got
+            tr = plan.trajectory
+            v0 = float(tr.speed_mps[0]) if tr is not None and len(tr) else None
+            return plan_join(mission, pose, seq, check, model, plan.smoothed_enu_m, v0)
+        except Exception:       # a broken check must not stop the upload path: behave as before
+            log.exception("commander: join check failed; joining unchecked")
+            return None
+
+    def _command_speed(self, speed_mps: float) -> str:
+        res = self.client.command(mavlink2.MAV_CMD_DO_CHANGE_SPEED, 1.0, float(speed_mps), -1.0)
+        if res != "MAV_RESULT_ACCEPTED":
+            log.warning("commander: DO_CHANGE_SPEED %.1f m/s -> %s", speed_mps, res)
+        return res
+
+    def _start_slow_join(self, mission: Mission, join: Join) -> None:
+        self._slow_join = (mission.plan_id, join)
+        self.counters["join_slow"] += 1
+        self.last_join = f"plan {mission.plan_id}: slow join at {join.speed_mps:.1f} m/s: {join.reason}"
+        log.warning("commander: %s", self.last_join)
+
+    def _join_hold(self, mission: Mission, join: Join) -> None:
+        """The boat cannot get onto its mission from where it is: hold, and ask for a plan from here."""
+        self.counters["join_holds"] += 1
+        self._join_refused = mission.plan_id
+        self._slow_join = None
+        why = f"plan {mission.plan_id}: the boat cannot join it from where it is: {join.reason}"
+        self.last_join = self.last_error = why
+        log.warning("commander: %s - holding until a plan from here", why)
+        self._command_hold("join refused")
+        self._we_engaged = False         # our own hold, not an operator's
+        if self._on_join_hold is not None:
+            try:
+                self._on_join_hold(why)
+            except Exception:
+                log.exception("commander: join-hold callback failed")
+
+    def _guard_join(self) -> None:
+        """While the boat sails our mission in AUTO: end a slow join once it heads for its waypoint;
+        otherwise check the join to the leg being sailed (the boat may have left the plan since the
+        upload: a stale telemetry fix, a truncated old mission, a gust) and slow or hold."""
+        m = self.mission
+        if not self.cfg.join_check or m is None or self._mission_epoch != self.link.epoch:
+            self._slow_join = None
+            return
+        hb, mc = self.link.last.get("HEARTBEAT"), self.link.last.get("MISSION_CURRENT")
+        if hb is None or hb.custom_mode != ROVER_MODES["AUTO"] or mc is None or mc.mission_state != 3 \
+                or self.uploaded_plan_id != m.plan_id or self._join_refused == m.plan_id:
+            self._slow_join = None      # (refused: held already, the heartbeat may not show it yet)
+            return
+        k = next((i for i, q in enumerate(m.waypoint_seqs) if q >= mc.seq), None)
+        if k is None:
+            return
+        slow = self._slow_join
+        if slow is not None:
+            plan_id, join = slow
+            if plan_id != m.plan_id:
+                self._slow_join = None      # a new mission: its own speed items command it
+                return
+            pose = self._pose()
+            if k == join.waypoint_index and pose is not None and not aligned(pose, join.aim_enu_m):
+                return
+            self._slow_join = None
+            if k == join.waypoint_index and math.isfinite(join.leg_speed_mps):
+                # (past the waypoint, the next leg's speed item has taken over)
+                self._command_speed(join.leg_speed_mps)
+            log.info("commander: plan %s: joined; the leg's speed %.1f m/s again", plan_id, join.leg_speed_mps)
+            return
+        join = self._decide_join(m, m.leg_first_seqs[k])
+        if join is None or join.action == "follow":
+            return
+        if join.action == "hold":
+            self._join_hold(m, join)
+            return
+        if self._command_speed(join.speed_mps) == "MAV_RESULT_ACCEPTED":
+            self._start_slow_join(m, join)
 
     def _ensure_running(self) -> None:
         """Arm and engage AUTO if allowed and a verified mission is on board.  If
@@ -523,8 +691,8 @@ class MavlinkCommander:
             self._override = True
             log.warning("commander: mode changed to %s by someone else: not re-engaging AUTO until resume",
                         mode_name(hb.custom_mode))
-        if self._override:
-            return
+        if self._override or self._join_refused == self.uploaded_plan_id:
+            return      # an operator has it, or this plan cannot be joined from here (a new one can)
         armed = bool(hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
         now = time.monotonic()
         if not armed:
@@ -538,6 +706,10 @@ class MavlinkCommander:
                 return
             log.info("commander: armed")
         if hb.custom_mode != auto and self.cfg.allow_auto:
+            join = self._decide_join(self.mission, self._resume_seq(self.mission))
+            if join is not None and join.action == "hold":
+                self._join_hold(self.mission, join)     # not engaged along a path nobody checked
+                return
             res = self.client.set_mode(auto)
             self.counters["mode_changes"] += 1
             if res != "MAV_RESULT_ACCEPTED":

@@ -22,7 +22,8 @@ Triggers: ``no_plan``, ``goal`` (goal/route changed), ``period``, ``new_target``
 ``target_changed`` (a target's prediction moved more than ``target_change_m``
 since plan time), ``risk`` (hazard along the rest of the path rose above
 ``risk_threshold``), ``invalid`` (checker rejects the rest of the path),
-``deviation`` (own ship off the trajectory by more than ``deviation_m``).
+``deviation`` (own ship off the trajectory by more than ``deviation_m``), ``join`` (the vehicle
+could not get onto its mission from where it is and holds: mavlink.join).
 
 Planner and checker are injected callables so this module runs (and is tested)
 without the real pipeline; the node wires in ``planning.pipeline``.
@@ -54,7 +55,7 @@ log = logging.getLogger(__name__)
 Planner = Callable[[WorldSnapshot, str, int, Callable[[], bool], bool], Plan]
 
 # Triggers where a fast answer matters more than the last percent of cost.
-URGENT_TRIGGERS = frozenset({"no_plan", "new_target", "target_changed", "invalid", "risk", "deviation"})
+URGENT_TRIGGERS = frozenset({"no_plan", "new_target", "target_changed", "invalid", "risk", "deviation", "join"})
 Checker = Callable[[Plan, WorldSnapshot, float], Any]           # -> object with valid, reason, hazard_max
 
 

@@ -30,6 +30,7 @@ from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSa
                        make_cfg, start_course, under_way)
 from .schedule import schedule_lag_s
 from .settings import PlannerSettings
+from .turning import LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, turning_arc
 from .types import Plan, PlanningError, Trajectory
 
 __all__ = ["plan", "check_plan", "PlanCheck", "risk_map", "RiskMapGrid", "prepare_problem", "profile_curve"]
@@ -326,53 +327,11 @@ def _reference_candidate(snapshot: WorldSnapshot, prep: PreparedProblem, setting
     return (path, float(j)) if math.isfinite(j) else None
 
 
-# A boat under way answers a new course only after its helm and yaw lag: the path leaves the
-# start along the current course for this long (at the current speed) before it turns.
-LEAD_IN_S = 1.0
+# The turning model (lead-in, standstill lead, turning_arc) lives in planning.turning: the
+# commander's join check (mavlink.join) predicts the boat's turn with the same one.
 LEAD_IN_MIN_TURN_RAD = math.radians(15.0)
-# A rudder-steered boat at (near) standstill cannot turn on the spot either: it has little rudder
-# authority until it makes way, so it runs ahead along its heading while it comes round.  The
-# path leaves a stopped boat along the heading for up to this far (a full 90-degree turn or
-# more), so a plan that turns toward a target from a standstill is judged where the boat goes.
-STANDSTILL_LEAD_M = 2.5
-
-
-# The arc the standstill lag model (start_turn_lags_s) comes round on: from rest, at a crawl,
-# a hull turns tighter than its low-speed circle (OwnShipLimits.min_turn_radius_m).
-STANDSTILL_TURN_RADIUS_M = 2.0
 # How many vertices beyond the start the turning circle may aim at to join a path.
 JOIN_MAX_VERTICES = 8
-ARC_STEP_M = 1.0
-ARC_AIMED_RAD = math.radians(10.0)
-
-
-def turning_arc(p0: np.ndarray, course_rad: float, aim: np.ndarray, *, lead_m: float, radius_m: float) -> np.ndarray:
-    """(K, 2) points a boat at ``p0`` on ``course_rad`` sails to come round toward ``aim``:
-    ``lead_m`` straight on (helm lag), then an arc of ``radius_m`` turning the short way until it
-    heads at ``aim`` (within 10 degrees), at most half a circle."""
-    u = np.array([math.sin(course_rad), math.cos(course_rad)])
-    aim = np.asarray(aim, dtype=np.float64)
-    # at least half a step: the first corner onto the arc must fit the circle (rrt_kernel.corner_fits)
-    p = np.asarray(p0, dtype=np.float64) + max(lead_m, 0.5 * ARC_STEP_M) * u
-    pts = [p.copy()]
-    d = aim - p
-    left = u[0] * d[1] - u[1] * d[0] > 0.0           # aim to port (counter-clockwise in ENU)
-    dphi = (1.0 if left else -1.0) * ARC_STEP_M / radius_m
-    c, s_ = math.cos(dphi), math.sin(dphi)
-    ch, sh = math.cos(0.5 * dphi), math.sin(0.5 * dphi)     # each step is sailed along its mid-heading
-    turned = 0.0
-    while turned < math.pi:
-        d = aim - p
-        if math.hypot(*d) < 1e-6:
-            break
-        off = math.atan2(u[0] * d[1] - u[1] * d[0], float(u @ d))
-        if abs(off) <= ARC_AIMED_RAD:
-            break
-        p = p + ARC_STEP_M * np.array([u[0] * ch - u[1] * sh, u[0] * sh + u[1] * ch])
-        u = np.array([u[0] * c - u[1] * s_, u[0] * s_ + u[1] * c])
-        turned += abs(dphi)
-        pts.append(p.copy())
-    return np.array(pts)
 
 
 def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: np.ndarray):

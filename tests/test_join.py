@@ -1,0 +1,210 @@
+"""Joining a mission from where the boat is: the pure decision (mavlink.join) and the commander
+acting on it against the simulated autopilot over loopback."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from asv_autonomy.geo import Datum
+from asv_autonomy.mavlink.join import (JoinModel, VehiclePose, aligned, plan_join, predicted_turn,
+                                       snapshot_join_check)
+from asv_autonomy.mavlink.mission import plan_to_mission
+from asv_autonomy.mavlink.synthetic import plan_from_curve
+from asv_autonomy.node.mavlink_commander import create
+from asv_autonomy.world.chart import Bounds, Polygon, build_chart
+from asv_autonomy.world.snapshot import Goal, OwnShipLimits, OwnShipState, WorldSnapshot
+from asv_autonomy.world.tracks import TargetState
+from sim_bridge.autopilot import AutopilotConfig, SimAutopilot
+from sim_bridge.clock import SimClock
+from sim_bridge.vessel import VesselState
+
+from node_fakes import densify, wait_until
+
+DATUM = Datum(59.4, 10.5)
+WEST = 1.5 * math.pi
+
+
+def wall_check(east_min_m: float):
+    """Land everywhere west of ``east_min_m`` (a straight shore), no traffic."""
+    def check(pts, t):
+        pts = np.asarray(pts)
+        i = int(np.argmin(pts[:, 0]))
+        return None if pts[i, 0] >= east_min_m else f"ashore at ({pts[i, 0]:.1f}, {pts[i, 1]:.1f})"
+    return check
+
+
+def north_mission(plan_id="p1", speed=2.0, start=(0.0, -10.0)):
+    plan = plan_from_curve(densify([start, (start[0], 100.0)]), speed, plan_id=plan_id)
+    return plan, plan_to_mission(plan, DATUM)
+
+
+def test_on_the_plan_follows_without_asking_the_check():
+    plan, m = north_mission()
+    asked = []
+    pose = VehiclePose(1.0, 0.0, math.radians(10.0), 2.0, math.radians(10.0))
+    j = plan_join(m, pose, m.leg_first_seqs[0], lambda p, t: asked.append(1) or "never", JoinModel(),
+                  plan.smoothed_enu_m)
+    assert j.action == "follow" and "on the plan" in j.reason and not asked
+    assert j.seq == m.leg_first_seqs[0]
+
+
+def test_a_wide_turn_into_land_slows_and_a_tight_spot_holds():
+    plan, m = north_mission()
+    pose = VehiclePose(0.0, 0.0, WEST, 0.0)        # stopped, facing west, 90 degrees off the leg
+    open_water = plan_join(m, pose, m.leg_first_seqs[0], wall_check(-50.0), JoinModel(), plan.smoothed_enu_m, 2.0)
+    assert open_water.action == "follow" and "passes at 2.0 m/s" in open_water.reason
+    # at 2 m/s the boat comes round on a 10 m circle: it would sweep 10 m west; slowly, about 2.5 m
+    slow = plan_join(m, pose, m.leg_first_seqs[0], wall_check(-5.0), JoinModel(), plan.smoothed_enu_m, 2.0)
+    assert slow.action == "slow" and slow.speed_mps == pytest.approx(0.5)
+    assert slow.seq == m.waypoint_seqs[slow.waypoint_index]    # the waypoint itself: its speed item is skipped
+    assert float(np.min(slow.path_enu_m[:, 0])) >= -5.0
+    hold = plan_join(m, pose, m.leg_first_seqs[0], wall_check(-1.0), JoinModel(), plan.smoothed_enu_m, 2.0)
+    assert hold.action == "hold" and "ashore" in hold.reason
+
+
+def test_a_boat_under_way_brakes_before_it_turns():
+    plan, m = north_mission()
+    pose = VehiclePose(0.0, 0.0, WEST, 2.0, WEST)
+    pts, _ = predicted_turn(pose, (0.0, 50.0), speed_mps=0.5, radius_m=2.0,
+                            lead_m=2.0 + (4.0 - 0.25) / (2 * 0.5))
+    assert float(np.min(pts[:, 0])) < -5.0     # 2 m of helm lag and 3.75 m of braking first
+    j = plan_join(m, pose, m.leg_first_seqs[0], wall_check(-5.0), JoinModel(), plan.smoothed_enu_m, 2.0)
+    assert j.action == "hold"
+
+
+def test_stopped_at_the_start_of_a_plan_made_from_there_follows():
+    curve = densify([(0.0, 0.0), (0.0, 50.0)])
+    plan = plan_from_curve(curve, np.r_[0.0, np.full(len(curve) - 1, 2.0)], plan_id="p")
+    m = plan_to_mission(plan, DATUM)
+    pose = VehiclePose(0.2, 0.1, WEST, 0.0)
+    j = plan_join(m, pose, m.leg_first_seqs[0], wall_check(-1.0), JoinModel(), plan.smoothed_enu_m,
+                  float(plan.trajectory.speed_mps[0]))
+    assert j.action == "follow" and "plan made from a standstill" in j.reason
+    # ... also once it gets going on that start turn
+    going = VehiclePose(-0.5, 0.3, WEST + 0.5, 0.4, WEST + 0.5)
+    assert plan_join(m, going, m.leg_first_seqs[0], wall_check(-1.0), JoinModel(), plan.smoothed_enu_m,
+                     0.0).action == "follow"
+    # ... but not a plan that was made under way from there
+    j2 = plan_join(m, pose, m.leg_first_seqs[0], wall_check(-1.0), JoinModel(), plan.smoothed_enu_m, 2.0)
+    assert j2.action == "hold"
+
+
+def test_no_check_or_no_state_behaves_as_before():
+    plan, m = north_mission()
+    pose = VehiclePose(0.0, 0.0, WEST, 0.0)
+    assert plan_join(m, pose, 1, None).action == "follow"
+    assert plan_join(m, VehiclePose(float("nan"), 0.0, 0.0), 1, wall_check(0.0)).action == "follow"
+
+
+def test_aligned():
+    assert aligned(VehiclePose(0, 0, math.radians(5.0)), (0.0, 20.0))
+    assert not aligned(VehiclePose(0, 0, math.radians(40.0)), (0.0, 20.0))
+    assert aligned(VehiclePose(0, 19.5, math.radians(90.0)), (0.0, 20.0))     # on top of it
+
+
+def _snapshot(targets=()):
+    chart = build_chart(Bounds(-60, 60, -40, 120), (Polygon("shore", ((-60, -40), (-6, -40), (-6, 120), (-60, 120))),),
+                        resolution_m=0.5)
+    return WorldSnapshot(stamp_s=100.0, datum=DATUM, chart=chart, limits=OwnShipLimits(),
+                         ownship=OwnShipState(0.0, 0.0, WEST, 0.0, stamp_s=100.0), goal=Goal(0.0, 100.0),
+                         targets=tuple(targets))
+
+
+def test_snapshot_check_sees_land_and_traffic_at_the_time_the_boat_is_there():
+    check = snapshot_join_check(_snapshot(), 100.0)
+    pts = np.array([[0.0, 0.0], [-3.0, 2.0]])
+    assert check(pts, np.array([0.0, 2.0])) is None                  # 3 m from the shore, 2 needed
+    assert "from land" in check(np.array([[-4.5, 2.0]]), np.array([0.0]))
+    # a target coming down the leg: at the boat's point 5 s from now
+    tgt = TargetState("T1", 0.0, 30.0, 5.0, math.pi, stamp_s=100.0, length_m=4.0, beam_m=2.0)
+    check2 = snapshot_join_check(_snapshot([tgt]), 100.0)
+    assert "T1" in check2(np.array([[0.0, 5.0]]), np.array([5.0]))
+    assert check2(np.array([[0.0, 5.0]]), np.array([0.0])) is None      # it is 25 m off now
+
+
+# --------------------------------------------------------------------------- against the simulator
+def _sim(heading_rad: float):
+    return SimAutopilot(SimClock.start_now(8.0), DATUM, VesselState(0.0, 0.0, heading_rad),
+                        config=AutopilotConfig(ekf_delay_s=1.0, boot_s=0.3), ports=(0,)).start()
+
+
+def _trace(ap, until, timeout_s):
+    out = []
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        s = ap.snapshot()
+        out.append((s["east_m"], s["north_m"], s["speed_mps"], s["heading_rad"], s["mode"]))
+        if until(s):
+            break
+        time.sleep(0.02)
+    return np.array(out)
+
+
+@pytest.mark.integration
+def test_commander_joins_slowly_where_the_turn_at_speed_would_go_ashore():
+    ap = _sim(WEST)
+    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
+    cmd.set_join_checker_factory(lambda plan: (wall_check(-5.0), JoinModel()))
+    try:
+        plan, _ = north_mission()
+        cmd.send_plan(plan, DATUM)
+        tr = _trace(ap, lambda s: s["north_m"] > 30.0, 60.0)
+        st = cmd.status()
+        assert tr[-1, 1] > 30.0, "the boat never got going"
+        assert st["join_slow"] == 1 and st["join_holds"] == 0, st
+        assert float(np.min(tr[:, 0])) > -5.0            # came round inside the shore
+        turning = tr[np.abs(np.angle(np.exp(1j * tr[:, 3]))) > math.radians(30.0)]     # heading > 30 deg off north
+        assert len(turning) and float(np.max(turning[:, 2])) < 0.9      # ... slowly
+        assert float(np.max(tr[:, 2])) > 1.5             # then at the leg's speed again
+    finally:
+        cmd.close()
+        ap.stop()
+
+
+@pytest.mark.integration
+def test_commander_holds_when_the_boat_cannot_join_and_goes_on_a_plan_from_there():
+    ap = _sim(WEST)
+    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
+    asked = []
+    cmd.set_join_checker_factory(lambda plan: (wall_check(-1.0), JoinModel()))
+    cmd.set_join_hold_callback(asked.append)
+    try:
+        plan, _ = north_mission()
+        cmd.send_plan(plan, DATUM)
+        wait_until(lambda: cmd.status()["join_holds"] >= 1, 30.0, "join refused")
+        time.sleep(1.0)
+        s, st = ap.snapshot(), cmd.status()
+        assert st["join_refused_plan_id"] == "p1" and asked and "cannot join" in asked[0]
+        assert s["mode"] != 10 and math.hypot(s["east_m"], s["north_m"]) < 0.5     # never engaged: still there
+        assert st["join_holds"] == 1          # refused once, not every tick
+        # a plan made from where the boat is (stopped, facing west): its own start, judged by the planner
+        curve = densify([(0.0, 0.0), (-0.5, 2.0), (0.0, 4.0), (0.0, 40.0)])
+        here = plan_from_curve(curve, np.r_[0.0, np.full(len(curve) - 1, 1.0)], plan_id="p2")
+        cmd.send_plan(here, DATUM)
+        wait_until(lambda: ap.snapshot()["mode"] == 10 and ap.snapshot()["north_m"] > 10.0, 60.0, "under way on p2")
+        assert cmd.status()["join_holds"] == 1
+    finally:
+        cmd.close()
+        ap.stop()
+
+
+@pytest.mark.integration
+def test_commander_guard_slows_a_boat_that_left_the_plan():
+    """After the upload: the boat is pushed 90 degrees off its leg (as a truncated old mission did in
+    safety campaign 20): the guard notices on its next tick, not only at upload."""
+    ap = _sim(0.0)
+    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
+    cmd.set_join_checker_factory(lambda plan: (wall_check(-6.0), JoinModel()))
+    try:
+        plan, _ = north_mission(start=(0.0, 0.0))
+        cmd.send_plan(plan, DATUM)
+        wait_until(lambda: ap.snapshot()["speed_mps"] > 1.5, 30.0, "under way")
+        assert cmd.status()["join_slow"] == 0
+        with ap._lock:      # a gust of the simulator: heading west at speed, 8 m off the leg
+            ap.state = VesselState(0.0, ap.state.north_m, WEST, 0.6)
+        wait_until(lambda: cmd.status()["join_slow"] + cmd.status()["join_holds"] >= 1, 10.0, "guard acted")
+    finally:
+        cmd.close()
+        ap.stop()
