@@ -118,6 +118,7 @@ def summarise_run(report: dict, scenario: dict) -> dict:
         "replans": int(report.get("replans") or 0),
         "uploads": report.get("uploads"),
         "upload_failures": report.get("upload_failures"),
+        "join_slow": report.get("join_slow"), "join_holds": report.get("join_holds"),
         "planning_ms_mean": _ms((report.get("planner") or {}).get("mean_time_s")),
         "planning_ms_max": _ms((report.get("planner") or {}).get("max_time_s")),
         "planning_failures": (report.get("planner") or {}).get("failures"),
@@ -289,6 +290,9 @@ def summarise(records: list[dict], alphas) -> list[dict]:
             "hold_runs": sum(int(r.get("holds") or 0) > 0 for r in ok),
             "slow_runs": sum(int(r.get("slow_plans") or 0) > 0 for r in ok),
             "give_way_runs": sum(int(r.get("give_way_plans") or 0) > 0 for r in ok),
+            # the commander's join check (mavlink.join): runs it slowed onto a leg / held unable to join
+            "join_slow_runs": sum(int(r.get("join_slow") or 0) > 0 for r in ok),
+            "join_hold_runs": sum(int(r.get("join_holds") or 0) > 0 for r in ok),
             "failed_runs": sorted(r["key"] for r in rs if failed(r)),
         })
     return rows
@@ -321,8 +325,8 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
         "| alpha | runs | reached goal | collisions | hull contacts | groundings | domain dist. min / p5 / median (m) "
         "| shore dist. (channel runs) min / p5 / median (m) | min clearance to non-navigable water (m) | time overhead median / p95 | path overhead median / p95 "
         "| replans per run median (mean) | runs with a HOLD en route | runs slowed for traffic | runs that gave way "
-        "(held for traffic) | errors |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "(held for traffic) | runs joined slowly / held unable to join | errors |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
@@ -331,7 +335,8 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
             f"| {f(r['shore_min'])} / {f(r['shore_p5'])} / {f(r['shore_p50'])} | {f(r['clearance_min'])} "
             f"| {pct(r['time_ovh_p50'])} / {pct(r['time_ovh_p95'])} | {pct(r['path_ovh_p50'])} / {pct(r['path_ovh_p95'])} "
             f"| {f(r['replans_p50'], 0)} ({f(r['replans_mean'])}) | {r.get('hold_runs', '-')} | {r.get('slow_runs', '-')} "
-            f"| {r.get('give_way_runs', '-')} | {r['errors']} |")
+            f"| {r.get('give_way_runs', '-')} | {r.get('join_slow_runs', '-')} / {r.get('join_hold_runs', '-')} "
+            f"| {r['errors']} |")
     lines += ["", "Per template: runs / failed runs / min domain distance (m)", "",
               "| template | " + " | ".join(f"alpha {a:g}" for a in alphas) + " |",
               "|---|" + "---|" * len(alphas)]

@@ -415,10 +415,16 @@ def run_demo(args, out=sys.stdout) -> dict:
         "replans": sum(replans.values()), "replans_by_trigger": replans,
         "uploads": vstatus.get("uploads"), "upload_failures": vstatus.get("upload_failures"),
         "uploads_skipped": vstatus.get("uploads_skipped"),
+        # the commander's join check (mavlink.join): slowed onto a leg / held, the boat unable to join
+        "join_slow": vstatus.get("join_slow"), "join_holds": vstatus.get("join_holds"),
         "planner": pstats, "monitor_min_distance_target_m": {k: round(v, 3) for k, v in mon_min.items()},
         "autopilot": truth.get("autopilot"), "traffic": truth.get("traffic"),
     }
     return result
+
+
+def _count(x) -> str:
+    return "-" if x is None else str(x)
 
 
 def format_report(r: dict) -> str:
@@ -441,7 +447,8 @@ def format_report(r: dict) -> str:
         f"adopted late: {pl.get('late_plans', '-')}   discarded: {pl.get('discarded', '-')}   "
         f"held to give way: {pl.get('give_way_plans', '-')}",
         f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')}, "
-        f"{r.get('uploads_skipped')} plans matched the mission on board)",
+        f"{r.get('uploads_skipped')} plans matched the mission on board; joined slowly "
+        f"{_count(r.get('join_slow'))}, held unable to join {_count(r.get('join_holds'))})",
         f"collisions:           {r.get('collisions')}   groundings: {r.get('groundings')}",
     ]
     return "\n".join(lines)
