@@ -208,3 +208,54 @@ def test_commander_guard_slows_a_boat_that_left_the_plan():
     finally:
         cmd.close()
         ap.stop()
+
+
+# --------------------------------------------------------------------------- the node's side
+class _JoinAwareVehicle:
+    """A vehicle that takes the node's join check and hold callback, as the MAVLink commander does."""
+
+    def __init__(self):
+        from asv_autonomy.node.vehicle import NullVehicle
+        self._null = NullVehicle()
+        self.factory = self.callback = None
+
+    def __getattr__(self, name):
+        return getattr(self._null, name)
+
+    def set_join_checker_factory(self, factory):
+        self.factory = factory
+
+    def set_join_hold_callback(self, callback):
+        self.callback = callback
+
+
+def test_node_checks_joins_on_its_newest_snapshot_and_replans_when_the_vehicle_cannot_join():
+    import tomllib
+
+    from asv_autonomy.node.app import Node
+    from asv_autonomy.node.config import parse_config
+    from asv_autonomy.scenario import parse_scenario
+    from node_fakes import SCENE_TOML, fake_core
+
+    sc = parse_scenario(tomllib.loads(SCENE_TOML), "scene.toml")     # a rock at (140..160, 140..160)
+    veh = _JoinAwareVehicle()
+    node = Node(parse_config({"node": {"vessel_id": "v"}}), scenario=sc, core=fake_core(), vehicle=veh)
+    rp = node.replanner
+    try:
+        assert veh.factory is not None and veh.callback is not None
+        node.world.set_ownship(OwnShipState(0.0, 0.0, 0.0, 0.0, None, node.clock.now_s()))
+        assert rp.step() == "no_plan"
+        plan = rp.served.plan
+        check, model = veh.factory(plan)
+        assert model.slow_speed_mps == pytest.approx(0.5)        # planner.start_turn_speed_mps
+        assert model.min_turn_radius_m == pytest.approx(sc.limits.min_turn_radius_m)
+        assert "from land" in check(np.array([[150.0, 138.5]]), np.array([0.0]))
+        assert check(np.array([[0.0, 10.0]]), np.array([0.0])) is None
+        assert veh.factory(plan_from_curve(densify([(0, 0), (0, 9)]), plan_id="not-served")) is None
+        rp.start()
+        veh.callback("plan x: the boat cannot join it from where it is")
+        wait_until(lambda: rp.replans["join"] >= 1, 10.0, "a replan for the join")
+        assert rp.planner.calls[-1][3] is True          # with the quick (urgent) settings
+    finally:
+        rp.stop()
+        node.vehicle.close()
