@@ -586,12 +586,14 @@ class MavlinkCommander:
 
     def _decide_join(self, mission: Mission, seq: int) -> Join | None:
         """The join check for making ``seq`` current, or None when it does not apply (switched off,
-        no check from the node, a mission that is not the current plan's, no vehicle state)."""
+        no check from the node, a mission that is neither the current plan's nor found equivalent to
+        it, no vehicle state)."""
         if not self.cfg.join_check or self._join_checker_for is None:
             return None
         with self._lock:
             current = self._current
-        if current is None or current[0].plan_id != mission.plan_id:
+        # the plan the mission came from - or a newer one found equivalent to it (not re-uploaded)
+        if current is None or current[0].plan_id not in (mission.plan_id, self.last_plan_seen):
             return None
         pose = self._pose()
         if pose is None:
