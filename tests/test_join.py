@@ -74,21 +74,26 @@ def test_a_boat_under_way_brakes_before_it_turns():
     assert j.action == "hold"
 
 
-def test_stopped_at_the_start_of_a_plan_made_from_there_follows():
+def test_where_the_plan_starts_the_planners_judgement_stands():
     curve = densify([(0.0, 0.0), (0.0, 50.0)])
     plan = plan_from_curve(curve, np.r_[0.0, np.full(len(curve) - 1, 2.0)], plan_id="p")
     m = plan_to_mission(plan, DATUM)
-    pose = VehiclePose(0.2, 0.1, WEST, 0.0)
+    pose = VehiclePose(0.2, 0.1, WEST, 0.0)        # stopped, facing west, where a plan from rest starts
     j = plan_join(m, pose, m.leg_first_seqs[0], wall_check(-1.0), JoinModel(), plan.smoothed_enu_m,
                   float(plan.trajectory.speed_mps[0]))
-    assert j.action == "follow" and "plan made from a standstill" in j.reason
+    assert j.action == "follow" and "at the plan's start" in j.reason
     # ... also once it gets going on that start turn
     going = VehiclePose(-0.5, 0.3, WEST + 0.5, 0.4, WEST + 0.5)
     assert plan_join(m, going, m.leg_first_seqs[0], wall_check(-1.0), JoinModel(), plan.smoothed_enu_m,
                      0.0).action == "follow"
-    # ... but not a plan that was made under way from there
-    j2 = plan_join(m, pose, m.leg_first_seqs[0], wall_check(-1.0), JoinModel(), plan.smoothed_enu_m, 2.0)
-    assert j2.action == "hold"
+    # under way within the planner's start cone (60 degrees) of the first leg: the planner's lead-in
+    cone = VehiclePose(0.0, 0.0, math.radians(-55.0), 2.0, math.radians(-55.0))
+    assert plan_join(m, cone, m.leg_first_seqs[0], wall_check(-1.0), JoinModel(), plan.smoothed_enu_m,
+                     2.0).action == "follow"
+    # ... but not under way at 90 degrees off a plan made under way: that start was never judged
+    across = VehiclePose(0.0, 0.0, WEST, 1.0, WEST)
+    assert plan_join(m, across, m.leg_first_seqs[0], wall_check(-1.0), JoinModel(), plan.smoothed_enu_m,
+                     2.0).action == "hold"
 
 
 def test_no_check_or_no_state_behaves_as_before():
@@ -112,16 +117,14 @@ def _snapshot(targets=()):
                          targets=tuple(targets))
 
 
-def test_snapshot_check_sees_land_and_traffic_at_the_time_the_boat_is_there():
+def test_snapshot_check_sees_land_and_leaves_traffic_to_the_plan_check():
     check = snapshot_join_check(_snapshot(), 100.0)
     pts = np.array([[0.0, 0.0], [-3.0, 2.0]])
     assert check(pts, np.array([0.0, 2.0])) is None                  # 3 m from the shore, 2 needed
     assert "from land" in check(np.array([[-4.5, 2.0]]), np.array([0.0]))
-    # a target coming down the leg: at the boat's point 5 s from now
+    # a target coming down the leg: the node's plan check judges traffic, with the planner's timing
     tgt = TargetState("T1", 0.0, 30.0, 5.0, math.pi, stamp_s=100.0, length_m=4.0, beam_m=2.0)
-    check2 = snapshot_join_check(_snapshot([tgt]), 100.0)
-    assert "T1" in check2(np.array([[0.0, 5.0]]), np.array([5.0]))
-    assert check2(np.array([[0.0, 5.0]]), np.array([0.0])) is None      # it is 25 m off now
+    assert snapshot_join_check(_snapshot([tgt]), 100.0)(np.array([[0.0, 5.0]]), np.array([5.0])) is None
 
 
 # --------------------------------------------------------------------------- against the simulator
@@ -196,14 +199,14 @@ def test_commander_guard_slows_a_boat_that_left_the_plan():
     safety campaign 20): the guard notices on its next tick, not only at upload."""
     ap = _sim(0.0)
     cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
-    cmd.set_join_checker_factory(lambda plan: (wall_check(-6.0), JoinModel()))
+    cmd.set_join_checker_factory(lambda plan: (wall_check(-14.0), JoinModel()))
     try:
         plan, _ = north_mission(start=(0.0, 0.0))
         cmd.send_plan(plan, DATUM)
         wait_until(lambda: ap.snapshot()["speed_mps"] > 1.5, 30.0, "under way")
         assert cmd.status()["join_slow"] == 0
         with ap._lock:      # a gust of the simulator: heading west at speed, 8 m off the leg
-            ap.state = VesselState(0.0, ap.state.north_m, WEST, 0.6)
+            ap.state = VesselState(-8.0, ap.state.north_m, WEST, 0.6)
         wait_until(lambda: cmd.status()["join_slow"] + cmd.status()["join_holds"] >= 1, 10.0, "guard acted")
     finally:
         cmd.close()

@@ -11,7 +11,8 @@ before its rudder bites and comes round wide - safety campaign 20's channel-0 gr
 :func:`plan_join` decides, before the waypoint is made current:
 
 * ``follow`` - the boat is on the plan (within ``on_plan_m`` of its validated curve, going within
-  ``on_plan_turn_deg`` of the curve's way there), so the plan covers it; or the turn it must
+  ``on_plan_turn_deg`` of the curve's way there, or where the plan starts as the planner judged
+  it), so the plan covers it; or the turn it must
   make, predicted at the leg's speed on the planner's own turning model
   (:func:`~asv_autonomy.planning.turning.turning_arc`), passes ``check``;
 * ``slow`` - that turn fails but the same turn at ``slow_speed_mps`` (after braking to it)
@@ -20,8 +21,8 @@ before its rudder bites and comes round wide - safety campaign 20's channel-0 gr
 * ``hold`` - neither passes: the path from here is not validated, so the vessel is not sent
   along it; the commander holds and asks for a plan from where the boat is.
 
-``check(points_enu_m, t_from_now_s)`` is the node's (land clearance and every target's domain
-at the predicted time, on the newest snapshot); it returns a fault or None.
+``check(points_enu_m, t_from_now_s)`` is the node's (land clearance on the newest snapshot; traffic
+stays with the plan check, see :func:`snapshot_join_check`); it returns a fault or None.
 """
 
 from __future__ import annotations
@@ -79,10 +80,13 @@ class JoinModel:
     slow_turn_radius_m: float = STANDSTILL_TURN_RADIUS_M
     on_plan_m: float = 3.0
     on_plan_turn_deg: float = 45.0
+    start_cone_deg: float = 60.0       # PlannerSettings.max_start_turn_deg
     aligned_deg: float = 15.0          # a slow join is done when the boat heads this close to the waypoint
 
     @classmethod
     def from_limits(cls, limits, slow_speed_mps: float | None = None, **kw) -> "JoinModel":
+        """From OwnShipLimits; ``slow_speed_mps`` is PlannerSettings.start_turn_speed_mps (0: default),
+        ``kw`` e.g. start_cone_deg=PlannerSettings.max_start_turn_deg."""
         slow = float(slow_speed_mps) if slow_speed_mps and slow_speed_mps > 0 else cls.slow_speed_mps
         return cls(max_lateral_accel_mps2=float(limits.max_lateral_accel_mps2),
                    min_turn_radius_m=float(limits.min_turn_radius_m), max_decel_mps2=float(limits.max_accel_mps2),
@@ -170,9 +174,9 @@ def plan_join(mission: Mission, pose: VehiclePose, seq: int, check: JoinCheck | 
               start_speed_mps: float | None = None) -> Join:
     """How to make ``seq`` (a leg group's first item, as Mission.resume_seq gives) current for a
     boat at ``pose`` (see the module docstring).  On the plan means near the plan's validated curve
-    ``curve_enu_m`` (the mission's legs without it) and going its way, or near the start of a plan
-    made from a standstill (``start_speed_mps``, its trajectory's first speed: the planner judged
-    the turn from rest and the mission's slow start sails it).  Without a check, or with a
+    ``curve_enu_m`` (the mission's legs without it) and going its way, or near where the plan starts,
+    stopped (now, or ``start_speed_mps``: its trajectory's first speed) or heading within the
+    planner's start cone of its first leg: the planner judged that start.  Without a check, or with a
     pose that cannot tell, it follows (the behaviour before the join was checked)."""
     k = _leg_index(mission, seq)
     aim = (float(mission.waypoints_enu_m[k, 0]), float(mission.waypoints_enu_m[k, 1]))
@@ -196,12 +200,17 @@ def plan_join(mission: Mission, pose: VehiclePose, seq: int, check: JoinCheck | 
            f"{math.degrees(turn):.0f} deg to turn"
     if off_m <= model.on_plan_m and off_course <= math.radians(model.on_plan_turn_deg):
         return join("follow", f"on the plan ({what})")
-    if curve_enu_m is not None and len(curve) and start_speed_mps is not None \
-            and start_speed_mps < COURSE_MIN_SPEED_MPS \
-            and math.hypot(curve[0][0] - pose.east_m, curve[0][1] - pose.north_m) <= model.on_plan_m:
-        # at the start of a plan made from a standstill here: the planner judged the turn away
-        # from rest (its start lag, the slow start the mission commands) - not re-judged mid-turn
-        return join("follow", f"at the start of a plan made from a standstill ({what})")
+    if curve_enu_m is not None and len(curve) >= 2 and \
+            math.hypot(curve[0][0] - pose.east_m, curve[0][1] - pose.north_m) <= model.on_plan_m:
+        # where the plan starts: the planner judged the turn away from there - its start cone under
+        # way (PlannerSettings.max_start_turn_deg), from rest its start lag and the slow start the
+        # mission commands; not re-judged here on a cruder model
+        first = bearing_rad(float(curve[0][0]), float(curve[0][1]), float(curve[1][0]), float(curve[1][1]))
+        start_off = abs(float(wrap_angle_rad(first - pose.moving_course_rad)))
+        stopped = pose.speed_mps < COURSE_MIN_SPEED_MPS or (
+            start_speed_mps is not None and start_speed_mps < COURSE_MIN_SPEED_MPS)
+        if stopped or start_off <= math.radians(model.start_cone_deg):
+            return join("follow", f"at the plan's start ({what})")
     v_now = max(float(pose.speed_mps), 0.0)
     v_leg = leg_speed if math.isfinite(leg_speed) and leg_speed > 0 else max(v_now, model.slow_speed_mps)
     v_turn = max(v_now, v_leg)
@@ -230,13 +239,16 @@ def aligned(pose: VehiclePose, aim: tuple[float, float], model: JoinModel = Join
     return abs(float(wrap_angle_rad(to_aim - pose.heading_rad))) <= math.radians(model.aligned_deg)
 
 
-def snapshot_join_check(snapshot, now_s: float, *, land_clearance_m: float | None = None) -> JoinCheck:
-    """The node's join check on a world snapshot: land clearance (the planner's) at every point and
-    every target's hard domain (hull radius + own safety radius) at the time the boat is there."""
+def snapshot_join_check(snapshot, now_s: float | None = None, *, land_clearance_m: float | None = None) -> JoinCheck:
+    """The node's join check on a world snapshot: land clearance (the planner's) at every point.
+
+    Traffic is not judged here: the plan check re-validates the plan against every target with the
+    planner's timing, margins and escape rule, and re-plans when the boat strays from it.  A join
+    judged on a crude timing of the turn refused escape plans that were valid and held the boat
+    in a target's way (safety campaign 21's first try, channel-17: 1.6 m).  ``now_s`` is unused
+    (kept for a check that times its points)."""
     chart = snapshot.chart
     need = float(snapshot.limits.land_clearance_m if land_clearance_m is None else land_clearance_m)
-    tg = [(t.track_id, t.east_m, t.north_m, *t.velocity_mps, t.stamp_s,
-           t.domain_radius_m(snapshot.limits.safety_radius_m)) for t in snapshot.targets]
 
     def check(pts: np.ndarray, t_from_now_s: np.ndarray) -> str | None:
         pts = np.asarray(pts, dtype=float).reshape(-1, 2)
@@ -246,12 +258,6 @@ def snapshot_join_check(snapshot, now_s: float, *, land_clearance_m: float | Non
         i = int(np.argmin(clear))
         if not clear[i] >= need:      # (NaN fails too)
             return f"{clear[i]:.1f} m from land at ({pts[i, 0]:.1f}, {pts[i, 1]:.1f}), {need:.1f} m needed"
-        t_abs = float(now_s) + np.asarray(t_from_now_s, dtype=float)
-        for tid, te, tn, ve, vn, ts, r in tg:
-            d = np.hypot(te + ve * (t_abs - ts) - pts[:, 0], tn + vn * (t_abs - ts) - pts[:, 1])
-            j = int(np.argmin(d))
-            if d[j] < r:
-                return f"inside target {tid}'s {r:.1f} m domain ({d[j]:.1f} m) {t_from_now_s[j]:.1f} s from now"
         return None
 
     return check

@@ -258,7 +258,9 @@ class Node:
         if hasattr(self.vehicle, "set_join_checker_factory"):
             # the path from where the boat is onto the leg it is sent along, checked on the newest
             # snapshot (mavlink.join); a boat that cannot join is held and planned for from there
-            self._join_slow_mps = float(planner_settings(config)[0].start_turn_speed_mps)
+            ps = planner_settings(config)[0]
+            self._join_model_kw = {"slow_speed_mps": float(ps.start_turn_speed_mps),
+                                   "start_cone_deg": float(ps.max_start_turn_deg)}
             self.vehicle.set_join_checker_factory(self._join_checker_for)
             self.vehicle.set_join_hold_callback(lambda why: self.replanner.poke("join"))
         if hasattr(self.vehicle, "set_plan_clock"):
@@ -527,7 +529,7 @@ class Node:
             snap = self.world.snapshot(now)[0]
         except NotReady:
             snap = served.snapshot
-        return snapshot_join_check(snap, now), JoinModel.from_limits(snap.limits, self._join_slow_mps)
+        return snapshot_join_check(snap, now), JoinModel.from_limits(snap.limits, **self._join_model_kw)
 
     def on_plan(self, served: ServedPlan) -> None:
         msg = plan_to_msg(served, self.vid, self.clock, self.datum, self.config.publish.plan_max_samples)

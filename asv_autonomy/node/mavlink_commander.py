@@ -308,7 +308,7 @@ class MavlinkCommander:
     def _run(self) -> None:
         while not self._stop.is_set():
             # a slow join is watched closely: the leg's speed comes back once the boat heads right
-            self._wake.wait(0.05 if self._slow_join is not None else 0.2)
+            self._wake.wait(0.05 if self._slow_join is not None else 0.1)
             self._wake.clear()
             if self._stop.is_set():
                 break
