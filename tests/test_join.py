@@ -262,3 +262,27 @@ def test_node_checks_joins_on_its_newest_snapshot_and_replans_when_the_vehicle_c
     finally:
         rp.stop()
         node.vehicle.close()
+
+
+def test_campaign_20s_grounding_is_caught_where_the_boat_left_the_plan():
+    """Safety campaign 20, channel-0@0.5 (docs/bench_safety_failures/x20/): plan initial-8 was
+    uploaded at t = 66.0 s with the boat on it; the boat, still on the old (truncated) mission,
+    swung on to heading 286 beside the drying patch and then turned wide at the leg's 2 m/s into
+    it.  The guard's decision on the recorded world: follow at 66 s, hold at 68 s."""
+    from pathlib import Path
+
+    from asv_autonomy.experiments.replay_plan import replay_point
+
+    rec = Path(__file__).resolve().parents[1] / "docs/bench_safety_failures/x20/channel-0-a0.5.jsonl.gz"
+    decisions = {}
+    for at in (66.0, 68.0):
+        p = replay_point(rec, at)
+        s, o = p.snapshot, p.snapshot.ownship
+        m = plan_to_mission(p.followed, p.scenario.datum)
+        pose = VehiclePose(o.east_m, o.north_m, o.heading_rad, o.speed_mps, o.course_rad)
+        j = plan_join(m, pose, m.resume_seq(o.east_m, o.north_m, now_s=s.stamp_s), snapshot_join_check(s),
+                      JoinModel.from_limits(s.limits), p.followed.smoothed_enu_m,
+                      float(p.followed.trajectory.speed_mps[0]))
+        decisions[at] = (p.followed.plan_id, j.action, j.reason)
+    assert decisions[66.0][:2] == ("initial-8", "follow"), decisions
+    assert decisions[68.0][:2] == ("initial-8", "hold") and "from land" in decisions[68.0][2], decisions
