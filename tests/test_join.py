@@ -9,13 +9,12 @@ import pytest
 
 from asv_autonomy.geo import Datum
 from asv_autonomy.mavlink.join import (JoinModel, VehiclePose, aligned, plan_join, predicted_turn,
-                                       snapshot_join_check)
+                                       chart_join_check)
 from asv_autonomy.mavlink.mission import plan_to_mission
 from asv_autonomy.mavlink.synthetic import plan_from_curve
 from asv_autonomy.node.mavlink_commander import create
 from asv_autonomy.world.chart import Bounds, Polygon, build_chart
-from asv_autonomy.world.snapshot import Goal, OwnShipLimits, OwnShipState, WorldSnapshot
-from asv_autonomy.world.tracks import TargetState
+from asv_autonomy.world.snapshot import OwnShipState
 from sim_bridge.autopilot import AutopilotConfig, SimAutopilot
 from sim_bridge.clock import SimClock
 from sim_bridge.vessel import VesselState
@@ -109,22 +108,17 @@ def test_aligned():
     assert aligned(VehiclePose(0, 19.5, math.radians(90.0)), (0.0, 20.0))     # on top of it
 
 
-def _snapshot(targets=()):
-    chart = build_chart(Bounds(-60, 60, -40, 120), (Polygon("shore", ((-60, -40), (-6, -40), (-6, 120), (-60, 120))),),
-                        resolution_m=0.5)
-    return WorldSnapshot(stamp_s=100.0, datum=DATUM, chart=chart, limits=OwnShipLimits(),
-                         ownship=OwnShipState(0.0, 0.0, WEST, 0.0, stamp_s=100.0), goal=Goal(0.0, 100.0),
-                         targets=tuple(targets))
+def _shore_chart():
+    return build_chart(Bounds(-60, 60, -40, 120), (Polygon("shore", ((-60, -40), (-6, -40), (-6, 120), (-60, 120))),),
+                       resolution_m=0.5)
 
 
-def test_snapshot_check_sees_land_and_leaves_traffic_to_the_plan_check():
-    check = snapshot_join_check(_snapshot(), 100.0)
+def test_chart_check_keeps_the_planners_land_clearance():
+    check = chart_join_check(_shore_chart(), 2.0)
     pts = np.array([[0.0, 0.0], [-3.0, 2.0]])
     assert check(pts, np.array([0.0, 2.0])) is None                  # 3 m from the shore, 2 needed
     assert "from land" in check(np.array([[-4.5, 2.0]]), np.array([0.0]))
-    # a target coming down the leg: the node's plan check judges traffic, with the planner's timing
-    tgt = TargetState("T1", 0.0, 30.0, 5.0, math.pi, stamp_s=100.0, length_m=4.0, beam_m=2.0)
-    assert snapshot_join_check(_snapshot([tgt]), 100.0)(np.array([[0.0, 5.0]]), np.array([5.0])) is None
+    assert "from land" in check(np.array([[500.0, 2.0]]), np.array([0.0]))     # off the chart
 
 
 # --------------------------------------------------------------------------- against the simulator
@@ -149,7 +143,7 @@ def _trace(ap, until, timeout_s):
 def test_commander_joins_slowly_where_the_turn_at_speed_would_go_ashore():
     ap = _sim(WEST)
     cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
-    cmd.set_join_checker_factory(lambda plan: (wall_check(-5.0), JoinModel()))
+    cmd.set_join_check(wall_check(-5.0), JoinModel())
     try:
         plan, _ = north_mission()
         cmd.send_plan(plan, DATUM)
@@ -171,7 +165,7 @@ def test_commander_holds_when_the_boat_cannot_join_and_goes_on_a_plan_from_there
     ap = _sim(WEST)
     cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
     asked = []
-    cmd.set_join_checker_factory(lambda plan: (wall_check(-1.0), JoinModel()))
+    cmd.set_join_check(wall_check(-1.0), JoinModel())
     cmd.set_join_hold_callback(asked.append)
     try:
         plan, _ = north_mission()
@@ -199,7 +193,7 @@ def test_commander_guard_slows_a_boat_that_left_the_plan():
     safety campaign 20): the guard notices on its next tick, not only at upload."""
     ap = _sim(0.0)
     cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
-    cmd.set_join_checker_factory(lambda plan: (wall_check(-14.0), JoinModel()))
+    cmd.set_join_check(wall_check(-14.0), JoinModel())
     try:
         plan, _ = north_mission(start=(0.0, 0.0))
         cmd.send_plan(plan, DATUM)
@@ -220,19 +214,19 @@ class _JoinAwareVehicle:
     def __init__(self):
         from asv_autonomy.node.vehicle import NullVehicle
         self._null = NullVehicle()
-        self.factory = self.callback = None
+        self.check = self.model = self.callback = None
 
     def __getattr__(self, name):
         return getattr(self._null, name)
 
-    def set_join_checker_factory(self, factory):
-        self.factory = factory
+    def set_join_check(self, check, model):
+        self.check, self.model = check, model
 
     def set_join_hold_callback(self, callback):
         self.callback = callback
 
 
-def test_node_checks_joins_on_its_newest_snapshot_and_replans_when_the_vehicle_cannot_join():
+def test_node_checks_joins_on_its_chart_and_replans_when_the_vehicle_cannot_join():
     import tomllib
 
     from asv_autonomy.node.app import Node
@@ -245,16 +239,14 @@ def test_node_checks_joins_on_its_newest_snapshot_and_replans_when_the_vehicle_c
     node = Node(parse_config({"node": {"vessel_id": "v"}}), scenario=sc, core=fake_core(), vehicle=veh)
     rp = node.replanner
     try:
-        assert veh.factory is not None and veh.callback is not None
+        assert veh.check is not None and veh.callback is not None
+        assert veh.model.slow_speed_mps == pytest.approx(0.5)        # planner.start_turn_speed_mps
+        assert veh.model.start_cone_deg == pytest.approx(60.0)       # planner.max_start_turn_deg
+        assert veh.model.min_turn_radius_m == pytest.approx(sc.limits.min_turn_radius_m)
+        assert "from land" in veh.check(np.array([[150.0, 138.5]]), np.array([0.0]))
+        assert veh.check(np.array([[0.0, 10.0]]), np.array([0.0])) is None
         node.world.set_ownship(OwnShipState(0.0, 0.0, 0.0, 0.0, None, node.clock.now_s()))
         assert rp.step() == "no_plan"
-        plan = rp.served.plan
-        check, model = veh.factory(plan)
-        assert model.slow_speed_mps == pytest.approx(0.5)        # planner.start_turn_speed_mps
-        assert model.min_turn_radius_m == pytest.approx(sc.limits.min_turn_radius_m)
-        assert "from land" in check(np.array([[150.0, 138.5]]), np.array([0.0]))
-        assert check(np.array([[0.0, 10.0]]), np.array([0.0])) is None
-        assert veh.factory(plan_from_curve(densify([(0, 0), (0, 9)]), plan_id="not-served")) is None
         rp.start()
         veh.callback("plan x: the boat cannot join it from where it is")
         wait_until(lambda: rp.replans["join"] >= 1, 10.0, "a replan for the join")
@@ -280,7 +272,8 @@ def test_campaign_20s_grounding_is_caught_where_the_boat_left_the_plan():
         s, o = p.snapshot, p.snapshot.ownship
         m = plan_to_mission(p.followed, p.scenario.datum)
         pose = VehiclePose(o.east_m, o.north_m, o.heading_rad, o.speed_mps, o.course_rad)
-        j = plan_join(m, pose, m.resume_seq(o.east_m, o.north_m, now_s=s.stamp_s), snapshot_join_check(s),
+        j = plan_join(m, pose, m.resume_seq(o.east_m, o.north_m, now_s=s.stamp_s),
+                      chart_join_check(s.chart, s.limits.land_clearance_m),
                       JoinModel.from_limits(s.limits), p.followed.smoothed_enu_m,
                       float(p.followed.trajectory.speed_mps[0]))
         decisions[at] = (p.followed.plan_id, j.action, j.reason)

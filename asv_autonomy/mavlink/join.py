@@ -21,8 +21,8 @@ before its rudder bites and comes round wide - safety campaign 20's channel-0 gr
 * ``hold`` - neither passes: the path from here is not validated, so the vessel is not sent
   along it; the commander holds and asks for a plan from where the boat is.
 
-``check(points_enu_m, t_from_now_s)`` is the node's (land clearance on the newest snapshot; traffic
-stays with the plan check, see :func:`snapshot_join_check`); it returns a fault or None.
+``check(points_enu_m, t_from_now_s)`` is the node's (the planner's land clearance on the chart;
+traffic stays with the plan check, see :func:`chart_join_check`); it returns a fault or None.
 """
 
 from __future__ import annotations
@@ -239,16 +239,14 @@ def aligned(pose: VehiclePose, aim: tuple[float, float], model: JoinModel = Join
     return abs(float(wrap_angle_rad(to_aim - pose.heading_rad))) <= math.radians(model.aligned_deg)
 
 
-def snapshot_join_check(snapshot, now_s: float | None = None, *, land_clearance_m: float | None = None) -> JoinCheck:
-    """The node's join check on a world snapshot: land clearance (the planner's) at every point.
+def chart_join_check(chart, land_clearance_m: float) -> JoinCheck:
+    """The node's join check: the planner's land clearance on the chart at every point.
 
     Traffic is not judged here: the plan check re-validates the plan against every target with the
     planner's timing, margins and escape rule, and re-plans when the boat strays from it.  A join
     judged on a crude timing of the turn refused escape plans that were valid and held the boat
-    in a target's way (safety campaign 21's first try, channel-17: 1.6 m).  ``now_s`` is unused
-    (kept for a check that times its points)."""
-    chart = snapshot.chart
-    need = float(snapshot.limits.land_clearance_m if land_clearance_m is None else land_clearance_m)
+    in a target's way (safety campaign 21's first try, channel-17: 1.6 m)."""
+    need = float(land_clearance_m)
 
     def check(pts: np.ndarray, t_from_now_s: np.ndarray) -> str | None:
         pts = np.asarray(pts, dtype=float).reshape(-1, 2)

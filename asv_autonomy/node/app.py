@@ -33,7 +33,7 @@ from .clock import MessageClock, NodeClock, ScaledClock, WallClock, make_clock
 from .config import NodeConfig, load_config, planner_settings
 from .replanner import Replanner, ServedPlan, abortable_terminations
 from .vehicle import VehicleCommander, create_vehicle
-from .world_model import NotReady, WorldModel
+from .world_model import WorldModel
 
 log = logging.getLogger(__name__)
 
@@ -255,13 +255,15 @@ class Node:
             # mission waypoints are checked against the snapshot the plan was made from (land and
             # every target's domain at the predicted passing time), not just the static chart
             self.vehicle.set_segment_checker_factory(self._segment_checker_for)
-        if hasattr(self.vehicle, "set_join_checker_factory"):
-            # the path from where the boat is onto the leg it is sent along, checked on the newest
-            # snapshot (mavlink.join); a boat that cannot join is held and planned for from there
+        if hasattr(self.vehicle, "set_join_check"):
+            # the path from where the boat is onto the leg it is sent along keeps the planner's land
+            # clearance (mavlink.join); a boat that cannot join is held and planned for from there
+            from ..mavlink.join import JoinModel, chart_join_check
             ps = planner_settings(config)[0]
-            self._join_model_kw = {"slow_speed_mps": float(ps.start_turn_speed_mps),
-                                   "start_cone_deg": float(ps.max_start_turn_deg)}
-            self.vehicle.set_join_checker_factory(self._join_checker_for)
+            self.vehicle.set_join_check(
+                chart_join_check(self.scenario.chart, self.scenario.limits.land_clearance_m),
+                JoinModel.from_limits(self.scenario.limits, slow_speed_mps=float(ps.start_turn_speed_mps),
+                                      start_cone_deg=float(ps.max_start_turn_deg)))
             self.vehicle.set_join_hold_callback(lambda why: self.replanner.poke("join"))
         if hasattr(self.vehicle, "set_plan_clock"):
             # a vehicle made before the node (the demo, the soak) learns the plans' time base here:
@@ -517,19 +519,6 @@ class Node:
         if served is None or served.plan.plan_id != plan.plan_id:
             return None
         return plan_segment_checker(plan, served.snapshot)
-
-    def _join_checker_for(self, plan: Plan):
-        from ..mavlink.join import JoinModel, snapshot_join_check
-
-        served = self.replanner.served
-        if served is None or served.plan.plan_id != plan.plan_id:
-            return None
-        now = self.clock.now_s()
-        try:
-            snap = self.world.snapshot(now)[0]
-        except NotReady:
-            snap = served.snapshot
-        return snapshot_join_check(snap, now), JoinModel.from_limits(snap.limits, **self._join_model_kw)
 
     def on_plan(self, served: ServedPlan) -> None:
         msg = plan_to_msg(served, self.vid, self.clock, self.datum, self.config.publish.plan_max_samples)

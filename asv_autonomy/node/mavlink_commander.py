@@ -33,8 +33,8 @@ Joining from where the boat is (``join_check``, on by default): before a waypoin
 current, and on every tick while the boat sails the mission, the commander asks
 :func:`~asv_autonomy.mavlink.join.plan_join` whether the boat - where the autopilot says it is,
 at its heading and speed - is on the plan it was validated on, or else whether the turn it must
-make onto the leg passes the node's check (land, target domains) at the leg's speed or, after
-braking, at the slow speed.  On the plan or passing: as before.  Passing only slowly: it commands
+make onto the leg keeps the node's land clearance (``set_join_check``) at the leg's speed or,
+after braking, at the slow speed.  On the plan or passing: as before.  Passing only slowly: it commands
 that speed (DO_CHANGE_SPEED) until the boat heads for the waypoint, then the leg's own speed.
 Neither: the vessel is not sent along an unchecked path - HOLD, a WARNING, and the node is asked
 for a plan from where the boat is (``set_join_hold_callback``); AUTO is engaged again for the next
@@ -212,8 +212,9 @@ class MavlinkCommander:
         self._next_schedule_s = -math.inf     # next check, on the plan clock
         self._nudge: tuple[str, int, float] | None = None   # (plan, current item, speed) we commanded
         self._schedule_refused = False
-        # plan -> (JoinCheck, JoinModel) | None: the node's check of the boat's join (set_join_checker_factory)
-        self._join_checker_for: Callable[[Plan], tuple[JoinCheck, JoinModel] | None] | None = None
+        # the node's check of the boat's join and how the boat turns (set_join_check); None: unchecked
+        self._join_check: JoinCheck | None = None
+        self._join_model = JoinModel()
         self._on_join_hold: Callable[[str], None] | None = None
         self._slow_join: tuple[str, Join] | None = None     # (plan id, the slow join being sailed)
         self._join_refused: str | None = None                # plan whose join failed: not engaged again
@@ -264,10 +265,10 @@ class MavlinkCommander:
         """``factory(plan) -> SegmentCheck | None``; None falls back to the static check."""
         self._checker_for = factory
 
-    def set_join_checker_factory(self, factory) -> None:
-        """``factory(plan) -> (JoinCheck, JoinModel) | None``: how the node checks the path from where
-        the boat is onto a leg of ``plan`` (None: not checked)."""
-        self._join_checker_for = factory
+    def set_join_check(self, check: JoinCheck | None, model: JoinModel = JoinModel()) -> None:
+        """How the node checks the path from where the boat is onto a leg (mavlink.join.chart_join_check;
+        None: not checked), and how the boat turns (the planner's limits)."""
+        self._join_check, self._join_model = check, model
 
     def set_join_hold_callback(self, callback: Callable[[str], None] | None) -> None:
         """Called (worker thread) with the reason when the commander holds because the boat cannot
@@ -588,7 +589,7 @@ class MavlinkCommander:
         """The join check for making ``seq`` current, or None when it does not apply (switched off,
         no check from the node, a mission that is neither the current plan's nor found equivalent to
         it, no vehicle state)."""
-        if not self.cfg.join_check or self._join_checker_for is None:
+        if not self.cfg.join_check or self._join_check is None:
             return None
         with self._lock:
             current = self._current
@@ -600,13 +601,9 @@ class MavlinkCommander:
             return None
         plan = current[0]
         try:
-            got = self._join_checker_for(plan)
-            if got is None:
-                return None
-            check, model = got
             tr = plan.trajectory
             v0 = float(tr.speed_mps[0]) if tr is not None and len(tr) else None
-            return plan_join(mission, pose, seq, check, model, plan.smoothed_enu_m, v0)
+            return plan_join(mission, pose, seq, self._join_check, self._join_model, plan.smoothed_enu_m, v0)
         except Exception:       # a broken check must not stop the upload path: behave as before
             log.exception("commander: join check failed; joining unchecked")
             return None
