@@ -89,10 +89,10 @@ def test_where_the_plan_starts_the_planners_judgement_stands():
     cone = VehiclePose(0.0, 0.0, math.radians(-55.0), 2.0, math.radians(-55.0))
     assert plan_join(m, cone, m.leg_first_seqs[0], wall_check(-1.0), JoinModel(), plan.smoothed_enu_m,
                      2.0).action == "follow"
-    # ... but not under way at 90 degrees off a plan made under way: that start was never judged
-    across = VehiclePose(0.0, 0.0, WEST, 1.0, WEST)
-    assert plan_join(m, across, m.leg_first_seqs[0], wall_check(-1.0), JoinModel(), plan.smoothed_enu_m,
-                     2.0).action == "hold"
+    # ... but not 90 degrees off a plan made under way, moving or stopped since: that start was never judged
+    for across in (VehiclePose(0.0, 0.0, WEST, 1.0, WEST), VehiclePose(0.0, 0.0, WEST, 0.0)):
+        assert plan_join(m, across, m.leg_first_seqs[0], wall_check(-1.0), JoinModel(), plan.smoothed_enu_m,
+                         2.0).action == "hold"
 
 
 def test_no_check_or_no_state_behaves_as_before():

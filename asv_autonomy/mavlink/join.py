@@ -104,10 +104,6 @@ class Join:
     reason: str                     # why (for the log): on the plan, the turn passes, or the faults
     path_enu_m: np.ndarray          # the predicted join (empty when on the plan)
 
-    @property
-    def needs_slow(self) -> bool:
-        return self.action == "slow"
-
 
 def bearing_rad(e0: float, n0: float, e1: float, n1: float) -> float:
     return math.atan2(e1 - e0, n1 - n0)
@@ -174,9 +170,9 @@ def plan_join(mission: Mission, pose: VehiclePose, seq: int, check: JoinCheck | 
               start_speed_mps: float | None = None) -> Join:
     """How to make ``seq`` (a leg group's first item, as Mission.resume_seq gives) current for a
     boat at ``pose`` (see the module docstring).  On the plan means near the plan's validated curve
-    ``curve_enu_m`` (the mission's legs without it) and going its way, or near where the plan starts,
-    stopped (now, or ``start_speed_mps``: its trajectory's first speed) or heading within the
-    planner's start cone of its first leg: the planner judged that start.  Without a check, or with a
+    ``curve_enu_m`` (the mission's legs without it) and going its way, or near where the plan starts
+    and either the plan was made from rest (``start_speed_mps``: its trajectory's first speed) or
+    the boat heads within the planner's start cone of its first leg: the planner judged that start.  Without a check, or with a
     pose that cannot tell, it follows (the behaviour before the join was checked)."""
     k = _leg_index(mission, seq)
     aim = (float(mission.waypoints_enu_m[k, 0]), float(mission.waypoints_enu_m[k, 1]))
@@ -205,11 +201,14 @@ def plan_join(mission: Mission, pose: VehiclePose, seq: int, check: JoinCheck | 
         # where the plan starts: the planner judged the turn away from there - its start cone under
         # way (PlannerSettings.max_start_turn_deg), from rest its start lag and the slow start the
         # mission commands; not re-judged here on a cruder model
-        first = bearing_rad(float(curve[0][0]), float(curve[0][1]), float(curve[1][0]), float(curve[1][1]))
+        c = np.asarray(curve, dtype=float)
+        step = np.hypot(*np.diff(c, axis=0).T)
+        j = int(np.argmax(step > 1e-6))           # the first leg that has a direction
+        first = bearing_rad(float(c[j, 0]), float(c[j, 1]), float(c[j + 1, 0]), float(c[j + 1, 1]))
         start_off = abs(float(wrap_angle_rad(first - pose.moving_course_rad)))
-        stopped = pose.speed_mps < COURSE_MIN_SPEED_MPS or (
-            start_speed_mps is not None and start_speed_mps < COURSE_MIN_SPEED_MPS)
-        if stopped or start_off <= math.radians(model.start_cone_deg):
+        # (a plan made under way judged a start under way: a boat stopped since, facing away, is not it)
+        from_rest = start_speed_mps is not None and start_speed_mps < COURSE_MIN_SPEED_MPS
+        if from_rest or start_off <= math.radians(model.start_cone_deg):
             return join("follow", f"at the plan's start ({what})")
     v_now = max(float(pose.speed_mps), 0.0)
     v_leg = leg_speed if math.isfinite(leg_speed) and leg_speed > 0 else max(v_now, model.slow_speed_mps)
