@@ -151,7 +151,7 @@ def test_page_shows_and_updates_everything(driver, tmp_path):
             assert driver.find_element("id", "banner").get_attribute("class") == "hidden"
             panel = driver.find_element("id", "panel").text
             for needle in ("tracking", "plan-0001", "D length", "J cost", "max hazard on path", "planning time",
-                           "replans", "stamp_past 2", "257000001"):
+                           "replans", "stamp_past 2", "257000001", "up / AUTO, armed", "ACTIVE item 2 of 6"):
                 assert needle in panel, needle
             shot(driver, tmp_path, "monitor.png")
 

@@ -165,7 +165,11 @@ class SyntheticVessel:
                                                          "last_time_s": 0.045, "mean_time_s": 0.05,
                                                          "max_time_s": 0.09, "last_error": None},
                               {"ais": len(self.sc.targets), "radar": 0, "fused": len(self.sc.targets)},
-                              {"link": "sim"})
+                              {"link": "up", "mode": "HOLD" if alarm else "AUTO", "armed": True,
+                               "holding": alarm, "hold_reason": reason if alarm else None,
+                               "mission_state": "ACTIVE", "mission_seq": 2, "mission_total": 6,
+                               "plan_id": None if alarm else f"plan-{k:04d}", "uploads": k + 1,
+                               "join_slow": 0, "join_holds": 0, "last_join": None, "last_error": None})
 
     def samples(self, t_s: float, *, plan: bool = True, risk: bool = True, status: bool = True):
         """[(key, payload, encoding)] a node + sensors would publish at t_s."""

@@ -504,6 +504,19 @@
       if (pl.last_error) h += row("last error", esc(pl.last_error), "bad");
       if (pl.discarded) h += row("discarded", `${pl.discarded}` + (pl.last_discard ? ` (last: ${esc(pl.last_discard)})` : ""));
     }
+    const vh = st && st.vehicle;
+    if (vh && typeof vh === "object" && vh.link !== undefined) {
+      // the commander's view of the autopilot (MAVLink): mode, mission, holds and joins
+      h += "</table><h2>vehicle</h2><table>";
+      h += row("link / mode", `${esc(vh.link ?? "-")} / ${esc(vh.mode ?? "-")}${vh.armed ? ", armed" : ""}`,
+               vh.link === "up" ? "" : "bad");
+      if (vh.mission_state) h += row("mission", `${esc(vh.mission_state)} item ${vh.mission_seq ?? "-"} of ${vh.mission_total ?? "-"}` +
+                                     (vh.plan_id ? ` (${esc(vh.plan_id)})` : ""));
+      if (vh.holding) h += row("holding", esc(vh.hold_reason || "yes"), "warn");
+      if (vh.join_slow || vh.join_holds) h += row("joins slowed / held", `${vh.join_slow ?? 0} / ${vh.join_holds ?? 0}`, "warn");
+      if (vh.last_join) h += row("last join", esc(vh.last_join), "warn");
+      if (vh.last_error && vh.last_error !== vh.last_join) h += row("vehicle error", esc(vh.last_error), "bad");
+    }
     h += "</table><h2>own ship</h2><table>";
     const o = v.ownship;
     if (o) {
