@@ -104,18 +104,29 @@ def polyline_distance(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return np.min([point_segment_distance(pts, poly[i], poly[i + 1]) for i in range(len(poly) - 1)], axis=0)
 
 
-def project_arc_length(poly: np.ndarray, east_m: float, north_m: float, segments=None) -> float:
-    """Arc length along ``poly`` of the point's orthogonal projection (nearest segment - the
-    first of those within 1 nm of the nearest; among the segments indexed by ``segments`` only,
-    if given)."""
+def nearest_segment(poly: np.ndarray, east_m: float, north_m: float, segments=None) -> tuple[int, float, float] | None:
+    """(segment index i of poly[i] -> poly[i+1], fraction along it, distance) of the point's
+    orthogonal projection onto the nearest segment - the first of those within 1 nm of the
+    nearest; among the segments indexed by ``segments`` only, if given.  None without segments."""
     poly = np.asarray(poly, dtype=float)
     idx = np.arange(len(poly) - 1) if segments is None else np.fromiter(segments, dtype=np.int64)
     if len(idx) == 0:
-        return 0.0
+        return None
     p = np.array([east_m, north_m], dtype=float)
     a, ab = poly[idx], poly[idx + 1] - poly[idx]
     l2 = np.einsum("ij,ij->i", ab, ab)
     t = np.where(l2 <= 1e-18, 0.0, np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(l2, 1e-18), 0.0, 1.0))
     d = np.hypot(*(a + t[:, None] * ab - p).T)
     k = int(np.flatnonzero(d <= d.min() + 1e-9)[0])
-    return float(cumulative_length_m(poly)[idx[k]] + t[k] * math.sqrt(l2[k]))
+    return int(idx[k]), float(t[k]), float(d[k])
+
+
+def project_arc_length(poly: np.ndarray, east_m: float, north_m: float, segments=None) -> float:
+    """Arc length along ``poly`` of the point's orthogonal projection (:func:`nearest_segment`)."""
+    poly = np.asarray(poly, dtype=float)
+    near = nearest_segment(poly, east_m, north_m, segments)
+    if near is None:
+        return 0.0
+    i, t, _ = near
+    ab = poly[i + 1] - poly[i]
+    return float(cumulative_length_m(poly)[i] + t * math.sqrt(float(ab @ ab)))

@@ -33,7 +33,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..geo import wrap_angle_rad
+from ..geo import nearest_segment, wrap_angle_rad
 from ..planning.turning import LEAD_IN_S, STANDSTILL_TURN_RADIUS_M, turning_arc
 from .mission import Mission
 
@@ -148,21 +148,15 @@ def _leg_index(mission: Mission, seq: int) -> int:
 def on_curve(curve_enu_m: np.ndarray, pose: VehiclePose) -> tuple[float, float]:
     """(distance to the polyline ``curve_enu_m``, |course - its bearing| there, rad)."""
     c = np.asarray(curve_enu_m, dtype=float).reshape(-1, 2)
-    if len(c) < 2:
+    near = nearest_segment(c, pose.east_m, pose.north_m)
+    if near is None:
         return math.inf, math.pi
-    a, b = c[:-1], c[1:]
-    ab = b - a
-    L2 = np.einsum("ij,ij->i", ab, ab)
-    p = np.array([pose.east_m, pose.north_m])
-    f = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.where(L2 > 1e-18, L2, 1.0), 0.0, 1.0)
-    d = np.hypot(*(a + f[:, None] * ab - p).T)
-    d = np.where(L2 > 1e-18, d, np.hypot(*(a - p).T))
-    i = int(np.argmin(d))
-    j = i
-    while j < len(ab) - 1 and L2[j] <= 1e-18:     # a repeated point has no bearing: the next one's
-        j += 1
-    tangent = math.atan2(float(ab[j, 0]), float(ab[j, 1]))
-    return float(d[i]), abs(float(wrap_angle_rad(tangent - pose.moving_course_rad)))
+    i, _, d = near
+    ab = np.diff(c, axis=0)
+    while i < len(ab) - 1 and float(ab[i] @ ab[i]) <= 1e-18:
+        i += 1          # a repeated point has no bearing: the next one's
+    tangent = math.atan2(float(ab[i, 0]), float(ab[i, 1]))
+    return d, abs(float(wrap_angle_rad(tangent - pose.moving_course_rad)))
 
 
 def plan_join(mission: Mission, pose: VehiclePose, seq: int, check: JoinCheck | None,
@@ -172,8 +166,9 @@ def plan_join(mission: Mission, pose: VehiclePose, seq: int, check: JoinCheck | 
     boat at ``pose`` (see the module docstring).  On the plan means near the plan's validated curve
     ``curve_enu_m`` (the mission's legs without it) and going its way, or near where the plan starts
     and either the plan was made from rest (``start_speed_mps``: its trajectory's first speed) or
-    the boat heads within the planner's start cone of its first leg: the planner judged that start.  Without a check, or with a
-    pose that cannot tell, it follows (the behaviour before the join was checked)."""
+    the boat heads within the planner's start cone of its first leg: the planner judged that start.
+    Without a check, or with a pose that cannot tell, it follows (the behaviour before the join
+    was checked)."""
     k = _leg_index(mission, seq)
     aim = (float(mission.waypoints_enu_m[k, 0]), float(mission.waypoints_enu_m[k, 1]))
     leg_speed = float(mission.leg_speeds_mps[k]) if k < len(mission.leg_speeds_mps) else float("nan")
