@@ -21,6 +21,7 @@ import time
 from typing import Callable
 
 from asv_autonomy.geo import Datum
+from asv_autonomy.mavlink.dialect import vehicle_motion
 from asv_autonomy.mavlink.link import MavlinkLink
 from asv_autonomy.node import keys, wire
 
@@ -71,17 +72,9 @@ class TelemetryBridge:
                 return
             self._last_pub_boot_s = boot_s
         utc = boot_s + self._boot_to_utc if self._boot_to_utc is not None else self.utc_clock()
-        vn, ve = gp.vx * 0.01, gp.vy * 0.01
-        speed = math.hypot(ve, vn)
-        hud = self.link.last.get("VFR_HUD")
-        if hud is not None and hud.groundspeed >= 0:
-            speed = float(hud.groundspeed)
-        if gp.hdg != 65535:
-            heading = (gp.hdg * 0.01) % 360.0
-        else:
-            att = self.link.last.get("ATTITUDE")
-            heading = math.degrees(att.yaw) % 360.0 if att is not None else 0.0
-        course = math.degrees(math.atan2(ve, vn)) % 360.0 if math.hypot(ve, vn) > 0.2 else None
+        heading, speed, course = vehicle_motion(gp, self.link.last.get("VFR_HUD"), self.link.last.get("ATTITUDE"))
+        if heading is None:
+            heading = 0.0
         lat, lon = gp.lat * 1e-7, gp.lon * 1e-7
         msg = wire.OwnShipStateMsg(self.vid, round(utc, 3), lat, lon, round(heading, 3) % 360.0,
                                    round(min(speed, 100.0), 3),

@@ -7,6 +7,8 @@ the ``MAVLINK20`` environment variable that ``mavutil`` consults.
 
 from __future__ import annotations
 
+import math
+
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 # ArduPilot Rover custom modes (HEARTBEAT.custom_mode when base_mode has CUSTOM_MODE_ENABLED).
@@ -34,6 +36,23 @@ def mission_result_name(value: int) -> str:
 
 def command_result_name(value: int) -> str:
     return enum_name("MAV_RESULT", value)
+
+
+def vehicle_motion(gp, hud=None, att=None) -> tuple[float | None, float, float | None]:
+    """(heading_deg or None, speed_mps, course_deg or None) of a GLOBAL_POSITION_INT, with VFR_HUD's
+    ground speed where it is a finite, non-negative number and ATTITUDE's yaw where ``hdg`` is
+    unknown (65535); the
+    course over ground only above 0.2 m/s.  Degrees in [0, 360), from north clockwise."""
+    vn, ve = gp.vx * 0.01, gp.vy * 0.01
+    speed = math.hypot(ve, vn)
+    if hud is not None and math.isfinite(hud.groundspeed) and hud.groundspeed >= 0:
+        speed = float(hud.groundspeed)
+    if gp.hdg != 65535:
+        heading = (gp.hdg * 0.01) % 360.0
+    else:
+        heading = math.degrees(att.yaw) % 360.0 if att is not None else None
+    course = math.degrees(math.atan2(ve, vn)) % 360.0 if math.hypot(ve, vn) > 0.2 else None
+    return heading, speed, course
 
 
 def mode_name(custom_mode: int) -> str:

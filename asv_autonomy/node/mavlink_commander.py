@@ -61,7 +61,7 @@ from typing import Callable
 
 from ..geo import Datum
 from ..mavlink.join import Join, JoinCheck, JoinModel, VehiclePose, aligned, plan_join
-from ..mavlink.dialect import MISSION_STATE_NAMES, ROVER_MODES, mavlink2, mode_name
+from ..mavlink.dialect import MISSION_STATE_NAMES, ROVER_MODES, mavlink2, mode_name, vehicle_motion
 from ..mavlink.link import LinkDown, MavlinkLink
 from ..mavlink.mission import (MAV_CMD_DO_CHANGE_SPEED, Mission, MissionSettings, SegmentCheck, equivalent_remaining,
                                plan_to_mission)
@@ -569,21 +569,12 @@ class MavlinkCommander:
         gp = self.link.last.get("GLOBAL_POSITION_INT")
         if gp is None or (gp.lat == 0 and gp.lon == 0):
             return None
+        heading, speed, course = vehicle_motion(gp, self.link.last.get("VFR_HUD"), self.link.last.get("ATTITUDE"))
+        if heading is None:
+            return None
         e, n = self.datum.to_enu(gp.lat * 1e-7, gp.lon * 1e-7)
-        vn, ve = gp.vx * 0.01, gp.vy * 0.01
-        speed = math.hypot(ve, vn)
-        hud = self.link.last.get("VFR_HUD")
-        if hud is not None and math.isfinite(hud.groundspeed) and hud.groundspeed >= 0:
-            speed = float(hud.groundspeed)
-        if gp.hdg != 65535:
-            heading = math.radians(gp.hdg * 0.01)
-        else:
-            att = self.link.last.get("ATTITUDE")
-            if att is None:
-                return None
-            heading = float(att.yaw)
-        course = math.atan2(ve, vn) if math.hypot(ve, vn) > 0.2 else None
-        return VehiclePose(float(e), float(n), heading, speed, course)
+        return VehiclePose(float(e), float(n), math.radians(heading), speed,
+                           None if course is None else math.radians(course))
 
     def _decide_join(self, mission: Mission, seq: int) -> Join | None:
         """The join check for making ``seq`` current, or None when it does not apply (switched off,
