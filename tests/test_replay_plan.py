@@ -11,7 +11,7 @@ import pytest
 
 from asv_autonomy import cli
 from asv_autonomy.experiments.replay_plan import ReplayError, replay_point
-from asv_autonomy.planning.settings import parse_overrides
+from asv_autonomy.planning.settings import parse_overrides, parse_section_overrides
 from asv_autonomy.monitor.record import FORMAT, VERSION
 from asv_autonomy.node import keys, wire
 from asv_autonomy.scenario import load_scenario
@@ -165,3 +165,7 @@ def test_bad_requests_are_clean_errors(tmp_path, harbour_plan, capsys):
         "alpha": 0.3, "stall_iterations": 0, "rewire": True}
     with pytest.raises(ValueError, match="planner.KEY=VALUE"):
         parse_overrides(["alpha"])
+    with pytest.raises(ValueError, match="not a section"):
+        parse_overrides(["replan.executor=process"])         # not the planner's
+    assert parse_section_overrides(["replan.executor=process", "alpha=0.2", "planner.rewire=false"]) == {
+        "planner": {"alpha": 0.2, "rewire": False}, "replan": {"executor": "process"}}

@@ -66,10 +66,10 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                         "and a failing run's recording is kept beside its scenario file in failures/; "
                         "replay or plot it with `asv-autonomy plot FILE.jsonl.gz --sim-at T`, re-plan a moment "
                         "of it with `asv-autonomy plan FILE.jsonl.gz --at T`)")
-    p.add_argument("--set", action="append", default=[], dest="planner_set", metavar="planner.KEY=VALUE",
-                   help="change one planner setting in every run (repeatable; VALUE as in TOML), e.g. "
-                        "--set planner.deadline_s=0.75: an A/B pair is two campaigns side by side, "
-                        "with and without it, in two --out directories")
+    p.add_argument("--set", action="append", default=[], dest="planner_set", metavar="SECTION.KEY=VALUE",
+                   help="change one of the node's planner or replan settings in every run (repeatable; "
+                        "VALUE as in TOML), e.g. --set planner.deadline_s=0.75 or --set replan.executor=process: "
+                        "an A/B pair is two campaigns side by side, with and without it, in two --out directories")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -78,13 +78,19 @@ def run_key(encounter_id: str, alpha: float) -> str:
     return f"{encounter_id}@{alpha:g}"
 
 
+def replan_set_args(replan: dict | None) -> list[str]:
+    """The demo's ``--set replan.KEY=VALUE`` arguments for the campaign's replan overrides."""
+    return [a for k, v in (replan or {}).items() for a in ("--set", f"replan.{k}={json.dumps(v)}")]
+
+
 def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, timeout_s: float,
-               record_path: str | None = None, log_path: str | None = None):
+               record_path: str | None = None, log_path: str | None = None, replan: dict | None = None):
     from ..node import demo
     p = argparse.ArgumentParser()
     demo.configure_parser(p)
     extra = ["--record", record_path] if record_path else []
     extra += ["--node-log", log_path] if log_path else []
+    extra += replan_set_args(replan)
     return p.parse_args([scenario_path, "--alpha", repr(float(alpha)), "--seed", str(seed), "--speedup",
                          repr(float(speedup)), "--timeout-s", repr(float(timeout_s)), "--no-monitor", "--headless",
                          *extra])
@@ -187,7 +193,8 @@ def run_one(task: dict) -> dict:
         try:
             path = enc.write_scenario(sc, Path(td) / f"{task['encounter']}.toml")
             args = _demo_args(str(path), task["alpha"], task["seed"], task["speedup"], task["timeout_s"],
-                              str(recording) if recording else None, str(node_log) if node_log else None)
+                              str(recording) if recording else None, str(node_log) if node_log else None,
+                              task.get("replan"))
             report = demo.run_demo(args, out=io.StringIO())
             rec.update(summarise_run(report, sc))
             rec["error"] = None
@@ -230,9 +237,11 @@ def with_planner(scenario: dict, overrides: dict | None) -> dict:
     return scenario
 
 
-def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None = None) -> Path:
+def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None = None,
+                  replan: dict | None = None) -> Path:
     """The failing run's scenario, with its alpha and the campaign's planner overrides, as a
-    reproducible TOML file."""
+    reproducible TOML file (replan overrides, which are the node's and not the scenario's, in the
+    reproducing command)."""
     sc = with_planner(enc.make_encounter(rec["template"], rec["seed"]), planner)
     sc["planner"] = {**sc.get("planner", {}), "alpha": float(rec["alpha"])}
     why = ("error: " + rec["error"]) if rec.get("error") else ", ".join(
@@ -242,7 +251,8 @@ def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None
                          ("grounded", rec.get("groundings", 0) > 0)) if bad)
     name = failure_stem(rec) + ".toml"
     comment = (f"Failing run of `asv-autonomy bench safety`: {rec['key']}: {why}\n"
-               f"reproduce: asv-autonomy demo FILE --alpha {rec['alpha']:g} --seed {rec['seed']} --speedup {speedup:g}\n"
+               f"reproduce: asv-autonomy demo FILE --alpha {rec['alpha']:g} --seed {rec['seed']} --speedup {speedup:g}"
+               f"{''.join(' ' + a for a in replan_set_args(replan))}\n"
                f"offline:   asv-autonomy plan FILE")
     if planner:
         comment += "\nthe campaign changed planner settings (in [planner] below): " + ", ".join(
@@ -403,38 +413,42 @@ def load_results(path: Path) -> list[dict]:
 
 
 def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: float,
-              planner: dict | None = None) -> list[dict]:
+              planner: dict | None = None, replan: dict | None = None) -> list[dict]:
     tasks = []
     for eid, seed, _ in enc.campaign(n, seed0, templates):
         tpl = eid.rsplit("-", 1)[0]
         for a in alphas:      # interleaved: a partial campaign covers every alpha equally
             tasks.append({"key": run_key(eid, a), "encounter": eid, "template": tpl, "seed": seed, "alpha": float(a),
-                          "speedup": speedup, "timeout_s": timeout_s, **({"planner": planner} if planner else {})})
+                          "speedup": speedup, "timeout_s": timeout_s, **({"planner": planner} if planner else {}),
+                          **({"replan": replan} if replan else {})})
     return tasks
 
 
 def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templates=enc.TEMPLATES,
                  speedup: float = 8.0, timeout_s: float = 240.0, jobs: int = 1, max_runs: int | None = None,
                  progress: bool = True, runner=run_one, record_failures: bool = True,
-                 planner: dict | None = None) -> tuple[list[dict], list[dict]]:
+                 planner: dict | None = None, replan: dict | None = None) -> tuple[list[dict], list[dict]]:
     """Run (or resume) the campaign; returns (table rows, all records).  With ``record_failures``
     every run is recorded and a failing run's recording kept in ``out_dir/failures/``.
-    ``planner``: settings changed in every run (``--set``); a campaign is resumed only with the
-    same ones (ValueError otherwise: the results would mix two planners)."""
+    ``planner``, ``replan``: the node's settings changed in every run (``--set``); a campaign is
+    resumed only with the same ones (ValueError otherwise: the results would mix two nodes)."""
     from tqdm import tqdm
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / "results.jsonl"
     records = load_results(results_path)
-    planner = dict(planner or {})
-    ov_path = out / "planner_overrides.json"
-    before = json.loads(ov_path.read_text()) if ov_path.exists() else {}
-    if records and before != planner:
-        raise ValueError(f"{out} holds results of a campaign with planner overrides {before or 'none'}, "
-                         f"not {planner or 'none'}: use another --out")
-    ov_path.write_text(json.dumps(planner) + "\n")
+    planner, replan = dict(planner or {}), dict(replan or {})
+    for section, wanted_ov in (("planner", planner), ("replan", replan)):
+        ov_path = out / f"{section}_overrides.json"
+        before = json.loads(ov_path.read_text()) if ov_path.exists() else {}
+        if records and before != wanted_ov:
+            raise ValueError(f"{out} holds results of a campaign with {section} overrides {before or 'none'}, "
+                             f"not {wanted_ov or 'none'}: use another --out")
+    for section, wanted_ov in (("planner", planner), ("replan", replan)):
+        (out / f"{section}_overrides.json").write_text(json.dumps(wanted_ov) + "\n")
     done = {r["key"] for r in records}
-    todo = [t for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s, planner) if t["key"] not in done]
+    todo = [t for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s, planner, replan)
+            if t["key"] not in done]
     if max_runs is not None:
         todo = todo[:max(0, max_runs)]
     if record_failures:
@@ -450,7 +464,7 @@ def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templat
         records.append(rec)
         if failed(rec):
             fails += 1
-            write_failure(rec, out, speedup, planner)
+            write_failure(rec, out, speedup, planner, replan)
         bar.update(1)
         bar.set_postfix(failed=fails, last=rec["key"])
 
@@ -493,10 +507,13 @@ def main(args) -> int:
         log.error("bench safety: bad arguments (templates %s, alphas %s, encounters %d, speedup %g)",
                   bad or "ok", alphas, args.encounters, args.speedup)
         return 2
-    from ..planning.settings import PlannerSettings, parse_overrides
+    from ..node.config import parse_config
+    from ..planning.settings import PlannerSettings, parse_section_overrides
     try:
-        planner = parse_overrides(getattr(args, "planner_set", None))
+        overrides = parse_section_overrides(getattr(args, "planner_set", None))
+        planner, replan = overrides["planner"], overrides["replan"]
         PlannerSettings.from_dict(planner)          # a bad key or value stops here, not in 600 runs
+        parse_config({"replan": replan}, "--set")
     except (ValueError, TypeError) as exc:
         log.error("bench safety: --set: %s", exc)
         return 2
@@ -505,16 +522,17 @@ def main(args) -> int:
         rows, records = run_campaign(args.encounters, alphas, out_dir=args.out, seed0=args.seed0, templates=templates,
                                      speedup=args.speedup, timeout_s=args.timeout_s, jobs=args.jobs,
                                      max_runs=args.max_runs, progress=not args.no_progress,
-                                     record_failures=not args.no_record, planner=planner)
+                                     record_failures=not args.no_record, planner=planner, replan=replan)
     except ValueError as exc:
         log.error("bench safety: %s", exc)
         return 2
     wall = time.monotonic() - t0
     cmd = (f"asv-autonomy bench safety -n {args.encounters} --alphas {','.join(f'{a:g}' for a in alphas if a != BASELINE_ALPHA)}"
            f" --speedup {args.speedup:g} --jobs {args.jobs}"
-           + "".join(f" --set planner.{k}={json.dumps(v)}" for k, v in planner.items()))
+           + "".join(f" --set planner.{k}={json.dumps(v)}" for k, v in planner.items())
+           + "".join(" " + a for a in replan_set_args(replan)))
     meta = {"encounters": args.encounters, "templates": templates, "speedup": args.speedup,
-            "timeout_s": args.timeout_s, "command": cmd, "planner": planner}
+            "timeout_s": args.timeout_s, "command": cmd, "planner": planner, "replan": replan}
     md = markdown(rows, records, alphas, meta)
     total = len(tasks_for(args.encounters, alphas, args.seed0, templates, args.speedup, args.timeout_s))
     wall_sum = sum(r.get("wall_s") or 0 for r in records)

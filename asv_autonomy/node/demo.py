@@ -59,6 +59,10 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", default=None, metavar="FILE",
                         help="record every Zenoh sample of the run (JSON lines, .gz ok); replay it with "
                              "'asv-autonomy monitor --replay FILE' or render it with 'asv-autonomy plot'")
+    parser.add_argument("--set", action="append", default=[], dest="node_set", metavar="SECTION.KEY=VALUE",
+                        help="change one of the node's planner or replan settings (repeatable; VALUE as in "
+                             "TOML; SECTION is planner or replan), e.g. --set replan.executor=process to "
+                             "plan in a child process, --set planner.deadline_s=0.75")
     parser.add_argument("--node-log", default=None, metavar="FILE",
                         help="write the node's log at INFO level here (.gz ok), each line stamped with the "
                              "simulated time (t=...) and the wall-clock UTC (utc=..., as in a recording): "
@@ -151,7 +155,9 @@ class Monitor:
 # --------------------------------------------------------------------------- running
 def _node_config(args, sc, zport: int, mav_url: str):
     from .config import parse_config
-    planner = dict(sc.planner)
+    from ..planning.settings import parse_section_overrides
+    overrides = parse_section_overrides(getattr(args, "node_set", None))
+    planner = {**sc.planner, **overrides["planner"]}
     if args.alpha is not None:
         planner["alpha"] = float(args.alpha)
     planner.setdefault("time_budget_s", 0.15)
@@ -167,7 +173,7 @@ def _node_config(args, sc, zport: int, mav_url: str):
         "node": {"vessel_id": args.vessel_id, "scenario": str(args.scenario), "time_source": "messages",
                  "time_rate": float(args.speedup)},
         "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{zport}"], "connect": [], "lease_ms": 2000},
-        "replan": {"seed": int(args.seed), "max_result_age_s": 1.5 * stretch},
+        "replan": {"seed": int(args.seed), "max_result_age_s": 1.5 * stretch, **overrides["replan"]},
         "ingest": {"ownship_timeout_s": 5.0 * stretch},
         "publish": {"risk_map": True, "risk_map_period_s": 2.0},
         "planner": planner,

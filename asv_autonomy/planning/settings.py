@@ -216,15 +216,31 @@ def parse_overrides(items) -> dict:
     """``planner.KEY=VALUE`` (or ``KEY=VALUE``) items of a command line -> {KEY: value}, the value
     read as TOML (``0.5``, ``true``, ``[0.6, 0.35]``; a bare word is a string).  Raises ValueError
     on an item without ``=``; the keys are checked where the settings are built."""
+    return parse_section_overrides(items, sections=("planner",))["planner"]
+
+
+def parse_section_overrides(items, sections=("planner", "replan")) -> dict[str, dict]:
+    """``SECTION.KEY=VALUE`` items of a command line -> {SECTION: {KEY: value}} for each of
+    ``sections`` (a bare ``KEY=VALUE`` is the first section's), the value read as TOML (``0.5``,
+    ``true``, ``[0.6, 0.35]``; a bare word is a string).  Raises ValueError on an item without
+    ``=`` or naming another section; the keys are checked where the settings are built."""
     import tomllib
-    out = {}
+    out: dict[str, dict] = {s: {} for s in sections}
+    wanted = " or ".join(f"{s}.KEY=VALUE" for s in sections)
     for item in items or ():
         key, sep, value = str(item).partition("=")
-        key = key.strip().removeprefix("planner.")
+        key = key.strip()
+        section, dot, rest = key.partition(".")
+        if dot and section in sections:
+            key = rest
+        elif dot:
+            raise ValueError(f"--set {item!r}: expected {wanted} ({section!r} is not a section this command sets)")
+        else:
+            section = sections[0]
         if not sep or not key:
-            raise ValueError(f"--set {item!r}: expected planner.KEY=VALUE")
+            raise ValueError(f"--set {item!r}: expected {wanted}")
         try:
-            out[key] = tomllib.loads(f"v = {value.strip()}")["v"]
+            out[section][key] = tomllib.loads(f"v = {value.strip()}")["v"]
         except tomllib.TOMLDecodeError:
-            out[key] = value.strip()
+            out[section][key] = value.strip()
     return out
