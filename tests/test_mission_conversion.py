@@ -238,6 +238,35 @@ def test_plan_segment_checker_uses_predicted_target_times():
     assert ok_late(40.0, 0.0, 60.0, 0.0)         # same place, different time: clear
 
 
+def test_plan_segment_checker_applies_the_planners_escape_rule():
+    """A plan that starts inside a target's domain and leads away from it (an escape the planner
+    validated) passes the commander's segment check, as in pipeline.check_plan; a chord that closes
+    on the target still fails, and a plan without the planner's escape window is judged plainly."""
+    from dataclasses import replace
+
+    from asv_autonomy.mavlink.mission import plan_segment_checker
+    from asv_autonomy.world.snapshot import Goal, OwnShipLimits, OwnShipState, WorldSnapshot
+    from asv_autonomy.world.tracks import TargetState
+    chart = build_chart(Bounds(-40, 120, -60, 60))
+    curve = np.column_stack([np.linspace(0, 60, 241), np.zeros(241)])       # east from the start
+    plan = plan_from_curve(curve, 2.0)
+    limits = OwnShipLimits()
+    # a stopped target 4 m west of the start: its domain (hull radius + 5 m) holds the start
+    near = TargetState("near", -4.0, 0.0, 0.0, 0.0, stamp_s=0.0, length_m=4.0, beam_m=2.0)
+    assert near.domain_radius_m(limits.safety_radius_m) > 4.0
+    snap = WorldSnapshot(0.0, DATUM, chart, limits, OwnShipState(0, 0), Goal(60, 0), (near,))
+    plain = plan_segment_checker(plan, snap)
+    assert not plain(0.0, 0.0, 10.0, 0.0)              # no escape rule recorded: inside at the start
+    escape = replace(plan, extra={"escape_window_s": 3.0, "escape_margin_m": 2.0})
+    ok = plan_segment_checker(escape, snap)
+    assert ok(0.0, 0.0, 10.0, 0.0)                     # moving away: never closer than at the start
+    assert not ok(0.0, 0.0, -2.0, 0.0)                 # closing on it: worse than holding
+    far = TargetState("far", -40.0, 30.0, 0.0, 0.0, stamp_s=0.0, length_m=4.0, beam_m=2.0)
+    blocker = TargetState("ahead", 30.0, 0.0, 0.0, 0.0, stamp_s=0.0, length_m=4.0, beam_m=2.0)
+    ok2 = plan_segment_checker(escape, snap.with_targets([near, far, blocker]))
+    assert ok2(0.0, 0.0, 10.0, 0.0) and not ok2(20.0, 0.0, 40.0, 0.0)   # the rule is the near target's only
+
+
 def test_prune_never_adds_and_removes_redundant_vertices():
     from asv_autonomy.mavlink.mission import _prune, point_segment_distance
     rng = np.random.default_rng(4)

@@ -517,7 +517,16 @@ def plan_segment_checker(plan, snapshot, *, land_clearance_m: float | None = Non
     the boat is predicted to pass each point.  Times come from the plan's timed
     trajectory: a segment's endpoints are matched to the nearest curve samples and
     the time is interpolated along it (a segment stays within the cross-track
-    tolerance of that stretch of curve)."""
+    tolerance of that stretch of curve).
+
+    A target the plan escapes from (the planner's escape rule at the plan's start, with the
+    window and margin it recorded: the boat starts in or near that target's domain) needs
+    only the separation of holding at the start, as in the planner's exact check
+    (pipeline.check_plan): otherwise every chord of an escape plan "fails" and the
+    warning that says so stops meaning anything."""
+    from ..planning.pipeline import target_domain_entry
+    from ..planning.rrt_star import escape_mask
+
     traj = plan.trajectory
     curve = np.asarray(plan.smoothed_enu_m, dtype=float).reshape(-1, 2)
     arc_curve = cumulative_length_m(curve)
@@ -525,8 +534,15 @@ def plan_segment_checker(plan, snapshot, *, land_clearance_m: float | None = Non
     t_t = np.asarray(traj.t_s, dtype=float)
     chart = snapshot.chart
     need = float(snapshot.limits.land_clearance_m if land_clearance_m is None else land_clearance_m)
-    tg = [(t.east_m, t.north_m, *t.velocity_mps, t.stamp_s, t.domain_radius_m(snapshot.limits.safety_radius_m))
-          for t in snapshot.targets]
+    # the planner's target rows: east, north, v_east, v_north, stamp, domain radius
+    tg = np.array([(t.east_m, t.north_m, *t.velocity_mps, t.stamp_s, t.domain_radius_m(snapshot.limits.safety_radius_m))
+                   for t in snapshot.targets], dtype=np.float64).reshape(-1, 6)
+    extra = plan.extra or {}
+    start = (float(traj.east_m[0]), float(traj.north_m[0]))
+    escaping = None
+    if len(tg) and extra.get("escape_window_s") is not None:
+        escaping = escape_mask(tg, start, float(t_t[0]), float(extra["escape_window_s"]),
+                               float(extra.get("escape_margin_m", 0.0)))
 
     def arc_of(e: float, n: float) -> float:
         return float(arc_curve[int(np.argmin(np.hypot(curve[:, 0] - e, curve[:, 1] - n)))])
@@ -539,12 +555,11 @@ def plan_segment_checker(plan, snapshot, *, land_clearance_m: float | None = Non
         n = n0 + f * (n1 - n0)
         if float(np.min(chart.clearance_at(e, n))) < need:
             return False
-        if tg:
+        if len(tg):
             s = arc_of(e0, n0) + f * (arc_of(e1, n1) - arc_of(e0, n0))
             t = np.interp(s, t_arc, t_t)
-            for te, tn, ve, vn, ts, r in tg:
-                if float(np.min(np.hypot(te + ve * (t - ts) - e, tn + vn * (t - ts) - n))) < r:
-                    return False
+            if target_domain_entry(tg, e, n, t, start, escaping) is not None:
+                return False
         return True
 
     return ok

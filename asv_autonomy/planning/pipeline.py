@@ -711,7 +711,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),
                "side_released": side_released, "kept_side_retries": kept_retries, "start_cone_released": cone_released, "turning_circle_released": circle_released,
                "escape_window_s": escape_window_for(prep.problem, settings, startup_lag_s(
-                   snapshot.ownship.speed_mps, snapshot.limits)), "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
+                   snapshot.ownship.speed_mps, snapshot.limits)), "escape_margin_m": float(settings.target_margin_m), "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},
     )
 
