@@ -500,3 +500,97 @@ def test_a_plan_that_advises_waiting_is_not_followed_the_boat_holds_then_resumes
     clock.t = 29.0
     world.set_ownship(own(29.0))
     assert rp.step(forced={"risk"}) == "risk" and rp.state == "giving_way"
+
+
+def _watched(rp, clock, world, verdict, steps, urgent_seen):
+    """A planner that takes ``steps`` ticks of 0.1 s on the plan clock, calling its hook at each
+    (as the real planner's termination does), with the served plan's verdict from ``verdict``."""
+    from asv_autonomy.node.replanner import Superseded
+    inner = getattr(rp, "_unwatched", rp.planner)
+    rp._unwatched = inner
+
+    def planner(snap, pid, seed, should_abort, urgent=False):
+        urgent_seen.append(urgent)
+        for k in range(steps):
+            clock.t = round(clock.t + 0.1, 6)
+            world.set_ownship(own(clock.t))
+            verdict["tick"](clock.t)
+            if should_abort():
+                raise Superseded()
+        return inner(snap, pid, seed)
+    rp.planner = planner
+
+
+def test_the_followed_plan_stays_under_check_while_a_slow_plan_is_in_flight():
+    """A routine replan that searches for seconds: the served plan is re-checked meanwhile, and
+    when it goes invalid the routine search is stopped so that the urgent replan starts at once."""
+    from node_fakes import Check
+    clock, world, store, planner, rp, ev, veh = make(period_s=1.0, check_period_s=0.25)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    first = rp.served.plan.plan_id
+    bad = {"ids": set()}
+    rp.checker = lambda plan, snap, t: Check(plan.plan_id not in bad["ids"], "target_domain", 0.1, 99.0)
+    verdict = {"tick": lambda t: bad["ids"].add(first) if t >= 1.7 else None}
+    urgent_seen = []
+    _watched(rp, clock, world, verdict, 30, urgent_seen)
+    clock.t = 1.1
+    world.set_ownship(own(1.1))
+    assert rp.step() == "period"
+    assert urgent_seen == [False] and clock.t < 2.1            # stopped within a check period of going invalid
+    assert rp.superseded == 1 and rp.invalid_while_planning == 1 and rp.served.plan.plan_id == first
+    assert "going invalid" in rp.planner_stats()["last_discard"] and rp._forced == {"invalid"}
+    assert not rp.alarm
+    verdict["tick"] = lambda t: None
+    _watched(rp, clock, world, verdict, 2, urgent_seen)
+    assert rp.step(rp._forced) == "invalid"                   # the urgent replan, at once
+    assert urgent_seen[-1] is True and rp.served.plan.plan_id != first and not rp.alarm
+
+
+def test_an_urgent_plan_in_flight_holds_the_boat_once_the_followed_plan_is_invalid_too_long():
+    """An urgent replan is not stopped for the served plan going invalid, but the boat does not
+    follow an invalid plan for longer than max_result_age_s: it holds, and resumes on the new plan."""
+    from node_fakes import Check
+    clock, world, store, planner, rp, ev, veh = make(period_s=100.0, check_period_s=0.25, max_result_age_s=1.5)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    first = rp.served.plan.plan_id
+    bad = {"ids": {first}}
+    rp.checker = lambda plan, snap, t: Check(plan.plan_id not in bad["ids"], "target_domain", 0.1, 99.0)
+    holds_at = []
+    verdict = {"tick": lambda t: holds_at.append(t) if veh.holding and not holds_at else None}
+    urgent_seen = []
+    _watched(rp, clock, world, verdict, 25, urgent_seen)      # 2.5 s of search
+    clock.t = 0.3
+    world.set_ownship(own(0.3))
+    assert rp.step() == "invalid"
+    assert urgent_seen == [True]
+    assert holds_at and 1.7 <= holds_at[0] <= 2.3              # held ~1.5 s after it was found invalid
+    assert any(c[0] == "hold" and "invalid for" in c[1] for c in veh.calls)
+    assert rp.invalid_while_planning == 1 and rp.holds == 1
+    # the search's own answer came late, made for a boat under way, and the boat stopped: it is
+    # dropped; the next step plans from where the boat is and the boat resumes on that plan
+    assert rp.served is None and rp.alarm
+    _watched(rp, clock, world, {"tick": lambda t: None}, 2, urgent_seen)
+    assert rp.step() == "no_plan"
+    assert rp.served is not None and rp.served.plan.plan_id != first and not rp.alarm
+    assert [c[0] for c in veh.calls[-2:]] == ["resume", "send_plan"]
+
+
+def test_a_served_plan_that_stays_valid_is_never_stopped_or_held_for():
+    from node_fakes import Check
+    clock, world, store, planner, rp, ev, veh = make(period_s=1.0, check_period_s=0.25)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    checks = []
+    rp.checker = lambda plan, snap, t: checks.append(t) or Check(True, "", 0.1, 99.0)
+    urgent_seen = []
+    _watched(rp, clock, world, {"tick": lambda t: None}, 30, urgent_seen)
+    clock.t = 1.1
+    world.set_ownship(own(1.1))
+    assert rp.step() == "period"
+    assert rp.superseded == 0 and rp.invalid_while_planning == 0 and not rp.alarm and rp.holds == 0
+    assert len(checks) >= 10                                  # checked all along the 3 s search

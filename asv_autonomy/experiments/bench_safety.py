@@ -134,6 +134,7 @@ def summarise_run(report: dict, scenario: dict) -> dict:
         "slow_plans": (report.get("planner") or {}).get("slow_plans"),
         # validated plans not followed because holding kept clearer of traffic (planning.give_way)
         "give_way_plans": (report.get("planner") or {}).get("give_way_plans"),
+        "invalid_while_planning": (report.get("planner") or {}).get("invalid_while_planning"),
         # results adopted after max_result_age_s / dropped (stale, invalid on arrival, superseded):
         # how much the machine's load cost the loop
         "late_plans": (report.get("planner") or {}).get("late_plans"),

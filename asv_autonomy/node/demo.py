@@ -451,7 +451,8 @@ def format_report(r: dict) -> str:
         f"replans:              {r['replans']} {r.get('replans_by_trigger') or ''}",
         f"HOLD commands:        {pl.get('holds', '-')}   plans slowed for traffic: {pl.get('slow_plans', '-')}   "
         f"adopted late: {pl.get('late_plans', '-')}   discarded: {pl.get('discarded', '-')}   "
-        f"held to give way: {pl.get('give_way_plans', '-')}",
+        f"held to give way: {pl.get('give_way_plans', '-')}   "
+        f"followed plan invalid while planning: {pl.get('invalid_while_planning', '-')}",
         f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')}, "
         f"{r.get('uploads_skipped')} plans matched the mission on board; joined slowly "
         f"{_count(r.get('join_slow'))}, held unable to join {_count(r.get('join_holds'))})",

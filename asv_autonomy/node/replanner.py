@@ -145,6 +145,9 @@ class Replanner:
         self.superseded = 0
         self._discards_in_row = 0
         self._abort_check_s = -math.inf
+        self._served_invalid_since: float | None = None   # plan clock when the served plan was first found invalid
+        self.invalid_while_planning = 0   # in-flight plans stopped, or holds, because the served plan went invalid
+        self._abort_reason: str | None = None
         self._last_was_superseded = False
         self._last_fail_log: tuple[str, float] = ("", -math.inf)
         self.holds = 0                 # HOLD commands sent (no validated plan, stale own ship, goal done)
@@ -243,7 +246,10 @@ class Replanner:
             chk = self.checker(served.plan, snap, now)
             if not chk.valid:
                 log.info("plan %s no longer valid: %s", served.plan.plan_id, chk.reason)
+                if self._served_invalid_since is None:
+                    self._served_invalid_since = now
                 return "invalid"
+            self._served_invalid_since = None
             if chk.later:     # still valid for now: followed while the replan looks for a way clear
                 log.debug("plan %s: %s; replanning", served.plan.plan_id, chk.later)
                 return "invalid"
@@ -302,15 +308,16 @@ class Replanner:
                               reference_sides=tuple(served.plan.extra.get("passing_sides", ())))
         if self._give_way_since is not None:
             snap_in = replace(snap_in, giving_way=True)
+        urgent = trigger in URGENT_TRIGGERS
         try:
             plan = self.planner(snap_in, plan_id, self.config.seed + seq,
-                                (lambda: self._should_abort(snap, gv)) if may_abort else (lambda: False),
-                                trigger in URGENT_TRIGGERS)
+                                lambda: self._in_flight(snap, gv, may_abort, urgent), urgent)
         except Superseded:
-            log.debug("plan %s superseded by newer input", plan_id)
+            why, self._abort_reason = self._abort_reason or "newer input", None
+            log.debug("plan %s superseded by %s", plan_id, why)
             with self._lock:
                 self.superseded += 1
-                self.last_discard = f"plan {plan_id}: superseded by newer input while planning"
+                self.last_discard = f"plan {plan_id}: superseded by {why} while planning"
             self._last_was_superseded = True
             self.poke()
             return
@@ -360,6 +367,7 @@ class Replanner:
         with self._lock:
             self.late_plans += int(late)
             self.served = served
+            self._served_invalid_since = None
             self.last_error = None
             self._discards_in_row = 0
         frac = plan.speed_fraction
@@ -427,6 +435,62 @@ class Replanner:
         if off > c.late_offset_m:
             return f"snapshot {age:.2f} s old and the boat is {off:.1f} m from where the plan has it now"
         return ""
+
+    def _in_flight(self, snap: WorldSnapshot, gv: int, may_abort: bool, urgent: bool) -> bool:
+        """The in-flight plan's hook (called from inside the planner, or from the process
+        executor's wait): True stops the plan (Superseded).  Besides new input (_should_abort)
+        it keeps the served plan under its check while the planner works - a search that
+        finds nothing can take seconds, and the boat must not follow an unchecked plan
+        meanwhile (ArduPilot's avoidance: a result is used only while it matches and is fresh)."""
+        if may_abort and self._should_abort(snap, gv):
+            return True
+        return self._watch_served(may_abort and not urgent)
+
+    def _watch_served(self, may_abort: bool) -> bool:
+        """Re-check the served plan every check_period_s while a plan is in flight.  Found
+        invalid: a routine (non-urgent) plan is stopped so that the urgent replan for it starts
+        now; an urgent plan goes on, and if the served plan stays invalid for longer than
+        max_result_age_s (what the answer may take before it is stale anyway) the boat holds
+        ("no validated plan") until a plan passes.  True stops the in-flight plan."""
+        served = self.served
+        if served is None or self.checker is None:
+            return False
+        now = self.clock()
+        if now - self._last_check_s < self.config.check_period_s:
+            return False
+        self._last_check_s = now
+        try:
+            newest, gv, _ = self.world.snapshot(now)
+        except NotReady:
+            return False              # stale own ship etc.: the next step deals with it
+        if gv != served.goal_version:
+            return False              # a goal change stops the plan through _should_abort / on arrival
+        chk = self.checker(served.plan, newest, now)
+        if chk.valid:
+            self._served_invalid_since = None
+            return False
+        first = self._served_invalid_since is None
+        if first:
+            self._served_invalid_since = now
+        if may_abort:
+            log.info("plan %s no longer valid while re-planning (%s): replanning at once", served.plan.plan_id,
+                     chk.reason)
+            with self._lock:
+                self.invalid_while_planning += 1
+            with self._cond:
+                self._forced.add("invalid")
+            self._abort_reason = f"the followed plan {served.plan.plan_id} going invalid ({chk.reason})"
+            return True
+        if first:
+            log.info("plan %s no longer valid while re-planning (%s): the urgent replan goes on",
+                     served.plan.plan_id, chk.reason)
+        invalid_for = now - self._served_invalid_since
+        if invalid_for > self.config.max_result_age_s:
+            with self._lock:
+                self.invalid_while_planning += 1
+            self._alarm(f"no validated plan: {served.plan.plan_id} invalid for {invalid_for:.1f} s while "
+                        f"re-planning ({chk.reason})")
+        return False
 
     def _should_abort(self, snap: WorldSnapshot, gv: int) -> bool:
         """Called from inside the planner: has a target appeared/changed or the goal moved
@@ -534,7 +598,7 @@ class Replanner:
             ts = list(self.times_s)
             return {"runs": self.runs, "failures": self.failures, "discarded": self.discarded + self.superseded,
                     "holds": self.holds, "slow_plans": self.slow_plans, "late_plans": self.late_plans,
-                    "give_way_plans": self.give_way_plans,
+                    "give_way_plans": self.give_way_plans, "invalid_while_planning": self.invalid_while_planning,
                     "last_time_s": ts[-1] if ts else None,
                     "mean_time_s": float(np.mean(ts)) if ts else None,
                     "max_time_s": float(np.max(ts)) if ts else None,

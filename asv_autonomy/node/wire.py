@@ -244,6 +244,9 @@ SPECS: dict[str, tuple[F, ...]] = {
               "was still on them and they passed the check against the newest snapshot.", required=False, lo=0),
             F("give_way_plans", "integer", "Validated plans not followed because they advised holding for "
               "traffic to pass (planning.give_way).", required=False, lo=0),
+            F("invalid_while_planning", "integer", "Times the followed plan failed its check while a new plan "
+              "was being searched for: a routine search stopped for the urgent one, or (the urgent search "
+              "still running after replan.max_result_age_s) a HOLD.", required=False, lo=0),
             F("last_discard", "string", "Why the newest result that was not adopted was dropped (stale, "
               "invalid against a newer snapshot, goal changed), null if none yet.", nullable=True,
               required=False, max_len=512))),
