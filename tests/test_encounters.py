@@ -180,6 +180,29 @@ def test_a_campaign_with_replan_overrides_passes_them_to_each_run_and_its_reprod
         assert bench_safety.main(args) == 2 and not (tmp_path / "x").exists()
 
 
+def test_a_run_whose_simulator_lost_its_port_is_started_again_and_other_errors_are_results(monkeypatch):
+    from asv_autonomy.node import demo
+    calls = []
+
+    def fake_run_demo(args, out=None):
+        calls.append(args.scenario)
+        if len(calls) == 1:
+            raise RuntimeError("simulator did not start; see /tmp/x/sim.log:\n"
+                               "ERROR sim_bridge.cli: cannot start the simulator: [Errno 98] Address already in use")
+        if len(calls) == 2:
+            return {"arrived": True, "arrival_time_s": 80.0, "path_length_m": 140.0,
+                    "min_distance_target_m": {"tgt-1": 30.0}, "min_hull_margin_m": {"tgt-1": 20.0},
+                    "collisions": 0, "groundings": 0, "replans": 3, "planner": {},
+                    "autopilot": {"final_enu_m": [0.0, 1.0]}}
+        raise RuntimeError("the simulator exited early")
+    monkeypatch.setattr(demo, "run_demo", fake_run_demo)
+    task = bench_safety.tasks_for(1, [0.5], 0, enc.TEMPLATES, 8.0, 240.0)[0]
+    rec = bench_safety.run_one(task)
+    assert len(calls) == 2 and rec["error"] is None and rec["arrived"]
+    rec = bench_safety.run_one(task)                      # any other failure is the run's result
+    assert len(calls) == 3 and "exited early" in rec["error"]
+
+
 def test_demo_set_changes_the_nodes_planner_and_replan_settings():
     from asv_autonomy.node import demo
     from asv_autonomy.scenario import load_scenario

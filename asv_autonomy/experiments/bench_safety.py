@@ -174,6 +174,9 @@ def failure_stem(rec: dict) -> str:
     return f"{rec['encounter']}-a{rec['alpha']:g}"
 
 
+START_ATTEMPTS = 3       # a run whose simulator lost its port to another process is started again
+
+
 def run_one(task: dict) -> dict:
     """One closed-loop run (worker entry point; also called in-process).  Never raises.
 
@@ -196,7 +199,17 @@ def run_one(task: dict) -> dict:
             args = _demo_args(str(path), task["alpha"], task["seed"], task["speedup"], task["timeout_s"],
                               str(recording) if recording else None, str(node_log) if node_log else None,
                               task.get("replan"))
-            report = demo.run_demo(args, out=io.StringIO())
+            for attempt in range(START_ATTEMPTS):
+                try:
+                    report = demo.run_demo(args, out=io.StringIO())
+                    break
+                except RuntimeError as exc:
+                    # two runs side by side can be handed the same free port between its
+                    # probe and the simulator's bind: that is no result, start it afresh
+                    if "Address already in use" not in str(exc) or attempt == START_ATTEMPTS - 1:
+                        raise
+                    log.warning("run %s: the simulator's port was taken (%s); starting it again", task["key"],
+                                str(exc).splitlines()[0])
             rec.update(summarise_run(report, sc))
             rec["error"] = None
             _check_truth(rec)
