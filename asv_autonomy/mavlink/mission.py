@@ -526,6 +526,7 @@ def plan_segment_checker(plan, snapshot, *, land_clearance_m: float | None = Non
     warning that says so stops meaning anything."""
     from ..planning.pipeline import target_domain_entry
     from ..planning.rrt_star import escape_mask
+    from ..risk.layers import traffic_arrays
 
     traj = plan.trajectory
     curve = np.asarray(plan.smoothed_enu_m, dtype=float).reshape(-1, 2)
@@ -534,9 +535,7 @@ def plan_segment_checker(plan, snapshot, *, land_clearance_m: float | None = Non
     t_t = np.asarray(traj.t_s, dtype=float)
     chart = snapshot.chart
     need = float(snapshot.limits.land_clearance_m if land_clearance_m is None else land_clearance_m)
-    # the planner's target rows: east, north, v_east, v_north, stamp, domain radius
-    tg = np.array([(t.east_m, t.north_m, *t.velocity_mps, t.stamp_s, t.domain_radius_m(snapshot.limits.safety_radius_m))
-                   for t in snapshot.targets], dtype=np.float64).reshape(-1, 6)
+    tg = traffic_arrays(snapshot.targets, snapshot.limits.safety_radius_m)     # the planner's target rows
     extra = plan.extra or {}
     start = (float(traj.east_m[0]), float(traj.north_m[0]))
     escaping = None
