@@ -78,9 +78,10 @@ def run_key(encounter_id: str, alpha: float) -> str:
     return f"{encounter_id}@{alpha:g}"
 
 
-def replan_set_args(replan: dict | None) -> list[str]:
-    """The demo's ``--set replan.KEY=VALUE`` arguments for the campaign's replan overrides."""
-    return [a for k, v in (replan or {}).items() for a in ("--set", f"replan.{k}={json.dumps(v)}")]
+def set_args(section: str, overrides: dict | None) -> list[str]:
+    """The ``--set SECTION.KEY=VALUE`` arguments (as the demo and this command take them) of
+    ``overrides``, each value as JSON (which TOML reads back the same)."""
+    return [a for k, v in (overrides or {}).items() for a in ("--set", f"{section}.{k}={json.dumps(v)}")]
 
 
 def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, timeout_s: float,
@@ -90,7 +91,7 @@ def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, time
     demo.configure_parser(p)
     extra = ["--record", record_path] if record_path else []
     extra += ["--node-log", log_path] if log_path else []
-    extra += replan_set_args(replan)
+    extra += set_args("replan", replan)
     return p.parse_args([scenario_path, "--alpha", repr(float(alpha)), "--seed", str(seed), "--speedup",
                          repr(float(speedup)), "--timeout-s", repr(float(timeout_s)), "--no-monitor", "--headless",
                          *extra])
@@ -266,7 +267,7 @@ def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None
     name = failure_stem(rec) + ".toml"
     comment = (f"Failing run of `asv-autonomy bench safety`: {rec['key']}: {why}\n"
                f"reproduce: asv-autonomy demo FILE --alpha {rec['alpha']:g} --seed {rec['seed']} --speedup {speedup:g}"
-               f"{''.join(' ' + a for a in replan_set_args(replan))}\n"
+               f"{''.join(' ' + a for a in set_args('replan', replan))}\n"
                f"offline:   asv-autonomy plan FILE")
     if planner:
         comment += "\nthe campaign changed planner settings (in [planner] below): " + ", ".join(
@@ -543,8 +544,7 @@ def main(args) -> int:
     wall = time.monotonic() - t0
     cmd = (f"asv-autonomy bench safety -n {args.encounters} --alphas {','.join(f'{a:g}' for a in alphas if a != BASELINE_ALPHA)}"
            f" --speedup {args.speedup:g} --jobs {args.jobs}"
-           + "".join(f" --set planner.{k}={json.dumps(v)}" for k, v in planner.items())
-           + "".join(" " + a for a in replan_set_args(replan)))
+           + "".join(" " + a for a in set_args("planner", planner) + set_args("replan", replan)))
     meta = {"encounters": args.encounters, "templates": templates, "speedup": args.speedup,
             "timeout_s": args.timeout_s, "command": cmd, "planner": planner, "replan": replan}
     md = markdown(rows, records, alphas, meta)
