@@ -459,13 +459,9 @@ class Replanner:
         if now - self._last_check_s < self.config.check_period_s:
             return False
         self._last_check_s = now
-        try:
-            newest, gv, _ = self.world.snapshot(now)
-        except NotReady:
-            return False              # stale own ship etc.: the next step deals with it
-        if gv != served.goal_version:
-            return False              # a goal change stops the plan through _should_abort / on arrival
-        chk = self.checker(served.plan, newest, now)
+        chk = self._served_check(served)
+        if chk is None:               # stale own ship, a goal change: the next step / _should_abort deal with it
+            return False
         if chk.valid:
             self._served_invalid_since = None
             return False
@@ -540,18 +536,26 @@ class Replanner:
                 self._alarm("no validated plan: results keep arriving stale or invalid")
         self.poke()
 
+    def _served_check(self, served: ServedPlan):
+        """The served plan's check against the newest snapshot, or None when there is nothing to
+        check it on (own ship not ready, the goal changed since)."""
+        now = self.clock()
+        try:
+            snap, gv, _ = self.world.snapshot(now)
+        except NotReady:
+            return None
+        if gv != served.goal_version:
+            return None
+        return self.checker(served.plan, snap, now)
+
     def _served_still_valid(self) -> bool:
         served = self.served
         if served is None:
             return False
         if self.checker is None:
             return True
-        now = self.clock()
-        try:
-            snap, gv, _ = self.world.snapshot(now)
-        except NotReady:
-            return False
-        return gv == served.goal_version and bool(self.checker(served.plan, snap, now).valid)
+        chk = self._served_check(served)
+        return chk is not None and bool(chk.valid)
 
     def _alarm(self, reason: str) -> None:
         with self._lock:
