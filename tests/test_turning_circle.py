@@ -11,13 +11,14 @@ import pytest
 
 from asv_autonomy.planning import rrt_kernel as K
 from asv_autonomy.planning.pipeline import (plan, prepare_problem, start_corner_too_sharp, turning_arc,
-                                            with_heading_lead_in)
+                                            with_heading_lead_in, without_turning_circle)
 from asv_autonomy.planning.rrt_star import START_CORNER_CHECK_RADII
 from asv_autonomy.planning.settings import PlannerSettings
 from asv_autonomy.planning.types import PlanningError
 from asv_autonomy.risk.model import load_risk_model
 from asv_autonomy.scenario import ScenarioError, load_scenario, parse_scenario
 from asv_autonomy.world.snapshot import Goal, OwnShipState
+from asv_autonomy.world.tracks import TargetState
 
 FAST = dict(iterations=700, time_budget_s=5.0, refine_iterations=200, max_time_s=0.5, slow_max_time_s=3.0)
 
@@ -146,3 +147,65 @@ def test_the_turning_circle_is_read_from_the_scenario_and_must_be_positive():
     data["ownship"]["min_turn_radius_m"] = 0.0
     with pytest.raises(ScenarioError, match="ownship.min_turn_radius_m"):
         parse_scenario(data)
+
+
+def _first_edge_case(risk, speed_mps):
+    """Heading north at ``speed_mps``; a first edge 55 degrees to port, 60 m long; a moored boat
+    on the arc the boat sails onto that edge at speed, off the edge's straight line."""
+    sc, snap, p0 = _open_water_under_way(speed_mps, (-49.1, 34.4))
+    st = PlannerSettings.from_dict(sc.planner, **FAST, alpha=0.5)
+    end = p0 + 60.0 * np.array([-math.sin(math.radians(55.0)), math.cos(math.radians(55.0))])
+    # the boat's arc at speed: a second's helm lag, then the circle v^2 / a_lat
+    radius = max(speed_mps ** 2 / snap.limits.max_lateral_accel_mps2, snap.limits.min_turn_radius_m)
+    arc = turning_arc(p0, 0.0, end, lead_m=speed_mps * 1.0, radius_m=radius)
+    u = (end - p0) / np.linalg.norm(end - p0)
+    off_chord = np.abs(u[0] * (arc[:, 1] - p0[1]) - u[1] * (arc[:, 0] - p0[0]))
+    moored = arc[int(np.argmax(off_chord))]
+    tgt = TargetState("moored", float(moored[0]), float(moored[1]), 0.0, 0.0, 0.0, length_m=2.0, beam_m=1.0)
+    snap = snap.with_targets((tgt,))
+    return snap, st, p0, end, float(np.max(off_chord))
+
+
+def test_a_first_leg_off_the_course_is_checked_along_the_arc_the_boat_sails_onto_it(risk):
+    """Safety campaign 25, channel-8: at 2 m/s a first leg 57 degrees off the course passed the
+    start cone and went out with its corner at the start, timed as if the boat turned on the
+    spot; it came round on its circle instead, 10 m from where the plan had it, in a vessel's
+    way.  Under way the tree now checks a first edge along the boat's turning arc."""
+    snap, st, p0, end, off = _first_edge_case(risk, 4.5)
+    prep = prepare_problem(snap, st, risk)
+    assert prep.cfg.start_arc_radius_m == pytest.approx(4.5 ** 2 / snap.limits.max_lateral_accel_mps2)
+    dom = snap.limits.safety_radius_m + 1.0 + st.target_margin_m
+    assert off > dom + 1.0                     # the straight edge keeps clear of the moored boat ...
+    assert K.edge_valid(prep.rd, prep.cfg._replace(start_arc_radius_m=0.0), p0[0], p0[1], end[0], end[1], prep.cfg.t0_s)
+    # ... the boat's arc onto it does not
+    assert not K.edge_valid(prep.rd, prep.cfg, p0[0], p0[1], end[0], end[1], prep.cfg.t0_s)
+    # a first edge along the course is a straight edge as before
+    ahead = p0 + [0.0, 10.0]
+    assert K.edge_valid(prep.rd, prep.cfg, p0[0], p0[1], ahead[0], ahead[1], prep.cfg.t0_s)
+    # released with the turning circle, the first edge is checked on the braking turn: tighter
+    # (the smallest circle after slowing), still the boat's
+    loose = without_turning_circle(prep)
+    assert loose.cfg.start_arc_radius_m == pytest.approx(snap.limits.min_turn_radius_m)
+    assert loose.cfg.start_arc_lead_m > prep.cfg.start_arc_lead_m
+    # stopped, there is no arc: the standstill lag model applies
+    stopped = snap.with_ownship(OwnShipState(p0[0], p0[1], 0.0, 0.0, None, 0.0))
+    assert prepare_problem(stopped, st, risk).cfg.start_arc_radius_m == 0.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_under_way_the_plan_leaves_along_the_course_it_can_turn_from(risk, seed):
+    """The same boat and moored boat, the goal 55 degrees to port: the plan's trajectory starts
+    along the boat's course and turns no faster than the boat's circle at its speed allows."""
+    snap, st, p0, end, _ = _first_edge_case(risk, 4.5)
+    p = plan(snap, st, risk, seed=seed)
+    tr = p.trajectory
+    assert not p.extra["turning_circle_released"]
+    hd = np.unwrap(tr.heading_rad)
+    assert abs(math.remainder(float(hd[0]), 2.0 * math.pi)) < math.radians(15.0)
+    # heading rate <= v / r at speed (a little slack for the spline)
+    v = np.maximum(tr.speed_mps, 0.05)
+    rate = np.abs(np.diff(hd)) / np.maximum(np.diff(tr.t_s), 1e-9)
+    lim = np.minimum(snap.limits.max_lateral_accel_mps2 / v[:-1], v[:-1] / snap.limits.min_turn_radius_m)
+    assert np.all(rate[tr.t_s[:-1] < tr.t_s[0] + 5.0] <= 1.5 * lim[tr.t_s[:-1] < tr.t_s[0] + 5.0] + 0.02)
+    d = np.hypot(tr.east_m - snap.targets[0].east_m, tr.north_m - snap.targets[0].north_m)
+    assert np.min(d) > snap.limits.safety_radius_m + 1.0

@@ -30,7 +30,7 @@ from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSa
                        make_cfg, start_course, under_way)
 from .schedule import schedule_lag_s
 from .settings import PlannerSettings
-from .turning import LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, turning_arc
+from .turning import LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, braking_turn, turning_arc
 from .types import Plan, PlanningError, Trajectory
 
 __all__ = ["plan", "check_plan", "PlanCheck", "risk_map", "RiskMapGrid", "prepare_problem", "profile_curve"]
@@ -384,6 +384,18 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
         valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
         if valid:
             return sailable(cand), u
+        # Too wide at speed: brake along the course first, then come round on the tightest
+        # circle at the speed that turns quickest on it.  Without this the path went out with
+        # its sharp corner at the start, timed as if the boat turned on the spot at speed -
+        # in the narrows the boat then crawled round for 11 s where the plan had it well
+        # clear (safety campaign 25, channel-8).  The curve's curvature slows the timing there.
+        r_turn, lead_m, _ = braking_turn(v, snapshot.limits)
+        if r_turn < radius - 1e-6:
+            arc = turning_arc(path[0], course, path[1], lead_m=lead_m, radius_m=r_turn)
+            cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[1:]]))
+            valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
+            if valid:
+                return sailable(cand), u
         leads = (v * LEAD_IN_S, 0.5 * v * LEAD_IN_S)
     else:
         full = STANDSTILL_LEAD_M * min(1.0, turn / (0.5 * math.pi))
@@ -468,13 +480,18 @@ def with_side_rays(prep: PreparedProblem, snapshot: WorldSnapshot, settings: Pla
 
 
 def without_start_cone(prep: PreparedProblem) -> PreparedProblem:
-    """``prep`` with no start cone and no turning circle for the corners near the start."""
-    return with_cfg(prep, prep.cfg._replace(start_cone_cos=-2.0, corner_radius_m=0.0))
+    """``prep`` with no start cone and no turning circle for the corners near the start or the first leg."""
+    return with_cfg(prep, prep.cfg._replace(start_cone_cos=-2.0, corner_radius_m=0.0, start_arc_radius_m=0.0))
 
 
 def without_turning_circle(prep: PreparedProblem) -> PreparedProblem:
-    """``prep`` with no turning circle for the corners near the start (the start cone stays)."""
-    return with_cfg(prep, prep.cfg._replace(corner_radius_m=0.0))
+    """``prep`` with no turning circle for the corners near the start (the start cone stays), and
+    the first leg checked on the boat's braking turn instead of its turn at speed
+    (ProblemDefinition.start_brake_radius_m): a tighter turn than the circle at speed allows
+    is still one the boat makes, not a corner turned on the spot."""
+    pb = prep.problem
+    return with_cfg(prep, prep.cfg._replace(corner_radius_m=0.0, start_arc_radius_m=(
+        pb.start_brake_radius_m if prep.cfg.start_arc_radius_m > 0.0 else 0.0), start_arc_lead_m=pb.start_brake_lead_m))
 
 
 def with_cfg(prep: PreparedProblem, cfg: K.Cfg) -> PreparedProblem:
@@ -650,7 +667,9 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                 snapshot.ownship.speed_mps, snapshot.limits), schedule=fitted_schedule(traj), targets=prep.rd.targets,
                             side_rays=prep.cfg.side_rays if len(prep.cfg.side_rays) else None)
             cfg2 = cfg2._replace(gamma_m=prep.cfg.gamma_m, start_cone_cos=prep.cfg.start_cone_cos,
-                                 corner_radius_m=prep.cfg.corner_radius_m)
+                                 corner_radius_m=prep.cfg.corner_radius_m,
+                                 start_arc_radius_m=prep.cfg.start_arc_radius_m,
+                                 start_arc_lead_m=prep.cfg.start_arc_lead_m)
             path2, j2 = K.refine_path(prep.rd, cfg2, np.ascontiguousarray(path), int(settings.refine_iterations), rng)
             if not math.isfinite(j2):
                 break

@@ -87,6 +87,13 @@ class Cfg(NamedTuple):
     # short first edge and then a reversal is a turn on the spot.  0: no limit (standstill)
     corner_radius_m: float = 0.0
     corner_near_m: float = 0.0
+    # planning only, under way: an edge leaving the start more than START_ARC_MIN_TURN_RAD off
+    # start_dir is checked where the boat sails onto it (planning.turning.turning_arc): start_arc_lead_m
+    # straight on, round on start_arc_radius_m until it heads at the edge's end, then straight
+    # there.  A first leg 60 degrees off a 2 m/s course is not a corner the boat turns on the spot
+    # (safety campaign 25, channel-8).  0: straight edges (standstill, exact checks)
+    start_arc_radius_m: float = 0.0
+    start_arc_lead_m: float = 0.0
 
 
 class Tree(NamedTuple):
@@ -343,16 +350,23 @@ def path_corner_ok(cfg, path, i, d_i):
                        path[i + 1, 0], path[i + 1, 1])
 
 
+# planning.turning's lead-in threshold and arc (ARC_STEP_M, ARC_AIMED_RAD), for the kernel
+START_ARC_MIN_TURN_RAD = math.radians(15.0)
+START_ARC_STEP_M = 1.0
+START_ARC_AIMED_RAD = math.radians(10.0)
+
+
 @njit(cache=True)
 def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
     """Hard validity: inside bounds, clear of land/shallows, clear of target domains at the
     predicted time, (optionally) below the hard risk limit, not across a side ray, and (leaving
-    the start) within the start cone."""
+    the start) within the start cone and sailable along the boat's turning arc."""
     length = math.hypot(e1 - e0, n1 - n0)
-    if (cfg.start_cone_cos >= -1.0 and e0 == cfg.start_east_m and n0 == cfg.start_north_m and length > 1e-9
+    at_start = e0 == cfg.start_east_m and n0 == cfg.start_north_m
+    if (cfg.start_cone_cos >= -1.0 and at_start and length > 1e-9
             and (e1 - e0) * cfg.start_dir_east + (n1 - n0) * cfg.start_dir_north < cfg.start_cone_cos * length):
         return False    # leaves the start further off the course than a boat under way can turn
-    if t0 > cfg.t0_s and e0 == cfg.start_east_m and n0 == cfg.start_north_m:
+    if t0 > cfg.t0_s and at_start:
         # leaving the start after a start-turn lag: the boat comes round near the start meanwhile
         k = 0.0
         dt = max(cfg.time_margin_s, 0.5)
@@ -360,6 +374,65 @@ def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
             if not start_clear_while_turning(rd, cfg, cfg.t0_s + k * dt):
                 return False
             k += 1.0
+    if at_start and cfg.start_arc_radius_m > 0.0 and length > 1e-9:
+        return start_arc_valid(rd, cfg, e1, n1, t0)
+    return straight_valid(rd, cfg, e0, n0, e1, n1, t0)
+
+
+@njit(cache=True)
+def start_arc_valid(rd, cfg, e1, n1, t0):
+    """The first edge as the boat sails it (Cfg.start_arc_radius_m): along start_dir for
+    start_arc_lead_m, round the short way on the arc until it heads at (e1, n1) (at most half a
+    circle), then straight there - every piece checked at its time on the schedule."""
+    ue = cfg.start_dir_east
+    un = cfg.start_dir_north
+    e = cfg.start_east_m
+    n = cfg.start_north_m
+    de = e1 - e
+    dn = n1 - n
+    if abs(math.atan2(ue * dn - un * de, ue * de + un * dn)) <= START_ARC_MIN_TURN_RAD:
+        return straight_valid(rd, cfg, e, n, e1, n1, t0)
+    lead = max(cfg.start_arc_lead_m, 0.5 * START_ARC_STEP_M)
+    pe = e + lead * ue
+    pn = n + lead * un
+    if not straight_valid(rd, cfg, e, n, pe, pn, t0):
+        return False
+    t = t0 + lead / cfg.schedule_speed_mps
+    de = e1 - pe
+    dn = n1 - pn
+    left = ue * dn - un * de > 0.0
+    dphi = START_ARC_STEP_M / cfg.start_arc_radius_m
+    if not left:
+        dphi = -dphi
+    c = math.cos(dphi)
+    s = math.sin(dphi)
+    ch = math.cos(0.5 * dphi)
+    sh = math.sin(0.5 * dphi)
+    turned = 0.0
+    while turned < math.pi:
+        de = e1 - pe
+        dn = n1 - pn
+        if math.hypot(de, dn) < 1e-6:
+            return True
+        if abs(math.atan2(ue * dn - un * de, ue * de + un * dn)) <= START_ARC_AIMED_RAD:
+            break
+        qe = pe + START_ARC_STEP_M * (ue * ch - un * sh)
+        qn = pn + START_ARC_STEP_M * (ue * sh + un * ch)
+        if not straight_valid(rd, cfg, pe, pn, qe, qn, t):
+            return False
+        t += START_ARC_STEP_M / cfg.schedule_speed_mps
+        pe = qe
+        pn = qn
+        ue, un = ue * c - un * s, ue * s + un * c
+        turned += abs(dphi)
+    return straight_valid(rd, cfg, pe, pn, e1, n1, t)
+
+
+@njit(cache=True)
+def straight_valid(rd, cfg, e0, n0, e1, n1, t0):
+    """edge_valid's checks along the straight segment itself (bounds, land, targets at the
+    predicted time, hard risk limit, side rays)."""
+    length = math.hypot(e1 - e0, n1 - n0)
     if cfg.side_rays.shape[0] > 0 and crosses_side_ray(rd, cfg, e0, n0, e1, n1, t0,
                                                        t0 + length / cfg.schedule_speed_mps):
         return False

@@ -26,6 +26,37 @@ ARC_STEP_M = 1.0
 ARC_AIMED_RAD = math.radians(10.0)
 
 
+def quickest_turn_speed_mps(max_lateral_accel_mps2: float, min_turn_radius_m: float) -> float:
+    """The speed at which the boat comes round quickest on its tightest circle: above it the
+    lateral acceleration limit widens the circle (radius v^2 / a), below it the circle stays the
+    hull's smallest and the turn only takes longer (rate v / r) - and a rudder loses authority."""
+    return math.sqrt(max(float(max_lateral_accel_mps2), 0.0) * max(float(min_turn_radius_m), 0.0))
+
+
+def braking_distance_m(v0_mps: float, v1_mps: float, decel_mps2: float, jerk_mps3: float) -> float:
+    """How far a jerk-limited slow-down from ``v0_mps`` to ``v1_mps`` runs (the timing's ruckig
+    profile: jerk up to ``decel_mps2``, hold, jerk back; a triangle when the change is small)."""
+    dv = float(v0_mps) - float(v1_mps)
+    if dv <= 0.0:
+        return 0.0
+    a, j = max(float(decel_mps2), 1e-3), max(float(jerk_mps3), 1e-3)
+    t = dv / a + a / j if dv >= a * a / j else 2.0 * math.sqrt(dv / j)
+    return 0.5 * (float(v0_mps) + float(v1_mps)) * t
+
+
+def braking_turn(speed_mps: float, limits) -> tuple[float, float, float]:
+    """(radius_m, lead_m, turn_speed_mps) of the tightest turn a boat at ``speed_mps`` makes onto a
+    new course: straight on for its helm lag while it brakes to the quickest turning speed, then
+    round on the circle it has there (OwnShipLimits: lateral and longitudinal acceleration, jerk,
+    smallest circle)."""
+    v = max(float(speed_mps), 0.0)
+    a_lat, r_min = float(limits.max_lateral_accel_mps2), float(limits.min_turn_radius_m)
+    v_turn = min(v, quickest_turn_speed_mps(a_lat, r_min))
+    radius = max(v_turn * v_turn / max(a_lat, 1e-3), r_min)
+    brake = braking_distance_m(v, v_turn, float(limits.max_accel_mps2), float(limits.max_jerk_mps3))
+    return radius, v * LEAD_IN_S + brake, v_turn
+
+
 def turning_arc(p0: np.ndarray, course_rad: float, aim: np.ndarray, *, lead_m: float, radius_m: float) -> np.ndarray:
     """(K, 2) points a boat at ``p0`` on ``course_rad`` sails to come round toward ``aim``:
     ``lead_m`` straight on (helm lag), then an arc of ``radius_m`` turning the short way until it
