@@ -34,7 +34,7 @@ from typing import Callable
 import numpy as np
 
 from ..geo import nearest_segment, wrap_angle_rad
-from ..planning.turning import LEAD_IN_S, STANDSTILL_TURN_RADIUS_M, turning_arc
+from ..planning.turning import LEAD_IN_S, STANDSTILL_TURN_RADIUS_M, turn_radius_m, turning_arc
 from .mission import Mission
 
 # (K, 2) ENU points, (K,) seconds from now -> a fault ("" or None: passes)
@@ -208,14 +208,14 @@ def plan_join(mission: Mission, pose: VehiclePose, seq: int, check: JoinCheck | 
     v_now = max(float(pose.speed_mps), 0.0)
     v_leg = leg_speed if math.isfinite(leg_speed) and leg_speed > 0 else max(v_now, model.slow_speed_mps)
     v_turn = max(v_now, v_leg)
-    radius = max(v_turn * v_turn / max(model.max_lateral_accel_mps2, 1e-3), model.min_turn_radius_m)
+    radius = turn_radius_m(v_turn, model.max_lateral_accel_mps2, model.min_turn_radius_m)
     pts, t = predicted_turn(pose, aim, speed_mps=v_turn, radius_m=radius, lead_m=v_now * LEAD_IN_S)
     fault = check(pts, t)
     if not fault:
         return join("follow", f"the turn passes at {v_turn:.1f} m/s ({what})", pts)
     v_slow = min(model.slow_speed_mps, v_turn)
     brake_m = max(v_now * v_now - v_slow * v_slow, 0.0) / (2.0 * max(model.max_decel_mps2, 1e-3))
-    r_slow = max(v_slow * v_slow / max(model.max_lateral_accel_mps2, 1e-3), model.slow_turn_radius_m)
+    r_slow = turn_radius_m(v_slow, model.max_lateral_accel_mps2, model.slow_turn_radius_m)
     pts_s, t_s = predicted_turn(pose, aim, speed_mps=v_slow, radius_m=r_slow, lead_m=v_now * LEAD_IN_S + brake_m)
     fault_slow = check(pts_s, t_s)
     if not fault_slow:

@@ -30,7 +30,8 @@ from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSa
                        make_cfg, start_course, under_way)
 from .schedule import schedule_lag_s
 from .settings import PlannerSettings
-from .turning import LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, braking_turn, turning_arc
+from .turning import (LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, braking_turn, turn_radius_m,
+                      turning_arc)
 from .types import Plan, PlanningError, Trajectory
 
 __all__ = ["plan", "check_plan", "PlanCheck", "risk_map", "RiskMapGrid", "prepare_problem", "profile_curve"]
@@ -357,7 +358,7 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
     u = np.array([math.sin(course), math.cos(course)])
     turn = abs(float(wrap_angle_rad(heading_from_vector(d[0], d[1]) - course)))
     r_min = float(snapshot.limits.min_turn_radius_m)
-    radius = max(v * v / max(float(snapshot.limits.max_lateral_accel_mps2), 1e-3), r_min)
+    radius = turn_radius_m(v, snapshot.limits.max_lateral_accel_mps2, r_min)
     # the band near the start whose corners must fit the circle (also with the circle released
     # in the tree's checks: the lead-in is still joined on it where that is valid)
     near = START_CORNER_CHECK_RADII * r_min

@@ -26,7 +26,7 @@ from scipy import ndimage
 from ..risk.kernels import RiskData
 from ..world.chart import Chart
 from . import rrt_kernel as K
-from .turning import LEAD_IN_S, braking_turn
+from .turning import LEAD_IN_S, braking_turn, turn_radius_m
 from .settings import PlannerSettings
 from .types import PlanningError
 
@@ -98,7 +98,7 @@ def _start_arc(snapshot) -> tuple[float, float, float, float]:
     if not under_way(own) or start_course(own) is None:
         return 0.0, 0.0, 0.0, 0.0
     v = float(own.speed_mps)
-    radius = max(v * v / max(float(limits.max_lateral_accel_mps2), 1e-3), float(limits.min_turn_radius_m))
+    radius = turn_radius_m(v, limits.max_lateral_accel_mps2, limits.min_turn_radius_m)
     brake_radius, brake_lead, _ = braking_turn(v, limits)
     return radius, v * LEAD_IN_S, brake_radius, brake_lead
 

@@ -26,6 +26,12 @@ ARC_STEP_M = 1.0
 ARC_AIMED_RAD = math.radians(10.0)
 
 
+def turn_radius_m(speed_mps: float, max_lateral_accel_mps2: float, min_turn_radius_m: float) -> float:
+    """The circle a boat at ``speed_mps`` turns on: v^2 / a_lat, never tighter than its smallest."""
+    v = float(speed_mps)
+    return max(v * v / max(float(max_lateral_accel_mps2), 1e-3), float(min_turn_radius_m))
+
+
 def quickest_turn_speed_mps(max_lateral_accel_mps2: float, min_turn_radius_m: float) -> float:
     """The speed at which the boat comes round quickest on its tightest circle: above it the
     lateral acceleration limit widens the circle (radius v^2 / a), below it the circle stays the
@@ -52,7 +58,7 @@ def braking_turn(speed_mps: float, limits) -> tuple[float, float, float]:
     v = max(float(speed_mps), 0.0)
     a_lat, r_min = float(limits.max_lateral_accel_mps2), float(limits.min_turn_radius_m)
     v_turn = min(v, quickest_turn_speed_mps(a_lat, r_min))
-    radius = max(v_turn * v_turn / max(a_lat, 1e-3), r_min)
+    radius = turn_radius_m(v_turn, a_lat, r_min)
     brake = braking_distance_m(v, v_turn, float(limits.max_accel_mps2), float(limits.max_jerk_mps3))
     return radius, v * LEAD_IN_S + brake, v_turn
 
