@@ -153,7 +153,9 @@ def test_commander_joins_slowly_where_the_turn_at_speed_would_go_ashore():
         assert st["join_slow"] == 1 and st["join_holds"] == 0, st
         assert float(np.min(tr[:, 0])) > -5.0            # came round inside the shore
         turning = tr[np.abs(np.angle(np.exp(1j * tr[:, 3]))) > math.radians(30.0)]     # heading > 30 deg off north
-        assert len(turning) and float(np.max(turning[:, 2])) < 0.9      # ... slowly
+        # ... slowly from the moment AUTO is engaged: the slow speed is commanded with it, not once
+        # the heartbeat shows AUTO (the boat had 0.8-0.96 m/s by then, set off at WP_SPEED)
+        assert len(turning) and float(np.max(turning[:, 2])) < JoinModel().slow_speed_mps + 0.1
         assert float(np.max(tr[:, 2])) > 1.5             # then at the leg's speed again
     finally:
         cmd.close()

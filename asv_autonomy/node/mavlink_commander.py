@@ -80,6 +80,8 @@ MOVED_SETTINGS = {"start_turn_speed_mps": "planner.start_turn_speed_mps",
 
 # Schedule keeping looks at least this far ahead along the plan for the speed it may command.
 SCHEDULE_AHEAD_MIN_M = 10.0
+# status last_error while AUTO waits for the vehicle's pose (the join check needs it)
+WAITING_FOR_POSE = "waiting for the vehicle's position and heading before engaging AUTO"
 
 
 @dataclass(frozen=True)
@@ -696,15 +698,32 @@ class MavlinkCommander:
                 return
             log.info("commander: armed")
         if hb.custom_mode != auto and self.cfg.allow_auto:
+            if self.cfg.join_check and self._join_check is not None and self._pose() is None:
+                # the join cannot be checked before the autopilot reports where the boat is and
+                # heads: engaging now would send it off unchecked (next pass, a tenth of a second on)
+                self.last_error = WAITING_FOR_POSE
+                return
+            if self.last_error == WAITING_FOR_POSE:
+                self.last_error = None
             join = self._decide_join(self.mission, self._resume_seq(self.mission))
             if join is not None and join.action == "hold":
                 self._join_hold(self.mission, join)     # not engaged along a path nobody checked
                 return
+            slow = join is not None and join.action == "slow"
+            if slow:
+                # start at the waypoint itself, past its leg's speed item: AUTO would run that first
+                self.client.set_current(join.seq)
+                self.counters["set_current"] += 1
             res = self.client.set_mode(auto)
             self.counters["mode_changes"] += 1
             if res != "MAV_RESULT_ACCEPTED":
                 self.last_error = f"AUTO refused: {res}"
                 return
+            if slow:
+                # at once, not after the heartbeat shows AUTO: the boat would otherwise set off at
+                # the default speed on the turn the join check found too fast (AUTO resets the
+                # speed to WP_SPEED on entry, so it cannot be commanded before)
+                self._command_speed(join.speed_mps)
             # Wait for the heartbeat to show AUTO before steering within the mission.
             end = time.monotonic() + 3.0
             while time.monotonic() < end and not self._stop.is_set():
