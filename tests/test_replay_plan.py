@@ -121,9 +121,8 @@ def test_the_clock_epoch_is_recovered_from_the_messages_of_an_older_recording(tm
 
 def test_the_followed_plan_is_rechecked_against_the_traffic_at_t(tmp_path, harbour_plan, capsys):
     sc, plan = harbour_plan
-    # an anchored boat on the plan's path, 12 s ahead of where the own ship is at T = 10 s (far
-    # enough to turn away at 2 m/s on the boat's turning arc: 8 s ahead, only stopping is left)
-    e, n, _, _ = _own_at(plan, 22.0)
+    # an anchored boat on the plan's path, 8 s ahead of where the own ship is at T = 10 s
+    e, n, _, _ = _own_at(plan, 18.0)
     rec = write_recording(tmp_path / "blocked.jsonl.gz", sc, plan, target_enu=(e, n))
     out = tmp_path / "out"
     rc = cli.main(["plan", str(rec), "--at", "10", "--out", str(out), "--no-png"])

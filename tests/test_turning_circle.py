@@ -153,7 +153,7 @@ def _first_edge_case(risk, speed_mps):
     """Heading north at ``speed_mps``; a first edge 55 degrees to port, 60 m long; a moored boat
     on the arc the boat sails onto that edge at speed, off the edge's straight line."""
     sc, snap, p0 = _open_water_under_way(speed_mps, (-49.1, 34.4))
-    st = PlannerSettings.from_dict(sc.planner, **FAST, alpha=0.5)
+    st = PlannerSettings.from_dict(sc.planner, **FAST, alpha=0.5, start_arc_check=True)
     end = p0 + 60.0 * np.array([-math.sin(math.radians(55.0)), math.cos(math.radians(55.0))])
     # the boat's arc at speed: a second's helm lag, then the circle v^2 / a_lat
     radius = max(speed_mps ** 2 / snap.limits.max_lateral_accel_mps2, snap.limits.min_turn_radius_m)
@@ -187,6 +187,8 @@ def test_a_first_leg_off_the_course_is_checked_along_the_arc_the_boat_sails_onto
     loose = without_turning_circle(prep)
     assert loose.cfg.start_arc_radius_m == pytest.approx(snap.limits.min_turn_radius_m)
     assert loose.cfg.start_arc_lead_m > prep.cfg.start_arc_lead_m
+    # off by default (planner.start_arc_check; campaign 26)
+    assert prepare_problem(snap, st.with_(start_arc_check=False), risk).cfg.start_arc_radius_m == 0.0
     # stopped, there is no arc: the standstill lag model applies
     stopped = snap.with_ownship(OwnShipState(p0[0], p0[1], 0.0, 0.0, None, 0.0))
     assert prepare_problem(stopped, st, risk).cfg.start_arc_radius_m == 0.0
@@ -246,3 +248,4 @@ def test_the_braking_turn_comes_round_on_the_smallest_circle_at_the_quickest_spe
     # already slower: no slow-down, the smallest circle, just the helm lag
     radius, lead, v_turn = braking_turn(0.8, lim)
     assert (radius, v_turn) == (pytest.approx(3.5), 0.8) and lead == pytest.approx(0.8)
+

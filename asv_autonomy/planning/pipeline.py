@@ -391,7 +391,7 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
         # in the narrows the boat then crawled round for 11 s where the plan had it well
         # clear (safety campaign 25, channel-8).  The curve's curvature slows the timing there.
         r_turn, lead_m, _ = braking_turn(v, snapshot.limits)
-        if r_turn < radius - 1e-6:
+        if cfg.start_arc_radius_m > 0.0 and r_turn < radius - 1e-6:     # (planner.start_arc_check)
             arc = turning_arc(path[0], course, path[1], lead_m=lead_m, radius_m=r_turn)
             cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[1:]]))
             valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
@@ -495,6 +495,11 @@ def without_turning_circle(prep: PreparedProblem) -> PreparedProblem:
         pb.start_brake_radius_m if prep.cfg.start_arc_radius_m > 0.0 else 0.0), start_arc_lead_m=pb.start_brake_lead_m))
 
 
+def without_start_arc(prep: PreparedProblem) -> PreparedProblem:
+    """``prep`` with its first edges checked straight (no turning arc at the start)."""
+    return with_cfg(prep, prep.cfg._replace(start_arc_radius_m=0.0))
+
+
 def with_cfg(prep: PreparedProblem, cfg: K.Cfg) -> PreparedProblem:
     """``prep`` planning under ``cfg``: its validity checker and objective rebuilt on it."""
     return replace(prep, cfg=cfg, checker=ValidityChecker(prep.rd, cfg), objective=RiskObjective(prep.rd, cfg))
@@ -596,6 +601,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     side_released = False
     cone_released = False
     circle_released = False
+    arc_released = False
     out_of_time = False
     kept_retries = 0
     while True:
@@ -611,7 +617,8 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # road side or the turning circle searches for its first path no longer than a slow try:
         # a rule that closes every way (no room astern of the crosser), or a circle no path fits,
         # must not cost the full max_time_s before the try without it (the result would be stale).
-        capped = (side_rule and not side_released) or prep.cfg.corner_radius_m > 0.0
+        capped = ((side_rule and not side_released) or prep.cfg.corner_radius_m > 0.0
+                  or (circle_released and prep.cfg.start_arc_radius_m > 0.0))
         cap = settings.slow_max_time_s if capped else None
         if deadline_at is not None:       # what is left of the plan's deadline (a few ms at least)
             left = max(deadline_at - clock(), 0.005)
@@ -638,6 +645,11 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
             # slow, and joined on the circle where that is valid) beats no plan - as before the
             # circle was modelled.  The start cone stays.
             prep, free_prep, circle_released = without_turning_circle(prep), without_turning_circle(free_prep), True
+        elif not arc_released and prep.cfg.start_arc_radius_m > 0.0:
+            # Not even the braking turn leads onto a path: one that starts with a corner the boat
+            # turns slowly (the slow start, and the replans from where it gets to) beats holding
+            # on - as before the first leg's arc was checked (safety campaign 26).
+            prep, free_prep, arc_released = without_start_arc(prep), without_start_arc(free_prep), True
         else:
             break
     if not result.solved and kept is None:
@@ -730,6 +742,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                "passing_sides": sides, "side_kept": () if side_released else side_kept,
                "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),
                "side_released": side_released, "kept_side_retries": kept_retries, "start_cone_released": cone_released, "turning_circle_released": circle_released,
+               "start_arc_released": arc_released,
                "escape_window_s": escape_window_for(prep.problem, settings, startup_lag_s(
                    snapshot.ownship.speed_mps, snapshot.limits)), "escape_margin_m": float(settings.target_margin_m), "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},

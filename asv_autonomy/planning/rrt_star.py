@@ -322,7 +322,7 @@ def _start_cone(problem: ProblemDefinition, settings: PlannerSettings, exact: bo
            and len(problem.start_turn_lags_s) >= 2)
     if cone:
         out["start_cone_cos"] = math.cos(math.radians(settings.max_start_turn_deg))
-    if cone and problem.start_arc_radius_m > 0.0:
+    if cone and settings.start_arc_check and problem.start_arc_radius_m > 0.0:
         out["start_arc_radius_m"] = float(problem.start_arc_radius_m)
         out["start_arc_lead_m"] = float(problem.start_arc_lead_m)
     if not exact and problem.start_turn_radius_m > 0.0:

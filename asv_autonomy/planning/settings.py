@@ -7,7 +7,7 @@ from dataclasses import dataclass, fields, replace
 
 
 # The true/false settings (every other scalar setting is a finite number).
-_SWITCHES = ("start_turn_lag", "keep_passing_side", "colreg_sides")
+_SWITCHES = ("start_turn_lag", "keep_passing_side", "colreg_sides", "start_arc_check")
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,14 @@ class PlannerSettings:
     # ~9 s behind a cruise schedule, more than the time margin sweeps, so plans checked on that
     # schedule met the ferry in the exact check (smoothing_failed) or ran into it.  False = off.
     start_turn_lag: bool = True
+    # Under way, check a first edge off the course along the arc the boat sails onto it (its
+    # helm lag, then the circle at its speed; the braking turn once the circle is released; the
+    # straight edge only as the last resort) and try the braking turn as a lead-in.  Without it
+    # a first leg up to max_start_turn_deg off a 2 m/s course goes out with its corner at the
+    # start, timed as a turn on the spot (campaign 25's channel-8: the boat came round 10 m short
+    # of where the plan had it).  Off by default: on the 75 hard encounters at speed-up 2 it gave
+    # more failed searches and holds and no fewer violations (campaign 26: 4 / 2 against 1 / 2).
+    start_arc_check: bool = False
     # A plan whose first metres head more than 30 degrees off the boat's course (no valid
     # lead-in) is timed - and the mission commands it - at start_turn_speed_mps over its first
     # start_turn_leg_m: turn first, then go.  0 = off.
