@@ -30,8 +30,8 @@ from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSa
                        make_cfg, start_course, under_way)
 from .schedule import schedule_lag_s
 from .settings import PlannerSettings
-from .turning import (LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, braking_turn, turn_radius_m,
-                      turning_arc)
+from .turning import (LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, braking_turn,
+                      turn_radius_m, turning_arc)
 from .types import Plan, PlanningError, Trajectory
 
 __all__ = ["plan", "check_plan", "PlanCheck", "risk_map", "RiskMapGrid", "prepare_problem", "profile_curve"]
@@ -330,7 +330,6 @@ def _reference_candidate(snapshot: WorldSnapshot, prep: PreparedProblem, setting
 
 # The turning model (lead-in, standstill lead, turning_arc) lives in planning.turning: the
 # commander's join check (mavlink.join) predicts the boat's turn with the same one.
-LEAD_IN_MIN_TURN_RAD = math.radians(15.0)
 # How many vertices beyond the start the turning circle may aim at to join a path.
 JOIN_MAX_VERTICES = 8
 

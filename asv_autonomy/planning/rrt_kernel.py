@@ -30,6 +30,7 @@ from numba import njit
 
 from ..risk.kernels import (clearance_at, heading_bin, min_target_distance, point_hazard, point_probs,
                             point_probs_binned, swept_distance_sq)
+from .turning import ARC_AIMED_RAD, ARC_STEP_M, LEAD_IN_MIN_TURN_RAD
 
 INF = np.inf
 
@@ -350,10 +351,10 @@ def path_corner_ok(cfg, path, i, d_i):
                        path[i + 1, 0], path[i + 1, 1])
 
 
-# planning.turning's lead-in threshold and arc (ARC_STEP_M, ARC_AIMED_RAD), for the kernel
-START_ARC_MIN_TURN_RAD = math.radians(15.0)
-START_ARC_STEP_M = 1.0
-START_ARC_AIMED_RAD = math.radians(10.0)
+# planning.turning's arc, drawn here in the kernel (numba reads these as constants)
+START_ARC_MIN_TURN_RAD = LEAD_IN_MIN_TURN_RAD
+START_ARC_STEP_M = ARC_STEP_M
+START_ARC_AIMED_RAD = ARC_AIMED_RAD
 
 
 @njit(cache=True)

@@ -77,7 +77,8 @@ class PlannerSettings:
     # a first leg up to max_start_turn_deg off a 2 m/s course goes out with its corner at the
     # start, timed as a turn on the spot (campaign 25's channel-8: the boat came round 10 m short
     # of where the plan had it).  Off by default: on the 75 hard encounters at speed-up 2 it gave
-    # more failed searches and holds and no fewer violations (campaign 26: 4 / 2 against 1 / 2).
+    # more failed searches and holds and no fewer violations (campaign 26: 4 / 2 against 1 / 2;
+    # campaign 27, with the last resort: 2 / 2, fewer holds; docs/bench_safety.md).
     start_arc_check: bool = False
     # A plan whose first metres head more than 30 degrees off the boat's course (no valid
     # lead-in) is timed - and the mission commands it - at start_turn_speed_mps over its first

@@ -24,6 +24,9 @@ STANDSTILL_LEAD_M = 2.5
 STANDSTILL_TURN_RADIUS_M = 2.0
 ARC_STEP_M = 1.0
 ARC_AIMED_RAD = math.radians(10.0)
+# A path leaving the start less than this off the course needs no lead-in (pipeline) and its
+# first edge no arc (rrt_kernel.start_arc_valid).
+LEAD_IN_MIN_TURN_RAD = math.radians(15.0)
 
 
 def turn_radius_m(speed_mps: float, max_lateral_accel_mps2: float, min_turn_radius_m: float) -> float:
