@@ -30,8 +30,8 @@ from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSa
                        make_cfg, start_course, under_way)
 from .schedule import schedule_lag_s
 from .settings import PlannerSettings
-from .turning import (LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, braking_turn,
-                      turn_radius_m, turning_arc)
+from .turning import (LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, turn_radius_m,
+                      turning_arc)
 from .types import Plan, PlanningError, Trajectory
 
 __all__ = ["plan", "check_plan", "PlanCheck", "risk_map", "RiskMapGrid", "prepare_problem", "profile_curve"]
@@ -389,8 +389,9 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
         # its sharp corner at the start, timed as if the boat turned on the spot at speed -
         # in the narrows the boat then crawled round for 11 s where the plan had it well
         # clear (safety campaign 25, channel-8).  The curve's curvature slows the timing there.
-        r_turn, lead_m, _ = braking_turn(v, snapshot.limits)
-        if cfg.start_arc_radius_m > 0.0 and r_turn < radius - 1e-6:     # (planner.start_arc_check)
+        # (planner.start_arc_check: the braking turn the tree checks once the circle is released)
+        r_turn, lead_m = prep.problem.start_brake_radius_m, prep.problem.start_brake_lead_m
+        if cfg.start_arc_radius_m > 0.0 and r_turn < radius - 1e-6:
             arc = turning_arc(path[0], course, path[1], lead_m=lead_m, radius_m=r_turn)
             cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[1:]]))
             valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)

@@ -88,7 +88,7 @@ class Cfg(NamedTuple):
     # short first edge and then a reversal is a turn on the spot.  0: no limit (standstill)
     corner_radius_m: float = 0.0
     corner_near_m: float = 0.0
-    # planning only, under way: an edge leaving the start more than START_ARC_MIN_TURN_RAD off
+    # planning only, under way: an edge leaving the start more than LEAD_IN_MIN_TURN_RAD off
     # start_dir is checked where the boat sails onto it (planning.turning.turning_arc): start_arc_lead_m
     # straight on, round on start_arc_radius_m until it heads at the edge's end, then straight
     # there.  A first leg 60 degrees off a 2 m/s course is not a corner the boat turns on the spot
@@ -351,12 +351,6 @@ def path_corner_ok(cfg, path, i, d_i):
                        path[i + 1, 0], path[i + 1, 1])
 
 
-# planning.turning's arc, drawn here in the kernel (numba reads these as constants)
-START_ARC_MIN_TURN_RAD = LEAD_IN_MIN_TURN_RAD
-START_ARC_STEP_M = ARC_STEP_M
-START_ARC_AIMED_RAD = ARC_AIMED_RAD
-
-
 @njit(cache=True)
 def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
     """Hard validity: inside bounds, clear of land/shallows, clear of target domains at the
@@ -382,7 +376,8 @@ def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
 
 @njit(cache=True)
 def start_arc_valid(rd, cfg, e1, n1, t0):
-    """The first edge as the boat sails it (Cfg.start_arc_radius_m): along start_dir for
+    """The first edge as the boat sails it (Cfg.start_arc_radius_m; planning.turning.turning_arc's
+    arc, with its step and aim, drawn here for numba): along start_dir for
     start_arc_lead_m, round the short way on the arc until it heads at (e1, n1) (at most half a
     circle), then straight there - every piece checked at its time on the schedule."""
     ue = cfg.start_dir_east
@@ -391,9 +386,9 @@ def start_arc_valid(rd, cfg, e1, n1, t0):
     n = cfg.start_north_m
     de = e1 - e
     dn = n1 - n
-    if abs(math.atan2(ue * dn - un * de, ue * de + un * dn)) <= START_ARC_MIN_TURN_RAD:
+    if abs(math.atan2(ue * dn - un * de, ue * de + un * dn)) <= LEAD_IN_MIN_TURN_RAD:
         return straight_valid(rd, cfg, e, n, e1, n1, t0)
-    lead = max(cfg.start_arc_lead_m, 0.5 * START_ARC_STEP_M)
+    lead = max(cfg.start_arc_lead_m, 0.5 * ARC_STEP_M)
     pe = e + lead * ue
     pn = n + lead * un
     if not straight_valid(rd, cfg, e, n, pe, pn, t0):
@@ -402,7 +397,7 @@ def start_arc_valid(rd, cfg, e1, n1, t0):
     de = e1 - pe
     dn = n1 - pn
     left = ue * dn - un * de > 0.0
-    dphi = START_ARC_STEP_M / cfg.start_arc_radius_m
+    dphi = ARC_STEP_M / cfg.start_arc_radius_m
     if not left:
         dphi = -dphi
     c = math.cos(dphi)
@@ -415,13 +410,13 @@ def start_arc_valid(rd, cfg, e1, n1, t0):
         dn = n1 - pn
         if math.hypot(de, dn) < 1e-6:
             return True
-        if abs(math.atan2(ue * dn - un * de, ue * de + un * dn)) <= START_ARC_AIMED_RAD:
+        if abs(math.atan2(ue * dn - un * de, ue * de + un * dn)) <= ARC_AIMED_RAD:
             break
-        qe = pe + START_ARC_STEP_M * (ue * ch - un * sh)
-        qn = pn + START_ARC_STEP_M * (ue * sh + un * ch)
+        qe = pe + ARC_STEP_M * (ue * ch - un * sh)
+        qn = pn + ARC_STEP_M * (ue * sh + un * ch)
         if not straight_valid(rd, cfg, pe, pn, qe, qn, t):
             return False
-        t += START_ARC_STEP_M / cfg.schedule_speed_mps
+        t += ARC_STEP_M / cfg.schedule_speed_mps
         pe = qe
         pn = qn
         ue, un = ue * c - un * s, ue * s + un * c
