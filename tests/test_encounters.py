@@ -312,3 +312,27 @@ def test_a_failing_campaign_with_jobs_stops_its_running_workers(tmp_path, monkey
         bench_safety.run_campaign(3, [0.5], out_dir=tmp_path, jobs=2, progress=False, runner=_slow_runner,
                                   record_failures=False)
     assert _time.monotonic() - t0 < 60.0
+
+
+def test_the_recorded_command_runs_the_same_campaign_again():
+    """The table's command line carries every argument that picks the runs or changes them
+    (campaigns 25-27's tables had lost --templates and --no-baseline): parsed back, it gives the
+    same tasks and settings."""
+    p = argparse.ArgumentParser()
+    bench_safety.configure_parser(p)
+    argv = ["-n", "75", "--templates", "channel,turning,multi", "--alphas", "0.2,0.5", "--no-baseline",
+            "--seed0", "3", "--speedup", "2", "--timeout-s", "300", "--jobs", "2",
+            "--set", "planner.start_turn_speed_mps=1.18", "--out", "somewhere"]
+    args = p.parse_args(argv)
+    alphas = [0.2, 0.5]
+    templates = ("channel", "turning", "multi")
+    cmd = bench_safety.campaign_command(args, alphas, templates, {"start_turn_speed_mps": 1.18}, {})
+    assert cmd.startswith("asv-autonomy bench safety ") and "--out" not in cmd
+    again = p.parse_args(cmd.split()[3:])
+    for name in ("encounters", "alphas", "no_baseline", "templates", "seed0", "speedup", "timeout_s", "jobs",
+                 "planner_set"):
+        assert getattr(again, name) == getattr(args, name), name
+    # the defaults stay short, and a campaign with the baseline says nothing about it
+    plain = p.parse_args([])
+    cmd = bench_safety.campaign_command(plain, [0.2, 0.5, 1.0], enc.TEMPLATES)
+    assert cmd == "asv-autonomy bench safety -n 200 --alphas 0.2,0.5 --speedup 8 --jobs 1"

@@ -46,6 +46,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_ALPHAS = (0.2, 0.5)
 BASELINE_ALPHA = 1.0
+DEFAULT_TIMEOUT_S = 240.0
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
@@ -56,7 +57,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--templates", default=",".join(enc.TEMPLATES), help="encounter templates to cycle through")
     p.add_argument("--seed0", type=int, default=0, help="first encounter seed")
     p.add_argument("--speedup", type=float, default=8.0, help="simulation speed-up of each closed-loop run")
-    p.add_argument("--timeout-s", type=float, default=240.0, help="simulated seconds before a run is a failure")
+    p.add_argument("--timeout-s", type=float, default=DEFAULT_TIMEOUT_S, help="simulated seconds before a run is a failure")
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (each is 2 processes; default 1)")
     p.add_argument("--max-runs", type=int, default=None, help="do at most this many new runs, then stop (chunking)")
     p.add_argument("--out", default="out/bench_safety", help="output directory (results.jsonl, failures/, table)")
@@ -82,6 +83,24 @@ def set_args(section: str, overrides: dict | None) -> list[str]:
     """The ``--set SECTION.KEY=VALUE`` arguments (as the demo and this command take them) of
     ``overrides``, each value as JSON (which TOML reads back the same)."""
     return [a for k, v in (overrides or {}).items() for a in ("--set", f"{section}.{k}={json.dumps(v)}")]
+
+
+def campaign_command(args, alphas, templates, planner: dict | None = None, replan: dict | None = None) -> str:
+    """The command line that runs this campaign again: every argument that changes which runs
+    are made or how (not --out, --doc, progress or recording), so a table says what it measured."""
+    parts = [f"asv-autonomy bench safety -n {args.encounters}",
+             "--alphas " + ",".join(f"{a:g}" for a in alphas if a != BASELINE_ALPHA)]
+    if tuple(templates) != tuple(enc.TEMPLATES):
+        parts.append("--templates " + ",".join(templates))
+    if args.no_baseline:
+        parts.append("--no-baseline")
+    if args.seed0:
+        parts.append(f"--seed0 {args.seed0}")
+    parts.append(f"--speedup {args.speedup:g}")
+    if args.timeout_s != DEFAULT_TIMEOUT_S:
+        parts.append(f"--timeout-s {args.timeout_s:g}")
+    parts.append(f"--jobs {args.jobs}")
+    return " ".join(parts + set_args("planner", planner) + set_args("replan", replan))
 
 
 def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, timeout_s: float,
@@ -440,7 +459,7 @@ def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: 
 
 
 def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templates=enc.TEMPLATES,
-                 speedup: float = 8.0, timeout_s: float = 240.0, jobs: int = 1, max_runs: int | None = None,
+                 speedup: float = 8.0, timeout_s: float = DEFAULT_TIMEOUT_S, jobs: int = 1, max_runs: int | None = None,
                  progress: bool = True, runner=run_one, record_failures: bool = True,
                  planner: dict | None = None, replan: dict | None = None) -> tuple[list[dict], list[dict]]:
     """Run (or resume) the campaign; returns (table rows, all records).  With ``record_failures``
@@ -542,9 +561,7 @@ def main(args) -> int:
         log.error("bench safety: %s", exc)
         return 2
     wall = time.monotonic() - t0
-    cmd = (f"asv-autonomy bench safety -n {args.encounters} --alphas {','.join(f'{a:g}' for a in alphas if a != BASELINE_ALPHA)}"
-           f" --speedup {args.speedup:g} --jobs {args.jobs}"
-           + "".join(" " + a for a in set_args("planner", planner) + set_args("replan", replan)))
+    cmd = campaign_command(args, alphas, templates, planner, replan)
     meta = {"encounters": args.encounters, "templates": templates, "speedup": args.speedup,
             "timeout_s": args.timeout_s, "command": cmd, "planner": planner, "replan": replan}
     md = markdown(rows, records, alphas, meta)
