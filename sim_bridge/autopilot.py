@@ -71,6 +71,9 @@ class AutopilotConfig:
     upload_timeout_s: float = 8.0         # wall seconds before an upload is abandoned
     dt_s: float = 0.05                    # physics step (sim seconds)
     request_int: bool = False             # True: MISSION_REQUEST_INT like PX4 (ArduPilot: MISSION_REQUEST)
+    # MAV_CMD ids answered MAV_RESULT_UNSUPPORTED, as firmware without them answers (tests of the
+    # fallbacks: e.g. MAV_CMD_DO_SET_MISSION_CURRENT, for which MISSION_SET_CURRENT serves)
+    unsupported_commands: tuple[int, ...] = ()
 
 
 @dataclass
@@ -432,7 +435,9 @@ class SimAutopilot:
 
     def _handle_command(self, c: _Client, cmd: int, p: list[float]) -> None:
         M = mavlink2
-        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+        if cmd in self.cfg.unsupported_commands:
+            self._ack(c, cmd, M.MAV_RESULT_UNSUPPORTED)
+        elif cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] >= 0.5:
                 if not self.ekf_ready:
                     self._text("PreArm: EKF not ready / waiting for home", M.MAV_SEVERITY_CRITICAL)

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from asv_autonomy.geo import Datum
 from asv_autonomy.mavlink.join import (JoinModel, VehiclePose, aligned, plan_join, predicted_turn,
@@ -122,9 +123,10 @@ def test_chart_check_keeps_the_planners_land_clearance():
 
 
 # --------------------------------------------------------------------------- against the simulator
-def _sim(heading_rad: float):
+def _sim(heading_rad: float, unsupported_commands: tuple[int, ...] = ()):
     return SimAutopilot(SimClock.start_now(8.0), DATUM, VesselState(0.0, 0.0, heading_rad),
-                        config=AutopilotConfig(ekf_delay_s=1.0, boot_s=0.3), ports=(0,)).start()
+                        config=AutopilotConfig(ekf_delay_s=1.0, boot_s=0.3, unsupported_commands=unsupported_commands),
+                        ports=(0,)).start()
 
 
 def _trace(ap, until, timeout_s):
@@ -140,8 +142,18 @@ def _trace(ap, until, timeout_s):
 
 
 @pytest.mark.integration
-def test_commander_joins_slowly_where_the_turn_at_speed_would_go_ashore():
-    ap = _sim(WEST)
+@pytest.mark.parametrize("firmware", ["current", "without DO_SET_MISSION_CURRENT"])
+def test_commander_joins_slowly_where_the_turn_at_speed_would_go_ashore(firmware):
+    """Also on firmware that refuses the command form of set-current: the waypoint made current
+    before AUTO goes as MISSION_SET_CURRENT there, as it does along the mission."""
+    ap = _sim(WEST, () if firmware == "current" else (mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT,))
+    engaged_from = []          # the item AUTO is entered at (set before AUTO, or None: the first)
+    enter_auto = ap._enter_auto
+
+    def recording_enter_auto():
+        engaged_from.append(ap.resume_seq)
+        enter_auto()
+    ap._enter_auto = recording_enter_auto
     cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
     cmd.set_join_check(wall_check(-5.0), JoinModel())
     try:
@@ -151,6 +163,12 @@ def test_commander_joins_slowly_where_the_turn_at_speed_would_go_ashore():
         st = cmd.status()
         assert tr[-1, 1] > 30.0, "the boat never got going"
         assert st["join_slow"] == 1 and st["join_holds"] == 0, st
+        # engaged at the waypoint, past its leg's speed item, not at the mission's first item
+        with ap._lock:
+            items = list(ap.items)
+        assert len(engaged_from) == 1 and engaged_from[0] is not None, engaged_from
+        assert items[engaged_from[0]].command == mavlink2.MAV_CMD_NAV_WAYPOINT
+        assert items[engaged_from[0] - 1].command == mavlink2.MAV_CMD_DO_CHANGE_SPEED
         assert float(np.min(tr[:, 0])) > -5.0            # came round inside the shore
         turning = tr[np.abs(np.angle(np.exp(1j * tr[:, 3]))) > math.radians(30.0)]     # heading > 30 deg off north
         # ... slowly from the moment AUTO is engaged: the slow speed is commanded with it, not once

@@ -545,15 +545,19 @@ class MavlinkCommander:
             # speed item would undo the slow speed
             self._command_speed(join.speed_mps)
             seq = join.seq
+        self._make_current(seq)
+        if join is not None and join.action == "slow":
+            self._start_slow_join(mission, join)
+
+    def _make_current(self, seq: int) -> None:
+        """Make mission item ``seq`` the active one: the command, or the message form where the
+        firmware refuses the command (older ArduPilot answers it UNSUPPORTED)."""
         res = self.client.set_current(seq)
         self.counters["set_current"] += 1
         if res != "MAV_RESULT_ACCEPTED":
-            # Fall back to the message form (older firmware).
             ts, tc = self.link.targets()
             self.link.send(self.link.mav.mission_set_current_encode(ts, tc, seq))
             log.info("commander: DO_SET_MISSION_CURRENT -> %s; sent MISSION_SET_CURRENT(%d)", res, seq)
-        if join is not None and join.action == "slow":
-            self._start_slow_join(mission, join)
 
     def _resume_seq(self, mission: Mission) -> int:
         pos = self._vehicle_enu()
@@ -712,8 +716,7 @@ class MavlinkCommander:
             slow = join is not None and join.action == "slow"
             if slow:
                 # start at the waypoint itself, past its leg's speed item: AUTO would run that first
-                self.client.set_current(join.seq)
-                self.counters["set_current"] += 1
+                self._make_current(join.seq)
             res = self.client.set_mode(auto)
             self.counters["mode_changes"] += 1
             if res != "MAV_RESULT_ACCEPTED":
