@@ -11,6 +11,7 @@ time budget and to report planning time.
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import time
 import uuid
@@ -33,6 +34,8 @@ from .settings import PlannerSettings
 from .turning import (LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, turn_radius_m,
                       turning_arc)
 from .types import Plan, PlanningError, Trajectory
+
+log = logging.getLogger(__name__)
 
 __all__ = ["plan", "check_plan", "PlanCheck", "risk_map", "RiskMapGrid", "prepare_problem", "profile_curve"]
 
@@ -577,7 +580,41 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
         rest = ", ".join(f"{f:g}" for f in settings.speed_fractions[len(tried):])
         also += f" (no time left for {rest} x cruise speed"
         also += ")" if "planner.deadline_s" in first.message else f": planner.deadline_s = {settings.deadline_s:g} s)"
+    released = manoeuvring_ids(snapshot) if settings.release_manoeuvre_berth else ()
+    if released and (deadline_at is None or clock() < deadline_at):
+        # the last rung: the safety domain alone, at cruise speed and down the ladder
+        bare = without_manoeuvre_berth(snapshot)
+        for fraction in (1.0, *settings.speed_fractions):
+            if deadline_at is not None and clock() >= deadline_at:
+                break
+            try:
+                p = _plan_at_speed(at_speed_fraction(bare, fraction) if fraction != 1.0 else bare, slow, risk, seed,
+                                   lambda cap_s=None: make_term(_capped(slow, cap_s)),
+                                   plan_id, clock, keep_tree, fraction, t_begin, deadline_at)
+            except PlanningError as exc:
+                if exc.code not in SPEED_LADDER_CODES:
+                    raise
+                continue
+            p.extra["berth_released"] = released
+            log.warning("plan %s keeps the safety domain but not the manoeuvre berth of %s: no plan kept it "
+                        "(%s%s)", p.plan_id, ", ".join(released), first.message, also)
+            return p
+        also += f"; nor without the manoeuvre berth of {', '.join(released)}"
     raise PlanningError(first.code, first.message + also)
+
+
+def manoeuvring_ids(snapshot: WorldSnapshot) -> tuple[str, ...]:
+    """Ids of the snapshot's targets that carry the manoeuvre berth (they turned recently)."""
+    return tuple(t.track_id for t in snapshot.targets if t.berth_extra_m > 0.0)
+
+
+def without_manoeuvre_berth(snapshot: WorldSnapshot, ids=None) -> WorldSnapshot:
+    """``snapshot`` with no manoeuvre berth on the targets ``ids`` (default: all) - and so no
+    domain growth for them either (ProblemDefinition.manoeuvring_speeds_mps)."""
+    if not any(t.berth_extra_m > 0.0 for t in snapshot.targets):
+        return snapshot
+    return replace(snapshot, targets=tuple(replace(t, berth_extra_m=0.0) if ids is None or t.track_id in ids else t
+                                           for t in snapshot.targets))
 
 
 def _capped(settings: PlannerSettings, max_time_s: float | None) -> PlannerSettings:
@@ -799,6 +836,9 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     fraction = plan_.speed_fraction
     if fraction != 1.0:   # risk of a slow plan is evaluated at its own speed, as it was planned
         snapshot = at_speed_fraction(snapshot, fraction)
+    released = (plan_.extra or {}).get("berth_released")
+    if released:          # ... and one made without a target's manoeuvre berth, without it
+        snapshot = without_manoeuvre_berth(snapshot, set(released))
     keep = traj.t_s >= t_from
     if not np.any(keep):
         return PlanCheck(False, "plan_expired", 0.0, float("inf"))

@@ -7,7 +7,7 @@ from dataclasses import dataclass, fields, replace
 
 
 # The true/false settings (every other scalar setting is a finite number).
-_SWITCHES = ("start_turn_lag", "keep_passing_side", "colreg_sides", "start_arc_check")
+_SWITCHES = ("start_turn_lag", "keep_passing_side", "colreg_sides", "start_arc_check", "release_manoeuvre_berth")
 
 
 @dataclass(frozen=True)
@@ -104,6 +104,16 @@ class PlannerSettings:
     # target's way.  Each slower try gets at most ``slow_max_time_s``.  () turns it off.
     speed_fractions: tuple = (0.6, 0.35)
     slow_max_time_s: float = 0.5
+    # Last rung: when no plan keeps the extra berth of a target that has just turned (the track
+    # store's manoeuvre berth, and the domain growth that goes with it; manoeuvre_course_deg), at
+    # any speed of the ladder, plan once more keeping the safety domain alone - at cruise speed,
+    # then down the ladder - before there is no plan.  The plan says so (Plan.extra
+    # "berth_released": the targets), and it is re-checked as it was made.  Safety campaign 25's
+    # turning-24: from 36.5 s, when the target turned across the boat's bow, no path kept the
+    # berth and the boat held in the target's way (2.7 m into its domain), while a U-turn to
+    # port kept the safety domain in the planner's own check and, run in the simulator with the
+    # target's real route, 16 m of it.
+    release_manoeuvre_berth: bool = False
     # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
     # path replaces it only if its cost is lower by more than this fraction.  0 turns it off.
     path_hysteresis: float = 0.15
