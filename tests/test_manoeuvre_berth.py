@@ -4,7 +4,6 @@ re-checks that plan as it was made.  The moment is safety campaign 25's turning-
 the target turned across the bow 33 m off, the boat at 2 m/s; the node's search stalled and it
 held in the target's way."""
 
-import math
 from dataclasses import replace
 
 import numpy as np
