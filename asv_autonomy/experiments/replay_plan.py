@@ -298,6 +298,9 @@ def run(args) -> int:
         return 2
     for line in describe(point):
         print(line)
+    if getattr(args, "escapes", False):
+        from .avoidability import at_recorded_moment
+        print(at_recorded_moment(point).describe())
     snap, cfg = point.snapshot, point.config
     if point.followed is not None:
         f = point.followed

@@ -34,6 +34,7 @@ examples:
   asv-autonomy plan my_scene.toml --bbn my_network.xdsl --out out/mine
   asv-autonomy plan failures/turning-3-a0.5.jsonl.gz --at 44.5 --out out/why
   asv-autonomy plan run.jsonl.gz --at 44.5 --set planner.stall_iterations=0 --urgent
+  asv-autonomy plan failures/turning-24-a0.5.jsonl.gz --at 36.5 --escapes --no-png
 """
 
 
@@ -63,6 +64,10 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                    help="plan with the node's urgent settings (its replans after an invalid plan)")
     g.add_argument("--speedup", type=float, default=None,
                    help="the demo's speed-up, for a recording whose header does not say it")
+    g.add_argument("--escapes", action="store_true",
+                   help="also say whether any constant command (speed, heading) held from T would have kept "
+                        "the safety domain against the targets' true routes, in the simulator's vessel model "
+                        "(experiments.avoidability: an oracle - it knows where the targets really go)")
 
 
 def main(args) -> int:
@@ -73,8 +78,8 @@ def main(args) -> int:
     if is_recording(args.scenario):
         from ..experiments.replay_plan import run
         return run(args)
-    if args.at_s is not None or args.set or args.urgent:
-        print("error: --at, --set and --urgent re-plan a recorded run: give a .jsonl / .jsonl.gz recording",
+    if args.at_s is not None or args.set or args.urgent or args.escapes:
+        print("error: --at, --set, --urgent and --escapes re-plan a recorded run: give a .jsonl / .jsonl.gz recording",
               file=sys.stderr)
         return 2
     if args.seed is None:
