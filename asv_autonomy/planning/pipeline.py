@@ -31,8 +31,8 @@ from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSa
                        make_cfg, start_course, under_way)
 from .schedule import schedule_lag_s
 from .settings import PlannerSettings
-from .turning import (LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, turn_radius_m,
-                      turning_arc)
+from .turning import (LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, braking_turn,
+                      turn_radius_m, turning_arc)
 from .types import Plan, PlanningError, Trajectory
 
 log = logging.getLogger(__name__)
@@ -304,6 +304,49 @@ def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
         timed[id(curve)] = (traj, j_c)
     traj, j_c = timed[id(curve)]
     return curve, traj, j_c
+
+
+# planner.turn_back: how far each candidate runs back on the reversed course before it heads
+# for the goal (the tree's own path is preferred the moment it finds one).
+TURN_BACK_RUNS_M = (10.0, 25.0)
+
+
+def turn_back_paths(snapshot: WorldSnapshot) -> list[np.ndarray]:
+    """Under way: the boat braking and coming round to port and to starboard on its tightest
+    circle (turning.braking_turn: straight on while it slows, then the circle), running back
+    TURN_BACK_RUNS_M on the reversed course, then straight for the goal - paths the tree does not
+    grow (under way its first edges stay in the start cone, its corners near the start on the
+    circle at speed).  Empty at standstill."""
+    own = snapshot.ownship
+    course = start_course(own)
+    if not under_way(own) or course is None:
+        return []
+    radius, lead, _ = braking_turn(float(own.speed_mps), snapshot.limits)
+    p0 = np.array([own.east_m, own.north_m], dtype=np.float64)
+    ahead = np.array([math.sin(course), math.cos(course)])
+    port = np.array([-ahead[1], ahead[0]])
+    goal = np.array([snapshot.goal.east_m, snapshot.goal.north_m], dtype=np.float64)
+    out = []
+    for side in (1.0, -1.0):
+        for run in TURN_BACK_RUNS_M:
+            # abeam of the turn's far side, then run metres back: the arc comes round toward it
+            aim = p0 + lead * ahead + side * 2.0 * radius * port - run * ahead
+            arc = turning_arc(p0, course, aim, lead_m=lead, radius_m=radius)
+            out.append(np.vstack([p0, arc, aim, goal]))
+    return out
+
+
+def _valid_turn_back(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings):
+    """The cheapest (timed J) of :func:`turn_back_paths` that passes the exact checks, or None."""
+    best, best_j = None, math.inf
+    for path in turn_back_paths(snapshot):
+        try:
+            _, _, j = _smooth_and_time(prep, snapshot, settings, path)
+        except PlanningError:
+            continue
+        if j < best_j:
+            best, best_j = path, j
+    return best
 
 
 def _reference_candidate(snapshot: WorldSnapshot, prep: PreparedProblem, settings: PlannerSettings, rng):
@@ -689,7 +732,10 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
             prep, free_prep, arc_released = without_start_arc(prep), without_start_arc(free_prep), True
         else:
             break
-    if not result.solved and kept is None:
+    back = None
+    if not result.solved and kept is None and settings.turn_back:
+        back = _valid_turn_back(prep, snapshot, settings)
+    if not result.solved and kept is None and back is None:
         boxed = " - the tree stopped growing (planner.stall_iterations)" if planner.stalled else ""
         late = f"; out of time (planner.deadline_s = {settings.deadline_s:g} s)" if out_of_time else ""
         raise PlanningError("no_solution", f"no valid path to the goal after {result.iterations} iterations "
@@ -704,6 +750,8 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     if kept_reference:
         path, j_ref = kept
         raw_path = path
+    elif back is not None:
+        path = raw_path = back      # drawn as the boat sails it: not refined (its corners are the circle's)
     raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
     path, start_dir = with_heading_lead_in(prep, snapshot, path)
     curve, traj, j_timed = _smooth_and_time(prep, snapshot, settings, path, start_dir)
@@ -779,7 +827,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                "passing_sides": sides, "side_kept": () if side_released else side_kept,
                "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),
                "side_released": side_released, "kept_side_retries": kept_retries, "start_cone_released": cone_released, "turning_circle_released": circle_released,
-               "start_arc_released": arc_released,
+               "start_arc_released": arc_released, "turn_back": back is not None,
                "escape_window_s": escape_window_for(prep.problem, settings, startup_lag_s(
                    snapshot.ownship.speed_mps, snapshot.limits)), "escape_margin_m": float(settings.target_margin_m), "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
                "p_collision_along": pc, "p_grounding_along": pg},

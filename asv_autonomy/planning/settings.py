@@ -7,7 +7,8 @@ from dataclasses import dataclass, fields, replace
 
 
 # The true/false settings (every other scalar setting is a finite number).
-_SWITCHES = ("start_turn_lag", "keep_passing_side", "colreg_sides", "start_arc_check", "release_manoeuvre_berth")
+_SWITCHES = ("start_turn_lag", "keep_passing_side", "colreg_sides", "start_arc_check", "release_manoeuvre_berth",
+             "turn_back")
 
 
 @dataclass(frozen=True)
@@ -114,6 +115,13 @@ class PlannerSettings:
     # port kept the safety domain in the planner's own check and, run in the simulator with the
     # target's real route, 16 m of it.
     release_manoeuvre_berth: bool = False
+    # When a search finds nothing under way, try turning back before there is no plan: the boat
+    # braking onto its tightest circle to port or starboard, running back 10 or 25 m, then for
+    # the goal (pipeline.turn_back_paths), checked exactly like any plan (Plan.extra "turn_back").
+    # The tree cannot grow one: under way its first edges stay in the start cone.  In the failing
+    # runs of safety campaigns 25-27, turning back at speed was the command that kept the most
+    # domain (experiments.avoidability) where the node held or crept on.
+    turn_back: bool = False
     # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
     # path replaces it only if its cost is lower by more than this fraction.  0 turns it off.
     path_hysteresis: float = 0.15
