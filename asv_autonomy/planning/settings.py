@@ -113,14 +113,16 @@ class PlannerSettings:
     # turning-24: from 36.5 s, when the target turned across the boat's bow, no path kept the
     # berth and the boat held in the target's way (2.7 m into its domain), while a U-turn to
     # port kept the safety domain in the planner's own check and, run in the simulator with the
-    # target's real route, 16 m of it.
+    # target's real route, 16 m of it.  Off by default: safety campaign 28 (with turn_back, 75
+    # hard encounters side by side) had 6 failed searches against 26, violations 1 against 1.
     release_manoeuvre_berth: bool = False
     # When a search finds nothing under way, try turning back before there is no plan: the boat
     # braking onto its tightest circle to port or starboard, running back 10 or 25 m, then for
     # the goal (pipeline.turn_back_paths), checked exactly like any plan (Plan.extra "turn_back").
     # The tree cannot grow one: under way its first edges stay in the start cone.  In the failing
     # runs of safety campaigns 25-27, turning back at speed was the command that kept the most
-    # domain (experiments.avoidability) where the node held or crept on.
+    # domain (experiments.avoidability) where the node held or crept on.  Off by default (safety
+    # campaign 28, with release_manoeuvre_berth: 1 violation against 1).
     turn_back: bool = False
     # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
     # path replaces it only if its cost is lower by more than this fraction.  0 turns it off.
