@@ -314,9 +314,10 @@ TURN_BACK_RUNS_M = (10.0, 25.0)
 def turn_back_paths(snapshot: WorldSnapshot) -> list[np.ndarray]:
     """Under way: the boat braking and coming round to port and to starboard on its tightest
     circle (turning.braking_turn: straight on while it slows, then the circle), running back
-    TURN_BACK_RUNS_M on the reversed course, then straight for the goal - paths the tree does not
-    grow (under way its first edges stay in the start cone, its corners near the start on the
-    circle at speed).  Empty at standstill."""
+    TURN_BACK_RUNS_M on the reversed course, then straight for the goal - paths the tree
+    practically never grows (under way its first edges stay in the start cone, and a turn back is
+    a long chain of short edges round the 3.5 m circle its corners near the start must fit,
+    which random 8 m steps do not draw).  Empty at standstill."""
     own = snapshot.ownship
     course = start_course(own)
     if not under_way(own) or course is None:
