@@ -607,43 +607,44 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
         if exc.code not in SPEED_LADDER_CODES or not ladder:
             raise
         first = exc
+
+    def down_the_ladder(snap: WorldSnapshot, fractions, tried: list):
+        """The first plan of the slow tries at these fractions of cruise speed, or None; each
+        fraction tried (before the deadline) is appended to ``tried``."""
+        for fraction in fractions:
+            if deadline_at is not None and clock() >= deadline_at:
+                return None
+            tried.append(fraction)
+            try:
+                return _plan_at_speed(at_speed_fraction(snap, fraction), slow, risk, seed,
+                                      lambda cap_s=None: make_term(_capped(slow, cap_s)),
+                                      plan_id, clock, keep_tree, fraction, t_begin, deadline_at)
+            except PlanningError as exc:
+                if exc.code not in SPEED_LADDER_CODES:
+                    raise
+        return None
+
     tried = []
-    for fraction in settings.speed_fractions:
-        if deadline_at is not None and clock() >= deadline_at:
-            break
-        tried.append(fraction)
-        try:
-            return _plan_at_speed(at_speed_fraction(snapshot, fraction), slow, risk, seed,
-                                  lambda cap_s=None: make_term(_capped(slow, cap_s)),
-                                  plan_id, clock, keep_tree, fraction, t_begin, deadline_at)
-        except PlanningError as exc:
-            if exc.code not in SPEED_LADDER_CODES:
-                raise
+    p = down_the_ladder(snapshot, settings.speed_fractions, tried)
+    if p is not None:
+        return p
     also = f" (also at {', '.join(f'{f:g}' for f in tried)} x cruise speed)" if tried else ""
     if len(tried) < len(settings.speed_fractions):
         rest = ", ".join(f"{f:g}" for f in settings.speed_fractions[len(tried):])
         also += f" (no time left for {rest} x cruise speed"
         also += ")" if "planner.deadline_s" in first.message else f": planner.deadline_s = {settings.deadline_s:g} s)"
     released = manoeuvring_ids(snapshot) if settings.release_manoeuvre_berth else ()
-    if released and (deadline_at is None or clock() < deadline_at):
+    if released:
         # the last rung: the safety domain alone, at cruise speed and down the ladder
-        bare = without_manoeuvre_berth(snapshot)
-        for fraction in (1.0, *settings.speed_fractions):
-            if deadline_at is not None and clock() >= deadline_at:
-                break
-            try:
-                p = _plan_at_speed(at_speed_fraction(bare, fraction) if fraction != 1.0 else bare, slow, risk, seed,
-                                   lambda cap_s=None: make_term(_capped(slow, cap_s)),
-                                   plan_id, clock, keep_tree, fraction, t_begin, deadline_at)
-            except PlanningError as exc:
-                if exc.code not in SPEED_LADDER_CODES:
-                    raise
-                continue
+        tried_bare = []
+        p = down_the_ladder(without_manoeuvre_berth(snapshot), (1.0, *settings.speed_fractions), tried_bare)
+        if p is not None:
             p.extra["berth_released"] = released
             log.warning("plan %s keeps the safety domain but not the manoeuvre berth of %s: no plan kept it "
                         "(%s%s)", p.plan_id, ", ".join(released), first.message, also)
             return p
-        also += f"; nor without the manoeuvre berth of {', '.join(released)}"
+        if tried_bare:
+            also += f"; nor without the manoeuvre berth of {', '.join(released)}"
     raise PlanningError(first.code, first.message + also)
 
 
@@ -655,7 +656,7 @@ def manoeuvring_ids(snapshot: WorldSnapshot) -> tuple[str, ...]:
 def without_manoeuvre_berth(snapshot: WorldSnapshot, ids=None) -> WorldSnapshot:
     """``snapshot`` with no manoeuvre berth on the targets ``ids`` (default: all) - and so no
     domain growth for them either (ProblemDefinition.manoeuvring_speeds_mps)."""
-    if not any(t.berth_extra_m > 0.0 for t in snapshot.targets):
+    if not manoeuvring_ids(snapshot):
         return snapshot
     return replace(snapshot, targets=tuple(replace(t, berth_extra_m=0.0) if ids is None or t.track_id in ids else t
                                            for t in snapshot.targets))
