@@ -264,15 +264,33 @@ def test_summarise_run_counts_domain_violations_not_only_hull_contact():
     sc = enc.make_encounter("head_on", 0)
     rep = {"arrived": True, "arrival_time_s": 80.0, "path_length_m": 140.0, "min_distance_target_m": {"tgt-1": 9.0},
            "min_hull_margin_m": {"tgt-1": 2.0}, "collisions": 0, "groundings": 0, "min_distance_land_m": 99.0,
-           "replans": 12, "planner": {"mean_time_s": 0.05, "holds": 3, "slow_plans": 2, "give_way_plans": 4}}
+           "replans": 12, "planner": {"mean_time_s": 0.05, "holds": 3, "slow_plans": 2, "give_way_plans": 4,
+                                      "fallback_plans": {"turn_back": 1, "side_released": 3}}}
     r = bench_safety.summarise_run(rep, sc)
     assert r["holds"] == 2 and r["slow_plans"] == 2        # the HOLD at the goal is not one en route
-    assert r["give_way_plans"] == 4
+    assert r["give_way_plans"] == 4 and r["fallback_plans"] == {"turn_back": 1, "side_released": 3}
     own_r = 0.5 * math.hypot(enc.OWNSHIP["length_m"], enc.OWNSHIP["beam_m"])
     assert r["min_domain_m"] == pytest.approx(2.0 + own_r, abs=1e-3) and r["collision"] is True
     assert r["hull_contacts"] == 0
     L = sc["goal"]["north_m"]
     assert r["path_overhead"] == pytest.approx(140.0 / L - 1) and r["time_overhead"] == pytest.approx(80.0 / (L / 2.0) - 1)
+
+
+def test_the_campaign_table_counts_how_often_each_fallback_fired():
+    """Per alpha: runs that adopted a plan found by relaxing each rule, and such plans in all;
+    a run from before the counter (no fallback_plans) counts as none."""
+    base = {"template": "head_on", "arrived": True, "collision": False, "groundings": 0, "min_domain_m": 9.0}
+    recs = [{**base, "key": "a", "alpha": 0.5, "fallback_plans": {"turn_back": 2, "berth_released": 1}},
+            {**base, "key": "b", "alpha": 0.5, "fallback_plans": {"turn_back": 1}},
+            {**base, "key": "c", "alpha": 0.5},
+            {**base, "key": "d", "alpha": 1.0, "fallback_plans": {}}]
+    rows = bench_safety.summarise(recs, [0.5, 1.0])
+    assert rows[0]["fallbacks"] == {"berth_released": (1, 1), "turn_back": (2, 3)}
+    assert rows[1]["fallbacks"] == {}
+    md = bench_safety.markdown(rows, recs, [0.5, 1.0], {"encounters": 4, "templates": ["head_on"], "speedup": 2.0,
+                                                         "timeout_s": 240.0, "command": "x"})
+    assert "| turn_back | 2 / 3 | 0 / 0 |" in md and "| berth_released | 1 / 1 | 0 / 0 |" in md
+    assert "side_released |" not in md
 
 
 @pytest.mark.integration

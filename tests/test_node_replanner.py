@@ -443,6 +443,28 @@ def test_the_followed_plan_goes_to_the_planner_and_a_slow_plan_is_reported():
     assert ref is first.waypoints_enu_m and frac == 0.35
 
 
+def test_adopted_plans_are_counted_per_rule_they_were_found_without():
+    """planner_stats()["fallback_plans"]: each adopted plan counts once for every rule it relaxed
+    (Plan.fallbacks); a plan that relaxed none is not counted."""
+    clock, world, store, planner, rp, ev, veh = make()
+    flags = [{"turn_back": True, "berth_released": ("ais:1",)}, {}, {"turn_back": True, "side_released": False}]
+
+    def relaxing_planner(snapshot, plan_id, seed, should_abort=None, urgent=False):
+        p = planner(snapshot, plan_id, seed, should_abort, urgent)
+        p.extra.update(flags.pop(0))
+        return p
+    rp.planner = relaxing_planner
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    for t in (1.0, 2.0):
+        clock.t = t
+        world.set_ownship(own(t, 0.0, 2.0 * t))
+        rp.step()
+    assert not flags, "three plans adopted"
+    assert rp.planner_stats()["fallback_plans"] == {"turn_back": 2, "berth_released": 1}
+
+
 def test_a_plan_that_advises_waiting_is_not_followed_the_boat_holds_then_resumes():
     """planning.give_way: a validated plan whose advice is to wait for traffic to pass makes the
     node hold (state giving_way, no alarm), the next replans come at once and are told the boat

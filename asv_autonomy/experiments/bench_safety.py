@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from . import encounters as enc
+from ..planning.types import FALLBACKS
 
 log = logging.getLogger(__name__)
 
@@ -155,6 +156,8 @@ def summarise_run(report: dict, scenario: dict) -> dict:
         # validated plans not followed because holding kept clearer of traffic (planning.give_way)
         "give_way_plans": (report.get("planner") or {}).get("give_way_plans"),
         "invalid_while_planning": (report.get("planner") or {}).get("invalid_while_planning"),
+        # adopted plans per rule relaxed to find them (Plan.fallbacks): how often each fallback fired
+        "fallback_plans": dict((report.get("planner") or {}).get("fallback_plans") or {}),
         # results adopted after max_result_age_s / dropped (stale, invalid on arrival, superseded):
         # how much the machine's load cost the loop
         "late_plans": (report.get("planner") or {}).get("late_plans"),
@@ -338,8 +341,21 @@ def summarise(records: list[dict], alphas) -> list[dict]:
             "join_slow_runs": sum(int(r.get("join_slow") or 0) > 0 for r in ok),
             "join_hold_runs": sum(int(r.get("join_holds") or 0) > 0 for r in ok),
             "failed_runs": sorted(r["key"] for r in rs if failed(r)),
+            # per fallback: (runs that adopted a plan found with it, plans adopted with it)
+            "fallbacks": fallback_counts(ok),
         })
     return rows
+
+
+def fallback_counts(records: list[dict]) -> dict[str, tuple[int, int]]:
+    """Per fallback (Plan.fallbacks): runs that adopted at least one plan found with it, and such
+    plans in all; fallbacks that never fired are left out."""
+    out = {}
+    for k in FALLBACKS:
+        n = [int((r.get("fallback_plans") or {}).get(k) or 0) for r in records]
+        if any(n):
+            out[k] = (sum(x > 0 for x in n), sum(n))
+    return out
 
 
 def per_template(records: list[dict], alphas) -> list[tuple]:
@@ -386,6 +402,15 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
               "|---|" + "---|" * len(alphas)]
     for tpl, cells in per_template(records, alphas):
         lines.append(f"| {tpl} | " + " | ".join(f"{n} / {k} / {f(m)}" for n, k, m in cells) + " |")
+    lines += ["", "Plans adopted that were found only by relaxing a rule (`Plan.fallbacks`): runs / plans", "",
+              "| fallback | " + " | ".join(f"alpha {lab(r['alpha'])}" for r in rows) + " |",
+              "|---|" + "---|" * len(rows)]
+    for k in FALLBACKS:
+        cells = [r.get("fallbacks", {}).get(k) for r in rows]
+        if any(cells):
+            lines.append(f"| {k} | " + " | ".join(f"{c[0]} / {c[1]}" if c else "0 / 0" for c in cells) + " |")
+    if not any(r.get("fallbacks") for r in rows):
+        lines.append("| (none fired) |" + " - |" * len(rows))
     fails = [k for r in rows for k in r["failed_runs"]]
     lines += ["", f"Failing runs ({len(fails)}), each written as a scenario TOML under `failures/`: "
               + (", ".join(f"`{k}`" for k in fails) if fails else "none") + ".", ""]

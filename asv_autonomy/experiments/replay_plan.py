@@ -153,7 +153,11 @@ def plan_from_msg(msg: wire.PlanMsg, datum, from_utc, targets=(), safety_radius_
                 msg.planning_time_s, msg.iterations, 0, msg.smoothing,
                 hazard_along=np.asarray(msg.hazard_along, dtype=float),
                 extra={"speed_fraction": 1.0 if msg.speed_fraction is None else float(msg.speed_fraction),
-                       "passing_sides": tuple(sides), "from_message": True})
+                       "passing_sides": tuple(sides), "from_message": True,
+                       # the rules it was made without: a plan made without a target's berth is
+                       # re-checked without it (pipeline.check_plan), as the node does
+                       **{k: True for k in msg.fallbacks or ()},
+                       "berth_released": tuple(msg.berth_released or ())})
 
 
 def replay_point(path: str | Path, at_s: float, *, speedup: float | None = None, alpha: float | None = None,

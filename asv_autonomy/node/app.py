@@ -86,7 +86,8 @@ def plan_to_msg(served: ServedPlan, vessel_id: str, clock: NodeClock, datum: Dat
         float(np.clip(plan.p_collision_max, 0, 1)), float(np.clip(plan.p_grounding_max, 0, 1)),
         _none_if_inf(plan.min_clearance_land_m), _none_if_inf(plan.min_distance_target_m),
         float(plan.planning_time_s), int(plan.iterations), str(plan.smoothing), _passing(plan.extra or {}),
-        float(np.clip(plan.speed_fraction, 0.0, 1.0)))
+        float(np.clip(plan.speed_fraction, 0.0, 1.0)), list(plan.fallbacks),
+        [str(x)[:80] for x in (plan.extra or {}).get("berth_released") or ()][:50])
 
 
 def _passing(extra: dict) -> list | None:

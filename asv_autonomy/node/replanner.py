@@ -154,6 +154,7 @@ class Replanner:
         self.slow_plans = 0            # adopted plans below cruise speed (the planner's speed ladder)
         self.late_plans = 0            # adopted after max_result_age_s: the boat was still on them
         self.give_way_plans = 0        # validated plans not followed: they advised holding for traffic
+        self.fallback_plans: dict[str, int] = {}   # adopted plans per rule relaxed to find them (Plan.fallbacks)
         self._give_way_since: float | None = None   # plan clock when the current give-way hold began
         self._give_way_off_until = -math.inf         # after holding max_give_way_s: no giving way until then
 
@@ -372,9 +373,10 @@ class Replanner:
             self._discards_in_row = 0
         frac = plan.speed_fraction
         slowed = f", at {frac:.0%} of cruise speed for traffic" if frac < 1.0 else ""
-        if frac < 1.0:
-            with self._lock:
-                self.slow_plans += 1
+        with self._lock:
+            self.slow_plans += int(frac < 1.0)
+            for k in plan.fallbacks:
+                self.fallback_plans[k] = self.fallback_plans.get(k, 0) + 1
         if self._give_way_since is not None:
             log.info("plan %s: resuming after giving way for %.1f s", plan_id, now - self._give_way_since)
             self._give_way_since = None
@@ -603,6 +605,7 @@ class Replanner:
             return {"runs": self.runs, "failures": self.failures, "discarded": self.discarded + self.superseded,
                     "holds": self.holds, "slow_plans": self.slow_plans, "late_plans": self.late_plans,
                     "give_way_plans": self.give_way_plans, "invalid_while_planning": self.invalid_while_planning,
+                    "fallback_plans": dict(self.fallback_plans),
                     "last_time_s": ts[-1] if ts else None,
                     "mean_time_s": float(np.mean(ts)) if ts else None,
                     "max_time_s": float(np.max(ts)) if ts else None,

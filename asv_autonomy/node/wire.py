@@ -25,6 +25,8 @@ import sys
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from ..planning.types import FALLBACKS
+
 SCHEMA_ID_BASE = "https://asv-autonomy.invalid/interfaces/schemas/"
 JSON_ENCODING = "application/json"
 
@@ -198,6 +200,15 @@ SPECS: dict[str, tuple[F, ...]] = {
                 "or rule side could not be kept.", enum=("free", "kept", "rule", "released"))))),
         F("speed_fraction", "number", "Fraction of the cruise speed the plan was timed at: below 1 it was "
           "slowed for traffic (the speed ladder).", required=False, lo=0.0, hi=1.0),
+        F("fallbacks", "array", "The rules the planner had to relax to find this plan (none: empty or "
+          "absent): side_released (a kept or rule passing side), start_cone_released, "
+          "turning_circle_released, start_arc_released (the turn limits near the start), "
+          "berth_released (a manoeuvring target's berth, planner.release_manoeuvre_berth), "
+          "turn_back (a braking turn back, planner.turn_back).", required=False, max_len=len(FALLBACKS),
+          items=F("", "string", "", enum=FALLBACKS)),
+        F("berth_released", "array", "Targets whose manoeuvre berth this plan does not keep (only the "
+          "safety domain): with fallback berth_released.", required=False, max_len=50,
+          items=F("", "string", "", max_len=80)),
     ),
     "asv.risk_map/v1": _envelope("asv.risk_map/v1", ("local_grid",), "publication") + (
         F("snapshot_utc_s", "number", "UTC time of the snapshot the map was computed from.", **_STAMP),
@@ -247,6 +258,10 @@ SPECS: dict[str, tuple[F, ...]] = {
             F("invalid_while_planning", "integer", "Times the followed plan failed its check while a new plan "
               "was being searched for: a routine search stopped for the urgent one, or (the urgent search "
               "still running after replan.max_result_age_s) a HOLD.", required=False, lo=0),
+            F("fallback_plans", "map", "Plans adopted that were found only by relaxing a rule, per rule "
+              "(the plan message's fallbacks: side_released, start_cone_released, turning_circle_released, "
+              "start_arc_released, berth_released, turn_back).", required=False, max_len=len(FALLBACKS),
+              items=F("", "integer", "", lo=0)),
             F("last_discard", "string", "Why the newest result that was not adopted was dropped (stale, "
               "invalid against a newer snapshot, goal changed), null if none yet.", nullable=True,
               required=False, max_len=512))),
@@ -594,6 +609,8 @@ class PlanMsg:
     smoothing: str
     passing: list | None = None
     speed_fraction: float | None = None
+    fallbacks: list | None = None
+    berth_released: list | None = None
     frame: str = "wgs84"
     schema: str = "asv.plan/v1"
 

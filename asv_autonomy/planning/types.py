@@ -8,6 +8,14 @@ import numpy as np
 
 from ..geo import Datum
 
+# Plan.extra flags saying a plan was found only by relaxing a rule, in the order the planner tries
+# them: a kept or rules-of-the-road passing side, the start cone, the turning circle near the start,
+# the braking arc at the start, a manoeuvring target's berth (planner.release_manoeuvre_berth), and a
+# braking turn back (planner.turn_back).  The names are the Plan.extra keys and the values of the
+# plan message's "fallbacks".
+FALLBACKS = ("side_released", "start_cone_released", "turning_circle_released", "start_arc_released",
+             "berth_released", "turn_back")
+
 
 class PlanningError(RuntimeError):
     """No validated plan can be produced.  ``code`` is machine-readable:
@@ -76,6 +84,12 @@ class Plan:
     hazard_along: np.ndarray | None = None      # h at each smoothed sample
     tree_edges_enu_m: np.ndarray | None = None  # (E, 2, 2) for plots/monitors, optional
     extra: dict = field(default_factory=dict)
+
+    @property
+    def fallbacks(self) -> tuple[str, ...]:
+        """The rules this plan was found only by relaxing (:data:`FALLBACKS`, in that order)."""
+        extra = self.extra or {}
+        return tuple(k for k in FALLBACKS if extra.get(k))
 
     @property
     def speed_fraction(self) -> float:
