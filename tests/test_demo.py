@@ -7,6 +7,7 @@ import json
 import pytest
 
 from asv_autonomy.node import demo
+from asv_autonomy.planning.types import FALLBACKS
 
 
 def _args(*argv):
@@ -33,7 +34,15 @@ def test_harbour_closed_loop_reaches_goal_without_collision(tmp_path):
     assert any("node=tracking" in ln and "mode=AUTO" in ln for ln in lines)
     text = demo.format_report(r)
     assert "arrived:              yes" in text and "collisions:           0" in text
+    assert "plans found only by relaxing a rule: " in text
+    assert set(r["planner"]["fallback_plans"]) <= set(FALLBACKS)
     json.dumps(r)      # the report is JSON-serialisable (--out)
+
+
+def test_a_stall_report_goes_beside_the_node_log():
+    from pathlib import Path
+    assert demo.stacks_path("out/failures/run.log.gz") == Path("out/failures/run.stacks.txt")
+    assert demo.stacks_path("node.log") == Path("node.stacks.txt")
 
 
 def test_bad_speedup_and_unknown_scene_are_clean_errors():

@@ -291,6 +291,12 @@ def test_the_campaign_table_counts_how_often_each_fallback_fired():
                                                          "timeout_s": 240.0, "command": "x"})
     assert "| turn_back | 2 / 3 | 0 / 0 |" in md and "| berth_released | 1 / 1 | 0 / 0 |" in md
     assert "side_released |" not in md
+    assert "node stalled" in md and md.count("`a`") == 0
+    recs[1]["node_stalls"] = 1
+    md = bench_safety.markdown(bench_safety.summarise(recs, [0.5, 1.0]), recs, [0.5, 1.0],
+                               {"encounters": 4, "templates": ["head_on"], "speedup": 2.0, "timeout_s": 240.0,
+                                "command": "x"})
+    assert "`.stacks.txt`): `b`." in md
 
 
 @pytest.mark.integration

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -21,7 +22,7 @@ import pytest
 
 from asv_autonomy.node import keys, wire
 from asv_autonomy.node.app import Core, Node
-from asv_autonomy.node.config import parse_config
+from asv_autonomy.node.config import ConfigError, parse_config
 from asv_autonomy.node.vehicle import NullVehicle
 from asv_autonomy.planning.types import PlanningError
 from asv_autonomy.scenario import parse_scenario
@@ -354,3 +355,45 @@ def test_status_message_encodes_after_planning_holds_and_failures():
     raw = wire.encode_status(node.status_msg())
     msg = wire.decode_status(raw)
     assert msg.planner["holds"] >= 1 and "slow_plans" in msg.planner
+
+
+# --------------------------------------------------------------------------- node stalls
+def test_a_stalled_node_writes_every_threads_stack_and_says_so(tmp_path, caplog):
+    """publish.stall_report_s: a publish loop that does not come round in time gets every
+    thread's stack written out (faulthandler, which needs no GIL) and a warning when it resumes;
+    a punctual loop writes nothing."""
+    node, _, _ = _node(publish={"status_period_s": 0.1, "stall_report_s": 0.6})
+    stall = {"s": 0.0}
+    sent = []
+
+    def status(**kw):
+        sent.append(time.monotonic())
+        s, stall["s"] = stall["s"], 0.0
+        time.sleep(s)
+    node._publish_status = status
+    stacks = tmp_path / "stacks.txt"
+    with open(stacks, "w") as f:
+        node.stall_dump = f
+        t = threading.Thread(target=node._publish_loop, name="node-publish", daemon=True)
+        with caplog.at_level(logging.WARNING, logger="asv_autonomy.node.app"):
+            t.start()
+            try:
+                wait_until(lambda: len(sent) >= 5, 5.0, "status published")
+                assert node.stalls == 0 and stacks.stat().st_size == 0     # punctual: nothing
+                stall["s"] = 1.2
+                wait_until(lambda: node.stalls == 1, 5.0, "stall reported")
+            finally:
+                node._stop.set()
+                node._status_now.set()
+                t.join(5.0)
+                import faulthandler
+                faulthandler.cancel_dump_traceback_later()
+    text = stacks.read_text()
+    assert "Thread" in text and "_publish_loop" in text and "status" in text, text
+    assert any("node stalled" in r.getMessage() and "stacks.txt" in r.getMessage() for r in caplog.records)
+
+
+def test_stall_report_must_outlast_the_status_period():
+    with pytest.raises(ConfigError, match="stall_report_s"):
+        parse_config({"publish": {"status_period_s": 1.0, "stall_report_s": 0.5}})
+    assert parse_config({"publish": {"stall_report_s": 0}}).publish.stall_report_s == 0

@@ -158,6 +158,9 @@ def summarise_run(report: dict, scenario: dict) -> dict:
         "invalid_while_planning": (report.get("planner") or {}).get("invalid_while_planning"),
         # adopted plans per rule relaxed to find them (Plan.fallbacks): how often each fallback fired
         "fallback_plans": dict((report.get("planner") or {}).get("fallback_plans") or {}),
+        # times the node's publish loop came round more than publish.stall_report_s late: the
+        # node (the Zenoh hub) stopped for seconds - the run says more about the machine than the planner
+        "node_stalls": report.get("node_stalls"),
         # results adopted after max_result_age_s / dropped (stale, invalid on arrival, superseded):
         # how much the machine's load cost the loop
         "late_plans": (report.get("planner") or {}).get("late_plans"),
@@ -246,6 +249,11 @@ def run_one(task: dict) -> dict:
                     dest = Path(keep_dir) / "failures" / f"{failure_stem(rec)}.log.gz"
                     shutil.copyfile(node_log, dest)
                     rec["node_log"] = dest.name
+                stacks = demo.stacks_path(node_log)
+                if stacks.exists() and stacks.stat().st_size > 0:   # a node stall's thread stacks
+                    dest = Path(keep_dir) / "failures" / f"{failure_stem(rec)}.stacks.txt"
+                    shutil.copyfile(stacks, dest)
+                    rec["stacks"] = dest.name
             except OSError as exc:
                 log.warning("run %s: could not keep its recording: %s", task["key"], exc)
     rec["wall_s"] = round(time.monotonic() - t0, 2)
@@ -343,6 +351,7 @@ def summarise(records: list[dict], alphas) -> list[dict]:
             "failed_runs": sorted(r["key"] for r in rs if failed(r)),
             # per fallback: (runs that adopted a plan found with it, plans adopted with it)
             "fallbacks": fallback_counts(ok),
+            "stall_runs": sorted(r["key"] for r in ok if int(r.get("node_stalls") or 0) > 0),
         })
     return rows
 
@@ -411,6 +420,10 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
             lines.append(f"| {k} | " + " | ".join(f"{c[0]} / {c[1]}" if c else "0 / 0" for c in cells) + " |")
     if not any(r.get("fallbacks") for r in rows):
         lines.append("| (none fired) |" + " - |" * len(rows))
+    stalled = [k for r in rows for k in r.get("stall_runs", ())]
+    lines += ["", "Runs in which the node stalled (its publish loop came round more than "
+              "`publish.stall_report_s` late; every thread's stack in the failing run's `.stacks.txt`): "
+              + (", ".join(f"`{k}`" for k in stalled) if stalled else "none") + "."]
     fails = [k for r in rows for k in r["failed_runs"]]
     lines += ["", f"Failing runs ({len(fails)}), each written as a scenario TOML under `failures/`: "
               + (", ".join(f"`{k}`" for k in fails) if fails else "none") + ".", ""]

@@ -12,9 +12,11 @@ vehicle) so tests and the demo can run it in-process.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import logging
 import math
 import signal
+import sys
 import threading
 import time
 from collections import Counter
@@ -217,9 +219,13 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
 
 class Node:
     def __init__(self, config: NodeConfig, *, scenario=None, clock: NodeClock | None = None,
-                 vehicle: VehicleCommander | None = None, core: Core | None = None):
+                 vehicle: VehicleCommander | None = None, core: Core | None = None, stall_dump=None):
         from ..scenario import load_scenario
         self.config = config
+        # where the publish loop's stall report writes every thread's stack (a file with a
+        # fileno; default stderr - journald under systemd)
+        self.stall_dump = stall_dump
+        self.stalls = 0
         self.vid = config.vessel_id
         self.scenario = scenario if scenario is not None else load_scenario(config.scenario)
         self.datum: Datum = self.scenario.datum
@@ -339,6 +345,8 @@ class Node:
         self.replanner.stop()
         for t in self._threads:
             t.join(5.0)
+        if self.config.publish.stall_report_s > 0:
+            faulthandler.cancel_dump_traceback_later()
         try:
             self._publish_status(state_override="stopping")
         except Exception:   # session may already be unusable; stopping must not fail
@@ -528,8 +536,10 @@ class Node:
         pub = self._pubs.get("plan")
         if pub is not None:
             pub.put(b)
-        log.info("plan %s adopted (%s): D=%.1f m, hazard max %.3f, %.0f ms", served.plan.plan_id, served.trigger,
-                 served.plan.length_m, served.plan.hazard_max, 1e3 * served.plan.planning_time_s)
+        relaxed = served.plan.fallbacks
+        log.info("plan %s adopted (%s): D=%.1f m, hazard max %.3f, %.0f ms%s", served.plan.plan_id, served.trigger,
+                 served.plan.length_m, served.plan.hazard_max, 1e3 * served.plan.planning_time_s,
+                 f", found without: {', '.join(relaxed)}" if relaxed else "")
 
     def on_state(self, state: str, reason: str, alarm: bool) -> None:
         (log.warning if alarm else log.info)("state %s: %s", state, reason)
@@ -577,12 +587,36 @@ class Node:
         self._pubs["risk_map"].put(wire.encode_risk_map(
             risk_map_to_msg(grid, self.vid, self.clock, self.datum, self.clock.now_s())))
 
+    def _watch_stall(self, last_s: float, now_s: float) -> None:
+        """Re-arm the stall report (faulthandler's timer thread needs no GIL: when a C call holds
+        it, or the process is starved, the stacks still come out); say so when the loop was late."""
+        stall_s = self.config.publish.stall_report_s
+        if stall_s <= 0:
+            return
+        if now_s - last_s > stall_s:
+            self.stalls += 1
+            log.warning("node stalled: the publish loop came round %.1f s late (every %.1f s expected); "
+                        "every thread's stack was written to %s", now_s - last_s,
+                        self.config.publish.status_period_s, getattr(self._stall_file(), "name", "stderr"))
+        f = self._stall_file()
+        if f is not None:
+            try:
+                faulthandler.dump_traceback_later(stall_s, repeat=False, file=f, exit=False)
+            except (ValueError, OSError, AttributeError):   # no usable fileno (e.g. captured stderr)
+                pass
+
+    def _stall_file(self):
+        return self.stall_dump if self.stall_dump is not None else sys.__stderr__
+
     def _publish_loop(self) -> None:
         p = self.config.publish
         next_status = 0.0
         next_map = time.monotonic() + p.risk_map_period_s
+        last = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
+            self._watch_stall(last, now)
+            last = now
             if now >= next_status or self._status_now.is_set():
                 self._status_now.clear()
                 try:

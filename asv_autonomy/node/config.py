@@ -117,6 +117,12 @@ class PublishConfig:
     risk_map_resolution_m: float = 5.0
     risk_map: bool = True
     plan_max_samples: int = 2000       # longer trajectories are decimated on the wire
+    # The publish loop comes round at least every status_period_s.  Later than this and every
+    # thread's Python stack is written out (faulthandler: it needs no GIL, so it shows what holds
+    # it) - stderr, or the demo's node log's .stacks.txt - and a warning logged when the loop
+    # resumes.  A node that stops for seconds stops routing Zenoh too (it is the hub): safety
+    # campaign 29 saw one 6 s stall.  0 turns it off.
+    stall_report_s: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -290,6 +296,9 @@ def _parse(data: dict, label: str) -> NodeConfig:
     pb = _section(PublishConfig, data.get("publish"), "publish")
     for name in ("status_period_s", "risk_map_period_s", "risk_map_resolution_m"):
         _positive(f"publish.{name}", getattr(pb, name))
+    if pb.stall_report_s < 0 or (0 < pb.stall_report_s <= pb.status_period_s):
+        _fail("publish.stall_report_s", f"expected 0 (off) or more than publish.status_period_s "
+              f"({pb.status_period_s:g} s), got {pb.stall_report_s!r}")
     if pb.plan_max_samples < 2:
         _fail("publish.plan_max_samples", f"expected >= 2, got {pb.plan_max_samples}")
 

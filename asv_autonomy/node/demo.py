@@ -241,6 +241,15 @@ def _start_web_monitor(session, args, sc, epoch: float | None = None):
     return None
 
 
+def stacks_path(node_log: str | Path) -> Path:
+    """Where a node stall's thread stacks go: ``X.log.gz`` -> ``X.stacks.txt``."""
+    p = Path(node_log)
+    name = p.name
+    for suffix in (".gz", ".log"):
+        name = name[: -len(suffix)] if name.endswith(suffix) else name
+    return p.with_name(name + ".stacks.txt")
+
+
 class capture_log:
     """Copy the package's log records at INFO and above into ``path`` (gzip if it ends in .gz),
     each stamped with the simulated time ``now_s()``, without changing what reaches the console:
@@ -341,6 +350,9 @@ def run_demo(args, out=sys.stdout) -> dict:
     clock = SimClock(epoch, float(args.speedup))
     t_wall0 = time.monotonic()
     node_log = capture_log(args.node_log, clock.now_s) if getattr(args, "node_log", None) else None
+    # a node stall's thread stacks (publish.stall_report_s) beside the node's log
+    stacks = open(stacks_path(args.node_log), "w") if node_log is not None else None
+    node.stall_dump = stacks
     sim = monitor = msession = web = recorder = None
     result: dict = {}
     with tempfile.TemporaryDirectory() as td:
@@ -391,6 +403,7 @@ def run_demo(args, out=sys.stdout) -> dict:
             vstatus = vehicle.status()
             replans = dict(node.replanner.replans)
             pstats = node.replanner.planner_stats()
+            stalls = node.stalls
             mon_min = dict(monitor.min_target_m) if monitor is not None else {}
         finally:
             for closable, what in ((web, "web monitor"), (recorder, "recorder")):
@@ -408,6 +421,8 @@ def run_demo(args, out=sys.stdout) -> dict:
                 stop_process(sim)
             if node_log is not None:
                 node_log.close()
+            if stacks is not None:
+                stacks.close()
         truth = json.loads(report_path.read_text()) if report_path.exists() else {}
     result = {
         "scenario": sc.name, "speedup": float(args.speedup), "wall_time_s": round(time.monotonic() - t_wall0, 2),
@@ -423,7 +438,7 @@ def run_demo(args, out=sys.stdout) -> dict:
         "uploads_skipped": vstatus.get("uploads_skipped"),
         # the commander's join check (mavlink.join): slowed onto a leg / held, the boat unable to join
         "join_slow": vstatus.get("join_slow"), "join_holds": vstatus.get("join_holds"),
-        "planner": pstats, "monitor_min_distance_target_m": {k: round(v, 3) for k, v in mon_min.items()},
+        "planner": pstats, "node_stalls": stalls, "monitor_min_distance_target_m": {k: round(v, 3) for k, v in mon_min.items()},
         "autopilot": truth.get("autopilot"), "traffic": truth.get("traffic"),
     }
     return result
@@ -453,6 +468,8 @@ def format_report(r: dict) -> str:
         f"adopted late: {pl.get('late_plans', '-')}   discarded: {pl.get('discarded', '-')}   "
         f"held to give way: {pl.get('give_way_plans', '-')}   "
         f"followed plan invalid while planning: {pl.get('invalid_while_planning', '-')}",
+        "plans found only by relaxing a rule: " + (", ".join(f"{k} {v}" for k, v in (pl.get("fallback_plans") or {}).items())
+                                                   or "none"),
         f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')}, "
         f"{r.get('uploads_skipped')} plans matched the mission on board; joined slowly "
         f"{_count(r.get('join_slow'))}, held unable to join {_count(r.get('join_holds'))})",
