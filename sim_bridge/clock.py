@@ -1,26 +1,36 @@
 """The single simulated clock.
 
-Simulated time is a pure function of the wall clock: ``sim_t = (wall - epoch) * K``.
-Any process that knows the epoch (a Unix time) and the speed-up K computes the
-same simulated time without a clock channel, so the simulator, the node and a
-monitor can share one time base across processes.  On the wire the simulated UTC
-time is ``epoch + sim_t``.
+Simulated time is ``sim_t = (wall - epoch) * K``, with the wall clock read once, when the
+clock is made, and the monotonic clock from then on: any process that knows the epoch (a
+Unix time) and the speed-up K computes the same simulated time without a clock channel, so
+the simulator, the node and a monitor share one time base across processes - and a step of
+the machine's wall clock later (NTP, a virtual machine's clock sync) moves none of them.
+Read straight off the wall clock, safety campaign 29's +6.1 s step became 12 s of simulated
+time in an instant at K = 2: the targets leapt, the node saw no own-ship state for 12 simulated
+seconds, and the run ended in hull contact.  On the wire the simulated UTC time is
+``epoch + sim_t``.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Callable
 
 
 @dataclass(frozen=True)
 class SimClock:
     epoch_utc_s: float
     speedup: float = 1.0
+    wall_fn: Callable[[], float] = field(default=time.time, repr=False, compare=False)
+    monotonic_fn: Callable[[], float] = field(default=time.monotonic, repr=False, compare=False)
+    _monotonic_at_epoch: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.speedup > 0:
             raise ValueError(f"speedup must be > 0, got {self.speedup!r}")
+        # where the epoch lies on this process's monotonic clock: the wall clock is read once
+        object.__setattr__(self, "_monotonic_at_epoch", self.monotonic_fn() - (self.wall_fn() - self.epoch_utc_s))
 
     @classmethod
     def start_now(cls, speedup: float = 1.0) -> "SimClock":
@@ -28,7 +38,7 @@ class SimClock:
 
     def now_s(self) -> float:
         """Simulated seconds since the epoch."""
-        return (time.time() - self.epoch_utc_s) * self.speedup
+        return (self.monotonic_fn() - self._monotonic_at_epoch) * self.speedup
 
     def utc_s(self) -> float:
         """Simulated UTC (what goes on the wire)."""

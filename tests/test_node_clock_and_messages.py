@@ -161,12 +161,16 @@ def test_reject_log_is_rate_limited_per_reason(caplog):
 
 def test_scaled_clock_shares_the_simulator_epoch():
     from asv_autonomy.node.clock import ScaledClock
-    wall = Fake(1000.0)
-    c = ScaledClock(990.0, 4.0, wall)
+    wall, mono = Fake(1000.0), Fake(50.0)
+    c = ScaledClock(990.0, 4.0, wall, mono)
     assert c.now_s() == 40.0 and c.now_utc_s() == 1030.0
     assert c.from_utc(c.to_utc(12.5)) == 12.5
-    wall.t = 999.0                                # wall clock stepped back: never goes backwards
+    wall.t = 999.0                                # the wall clock stepped back, then forward:
     assert c.now_s() == 40.0
+    wall.t = 1006.1                               # neither moves simulated time
+    assert c.now_s() == 40.0
+    mono.t = 51.5                                 # only time passing does, K x as fast
+    assert c.now_s() == 46.0
 
 
 def test_plan_to_msg_says_which_side_each_target_is_passed_on_and_why():

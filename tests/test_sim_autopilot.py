@@ -66,6 +66,18 @@ def test_clock_scales_time():
         SimClock(0.0, 0.0)
 
 
+def test_a_wall_clock_step_does_not_move_simulated_time():
+    """Safety campaign 29: the machine's clock stepped +6.1 s; read off the wall clock, that was
+    12 s of simulated sailing in an instant at 2x.  The clock reads the wall once."""
+    wall, mono = [1000.0], [7.0]
+    c = SimClock(990.0, 2.0, wall_fn=lambda: wall[0], monotonic_fn=lambda: mono[0])
+    assert c.now_s() == 20.0 and c.utc_s() == 1010.0
+    wall[0] += 6.1
+    assert c.now_s() == 20.0
+    mono[0] += 0.5
+    assert c.now_s() == 21.0
+
+
 # --------------------------------------------------------------------------- over MAVLink
 def _wait(pred, timeout_s, what="condition"):
     end = time.monotonic() + timeout_s

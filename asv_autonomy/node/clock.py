@@ -133,20 +133,23 @@ class MessageClock:
 
 
 class ScaledClock:
-    """Simulated time as a pure function of the wall clock: ``sim = (wall - epoch) * speedup``
-    (the convention of ``sim_bridge.clock.SimClock``).  For in-process demos that share the
-    simulator's epoch and speed-up instead of following message stamps."""
+    """Simulated time ``sim = (wall - epoch) * speedup``, the wall clock read once and the
+    monotonic clock from then on (the convention of ``sim_bridge.clock.SimClock``: a later
+    step of the wall clock moves neither).  For in-process demos that share the simulator's
+    epoch and speed-up instead of following message stamps."""
 
-    def __init__(self, epoch_utc_s: float, speedup: float = 1.0, wall: Callable[[], float] = time.time):
+    def __init__(self, epoch_utc_s: float, speedup: float = 1.0, wall: Callable[[], float] = time.time,
+                 monotonic: Callable[[], float] = time.monotonic):
         if not speedup > 0:
             raise ValueError(f"speedup must be > 0, got {speedup!r}")
         self.epoch_utc_s = float(epoch_utc_s)
         self.speedup = float(speedup)
-        self._wall = wall
+        self._mono = monotonic
+        self._mono_at_epoch = monotonic() - (wall() - self.epoch_utc_s)
         self._floor = 0.0
 
     def now_s(self) -> float:
-        self._floor = max(self._floor, (self._wall() - self.epoch_utc_s) * self.speedup)
+        self._floor = max(self._floor, (self._mono() - self._mono_at_epoch) * self.speedup)
         return self._floor
 
     def to_utc(self, plan_s: float) -> float:
