@@ -120,8 +120,8 @@ class PublishConfig:
     # The publish loop comes round at least every status_period_s.  Later than this and every
     # thread's Python stack is written out (faulthandler: it needs no GIL, so it shows what holds
     # it) - stderr, or the demo's node log's .stacks.txt - and a warning logged when the loop
-    # resumes.  A node that stops for seconds stops routing Zenoh too (it is the hub): safety
-    # campaign 29 saw one 6 s stall.  0 turns it off.
+    # resumes.  A node that stops for seconds stops routing Zenoh too when it is the hub (the
+    # demo's loopback set-up).  0 turns it off.
     stall_report_s: float = 3.0
 
 
