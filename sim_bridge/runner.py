@@ -27,6 +27,9 @@ from .vessel import VesselParams, VesselState
 
 log = logging.getLogger(__name__)
 
+# A jump of the wall clock against the monotonic one larger than this is a step, not jitter.
+WALL_STEP_S = 0.5
+
 
 @dataclass
 class SimOptions:
@@ -75,6 +78,7 @@ class SimRunner:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
+        self.wall_clock_steps: list[dict] = []    # {"sim_t_s", "step_s"} seen while running
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> "SimRunner":
@@ -148,8 +152,16 @@ class SimRunner:
     def _loop(self) -> None:
         dt = self.opt.traffic_dt_s
         sim_t = self.clock.now_s()
+        offset = time.time() - time.monotonic()
         while not self._stop.is_set():
             target = self.clock.now_s()
+            # the machine's wall clock stepping (NTP, a VM's clock sync) no longer moves
+            # simulated time (sim_bridge.clock), but a campaign should still know it happened
+            now_offset = time.time() - time.monotonic()
+            if abs(now_offset - offset) > WALL_STEP_S:
+                with self._lock:
+                    self.wall_clock_steps.append({"sim_t_s": round(target, 2), "step_s": round(now_offset - offset, 3)})
+                offset = now_offset
             steps = 0
             while sim_t + dt <= target and steps < 100:
                 sim_t += dt
@@ -181,6 +193,8 @@ class SimRunner:
         if self.bridge is not None:
             rep["bridge"] = {"published": self.bridge.published, "skipped_no_fix": self.bridge.skipped_no_fix}
         rep["sim_time_s"] = round(self.clock.now_s(), 3)
+        with self._lock:
+            rep["wall_clock_steps"] = list(self.wall_clock_steps)
         return rep
 
     def write_report(self, path: str) -> None:

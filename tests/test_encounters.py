@@ -265,8 +265,10 @@ def test_summarise_run_counts_domain_violations_not_only_hull_contact():
     rep = {"arrived": True, "arrival_time_s": 80.0, "path_length_m": 140.0, "min_distance_target_m": {"tgt-1": 9.0},
            "min_hull_margin_m": {"tgt-1": 2.0}, "collisions": 0, "groundings": 0, "min_distance_land_m": 99.0,
            "replans": 12, "planner": {"mean_time_s": 0.05, "holds": 3, "slow_plans": 2, "give_way_plans": 4,
-                                      "fallback_plans": {"turn_back": 1, "side_released": 3}}}
+                                      "fallback_plans": {"turn_back": 1, "side_released": 3}},
+           "wall_clock_steps": [{"sim_t_s": 26.0, "step_s": 6.1}]}
     r = bench_safety.summarise_run(rep, sc)
+    assert r["wall_clock_steps"] == 1
     assert r["holds"] == 2 and r["slow_plans"] == 2        # the HOLD at the goal is not one en route
     assert r["give_way_plans"] == 4 and r["fallback_plans"] == {"turn_back": 1, "side_released": 3}
     own_r = 0.5 * math.hypot(enc.OWNSHIP["length_m"], enc.OWNSHIP["beam_m"])
@@ -292,11 +294,13 @@ def test_the_campaign_table_counts_how_often_each_fallback_fired():
     assert "| turn_back | 2 / 3 | 0 / 0 |" in md and "| berth_released | 1 / 1 | 0 / 0 |" in md
     assert "side_released |" not in md
     assert "node stalled" in md and md.count("`a`") == 0
+    assert "clock stepped (the simulated clock does not follow: `sim_bridge.clock`): none." in md
     recs[1]["node_stalls"] = 1
+    recs[2]["wall_clock_steps"] = 1
     md = bench_safety.markdown(bench_safety.summarise(recs, [0.5, 1.0]), recs, [0.5, 1.0],
                                {"encounters": 4, "templates": ["head_on"], "speedup": 2.0, "timeout_s": 240.0,
                                 "command": "x"})
-    assert "`.stacks.txt`): `b`." in md
+    assert "`.stacks.txt`): `b`." in md and "`sim_bridge.clock`): `c`." in md
 
 
 @pytest.mark.integration

@@ -219,3 +219,30 @@ def test_guided_goes_to_position_target(rig):
     time.sleep(0.5)
     s = ap.snapshot()
     assert math.hypot(s["east_m"] - 20, s["north_m"] - 25) < 3.5 and s["speed_mps"] < 1.0
+
+
+def test_the_simulator_reports_a_wall_clock_step(monkeypatch):
+    """A step of the machine's clock does not move simulated time, but the run's report says
+    it happened (bench safety lists such runs)."""
+    import threading
+    import types
+    from asv_autonomy.scenario import load_scenario
+    from sim_bridge import runner as sim_runner
+    wall_step = [0.0]
+    fake_time = types.SimpleNamespace(monotonic=time.monotonic, sleep=time.sleep,
+                                      time=lambda: time.time() + wall_step[0])
+    monkeypatch.setattr(sim_runner, "time", fake_time)
+    sim = sim_runner.SimRunner(load_scenario("harbour"), SimClock.start_now(4.0),
+                               sim_runner.SimOptions(traffic=False, bridge=False))
+    t = threading.Thread(target=sim._loop, daemon=True)
+    t.start()
+    try:
+        time.sleep(0.3)
+        assert sim.report()["wall_clock_steps"] == []
+        wall_step[0] = 6.1
+        _wait(lambda: sim.report()["wall_clock_steps"], 3.0, "step reported")
+    finally:
+        sim._stop.set()
+        t.join(2.0)
+    (step,) = sim.report()["wall_clock_steps"]
+    assert step["step_s"] == pytest.approx(6.1, abs=0.05) and step["sim_t_s"] >= 0.0

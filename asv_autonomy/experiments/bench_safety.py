@@ -161,6 +161,9 @@ def summarise_run(report: dict, scenario: dict) -> dict:
         # times the node's publish loop came round more than publish.stall_report_s late: the
         # node (the Zenoh hub) stopped for seconds - the run says more about the machine than the planner
         "node_stalls": report.get("node_stalls"),
+        # steps of the machine's wall clock during the run, seen by the simulator (simulated time
+        # no longer follows them: sim_bridge.clock)
+        "wall_clock_steps": len(report.get("wall_clock_steps") or ()),
         # results adopted after max_result_age_s / dropped (stale, invalid on arrival, superseded):
         # how much the machine's load cost the loop
         "late_plans": (report.get("planner") or {}).get("late_plans"),
@@ -352,6 +355,7 @@ def summarise(records: list[dict], alphas) -> list[dict]:
             # per fallback: (runs that adopted a plan found with it, plans adopted with it)
             "fallbacks": fallback_counts(ok),
             "stall_runs": sorted(r["key"] for r in ok if int(r.get("node_stalls") or 0) > 0),
+            "clock_step_runs": sorted(r["key"] for r in ok if int(r.get("wall_clock_steps") or 0) > 0),
         })
     return rows
 
@@ -424,6 +428,9 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
     lines += ["", "Runs in which the node stalled (its publish loop came round more than "
               "`publish.stall_report_s` late; every thread's stack in the failing run's `.stacks.txt`): "
               + (", ".join(f"`{k}`" for k in stalled) if stalled else "none") + "."]
+    stepped = [k for r in rows for k in r.get("clock_step_runs", ())]
+    lines += ["", "Runs during which the machine's wall clock stepped (the simulated clock does not follow: "
+              "`sim_bridge.clock`): " + (", ".join(f"`{k}`" for k in stepped) if stepped else "none") + "."]
     fails = [k for r in rows for k in r["failed_runs"]]
     lines += ["", f"Failing runs ({len(fails)}), each written as a scenario TOML under `failures/`: "
               + (", ".join(f"`{k}`" for k in fails) if fails else "none") + ".", ""]

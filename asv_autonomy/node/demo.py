@@ -433,6 +433,7 @@ def run_demo(args, out=sys.stdout) -> dict:
         "min_distance_land_m": truth.get("min_distance_land_m"), "min_clearance_m": truth.get("min_clearance_m"),
         "encounters": truth.get("encounters", []), "collisions": truth.get("collisions"),
         "groundings": truth.get("groundings"), "safety_radius_m": sc.limits.safety_radius_m,
+        "wall_clock_steps": truth.get("wall_clock_steps"),
         "replans": sum(replans.values()), "replans_by_trigger": replans,
         "uploads": vstatus.get("uploads"), "upload_failures": vstatus.get("upload_failures"),
         "uploads_skipped": vstatus.get("uploads_skipped"),
