@@ -342,6 +342,22 @@ def test_a_failing_campaign_with_jobs_stops_its_running_workers(tmp_path, monkey
     assert _time.monotonic() - t0 < 60.0
 
 
+def test_repeats_of_chosen_encounters_measure_how_often_a_hard_one_fails():
+    """--only picks encounters by id, --repeat K runs each K times with its own run seed (the
+    scenario stays the encounter's); repeats come outermost so a partial campaign covers all."""
+    tasks = bench_safety.tasks_for(75, [0.2, 0.5], 0, ("channel", "turning", "multi"), 2.0, 240.0,
+                                   only=("channel-8", "turning-3"), repeat=3)
+    assert [t["key"] for t in tasks[:4]] == ["turning-3@0.2", "turning-3@0.5", "channel-8@0.2", "channel-8@0.5"]
+    assert len(tasks) == 12 and len({t["key"] for t in tasks}) == 12
+    second = [t for t in tasks if t.get("repeat") == 1]
+    assert [t["key"] for t in second][:2] == ["turning-3@0.2#1", "turning-3@0.5#1"]
+    assert all(t["seed"] in (3, 8) and t["run_seed"] == t["seed"] + bench_safety.RUN_SEED_STRIDE for t in second)
+    assert bench_safety.failure_stem({**second[0], "alpha": 0.2}) == "turning-3-a0.2-r1"
+    assert bench_safety.failure_stem({**tasks[0]}) == "turning-3-a0.2"
+    with pytest.raises(ValueError, match="channel-99"):
+        bench_safety.tasks_for(75, [0.5], 0, ("channel", "turning", "multi"), 2.0, 240.0, only=("channel-99",))
+
+
 def test_the_recorded_command_runs_the_same_campaign_again():
     """The table's command line carries every argument that picks the runs or changes them
     (campaigns 25-27's tables had lost --templates and --no-baseline): parsed back, it gives the
@@ -350,7 +366,8 @@ def test_the_recorded_command_runs_the_same_campaign_again():
     bench_safety.configure_parser(p)
     argv = ["-n", "75", "--templates", "channel,turning,multi", "--alphas", "0.2,0.5", "--no-baseline",
             "--seed0", "3", "--speedup", "2", "--timeout-s", "300", "--jobs", "2",
-            "--set", "planner.start_turn_speed_mps=1.18", "--out", "somewhere"]
+            "--set", "planner.start_turn_speed_mps=1.18", "--only", "channel-8,turning-3", "--repeat", "4",
+            "--out", "somewhere"]
     args = p.parse_args(argv)
     alphas = [0.2, 0.5]
     templates = ("channel", "turning", "multi")
@@ -358,7 +375,7 @@ def test_the_recorded_command_runs_the_same_campaign_again():
     assert cmd.startswith("asv-autonomy bench safety ") and "--out" not in cmd
     again = p.parse_args(cmd.split()[3:])
     for name in ("encounters", "alphas", "no_baseline", "templates", "seed0", "speedup", "timeout_s", "jobs",
-                 "planner_set"):
+                 "planner_set", "only", "repeat"):
         assert getattr(again, name) == getattr(args, name), name
     # the defaults stay short, and a campaign with the baseline says nothing about it
     plain = p.parse_args([])

@@ -59,6 +59,11 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed0", type=int, default=0, help="first encounter seed")
     p.add_argument("--speedup", type=float, default=8.0, help="simulation speed-up of each closed-loop run")
     p.add_argument("--timeout-s", type=float, default=DEFAULT_TIMEOUT_S, help="simulated seconds before a run is a failure")
+    p.add_argument("--only", default="", metavar="ENC[,ENC...]",
+                   help="run just these encounters (ids as in the table, e.g. channel-8,turning-24) among the "
+                        "first -n of --templates; with --repeat, to measure how often a hard one fails")
+    p.add_argument("--repeat", type=int, default=1, metavar="K",
+                   help="run every encounter K times (repeat r > 0 is keyed ENC@ALPHA#r and has its own run seed)")
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (each is 2 processes; default 1)")
     p.add_argument("--max-runs", type=int, default=None, help="do at most this many new runs, then stop (chunking)")
     p.add_argument("--out", default="out/bench_safety", help="output directory (results.jsonl, failures/, table)")
@@ -100,6 +105,10 @@ def campaign_command(args, alphas, templates, planner: dict | None = None, repla
     parts.append(f"--speedup {args.speedup:g}")
     if args.timeout_s != DEFAULT_TIMEOUT_S:
         parts.append(f"--timeout-s {args.timeout_s:g}")
+    if getattr(args, "only", ""):
+        parts.append(f"--only {args.only}")
+    if getattr(args, "repeat", 1) != 1:
+        parts.append(f"--repeat {args.repeat}")
     parts.append(f"--jobs {args.jobs}")
     return " ".join(parts + set_args("planner", planner) + set_args("replan", replan))
 
@@ -200,7 +209,7 @@ def failed(rec: dict) -> bool:
 
 def failure_stem(rec: dict) -> str:
     """File name (without suffix) of a failing run's scenario and recording under failures/."""
-    return f"{rec['encounter']}-a{rec['alpha']:g}"
+    return f"{rec['encounter']}-a{rec['alpha']:g}" + (f"-r{rec['repeat']}" if rec.get("repeat") else "")
 
 
 START_ATTEMPTS = 3       # a run whose simulator lost its port to another process is started again
@@ -218,14 +227,14 @@ def run_one(task: dict) -> dict:
     t0 = time.monotonic()
     sc = with_planner(enc.make_encounter(task["template"], task["seed"]), task.get("planner"))
     rec = {"key": task["key"], "encounter": task["encounter"], "template": task["template"], "seed": task["seed"],
-           "alpha": task["alpha"]}
+           "alpha": task["alpha"], **({"repeat": task["repeat"], "run_seed": task["run_seed"]} if task.get("repeat") else {})}
     keep_dir = task.get("keep_failed_recording")
     with tempfile.TemporaryDirectory(prefix="asv-safety-") as td:
         recording = Path(td) / "run.jsonl.gz" if keep_dir else None
         node_log = Path(td) / "node.log.gz" if keep_dir else None
         try:
             path = enc.write_scenario(sc, Path(td) / f"{task['encounter']}.toml")
-            args = _demo_args(str(path), task["alpha"], task["seed"], task["speedup"], task["timeout_s"],
+            args = _demo_args(str(path), task["alpha"], task.get("run_seed", task["seed"]), task["speedup"], task["timeout_s"],
                               str(recording) if recording else None, str(node_log) if node_log else None,
                               task.get("replan"))
             for attempt in range(START_ATTEMPTS):
@@ -299,7 +308,7 @@ def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None
                          ("grounded", rec.get("groundings", 0) > 0)) if bad)
     name = failure_stem(rec) + ".toml"
     comment = (f"Failing run of `asv-autonomy bench safety`: {rec['key']}: {why}\n"
-               f"reproduce: asv-autonomy demo FILE --alpha {rec['alpha']:g} --seed {rec['seed']} --speedup {speedup:g}"
+               f"reproduce: asv-autonomy demo FILE --alpha {rec['alpha']:g} --seed {rec.get('run_seed', rec['seed'])} --speedup {speedup:g}"
                f"{''.join(' ' + a for a in set_args('replan', replan))}\n"
                f"offline:   asv-autonomy plan FILE")
     if planner:
@@ -491,22 +500,42 @@ def load_results(path: Path) -> list[dict]:
     return out
 
 
+# A repeat's run seed (the planner's random stream): the encounter's seed + this x the repeat
+RUN_SEED_STRIDE = 100_000
+
+
 def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: float,
-              planner: dict | None = None, replan: dict | None = None) -> list[dict]:
+              planner: dict | None = None, replan: dict | None = None, *, only=(), repeat: int = 1) -> list[dict]:
+    """The campaign's runs: each encounter at each alpha, ``repeat`` times (repeat r > 0: key
+    ``ENC@A#r``, the same encounter with another run seed - a closed loop on a wall-clock planner
+    is not repeatable anyway, and repeats of the hard encounters measure how often each fails);
+    ``only``: just these encounter ids among the first ``n`` (ValueError for one that is not)."""
+    campaign = enc.campaign(n, seed0, templates)
+    only = tuple(only or ())
+    missing = sorted(set(only) - {eid for eid, _, _ in campaign})
+    if missing:
+        raise ValueError(f"--only: {', '.join(missing)} not among the first {n} encounters of "
+                         f"{', '.join(templates)} from seed {seed0}")
     tasks = []
-    for eid, seed, _ in enc.campaign(n, seed0, templates):
-        tpl = eid.rsplit("-", 1)[0]
-        for a in alphas:      # interleaved: a partial campaign covers every alpha equally
-            tasks.append({"key": run_key(eid, a), "encounter": eid, "template": tpl, "seed": seed, "alpha": float(a),
-                          "speedup": speedup, "timeout_s": timeout_s, **({"planner": planner} if planner else {}),
-                          **({"replan": replan} if replan else {})})
+    for r in range(max(1, int(repeat))):       # repeats outermost: a partial campaign covers every encounter
+        for eid, seed, _ in campaign:
+            if only and eid not in only:
+                continue
+            tpl = eid.rsplit("-", 1)[0]
+            for a in alphas:      # interleaved: a partial campaign covers every alpha equally
+                tasks.append({"key": run_key(eid, a) + (f"#{r}" if r else ""), "encounter": eid, "template": tpl,
+                              "seed": seed, "alpha": float(a), "speedup": speedup, "timeout_s": timeout_s,
+                              **({"repeat": r, "run_seed": seed + RUN_SEED_STRIDE * r} if r else {}),
+                              **({"planner": planner} if planner else {}),
+                              **({"replan": replan} if replan else {})})
     return tasks
 
 
 def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templates=enc.TEMPLATES,
                  speedup: float = 8.0, timeout_s: float = DEFAULT_TIMEOUT_S, jobs: int = 1, max_runs: int | None = None,
                  progress: bool = True, runner=run_one, record_failures: bool = True,
-                 planner: dict | None = None, replan: dict | None = None) -> tuple[list[dict], list[dict]]:
+                 planner: dict | None = None, replan: dict | None = None, only=(), repeat: int = 1
+                 ) -> tuple[list[dict], list[dict]]:
     """Run (or resume) the campaign; returns (table rows, all records).  With ``record_failures``
     every run is recorded and a failing run's recording kept in ``out_dir/failures/``.
     ``planner``, ``replan``: the node's settings changed in every run (``--set``); a campaign is
@@ -526,13 +555,13 @@ def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templat
     for section, wanted_ov in (("planner", planner), ("replan", replan)):
         (out / f"{section}_overrides.json").write_text(json.dumps(wanted_ov) + "\n")
     done = {r["key"] for r in records}
-    todo = [t for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s, planner, replan)
-            if t["key"] not in done]
+    todo = [t for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s, planner, replan,
+                                 only=only, repeat=repeat) if t["key"] not in done]
     if max_runs is not None:
         todo = todo[:max(0, max_runs)]
     if record_failures:
         todo = [{**t, "keep_failed_recording": str(out.resolve())} for t in todo]
-    wanted = {t["key"] for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s)}
+    wanted = {t["key"] for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s, only=only, repeat=repeat)}
     bar = tqdm(total=len(todo), desc="bench safety", unit="run", disable=not progress)
     fails = sum(failed(r) for r in records if r["key"] in wanted)
 
@@ -596,12 +625,17 @@ def main(args) -> int:
     except (ValueError, TypeError) as exc:
         log.error("bench safety: --set: %s", exc)
         return 2
+    only = tuple(e.strip() for e in str(args.only or "").split(",") if e.strip())
+    if args.repeat < 1:
+        log.error("bench safety: --repeat must be >= 1, got %d", args.repeat)
+        return 2
     t0 = time.monotonic()
     try:
         rows, records = run_campaign(args.encounters, alphas, out_dir=args.out, seed0=args.seed0, templates=templates,
                                      speedup=args.speedup, timeout_s=args.timeout_s, jobs=args.jobs,
                                      max_runs=args.max_runs, progress=not args.no_progress,
-                                     record_failures=not args.no_record, planner=planner, replan=replan)
+                                     record_failures=not args.no_record, planner=planner, replan=replan,
+                                     only=only, repeat=args.repeat)
     except ValueError as exc:
         log.error("bench safety: %s", exc)
         return 2
@@ -610,7 +644,8 @@ def main(args) -> int:
     meta = {"encounters": args.encounters, "templates": templates, "speedup": args.speedup,
             "timeout_s": args.timeout_s, "command": cmd, "planner": planner, "replan": replan}
     md = markdown(rows, records, alphas, meta)
-    total = len(tasks_for(args.encounters, alphas, args.seed0, templates, args.speedup, args.timeout_s))
+    total = len(tasks_for(args.encounters, alphas, args.seed0, templates, args.speedup, args.timeout_s,
+                          only=only, repeat=args.repeat))
     wall_sum = sum(r.get("wall_s") or 0 for r in records)
     md += (f"\n{len(records)} of {total} runs done; {wall_sum / 60:.1f} min of run time in total "
            f"({wall_sum / max(1, len(records)):.1f} s per run, {args.jobs} job(s)).\n")
