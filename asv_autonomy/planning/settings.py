@@ -115,6 +115,8 @@ class PlannerSettings:
     # port kept the safety domain in the planner's own check and, run in the simulator with the
     # target's real route, 16 m of it.  Off by default: safety campaign 28 (with turn_back, 75
     # hard encounters side by side) had 6 failed searches against 26, violations 1 against 1.
+    # Alone (campaign 29, fired in 12 of 150 runs) it did harm: those runs kept a median 8.7 m
+    # of domain against 12.1 m without it (campaign 28's control), 3 violations against 1.
     release_manoeuvre_berth: bool = False
     # When a search finds nothing under way, try turning back before there is no plan: the boat
     # braking onto its tightest circle to port or starboard, running back 10 or 25 m, then for
@@ -122,7 +124,8 @@ class PlannerSettings:
     # The tree cannot grow one: under way its first edges stay in the start cone.  In the failing
     # runs of safety campaigns 25-27, turning back at speed was the command that kept the most
     # domain (experiments.avoidability) where the node held or crept on.  Off by default (safety
-    # campaign 28, with release_manoeuvre_berth: 1 violation against 1).
+    # campaign 28, with release_manoeuvre_berth: 1 violation against 1; campaign 29, alone: it
+    # fired in 15 of 150 runs, median domain 7.3 m against 7.2 m without it, 1 violation each).
     turn_back: bool = False
     # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
     # path replaces it only if its cost is lower by more than this fraction.  0 turns it off.
