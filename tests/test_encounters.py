@@ -354,6 +354,9 @@ def test_repeats_of_chosen_encounters_measure_how_often_a_hard_one_fails():
     assert all(t["seed"] in (3, 8) and t["run_seed"] == t["seed"] + bench_safety.RUN_SEED_STRIDE for t in second)
     assert bench_safety.failure_stem({**second[0], "alpha": 0.2}) == "turning-3-a0.2-r1"
     assert bench_safety.failure_stem({**tasks[0]}) == "turning-3-a0.2"
+    assert bench_safety._which({"encounters": 75, "only": ["channel-8", "turning-3"], "repeat": 3}) == \
+        "2 chosen encounters (channel-8, turning-3) of the first 75, each run 3 times"
+    assert bench_safety._which({"encounters": 200}) == "200 seeded encounters"
     with pytest.raises(ValueError, match="channel-99"):
         bench_safety.tasks_for(75, [0.5], 0, ("channel", "turning", "multi"), 2.0, 240.0, only=("channel-99",))
 

@@ -391,13 +391,21 @@ def per_template(records: list[dict], alphas) -> list[tuple]:
     return out
 
 
+def _which(meta: dict) -> str:
+    """The encounters a table is about: all the first -n, or the --only ones, --repeat times."""
+    only, repeat = tuple(meta.get("only") or ()), int(meta.get("repeat") or 1)
+    what = (f"{len(only)} chosen encounter{'s' if len(only) != 1 else ''} ({', '.join(only)}) of the first {meta['encounters']}" if only
+            else f"{meta['encounters']} seeded encounters")
+    return what + (f", each run {repeat} times" if repeat > 1 else "")
+
+
 def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
     f = lambda x, d=1: "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{d}f}"
     pct = lambda x: "-" if x is None or not math.isfinite(x) else f"{100 * x:.0f} %"
     lab = lambda a: f"{a:g} (baseline, geometry only)" if a == BASELINE_ALPHA else f"{a:g}"
     lines = [
         "# Safety campaign (`asv-autonomy bench safety`)", "",
-        f"{meta['encounters']} seeded encounters ({', '.join(meta['templates'])}), closed loop on loopback "
+        f"{_which(meta)} ({', '.join(meta['templates'])}), closed loop on loopback "
         f"(simulated autopilot over MAVLink 2, traffic on Zenoh, node with the real planner), "
         f"speed-up {meta['speedup']:g}, timeout {meta['timeout_s']:g} s simulated.  Command: `{meta['command']}`.", "",
         "Collision = own safety domain violated (centre distance minus target hull radius below the own "
@@ -641,7 +649,8 @@ def main(args) -> int:
         return 2
     wall = time.monotonic() - t0
     cmd = campaign_command(args, alphas, templates, planner, replan)
-    meta = {"encounters": args.encounters, "templates": templates, "speedup": args.speedup,
+    meta = {"encounters": args.encounters, "only": list(only), "repeat": args.repeat, "templates": templates,
+            "speedup": args.speedup,
             "timeout_s": args.timeout_s, "command": cmd, "planner": planner, "replan": replan}
     md = markdown(rows, records, alphas, meta)
     total = len(tasks_for(args.encounters, alphas, args.seed0, templates, args.speedup, args.timeout_s,
