@@ -40,6 +40,11 @@ class SimClock:
         """Simulated seconds since the epoch."""
         return (self.monotonic_fn() - self._monotonic_at_epoch) * self.speedup
 
+    def wall_step_s(self) -> float:
+        """How far the wall clock has stepped since this clock read it (0 while it keeps time
+        with the monotonic clock): what simulated time no longer follows."""
+        return self.wall_fn() - self.monotonic_fn() - (self.epoch_utc_s - self._monotonic_at_epoch)
+
     def utc_s(self) -> float:
         """Simulated UTC (what goes on the wire)."""
         return self.epoch_utc_s + self.now_s()

@@ -152,16 +152,16 @@ class SimRunner:
     def _loop(self) -> None:
         dt = self.opt.traffic_dt_s
         sim_t = self.clock.now_s()
-        offset = time.time() - time.monotonic()
+        stepped = self.clock.wall_step_s()
         while not self._stop.is_set():
             target = self.clock.now_s()
             # the machine's wall clock stepping (NTP, a VM's clock sync) no longer moves
             # simulated time (sim_bridge.clock), but a campaign should still know it happened
-            now_offset = time.time() - time.monotonic()
-            if abs(now_offset - offset) > WALL_STEP_S:
+            now_stepped = self.clock.wall_step_s()
+            if abs(now_stepped - stepped) > WALL_STEP_S:
                 with self._lock:
-                    self.wall_clock_steps.append({"sim_t_s": round(target, 2), "step_s": round(now_offset - offset, 3)})
-                offset = now_offset
+                    self.wall_clock_steps.append({"sim_t_s": round(target, 2), "step_s": round(now_stepped - stepped, 3)})
+                stepped = now_stepped
             steps = 0
             while sim_t + dt <= target and steps < 100:
                 sim_t += dt

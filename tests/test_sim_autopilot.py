@@ -72,8 +72,9 @@ def test_a_wall_clock_step_does_not_move_simulated_time():
     wall, mono = [1000.0], [7.0]
     c = SimClock(990.0, 2.0, wall_fn=lambda: wall[0], monotonic_fn=lambda: mono[0])
     assert c.now_s() == 20.0 and c.utc_s() == 1010.0
+    assert c.wall_step_s() == 0.0
     wall[0] += 6.1
-    assert c.now_s() == 20.0
+    assert c.now_s() == 20.0 and c.wall_step_s() == pytest.approx(6.1)
     mono[0] += 0.5
     assert c.now_s() == 21.0
 
@@ -221,19 +222,15 @@ def test_guided_goes_to_position_target(rig):
     assert math.hypot(s["east_m"] - 20, s["north_m"] - 25) < 3.5 and s["speed_mps"] < 1.0
 
 
-def test_the_simulator_reports_a_wall_clock_step(monkeypatch):
+def test_the_simulator_reports_a_wall_clock_step():
     """A step of the machine's clock does not move simulated time, but the run's report says
     it happened (bench safety lists such runs)."""
     import threading
-    import types
     from asv_autonomy.scenario import load_scenario
     from sim_bridge import runner as sim_runner
     wall_step = [0.0]
-    fake_time = types.SimpleNamespace(monotonic=time.monotonic, sleep=time.sleep,
-                                      time=lambda: time.time() + wall_step[0])
-    monkeypatch.setattr(sim_runner, "time", fake_time)
-    sim = sim_runner.SimRunner(load_scenario("harbour"), SimClock.start_now(4.0),
-                               sim_runner.SimOptions(traffic=False, bridge=False))
+    clock = SimClock(time.time(), 4.0, wall_fn=lambda: time.time() + wall_step[0])
+    sim = sim_runner.SimRunner(load_scenario("harbour"), clock, sim_runner.SimOptions(traffic=False, bridge=False))
     t = threading.Thread(target=sim._loop, daemon=True)
     t.start()
     try:

@@ -219,12 +219,12 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
 
 class Node:
     def __init__(self, config: NodeConfig, *, scenario=None, clock: NodeClock | None = None,
-                 vehicle: VehicleCommander | None = None, core: Core | None = None, stall_dump=None):
+                 vehicle: VehicleCommander | None = None, core: Core | None = None):
         from ..scenario import load_scenario
         self.config = config
         # where the publish loop's stall report writes every thread's stack (a file with a
-        # fileno; default stderr - journald under systemd)
-        self.stall_dump = stall_dump
+        # fileno; None: stderr - journald under systemd); the demo sets it beside its node log
+        self.stall_dump = None
         self.stalls = 0
         self.vid = config.vessel_id
         self.scenario = scenario if scenario is not None else load_scenario(config.scenario)
@@ -593,20 +593,17 @@ class Node:
         stall_s = self.config.publish.stall_report_s
         if stall_s <= 0:
             return
+        f = self.stall_dump if self.stall_dump is not None else sys.__stderr__
         if now_s - last_s > stall_s:
             self.stalls += 1
             log.warning("node stalled: the publish loop came round %.1f s late (every %.1f s expected); "
                         "every thread's stack was written to %s", now_s - last_s,
-                        self.config.publish.status_period_s, getattr(self._stall_file(), "name", "stderr"))
-        f = self._stall_file()
+                        self.config.publish.status_period_s, getattr(f, "name", "stderr"))
         if f is not None:
             try:
                 faulthandler.dump_traceback_later(stall_s, repeat=False, file=f, exit=False)
             except (ValueError, OSError, AttributeError):   # no usable fileno (e.g. captured stderr)
                 pass
-
-    def _stall_file(self):
-        return self.stall_dump if self.stall_dump is not None else sys.__stderr__
 
     def _publish_loop(self) -> None:
         p = self.config.publish

@@ -259,8 +259,7 @@ SPECS: dict[str, tuple[F, ...]] = {
               "was being searched for: a routine search stopped for the urgent one, or (the urgent search "
               "still running after replan.max_result_age_s) a HOLD.", required=False, lo=0),
             F("fallback_plans", "map", "Plans adopted that were found only by relaxing a rule, per rule "
-              "(the plan message's fallbacks: side_released, start_cone_released, turning_circle_released, "
-              "start_arc_released, berth_released, turn_back).", required=False, max_len=len(FALLBACKS),
+              f"(the plan message's fallbacks: {', '.join(FALLBACKS)}).", required=False, max_len=len(FALLBACKS),
               items=F("", "integer", "", lo=0)),
             F("last_discard", "string", "Why the newest result that was not adopted was dropped (stale, "
               "invalid against a newer snapshot, goal changed), null if none yet.", nullable=True,
