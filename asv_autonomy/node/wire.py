@@ -204,7 +204,8 @@ SPECS: dict[str, tuple[F, ...]] = {
           "absent): side_released (a kept or rule passing side), start_cone_released, "
           "turning_circle_released, start_arc_released (the turn limits near the start), "
           "berth_released (a manoeuvring target's berth, planner.release_manoeuvre_berth), "
-          "turn_back (a braking turn back, planner.turn_back).", required=False, max_len=len(FALLBACKS),
+          "turn_back (a braking turn back, planner.turn_back), escape (no path to the goal: the escape "
+          "manoeuvre, a turn away that ends short of the goal at rest, planner.escape_manoeuvre).", required=False, max_len=len(FALLBACKS),
           items=F("", "string", "", enum=FALLBACKS)),
         F("berth_released", "array", "Targets whose manoeuvre berth this plan does not keep (only the "
           "safety domain): with fallback berth_released.", required=False, max_len=50,

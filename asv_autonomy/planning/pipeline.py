@@ -31,8 +31,8 @@ from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSa
                        make_cfg, start_course, under_way)
 from .schedule import schedule_lag_s
 from .settings import PlannerSettings
-from .turning import (LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M, braking_turn,
-                      turn_radius_m, turning_arc)
+from .turning import (LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M,
+                      braking_distance_m, braking_turn, turn_radius_m, turning_arc)
 from .types import Plan, PlanningError, Trajectory
 
 log = logging.getLogger(__name__)
@@ -318,23 +318,156 @@ def turn_back_paths(snapshot: WorldSnapshot) -> list[np.ndarray]:
     practically never grows (under way its first edges stay in the start cone, and a turn back is
     a long chain of short edges round the 3.5 m circle its corners near the start must fit,
     which random 8 m steps do not draw).  Empty at standstill."""
+    g = _turn_geometry(snapshot, braking=True)
+    if g is None:
+        return []
+    goal = np.array([snapshot.goal.east_m, snapshot.goal.north_m], dtype=np.float64)
+    return [np.vstack([g.chain(g.back_aim(side, run)), goal]) for side in (1.0, -1.0) for run in TURN_BACK_RUNS_M]
+
+
+@dataclass(frozen=True)
+class _TurnGeometry:
+    """How the boat under way comes round: from ``p0`` on ``course_rad``, ``lead_m`` straight on,
+    then on a circle of ``radius_m``."""
+    p0: np.ndarray
+    course_rad: float
+    radius_m: float
+    lead_m: float
+
+    @property
+    def ahead(self) -> np.ndarray:
+        return np.array([math.sin(self.course_rad), math.cos(self.course_rad)])
+
+    @property
+    def port(self) -> np.ndarray:
+        return np.array([-math.cos(self.course_rad), math.sin(self.course_rad)])
+
+    def back_aim(self, side: float, run_m: float) -> np.ndarray:
+        """Abeam of the turn's far side (``side`` +1 port, -1 starboard), then ``run_m`` back on
+        the reversed course: the arc comes round toward it."""
+        return self.p0 + self.lead_m * self.ahead + side * 2.0 * self.radius_m * self.port - run_m * self.ahead
+
+    def abeam_aim(self, side: float, run_m: float) -> np.ndarray:
+        """``run_m`` out abeam (``side`` +1 port, -1 starboard) of where a quarter turn ends."""
+        return self.p0 + (self.lead_m + self.radius_m) * self.ahead + side * (self.radius_m + run_m) * self.port
+
+    def chain(self, aim: np.ndarray) -> np.ndarray:
+        """The start, the arc round toward ``aim`` (turning.turning_arc), ``aim``."""
+        arc = turning_arc(self.p0, self.course_rad, aim, lead_m=self.lead_m, radius_m=self.radius_m)
+        return np.vstack([self.p0, arc, aim])
+
+
+def _turn_geometry(snapshot: WorldSnapshot, *, braking: bool) -> _TurnGeometry | None:
+    """The boat's turn under way: braking onto its tightest circle (turning.braking_turn), or on
+    the circle its speed allows after its helm lag; None at standstill."""
     own = snapshot.ownship
     course = start_course(own)
     if not under_way(own) or course is None:
-        return []
-    radius, lead, _ = braking_turn(float(own.speed_mps), snapshot.limits)
-    p0 = np.array([own.east_m, own.north_m], dtype=np.float64)
-    ahead = np.array([math.sin(course), math.cos(course)])
-    port = np.array([-ahead[1], ahead[0]])
-    goal = np.array([snapshot.goal.east_m, snapshot.goal.north_m], dtype=np.float64)
+        return None
+    v = float(own.speed_mps)
+    if braking:
+        radius, lead, _ = braking_turn(v, snapshot.limits)
+    else:
+        radius = turn_radius_m(v, snapshot.limits.max_lateral_accel_mps2, float(snapshot.limits.min_turn_radius_m))
+        lead = v * LEAD_IN_S
+    return _TurnGeometry(np.array([own.east_m, own.north_m], dtype=np.float64), float(course), float(radius), float(lead))
+
+
+# planner.escape_manoeuvre: the ways out it chooses from - turned back this far on the reversed
+# course, or this far out abeam of a quarter turn - at speed and braking, to port and starboard.
+ESCAPE_BACK_RUNS_M = (10.0, 25.0, 40.0)
+ESCAPE_ABEAM_RUNS_M = (15.0,)
+ESCAPE_HOLD_STEP_S = 0.5
+
+
+def escape_paths(snapshot: WorldSnapshot) -> list[np.ndarray]:
+    """Under way: the escape manoeuvre's candidates - coming round to port and to starboard, on
+    the circle the boat turns on at its speed and braking onto its tightest one, to run
+    ESCAPE_BACK_RUNS_M back or ESCAPE_ABEAM_RUNS_M out abeam - each ending where the boat stops.
+    Empty at standstill."""
     out = []
-    for side in (1.0, -1.0):
-        for run in TURN_BACK_RUNS_M:
-            # abeam of the turn's far side, then run metres back: the arc comes round toward it
-            aim = p0 + lead * ahead + side * 2.0 * radius * port - run * ahead
-            arc = turning_arc(p0, course, aim, lead_m=lead, radius_m=radius)
-            out.append(np.vstack([p0, arc, aim, goal]))
+    for braking in (False, True):
+        g = _turn_geometry(snapshot, braking=braking)
+        if g is None:
+            return []
+        for side in (1.0, -1.0):
+            out += [g.chain(g.back_aim(side, run)) for run in ESCAPE_BACK_RUNS_M]
+            out += [g.chain(g.abeam_aim(side, run)) for run in ESCAPE_ABEAM_RUNS_M]
     return out
+
+
+def stop_path(snapshot: WorldSnapshot) -> np.ndarray | None:
+    """Under way: straight on along the course to where the boat comes to rest (its helm lag,
+    then a jerk-limited stop) - where a HOLD leaves it; None at standstill."""
+    g = _turn_geometry(snapshot, braking=True)
+    if g is None:
+        return None
+    lim = snapshot.limits
+    v = float(snapshot.ownship.speed_mps)
+    run = v * LEAD_IN_S + braking_distance_m(v, 0.0, float(lim.max_accel_mps2), float(lim.max_jerk_mps3))
+    return np.vstack([g.p0, g.p0 + max(run, 0.5) * g.ahead])
+
+
+def held_separation_m(targets: np.ndarray, e, n, t, hold_s: float) -> float:
+    """The least margin (m) by which the timed samples - and the boat held at the last one for
+    ``hold_s`` after - stay outside every target's domain (its hull + the own safety radius, as
+    the exact checks hold it) at the target's predicted position; negative inside, inf with no
+    targets."""
+    e, n, t = (np.asarray(x, dtype=np.float64) for x in (e, n, t))
+    th = t[-1] + np.arange(1, max(int(math.ceil(hold_s / ESCAPE_HOLD_STEP_S)), 0) + 1) * ESCAPE_HOLD_STEP_S
+    e = np.r_[e, np.full(len(th), e[-1])]
+    n = np.r_[n, np.full(len(th), n[-1])]
+    t = np.r_[t, th]
+    best = math.inf
+    for tj in targets:
+        tx = tj[0] + tj[2] * (t - tj[4])
+        ty = tj[1] + tj[3] * (t - tj[4])
+        best = min(best, float(np.min(np.hypot(tx - e, ty - n) - tj[5])))
+    return best
+
+
+def escape_plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *, plan_id: str | None = None,
+                clock=time.perf_counter, t_begin: float | None = None) -> Plan | None:
+    """The escape manoeuvre (planner.escape_manoeuvre), for when no path to the goal is valid
+    under way among traffic: None if stopping where the boat is (what a HOLD does) keeps it
+    outside every target's domain for ``settings.escape_hold_s`` after it stops (by the targets'
+    predicted tracks); otherwise the candidate of :func:`escape_paths` that passes the exact
+    checks of any plan and, held at its end for as long, keeps the widest margin - or None if
+    none keeps one.  The plan ends short of the goal, at rest (Plan.extra "escape"); the node
+    follows it like any plan and plans for the goal again from wherever it gets to."""
+    t_begin = clock() if t_begin is None else t_begin
+    stop = stop_path(snapshot)
+    if stop is None or not snapshot.targets:
+        return None
+    prep = prepare_problem(snapshot, settings, risk)
+    ahead = np.array([math.sin(start_course(snapshot.ownship)), math.cos(start_course(snapshot.ownship))])
+    hold_s = float(settings.escape_hold_s)
+
+    def timed(path):
+        try:
+            curve, traj, _ = _smooth_and_time(prep, snapshot, settings, path, ahead)
+        except PlanningError:
+            return None
+        return curve, traj, held_separation_m(prep.rd.targets, traj.east_m, traj.north_m, traj.t_s, hold_s)
+
+    stopped = timed(stop)
+    if stopped is not None and stopped[2] >= 0.0:
+        return None
+    best = None
+    for path in escape_paths(snapshot):
+        r = timed(path)
+        if r is not None and r[2] >= 0.0 and (best is None or r[2] > best[3]):
+            best = (path, r[0], r[1], r[2])
+    if best is None:
+        return None
+    path, curve, traj, margin = best
+    raw_j, raw_d, _ = prep.objective.path_cost(path)
+    return _finish_plan(prep, snapshot, settings, plan_id=plan_id, path=path, raw_path=path, raw_j=raw_j, raw_d=raw_d,
+                        curve=curve, traj=traj, sides=(), planning_time_s=clock() - t_begin, iterations=0, tree_size=0,
+                        tree_edges=None,
+                        extra={"escape": True, "escape_held_margin_m": float(margin),
+                               "stop_held_margin_m": -math.inf if stopped is None else float(stopped[2]),
+                               "speed_fraction": 1.0, "kept_reference": False, "stats": {}})
 
 
 def _valid_turn_back(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings):
@@ -359,6 +492,8 @@ def _reference_candidate(snapshot: WorldSnapshot, prep: PreparedProblem, setting
     ref = np.asarray(ref, dtype=np.float64).reshape(-1, 2)
     if len(ref) < 2 or not np.all(np.isfinite(ref)):
         return None
+    if math.hypot(ref[-1, 0] - snapshot.goal.east_m, ref[-1, 1] - snapshot.goal.north_m) > snapshot.goal.radius_m:
+        return None     # an escape manoeuvre (it ends short of the goal): nothing to keep
     o = np.array(prep.problem.start_enu_m)
     if float(polyline_distance(o, ref)[0]) > 2.0 * settings.step_m:
         return None     # far off the old path: rejoining it is not "keeping" it
@@ -645,6 +780,13 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
             return p
         if tried_bare:
             also += f"; nor without the manoeuvre berth of {', '.join(released)}"
+    if settings.escape_manoeuvre:
+        p = escape_plan(snapshot, settings, risk, plan_id=plan_id, clock=clock, t_begin=t_begin)
+        if p is not None:
+            log.warning("plan %s is an escape manoeuvre, not a path to the goal (held %.1f m clear of the "
+                        "domains, stopping here %.1f m): %s%s", p.plan_id, p.extra["escape_held_margin_m"],
+                        p.extra["stop_held_margin_m"], first.message, also)
+            return p
     raise PlanningError(first.code, first.message + also)
 
 
@@ -783,7 +925,32 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                 break
             path, curve, traj, j_timed = path2, curve2, traj2, j_timed2
 
-    # Statistics along the smoothed, timed path (hazard over arc length).
+    sides = passing_sides(traj.east_m, traj.north_m, traj.t_s, snapshot.targets, float(snapshot.limits.safety_radius_m))
+    if side_rule and not side_released:
+        # A rule side the path kept but passes too wide to show (no winding within the relevance
+        # distance) is recorded all the same: the next replan keeps it instead of judging afresh
+        # from wherever the avoiding turn has taken the boat.
+        shown = {x.track_id for x in sides}
+        sides = sides + tuple(r for r in side_rule if r.track_id not in shown)
+    return _finish_plan(
+        prep, snapshot, settings, plan_id=plan_id, path=path, raw_path=raw_path, raw_j=raw_j, raw_d=raw_d,
+        curve=curve, traj=traj, sides=sides, planning_time_s=clock() - t_begin, iterations=result.iterations,
+        tree_size=result.tree_size, tree_edges=result.edges() if keep_tree else None,
+        # refined_cost: the RA-RRT* output after refinement, on the planner's (cruise) schedule -
+        # the quantity the grid reference J* is comparable with.
+        extra={"speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference),
+               "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
+               "side_kept": () if side_released else side_kept,
+               "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),
+               "side_released": side_released, "kept_side_retries": kept_retries, "start_cone_released": cone_released, "turning_circle_released": circle_released,
+               "start_arc_released": arc_released, "turn_back": back is not None, "stats": result.stats})
+
+
+def _finish_plan(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings, *, plan_id, path, raw_path,
+                 raw_j: float, raw_d: float, curve, traj, sides, planning_time_s: float, iterations: int, tree_size: int,
+                 tree_edges, extra: dict) -> Plan:
+    """The Plan of a validated, timed curve: its statistics along the curve (hazard over arc
+    length), the give-way advice, and ``extra`` on top of the keys every plan carries."""
     pts = curve.points_enu_m
     s = curve.arc_length_m
     t_at_s = np.interp(s, traj.arc_length_m, traj.t_s)
@@ -793,14 +960,6 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     b_smooth = float(np.sum(0.5 * (h[1:] + h[:-1]) * ds)) if len(ds) else 0.0
     d_smooth = float(curve.length_m)
     j_smooth = settings.alpha * d_smooth + (1 - settings.alpha) * settings.beta * b_smooth
-    planning_time = clock() - t_begin
-    sides = passing_sides(traj.east_m, traj.north_m, traj.t_s, snapshot.targets, float(snapshot.limits.safety_radius_m))
-    if side_rule and not side_released:
-        # A rule side the path kept but passes too wide to show (no winding within the relevance
-        # distance) is recorded all the same: the next replan keeps it instead of judging afresh
-        # from wherever the avoiding turn has taken the boat.
-        shown = {x.track_id for x in sides}
-        sides = sides + tuple(r for r in side_rule if r.track_id not in shown)
     wait = None
     if snapshot.targets:
         wait = give_way_advice(traj, snapshot.ownship, snapshot.limits, prep.rd.targets,
@@ -816,23 +975,18 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         p_collision_max=float(np.max(pc)), p_grounding_max=float(np.max(pg)),
         min_clearance_land_m=float(np.min(clear)),
         min_distance_target_m=float(np.min(dtarget)) if snapshot.targets else float("inf"),
-        planning_time_s=float(planning_time), iterations=result.iterations, tree_size=result.tree_size,
+        planning_time_s=float(planning_time_s), iterations=int(iterations), tree_size=int(tree_size),
         smoothing=curve.method, raw_length_m=float(raw_d), raw_cost=float(raw_j), hazard_along=h,
-        tree_edges_enu_m=result.edges() if keep_tree else None,
-        # refined_cost: the RA-RRT* output after refinement, on the planner's (cruise) schedule -
-        # the quantity the grid reference J* is comparable with.
+        tree_edges_enu_m=tree_edges,
         # the course the boat was on (None if unknown); start_turn: the slow start the trajectory
         # was timed with ({"leg_m", "speed_mps"}, None if none) - plan_to_mission commands it
         extra={"start_course_rad": start_course(snapshot.ownship),
-               "start_turn": _start_turn_extra(curve, snapshot, settings), "speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference), "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps),
-               "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
-               "passing_sides": sides, "side_kept": () if side_released else side_kept,
-               "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),
-               "side_released": side_released, "kept_side_retries": kept_retries, "start_cone_released": cone_released, "turning_circle_released": circle_released,
-               "start_arc_released": arc_released, "turn_back": back is not None,
+               "start_turn": _start_turn_extra(curve, snapshot, settings),
+               "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps), "passing_sides": sides,
                "escape_window_s": escape_window_for(prep.problem, settings, startup_lag_s(
-                   snapshot.ownship.speed_mps, snapshot.limits)), "escape_margin_m": float(settings.target_margin_m), "give_way": wait, "raw_path_enu_m": raw_path, "stats": result.stats,
-               "p_collision_along": pc, "p_grounding_along": pg},
+                   snapshot.ownship.speed_mps, snapshot.limits)), "escape_margin_m": float(settings.target_margin_m),
+               "give_way": wait, "raw_path_enu_m": raw_path, "p_collision_along": pc, "p_grounding_along": pg,
+               **extra},
     )
 
 

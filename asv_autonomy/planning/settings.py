@@ -8,7 +8,7 @@ from dataclasses import dataclass, fields, replace
 
 # The true/false settings (every other scalar setting is a finite number).
 _SWITCHES = ("start_turn_lag", "keep_passing_side", "colreg_sides", "start_arc_check", "release_manoeuvre_berth",
-             "turn_back")
+             "turn_back", "escape_manoeuvre")
 
 
 @dataclass(frozen=True)
@@ -127,6 +127,18 @@ class PlannerSettings:
     # campaign 28, with release_manoeuvre_berth: 1 violation against 1; campaign 29, alone: it
     # fired in 15 of 150 runs, median domain 7.3 m against 7.2 m without it, 1 violation each).
     turn_back: bool = False
+    # When no path to the goal is valid under way among traffic (every rung of the ladder
+    # failed) and stopping where the boat is - what a HOLD does - would leave it inside a target's
+    # domain within escape_hold_s of stopping (by the targets' predicted tracks), plan the escape
+    # manoeuvre instead: the way out (coming round at speed or braking, to port or starboard,
+    # back or abeam; pipeline.escape_paths) that passes the exact checks of any plan and, held at
+    # its end for escape_hold_s, keeps the widest margin.  It ends short of the goal, at rest
+    # (Plan.extra "escape"); the node plans for the goal again from there.  Safety campaign 30's
+    # turning-24: a target turned across the bow 20 m ahead, no path to the goal kept its berth,
+    # and the boat held 12 m short of the target's track (4 m into its domain), where turning
+    # back to port at speed kept 10-13 m of domain.
+    escape_manoeuvre: bool = False
+    escape_hold_s: float = 30.0
     # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
     # path replaces it only if its cost is lower by more than this fraction.  0 turns it off.
     path_hysteresis: float = 0.15
@@ -224,6 +236,8 @@ class PlannerSettings:
                 bad(name, f"expected true or false, got {getattr(self, name)!r}")
         if self.slow_max_time_s <= 0:
             bad("slow_max_time_s", "must be > 0")
+        if not 0.0 <= self.escape_hold_s <= 600.0:
+            bad("escape_hold_s", f"must be in [0, 600] s, got {self.escape_hold_s}")
         if self.give_way_horizon_s <= 0:
             bad("give_way_horizon_s", "must be > 0")
 
