@@ -237,7 +237,13 @@ class Replanner:
             return "goal"
         if forced:
             return sorted(forced)[0]
-        t = self._target_trigger(served, snap, now)
+        # An escape manoeuvre (no path to the goal was valid) is sailed to its end while it stays
+        # valid: a path to the goal found meanwhile from the turning boat, and dropped again a
+        # moment later, swings it between ways out and slows it at every switch (the commander's
+        # joins) until it sits in the target's way (safety campaign 31's first arm: turning-24).
+        escaping = bool((served.plan.extra or {}).get("escape")) and len(served.plan.trajectory) > 0 \
+            and now < float(served.plan.trajectory.t_s[-1])
+        t = None if escaping else self._target_trigger(served, snap, now)
         if t:
             return t
         if self._deviation_m(served.plan, snap) > c.deviation_m:
@@ -255,8 +261,10 @@ class Replanner:
                 log.debug("plan %s: %s; replanning", served.plan.plan_id, chk.later)
                 return "invalid"
             baseline = float(served.plan.hazard_max) if math.isfinite(served.plan.hazard_max) else 0.0
-            if chk.hazard_max > max(c.risk_threshold, 1.2 * baseline):
+            if not escaping and chk.hazard_max > max(c.risk_threshold, 1.2 * baseline):
                 return "risk"
+        if escaping:
+            return None
         if now - self._last_start_s >= c.period_s:
             return "period"
         return None
