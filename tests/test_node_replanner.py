@@ -3,6 +3,7 @@
 import math
 import time
 
+import numpy as np
 import pytest
 
 from asv_autonomy.node.config import ReplanConfig
@@ -616,3 +617,73 @@ def test_a_served_plan_that_stays_valid_is_never_stopped_or_held_for():
     assert rp.step() == "period"
     assert rp.superseded == 0 and rp.invalid_while_planning == 0 and not rp.alarm and rp.holds == 0
     assert len(checks) >= 10                                  # checked all along the 3 s search
+
+
+def test_an_escape_manoeuvre_is_sailed_to_its_end_while_it_stays_valid():
+    """A plan that is the escape manoeuvre (Plan.extra "escape") is not replaced by a period,
+    risk or target-change replan while its trajectory lasts; only its check (invalid) or a
+    deviation replans it, and after its end the node plans for the goal again."""
+    from node_fakes import Check
+    clock, world, store, planner, rp, ev, veh = make(period_s=1.0, check_period_s=0.1, risk_threshold=0.3)
+    verdict = {"v": Check(True, "", 0.01, 99.0)}
+    rp.checker = lambda plan, snap, t: verdict["v"]
+    marks = [{"escape": True}]
+
+    def escaping_planner(snapshot, plan_id, seed, should_abort=None, urgent=False):
+        p = planner(snapshot, plan_id, seed, should_abort, urgent)
+        p.extra.update(marks.pop(0) if marks else {})
+        return p
+    rp.planner = escaping_planner
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    assert rp.step() == "no_plan"
+    escape = ev.plans[-1].plan
+    tr = escape.trajectory
+    t_end = float(tr.t_s[-1])
+    assert t_end > 10.0
+
+    def at(t):
+        clock.t = t
+        world.set_ownship(own(t, float(np.interp(t, tr.t_s, tr.east_m)), float(np.interp(t, tr.t_s, tr.north_m))))
+    for t in (1.5, 3.0, 4.5):
+        at(t)
+        assert rp.step() is None                                 # no period replan
+    store.update_ais(257000001, 250.0, 250.0, 0.0, 0.0, 4.6)
+    verdict["v"] = Check(True, "", 0.45, 99.0)
+    at(4.7)
+    assert rp.step() is None                                     # nor for a new target or a risk rise
+    assert ev.plans[-1].plan is escape
+    verdict["v"] = Check(False, "target_domain", 0.45, 99.0)
+    at(5.0)
+    assert rp.step() == "invalid"                                # its check still rules
+
+
+def test_an_escape_manoeuvre_that_has_ended_is_replanned_on_the_period():
+    from dataclasses import replace
+
+    from node_fakes import Check
+    clock, world, store, planner, rp, ev, veh = make(period_s=1.0)
+    rp.checker = lambda plan, snap, t: Check(True, "", 0.01, 99.0)
+    marks = [{"escape": True}]
+
+    def escaping_planner(snapshot, plan_id, seed, should_abort=None, urgent=False):
+        p = planner(snapshot, plan_id, seed, should_abort, urgent)
+        if marks:       # the escape: the first 10 s of the straight plan, ending short of the goal
+            p.extra.update(marks.pop(0))
+            tr = p.trajectory
+            k = int(np.searchsorted(tr.t_s, tr.t_s[0] + 10.0))
+            p = replace(p, trajectory=replace(tr, **{f: getattr(tr, f)[:k] for f in (
+                "t_s", "east_m", "north_m", "heading_rad", "speed_mps", "curvature_1pm", "arc_length_m")}))
+        return p
+    rp.planner = escaping_planner
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    tr = ev.plans[-1].plan.trajectory
+    clock.t = float(tr.t_s[-1]) - 2.0
+    world.set_ownship(own(clock.t, float(tr.east_m[-1]), float(tr.north_m[-1])))
+    assert rp.step() is None                                     # 2 s before its end: no period replan
+    t = float(tr.t_s[-1]) + 0.5
+    clock.t = t
+    world.set_ownship(own(t, float(tr.east_m[-1]), float(tr.north_m[-1])))
+    assert rp.step() == "period"

@@ -439,7 +439,10 @@ def escape_plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskMo
     stop = stop_path(snapshot)
     if stop is None or not snapshot.targets:
         return None
-    prep = prepare_problem(snapshot, settings, risk)
+    try:
+        prep = prepare_problem(snapshot, settings, risk)
+    except PlanningError:
+        return None     # (the tree's tries prepared the same problem: not expected)
     ahead = np.array([math.sin(start_course(snapshot.ownship)), math.cos(start_course(snapshot.ownship))])
     hold_s = float(settings.escape_hold_s)
 
@@ -457,7 +460,7 @@ def escape_plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskMo
     for path in escape_paths(snapshot):
         r = timed(path)
         if r is not None and r[2] >= 0.0 and (best is None or r[2] > best[3]):
-            best = (path, r[0], r[1], r[2])
+            best = (path, *r)
     if best is None:
         return None
     path, curve, traj, margin = best
