@@ -34,7 +34,7 @@ def test_harbour_closed_loop_reaches_goal_without_collision(tmp_path):
     assert any("node=tracking" in ln and "mode=AUTO" in ln for ln in lines)
     text = demo.format_report(r)
     assert "arrived:              yes" in text and "collisions:           0" in text
-    assert "plans found only by relaxing a rule: " in text
+    assert "plans found only by relaxing a rule (or escapes): " in text
     assert set(r["planner"]["fallback_plans"]) <= set(FALLBACKS)
     json.dumps(r)      # the report is JSON-serialisable (--out)
 

@@ -132,15 +132,27 @@ def test_no_escape_where_holding_keeps_clear_or_the_boat_is_stopped(risk):
 def test_a_search_that_fails_escapes_only_when_asked(risk, monkeypatch):
     snap = _crossed()
 
-    def boxed_in(*a, **k):
+    tries = []
+
+    def boxed_in(snapshot, settings, *a, **k):
+        tries.append(snapshot.limits.cruise_speed_mps)
         raise PlanningError("no_solution", "no valid path to the goal (boxed in for this test)")
 
     monkeypatch.setattr(pipeline, "_plan_at_speed", boxed_in)
     with pytest.raises(PlanningError) as exc:
         plan(snap, PlannerSettings(), risk, seed=0)
     assert exc.value.code == "no_solution"
+    assert len(tries) == 3                      # cruise speed, then the ladder's 0.6 and 0.35
+    tries.clear()
     p = plan(snap, PlannerSettings(escape_manoeuvre=True), risk, seed=0, plan_id="p1")
     assert p.plan_id == "p1" and p.fallbacks == ("escape",)
+    assert len(tries) == 1                      # escaped before the ladder: stopping is no answer here
+    # where stopping keeps clear there is no escape: the ladder is tried and the search fails
+    tries.clear()
+    far = _crossed(ship_east_m=121.82, ship_north_m=178.15)
+    with pytest.raises(PlanningError):
+        plan(far, PlannerSettings(escape_manoeuvre=True), risk, seed=0)
+    assert len(tries) == 3
     # a goal the planner rejects outright is no reason to escape
     monkeypatch.setattr(pipeline, "_plan_at_speed",
                         lambda *a, **k: (_ for _ in ()).throw(PlanningError("goal_on_land", "goal on land")))

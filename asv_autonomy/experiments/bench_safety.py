@@ -432,7 +432,7 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
               "|---|" + "---|" * len(alphas)]
     for tpl, cells in per_template(records, alphas):
         lines.append(f"| {tpl} | " + " | ".join(f"{n} / {k} / {f(m)}" for n, k, m in cells) + " |")
-    lines += ["", "Plans adopted that were found only by relaxing a rule (`Plan.fallbacks`): runs / plans", "",
+    lines += ["", "Plans adopted that were found only by relaxing a rule, and escape manoeuvres (`Plan.fallbacks`): runs / plans", "",
               "| fallback | " + " | ".join(f"alpha {lab(r['alpha'])}" for r in rows) + " |",
               "|---|" + "---|" * len(rows)]
     for k in FALLBACKS:

@@ -469,7 +469,7 @@ def format_report(r: dict) -> str:
         f"adopted late: {pl.get('late_plans', '-')}   discarded: {pl.get('discarded', '-')}   "
         f"held to give way: {pl.get('give_way_plans', '-')}   "
         f"followed plan invalid while planning: {pl.get('invalid_while_planning', '-')}",
-        "plans found only by relaxing a rule: " + (", ".join(f"{k} {v}" for k, v in (pl.get("fallback_plans") or {}).items())
+        "plans found only by relaxing a rule (or escapes): " + (", ".join(f"{k} {v}" for k, v in (pl.get("fallback_plans") or {}).items())
                                                    or "none"),
         f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')}, "
         f"{r.get('uploads_skipped')} plans matched the mission on board; joined slowly "

@@ -721,7 +721,9 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
     ``settings.slow_max_time_s``): the first validated plan wins, and
     ``plan.speed_fraction`` says which.  ``termination_factory(settings)`` makes
     each try's termination condition (default: from the settings' budgets);
-    ``termination``, if given, is used for the cruise try only.
+    ``termination``, if given, is used for the cruise try only.  With
+    ``settings.escape_manoeuvre``, a cruise try that fails where stopping would leave the boat in
+    a target's domain gives the escape manoeuvre instead (:func:`escape_plan`), if one is valid.
     """
     make_term = termination_factory or (lambda st: Termination.from_settings(st, clock))
     t_begin = clock()
@@ -745,6 +747,17 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
         if exc.code not in SPEED_LADDER_CODES or not ladder:
             raise
         first = exc
+    if settings.escape_manoeuvre:
+        # Where even stopping leaves the boat in a target's way, slowing down is no answer and
+        # the ladder's tries (seconds of sailing at a demo's speed-up) are time it does not have
+        # (safety campaign 31: the escape found after the ladder came 2.4 s late, the boat held
+        # meanwhile).  No escape needed or none valid: down the ladder as before.
+        p = escape_plan(snapshot, settings, risk, plan_id=plan_id, clock=clock, t_begin=t_begin)
+        if p is not None:
+            log.warning("plan %s is an escape manoeuvre, not a path to the goal (held %.1f m clear of the "
+                        "domains, stopping here %.1f m): %s", p.plan_id, p.extra["escape_held_margin_m"],
+                        p.extra["stop_held_margin_m"], first.message)
+            return p
 
     def down_the_ladder(snap: WorldSnapshot, fractions, tried: list):
         """The first plan of the slow tries at these fractions of cruise speed, or None; each
@@ -783,13 +796,6 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
             return p
         if tried_bare:
             also += f"; nor without the manoeuvre berth of {', '.join(released)}"
-    if settings.escape_manoeuvre:
-        p = escape_plan(snapshot, settings, risk, plan_id=plan_id, clock=clock, t_begin=t_begin)
-        if p is not None:
-            log.warning("plan %s is an escape manoeuvre, not a path to the goal (held %.1f m clear of the "
-                        "domains, stopping here %.1f m): %s%s", p.plan_id, p.extra["escape_held_margin_m"],
-                        p.extra["stop_held_margin_m"], first.message, also)
-            return p
     raise PlanningError(first.code, first.message + also)
 
 

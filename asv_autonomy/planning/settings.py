@@ -127,10 +127,10 @@ class PlannerSettings:
     # campaign 28, with release_manoeuvre_berth: 1 violation against 1; campaign 29, alone: it
     # fired in 15 of 150 runs, median domain 7.3 m against 7.2 m without it, 1 violation each).
     turn_back: bool = False
-    # When no path to the goal is valid under way among traffic (every rung of the ladder
-    # failed) and stopping where the boat is - what a HOLD does - would leave it inside a target's
-    # domain within escape_hold_s of stopping (by the targets' predicted tracks), plan the escape
-    # manoeuvre instead: the way out (coming round at speed or braking, to port or starboard,
+    # When no path to the goal is valid at cruise speed under way among traffic and stopping
+    # where the boat is - what a HOLD does - would leave it inside a target's domain within
+    # escape_hold_s of stopping (by the targets' predicted tracks), plan the escape manoeuvre
+    # before the speed ladder (slowing down is no answer then): the way out (coming round at speed or braking, to port or starboard,
     # back or abeam; pipeline.escape_paths) that passes the exact checks of any plan and, held at
     # its end for escape_hold_s, keeps the widest margin.  It ends short of the goal, at rest
     # (Plan.extra "escape"); the node plans for the goal again from there.  Safety campaign 30's
