@@ -75,6 +75,8 @@ def test_the_candidates_come_round_both_ways_at_speed_and_braking():
     cross = [u[0] * (p[-1] - p0)[1] - u[1] * (p[-1] - p0)[0] for p in paths]
     assert min(cross) < -5.0 and max(cross) > 5.0
     assert escape_paths(_crossed(0.0)) == [] and stop_path(_crossed(0.0)) is None   # stopped: nothing to escape
+    # at a crawl the turn at speed is the braking turn: each way out once
+    assert len(escape_paths(_crossed(0.7))) == 2 * (len(ESCAPE_BACK_RUNS_M) + len(ESCAPE_ABEAM_RUNS_M))
 
 
 def test_the_stop_runs_on_for_the_helm_lag_and_the_braking_distance():

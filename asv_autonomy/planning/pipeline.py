@@ -383,13 +383,16 @@ ESCAPE_HOLD_STEP_S = 0.5
 def escape_paths(snapshot: WorldSnapshot) -> list[np.ndarray]:
     """Under way: the escape manoeuvre's candidates - coming round to port and to starboard, on
     the circle the boat turns on at its speed and braking onto its tightest one, to run
-    ESCAPE_BACK_RUNS_M back or ESCAPE_ABEAM_RUNS_M out abeam - each ending where the boat stops.
-    Empty at standstill."""
-    out = []
+    ESCAPE_BACK_RUNS_M back or ESCAPE_ABEAM_RUNS_M out abeam - each ending where the boat stops
+    (once only where the two turns are the same: too slow to brake).  Empty at standstill."""
+    out, turns = [], []
     for braking in (False, True):
         g = _turn_geometry(snapshot, braking=braking)
         if g is None:
             return []
+        if any(abs(g.radius_m - h.radius_m) < 1e-6 and abs(g.lead_m - h.lead_m) < 1e-6 for h in turns):
+            continue        # slow enough that braking changes nothing: the same turns again
+        turns.append(g)
         for side in (1.0, -1.0):
             out += [g.chain(g.back_aim(side, run)) for run in ESCAPE_BACK_RUNS_M]
             out += [g.chain(g.abeam_aim(side, run)) for run in ESCAPE_ABEAM_RUNS_M]
