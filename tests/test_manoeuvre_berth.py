@@ -41,23 +41,26 @@ def _closest_m(p, target):
 def test_without_a_plan_that_keeps_the_berth_one_keeps_the_safety_domain_and_says_so(risk):
     snap = _turned_across()
     ship = snap.targets[0]
+    # (the escape manoeuvre, on by default, comes before the ladder and so before the release)
+    NO_ESCAPE = PlannerSettings(escape_manoeuvre=False)
+    RELEASE = NO_ESCAPE.with_(release_manoeuvre_berth=True)
     stalled = []
     for seed in range(6):
         try:
-            plan(snap, PlannerSettings(), risk, seed=seed)
+            plan(snap, NO_ESCAPE, risk, seed=seed)
         except PlanningError as exc:
             assert exc.code == "no_solution"
             stalled.append(seed)
     assert stalled, "no seed of this moment stalls: the test no longer exercises the release"
     for seed in stalled:
-        p = plan(snap, PlannerSettings(release_manoeuvre_berth=True), risk, seed=seed)
+        p = plan(snap, RELEASE, risk, seed=seed)
         assert p.extra["berth_released"] == ("ais:257100000",)
         # the safety domain (hull radius + own safety radius) is kept all the way
         assert _closest_m(p, ship) >= ship.radius_m + snap.limits.safety_radius_m
-        assert check_plan(p, snap, risk, PlannerSettings(release_manoeuvre_berth=True)).valid
+        assert check_plan(p, snap, risk, RELEASE).valid
     # a plan that keeps the berth is made as before and says nothing
     ok = [s for s in range(6) if s not in stalled][0]
-    p = plan(snap, PlannerSettings(release_manoeuvre_berth=True), risk, seed=ok)
+    p = plan(snap, RELEASE, risk, seed=ok)
     assert "berth_released" not in p.extra
 
 
