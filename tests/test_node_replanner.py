@@ -638,6 +638,7 @@ def test_an_escape_manoeuvre_is_sailed_to_its_end_while_it_stays_valid():
     world.set_route("g", [(0.0, 200.0)])
     assert rp.step() == "no_plan"
     escape = ev.plans[-1].plan
+    assert rp.state == "tracking" and "escape manoeuvre" in rp.reason      # the status says so
     tr = escape.trajectory
     t_end = float(tr.t_s[-1])
     assert t_end > 10.0

@@ -388,7 +388,9 @@ class Replanner:
         if self._give_way_since is not None:
             log.info("plan %s: resuming after giving way for %.1f s", plan_id, now - self._give_way_since)
             self._give_way_since = None
-        self._set_state("tracking", f"plan {plan_id} ({trigger}){slowed}", False)
+        # a monitor must see that the boat is turning away, not making for the goal
+        escape = ": an escape manoeuvre, no path to the goal was valid" if plan.extra.get("escape") else ""
+        self._set_state("tracking", f"plan {plan_id} ({trigger}){slowed}{escape}", False)
         self._last_check_s = now
         if self.vehicle is not None:
             if self._holding:
