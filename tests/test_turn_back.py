@@ -65,8 +65,8 @@ def test_a_boat_the_search_leaves_without_a_plan_turns_back(risk):
         with pytest.raises(PlanningError) as exc:
             plan(snap, PlannerSettings(escape_manoeuvre=False), risk, seed=seed)
         assert exc.value.code == "no_solution"
-    # (with the defaults the escape manoeuvre answers this moment: stopping here meets the target)
-    assert plan(snap, PlannerSettings(), risk, seed=0).fallbacks == ("escape",)
+    # (the escape manoeuvre answers this moment: stopping here meets the target)
+    assert plan(snap, PlannerSettings(escape_manoeuvre=True), risk, seed=0).fallbacks == ("escape",)
     st = PlannerSettings(turn_back=True)
     p = plan(snap, st, risk, seed=0)
     assert p.extra["turn_back"] is True
