@@ -150,6 +150,11 @@ def test_a_search_that_fails_escapes_only_when_asked(risk, monkeypatch):
     p = plan(snap, PlannerSettings(escape_manoeuvre=True), risk, seed=0, plan_id="p1")
     assert p.plan_id == "p1" and p.fallbacks == ("escape",)
     assert len(tries) == 1                      # escaped before the ladder: stopping is no answer here
+    tries.clear()                               # ... and without a ladder configured at all
+    assert plan(snap, PlannerSettings(escape_manoeuvre=True, speed_fractions=()), risk, seed=0).fallbacks == ("escape",)
+    with pytest.raises(PlanningError):
+        plan(snap, PlannerSettings(speed_fractions=()), risk, seed=0)
+    assert len(tries) == 2
     # where stopping keeps clear there is no escape: the ladder is tried and the search fails
     tries.clear()
     far = _crossed(ship_east_m=121.82, ship_north_m=178.15)

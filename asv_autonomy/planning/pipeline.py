@@ -747,7 +747,7 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
                               (lambda cap_s=None: make_term(_capped(cruise, cap_s))), plan_id, clock, keep_tree,
                               1.0, t_begin, cruise_deadline_at)
     except PlanningError as exc:
-        if exc.code not in SPEED_LADDER_CODES or not ladder:
+        if exc.code not in SPEED_LADDER_CODES or not snapshot.targets:
             raise
         first = exc
     if settings.escape_manoeuvre:
@@ -761,6 +761,8 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
                         "domains, stopping here %.1f m): %s", p.plan_id, p.extra["escape_held_margin_m"],
                         p.extra["stop_held_margin_m"], first.message)
             return p
+    if not ladder:
+        raise first
 
     def down_the_ladder(snap: WorldSnapshot, fractions, tried: list):
         """The first plan of the slow tries at these fractions of cruise speed, or None; each
