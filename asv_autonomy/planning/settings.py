@@ -130,10 +130,11 @@ class PlannerSettings:
     # When no path to the goal is valid at cruise speed under way among traffic and stopping
     # where the boat is - what a HOLD does - would leave it inside a target's domain within
     # escape_hold_s of stopping (by the targets' predicted tracks), plan the escape manoeuvre
-    # before the speed ladder (slowing down is no answer then): the way out (coming round at speed or braking, to port or starboard,
-    # back or abeam; pipeline.escape_paths) that passes the exact checks of any plan and, held at
-    # its end for escape_hold_s, keeps the widest margin.  It ends short of the goal, at rest
-    # (Plan.extra "escape"); the node plans for the goal again from there.  Safety campaign 30's
+    # before the speed ladder (slowing down is no answer then): the way out (coming round at
+    # speed or braking, to port or starboard, back or abeam; pipeline.escape_paths) that passes
+    # the exact checks of any plan and, held at its end for escape_hold_s, keeps the widest
+    # margin.  It ends short of the goal, at rest (Plan.extra "escape"); the node plans for the
+    # goal again from there.  Safety campaign 30's
     # turning-24: a target turned across the bow 20 m ahead, no path to the goal kept its berth,
     # and the boat held 12 m short of the target's track (4 m into its domain), where turning
     # back to port at speed kept 10-13 m of domain.  Safety campaign 31 (three hard encounters
@@ -142,7 +143,8 @@ class PlannerSettings:
     # alpha 0.5) none, and the 8 runs it fired in kept a median 12.6 m of domain against 8.1 m
     # in campaign 28's control.  Off by default all the same: in campaign 33 (alpha 0.2) one
     # boat never moved on after its escape (turning-24@0.2: it crawled on at 0.14 m/s for 180 s
-    # while the node followed plans to the goal) - not understood yet.  It costs time too.
+    # while the node followed plans to the goal: each plan drew the standstill lead-in 2.5 m
+    # ahead of the crawling boat again, docs/bench_safety.md) - not fixed yet.  It costs time too.
     escape_manoeuvre: bool = False
     escape_hold_s: float = 30.0
     # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
