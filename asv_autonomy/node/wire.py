@@ -205,8 +205,8 @@ SPECS: dict[str, tuple[F, ...]] = {
           "turning_circle_released, start_arc_released (the turn limits near the start), "
           "berth_released (a manoeuvring target's berth, planner.release_manoeuvre_berth), "
           "turn_back (a braking turn back, planner.turn_back), escape (no path to the goal: the escape "
-          "manoeuvre, a turn away that ends short of the goal at rest, planner.escape_manoeuvre).", required=False, max_len=len(FALLBACKS),
-          items=F("", "string", "", enum=FALLBACKS)),
+          "manoeuvre, a turn away that ends short of the goal at rest, planner.escape_manoeuvre).",
+          required=False, max_len=len(FALLBACKS), items=F("", "string", "", enum=FALLBACKS)),
         F("berth_released", "array", "Targets whose manoeuvre berth this plan does not keep (only the "
           "safety domain): with fallback berth_released.", required=False, max_len=50,
           items=F("", "string", "", max_len=80)),

@@ -25,6 +25,7 @@ from ..risk.model import RiskModel
 from ..world.snapshot import WorldSnapshot
 from . import rrt_kernel as K
 from .give_way import advise as give_way_advice
+from .give_way import domain_margins_m
 from .passing import PassingSide, colreg_sides, passing_sides, side_rays
 from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
                        START_CORNER_CHECK_RADII, ValidityChecker, check_reachable, escape_mask, escape_window_for,
@@ -418,15 +419,9 @@ def held_separation_m(targets: np.ndarray, e, n, t, hold_s: float) -> float:
     targets."""
     e, n, t = (np.asarray(x, dtype=np.float64) for x in (e, n, t))
     th = t[-1] + np.arange(1, max(int(math.ceil(hold_s / ESCAPE_HOLD_STEP_S)), 0) + 1) * ESCAPE_HOLD_STEP_S
-    e = np.r_[e, np.full(len(th), e[-1])]
-    n = np.r_[n, np.full(len(th), n[-1])]
-    t = np.r_[t, th]
-    best = math.inf
-    for tj in targets:
-        tx = tj[0] + tj[2] * (t - tj[4])
-        ty = tj[1] + tj[3] * (t - tj[4])
-        best = min(best, float(np.min(np.hypot(tx - e, ty - n) - tj[5])))
-    return best
+    margins = domain_margins_m(np.r_[e, np.full(len(th), e[-1])], np.r_[n, np.full(len(th), n[-1])], np.r_[t, th],
+                               targets)
+    return float(np.min(margins)) if len(margins) else math.inf
 
 
 def escape_plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *, plan_id: str | None = None,

@@ -134,10 +134,9 @@ class PlannerSettings:
     # speed or braking, to port or starboard, back or abeam; pipeline.escape_paths) that passes
     # the exact checks of any plan and, held at its end for escape_hold_s, keeps the widest
     # margin.  It ends short of the goal, at rest (Plan.extra "escape"); the node plans for the
-    # goal again from there.  Safety campaign 30's
-    # turning-24: a target turned across the bow 20 m ahead, no path to the goal kept its berth,
-    # and the boat held 12 m short of the target's track (4 m into its domain), where turning
-    # back to port at speed kept 10-13 m of domain.  Safety campaign 31 (three hard encounters
+    # goal again from there.  Safety campaign 30's turning-24: a target turned across the bow
+    # 20 m ahead, no path to the goal kept its berth, and the boat held 12 m short of the
+    # target's track (4 m into its domain), where turning back to port at speed kept 10-13 m.  Safety campaign 31 (three hard encounters
     # five times each, side by side) had 4 violations in 30 runs with it against 7 (turning-24:
     # 1 in 10 against 4), no hull contact against 1; campaign 32 (the 75 hard encounters at
     # alpha 0.5) none, and the 8 runs it fired in kept a median 12.6 m of domain against 8.1 m
