@@ -242,7 +242,8 @@ def replay_point(path: str | Path, at_s: float, *, speedup: float | None = None,
                                  float(scenario.limits.safety_radius_m))
         snap = replace(snap, reference_path_enu_m=followed.waypoints_enu_m,
                        reference_speed_fraction=followed.speed_fraction,
-                       reference_sides=tuple(followed.extra["passing_sides"]))
+                       reference_sides=tuple(followed.extra["passing_sides"]),
+                       reference_lead_enu_m=_followed_lead(followed, snap))
     fed["rejected"] = dict(node.rejected)
     node.vehicle.close()
     return ReplayPoint(float(at_s), header, cfg, scenario, snap, followed, followed_msg, next_msg, fed, epoch)
@@ -345,3 +346,15 @@ def run(args) -> int:
           f"{1000 * m['planning_time_s']:.0f} ms ({p.iterations} it, {p.smoothing})")
     print(wrote)
     return 0
+
+
+def _followed_lead(followed, snap):
+    """The followed plan's standstill lead point, as far as its message tells: the plan message
+    does not carry Plan.extra, so a first leg no longer than the standstill lead, with the boat
+    still stopped, is taken for one (the node's own record is exact)."""
+    from ..planning.rrt_star import under_way
+    from ..planning.turning import STANDSTILL_LEAD_M
+    w = np.asarray(followed.waypoints_enu_m, dtype=float).reshape(-1, 2)
+    if len(w) < 3 or under_way(snap.ownship) or not 1e-6 < float(np.hypot(*(w[1] - w[0]))) <= STANDSTILL_LEAD_M + 0.01:   # (mm on the wire)
+        return None
+    return float(w[1, 0]), float(w[1, 1])

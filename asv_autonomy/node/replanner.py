@@ -314,7 +314,8 @@ class Replanner:
         if served is not None and served.goal_version == gv:
             snap_in = replace(snap, reference_path_enu_m=served.plan.waypoints_enu_m,
                               reference_speed_fraction=served.plan.speed_fraction,
-                              reference_sides=tuple(served.plan.extra.get("passing_sides", ())))
+                              reference_sides=tuple(served.plan.extra.get("passing_sides", ())),
+                              reference_lead_enu_m=served.plan.extra.get("standstill_lead_enu_m"))
         if self._give_way_since is not None:
             snap_in = replace(snap_in, giving_way=True)
         urgent = trigger in URGENT_TRIGGERS

@@ -32,7 +32,7 @@ from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSa
                        make_cfg, start_course, under_way)
 from .schedule import schedule_lag_s
 from .settings import PlannerSettings
-from .turning import (LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M,
+from .turning import (ARC_STEP_M, LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M,
                       braking_distance_m, braking_turn, turn_radius_m, turning_arc)
 from .types import Plan, PlanningError, Trajectory
 
@@ -584,6 +584,12 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
     else:
         full = STANDSTILL_LEAD_M * min(1.0, turn / (0.5 * math.pi))
         leads = (full, 0.5 * full)
+        anchored = _followed_standstill_lead_m(snapshot, path[0], u)
+        if anchored is not None:
+            # the boat is still on its way to the lead point of the plan it follows: keep that
+            # point rather than draw it again 2.5 m ahead of the crawling boat - redrawn at every
+            # replan, it was never reached (safety campaign 33, turning-24: 180 s at 0.14 m/s)
+            leads = (anchored,) + leads
     for lead_m in leads:
         lead = path[0] + lead_m * u
         cand = np.ascontiguousarray(np.vstack([path[:1], lead[None, :], path[1:]]))
@@ -595,6 +601,45 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
         if joined is not None:
             return joined, u
     return path, None
+
+
+# A stopped boat's lead point is kept from the followed plan while the boat is on its way to it:
+# within this of the line along its heading through the point, and no further past it.
+STANDSTILL_LEAD_XTRACK_M = 1.0
+# ... keeping at least this much of the lead (the first corner must fit: turning_arc's half step).
+STANDSTILL_MIN_LEAD_M = 0.5 * ARC_STEP_M
+
+
+def standstill_lead_point(snapshot: WorldSnapshot, path: np.ndarray) -> tuple[float, float] | None:
+    """The lead point of ``path`` as with_heading_lead_in draws it for a stopped boat (its first
+    vertex after the start, along the heading, at most STANDSTILL_LEAD_M out), or None.  A plan
+    records it (Plan.extra "standstill_lead_enu_m") so the next plan can keep it."""
+    own = snapshot.ownship
+    course = start_course(own)
+    p = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    if under_way(own) or course is None or len(p) < 3:
+        return None
+    d = p[1] - p[0]
+    along = float(d[0] * math.sin(course) + d[1] * math.cos(course))
+    cross = float(d[0] * math.cos(course) - d[1] * math.sin(course))
+    if not 1e-6 < along <= STANDSTILL_LEAD_M + 1e-6 or abs(cross) > 1e-6:
+        return None
+    return float(p[1, 0]), float(p[1, 1])
+
+
+def _followed_standstill_lead_m(snapshot: WorldSnapshot, p0: np.ndarray, u: np.ndarray) -> float | None:
+    """How far ahead of a stopped boat at ``p0`` heading ``u`` the lead point of the plan it
+    follows (snapshot.reference_lead_enu_m) still is, when the boat is on its way to it; else None."""
+    lead = snapshot.reference_lead_enu_m
+    if lead is None:
+        return None
+    rel = np.asarray(lead, dtype=np.float64).reshape(2) - np.asarray(p0, dtype=np.float64)
+    if not np.all(np.isfinite(rel)):
+        return None
+    along = float(rel @ u)
+    if abs(float(rel[0] * u[1] - rel[1] * u[0])) > STANDSTILL_LEAD_XTRACK_M or not -STANDSTILL_LEAD_XTRACK_M <= along <= STANDSTILL_LEAD_M:
+        return None     # not on the way to it (the boat has come round, or drifted off)
+    return max(along, STANDSTILL_MIN_LEAD_M)
 
 
 def start_corner_too_sharp(path: np.ndarray, radius_m: float, near_m: float) -> bool:
@@ -948,6 +993,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # refined_cost: the RA-RRT* output after refinement, on the planner's (cruise) schedule -
         # the quantity the grid reference J* is comparable with.
         extra={"speed_fraction": float(speed_fraction), "kept_reference": bool(kept_reference),
+               "standstill_lead_enu_m": standstill_lead_point(snapshot, path),
                "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
                "side_kept": () if side_released else side_kept,
                "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),

@@ -79,6 +79,10 @@ class WorldSnapshot:
     # ... and the side it passes each target on (planning.passing.PassingSide, with the target's
     # motion then): the planner keeps to those sides while any path on them is valid.
     reference_sides: tuple = ()
+    # ... and, if it was planned with the boat stopped, the point its lead-in runs to along the
+    # heading (Plan.extra "standstill_lead_enu_m"): a new plan keeps that point while the boat is
+    # on its way to it, rather than draw it again ahead of a boat that crawls toward it.
+    reference_lead_enu_m: object = None
     # ... and whether the boat is holding to give way (planning.give_way): a plan must then pass
     # traffic by a wider margin to be followed.
     giving_way: bool = False
