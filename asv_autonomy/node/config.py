@@ -320,12 +320,14 @@ def validate_planner_section(cfg: NodeConfig):
 def planner_settings(cfg: NodeConfig):
     """(normal, urgent) PlannerSettings; urgent = ``[planner]`` + ``[replan.urgent_planner]``."""
     from ..planning.settings import PlannerSettings
+    # the followed path keeps its planning margins as far ahead as the node's check looks
+    planner = {"keep_target_horizon_s": float(cfg.replan.check_horizon_s), **cfg.planner}
     try:
-        normal = PlannerSettings.from_dict(cfg.planner)
+        normal = PlannerSettings.from_dict(planner)
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"{cfg.source}: {exc}") from None
     try:
-        urgent = PlannerSettings.from_dict({**cfg.planner, **cfg.replan.urgent_planner})
+        urgent = PlannerSettings.from_dict({**planner, **cfg.replan.urgent_planner})
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"{cfg.source}: replan.urgent_planner: {exc}") from None
     return normal, urgent

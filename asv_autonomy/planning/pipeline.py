@@ -484,6 +484,10 @@ def _valid_turn_back(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
     return best
 
 
+# How many vertices beyond the rejoin point a re-joined followed path may aim at instead.
+REJOIN_MAX_VERTICES = 3
+
+
 def _reference_candidate(snapshot: WorldSnapshot, prep: PreparedProblem, settings: PlannerSettings, rng):
     """The path being followed, re-joined from the own ship and refined on the new snapshot:
     (path, J) if it is still valid, else None."""
@@ -498,17 +502,33 @@ def _reference_candidate(snapshot: WorldSnapshot, prep: PreparedProblem, setting
     o = np.array(prep.problem.start_enu_m)
     if float(polyline_distance(o, ref)[0]) > 2.0 * settings.step_m:
         return None     # far off the old path: rejoining it is not "keeping" it
-    # rejoin a step ahead of the closest point, not at it (no turn back toward the old track)
+    # The planning margins round targets (margin, growth, time sweep) only within the horizon the
+    # node's own check uses, the exact domain beyond: a margin conflict a minute out must not
+    # throw away the path being followed (the boat swung between two ways round).
+    cfg = prep.cfg._replace(target_horizon_s=float(settings.keep_target_horizon_s))
+    for cand in _rejoin_candidates(ref, o, settings.step_m):
+        if K.evaluate_path(prep.rd, cfg, cand)[0]:
+            path, j = K.refine_path(prep.rd, cfg, cand, int(settings.refine_iterations), rng)
+            return (path, float(j)) if math.isfinite(j) else None
+    return None
+
+
+def _rejoin_candidates(ref: np.ndarray, o: np.ndarray, step_m: float):
+    """Ways from ``o`` back onto the polyline ``ref``, a step ahead of the closest point (not
+    at it: no turn back toward the old track): at that point, then at the vertices beyond it.
+    The point alone can leave a leg of centimetres before the next corner of ``ref``, a corner
+    no turning circle fits into (the followed path was dropped for that while the boat sailed
+    along it, safety campaign 31's multi-20@0.5)."""
     s_seg = cumulative_length_m(ref)
-    s_ahead = project_arc_length(ref, float(o[0]), float(o[1])) + settings.step_m
+    s_ahead = project_arc_length(ref, float(o[0]), float(o[1])) + step_m
     if s_ahead >= s_seg[-1]:
-        cand = np.vstack([o, ref[-1]])
-    else:
-        k = int(np.searchsorted(s_seg, s_ahead, side="right"))   # ref[k] is the first vertex beyond
-        p = ref[k - 1] + (s_ahead - s_seg[k - 1]) / max(s_seg[k] - s_seg[k - 1], 1e-12) * (ref[k] - ref[k - 1])
-        cand = np.vstack([o, p, ref[k:]])
-    path, j = K.refine_path(prep.rd, prep.cfg, np.ascontiguousarray(cand), int(settings.refine_iterations), rng)
-    return (path, float(j)) if math.isfinite(j) else None
+        yield np.ascontiguousarray(np.vstack([o, ref[-1]]))
+        return
+    k = int(np.searchsorted(s_seg, s_ahead, side="right"))   # ref[k] is the first vertex beyond
+    p = ref[k - 1] + (s_ahead - s_seg[k - 1]) / max(s_seg[k] - s_seg[k - 1], 1e-12) * (ref[k] - ref[k - 1])
+    yield np.ascontiguousarray(np.vstack([o, p, ref[k:]]))
+    for i in range(k, min(k + REJOIN_MAX_VERTICES, len(ref))):
+        yield np.ascontiguousarray(np.vstack([o, ref[i:]]))
 
 
 # The turning model (lead-in, standstill lead, turning_arc) lives in planning.turning: the
@@ -944,6 +964,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         path, j_ref = K.refine_path(prep.rd, prep.cfg, np.ascontiguousarray(raw_path), int(settings.refine_iterations), rng)
         if not math.isfinite(j_ref):
             path = raw_path
+    tree = (path, raw_path, j_ref) if result.solved else None
     kept_reference = kept is not None and not (j_ref < (1.0 - settings.path_hysteresis) * kept[1])
     if kept_reference:
         path, j_ref = kept
@@ -952,7 +973,18 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         path = raw_path = back      # drawn as the boat sails it: not refined (its corners are the circle's)
     raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
     path, start_dir = with_heading_lead_in(prep, snapshot, path)
-    curve, traj, j_timed = _smooth_and_time(prep, snapshot, settings, path, start_dir)
+    try:
+        curve, traj, j_timed = _smooth_and_time(prep, snapshot, settings, path, start_dir)
+    except PlanningError:
+        if not (kept_reference and tree is not None):
+            raise
+        # the followed path carries the planning margins round targets only within
+        # keep_target_horizon_s; the smoothed curve's exact check may still fail further out
+        kept_reference = False
+        path, raw_path, j_ref = tree
+        raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
+        path, start_dir = with_heading_lead_in(prep, snapshot, path)
+        curve, traj, j_timed = _smooth_and_time(prep, snapshot, settings, path, start_dir)
     schedule_passes = 0
     if snapshot.targets and settings.schedule_passes > 0:
         # The tree assumed a constant-cruise schedule; the timed trajectory accelerates and slows in

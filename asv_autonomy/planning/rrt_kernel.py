@@ -95,6 +95,10 @@ class Cfg(NamedTuple):
     # (safety campaign 25, channel-8).  0: straight edges (standstill, exact checks)
     start_arc_radius_m: float = 0.0
     start_arc_lead_m: float = 0.0
+    # target domains carry the planning margins (target_margin_m, growth, time sweep) only up to
+    # this long (s) after t0_s, the exact domain beyond (the followed path's check,
+    # PlannerSettings.keep_target_horizon_s); 1e18: the whole prediction
+    target_horizon_s: float = 1e18
 
 
 class Tree(NamedTuple):
@@ -179,12 +183,15 @@ def targets_clear(rd, cfg, e, n, t):
     the separation a boat stopped at the start would have then, by ESCAPE_SLOPE_TARGET per
     metre sailed, up to the full domain.  (No sweep for it: a swept track through the start
     would make every direction, even toward the target, look the same.)"""
-    tau = cfg.time_margin_s
+    # beyond the horizon (Cfg.target_horizon_s) only the exact domain: no margin, growth or sweep
+    far = t - cfg.t0_s > cfg.target_horizon_s
+    tau = 0.0 if far else cfg.time_margin_s
+    margin = 0.0 if far else cfg.target_margin_m
     for j in range(rd.targets.shape[0]):
         ve = rd.targets[j, 2]
         vn = rd.targets[j, 3]
         dt = t - rd.targets[j, 4]
-        req = rd.targets[j, 5] + cfg.target_margin_m
+        req = rd.targets[j, 5] + margin
         sep0 = cfg.target_sep0_m[j]
         if sep0 < req:
             tx = rd.targets[j, 0] + ve * dt
@@ -200,7 +207,7 @@ def targets_clear(rd, cfg, e, n, t):
             if dx * dx + dy * dy < req * req - 1e-6:
                 return False
             continue
-        if cfg.target_growth_mps.shape[0] > j and dt > 0.0:
+        if cfg.target_growth_mps.shape[0] > j and dt > 0.0 and not far:
             req += min(cfg.target_growth_mps[j] * dt, cfg.target_growth_cap_m)
         if swept_distance_sq(rd, j, e, n, t, tau) < req * req:
             return False

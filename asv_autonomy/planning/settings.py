@@ -149,6 +149,13 @@ class PlannerSettings:
     # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
     # path replaces it only if its cost is lower by more than this fraction.  0 turns it off.
     path_hysteresis: float = 0.15
+    # ... judging the followed path with the planning margins round targets (margin, growth,
+    # time sweep) only this far ahead (s), with the exact domain beyond: a margin conflict a
+    # constant-velocity prediction puts 30-80 s out moves with every track update, and where it
+    # disqualified the followed path the boat swung between two ways round at almost every
+    # replan (safety campaign 31, multi-20@0.5, hull contact).  The node sets it to
+    # replan.check_horizon_s unless [planner] gives it.
+    keep_target_horizon_s: float = 20.0
     # ... and keeps, round each target, the side the plan being followed passes it on (ahead /
     # astern, port / starboard; planning.passing) while any path on that side is valid.
     keep_passing_side: bool = True
@@ -236,6 +243,8 @@ class PlannerSettings:
         object.__setattr__(self, "speed_fractions", tuple(float(x) for x in fr))
         if not 0.0 <= self.path_hysteresis < 1.0:
             bad("path_hysteresis", "must be in [0, 1)")
+        if not self.keep_target_horizon_s > 0.0:
+            bad("keep_target_horizon_s", "must be > 0")
         if self.start_turn_speed_mps < 0.0 or self.start_turn_leg_m <= 0.0:
             bad("start_turn_speed_mps", "start_turn_speed_mps must be >= 0 and start_turn_leg_m > 0")
         for name in _SWITCHES:
