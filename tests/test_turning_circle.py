@@ -249,3 +249,40 @@ def test_the_braking_turn_comes_round_on_the_smallest_circle_at_the_quickest_spe
     radius, lead, v_turn = braking_turn(0.8, lim)
     assert (radius, v_turn) == (pytest.approx(3.5), 0.8) and lead == pytest.approx(0.8)
 
+
+
+def test_an_arc_toward_a_point_inside_its_circle_never_aims_at_it():
+    from asv_autonomy.planning.turning import arc_aims_at
+    r = 5.0
+    for aim, aims in (((20.0, 20.0), True), ((-20.0, 5.0), True), ((0.0, 30.0), True),
+                      ((4.0, 2.0), False), ((-3.0, 1.0), False)):      # the last two inside the circles
+        arc = turning_arc(np.zeros(2), 0.0, np.array(aim), lead_m=1.0, radius_m=r)
+        assert arc_aims_at(arc, np.array(aim), r) is aims, aim
+    # a U-turn to a point far astern does aim (it gets there on the reversed course)
+    arc = turning_arc(np.zeros(2), 0.0, np.array([-12.0, -40.0]), lead_m=1.0, radius_m=r)
+    assert arc_aims_at(arc, np.array([-12.0, -40.0]), r)
+
+
+def test_under_way_a_first_vertex_inside_the_turning_circle_is_not_looped_round(risk):
+    """Campaign 34's multi-20@0.2: the followed path's first vertex lay 7.5 m off, 38 degrees off
+    the course, inside the boat's circle; the lead-in arc came round half a circle without ever
+    heading at it and the plan looped 36 m round it - and the next plan dropped the loop again.
+    The path is joined on the circle further along instead."""
+    sc, snap, p0 = _open_water_under_way(2.0, (3.0, 60.0))
+    st = PlannerSettings.from_dict(sc.planner, **FAST, alpha=0.5)
+    prep = prepare_problem(snap, st, risk)
+    radius = 4.0 / snap.limits.max_lateral_accel_mps2
+    path = np.array([p0, p0 + [4.0, 2.0], p0 + [3.0, 60.0]])      # (4, 2) inside the starboard circle
+    assert not arc_aims(turning_arc(p0, 0.0, path[1], lead_m=2.0, radius_m=radius), path[1], radius)
+    out, direction = with_heading_lead_in(prep, snap, path)
+    assert np.allclose(direction, [0.0, 1.0])
+    length = float(np.sum(np.hypot(*np.diff(out, axis=0).T)))
+    assert length < 62.0                       # no loop (the loop runs about a circle's width out and back)
+    assert float(np.max(out[:, 0])) < p0[0] + 5.0
+    assert np.allclose(out[-1], path[-1])
+    assert K.evaluate_path(prep.rd, prep.cfg, np.ascontiguousarray(out))[0]
+
+
+def arc_aims(arc, aim, r):
+    from asv_autonomy.planning.turning import arc_aims_at
+    return arc_aims_at(arc, aim, r)

@@ -32,7 +32,7 @@ from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSa
                        make_cfg, start_course, under_way)
 from .schedule import schedule_lag_s
 from .settings import PlannerSettings
-from .turning import (ARC_STEP_M, LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M,
+from .turning import (ARC_STEP_M, LEAD_IN_MIN_TURN_RAD, arc_aims_at, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M,
                       braking_distance_m, braking_turn, turn_radius_m, turning_arc)
 from .types import Plan, PlanningError, Trajectory
 
@@ -585,8 +585,14 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
         arc = turning_arc(path[0], course, path[1], lead_m=v * LEAD_IN_S, radius_m=radius)
         cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[1:]]))
         valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
+        # An arc that never comes to head at a first vertex inside its circle loops round it
+        # (a 36 m detour for a vertex 7.5 m off, safety campaign 34's multi-20@0.2, and the
+        # next plan dropped it again): joined on the circle further along first, the loop after.
+        loop = None
         if valid:
-            return sailable(cand), u
+            if arc_aims_at(arc, path[1], radius):
+                return sailable(cand), u
+            loop = cand
         # Too wide at speed: brake along the course first, then come round on the tightest
         # circle at the speed that turns quickest on it.  Without this the path went out with
         # its sharp corner at the start, timed as if the boat turned on the spot at speed -
@@ -599,7 +605,12 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
             cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[1:]]))
             valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
             if valid:
-                return sailable(cand), u
+                if arc_aims_at(arc, path[1], r_turn):
+                    return sailable(cand), u
+                loop = cand if loop is None else loop
+        if loop is not None:
+            joined = _join_on_turning_circle(prep, cfg, path, course, v, radius, r_min, near)
+            return (joined if joined is not None else sailable(loop)), u
         leads = (v * LEAD_IN_S, 0.5 * v * LEAD_IN_S)
     else:
         full = STANDSTILL_LEAD_M * min(1.0, turn / (0.5 * math.pi))
@@ -695,6 +706,8 @@ def _join_on_turning_circle(prep: PreparedProblem, cfg, path: np.ndarray, course
     joined to the rest of ``path``; valid under the planner's checks, or None."""
     for k in range(1, min(len(path), 1 + JOIN_MAX_VERTICES)):
         arc = turning_arc(path[0], course, path[k], lead_m=v * LEAD_IN_S, radius_m=radius)
+        if not arc_aims_at(arc, path[k], radius):
+            continue            # loops round a vertex inside the circle: aim further along
         cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[k:]]))
         if start_corner_too_sharp(cand, r_min, near_m):
             continue

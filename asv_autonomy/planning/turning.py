@@ -93,3 +93,19 @@ def turning_arc(p0: np.ndarray, course_rad: float, aim: np.ndarray, *, lead_m: f
         turned += abs(dphi)
         pts.append(p.copy())
     return np.array(pts)
+
+
+def arc_aims_at(arc: np.ndarray, aim: np.ndarray, radius_m: float) -> bool:
+    """Did :func:`turning_arc` come round to head at ``aim``?  It stops after half a circle when
+    the aim lies inside the circle, and the path then loops round the point: a detour of a
+    circle's width to reach a vertex the rest of the path leaves again at once."""
+    pts = np.asarray(arc, dtype=np.float64).reshape(-1, 2)
+    if len(pts) < 2:
+        return True                 # aimed at after the lead already
+    d = np.asarray(aim, dtype=np.float64) - pts[-1]
+    if math.hypot(*d) < 1e-6:
+        return True
+    c = pts[-1] - pts[-2]           # the last step's chord: half a step short of the heading
+    off = abs(math.atan2(c[0] * d[1] - c[1] * d[0], float(c @ d)))
+    return off <= ARC_AIMED_RAD + 0.5 * ARC_STEP_M / max(float(radius_m), 1e-6) + 1e-6
+
