@@ -32,8 +32,8 @@ from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSa
                        make_cfg, start_course, under_way)
 from .schedule import schedule_lag_s
 from .settings import PlannerSettings
-from .turning import (ARC_STEP_M, LEAD_IN_MIN_TURN_RAD, arc_aims_at, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M,
-                      braking_distance_m, braking_turn, turn_radius_m, turning_arc)
+from .turning import (ARC_STEP_M, LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M,
+                      arc_aims_at, braking_distance_m, braking_turn, turn_radius_m, turning_arc)
 from .types import Plan, PlanningError, Trajectory
 
 log = logging.getLogger(__name__)
