@@ -162,3 +162,23 @@ def test_the_node_keeps_the_followed_path_as_far_ahead_as_its_check_looks():
     assert planner_settings(given)[0].keep_target_horizon_s == 45.0
     with pytest.raises(ValueError):
         PlannerSettings(keep_target_horizon_s=0.0)
+
+
+def test_a_plan_ends_at_the_goal_not_on_the_edge_of_its_circle(risk):
+    """The tree's cheapest goal node lies on the near edge of the goal circle; a mission ending
+    there stops the boat its acceptance radius short, outside the circle, and the kept path
+    ends there again at every replan (campaign 35's multi-20@0.2#3: 66 s 3.5 m from the goal)."""
+    sc, snap = _under_way_north(speed_mps=2.0, goal_north_m=80.0)
+    st = _settings(sc)
+    goal = np.array([snap.goal.east_m, snap.goal.north_m])
+    for seed in (1, 2, 3):
+        p = plan(snap, st, risk, seed=seed)
+        assert np.allclose(p.waypoints_enu_m[-1], goal)
+        assert float(np.hypot(*(p.smoothed_enu_m[-1] - goal))) < 0.05
+    # a followed path that ends on the circle's edge, the boat stopped half a metre short of it
+    edge = goal - [0.0, snap.goal.radius_m - 0.01]
+    stopped = replace(snap.with_ownship(OwnShipState(100.0, edge[1] - 0.5, 0.0, 0.0, None, 0.0)),
+                      reference_path_enu_m=np.array([[100.0, 60.0], edge]))
+    p = plan(stopped, st, risk, seed=1)
+    assert np.allclose(p.waypoints_enu_m[-1], goal)
+    assert p.length_m > snap.goal.radius_m            # on into the circle, not 0.5 m to its edge

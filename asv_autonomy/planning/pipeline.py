@@ -484,6 +484,24 @@ def _valid_turn_back(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
     return best
 
 
+def ending_at_goal(prep: PreparedProblem, path: np.ndarray) -> np.ndarray:
+    """``path`` on to the goal itself where it stops short of it (the tree's cheapest goal node
+    lies on the near edge of the goal circle) and that last leg is valid.  A mission that ends
+    on the circle's edge stops the boat its acceptance radius short of it, outside the circle:
+    the node never sees the goal reached, and every new plan - the followed path, kept - ends
+    at the same point (campaign 35's multi-20@0.2#3 sat 3.5 m from the goal for 66 s)."""
+    goal = np.asarray(prep.problem.goal_enu_m, dtype=np.float64)
+    p = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    if len(p) < 2 or float(np.hypot(*(p[-1] - goal))) < 1e-6:
+        return path
+    # its last vertex moved onto the goal (no sliver of a last leg), else the goal added
+    for cand in (np.vstack([p[:-1], goal]), np.vstack([p, goal])):
+        cand = np.ascontiguousarray(cand)
+        if K.evaluate_path(prep.rd, prep.cfg, cand)[0]:
+            return cand
+    return path
+
+
 # How many vertices beyond the rejoin point a re-joined followed path may aim at instead.
 REJOIN_MAX_VERTICES = 3
 
@@ -984,6 +1002,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         raw_path = path
     elif back is not None:
         path = raw_path = back      # drawn as the boat sails it: not refined (its corners are the circle's)
+    path = ending_at_goal(prep, path)
     raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
     path, start_dir = with_heading_lead_in(prep, snapshot, path)
     try:
@@ -995,6 +1014,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # keep_target_horizon_s; the smoothed curve's exact check may still fail further out
         kept_reference = False
         path, raw_path, j_ref = tree
+        path = ending_at_goal(prep, path)
         raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
         path, start_dir = with_heading_lead_in(prep, snapshot, path)
         curve, traj, j_timed = _smooth_and_time(prep, snapshot, settings, path, start_dir)
