@@ -141,7 +141,7 @@ def test_a_search_that_fails_escapes_only_when_asked(risk, monkeypatch):
         raise PlanningError("no_solution", "no valid path to the goal (boxed in for this test)")
 
     monkeypatch.setattr(pipeline, "_plan_at_speed", boxed_in)
-    assert PlannerSettings().escape_manoeuvre is False          # off by default (safety campaign 33)
+    assert PlannerSettings().escape_manoeuvre is True           # on by default (safety campaign 35)
     with pytest.raises(PlanningError) as exc:
         plan(snap, PlannerSettings(escape_manoeuvre=False), risk, seed=0)
     assert exc.value.code == "no_solution"

@@ -136,15 +136,13 @@ class PlannerSettings:
     # margin.  It ends short of the goal, at rest (Plan.extra "escape"); the node plans for the
     # goal again from there.  Safety campaign 30's turning-24: a target turned across the bow
     # 20 m ahead, no path to the goal kept its berth, and the boat held 12 m short of the
-    # target's track (4 m into its domain), where turning back to port at speed kept 10-13 m.  Safety campaign 31 (three hard encounters
-    # five times each, side by side) had 4 violations in 30 runs with it against 7 (turning-24:
-    # 1 in 10 against 4), no hull contact against 1; campaign 32 (the 75 hard encounters at
-    # alpha 0.5) none, and the 8 runs it fired in kept a median 12.6 m of domain against 8.1 m
-    # in campaign 28's control.  Off by default all the same: in campaign 33 (alpha 0.2) one
-    # boat never moved on after its escape (turning-24@0.2: it crawled on at 0.14 m/s for 180 s
-    # while the node followed plans to the goal: each plan drew the standstill lead-in 2.5 m
-    # ahead of the crawling boat again, docs/bench_safety.md) - not fixed yet.  It costs time too.
-    escape_manoeuvre: bool = False
+    # target's track (4 m into its domain), where turning back to port at speed kept 10-13 m.
+    # On by default since safety campaign 35 (three hard encounters five times each at both
+    # alphas, side by side): no violation in 30 runs with it against 6 (and 1 hull contact,
+    # 1 run that never arrived) without; turning-24 0 in 10 against 6.  It costs time (median
+    # time overhead 80-101 % against 48-60 % there).  Campaign 33's stuck run after an escape
+    # (the standstill lead-in redrawn ahead of the crawling boat) is fixed (reference_lead_enu_m).
+    escape_manoeuvre: bool = True
     escape_hold_s: float = 30.0
     # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
     # path replaces it only if its cost is lower by more than this fraction.  0 turns it off.
