@@ -153,7 +153,7 @@ def test_a_search_that_fails_escapes_only_when_asked(risk, monkeypatch):
     tries.clear()                               # ... and without a ladder configured at all
     assert plan(snap, PlannerSettings(escape_manoeuvre=True, speed_fractions=()), risk, seed=0).fallbacks == ("escape",)
     with pytest.raises(PlanningError):
-        plan(snap, PlannerSettings(speed_fractions=()), risk, seed=0)
+        plan(snap, PlannerSettings(escape_manoeuvre=False, speed_fractions=()), risk, seed=0)
     assert len(tries) == 2
     # where stopping keeps clear there is no escape: the ladder is tried and the search fails
     tries.clear()
