@@ -627,8 +627,9 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
                     return sailable(cand), u
                 loop = cand if loop is None else loop
         if loop is not None:
+            # (sailable(loop) would only try this same join again)
             joined = _join_on_turning_circle(prep, cfg, path, course, v, radius, r_min, near)
-            return (joined if joined is not None else sailable(loop)), u
+            return (joined if joined is not None else loop), u
         leads = (v * LEAD_IN_S, 0.5 * v * LEAD_IN_S)
     else:
         full = STANDSTILL_LEAD_M * min(1.0, turn / (0.5 * math.pi))
@@ -1002,11 +1003,14 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         raw_path = path
     elif back is not None:
         path = raw_path = back      # drawn as the boat sails it: not refined (its corners are the circle's)
-    path = ending_at_goal(prep, path)
-    raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
-    path, start_dir = with_heading_lead_in(prep, snapshot, path)
+
+    def sailed(path):
+        """(path, curve, trajectory, timed J): on to the goal, with the lead-in, smoothed, timed."""
+        path, start_dir = with_heading_lead_in(prep, snapshot, ending_at_goal(prep, path))
+        return (path, *_smooth_and_time(prep, snapshot, settings, path, start_dir))
+
     try:
-        curve, traj, j_timed = _smooth_and_time(prep, snapshot, settings, path, start_dir)
+        path, curve, traj, j_timed = sailed(path)
     except PlanningError:
         if not (kept_reference and tree is not None):
             raise
@@ -1014,10 +1018,8 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # keep_target_horizon_s; the smoothed curve's exact check may still fail further out
         kept_reference = False
         path, raw_path, j_ref = tree
-        path = ending_at_goal(prep, path)
-        raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
-        path, start_dir = with_heading_lead_in(prep, snapshot, path)
-        curve, traj, j_timed = _smooth_and_time(prep, snapshot, settings, path, start_dir)
+        path, curve, traj, j_timed = sailed(path)
+    raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
     schedule_passes = 0
     if snapshot.targets and settings.schedule_passes > 0:
         # The tree assumed a constant-cruise schedule; the timed trajectory accelerates and slows in
