@@ -13,14 +13,21 @@ from asv_autonomy.world.track_store import TrackStore, TrackStoreConfig
 EAST = math.pi / 2
 
 
-def test_ais_and_radar_fuse_within_gate_and_keep_newest_kinematics():
-    s = TrackStore(TrackStoreConfig(gate_m=30, gate_speed_mps=2))
+@pytest.mark.parametrize("filtered", [False, True])
+def test_ais_and_radar_fuse_within_gate(filtered):
+    s = TrackStore(TrackStoreConfig(gate_m=30, gate_speed_mps=2, filter=filtered))
     assert s.update_ais(257000001, 100, 0, 3.0, EAST, 0.0, length_m=40, beam_m=8) == "new"
     assert s.update_radar("r1", 110, 5, 3.2, EAST, 1.0) == "new"
     assert s.association() == {"r1": 257000001}
     (t,) = s.targets(1.0)
     assert t.track_id == "ais:257000001" and t.source == "fused"
-    assert t.east_m == 110 and t.stamp_s == 1.0          # radar is newer
+    assert t.stamp_s == 1.0                               # as of the newer report (radar)
+    if filtered:
+        # between the AIS report carried to t = 1 s (103, 0) and the radar plot (110, 5), nearer
+        # the radar's (1 m against AIS's 2 m, grown by its velocity noise over the second)
+        assert 106.5 < t.east_m < 110 and 2.5 < t.north_m < 5
+    else:
+        assert (t.east_m, t.north_m) == (110, 5)          # the newer kinematics win
     assert t.length_m == 40                               # identity/hull from AIS
     # far radar track stays a separate target
     s.update_radar("r2", 400, 400, 1.0, 0.0, 1.0)

@@ -52,6 +52,16 @@ class IngestConfig:
     log_window_s: float = 10.0         # one log line per rejection reason per window
     # extra berth (m) kept from a target that turned recently (TrackStoreConfig; 0 = off)
     manoeuvre_berth_m: float = 3.0
+    # Kalman filtering of each target's AIS and radar reports, with the sensors' 1-sigma noise
+    # (TrackStoreConfig); false: the newest report of either sensor wins
+    track_filter: bool = True
+    ais_position_sigma_m: float = 2.0
+    ais_speed_sigma_mps: float = 0.1
+    ais_course_sigma_deg: float = 2.0
+    radar_position_sigma_m: float = 1.0
+    radar_speed_sigma_mps: float = 0.1
+    radar_course_sigma_deg: float = 2.0
+    target_accel_sigma_mps2: float = 0.2
 
     def decode_limits(self) -> DecodeLimits:
         return DecodeLimits(self.max_payload_bytes, self.max_speed_mps, self.max_future_s, self.max_age_s)
@@ -59,7 +69,14 @@ class IngestConfig:
     def track_store(self) -> TrackStoreConfig:
         return TrackStoreConfig(ais_timeout_s=self.ais_timeout_s, radar_timeout_s=self.radar_timeout_s,
                                 gate_m=self.gate_m, gate_speed_mps=self.gate_speed_mps,
-                                manoeuvre_berth_m=self.manoeuvre_berth_m)
+                                manoeuvre_berth_m=self.manoeuvre_berth_m, filter=self.track_filter,
+                                ais_position_sigma_m=self.ais_position_sigma_m,
+                                ais_speed_sigma_mps=self.ais_speed_sigma_mps,
+                                ais_course_sigma_deg=self.ais_course_sigma_deg,
+                                radar_position_sigma_m=self.radar_position_sigma_m,
+                                radar_speed_sigma_mps=self.radar_speed_sigma_mps,
+                                radar_course_sigma_deg=self.radar_course_sigma_deg,
+                                target_accel_sigma_mps2=self.target_accel_sigma_mps2)
 
 
 @dataclass(frozen=True)
@@ -265,7 +282,7 @@ def _parse(data: dict, label: str) -> NodeConfig:
     if ing.max_payload_bytes < 256:
         _fail("ingest.max_payload_bytes", f"expected >= 256, got {ing.max_payload_bytes}")
     for f in fields(IngestConfig):
-        if f.name != "max_payload_bytes":
+        if f.name not in ("max_payload_bytes", "track_filter"):
             _positive(f"ingest.{f.name}", getattr(ing, f.name), allow_zero=f.name == "manoeuvre_berth_m")
 
     goal = _section(GoalConfig, data.get("goal"), "goal")

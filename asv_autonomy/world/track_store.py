@@ -8,6 +8,13 @@ every call takes the time (plan clock, seconds) from the caller.
 Ids of the fused targets handed to the planner: ``ais:<mmsi>`` for AIS targets
 (fused with an associated radar track, if any) and ``radar:<track_id>`` for
 radar tracks not associated with an AIS target.
+
+Kinematics: by default every target's reports - its AIS reports and those of the radar
+track associated with it - go through a constant-velocity Kalman filter
+(:mod:`.track_filter`) with each sensor's noise, and the planner gets the filter's
+estimate.  With ``filter = False`` the newest report of either sensor wins (as before
+safety campaign 37).  Association, expiry and manoeuvre detection use the reports as they
+came.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 
 from .snapshot import OwnShipState
+from .track_filter import CvFilter, SensorNoise
 from .tracks import TargetState, cpa
 
 
@@ -40,6 +48,28 @@ class TrackStoreConfig:
     manoeuvre_course_change_deg: float = 30.0
     manoeuvre_min_speed_mps: float = 0.5
     manoeuvre_berth_m: float = 3.0
+    # Kalman filtering of each target's reports (see the module docstring).  The sensors'
+    # 1-sigma noise: set them to your sensors' figures.  AIS: the GNSS fix of a ship's antenna,
+    # which is not its hull's centre; radar: a tracker's plot (the simulator's radar is 1 m,
+    # 0.1 m/s, 2 deg).  target_accel_sigma_mps2: how hard targets change their velocity between
+    # reports (a sharp turn restarts the filter instead).
+    filter: bool = True
+    ais_position_sigma_m: float = 2.0
+    ais_speed_sigma_mps: float = 0.1
+    ais_course_sigma_deg: float = 2.0
+    radar_position_sigma_m: float = 1.0
+    radar_speed_sigma_mps: float = 0.1
+    radar_course_sigma_deg: float = 2.0
+    target_accel_sigma_mps2: float = 0.2
+
+    @property
+    def ais_noise(self) -> SensorNoise:
+        return SensorNoise(self.ais_position_sigma_m, self.ais_speed_sigma_mps, math.radians(self.ais_course_sigma_deg))
+
+    @property
+    def radar_noise(self) -> SensorNoise:
+        return SensorNoise(self.radar_position_sigma_m, self.radar_speed_sigma_mps,
+                           math.radians(self.radar_course_sigma_deg))
 
     def __post_init__(self):
         for name in ("ais_timeout_s", "radar_timeout_s", "gate_m", "gate_speed_mps", "default_length_m",
@@ -51,6 +81,11 @@ class TrackStoreConfig:
             raise ValueError(f"release_factor: expected >= 1, got {self.release_factor!r}")
         if self.max_tracks < 1:
             raise ValueError(f"max_tracks: expected >= 1, got {self.max_tracks!r}")
+        for name in ("ais_position_sigma_m", "ais_speed_sigma_mps", "ais_course_sigma_deg", "radar_position_sigma_m",
+                     "radar_speed_sigma_mps", "radar_course_sigma_deg", "target_accel_sigma_mps2"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a number > 0, got {v!r}")
         for name in ("manoeuvre_window_s", "manoeuvre_course_change_deg", "manoeuvre_min_speed_mps",
                      "manoeuvre_berth_m"):
             v = getattr(self, name)
@@ -66,8 +101,11 @@ COURSE_HISTORY_MAX = 64
 @dataclass
 class _Track:
     key: str                 # "ais:<mmsi>" or "radar:<id>"
-    state: TargetState
+    state: TargetState       # the newest report as it came
     updates: int = 1
+    # the estimate from every report of this target (an AIS target's: its own and its radar
+    # track's while associated); None with TrackStoreConfig.filter off
+    kf: CvFilter | None = None
     # (stamp_s, course_rad) of recent updates made under way
     courses: deque = field(default_factory=lambda: deque(maxlen=COURSE_HISTORY_MAX))
     # largest course change between the latest of them and any other; kept at update time
@@ -134,10 +172,12 @@ class TrackStore:
             if old is None:
                 self._ais[mmsi] = tr = _Track(f"ais:{mmsi}", st)
                 tr.record(st, self.config)
+                self._filter(tr, st, self.config.ais_noise)
                 self._associate_ais(mmsi)
                 self.structure_version += 1
                 return "new"
             old.update(st, self.config)
+            self._filter(old, st, self.config.ais_noise)
             return "update"
 
     def update_ais_static(self, mmsi: int, *, length_m: float | None = None, beam_m: float | None = None,
@@ -167,11 +207,16 @@ class TrackStore:
                 tr.record(st, self.config)
                 event = "new"
             else:
+                tr = old
                 old.update(st, self.config)
                 event = "update"
+            self._filter(tr, st, self.config.radar_noise)
             was = self._radar_to_mmsi.get(track_id)
             self._associate_radar(track_id)
             now = self._radar_to_mmsi.get(track_id)
+            if now is not None:
+                # the AIS target's estimate takes its radar track's reports too
+                self._filter(self._ais[now], st, self.config.radar_noise)
             if event == "new" and now is None:
                 self.structure_version += 1          # a new, separate target
             elif event == "update" and was != now:
@@ -211,14 +256,14 @@ class TrackStore:
             for mmsi, t in self._ais.items():
                 if now_s is not None and now_s - t.state.stamp_s > c.ais_timeout_s:
                     continue
-                st = t.state
+                st = _estimate(t)
                 turned = t.course_change_rad
                 rid = self._mmsi_to_radar.get(mmsi)
                 if rid is not None:
                     rt = self._radar[rid]
                     r = rt.state
                     fresh = now_s is None or now_s - r.stamp_s <= c.radar_timeout_s
-                    if fresh and r.stamp_s > st.stamp_s:
+                    if fresh and t.kf is None and r.stamp_s > st.stamp_s:
                         # the newer kinematics win; identity and hull size come from AIS
                         st = replace(st, east_m=r.east_m, north_m=r.north_m, speed_mps=r.speed_mps,
                                      course_rad=r.course_rad, stamp_s=r.stamp_s)
@@ -231,7 +276,7 @@ class TrackStore:
                     continue
                 if now_s is not None and now_s - t.state.stamp_s > c.radar_timeout_s:
                     continue
-                out.append(self._with_berth(t.state, t.course_change_rad))
+                out.append(self._with_berth(_estimate(t), t.course_change_rad))
         out.sort(key=lambda s: s.track_id)
         return tuple(out)
 
@@ -264,6 +309,15 @@ class TrackStore:
             return len(self._ais) + len(self._radar) - len(self._radar_to_mmsi)
 
     # ------------------------------------------------------------------ internals (lock held)
+    def _filter(self, tr: _Track, report: TargetState, noise: SensorNoise) -> None:
+        if not self.config.filter:
+            return
+        if tr.kf is None:
+            tr.kf = CvFilter.from_report(report.east_m, report.north_m, report.speed_mps, report.course_rad,
+                                         report.stamp_s, noise, self.config.target_accel_sigma_mps2)
+        else:
+            tr.kf.update(report.east_m, report.north_m, report.speed_mps, report.course_rad, report.stamp_s, noise)
+
     def _with_berth(self, st: TargetState, course_change_rad: float) -> TargetState:
         c = self.config
         if c.manoeuvre_berth_m > 0 and course_change_rad > math.radians(c.manoeuvre_course_change_deg):
@@ -331,3 +385,12 @@ class TrackStore:
         if best is not None:
             self._radar_to_mmsi[best] = mmsi
             self._mmsi_to_radar[mmsi] = best
+
+
+def _estimate(tr: _Track) -> TargetState:
+    """The track's state with the filter's kinematics (its newest report without a filter)."""
+    kf = tr.kf
+    if kf is None:
+        return tr.state
+    return replace(tr.state, east_m=kf.x[0], north_m=kf.x[1], speed_mps=kf.speed_mps, course_rad=kf.course_rad,
+                   stamp_s=kf.t_s)
