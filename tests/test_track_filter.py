@@ -67,6 +67,7 @@ def test_a_sharp_turn_restarts_the_filter_from_the_new_report():
     assert kf.update(2.0, 40.0, 2.0, math.pi / 2, 20.0, RADAR) == "reset"
     assert kf.course_rad == pytest.approx(math.pi / 2, abs=1e-9)
     assert (kf.x[0], kf.x[1]) == (2.0, 40.0) and kf.resets == 1
+    assert kf.P[0, 0] == RADAR.position_m ** 2                          # and its uncertainty
 
 
 def test_a_report_older_than_the_filter_is_moved_to_its_time_or_left_out():
@@ -77,7 +78,7 @@ def test_a_report_older_than_the_filter_is_moved_to_its_time_or_left_out():
     assert kf.t_s == 10.0 and 0.3 < kf.x[1] < 1.0
     before = list(kf.x)
     assert kf.update(50.0, 50.0, 2.0, 0.0, 10.0 - MAX_LAG_S - 0.1, RADAR) == "late"
-    assert kf.x == before
+    assert list(kf.x) == before
 
 
 def test_the_store_hands_the_planner_filtered_kinematics():
@@ -109,6 +110,7 @@ def test_an_ais_target_filters_its_radar_track_too_and_a_released_radar_track_ke
     assert s.association() == {}
     by_id = {x.track_id: x for x in s.targets(6.0)}
     assert by_id["radar:r"].east_m == pytest.approx(60.0)                          # restarted there
+    assert all(type(x.east_m) is float and type(x.speed_mps) is float for x in by_id.values())
     assert by_id["ais:7"].east_m < 0.5
 
 

@@ -1,4 +1,4 @@
-"""Constant-velocity Kalman filter for one target track (pure; plain floats, no numpy).
+"""Constant-velocity Kalman filter for one target track (pure).
 
 Why: a radar plot is about a metre off (1 sigma) and an AIS report comes every 2-10 s, so
 "the newest report wins" hands the planner a target that jumps by a metre or two between
@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 # chi-square, 4 degrees of freedom, 99.9 %: a consistent report exceeds it once in 1000
 RESET_NIS = 18.47
 # reports older than the filter by more than this are left out (not reordered)
@@ -39,7 +41,7 @@ class SensorNoise:
     speed_mps: float
     course_rad: float
 
-    def covariance(self, speed_mps: float, course_rad: float) -> list[list[float]]:
+    def covariance(self, speed_mps: float, course_rad: float) -> np.ndarray:
         """4x4 measurement covariance of a report with this speed and course."""
         p2 = self.position_m * self.position_m
         s_al = self.speed_mps
@@ -50,32 +52,10 @@ class SensorNoise:
         vee = a2 * u[0] * u[0] + c2 * w[0] * w[0]
         vnn = a2 * u[1] * u[1] + c2 * w[1] * w[1]
         ven = a2 * u[0] * u[1] + c2 * w[0] * w[1]
-        return [[p2, 0.0, 0.0, 0.0], [0.0, p2, 0.0, 0.0], [0.0, 0.0, vee, ven], [0.0, 0.0, ven, vnn]]
+        return np.array([[p2, 0.0, 0.0, 0.0], [0.0, p2, 0.0, 0.0], [0.0, 0.0, vee, ven], [0.0, 0.0, ven, vnn]])
 
 
-def _inv4(m):
-    """Inverse of a symmetric positive-definite 4x4 (Gauss-Jordan; None if singular)."""
-    a = [row[:] + [1.0 if i == j else 0.0 for j in range(4)] for i, row in enumerate(m)]
-    for c in range(4):
-        p = max(range(c, 4), key=lambda r: abs(a[r][c]))
-        if abs(a[p][c]) < 1e-12:
-            return None
-        a[c], a[p] = a[p], a[c]
-        inv = 1.0 / a[c][c]
-        a[c] = [x * inv for x in a[c]]
-        for r in range(4):
-            if r != c and a[r][c] != 0.0:
-                f = a[r][c]
-                a[r] = [x - f * y for x, y in zip(a[r], a[c])]
-    return [row[4:] for row in a]
-
-
-def _mul(a, b):
-    return [[sum(a[i][k] * b[k][j] for k in range(4)) for j in range(4)] for i in range(4)]
-
-
-def _t(a):
-    return [list(r) for r in zip(*a)]
+_I4 = np.eye(4)
 
 
 class CvFilter:
@@ -84,8 +64,8 @@ class CvFilter:
     __slots__ = ("x", "P", "t_s", "accel_sigma_mps2", "resets", "updates")
 
     def __init__(self, z, R, t_s: float, accel_sigma_mps2: float):
-        self.x = list(map(float, z))
-        self.P = [r[:] for r in R]
+        self.x = np.array(z, dtype=float)
+        self.P = np.array(R, dtype=float)
         self.t_s = float(t_s)
         self.accel_sigma_mps2 = float(accel_sigma_mps2)
         self.resets = 0
@@ -99,70 +79,70 @@ class CvFilter:
     # ------------------------------------------------------------------ estimate
     @property
     def speed_mps(self) -> float:
-        return math.hypot(self.x[2], self.x[3])
+        return float(math.hypot(self.x[2], self.x[3]))
 
     @property
     def course_rad(self) -> float:
-        return math.atan2(self.x[2], self.x[3]) % (2.0 * math.pi)
+        return float(math.atan2(self.x[2], self.x[3]) % (2.0 * math.pi))
 
     @property
     def position_sigma_m(self) -> float:
         """RMS of the position's two standard deviations (m)."""
-        return math.sqrt(max(0.0, 0.5 * (self.P[0][0] + self.P[1][1])))
+        return math.sqrt(max(0.0, 0.5 * (self.P[0, 0] + self.P[1, 1])))
 
     # ------------------------------------------------------------------ steps
     def _predict(self, dt: float) -> None:
-        x, P = self.x, self.P
-        self.x = [x[0] + x[2] * dt, x[1] + x[3] * dt, x[2], x[3]]
-        F = [[1.0, 0.0, dt, 0.0], [0.0, 1.0, 0.0, dt], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
-        P = _mul(_mul(F, P), _t(F))
+        F = np.array([[1.0, 0.0, dt, 0.0], [0.0, 1.0, 0.0, dt], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+        self.x = F @ self.x
+        P = F @ self.P @ F.T
         q = self.accel_sigma_mps2 ** 2
         # piecewise-constant acceleration over dt: G = [dt^2/2, dt] per axis
         qpp, qpv, qvv = q * dt ** 4 / 4.0, q * dt ** 3 / 2.0, q * dt * dt
-        for i in (0, 1):
-            P[i][i] += qpp
-            P[i][i + 2] += qpv
-            P[i + 2][i] += qpv
-            P[i + 2][i + 2] += qvv
+        P[0, 0] += qpp
+        P[1, 1] += qpp
+        P[0, 2] += qpv
+        P[2, 0] += qpv
+        P[1, 3] += qpv
+        P[3, 1] += qpv
+        P[2, 2] += qvv
+        P[3, 3] += qvv
         self.P = P
 
     def update(self, east_m, north_m, speed_mps, course_rad, t_s, noise: SensorNoise) -> str:
         """Take one report: "update", "reset" (restarted from it) or "late" (left out)."""
-        z = _state(east_m, north_m, speed_mps, course_rad)
+        z = np.array(_state(east_m, north_m, speed_mps, course_rad))
         R = noise.covariance(speed_mps, course_rad)
         dt = float(t_s) - self.t_s
         if dt < 0.0:
             lag = -dt
             if lag > MAX_LAG_S:
                 return "late"
-            # move the report along its own velocity to the filter's time; its position
-            # noise grows by the velocity noise over the move
-            z = [z[0] + z[2] * lag, z[1] + z[3] * lag, z[2], z[3]]
-            for i in (0, 1):
-                for j in (0, 1):
-                    R[i][j] += lag * lag * R[i + 2][j + 2]
-                R[i][i + 2] = R[i + 2][i] = lag * R[i + 2][i + 2]
-            R[0][3] = R[3][0] = lag * R[2][3]
-            R[1][2] = R[2][1] = lag * R[3][2]
+            # move the report along its own velocity to the filter's time: z' = G z with
+            # G = [[I, lag I], [0, I]], so its noise is G R G^T
+            G = np.array([[1.0, 0.0, lag, 0.0], [0.0, 1.0, 0.0, lag], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+            z = G @ z
+            R = G @ R @ G.T
         elif dt > 0.0:
             self._predict(dt)
             self.t_s = float(t_s)
-        y = [zi - xi for zi, xi in zip(z, self.x)]
-        S = [[self.P[i][j] + R[i][j] for j in range(4)] for i in range(4)]
-        Si = _inv4(S)
-        nis = math.inf if Si is None else sum(y[i] * Si[i][j] * y[j] for i in range(4) for j in range(4))
+        y = z - self.x
+        S = self.P + R
         self.updates += 1
+        try:
+            Si = np.linalg.inv(S)
+            nis = float(y @ Si @ y)
+        except np.linalg.LinAlgError:
+            nis = math.inf
         if not nis <= RESET_NIS:
-            self.x, self.P = z, [r[:] for r in R]
+            self.x, self.P = z, R
             self.resets += 1
             return "reset"
-        K = _mul(self.P, Si)
-        self.x = [xi + sum(K[i][j] * y[j] for j in range(4)) for i, xi in enumerate(self.x)]
+        K = self.P @ Si
+        self.x = self.x + K @ y
         # Joseph form: stays symmetric and positive-definite with float rounding
-        IK = [[(1.0 if i == j else 0.0) - K[i][j] for j in range(4)] for i in range(4)]
-        P = _mul(_mul(IK, self.P), _t(IK))
-        KRK = _mul(_mul(K, R), _t(K))
-        self.P = [[0.5 * (P[i][j] + P[j][i]) + 0.5 * (KRK[i][j] + KRK[j][i]) for j in range(4)] for i in range(4)]
+        IK = _I4 - K
+        P = IK @ self.P @ IK.T + K @ R @ K.T
+        self.P = 0.5 * (P + P.T)
         return "update"
 
 

@@ -392,5 +392,5 @@ def _estimate(tr: _Track) -> TargetState:
     kf = tr.kf
     if kf is None:
         return tr.state
-    return replace(tr.state, east_m=kf.x[0], north_m=kf.x[1], speed_mps=kf.speed_mps, course_rad=kf.course_rad,
+    return replace(tr.state, east_m=float(kf.x[0]), north_m=float(kf.x[1]), speed_mps=kf.speed_mps, course_rad=kf.course_rad,
                    stamp_s=kf.t_s)
