@@ -148,34 +148,39 @@ def test_a_campaign_with_planner_overrides_runs_reproduces_and_resumes_with_them
     assert bench_safety.main(args) == 2 and not (tmp_path / "x").exists()
 
 
-def test_a_campaign_with_replan_overrides_passes_them_to_each_run_and_its_reproducer(tmp_path, monkeypatch):
-    """--set replan.KEY=VALUE (the node's, not the scenario's) reaches every run's node config and
-    a failing run's reproducing command; a campaign of one replan setting is not resumed with another."""
+def test_a_campaign_with_node_overrides_passes_them_to_each_run_and_its_reproducer(tmp_path, monkeypatch):
+    """--set replan.KEY=VALUE / ingest.KEY=VALUE (the node's, not the scenario's) reach every run's
+    node config and a failing run's reproducing command; a campaign of one such setting is not
+    resumed with another."""
     from asv_autonomy.node import demo
     from asv_autonomy.scenario import load_scenario
     seen = []
 
     def fake_run_demo(args, out=None):
         sc = load_scenario(args.scenario)
-        seen.append(demo._node_config(args, sc, 7447, "tcp:127.0.0.1:5760").replan)
+        seen.append(demo._node_config(args, sc, 7447, "tcp:127.0.0.1:5760"))
         raise RuntimeError("stop after reading the node's config")
     monkeypatch.setattr(demo, "run_demo", fake_run_demo)
-    task = bench_safety.tasks_for(1, [0.5], 0, enc.TEMPLATES, 8.0, 240.0, replan={"executor": "process"})[0]
+    node = {"replan": {"executor": "process"}, "ingest": {"track_filter": False}}
+    task = bench_safety.tasks_for(1, [0.5], 0, enc.TEMPLATES, 8.0, 240.0, node=node)[0]
     rec = bench_safety.run_one(task)
-    assert rec["error"] and seen[0].executor == "process"
+    assert rec["error"] and seen[0].replan.executor == "process" and seen[0].ingest.track_filter is False
+    assert seen[0].ingest.ownship_timeout_s > 0                 # the demo's own ingest settings kept
     assert bench_safety.run_one(bench_safety.tasks_for(1, [0.5], 0, enc.TEMPLATES, 8.0, 240.0)[0])["error"]
-    assert seen[1].executor == "thread"                        # the default without it
+    assert seen[1].replan.executor == "thread" and seen[1].ingest.track_filter is True   # the defaults
     first = bench_safety.tasks_for(2, [0.5], 0, enc.TEMPLATES, 8.0, 240.0)[0]
     bench_safety.run_campaign(2, [0.5], out_dir=tmp_path, progress=False, runner=_fake_runner({first["key"]}),
-                              replan={"executor": "process"})
+                              node=node)
     text = (tmp_path / "failures" / f"{first['encounter']}-a0.5.toml").read_text()
-    assert '--set replan.executor="process"' in text
-    with pytest.raises(ValueError, match="replan overrides"):
-        bench_safety.run_campaign(2, [0.5], out_dir=tmp_path, progress=False, runner=_fake_runner(set()))
-    # a bad replan value or section stops the command before any run
+    assert '--set replan.executor="process" --set ingest.track_filter=false' in text
+    for section in ("replan", "ingest"):
+        with pytest.raises(ValueError, match=f"{section} overrides"):
+            bench_safety.run_campaign(2, [0.5], out_dir=tmp_path, progress=False, runner=_fake_runner(set()),
+                                      node={s: v for s, v in node.items() if s != section})
+    # a bad replan / ingest value or section stops the command before any run
     p = argparse.ArgumentParser()
     bench_safety.configure_parser(p)
-    for bad in ("replan.executor=gpu", "replan.no_such=1", "mavlink.url=x"):
+    for bad in ("replan.executor=gpu", "replan.no_such=1", "ingest.radar_position_sigma_m=0", "mavlink.url=x"):
         args = p.parse_args(["-n", "1", "--out", str(tmp_path / "x"), "--set", bad])
         assert bench_safety.main(args) == 2 and not (tmp_path / "x").exists()
 
@@ -209,9 +214,10 @@ def test_demo_set_changes_the_nodes_planner_and_replan_settings():
     p = argparse.ArgumentParser()
     demo.configure_parser(p)
     args = p.parse_args(["harbour", "--set", "replan.executor=process", "--set", "planner.deadline_s=0.75",
-                         "--set", "replan.max_result_age_s=9"])
+                         "--set", "replan.max_result_age_s=9", "--set", "ingest.radar_position_sigma_m=3"])
     cfg = demo._node_config(args, load_scenario("harbour"), 7447, "tcp:127.0.0.1:5760")
     assert cfg.replan.executor == "process" and cfg.replan.max_result_age_s == 9
+    assert cfg.ingest.track_store().radar_position_sigma_m == 3.0
     assert cfg.planner["deadline_s"] == 0.75
     args = p.parse_args(["harbour", "--set", "replan.executor=gpu"])
     with pytest.raises(ValueError, match="replan.executor"):

@@ -74,8 +74,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                         "replay or plot it with `asv-autonomy plot FILE.jsonl.gz --sim-at T`, re-plan a moment "
                         "of it with `asv-autonomy plan FILE.jsonl.gz --at T`)")
     p.add_argument("--set", action="append", default=[], dest="planner_set", metavar="SECTION.KEY=VALUE",
-                   help="change one of the node's planner or replan settings in every run (repeatable; "
-                        "VALUE as in TOML), e.g. --set planner.deadline_s=0.75 or --set replan.executor=process: "
+                   help="change one of the node's planner, replan or ingest settings in every run (repeatable; "
+                        "VALUE as in TOML), e.g. --set planner.deadline_s=0.75, --set replan.executor=process or "
+                        "--set ingest.track_filter=false: "
                         "an A/B pair is two campaigns side by side, with and without it, in two --out directories")
     p.add_argument("--no-progress", action="store_true")
 
@@ -91,7 +92,16 @@ def set_args(section: str, overrides: dict | None) -> list[str]:
     return [a for k, v in (overrides or {}).items() for a in ("--set", f"{section}.{k}={json.dumps(v)}")]
 
 
-def campaign_command(args, alphas, templates, planner: dict | None = None, replan: dict | None = None) -> str:
+# the node's config sections a campaign may change besides [planner] (which is the scenario's)
+NODE_SECTIONS = ("replan", "ingest")
+
+
+def node_set_args(node: dict | None) -> list[str]:
+    """``--set`` arguments of the node's overrides by section ({"replan": {...}, "ingest": {...}})."""
+    return [a for section in NODE_SECTIONS for a in set_args(section, (node or {}).get(section))]
+
+
+def campaign_command(args, alphas, templates, planner: dict | None = None, node: dict | None = None) -> str:
     """The command line that runs this campaign again: every argument that changes which runs
     are made or how (not --out, --doc, progress or recording), so a table says what it measured."""
     parts = [f"asv-autonomy bench safety -n {args.encounters}",
@@ -110,17 +120,17 @@ def campaign_command(args, alphas, templates, planner: dict | None = None, repla
     if getattr(args, "repeat", 1) != 1:
         parts.append(f"--repeat {args.repeat}")
     parts.append(f"--jobs {args.jobs}")
-    return " ".join(parts + set_args("planner", planner) + set_args("replan", replan))
+    return " ".join(parts + set_args("planner", planner) + node_set_args(node))
 
 
 def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, timeout_s: float,
-               record_path: str | None = None, log_path: str | None = None, replan: dict | None = None):
+               record_path: str | None = None, log_path: str | None = None, node: dict | None = None):
     from ..node import demo
     p = argparse.ArgumentParser()
     demo.configure_parser(p)
     extra = ["--record", record_path] if record_path else []
     extra += ["--node-log", log_path] if log_path else []
-    extra += set_args("replan", replan)
+    extra += node_set_args(node)
     return p.parse_args([scenario_path, "--alpha", repr(float(alpha)), "--seed", str(seed), "--speedup",
                          repr(float(speedup)), "--timeout-s", repr(float(timeout_s)), "--no-monitor", "--headless",
                          *extra])
@@ -236,7 +246,7 @@ def run_one(task: dict) -> dict:
             path = enc.write_scenario(sc, Path(td) / f"{task['encounter']}.toml")
             args = _demo_args(str(path), task["alpha"], task.get("run_seed", task["seed"]), task["speedup"], task["timeout_s"],
                               str(recording) if recording else None, str(node_log) if node_log else None,
-                              task.get("replan"))
+                              task.get("node"))
             for attempt in range(START_ATTEMPTS):
                 try:
                     report = demo.run_demo(args, out=io.StringIO())
@@ -295,10 +305,10 @@ def with_planner(scenario: dict, overrides: dict | None) -> dict:
 
 
 def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None = None,
-                  replan: dict | None = None) -> Path:
+                  node: dict | None = None) -> Path:
     """The failing run's scenario, with its alpha and the campaign's planner overrides, as a
-    reproducible TOML file (replan overrides, which are the node's and not the scenario's, in the
-    reproducing command)."""
+    reproducible TOML file (the node's replan / ingest overrides, which are not the scenario's, in
+    the reproducing command)."""
     sc = with_planner(enc.make_encounter(rec["template"], rec["seed"]), planner)
     sc["planner"] = {**sc.get("planner", {}), "alpha": float(rec["alpha"])}
     why = ("error: " + rec["error"]) if rec.get("error") else ", ".join(
@@ -309,7 +319,7 @@ def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None
     name = failure_stem(rec) + ".toml"
     comment = (f"Failing run of `asv-autonomy bench safety`: {rec['key']}: {why}\n"
                f"reproduce: asv-autonomy demo FILE --alpha {rec['alpha']:g} --seed {rec.get('run_seed', rec['seed'])} --speedup {speedup:g}"
-               f"{''.join(' ' + a for a in set_args('replan', replan))}\n"
+               f"{''.join(' ' + a for a in node_set_args(node))}\n"
                f"offline:   asv-autonomy plan FILE")
     if planner:
         comment += "\nthe campaign changed planner settings (in [planner] below): " + ", ".join(
@@ -513,7 +523,7 @@ RUN_SEED_STRIDE = 100_000
 
 
 def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: float,
-              planner: dict | None = None, replan: dict | None = None, *, only=(), repeat: int = 1) -> list[dict]:
+              planner: dict | None = None, node: dict | None = None, *, only=(), repeat: int = 1) -> list[dict]:
     """The campaign's runs: each encounter at each alpha, ``repeat`` times (repeat r > 0: key
     ``ENC@A#r``, the same encounter with another run seed - a closed loop on a wall-clock planner
     is not repeatable anyway, and repeats of the hard encounters measure how often each fails);
@@ -535,35 +545,38 @@ def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: 
                               "seed": seed, "alpha": float(a), "speedup": speedup, "timeout_s": timeout_s,
                               **({"repeat": r, "run_seed": seed + RUN_SEED_STRIDE * r} if r else {}),
                               **({"planner": planner} if planner else {}),
-                              **({"replan": replan} if replan else {})})
+                              **({"node": node} if node else {})})
     return tasks
 
 
 def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templates=enc.TEMPLATES,
                  speedup: float = 8.0, timeout_s: float = DEFAULT_TIMEOUT_S, jobs: int = 1, max_runs: int | None = None,
                  progress: bool = True, runner=run_one, record_failures: bool = True,
-                 planner: dict | None = None, replan: dict | None = None, only=(), repeat: int = 1
+                 planner: dict | None = None, node: dict | None = None, only=(), repeat: int = 1
                  ) -> tuple[list[dict], list[dict]]:
     """Run (or resume) the campaign; returns (table rows, all records).  With ``record_failures``
     every run is recorded and a failing run's recording kept in ``out_dir/failures/``.
-    ``planner``, ``replan``: the node's settings changed in every run (``--set``); a campaign is
-    resumed only with the same ones (ValueError otherwise: the results would mix two nodes)."""
+    ``planner``, ``node`` ({"replan": {...}, "ingest": {...}}): the node's settings changed in every
+    run (``--set``); a campaign is resumed only with the same ones (ValueError otherwise: the
+    results would mix two nodes)."""
     from tqdm import tqdm
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / "results.jsonl"
     records = load_results(results_path)
-    planner, replan = dict(planner or {}), dict(replan or {})
-    for section, wanted_ov in (("planner", planner), ("replan", replan)):
+    planner = dict(planner or {})
+    node = {k: dict(v) for k, v in (node or {}).items() if v}
+    sections = (("planner", planner),) + tuple((s_, node.get(s_, {})) for s_ in NODE_SECTIONS)
+    for section, wanted_ov in sections:
         ov_path = out / f"{section}_overrides.json"
         before = json.loads(ov_path.read_text()) if ov_path.exists() else {}
         if records and before != wanted_ov:
             raise ValueError(f"{out} holds results of a campaign with {section} overrides {before or 'none'}, "
                              f"not {wanted_ov or 'none'}: use another --out")
-    for section, wanted_ov in (("planner", planner), ("replan", replan)):
+    for section, wanted_ov in sections:
         (out / f"{section}_overrides.json").write_text(json.dumps(wanted_ov) + "\n")
     done = {r["key"] for r in records}
-    todo = [t for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s, planner, replan,
+    todo = [t for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s, planner, node,
                                  only=only, repeat=repeat) if t["key"] not in done]
     if max_runs is not None:
         todo = todo[:max(0, max_runs)]
@@ -580,7 +593,7 @@ def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templat
         records.append(rec)
         if failed(rec):
             fails += 1
-            write_failure(rec, out, speedup, planner, replan)
+            write_failure(rec, out, speedup, planner, node)
         bar.update(1)
         bar.set_postfix(failed=fails, last=rec["key"])
 
@@ -626,10 +639,11 @@ def main(args) -> int:
     from ..node.config import parse_config
     from ..planning.settings import PlannerSettings, parse_section_overrides
     try:
-        overrides = parse_section_overrides(getattr(args, "planner_set", None))
-        planner, replan = overrides["planner"], overrides["replan"]
+        overrides = parse_section_overrides(getattr(args, "planner_set", None), ("planner",) + NODE_SECTIONS)
+        planner = overrides["planner"]
+        node = {s_: overrides[s_] for s_ in NODE_SECTIONS if overrides[s_]}
         PlannerSettings.from_dict(planner)          # a bad key or value stops here, not in 600 runs
-        parse_config({"replan": replan}, "--set")
+        parse_config(node, "--set")
     except (ValueError, TypeError) as exc:
         log.error("bench safety: --set: %s", exc)
         return 2
@@ -642,16 +656,17 @@ def main(args) -> int:
         rows, records = run_campaign(args.encounters, alphas, out_dir=args.out, seed0=args.seed0, templates=templates,
                                      speedup=args.speedup, timeout_s=args.timeout_s, jobs=args.jobs,
                                      max_runs=args.max_runs, progress=not args.no_progress,
-                                     record_failures=not args.no_record, planner=planner, replan=replan,
+                                     record_failures=not args.no_record, planner=planner, node=node,
                                      only=only, repeat=args.repeat)
     except ValueError as exc:
         log.error("bench safety: %s", exc)
         return 2
     wall = time.monotonic() - t0
-    cmd = campaign_command(args, alphas, templates, planner, replan)
+    cmd = campaign_command(args, alphas, templates, planner, node)
     meta = {"encounters": args.encounters, "only": list(only), "repeat": args.repeat, "templates": templates,
             "speedup": args.speedup,
-            "timeout_s": args.timeout_s, "command": cmd, "planner": planner, "replan": replan}
+            "timeout_s": args.timeout_s, "command": cmd, "planner": planner,
+            **{s_: node.get(s_, {}) for s_ in NODE_SECTIONS}}
     md = markdown(rows, records, alphas, meta)
     total = len(tasks_for(args.encounters, alphas, args.seed0, templates, args.speedup, args.timeout_s,
                           only=only, repeat=args.repeat))

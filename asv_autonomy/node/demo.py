@@ -60,9 +60,10 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="record every Zenoh sample of the run (JSON lines, .gz ok); replay it with "
                              "'asv-autonomy monitor --replay FILE' or render it with 'asv-autonomy plot'")
     parser.add_argument("--set", action="append", default=[], dest="node_set", metavar="SECTION.KEY=VALUE",
-                        help="change one of the node's planner or replan settings (repeatable; VALUE as in "
-                             "TOML; SECTION is planner or replan), e.g. --set replan.executor=process to "
-                             "plan in a child process, --set planner.deadline_s=0.75")
+                        help="change one of the node's planner, replan or ingest settings (repeatable; VALUE "
+                             "as in TOML; SECTION is planner, replan or ingest), e.g. --set "
+                             "replan.executor=process to plan in a child process, --set planner.deadline_s=0.75, "
+                             "--set ingest.track_filter=false to take each target's newest report unfiltered")
     parser.add_argument("--node-log", default=None, metavar="FILE",
                         help="write the node's log at INFO level here (.gz ok), each line stamped with the "
                              "simulated time (t=...) and the wall-clock UTC (utc=..., as in a recording): "
@@ -156,7 +157,7 @@ class Monitor:
 def _node_config(args, sc, zport: int, mav_url: str):
     from .config import parse_config
     from ..planning.settings import parse_section_overrides
-    overrides = parse_section_overrides(getattr(args, "node_set", None))
+    overrides = parse_section_overrides(getattr(args, "node_set", None), ("planner", "replan", "ingest"))
     planner = {**sc.planner, **overrides["planner"]}
     if args.alpha is not None:
         planner["alpha"] = float(args.alpha)
@@ -174,7 +175,7 @@ def _node_config(args, sc, zport: int, mav_url: str):
                  "time_rate": float(args.speedup)},
         "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{zport}"], "connect": [], "lease_ms": 2000},
         "replan": {"seed": int(args.seed), "max_result_age_s": 1.5 * stretch, **overrides["replan"]},
-        "ingest": {"ownship_timeout_s": 5.0 * stretch},
+        "ingest": {"ownship_timeout_s": 5.0 * stretch, **overrides["ingest"]},
         "publish": {"risk_map": True, "risk_map_period_s": 2.0},
         "planner": planner,
         "mavlink": {"url": mav_url, "allow_arm": True, "allow_auto": True,
