@@ -53,30 +53,23 @@ class IngestConfig:
     # extra berth (m) kept from a target that turned recently (TrackStoreConfig; 0 = off)
     manoeuvre_berth_m: float = 3.0
     # Kalman filtering of each target's AIS and radar reports, with the sensors' 1-sigma noise
-    # (TrackStoreConfig); false: the newest report of either sensor wins
-    track_filter: bool = True
-    ais_position_sigma_m: float = 2.0
-    ais_speed_sigma_mps: float = 0.1
-    ais_course_sigma_deg: float = 2.0
-    radar_position_sigma_m: float = 1.0
-    radar_speed_sigma_mps: float = 0.1
-    radar_course_sigma_deg: float = 2.0
-    target_accel_sigma_mps2: float = 0.2
+    # (TrackStoreConfig's defaults); false: the newest report of either sensor wins
+    track_filter: bool = TrackStoreConfig.filter
+    ais_position_sigma_m: float = TrackStoreConfig.ais_position_sigma_m
+    ais_speed_sigma_mps: float = TrackStoreConfig.ais_speed_sigma_mps
+    ais_course_sigma_deg: float = TrackStoreConfig.ais_course_sigma_deg
+    radar_position_sigma_m: float = TrackStoreConfig.radar_position_sigma_m
+    radar_speed_sigma_mps: float = TrackStoreConfig.radar_speed_sigma_mps
+    radar_course_sigma_deg: float = TrackStoreConfig.radar_course_sigma_deg
+    target_accel_sigma_mps2: float = TrackStoreConfig.target_accel_sigma_mps2
 
     def decode_limits(self) -> DecodeLimits:
         return DecodeLimits(self.max_payload_bytes, self.max_speed_mps, self.max_future_s, self.max_age_s)
 
     def track_store(self) -> TrackStoreConfig:
-        return TrackStoreConfig(ais_timeout_s=self.ais_timeout_s, radar_timeout_s=self.radar_timeout_s,
-                                gate_m=self.gate_m, gate_speed_mps=self.gate_speed_mps,
-                                manoeuvre_berth_m=self.manoeuvre_berth_m, filter=self.track_filter,
-                                ais_position_sigma_m=self.ais_position_sigma_m,
-                                ais_speed_sigma_mps=self.ais_speed_sigma_mps,
-                                ais_course_sigma_deg=self.ais_course_sigma_deg,
-                                radar_position_sigma_m=self.radar_position_sigma_m,
-                                radar_speed_sigma_mps=self.radar_speed_sigma_mps,
-                                radar_course_sigma_deg=self.radar_course_sigma_deg,
-                                target_accel_sigma_mps2=self.target_accel_sigma_mps2)
+        # the fields both have, by name (the filter switch is track_filter here)
+        shared = {f.name for f in fields(TrackStoreConfig)} & {f.name for f in fields(self)}
+        return TrackStoreConfig(filter=self.track_filter, **{name: getattr(self, name) for name in shared})
 
 
 @dataclass(frozen=True)
