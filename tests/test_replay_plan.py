@@ -169,3 +169,27 @@ def test_bad_requests_are_clean_errors(tmp_path, harbour_plan, capsys):
         parse_overrides(["replan.executor=process"])         # not the planner's
     assert parse_section_overrides(["replan.executor=process", "alpha=0.2", "planner.rewire=false"]) == {
         "planner": {"alpha": 0.2, "rewire": False}, "replan": {"executor": "process"}}
+
+
+def test_the_replay_runs_the_node_with_the_demos_set_and_its_own(tmp_path, harbour_plan):
+    """A demo run with --set is replayed with the same node settings (its recording's header keeps
+    them), and `plan --set ingest.KEY=VALUE` changes them further."""
+    import argparse
+    from asv_autonomy.node import demo
+    sc, plan = harbour_plan
+    p = argparse.ArgumentParser()
+    demo.configure_parser(p)
+    meta = demo._record_meta(p.parse_args(["harbour", "--set", "ingest.track_filter=false"]), EPOCH)
+    assert meta["node_set"] == ["ingest.track_filter=false"]
+    assert "node_set" not in demo._record_meta(p.parse_args(["harbour"]), EPOCH)
+    rec = write_recording(tmp_path / "run.jsonl.gz", sc, plan)
+    assert replay_point(rec, 5.0).config.ingest.track_filter is True           # the default
+    lines = gzip.open(rec, "rt").read().splitlines()
+    header = {**json.loads(lines[0]), "node_set": meta["node_set"]}
+    with gzip.open(tmp_path / "set.jsonl.gz", "wt") as f:
+        f.write("\n".join([json.dumps(header)] + lines[1:]) + "\n")
+    point = replay_point(tmp_path / "set.jsonl.gz", 5.0, node_sets=["ingest.radar_position_sigma_m=4"])
+    ing = point.config.ingest
+    assert ing.track_filter is False and ing.radar_position_sigma_m == 4.0
+    with pytest.raises(ValueError, match="ingest.no_such"):
+        replay_point(rec, 5.0, node_sets=["ingest.no_such=1"])

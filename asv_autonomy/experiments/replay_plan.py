@@ -66,7 +66,8 @@ class _Sample:
         return self._raw
 
 
-def _header_settings(header: dict, speedup: float | None, alpha: float | None, seed: int | None):
+def _header_settings(header: dict, speedup: float | None, alpha: float | None, seed: int | None,
+                     node_sets=()):
     missing = [k for k in ("scenario", "vessel_id") if k not in header]
     if missing:
         raise ReplayError(f"the recording's header lacks {', '.join(missing)}: it was not made by "
@@ -78,7 +79,9 @@ def _header_settings(header: dict, speedup: float | None, alpha: float | None, s
         raise ReplayError(f"speed-up must be > 0, got {speedup!r}")
     return argparse.Namespace(scenario=header["scenario"], vessel_id=header["vessel_id"],
                               speedup=float(speedup), alpha=header.get("alpha") if alpha is None else alpha,
-                              seed=int(header.get("seed", 0) if seed is None else seed), signing_key=None)
+                              seed=int(header.get("seed", 0) if seed is None else seed), signing_key=None,
+                              # the demo's --set (recorded since the track filter came), then the replay's
+                              node_set=[str(x) for x in header.get("node_set") or ()] + [str(x) for x in node_sets])
 
 
 def clock_epoch_utc_s(header: dict, records: list[dict], ownship_key: str, speedup: float) -> float:
@@ -161,8 +164,10 @@ def plan_from_msg(msg: wire.PlanMsg, datum, from_utc, targets=(), safety_radius_
 
 
 def replay_point(path: str | Path, at_s: float, *, speedup: float | None = None, alpha: float | None = None,
-                 seed: int | None = None, planner_overrides: dict | None = None) -> ReplayPoint:
-    """The node's world ``at_s`` simulated seconds into the recorded run at ``path``."""
+                 seed: int | None = None, planner_overrides: dict | None = None, node_sets=()) -> ReplayPoint:
+    """The node's world ``at_s`` simulated seconds into the recorded run at ``path``.  ``node_sets``:
+    ``replan.KEY=VALUE`` / ``ingest.KEY=VALUE`` items changing the node's settings (after the
+    ones the demo ran with, which its recording's header gives)."""
     from ..node.app import Core, Node
     from ..node.clock import MessageClock
     from ..node.world_model import NotReady
@@ -174,7 +179,7 @@ def replay_point(path: str | Path, at_s: float, *, speedup: float | None = None,
         header, records = read_recording(path)
     except RecordingError as exc:
         raise ReplayError(str(exc)) from None
-    ns = _header_settings(header, speedup, alpha, seed)
+    ns = _header_settings(header, speedup, alpha, seed, node_sets)
     epoch = clock_epoch_utc_s(header, records, keys.ownship_state(ns.vessel_id), ns.speedup)
     ref = Path(ns.scenario)
     if not ref.is_absolute() and not ref.exists() and (Path(path).parent / ref).exists():
@@ -288,14 +293,18 @@ def run(args) -> int:
     if args.at_s is None:
         print("error: a recording needs --at T (simulated seconds into the run, the node log's t)", file=sys.stderr)
         return 2
-    from ..planning.settings import parse_overrides
+    from ..planning.settings import parse_section_overrides
     try:
-        overrides = parse_overrides(args.set)
+        # planner.KEY (or a bare KEY) changes the planner; replan. / ingest. the node's other settings
+        sections = parse_section_overrides(args.set, ("planner", "replan", "ingest"))
+        overrides = sections["planner"]
+        node_sets = [str(x) for x in args.set if str(x).split("=", 1)[0].strip().split(".", 1)[0] in ("replan", "ingest")]
         for name, value in (("alpha", args.alpha), ("beta", args.beta), ("iterations", args.iterations),
                             ("time_budget_s", args.time_budget_s), ("hard_risk_limit", args.hard_risk_limit)):
             if value is not None:
                 overrides[name] = value
-        point = replay_point(args.scenario, args.at_s, speedup=args.speedup, seed=args.seed, planner_overrides=overrides)
+        point = replay_point(args.scenario, args.at_s, speedup=args.speedup, seed=args.seed, planner_overrides=overrides,
+                             node_sets=node_sets)
         settings, urgent_settings = planner_settings(point.config)
         risk = load_risk_model(args.bbn, cache_dir=args.bbn_cache)
     except (ValueError, OSError) as exc:      # ReplayError, ScenarioError, ConfigError are ValueErrors
@@ -336,7 +345,7 @@ def run(args) -> int:
     sc = point.scenario
     doc = plan_to_dict(p, sc.datum, scenario=sc.name, seed=seed)
     doc["replay"] = {"recording": str(args.scenario), "at_s": args.at_s, "urgent": bool(args.urgent),
-                     "planner_overrides": overrides,
+                     "planner_overrides": overrides, "node_sets": node_sets,
                      "followed_plan": None if point.followed is None else point.followed.plan_id}
     wrote = write_plan_files(Path(args.out), p, doc, sc, snap, risk, png=not args.no_png, followed=point.followed,
                              title=f"{sc.name}: re-planned at t={args.at_s:g} s of {Path(args.scenario).name}")

@@ -217,6 +217,8 @@ def _record_meta(args, clock_epoch_utc_s: float | None = None) -> dict:
     # speed-up, alpha and seed: what `plan RECORDING --at T` needs to plan as the node did
     meta = {"scenario": ref, "vessel_id": args.vessel_id, "speedup": float(args.speedup),
             "alpha": None if args.alpha is None else float(args.alpha), "seed": int(args.seed)}
+    if getattr(args, "node_set", None):
+        meta["node_set"] = [str(x) for x in args.node_set]     # --set: the replay's node runs with them too
     if clock_epoch_utc_s is not None:
         meta["clock_epoch_utc_s"] = float(clock_epoch_utc_s)
     return meta

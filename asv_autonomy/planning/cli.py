@@ -23,8 +23,11 @@ in between = J = alpha*D + (1-alpha)*beta*B.  Same seed + same inputs -> same pa
 Given a recording of a demo run (demo --record RUN.jsonl.gz, or a failing seed kept by
 bench safety) and --at T, it re-plans that run's moment T instead: the node's world at T
 is rebuilt from the recorded messages through the node's own ingest, the plan the node was
-following is re-checked, and the planner runs with the node's settings (changed with
---set planner.KEY=VALUE).  T is simulated seconds into the run: the node log's t=.
+following is re-checked, and the planner runs with the node's settings: the demo's
+--set ones, which the recording's header keeps, then this command's --set planner.KEY=VALUE
+(or replan. / ingest. for the node's others).  T is simulated seconds into the run: the node
+log's t=.  Runs recorded before the track filter (safety campaign 37 and earlier) came from
+nodes that took each target's newest report: --set ingest.track_filter=false replays them so.
 """
 
 EXAMPLES = """\
@@ -35,6 +38,7 @@ examples:
   asv-autonomy plan failures/turning-3-a0.5.jsonl.gz --at 44.5 --out out/why
   asv-autonomy plan run.jsonl.gz --at 44.5 --set planner.stall_iterations=0 --urgent
   asv-autonomy plan failures/turning-24-a0.5.jsonl.gz --at 36.5 --escapes --no-png
+  asv-autonomy plan old-run.jsonl.gz --at 50 --set ingest.track_filter=false
 """
 
 
@@ -58,8 +62,10 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("re-planning a recorded run")
     g.add_argument("--at", type=float, default=None, dest="at_s", metavar="T",
                    help="simulated seconds into the recorded run (the node log's t=)")
-    g.add_argument("--set", action="append", default=[], metavar="planner.KEY=VALUE",
-                   help="change one planner setting (repeatable; VALUE as in TOML)")
+    g.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="change one of the node's planner, replan or ingest settings (repeatable; VALUE as in "
+                        "TOML; a bare KEY is the planner's), e.g. --set ingest.track_filter=false to rebuild "
+                        "the targets as a node without the track filter saw them")
     g.add_argument("--urgent", action="store_true",
                    help="plan with the node's urgent settings (its replans after an invalid plan)")
     g.add_argument("--speedup", type=float, default=None,
