@@ -124,3 +124,17 @@ def test_ingest_config_sets_the_filter_and_rejects_bad_noise():
             parse_config({"ingest": bad}, "t")
     with pytest.raises(ValueError):
         TrackStoreConfig(ais_course_sigma_deg=float("nan"))
+
+
+def test_a_flood_of_reports_is_filtered_at_most_at_the_limit_rate():
+    from asv_autonomy.world.track_store import FILTER_MIN_INTERVAL_S
+    s = TrackStore()
+    for k in range(200):                                   # 1,000 reports/s of one radar track
+        s.update_radar("R001", 0.0, 0.002 * k, 2.0, 0.0, 0.001 * k)
+    tr = s._radar["R001"]
+    assert tr.state.stamp_s == pytest.approx(0.199)        # the newest report is still kept
+    assert tr.kf.updates <= 0.2 / FILTER_MIN_INTERVAL_S + 1
+    # reports of another sensor are not held back by this one's
+    s.update_ais(7, 0.0, 0.4, 2.0, 0.0, 0.2)
+    s.update_radar("R001", 0.0, 0.4, 2.0, 0.0, 0.2005)
+    assert s.association() == {"R001": 7} and s._ais[7].kf.updates == 2
