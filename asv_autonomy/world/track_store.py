@@ -149,6 +149,8 @@ class Encounter:
 class TrackStore:
     def __init__(self, config: TrackStoreConfig | None = None):
         self.config = config or TrackStoreConfig()
+        # each sensor's noise, built once (the config is frozen; _filter runs per report)
+        self._noise = {"ais": self.config.ais_noise, "radar": self.config.radar_noise}
         self._lock = threading.Lock()
         self._ais: dict[int, _Track] = {}
         self._radar: dict[str, _Track] = {}
@@ -179,12 +181,12 @@ class TrackStore:
             if old is None:
                 self._ais[mmsi] = tr = _Track(f"ais:{mmsi}", st)
                 tr.record(st, self.config)
-                self._filter(tr, st, self.config.ais_noise, "ais")
+                self._filter(tr, st, "ais")
                 self._associate_ais(mmsi)
                 self.structure_version += 1
                 return "new"
             old.update(st, self.config)
-            self._filter(old, st, self.config.ais_noise, "ais")
+            self._filter(old, st, "ais")
             return "update"
 
     def update_ais_static(self, mmsi: int, *, length_m: float | None = None, beam_m: float | None = None,
@@ -217,13 +219,13 @@ class TrackStore:
                 tr = old
                 old.update(st, self.config)
                 event = "update"
-            self._filter(tr, st, self.config.radar_noise, "radar")
+            self._filter(tr, st, "radar")
             was = self._radar_to_mmsi.get(track_id)
             self._associate_radar(track_id)
             now = self._radar_to_mmsi.get(track_id)
             if now is not None:
                 # the AIS target's estimate takes its radar track's reports too
-                self._filter(self._ais[now], st, self.config.radar_noise, "radar")
+                self._filter(self._ais[now], st, "radar")
             if event == "new" and now is None:
                 self.structure_version += 1          # a new, separate target
             elif event == "update" and was != now:
@@ -316,9 +318,10 @@ class TrackStore:
             return len(self._ais) + len(self._radar) - len(self._radar_to_mmsi)
 
     # ------------------------------------------------------------------ internals (lock held)
-    def _filter(self, tr: _Track, report: TargetState, noise: SensorNoise, sensor: str) -> None:
+    def _filter(self, tr: _Track, report: TargetState, sensor: str) -> None:
         if not self.config.filter:
             return
+        noise = self._noise[sensor]
         last = tr.filtered_s.get(sensor)
         if tr.kf is not None and last is not None and 0.0 <= report.stamp_s - last < FILTER_MIN_INTERVAL_S:
             return
