@@ -40,6 +40,7 @@ from dataclasses import dataclass, field, replace
 from asv_autonomy.geo import Datum
 from asv_autonomy.mavlink.dialect import ROVER_MODES, mavlink2
 from asv_autonomy.mavlink.mission import MAV_CMD_DO_CHANGE_SPEED, NAV_COMMANDS, MissionItem
+from asv_autonomy.mavlink.resync import parse_stream
 from asv_autonomy.mavlink.signing import setup_signing, signing_counters
 
 from .clock import SimClock
@@ -292,7 +293,7 @@ class SimAutopilot:
             c.last_rx_wall = now
             try:
                 with c.send_lock:
-                    msgs = c.mav.parse_buffer(data) or []
+                    msgs = parse_stream(c.mav, data)
             except Exception:
                 continue
             for m in msgs:
@@ -334,7 +335,7 @@ class SimAutopilot:
                 break
             try:
                 with c.send_lock:     # signing timestamps are shared by parse and send
-                    msgs = c.mav.parse_buffer(data) or []
+                    msgs = parse_stream(c.mav, data)
             except Exception:
                 continue
             for m in msgs:

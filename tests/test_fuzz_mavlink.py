@@ -2,9 +2,10 @@
 CRC, wrong signature, unsigned frames on a signed link.
 
 In-process: the parser exactly as :class:`MavlinkLink` builds it (MAVLink 2 dialect,
-robust parsing, signing set up by ``setup_signing``), 10,000 hypothesis cases.  Over
-loopback: a real link against a hostile "autopilot" that mixes garbage into its
-heartbeats -- the link stays up, counts what it drops and keeps hearing the autopilot.
+robust parsing, signing set up by ``setup_signing``, read through ``parse_stream``),
+10,000 hypothesis cases.  Over loopback: a real link against a hostile "autopilot" that
+mixes garbage into its heartbeats -- the link stays up, counts what it drops and hears every
+genuine heartbeat.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from hypothesis import strategies as st
 
 from asv_autonomy.mavlink.dialect import mavlink2
 from asv_autonomy.mavlink.link import MavlinkLink
+from asv_autonomy.mavlink.resync import parse_stream
 from asv_autonomy.mavlink.signing import setup_signing, signing_counters, signing_timestamp
 
 KEY = bytes(range(32))
@@ -73,23 +75,24 @@ def _garbage(rng, tx) -> bytes:
     return frame[:-15] + bytes([frame[-15] ^ 0xFF]) + frame[-14:]   # wrong CRC
 
 
-def _benign_timestamp(ts: int) -> int:
-    """The next signing timestamp >= ts whose slowly changing bytes hold no start marker.
-
-    A 0xFD/0xFE in byte 1-5 of the timestamp sits in every frame for hundreds of frames (byte 1)
-    or longer, and pymavlink can re-sync on it frame after frame: then "after how many frames does
-    a genuine heartbeat get through" depends on the wall clock at which the test runs.  The
-    recovery bound below is about the garbage, so the stream starts where bytes 1-5 are clear
-    for the next 2,000 frames (byte 0 still sweeps every value)."""
-    ts = (ts | 0xFFFF) + 1                                # bytes 0-1 = 0: byte 1 stays < 8 for 2,048 frames
-    while any(((ts >> (8 * k)) & 0xFF) in (0xFD, 0xFE) for k in range(2, 6)):
-        ts += 1 << 16
-    return ts
+def _with_start_markers(ts: int, rng) -> int:
+    """``ts`` (moved on from the last case), in half the cases with a start marker (0xFD/0xFE) put
+    into one of its slowly changing bytes 1-5.  There it sits in every frame for hundreds of
+    frames (byte 1) or for minutes to years (bytes 2-5); plain pymavlink re-synced on it frame
+    after frame and lost every genuine heartbeat after the garbage (2,500 of 5,000 cases)."""
+    if rng.random() < 0.5:
+        return ts
+    k = rng.randint(1, 5)
+    marked = (ts & ~(0xFF << (8 * k))) | (rng.choice((0xFD, 0xFE)) << (8 * k))
+    return marked if marked > ts else marked | (1 << 44)   # never behind: the receiver would take it as a replay
 
 
-def test_parser_never_raises_and_genuine_frames_get_through_after_garbage():
+GENUINE_AFTER = 20
+
+
+def test_parser_never_raises_and_every_genuine_frame_after_garbage_gets_through():
     tx = _mav()
-    worst = {"frames": 0, "cases": 0}
+    marked = {"cases": 0}
 
     @FUZZ
     @given(seed=st.integers(0, 2**63))
@@ -99,43 +102,55 @@ def test_parser_never_raises_and_genuine_frames_get_through_after_garbage():
         rx = _mav(component=191)
         # a fresh receiver accepts a new stream only if it is < 1 min behind its clock; a real
         # sender's clock moves on between cases, so move tx's along (it only counts frames)
-        tx.signing.timestamp = _benign_timestamp(max(tx.signing.timestamp, signing_timestamp()))
-        assert _heartbeats(rx.parse_buffer(_heartbeat(tx))) == 1
+        ts = max(tx.signing.timestamp, signing_timestamp())
+        tx.signing.timestamp = _with_start_markers(ts, rng)
+        marked["cases"] += tx.signing.timestamp != ts
+        assert _heartbeats(parse_stream(rx, _heartbeat(tx))) == 1
         for chunk in junk:
-            rx.parse_buffer(chunk)       # must not raise (MavlinkLink would lose the whole chunk)
-        # A stray start marker makes the parser wait for up to 280 bytes, and a marker
-        # inside those can start another wait.  Worst case seen: a 0xFE (MAVLink 1 magic)
-        # in the slowly changing bytes of the signing timestamp, on which pymavlink re-syncs
-        # frame after frame until that byte changes (~256 frames, twice if the next byte is
-        # a marker too).  Typical: <= 20 frames.
-        for n in range(1, 600):
-            if _heartbeats(rx.parse_buffer(_heartbeat(tx)) or []):
-                break
-        else:
-            raise AssertionError("genuine heartbeats never got through after the garbage")
-        worst["frames"] = max(worst["frames"], n)
-        worst["cases"] += 1
+            parse_stream(rx, chunk)      # must not raise (MavlinkLink would lose the whole chunk)
+        # A stray start marker makes the parser wait for up to 280 bytes (8 heartbeats) before it
+        # can tell the frame is false; parse_stream then re-scans those bytes, so not one genuine
+        # heartbeat after the garbage is lost, whatever the timestamp bytes hold.
+        got = sum(_heartbeats(parse_stream(rx, _heartbeat(tx))) for _ in range(GENUINE_AFTER))
+        assert got == GENUINE_AFTER, (got, [c.hex() for c in junk])
         # bounded: the parser holds at most one partial frame
         assert len(rx.buf) - rx.buf_index <= 280
 
     case()
-    assert worst["cases"] >= 0.9 * N
-    assert worst["frames"] > 1          # the garbage did bite sometimes (the strategies are not toothless)
+    assert marked["cases"] > 0.2 * N      # the hard timestamps were drawn
+
+
+def test_plain_pymavlink_loses_frames_that_parse_stream_keeps():
+    """The reason parse_stream exists: a stray start marker with the largest length byte (280
+    bytes, 8 heartbeats, swallowed by plain pymavlink), then genuine heartbeats whose signing
+    timestamp holds a 0xFD in byte 3 (as it does for 167 s in every 43,000)."""
+    def stream(tx):
+        return b"\xfd\xff" + b"".join(_heartbeat(tx) for _ in range(GENUINE_AFTER))
+
+    counts = {}
+    for name, parse in (("plain", lambda rx, b: rx.parse_buffer(b) or []), ("resync", parse_stream)):
+        tx, rx = _mav(), _mav(component=191)
+        tx.signing.timestamp = (signing_timestamp() & ~(0xFF << 24)) | (0xFD << 24) | (1 << 44)
+        assert _heartbeats(parse(rx, _heartbeat(tx))) == 1
+        counts[name] = _heartbeats(parse(rx, stream(tx)))
+    assert counts["resync"] == GENUINE_AFTER
+    assert counts["plain"] <= GENUINE_AFTER - 8, counts
 
 
 def test_one_forged_frame_does_not_lock_out_the_genuine_sender():
     """pymavlink stores a stream's timestamp before checking the signature; setup_signing
     must verify first (regression: one forged high-timestamp frame blocked every later one)."""
     tx, rx = _mav(), _mav(component=191)
-    assert _heartbeats(rx.parse_buffer(_heartbeat(tx))) == 1
+    assert _heartbeats(parse_stream(rx, _heartbeat(tx))) == 1
     forger = _mav(os.urandom(32))                      # same system/component, wrong key
     forger.signing.timestamp = tx.signing.timestamp + 10**9
     forged = _heartbeat(forger)
     noisy = bytearray(_heartbeat(tx))
     noisy[-8] ^= 0x80                                  # noise in the timestamp (not covered by the CRC)
     for bad in (forged, bytes(noisy)):
-        assert _heartbeats(rx.parse_buffer(bad) or []) == 0
-    assert sum(_heartbeats(rx.parse_buffer(_heartbeat(tx)) or []) for _ in range(5)) == 5
+        assert _heartbeats(parse_stream(rx, bad)) == 0
+    # 14 = 5 + the 9 heartbeats (280 bytes) a start marker inside a rejected frame can hold back
+    assert sum(_heartbeats(parse_stream(rx, _heartbeat(tx))) for _ in range(14)) == 14
     c = signing_counters(rx)
     assert c["bad_signature"] >= 2
 
@@ -143,21 +158,26 @@ def test_one_forged_frame_does_not_lock_out_the_genuine_sender():
 def test_unsigned_frames_are_dropped_and_counted_on_a_signed_link():
     tx, rx = _mav(None), _mav(component=191)
     for _ in range(10):
-        assert _heartbeats(rx.parse_buffer(_heartbeat(tx)) or []) == 0
+        assert _heartbeats(parse_stream(rx, _heartbeat(tx))) == 0
     assert signing_counters(rx)["unsigned"] == 10
 
 
 # --------------------------------------------------------------------------- over loopback
 class HostileAutopilot:
-    """TCP server on 127.0.0.1 sending signed heartbeats with garbage between them."""
+    """TCP server on 127.0.0.1 sending signed heartbeats with garbage between them.
 
-    def __init__(self, key: bytes):
+    ``timestamp_marker``: a start marker put into byte 3 of the signing timestamp, the worst
+    case for re-synchronisation (see _with_start_markers)."""
+
+    def __init__(self, key: bytes, timestamp_marker: int | None = None):
         self.srv = socket.socket()
         self.srv.bind(("127.0.0.1", 0))
         self.srv.listen(1)
         self.port = self.srv.getsockname()[1]
         self.key = key
         self.stop = threading.Event()
+        self.quiet = threading.Event()          # set: keep the connection, send nothing
+        self.timestamp_marker = timestamp_marker
         self.sent_valid = 0
         self.t = threading.Thread(target=self._run, daemon=True)
         self.t.start()
@@ -175,9 +195,15 @@ class HostileAutopilot:
         if conn is None:
             return
         ap = _mav(self.key, system=1, component=1)
+        if self.timestamp_marker is not None:
+            ts = ap.signing.timestamp
+            ap.signing.timestamp = (ts & ~(0xFF << 24)) | (self.timestamp_marker << 24) | (1 << 44)
         forger = _mav(os.urandom(32), system=1, component=1)
         with conn:
             while not self.stop.is_set():
+                if self.quiet.is_set():
+                    time.sleep(0.02)
+                    continue
                 junk = rng.choice([bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 200))),
                                    _heartbeat(forger), _heartbeat(_mav(None)), _heartbeat(ap)[:20]])
                 forger.signing.timestamp += 10**7          # forged frames from "the future"
@@ -195,8 +221,9 @@ class HostileAutopilot:
 
 
 @pytest.mark.integration
-def test_link_keeps_hearing_the_autopilot_through_garbage_and_forgeries():
-    ap = HostileAutopilot(KEY)
+@pytest.mark.parametrize("timestamp_marker", [None, 0xFD], ids=["clock", "marker-in-timestamp"])
+def test_link_hears_every_genuine_heartbeat_through_garbage_and_forgeries(timestamp_marker):
+    ap = HostileAutopilot(KEY, timestamp_marker)
     link = MavlinkLink(f"tcp:127.0.0.1:{ap.port}", signing_key=KEY, heartbeat_timeout_s=1.0, name="fuzz")
     try:
         link.start()
@@ -211,8 +238,17 @@ def test_link_keeps_hearing_the_autopilot_through_garbage_and_forgeries():
         # never lost the autopilot for longer than the heartbeat timeout
         assert link.autopilot_alive and link.heartbeat_losses == 0 and link.disconnects == 0
         assert link.dropped["bad_signature"] > 10 and link.dropped["unsigned"] > 10
+        # every genuine heartbeat sent was heard: let the reader drain, then count exactly
+        ap.quiet.set()
+        time.sleep(0.3)
+        sent = ap.sent_valid
         heard = link.rx_count
-        assert heard > 0.5 * ap.sent_valid, (heard, ap.sent_valid)
+        for _ in range(30):
+            if heard >= sent:
+                break
+            time.sleep(0.1)
+            heard = link.rx_count
+        assert heard == sent, (heard, sent, link.status())
     finally:
         link.close()
         ap.close()

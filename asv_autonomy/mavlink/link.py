@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import Callable, Iterable
 
 from .dialect import OWN_COMPONENT_ID, mavlink2
+from .resync import parse_stream
 from .signing import keep_timestamp_current, setup_signing, signing_counters
 
 log = logging.getLogger(__name__)
@@ -155,7 +156,8 @@ class MavlinkLink:
         self.heartbeat_losses = 0
         self.rx_count = 0
         self.tx_count = 0
-        self.parse_errors = 0
+        self.parse_errors = 0           # frames that failed to decode (bad CRC, length, signature ...)
+        self.unknown_count = 0          # frames of message ids outside our dialect: counted, not dispatched
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> "MavlinkLink":
@@ -247,6 +249,9 @@ class MavlinkLink:
         t = msg.get_type()
         if t == "BAD_DATA":
             self.parse_errors += 1
+            return
+        if t.startswith("UNKNOWN_"):   # mostly line noise after a stray start marker
+            self.unknown_count += 1
             return
         self.rx_count += 1
         now = time.monotonic()
@@ -371,7 +376,7 @@ class MavlinkLink:
                 # Under the send lock: parsing a signed message moves the signing
                 # timestamp, which the sender increments; unguarded, a send could reuse one.
                 with self._lock:
-                    msgs = mav.parse_buffer(data) or []
+                    msgs = parse_stream(mav, data)
             except Exception as exc:   # pymavlink raises on some malformed frames
                 self.parse_errors += 1
                 log.debug("%s: parse error %s", self.name, exc)
@@ -424,4 +429,5 @@ class MavlinkLink:
             "armed": bool(getattr(hb, "base_mode", 0) & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED) if hb else None,
             "connects": self.connects, "disconnects": self.disconnects, "heartbeat_losses": self.heartbeat_losses,
             "signed": bool(self.signing_key), "dropped": self.dropped, "rx": self.rx_count, "tx": self.tx_count,
+            "parse_errors": self.parse_errors, "unknown": self.unknown_count,
         }
