@@ -3,6 +3,7 @@
 import math
 import random
 
+import numpy as np
 import pytest
 
 from asv_autonomy.node.config import ConfigError, parse_config
@@ -67,7 +68,7 @@ def test_a_sharp_turn_restarts_the_filter_from_the_new_report():
     assert kf.update(2.0, 40.0, 2.0, math.pi / 2, 20.0, RADAR) == "reset"
     assert kf.course_rad == pytest.approx(math.pi / 2, abs=1e-9)
     assert (kf.x[0], kf.x[1]) == (2.0, 40.0) and kf.resets == 1
-    assert kf.P[0, 0] == RADAR.position_m ** 2                          # and its uncertainty
+    assert kf.P[0][0] == RADAR.position_m ** 2                          # and its uncertainty
 
 
 def test_a_report_older_than_the_filter_is_moved_to_its_time_or_left_out():
@@ -79,6 +80,58 @@ def test_a_report_older_than_the_filter_is_moved_to_its_time_or_left_out():
     before = list(kf.x)
     assert kf.update(50.0, 50.0, 2.0, 0.0, 10.0 - MAX_LAG_S - 0.1, RADAR) == "late"
     assert list(kf.x) == before
+
+
+def _textbook_update(x, P, z, R, dt, q):
+    """The matrix form the scalar filter writes out: predict with F, Q; update with H = I
+    (a late report, dt < 0, moved by G = F(-dt) with its noise G R G^T); Joseph form."""
+    x, P, z, R = np.array(x), np.array(P), np.array(z), np.array(R)
+    if dt < 0:
+        G = np.eye(4)
+        G[0, 2] = G[1, 3] = -dt
+        z, R = G @ z, G @ R @ G.T
+    elif dt > 0:
+        F = np.eye(4)
+        F[0, 2] = F[1, 3] = dt
+        Gq = np.array([[dt * dt / 2, 0], [0, dt * dt / 2], [dt, 0], [0, dt]])
+        x, P = F @ x, F @ P @ F.T + q * Gq @ Gq.T
+    S = P + R
+    y = z - x
+    nis = float(y @ np.linalg.solve(S, y))
+    K = P @ np.linalg.inv(S)
+    IK = np.eye(4) - K
+    return x + K @ y, IK @ P @ IK.T + K @ R @ K.T, nis
+
+
+def test_the_scalar_filter_equals_the_matrix_form():
+    rng = random.Random(11)
+    noises = (RADAR, SensorNoise(3.0, 0.2, math.radians(5.0)))
+    compared = 0
+    for trial in range(200):
+        t = 0.0
+        kf = CvFilter.from_report(rng.uniform(-500, 500), rng.uniform(-500, 500), rng.uniform(0, 6),
+                                  rng.uniform(0, 2 * math.pi), t, noises[0], 0.2)
+        for _ in range(rng.randint(1, 12)):
+            dt = rng.choice((rng.uniform(0.05, 10.0), -rng.uniform(0.0, MAX_LAG_S), 0.0))
+            noise = rng.choice(noises)
+            rep = (kf.x[0] + rng.gauss(0, 2), kf.x[1] + rng.gauss(0, 2), max(0.0, kf.speed_mps + rng.gauss(0, 0.2)),
+                   kf.course_rad + rng.gauss(0, 0.05))
+            x0, P0 = list(kf.x), kf.P
+            z = (rep[0], rep[1], rep[2] * math.sin(rep[3]), rep[2] * math.cos(rep[3]))
+            want_x, want_P, nis = _textbook_update(x0, P0, z, noise.covariance(rep[2], rep[3]),
+                                                   max(dt, -MAX_LAG_S), 0.04)
+            got = kf.update(*rep, kf.t_s + dt, noise)
+            if nis > 18.47 + 1e-6:
+                assert got == "reset"
+                continue
+            if nis > 18.47 - 1e-6:
+                break                                    # too close to the threshold to call
+            assert got == "update"
+            assert np.allclose(kf.x, want_x, rtol=1e-9, atol=1e-9)
+            assert np.allclose(kf.P, want_P, rtol=1e-7, atol=1e-9)
+            assert np.allclose(kf.P, np.transpose(kf.P)) and min(np.linalg.eigvalsh(kf.P)) > 0
+            compared += 1
+    assert compared > 500
 
 
 def test_the_store_hands_the_planner_filtered_kinematics():
