@@ -327,7 +327,8 @@ def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None
     if rec.get("recording"):
         comment += (f"\nthe failing run as it happened: {rec['recording']} (a rerun plans afresh and may pass); "
                     f"asv-autonomy plot {rec['recording']} --sim-at T\n"
-                    f"re-plan its moment T (simulated s, the log's t=): asv-autonomy plan {rec['recording']} --at T")
+                    f"re-plan its moment T (simulated s, the log's t=): asv-autonomy plan {rec['recording']} --at T\n"
+                    f"its estimate and its following against the truth: asv-autonomy plan {rec['recording']} --truth")
     if rec.get("node_log"):
         comment += f"\nthe node's log of that run (INFO, stamped with simulated time t= and utc= as in the recording): {rec['node_log']}"
     return enc.write_scenario(sc, out_dir / "failures" / name, comment)

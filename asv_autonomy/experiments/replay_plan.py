@@ -163,95 +163,127 @@ def plan_from_msg(msg: wire.PlanMsg, datum, from_utc, targets=(), safety_radius_
                        "berth_released": tuple(msg.berth_released or ())})
 
 
+class Replayer:
+    """The node's ingest, fed a recording's samples in recorded order up to a time; moves only
+    forward (:meth:`feed_until`), so a sweep over a run is one pass (``truth.trace``)."""
+
+    def __init__(self, path: str | Path, *, speedup: float | None = None, alpha: float | None = None,
+                 seed: int | None = None, planner_overrides: dict | None = None, node_sets=()):
+        from ..node.app import Core, Node
+        from ..node.clock import MessageClock
+        from ..scenario import load_scenario
+
+        try:
+            header, records = read_recording(path)
+        except RecordingError as exc:
+            raise ReplayError(str(exc)) from None
+        ns = _header_settings(header, speedup, alpha, seed, node_sets)
+        self.header, self.records, self.speedup = header, records, ns.speedup
+        self.epoch = clock_epoch_utc_s(header, records, keys.ownship_state(ns.vessel_id), ns.speedup)
+        ref = Path(ns.scenario)
+        if not ref.is_absolute() and not ref.exists() and (Path(path).parent / ref).exists():
+            ns.scenario = str(Path(path).parent / ref)     # bench safety keeps the scene beside the recording
+        self.scenario = load_scenario(ns.scenario)
+        self.config = node_config_for(ns, self.scenario, planner_overrides)
+        self._wall = [0.0]
+        self.clock = MessageClock(ns.speedup, monotonic=lambda: self._wall[0])
+        # no planner, checker or vehicle: only the node's ingest is used
+        self.node = node = Node(self.config, scenario=self.scenario, clock=self.clock, core=Core(None, None, None))
+        v = ns.vessel_id
+        self._handlers = {keys.ownship_state(v): ("ownship", node._on_ownship), keys.ais_nmea(v): ("nmea", node._on_nmea)}
+        self._prefixes = ((keys.ais_tracks_all(v)[:-1], "ais", node._on_ais),
+                          (keys.radar_tracks_all(v)[:-1], "radar", node._on_radar))
+        self.ownship_key, self.ais_prefix = keys.ownship_state(v), keys.ais_tracks_all(v)[:-1]
+        self.plan_key = keys.plan(v)
+        node.replanner.poke = lambda *a, **k: None      # nothing plans while the world is rebuilt
+        self.fed: dict = {"ownship": 0, "ais": 0, "radar": 0, "nmea": 0, "plan": 0}
+        self.followed_msg: wire.PlanMsg | None = None
+        self.followed_targets: tuple = ()               # the tracks held when followed_msg arrived
+        self._i = 0
+
+    def sim_s(self, arrival_utc: float) -> float:
+        """Simulated seconds into the run at which a sample that arrived at ``arrival_utc`` was sent."""
+        return (arrival_utc - self.epoch) * self.speedup
+
+    def feed_until(self, at_s: float) -> None:
+        """Feed every sample recorded up to simulated time ``at_s``; the node's clock is then at ``at_s``."""
+        recs = self.records
+        while self._i < len(recs):
+            rec = recs[self._i]
+            if rec.get("ch") != "data" or rec.get("kind") != "put" or "utc" not in rec:
+                self._i += 1
+                continue
+            utc = float(rec["utc"])
+            if self.sim_s(utc) > at_s:
+                break
+            self._i += 1
+            self._wall[0] = utc
+            raw = payload_of(rec)
+            if raw is None:
+                continue
+            key = rec["key"]
+            hit = self._handlers.get(key)
+            if hit is None:
+                hit = next(((name, fn) for pre, name, fn in self._prefixes if key.startswith(pre)), None)
+            if hit is not None:
+                self.fed[hit[0]] += 1
+                hit[1](_Sample(raw))
+            elif key == self.plan_key:
+                try:
+                    msg = wire.decode_plan(raw)
+                except wire.WireError:
+                    continue
+                self.followed_msg = msg
+                self.fed["plan"] += 1
+                self.followed_targets = self.node.store.targets(self.clock.from_utc(msg.snapshot_utc_s))
+        self._wall[0] = self.epoch + at_s / self.speedup    # the node's clock at T (extrapolated past the last sample)
+
+    def next_plan_msg(self) -> wire.PlanMsg | None:
+        """The node's first plan published after the samples fed so far."""
+        for rec in self.records[self._i:]:
+            if rec.get("ch") == "data" and rec.get("kind") == "put" and rec.get("key") == self.plan_key:
+                try:
+                    return wire.decode_plan(payload_of(rec))
+                except wire.WireError:
+                    return None
+        return None
+
+    def close(self) -> None:
+        self.node.vehicle.close()
+
+
 def replay_point(path: str | Path, at_s: float, *, speedup: float | None = None, alpha: float | None = None,
                  seed: int | None = None, planner_overrides: dict | None = None, node_sets=()) -> ReplayPoint:
     """The node's world ``at_s`` simulated seconds into the recorded run at ``path``.  ``node_sets``:
     ``replan.KEY=VALUE`` / ``ingest.KEY=VALUE`` items changing the node's settings (after the
     ones the demo ran with, which its recording's header gives)."""
-    from ..node.app import Core, Node
-    from ..node.clock import MessageClock
     from ..node.world_model import NotReady
-    from ..scenario import load_scenario
 
     if not (math.isfinite(at_s) and at_s >= 0):
         raise ReplayError(f"--at must be a time >= 0 s into the run, got {at_s!r}")
+    r = Replayer(path, speedup=speedup, alpha=alpha, seed=seed, planner_overrides=planner_overrides,
+                 node_sets=node_sets)
     try:
-        header, records = read_recording(path)
-    except RecordingError as exc:
-        raise ReplayError(str(exc)) from None
-    ns = _header_settings(header, speedup, alpha, seed, node_sets)
-    epoch = clock_epoch_utc_s(header, records, keys.ownship_state(ns.vessel_id), ns.speedup)
-    ref = Path(ns.scenario)
-    if not ref.is_absolute() and not ref.exists() and (Path(path).parent / ref).exists():
-        ns.scenario = str(Path(path).parent / ref)     # bench safety keeps the scene beside the recording
-    scenario = load_scenario(ns.scenario)
-    cfg = node_config_for(ns, scenario, planner_overrides)
-
-    wall = [0.0]
-    clock = MessageClock(ns.speedup, monotonic=lambda: wall[0])
-    # no planner, checker or vehicle: only the node's ingest is used
-    node = Node(cfg, scenario=scenario, clock=clock, core=Core(None, None, None))
-    v = ns.vessel_id
-    handlers = {keys.ownship_state(v): ("ownship", node._on_ownship), keys.ais_nmea(v): ("nmea", node._on_nmea)}
-    prefixes = ((keys.ais_tracks_all(v)[:-1], "ais", node._on_ais),
-                (keys.radar_tracks_all(v)[:-1], "radar", node._on_radar))
-    plan_key = keys.plan(v)
-    node.replanner.poke = lambda *a, **k: None      # nothing plans while the world is rebuilt
-
-    def sim_s(utc: float) -> float:
-        return (utc - epoch) * ns.speedup
-
-    fed: dict = {"ownship": 0, "ais": 0, "radar": 0, "nmea": 0, "plan": 0}
-    followed_msg = next_msg = None
-    followed_targets: tuple = ()
-    for rec in records:
-        if rec.get("ch") != "data" or rec.get("kind") != "put" or "utc" not in rec:
-            continue
-        utc = float(rec["utc"])
-        key = rec["key"]
-        if sim_s(utc) > at_s:
-            if key == plan_key and next_msg is None:
-                try:
-                    next_msg = wire.decode_plan(payload_of(rec))
-                except wire.WireError:
-                    pass
-                break
-            continue
-        wall[0] = utc
-        raw = payload_of(rec)
-        if raw is None:
-            continue
-        hit = handlers.get(key)
-        if hit is None:
-            hit = next(((name, fn) for pre, name, fn in prefixes if key.startswith(pre)), None)
-        if hit is not None:
-            fed[hit[0]] += 1
-            hit[1](_Sample(raw))
-        elif key == plan_key:
-            try:
-                followed_msg = wire.decode_plan(raw)
-            except wire.WireError:
-                continue
-            fed["plan"] += 1
-            followed_targets = node.store.targets(clock.from_utc(followed_msg.snapshot_utc_s))
-    if fed["ownship"] == 0:
-        raise ReplayError(f"no own-ship state recorded before t={at_s:g} s")
-    wall[0] = epoch + at_s / ns.speedup          # the node's clock at T (extrapolated past the last sample)
-    try:
-        snap, gv, route = node.world.snapshot(clock.now_s())
-    except NotReady as exc:
-        raise ReplayError(f"the node had no world to plan in at t={at_s:g} s: {exc.reason}") from None
-    followed = None
-    if followed_msg is not None and followed_msg.goal_id == route.goal_id:
-        followed = plan_from_msg(followed_msg, scenario.datum, clock.from_utc, followed_targets,
-                                 float(scenario.limits.safety_radius_m))
-        snap = replace(snap, reference_path_enu_m=followed.waypoints_enu_m,
-                       reference_speed_fraction=followed.speed_fraction,
-                       reference_sides=tuple(followed.extra["passing_sides"]),
-                       reference_lead_enu_m=_followed_lead(followed, snap))
-    fed["rejected"] = dict(node.rejected)
-    node.vehicle.close()
-    return ReplayPoint(float(at_s), header, cfg, scenario, snap, followed, followed_msg, next_msg, fed, epoch)
+        r.feed_until(at_s)
+        if r.fed["ownship"] == 0:
+            raise ReplayError(f"no own-ship state recorded before t={at_s:g} s")
+        try:
+            snap, gv, route = r.node.world.snapshot(r.clock.now_s())
+        except NotReady as exc:
+            raise ReplayError(f"the node had no world to plan in at t={at_s:g} s: {exc.reason}") from None
+        followed, followed_msg, scenario = None, r.followed_msg, r.scenario
+        if followed_msg is not None and followed_msg.goal_id == route.goal_id:
+            followed = plan_from_msg(followed_msg, scenario.datum, r.clock.from_utc, r.followed_targets,
+                                     float(scenario.limits.safety_radius_m))
+            snap = replace(snap, reference_path_enu_m=followed.waypoints_enu_m,
+                           reference_speed_fraction=followed.speed_fraction,
+                           reference_sides=tuple(followed.extra["passing_sides"]),
+                           reference_lead_enu_m=_followed_lead(followed, snap))
+        fed = dict(r.fed, rejected=dict(r.node.rejected))
+        return ReplayPoint(float(at_s), r.header, r.config, scenario, snap, followed, followed_msg,
+                           r.next_plan_msg(), fed, r.epoch)
+    finally:
+        r.close()
 
 
 def describe(point: ReplayPoint) -> list[str]:
@@ -290,8 +322,11 @@ def run(args) -> int:
     from ..planning.types import PlanningError
     from ..risk.model import load_risk_model
 
+    if getattr(args, "truth", None) is not None:
+        return _run_truth(args)
     if args.at_s is None:
-        print("error: a recording needs --at T (simulated seconds into the run, the node log's t)", file=sys.stderr)
+        print("error: a recording needs --at T (simulated seconds into the run, the node log's t) or --truth",
+              file=sys.stderr)
         return 2
     from ..planning.settings import parse_section_overrides
     try:
@@ -354,6 +389,48 @@ def run(args) -> int:
           f"{p.min_distance_target_m:.1f} m  speed fraction {p.speed_fraction:g}  "
           f"{1000 * m['planning_time_s']:.0f} ms ({p.iterations} it, {p.smoothing})")
     print(wrote)
+    return 0
+
+
+def parse_time_range(text: str) -> tuple[float | None, float | None, float]:
+    """"FROM:TO[:STEP]" (either end may be left empty) -> (from, to, step); step defaults to 0.5 s."""
+    parts = str(text).split(":")
+    if len(parts) not in (2, 3):
+        raise ReplayError(f"--truth wants FROM:TO or FROM:TO:STEP (simulated seconds), got {text!r}")
+    try:
+        vals = [float(p) if p.strip() else None for p in parts]
+    except ValueError:
+        raise ReplayError(f"--truth wants numbers in FROM:TO[:STEP], got {text!r}") from None
+    if any(v is not None and not math.isfinite(v) for v in vals):
+        raise ReplayError(f"--truth wants finite times, got {text!r}")
+    step = vals[2] if len(vals) == 3 and vals[2] is not None else 0.5
+    if not step > 0:
+        raise ReplayError(f"--truth's STEP must be > 0 s, got {text!r}")
+    return vals[0], vals[1], step
+
+
+def _run_truth(args) -> int:
+    import sys
+    from . import truth
+    from ..planning.settings import parse_section_overrides
+    try:
+        t_from, t_to, step = parse_time_range(args.truth)
+        parse_section_overrides(args.set, ("replan", "ingest"))       # only the node's ingest matters here
+        bare = [x for x in args.set if str(x).split("=", 1)[0].strip().split(".", 1)[0] not in ("replan", "ingest")]
+        if bare:
+            raise ReplayError(f"--truth re-plans nothing: --set takes ingest.KEY=VALUE (or replan.) only, got {bare[0]!r}")
+        rows = truth.trace(args.scenario, t_from, t_to, step, node_sets=[str(x) for x in args.set])
+        header, _ = read_recording(args.scenario)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    from ..scenario import load_scenario
+    ref = Path(header["scenario"])
+    if not ref.is_absolute() and not ref.exists():
+        ref = Path(args.scenario).parent / ref
+    radius = float(load_scenario(str(ref)).limits.safety_radius_m)
+    for line in truth.describe(rows, radius):
+        print(line)
     return 0
 
 

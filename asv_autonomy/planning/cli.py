@@ -39,6 +39,7 @@ examples:
   asv-autonomy plan run.jsonl.gz --at 44.5 --set planner.stall_iterations=0 --urgent
   asv-autonomy plan failures/turning-24-a0.5.jsonl.gz --at 36.5 --escapes --no-png
   asv-autonomy plan old-run.jsonl.gz --at 50 --set ingest.track_filter=false
+  asv-autonomy plan failures/channel-19-a0.5.jsonl.gz --truth 40:60:1
 """
 
 
@@ -74,6 +75,12 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                    help="also say whether any constant command (speed, heading) held from T would have kept "
                         "the safety domain against the targets' true routes, in the simulator's vessel model "
                         "(experiments.avoidability: an oracle - it knows where the targets really go)")
+    g.add_argument("--truth", nargs="?", const=":", default=None, metavar="FROM:TO[:STEP]",
+                   help="instead of re-planning, compare the node's picture with the truth through the run "
+                        "(a simulated one: its AIS reports and own-ship states are exact), every STEP s (default "
+                        "0.5) from FROM to TO (default: all of it): how far the boat was from its plan, how far "
+                        "the node's estimate of each target from the target, and the true domain distance; "
+                        "then each target's true closest approach (experiments.truth)")
 
 
 def main(args) -> int:
@@ -84,8 +91,9 @@ def main(args) -> int:
     if is_recording(args.scenario):
         from ..experiments.replay_plan import run
         return run(args)
-    if args.at_s is not None or args.set or args.urgent or args.escapes:
-        print("error: --at, --set, --urgent and --escapes re-plan a recorded run: give a .jsonl / .jsonl.gz recording",
+    if args.at_s is not None or args.set or args.urgent or args.escapes or args.truth is not None:
+        print("error: --at, --set, --urgent, --escapes and --truth are for a recorded run: give a .jsonl / .jsonl.gz "
+              "recording",
               file=sys.stderr)
         return 2
     if args.seed is None:
