@@ -7,6 +7,7 @@ import gzip
 import json
 import math
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -241,6 +242,9 @@ def test_a_failing_run_keeps_its_recording_beside_its_scenario(tmp_path, monkeyp
         assert args.node_log, "the campaign asked for the node's log"
         with gzip.open(args.node_log, "wt") as f:
             f.write("t=12.00 INFO asv_autonomy.node.replanner: discarding plan p-3: why\n")
+        assert args.keep_logs, "the campaign asked for the simulator's log"
+        Path(args.keep_logs).mkdir(parents=True, exist_ok=True)
+        (Path(args.keep_logs) / "sim.log").write_text("sim: cannot write report: disk full\n")
         return {"arrived": arrive["value"], "arrival_time_s": 80.0, "path_length_m": 140.0,
                 "min_distance_target_m": {"tgt-1": 30.0}, "min_hull_margin_m": {"tgt-1": 20.0}, "collisions": 0,
                 "groundings": 0, "replans": 3, "planner": {}, "autopilot": {"final_enu_m": [0.0, 1.0]}}
@@ -258,12 +262,14 @@ def test_a_failing_run_keeps_its_recording_beside_its_scenario(tmp_path, monkeyp
     assert rec["node_log"] == f"{task['encounter']}-a0.5.log.gz" and rec["node_log"] in toml.read_text()
     with gzip.open(tmp_path / "failures" / rec["node_log"], "rt") as f:
         assert "discarding plan p-3" in f.read()
+    assert rec["sim_log"] in toml.read_text()
+    assert "cannot write report" in (tmp_path / "failures" / rec["sim_log"]).read_text()
     arrive["value"] = True
     task2 = bench_safety.tasks_for(2, [0.5], 0, enc.TEMPLATES, 8.0, 240.0)[1]
     rec2 = bench_safety.run_one({**task2, "keep_failed_recording": str(tmp_path)})
     assert rec2["arrived"] and "recording" not in rec2
     assert sorted(p.name for p in (tmp_path / "failures").iterdir()) == sorted([kept.name, toml.name,
-                                                                                rec["node_log"]])
+                                                                                rec["node_log"], rec["sim_log"]])
 
 
 def test_summarise_run_counts_domain_violations_not_only_hull_contact():

@@ -124,12 +124,14 @@ def campaign_command(args, alphas, templates, planner: dict | None = None, node:
 
 
 def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, timeout_s: float,
-               record_path: str | None = None, log_path: str | None = None, node: dict | None = None):
+               record_path: str | None = None, log_path: str | None = None, node: dict | None = None,
+               sim_log_dir: str | None = None):
     from ..node import demo
     p = argparse.ArgumentParser()
     demo.configure_parser(p)
     extra = ["--record", record_path] if record_path else []
     extra += ["--node-log", log_path] if log_path else []
+    extra += ["--keep-logs", sim_log_dir] if sim_log_dir else []
     extra += node_set_args(node)
     return p.parse_args([scenario_path, "--alpha", repr(float(alpha)), "--seed", str(seed), "--speedup",
                          repr(float(speedup)), "--timeout-s", repr(float(timeout_s)), "--no-monitor", "--headless",
@@ -246,7 +248,7 @@ def run_one(task: dict) -> dict:
             path = enc.write_scenario(sc, Path(td) / f"{task['encounter']}.toml")
             args = _demo_args(str(path), task["alpha"], task.get("run_seed", task["seed"]), task["speedup"], task["timeout_s"],
                               str(recording) if recording else None, str(node_log) if node_log else None,
-                              task.get("node"))
+                              task.get("node"), str(Path(td) / "sim") if keep_dir else None)
             for attempt in range(START_ATTEMPTS):
                 try:
                     report = demo.run_demo(args, out=io.StringIO())
@@ -271,6 +273,11 @@ def run_one(task: dict) -> dict:
                     dest = Path(keep_dir) / "failures" / f"{failure_stem(rec)}.log.gz"
                     shutil.copyfile(node_log, dest)
                     rec["node_log"] = dest.name
+                sim_log = Path(td) / "sim" / "sim.log"
+                if sim_log.exists() and sim_log.stat().st_size > 0:    # why the simulator's report is missing, say
+                    dest = Path(keep_dir) / "failures" / f"{failure_stem(rec)}.sim.log"
+                    shutil.copyfile(sim_log, dest)
+                    rec["sim_log"] = dest.name
                 stacks = demo.stacks_path(node_log)
                 if stacks.exists() and stacks.stat().st_size > 0:   # a node stall's thread stacks
                     dest = Path(keep_dir) / "failures" / f"{failure_stem(rec)}.stacks.txt"
@@ -331,6 +338,8 @@ def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None
                     f"its estimate and its following against the truth: asv-autonomy plan {rec['recording']} --truth")
     if rec.get("node_log"):
         comment += f"\nthe node's log of that run (INFO, stamped with simulated time t= and utc= as in the recording): {rec['node_log']}"
+    if rec.get("sim_log"):
+        comment += f"\nthe simulator's log of that run: {rec['sim_log']}"
     return enc.write_scenario(sc, out_dir / "failures" / name, comment)
 
 
