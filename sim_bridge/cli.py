@@ -11,6 +11,7 @@ simulated clock with other processes (sim time = (now - T) * K).
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import logging
 import os
@@ -113,6 +114,8 @@ def main(args) -> int:
         log.error("%s", exc)
         return 2
     stop = threading.Event()
+    # stop_process sends SIGUSR1 to a simulator that did not end on SIGTERM: every thread's stack to the log
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:
@@ -143,7 +146,7 @@ def main(args) -> int:
         if args.report_out:
             try:
                 runner.write_report(args.report_out)
-            except OSError as exc:
-                log.error("cannot write report: %s", exc)
+            except Exception:      # the run's ground truth: say loudly why it is missing
+                log.exception("cannot write the report %s", args.report_out)
         runner.stop()
     return 0

@@ -6,10 +6,14 @@ same way (and never leaves one running).
 
 from __future__ import annotations
 
+import logging
+import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 
 def start_sim_process(sim_args: list[str], ready_file: Path, log_file: Path | None = None,
@@ -35,11 +39,21 @@ def start_sim_process(sim_args: list[str], ready_file: Path, log_file: Path | No
 
 
 def stop_process(proc: subprocess.Popen, timeout_s: float = 15.0) -> None:
-    """SIGTERM, wait, then SIGKILL: the child always ends."""
+    """SIGTERM, wait, then SIGKILL: the child always ends.  A child that does not end on SIGTERM
+    is first sent SIGUSR1: the simulator then writes every thread's stack to its log (what it hung
+    on), and the kill is logged - a killed simulator writes no ground-truth report."""
     if proc.poll() is None:
         proc.terminate()
         try:
             proc.wait(timeout_s)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+            log.warning("process %d did not end %g s after SIGTERM: asking for its stacks, then killing it",
+                        proc.pid, timeout_s)
+            try:
+                proc.send_signal(signal.SIGUSR1)
+                proc.wait(1.0)
+            except (subprocess.TimeoutExpired, OSError):
+                pass
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(5)

@@ -200,3 +200,31 @@ def test_radar_noise_range_and_dropout():
     sent, dropped = len(sess3.puts), lossy.counts["radar_dropped"]
     assert sent == lossy.counts["radar"] and sent + dropped > 200
     assert 0.35 < dropped / (sent + dropped) < 0.65
+
+
+def test_a_child_that_ignores_sigterm_leaves_its_stacks_in_its_log_and_is_killed(tmp_path, caplog):
+    from sim_bridge.process import stop_process
+    log_file = tmp_path / "child.log"
+    code = ("import faulthandler, signal, sys, time\n"
+            "faulthandler.register(signal.SIGUSR1, all_threads=True)\n"
+            "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+            "print('up', file=sys.stderr, flush=True)\n"
+            "def stuck_in_report():\n"
+            "    time.sleep(60)\n"
+            "stuck_in_report()\n")
+    with open(log_file, "w") as err:
+        proc = subprocess.Popen([sys.executable, "-c", code], stderr=err)
+    try:
+        for _ in range(100):
+            if "up" in log_file.read_text():
+                break
+            time.sleep(0.05)
+        with caplog.at_level("WARNING", logger="sim_bridge.process"):
+            stop_process(proc, timeout_s=0.5)
+        assert proc.returncode is not None and proc.returncode != 0
+        assert "stuck_in_report" in log_file.read_text()           # where it hung
+        assert "did not end" in caplog.text
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
