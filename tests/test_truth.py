@@ -17,9 +17,8 @@ SIM_MIN_DOMAIN_M = 2.66
 
 
 def test_a_target_sails_on_between_reports_and_turns_once_where_their_lines_meet():
-    line = _Line(1, 5.0)
     # north at 2 m/s from (0, 0); at t = 3 s, at (0, 6), it turns east on the spot; reports every 2 s
-    line.reps = [(0.0, 0.0, 0.0, 0.0, 2.0), (2.0, 0.0, 4.0, 0.0, 2.0), (4.0, 2.0, 6.0, 2.0, 0.0)]
+    line = _Line(1, 5.0, [(4.0, 2.0, 6.0, 2.0, 0.0), (0.0, 0.0, 0.0, 0.0, 2.0), (2.0, 0.0, 4.0, 0.0, 2.0)])
     e, n, turning = line.at(1.0)
     assert (e, n, turning) == (0.0, 2.0, False)
     e, n, turning = line.at(2.5)                      # still northbound: the turn comes at 3 s
@@ -41,7 +40,9 @@ def test_time_ranges_are_read_and_bad_ones_refused():
 
 
 def test_the_truth_of_a_recorded_run_agrees_with_the_simulators_score():
-    rows = trace(CHANNEL_19, 50.0, 54.0, 0.05)
+    tr = trace(CHANNEL_19, 50.0, 54.0, 0.05)
+    assert tr.safety_radius_m == 5.0
+    rows = tr.rows
     closest = min(tt.true_domain_m for row in rows for tt in row.targets)
     assert abs(closest - SIM_MIN_DOMAIN_M) < 0.1, closest
     # that run's node took each target's newest report; its estimate was metres off at times
@@ -53,7 +54,7 @@ def test_the_truth_of_a_recorded_run_agrees_with_the_simulators_score():
 
 def test_the_track_filter_replayed_on_the_same_reports_halves_the_estimate_error():
     def median_error(flag):
-        rows = trace(CHANNEL_19, 20.0, 80.0, 0.5, node_sets=[f"ingest.track_filter={flag}"])
+        rows = trace(CHANNEL_19, 20.0, 80.0, 0.5, node_sets=[f"ingest.track_filter={flag}"]).rows
         errs = sorted(tt.est_error_m for row in rows for tt in row.targets if tt.est_error_m is not None)
         return errs[len(errs) // 2]
     assert median_error("true") < 0.5 * median_error("false")

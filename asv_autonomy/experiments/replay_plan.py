@@ -190,10 +190,10 @@ class Replayer:
         # no planner, checker or vehicle: only the node's ingest is used
         self.node = node = Node(self.config, scenario=self.scenario, clock=self.clock, core=Core(None, None, None))
         v = ns.vessel_id
-        self._handlers = {keys.ownship_state(v): ("ownship", node._on_ownship), keys.ais_nmea(v): ("nmea", node._on_nmea)}
-        self._prefixes = ((keys.ais_tracks_all(v)[:-1], "ais", node._on_ais),
-                          (keys.radar_tracks_all(v)[:-1], "radar", node._on_radar))
         self.ownship_key, self.ais_prefix = keys.ownship_state(v), keys.ais_tracks_all(v)[:-1]
+        self._handlers = {self.ownship_key: ("ownship", node._on_ownship), keys.ais_nmea(v): ("nmea", node._on_nmea)}
+        self._prefixes = ((self.ais_prefix, "ais", node._on_ais),
+                          (keys.radar_tracks_all(v)[:-1], "radar", node._on_radar))
         self.plan_key = keys.plan(v)
         node.replanner.poke = lambda *a, **k: None      # nothing plans while the world is rebuilt
         self.fed: dict = {"ownship": 0, "ais": 0, "radar": 0, "nmea": 0, "plan": 0}
@@ -333,7 +333,7 @@ def run(args) -> int:
         # planner.KEY (or a bare KEY) changes the planner; replan. / ingest. the node's other settings
         sections = parse_section_overrides(args.set, ("planner", "replan", "ingest"))
         overrides = sections["planner"]
-        node_sets = [str(x) for x in args.set if str(x).split("=", 1)[0].strip().split(".", 1)[0] in ("replan", "ingest")]
+        node_sets = [str(x) for x in args.set if _section(x) in NODE_SET_SECTIONS]
         for name, value in (("alpha", args.alpha), ("beta", args.beta), ("iterations", args.iterations),
                             ("time_budget_s", args.time_budget_s), ("hard_risk_limit", args.hard_risk_limit)):
             if value is not None:
@@ -392,6 +392,16 @@ def run(args) -> int:
     return 0
 
 
+# --set sections that change the node (its ingest, its replanner) rather than the planner
+NODE_SET_SECTIONS = ("replan", "ingest")
+
+
+def _section(item) -> str:
+    """The section of a ``SECTION.KEY=VALUE`` item ("" for a bare KEY=VALUE)."""
+    key = str(item).split("=", 1)[0].strip()
+    return key.split(".", 1)[0] if "." in key else ""
+
+
 def parse_time_range(text: str) -> tuple[float | None, float | None, float]:
     """"FROM:TO[:STEP]" (either end may be left empty) -> (from, to, step); step defaults to 0.5 s."""
     parts = str(text).split(":")
@@ -416,20 +426,14 @@ def _run_truth(args) -> int:
     try:
         t_from, t_to, step = parse_time_range(args.truth)
         parse_section_overrides(args.set, ("replan", "ingest"))       # only the node's ingest matters here
-        bare = [x for x in args.set if str(x).split("=", 1)[0].strip().split(".", 1)[0] not in ("replan", "ingest")]
+        bare = [x for x in args.set if _section(x) not in NODE_SET_SECTIONS]
         if bare:
             raise ReplayError(f"--truth re-plans nothing: --set takes ingest.KEY=VALUE (or replan.) only, got {bare[0]!r}")
-        rows = truth.trace(args.scenario, t_from, t_to, step, node_sets=[str(x) for x in args.set])
-        header, _ = read_recording(args.scenario)
+        tr = truth.trace(args.scenario, t_from, t_to, step, node_sets=[str(x) for x in args.set])
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    from ..scenario import load_scenario
-    ref = Path(header["scenario"])
-    if not ref.is_absolute() and not ref.exists():
-        ref = Path(args.scenario).parent / ref
-    radius = float(load_scenario(str(ref)).limits.safety_radius_m)
-    for line in truth.describe(rows, radius):
+    for line in truth.describe(tr):
         print(line)
     return 0
 

@@ -23,7 +23,6 @@ campaign scores) by the truth and by the estimate.  One pass over the recording
 from __future__ import annotations
 
 import bisect
-import json
 import math
 from dataclasses import dataclass
 
@@ -57,16 +56,16 @@ class TruthRow:
 
 
 class _Line:
-    """A target's exact reports: (t_s, east_m, north_m, v_east, v_north), time-ordered."""
+    """A target's exact reports: (t_s, east_m, north_m, v_east, v_north), sorted by time."""
 
-    def __init__(self, mmsi: int, radius_m: float):
+    def __init__(self, mmsi: int, radius_m: float, reps):
         self.mmsi, self.radius_m = mmsi, radius_m
-        self.reps: list[tuple[float, float, float, float, float]] = []
+        self.reps = sorted(reps)
+        self.ts = [r[0] for r in self.reps]
 
     def at(self, t: float) -> tuple[float, float, bool] | None:
         """(east, north, turning) at ``t``, or None outside the reports."""
-        ts = [r[0] for r in self.reps]
-        k = bisect.bisect_right(ts, t) - 1
+        k = bisect.bisect_right(self.ts, t) - 1
         if k < 0:
             return None
         t0, e0, n0, ve0, vn0 = self.reps[k]
@@ -90,16 +89,15 @@ class _Line:
         return e0 + w * (e1 - e0), n0 + w * (n1 - n0), True
 
 
-def _radius(length_m, beam_m) -> float:
-    length = 10.0 if length_m is None else float(length_m)      # as TargetState's default
-    return 0.5 * math.hypot(length, 3.0 if beam_m is None else float(beam_m))
-
-
 def _truth_lines(replayer) -> tuple[dict[int, _Line], list[tuple[float, float, float]]]:
-    """The AIS reports (per MMSI) and the own-ship states (t, east, north) of the recording."""
+    """The AIS reports (per MMSI) and the own-ship states (t, east, north) of the recording,
+    decoded as the node decodes them."""
     from ..monitor.record import payload_of
+    from ..node import wire
+    from ..world.tracks import TargetState
     datum, epoch = replayer.scenario.datum, replayer.epoch
-    lines: dict[int, _Line] = {}
+    reps: dict[int, list] = {}
+    radius: dict[int, float] = {}
     own: list[tuple[float, float, float]] = []
     for rec in replayer.records:
         if rec.get("ch") != "data" or rec.get("kind") != "put":
@@ -107,46 +105,38 @@ def _truth_lines(replayer) -> tuple[dict[int, _Line], list[tuple[float, float, f
         key = rec.get("key", "")
         if key != replayer.ownship_key and not key.startswith(replayer.ais_prefix):
             continue
-        raw = payload_of(rec)
         try:
-            o = json.loads(raw)
-            e, n = (float(x) for x in datum.to_enu(float(o["lat_deg"]), float(o["lon_deg"])))
-            t = float(o["stamp_utc_s"]) - epoch
-        except (TypeError, ValueError, KeyError):
+            if key == replayer.ownship_key:
+                o = wire.decode_ownship_state(payload_of(rec))
+            else:
+                o = wire.decode_ais_track(payload_of(rec))
+        except (wire.WireError, TypeError):      # TypeError: a sample without a payload
             continue
+        e, n = (float(x) for x in datum.to_enu(o.lat_deg, o.lon_deg))
+        t = o.stamp_utc_s - epoch
         if key == replayer.ownship_key:
             own.append((t, e, n))
             continue
-        c, v = math.radians(float(o["course_deg"])), float(o["speed_mps"])
-        line = lines.setdefault(int(o["mmsi"]), _Line(int(o["mmsi"]), _radius(o.get("length_m"), o.get("beam_m"))))
-        line.reps.append((t, e, n, v * math.sin(c), v * math.cos(c)))
-    for line in lines.values():
-        line.reps.sort()
+        c = math.radians(o.course_deg)
+        reps.setdefault(o.mmsi, []).append((t, e, n, o.speed_mps * math.sin(c), o.speed_mps * math.cos(c)))
+        dims = {k: v for k, v in (("length_m", o.length_m), ("beam_m", o.beam_m)) if v is not None}
+        radius[o.mmsi] = TargetState("", e, n, o.speed_mps, c, **dims).radius_m    # the hull the node takes
     own.sort()
-    return lines, own
+    return {m: _Line(m, radius[m], r) for m, r in reps.items()}, own
 
 
-def _plan_curve(msg, datum, epoch):
-    tr = msg.trajectory
-    e, n = datum.to_enu(np.asarray(tr.lat_deg, dtype=float), np.asarray(tr.lon_deg, dtype=float))
-    return np.asarray(tr.t_utc_s, dtype=float) - epoch, np.atleast_1d(e), np.atleast_1d(n)
-
-
-def _off_curve(e: np.ndarray, n: np.ndarray, pe: float, pn: float) -> float:
-    if len(e) == 1:
-        return float(math.hypot(e[0] - pe, n[0] - pn))
-    ae, an, be, bn = e[:-1], n[:-1], e[1:], n[1:]
-    de, dn = be - ae, bn - an
-    ll = de * de + dn * dn
-    w = np.clip(((pe - ae) * de + (pn - an) * dn) / np.where(ll > 0, ll, 1.0), 0.0, 1.0)
-    return float(np.min(np.hypot(ae + w * de - pe, an + w * dn - pn)))
+@dataclass(frozen=True)
+class Trace:
+    rows: tuple[TruthRow, ...]
+    safety_radius_m: float          # the run's own safety radius: a domain distance below it is a violation
 
 
 def trace(path, t_from_s: float | None = None, t_to_s: float | None = None, step_s: float = 0.5,
-          *, node_sets=()) -> list[TruthRow]:
+          *, node_sets=()) -> Trace:
     """Rows every ``step_s`` simulated seconds from ``t_from_s`` to ``t_to_s`` (default: the run's
     own-ship states, first to last).  ``node_sets`` as replay_point's."""
-    from .replay_plan import ReplayError, Replayer
+    from ..geo import polyline_distance
+    from .replay_plan import ReplayError, Replayer, plan_from_msg
 
     if not (math.isfinite(step_s) and step_s > 0):
         raise ReplayError(f"the step must be > 0 s, got {step_s!r}")
@@ -165,7 +155,7 @@ def trace(path, t_from_s: float | None = None, t_to_s: float | None = None, step
             raise ReplayError(f"no own-ship state between {t_from_s} and {t_to_s} s (the run has "
                               f"{ot[0]:.1f}-{ot[-1]:.1f} s)")
         datum, epoch = r.scenario.datum, r.epoch
-        curve_of: dict[str, tuple] = {}
+        followed = None                     # the Plan of r.followed_msg, its times in simulated seconds
         rows = []
         for t in np.arange(t0, t1 + 1e-9, step_s):
             t = float(t)
@@ -174,12 +164,12 @@ def trace(path, t_from_s: float | None = None, t_to_s: float | None = None, step
             msg = r.followed_msg
             plan_id = off_s = off_c = None
             if msg is not None:
-                if msg.plan_id not in curve_of:
-                    curve_of[msg.plan_id] = _plan_curve(msg, datum, epoch)
-                pt, pe, pn = curve_of[msg.plan_id]
+                if followed is None or followed.plan_id != msg.plan_id:
+                    followed = plan_from_msg(msg, datum, lambda utc: utc - epoch)
+                tr = followed.trajectory
                 plan_id = msg.plan_id
-                off_s = float(math.hypot(np.interp(t, pt, pe) - be, np.interp(t, pt, pn) - bn))
-                off_c = _off_curve(pe, pn, be, bn)
+                off_s = float(math.hypot(np.interp(t, tr.t_s, tr.east_m) - be, np.interp(t, tr.t_s, tr.north_m) - bn))
+                off_c = float(polyline_distance([be, bn], np.column_stack([tr.east_m, tr.north_m]))[0])
             now = r.clock.now_s()
             held = {tg.mmsi: tg for tg in r.node.store.targets(now) if tg.mmsi is not None}
             tts = []
@@ -197,7 +187,7 @@ def trace(path, t_from_s: float | None = None, t_to_s: float | None = None, step
                 tts.append(TargetTruth(mmsi, est.track_id, true_dom, math.hypot(ee - be, en - bn) - est.radius_m,
                                        math.hypot(ee - te, en - tn), turning))
             rows.append(TruthRow(t, be, bn, plan_id, off_s, off_c, tuple(tts)))
-        return rows
+        return Trace(tuple(rows), float(r.scenario.limits.safety_radius_m))
     finally:
         r.close()
 
@@ -206,8 +196,9 @@ def _f(x, fmt="{:.2f}") -> str:
     return "-" if x is None else fmt.format(x)
 
 
-def describe(rows: list[TruthRow], safety_radius_m: float) -> list[str]:
+def describe(tr: Trace) -> list[str]:
     """A table (one line per row and target) and, per target, the true closest approach."""
+    rows, safety_radius_m = tr.rows, tr.safety_radius_m
     out = ["    t s  plan          off sched m  off curve m  target        true dom m  est dom m  est err m"]
     for row in rows:
         head = f"{row.t_s:7.1f}  {row.plan_id or '-':12.12s}  {_f(row.off_schedule_m):>11s}  {_f(row.off_curve_m):>11s}"
