@@ -244,11 +244,12 @@ def run_one(task: dict) -> dict:
     with tempfile.TemporaryDirectory(prefix="asv-safety-") as td:
         recording = Path(td) / "run.jsonl.gz" if keep_dir else None
         node_log = Path(td) / "node.log.gz" if keep_dir else None
+        sim_log_dir = Path(td) / "sim" if keep_dir else None
         try:
             path = enc.write_scenario(sc, Path(td) / f"{task['encounter']}.toml")
             args = _demo_args(str(path), task["alpha"], task.get("run_seed", task["seed"]), task["speedup"], task["timeout_s"],
                               str(recording) if recording else None, str(node_log) if node_log else None,
-                              task.get("node"), str(Path(td) / "sim") if keep_dir else None)
+                              task.get("node"), str(sim_log_dir) if sim_log_dir else None)
             for attempt in range(START_ATTEMPTS):
                 try:
                     report = demo.run_demo(args, out=io.StringIO())
@@ -273,7 +274,7 @@ def run_one(task: dict) -> dict:
                     dest = Path(keep_dir) / "failures" / f"{failure_stem(rec)}.log.gz"
                     shutil.copyfile(node_log, dest)
                     rec["node_log"] = dest.name
-                sim_log = Path(td) / "sim" / "sim.log"
+                sim_log = sim_log_dir / "sim.log"
                 if sim_log.exists() and sim_log.stat().st_size > 0:    # why the simulator's report is missing, say
                     dest = Path(keep_dir) / "failures" / f"{failure_stem(rec)}.sim.log"
                     shutil.copyfile(sim_log, dest)

@@ -21,6 +21,7 @@ plain pymavlink waits the same on a stray marker in line noise, and then drops t
 
 from __future__ import annotations
 
+
 def _misframed(msg) -> bool:
     t = msg.get_type()
     if t.startswith("UNKNOWN_"):

@@ -85,14 +85,8 @@ class CvFilter:
 
     @classmethod
     def from_report(cls, east_m, north_m, speed_mps, course_rad, t_s, noise: SensorNoise, accel_sigma_mps2):
-        kf = cls.__new__(cls)
-        kf.x = _state(east_m, north_m, speed_mps, course_rad)
-        kf._p = noise._sym(speed_mps, course_rad)
-        kf.t_s = float(t_s)
-        kf.accel_sigma_mps2 = float(accel_sigma_mps2)
-        kf.resets = 0
-        kf.updates = 1
-        return kf
+        return cls(_state(east_m, north_m, speed_mps, course_rad), noise.covariance(speed_mps, course_rad), t_s,
+                   accel_sigma_mps2)
 
     # ------------------------------------------------------------------ estimate
     @property

@@ -95,8 +95,8 @@ class TrackStoreConfig:
 
 # A sensor's reports of one track closer together than this (stamp time) are kept as its newest
 # state but not filtered: no real sensor reports a ship at 20 Hz, and a flood (6,000 messages/s
-# in `bench node`) must not spend the CPU the planner needs (0 % loss without this limit, 17 %
-# with it off).
+# in `bench node`) must not spend the CPU the planner needs (one run lost 17 % of it with every
+# report filtered, none with this limit).
 FILTER_MIN_INTERVAL_S = 0.05
 
 # Course history kept per track for manoeuvre detection: bounded, one entry per update
