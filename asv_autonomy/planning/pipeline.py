@@ -42,6 +42,16 @@ __all__ = ["plan", "check_plan", "PlanCheck", "risk_map", "RiskMapGrid", "prepar
 
 SAMPLER_RESOLUTION_M = 2.0
 SMOOTHING_COST_TOLERANCE = 0.05
+# The tree keeps planner.target_margin_m round each target on its constant-cruise schedule, but
+# the exact check of the timed curve asks only for the domain itself: smoothing, the slow-downs
+# in corners and a followed path re-joined from where the boat is can spend the whole margin
+# unnoticed (safety campaign 39, channel-14@0.2: the plans followed from 38 s kept 0.3-1.2 m of
+# predicted margin, a fresh search's 2-7 m; estimate and following errors of 1 m took the rest).
+# A smoothed curve, a schedule pass or the followed path must not lose more than this of the
+# margin a timed alternative keeps ...
+SEPARATION_TOLERANCE_M = 0.1
+# ... and the followed path gives way to the fresh search's path when that keeps this much more.
+KEPT_MARGIN_GAIN_M = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -259,6 +269,7 @@ def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
     course = start_course(snapshot.ownship)
 
     faults: dict = {}
+    horizon_s = float(settings.keep_target_horizon_s)
 
     def timed_cost(curve):
         """(valid, J, trajectory) of a candidate curve under its own ruckig timing."""
@@ -275,14 +286,17 @@ def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
         return True, settings.alpha * curve.length_m + (1 - settings.alpha) * settings.beta * b_, traj
 
     # Smoothing must not buy comfort with risk: a spline is accepted only if its timed cost stays
-    # within SMOOTHING_COST_TOLERANCE of the (timed) polyline it smooths.
-    _, j_poly, _ = timed_cost(polyline_path(path, settings.sample_step_m))
+    # within SMOOTHING_COST_TOLERANCE of the (timed) polyline it smooths - nor with separation:
+    # it keeps the margin round targets the timed polyline keeps (keeps_separation).
+    _, j_poly, traj_poly = timed_cost(polyline_path(path, settings.sample_step_m))
+    m_poly = timed_target_margin_m(prep, traj_poly, horizon_s) if math.isfinite(j_poly) else -math.inf
     timed: dict = {}
 
     def is_valid(curve) -> bool:
         ok, j_c, traj = timed_cost(curve)
         if ok and curve.method != "polyline" and math.isfinite(j_poly):
-            ok = j_c <= j_poly * (1.0 + SMOOTHING_COST_TOLERANCE) + 1e-9
+            ok = j_c <= j_poly * (1.0 + SMOOTHING_COST_TOLERANCE) + 1e-9 and \
+                keeps_separation(timed_target_margin_m(prep, traj, horizon_s), m_poly, settings)
         if ok:
             timed[id(curve)] = (traj, j_c)
         return ok
@@ -410,6 +424,28 @@ def stop_path(snapshot: WorldSnapshot) -> np.ndarray | None:
     v = float(snapshot.ownship.speed_mps)
     run = v * LEAD_IN_S + braking_distance_m(v, 0.0, float(lim.max_accel_mps2), float(lim.max_jerk_mps3))
     return np.vstack([g.p0, g.p0 + max(run, 0.5) * g.ahead])
+
+
+def timed_target_margin_m(prep: PreparedProblem, traj: Trajectory, horizon_s: float) -> float:
+    """The least margin (m) by which the timed samples within ``horizon_s`` of the trajectory's
+    start stay outside the exact domain (hull + own safety radius) of every target not under the
+    escape rule, at its predicted position; inf with none.  (An escaping target's rule is relative
+    to holding, not to the domain: the exact check holds it.)"""
+    tg = prep.rd.targets
+    if len(tg) == 0 or len(traj.t_s) == 0:
+        return math.inf
+    tg = tg[~prep.escaping]
+    soon = traj.t_s <= traj.t_s[0] + float(horizon_s)
+    if len(tg) == 0 or not np.any(soon):
+        return math.inf
+    return float(np.min(domain_margins_m(traj.east_m[soon], traj.north_m[soon], traj.t_s[soon], tg)))
+
+
+def keeps_separation(margin_m: float, other_margin_m: float, settings: PlannerSettings) -> bool:
+    """Does a timed candidate keep, round the targets, the planning margin - or, where the
+    alternative it replaces keeps less than that, as much as the alternative does (to within
+    SEPARATION_TOLERANCE_M)?"""
+    return margin_m >= min(other_margin_m, float(settings.target_margin_m)) - SEPARATION_TOLERANCE_M
 
 
 def held_separation_m(targets: np.ndarray, e, n, t, hold_s: float) -> float:
@@ -1009,6 +1045,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         path, start_dir = with_heading_lead_in(prep, snapshot, ending_at_goal(prep, path))
         return (path, *_smooth_and_time(prep, snapshot, settings, path, start_dir))
 
+    horizon_s = float(settings.keep_target_horizon_s)
     try:
         path, curve, traj, j_timed = sailed(path)
     except PlanningError:
@@ -1019,6 +1056,21 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         kept_reference = False
         path, raw_path, j_ref = tree
         path, curve, traj, j_timed = sailed(path)
+    else:
+        margin = timed_target_margin_m(prep, traj, horizon_s)
+        if kept_reference and tree is not None and not keeps_separation(margin, math.inf, settings):
+            # The followed path, re-joined and timed from where the boat is now, has spent the
+            # margin round a target: the fresh search's path is taken if it keeps clearly more.
+            try:
+                fresh = sailed(tree[0])
+            except PlanningError:
+                fresh = None
+            if fresh is not None and timed_target_margin_m(prep, fresh[2], horizon_s) >= margin + KEPT_MARGIN_GAIN_M:
+                log.info("plan %s: the followed path keeps %.1f m of the %.1f m margin round targets, the fresh "
+                         "search's path more: it is taken", plan_id, margin, settings.target_margin_m)
+                kept_reference = False
+                _, raw_path, j_ref = tree
+                path, curve, traj, j_timed = fresh
     raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
     schedule_passes = 0
     if snapshot.targets and settings.schedule_passes > 0:
@@ -1042,7 +1094,8 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
             except PlanningError:
                 break
             schedule_passes += 1
-            if j_timed2 >= j_timed:
+            if j_timed2 >= j_timed or not keeps_separation(timed_target_margin_m(prep, traj2, horizon_s),
+                                                           timed_target_margin_m(prep, traj, horizon_s), settings):
                 break
             path, curve, traj, j_timed = path2, curve2, traj2, j_timed2
 
