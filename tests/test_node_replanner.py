@@ -401,6 +401,59 @@ def test_invalid_served_plan_is_dropped_when_its_replacement_is_discarded():
     assert rp.served is None and rp.alarm and veh.holding
 
 
+def test_a_result_dropped_with_the_plan_it_replaces_gets_the_urgent_replan_not_a_hold():
+    """A target moves onto the path while a routine plan is in flight: the result (planned before)
+    and the followed plan go invalid together.  The urgent replan gets max_result_age_s, as while
+    planning; only if its answer too is dropped after that does the boat hold (safety campaign
+    40's turning-15: held 0.2 s for the replan that came next)."""
+    clock, world, store, planner, rp, ev, veh = make(period_s=1.0, max_result_age_s=1.5)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    first = rp.served.plan.plan_id
+    inner = rp.planner
+
+    def target_turns_meanwhile(snap, pid, seed, should_abort, urgent=False):
+        p = inner(snap, pid, seed)                 # planned on the snapshot before the turn
+        clock.t += 0.05
+        world.set_ownship(own(clock.t))
+        store.update_radar("t1", 0.0, 60.0, 0.0, 0.0, clock.t)     # now stopped on the path
+        return p
+
+    rp.planner = target_turns_meanwhile
+    clock.t = 1.1
+    world.set_ownship(own(1.1))
+    assert rp.step() == "period"
+    assert rp.discarded == 1 and "invalid against newer snapshot" in rp.planner_stats()["last_discard"]
+    assert not rp.alarm and not veh.holding and rp.holds == 0
+    assert rp.served.plan.plan_id == first and rp._forced == {"invalid"}
+    rp.planner = inner
+    clock.t += 0.1
+    world.set_ownship(own(clock.t))
+    assert rp.step(rp._forced) == "invalid"
+    assert rp.served.plan.plan_id != first and not rp.alarm and rp.holds == 0
+    assert domain_checker(rp.served.plan, world.snapshot(clock.t)[0], clock.t).valid
+    assert not any(c[0] == "hold" for c in veh.calls)
+
+
+def test_a_result_dropped_after_the_followed_plan_has_been_invalid_too_long_holds():
+    from node_fakes import Check
+    clock, world, store, planner, rp, ev, veh = make(period_s=100.0, max_result_age_s=0.5)
+    world.set_ownship(own(0.0))
+    world.set_route("g", [(0.0, 200.0)])
+    rp.step()
+    first = rp.served.plan.plan_id
+    rp.checker = lambda plan, snap, t: Check(False, "target_domain", 0.1, 99.0)   # from now on nothing passes
+    make_slow(rp, clock, world, 0.3)
+    clock.t = 0.6
+    world.set_ownship(own(0.6))
+    assert rp.step() == "invalid"                 # found invalid at 0.6 s; its replacement dropped at 0.9 s
+    assert rp.discarded == 1 and not rp.alarm and rp.served.plan.plan_id == first
+    rp.step(rp._forced)                           # the next answer dropped at 1.2 s: 0.6 s invalid, > 0.5 s
+    assert rp.discarded == 2 and rp.alarm and veh.holding and rp.served is None and rp.holds == 1
+    assert veh.calls[-1][0] == "hold" and "stale or invalid" in veh.calls[-1][1]
+
+
 def test_goal_change_discard_is_not_an_alarm():
     clock, world, store, planner, rp, ev, veh = make()
     world.set_ownship(own(0.0))

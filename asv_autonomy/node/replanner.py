@@ -544,10 +544,22 @@ class Replanner:
             self.last_discard = why[:500]
             self._discards_in_row += 0 if goal_changed else 1
             n = self._discards_in_row
+        just_now = False
         if not goal_changed and not self._served_still_valid():
-            if self.served is not None or n >= self.MAX_DISCARDS_WITHOUT_PLAN:
+            # A served plan that has only just gone invalid (the track update that dropped the
+            # result dropped it too) gets the urgent replan for it, as while planning
+            # (_watch_served): max_result_age_s, then the hold.  Holding at once stopped the boat
+            # for the 0.2 s that replan took when a target turned with a routine plan in flight
+            # (safety campaign 40's turning-15@0.2, read in its node log).
+            now = self.clock()
+            if self.served is not None and self._served_invalid_since is None:
+                self._served_invalid_since = now
+            just_now = self.served is not None and now - self._served_invalid_since <= self.config.max_result_age_s
+            if just_now:
+                log.info("plan %s no longer valid either; the urgent replan for it goes on", self.served.plan.plan_id)
+            elif self.served is not None or n >= self.MAX_DISCARDS_WITHOUT_PLAN:
                 self._alarm("no validated plan: results keep arriving stale or invalid")
-        self.poke()
+        self.poke("invalid" if just_now else None)
 
     def _served_check(self, served: ServedPlan):
         """The served plan's check against the newest snapshot, or None when there is nothing to
