@@ -75,7 +75,7 @@ def test_keeping_separation_asks_for_the_margin_or_as_much_as_the_alternative_ke
 
 def test_channel_14s_plans_keep_the_margin_the_followed_ones_spent(risk):
     """Re-planned at 40 s and 42 s of the recorded run, 8 seeds each: before this rule 10 of the
-    16 plans kept less than 1 m of predicted margin (median 0.6 m), the followed path kept each
+    16 plans kept less than 1 m of predicted margin (median 0.7 m), the followed path kept each
     time; now the fresh search's path is taken where it keeps more."""
     margins, fresh = [], 0
     for at_s in (40.0, 42.0):
