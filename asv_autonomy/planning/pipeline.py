@@ -1056,21 +1056,22 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         kept_reference = False
         path, raw_path, j_ref = tree
         path, curve, traj, j_timed = sailed(path)
-    else:
-        margin = timed_target_margin_m(prep, traj, horizon_s)
-        if kept_reference and tree is not None and not keeps_separation(margin, math.inf, settings):
-            # The followed path, re-joined and timed from where the boat is now, has spent the
-            # margin round a target: the fresh search's path is taken if it keeps clearly more.
-            try:
-                fresh = sailed(tree[0])
-            except PlanningError:
-                fresh = None
-            if fresh is not None and timed_target_margin_m(prep, fresh[2], horizon_s) >= margin + KEPT_MARGIN_GAIN_M:
-                log.info("plan %s: the followed path keeps %.1f m of the %.1f m margin round targets, the fresh "
-                         "search's path more: it is taken", plan_id, margin, settings.target_margin_m)
-                kept_reference = False
-                _, raw_path, j_ref = tree
-                path, curve, traj, j_timed = fresh
+    margin = timed_target_margin_m(prep, traj, horizon_s)      # of traj, kept in step with it below
+    if kept_reference and tree is not None and not keeps_separation(margin, math.inf, settings):
+        # The followed path, re-joined and timed from where the boat is now, has spent the
+        # margin round a target: the fresh search's path is taken if it keeps clearly more.
+        try:
+            fresh = sailed(tree[0])
+        except PlanningError:
+            fresh = None
+        m_fresh = -math.inf if fresh is None else timed_target_margin_m(prep, fresh[2], horizon_s)
+        if m_fresh >= margin + KEPT_MARGIN_GAIN_M:
+            log.info("plan %s: the followed path keeps %.1f m of the %.1f m margin round targets, the fresh "
+                     "search's path more: it is taken", plan_id, margin, settings.target_margin_m)
+            kept_reference = False
+            _, raw_path, j_ref = tree
+            path, curve, traj, j_timed = fresh
+            margin = m_fresh
     raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
     schedule_passes = 0
     if snapshot.targets and settings.schedule_passes > 0:
@@ -1094,10 +1095,12 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
             except PlanningError:
                 break
             schedule_passes += 1
-            if j_timed2 >= j_timed or not keeps_separation(timed_target_margin_m(prep, traj2, horizon_s),
-                                                           timed_target_margin_m(prep, traj, horizon_s), settings):
+            if j_timed2 >= j_timed:
                 break
-            path, curve, traj, j_timed = path2, curve2, traj2, j_timed2
+            margin2 = timed_target_margin_m(prep, traj2, horizon_s)
+            if not keeps_separation(margin2, margin, settings):
+                break
+            path, curve, traj, j_timed, margin = path2, curve2, traj2, j_timed2, margin2
 
     sides = passing_sides(traj.east_m, traj.north_m, traj.t_s, snapshot.targets, float(snapshot.limits.safety_radius_m))
     if side_rule and not side_released:
