@@ -315,6 +315,37 @@ def test_the_campaign_table_counts_how_often_each_fallback_fired():
     assert "`.stacks.txt`): `b`." in md and "`sim_bridge.clock`): `c`." in md
 
 
+def test_the_campaign_table_pairs_each_risk_aware_run_with_the_baselines_run_of_the_same_encounter():
+    """The margin over the baseline is read per encounter (and repeat): differences of the closest
+    approach, how often the risk-aware run kept more, and the outcomes that differ; runs with an
+    error, or whose baseline run is missing, are not paired."""
+    def rec(enc_id, alpha, dom, repeat=0, **kw):
+        return {"key": f"{enc_id}@{alpha:g}" + (f"#{repeat}" if repeat else ""), "encounter": enc_id,
+                "template": enc_id.rsplit("-", 1)[0], "alpha": alpha, "arrived": True, "groundings": 0,
+                "collision": dom < 5.0, "min_domain_m": dom, "error": None, **({"repeat": repeat} if repeat else {}), **kw}
+    recs = [rec("head_on-0", 0.5, 20.0), rec("head_on-0", 1.0, 6.0),
+            rec("head_on-1", 0.5, 8.0), rec("head_on-1", 1.0, 4.0),            # the baseline violated
+            rec("head_on-1", 0.5, 4.5, repeat=1), rec("head_on-1", 1.0, 9.0, repeat=1),   # a repeat pairs with its own
+            rec("head_on-2", 0.5, 30.0),                                         # no baseline run: not paired
+            rec("head_on-3", 0.5, 12.0), rec("head_on-3", 1.0, 7.0, error="boom"),
+            rec("head_on-0", 0.2, 25.0)]
+    paired = {p["alpha"]: p for p in bench_safety.paired_with_baseline(recs, [0.2, 0.5, 1.0])}
+    assert sorted(paired) == [0.2, 0.5]
+    p = paired[0.5]
+    assert p["pairs"] == 3 and p["higher"] == 2
+    assert p["diff_min"] == pytest.approx(-4.5) and p["diff_p50"] == pytest.approx(4.0)
+    assert p["only_baseline_failed"] == 1 and p["only_risk_aware_failed"] == 1
+    assert paired[0.2]["pairs"] == 1 and paired[0.2]["diff_p50"] == pytest.approx(19.0)
+    md = bench_safety.markdown(bench_safety.summarise(recs, [0.2, 0.5, 1.0]), recs, [0.2, 0.5, 1.0],
+                               {"encounters": 4, "templates": ["head_on"], "speedup": 2.0, "timeout_s": 240.0,
+                                "command": "x"})
+    assert "| 0.5 | 3 | -4.5 / " in md and "| 2 of 3 | 1 | 1 |" in md
+    md = bench_safety.markdown(bench_safety.summarise(recs, [0.5]), [r for r in recs if r["alpha"] == 0.5], [0.5],
+                               {"encounters": 4, "templates": ["head_on"], "speedup": 2.0, "timeout_s": 240.0,
+                                "command": "x"})
+    assert "Paired with the baseline" not in md       # --no-baseline: nothing to pair with
+
+
 @pytest.mark.integration
 @pytest.mark.slow
 def test_closed_loop_campaign_on_a_handful_of_seeds(tmp_path):

@@ -412,6 +412,37 @@ def per_template(records: list[dict], alphas) -> list[tuple]:
     return out
 
 
+def paired_with_baseline(records: list[dict], alphas) -> list[dict]:
+    """Per risk-aware alpha, each run set beside the baseline's run of the same encounter (and
+    repeat): the closest approach is a per-encounter quantity - a hard seed is hard at every alpha -
+    so the margin over the baseline is read from the paired differences, not from two
+    distributions.  Runs with an error or without a domain distance on either side are left out."""
+    def pair_key(r):
+        return (r.get("encounter") or r["key"].split("@", 1)[0], int(r.get("repeat") or 0))
+
+    base = {pair_key(r): r for r in records
+            if abs(r["alpha"] - BASELINE_ALPHA) < 1e-9 and not r.get("error") and r.get("min_domain_m") is not None}
+    out = []
+    for a in alphas:
+        if abs(a - BASELINE_ALPHA) < 1e-9:
+            continue
+        pairs = [(r, base[pair_key(r)]) for r in records
+                 if abs(r["alpha"] - a) < 1e-9 and not r.get("error") and r.get("min_domain_m") is not None
+                 and pair_key(r) in base]
+        if not pairs:
+            continue
+        diff = [float(r["min_domain_m"]) - float(b["min_domain_m"]) for r, b in pairs]
+        out.append({
+            "alpha": a, "pairs": len(pairs),
+            "diff_min": _q(diff, 0), "diff_p5": _q(diff, 5), "diff_p50": _q(diff, 50),
+            "higher": sum(d > 0 for d in diff),
+            # outcomes that differ: one side violated the domain (or grounded), the other did not
+            "only_baseline_failed": sum(failed(b) and not failed(r) for r, b in pairs),
+            "only_risk_aware_failed": sum(failed(r) and not failed(b) for r, b in pairs),
+        })
+    return out
+
+
 def _which(meta: dict) -> str:
     """The encounters a table is about: all the first -n, or the --only ones, --repeat times."""
     only, repeat = tuple(meta.get("only") or ()), int(meta.get("repeat") or 1)
@@ -453,6 +484,16 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
               "|---|" + "---|" * len(alphas)]
     for tpl, cells in per_template(records, alphas):
         lines.append(f"| {tpl} | " + " | ".join(f"{n} / {k} / {f(m)}" for n, k, m in cells) + " |")
+    paired = paired_with_baseline(records, alphas)
+    if paired:
+        lines += ["", "Paired with the baseline (alpha 1) on the same encounter: closest approach "
+                  "(domain distance) of the risk-aware run minus the baseline's", "",
+                  "| alpha | pairs | difference min / p5 / median (m) | risk-aware run higher "
+                  "| failed at alpha 1 only | failed at this alpha only |",
+                  "|---|---|---|---|---|---|"]
+        for p in paired:
+            lines.append(f"| {p['alpha']:g} | {p['pairs']} | {f(p['diff_min'])} / {f(p['diff_p5'])} / {f(p['diff_p50'])} "
+                         f"| {p['higher']} of {p['pairs']} | {p['only_baseline_failed']} | {p['only_risk_aware_failed']} |")
     lines += ["", "Plans adopted that were found only by relaxing a rule, and escape manoeuvres (`Plan.fallbacks`): runs / plans", "",
               "| fallback | " + " | ".join(f"alpha {lab(r['alpha'])}" for r in rows) + " |",
               "|---|" + "---|" * len(rows)]
@@ -686,7 +727,8 @@ def main(args) -> int:
            f"({wall_sum / max(1, len(records)):.1f} s per run, {args.jobs} job(s)).\n")
     out = Path(args.out)
     (out / "table.md").write_text(md)
-    (out / "summary.json").write_text(json.dumps({"meta": {**meta, "templates": list(templates)}, "rows": rows},
+    (out / "summary.json").write_text(json.dumps({"meta": {**meta, "templates": list(templates)}, "rows": rows,
+                                                  "paired_with_baseline": paired_with_baseline(records, alphas)},
                                                  indent=2, default=float) + "\n")
     figure = out / "closest_approach.png"
     try:
