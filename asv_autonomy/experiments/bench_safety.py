@@ -420,15 +420,15 @@ def paired_with_baseline(records: list[dict], alphas) -> list[dict]:
     def pair_key(r):
         return (r.get("encounter") or r["key"].split("@", 1)[0], int(r.get("repeat") or 0))
 
-    base = {pair_key(r): r for r in records
-            if abs(r["alpha"] - BASELINE_ALPHA) < 1e-9 and not r.get("error") and r.get("min_domain_m") is not None}
+    def usable(r, alpha):
+        return abs(r["alpha"] - alpha) < 1e-9 and not r.get("error") and r.get("min_domain_m") is not None
+
+    base = {pair_key(r): r for r in records if usable(r, BASELINE_ALPHA)}
     out = []
     for a in alphas:
         if abs(a - BASELINE_ALPHA) < 1e-9:
             continue
-        pairs = [(r, base[pair_key(r)]) for r in records
-                 if abs(r["alpha"] - a) < 1e-9 and not r.get("error") and r.get("min_domain_m") is not None
-                 and pair_key(r) in base]
+        pairs = [(r, base[pair_key(r)]) for r in records if usable(r, a) and pair_key(r) in base]
         if not pairs:
             continue
         diff = [float(r["min_domain_m"]) - float(b["min_domain_m"]) for r, b in pairs]
