@@ -40,7 +40,7 @@ def _timed_straight_north(snap, settings, length_m=100.0):
     return time_parameterise(curve, snap.limits, t0_s=float(snap.stamp_s), start_speed_mps=o.speed_mps, dt_s=settings.dt_s)
 
 
-def test_the_timed_margin_is_to_the_exact_domain_within_the_horizon_and_leaves_out_escaping_targets(risk):
+def test_the_timed_margin_is_to_the_exact_domain_within_the_horizon_and_counts_escaping_targets(risk):
     sc = load_scenario("open_water")
     st = PlannerSettings.from_dict(sc.planner, keep_target_horizon_s=10.0)
     base = sc.snapshot(0.0)
@@ -57,11 +57,13 @@ def test_the_timed_margin_is_to_the_exact_domain_within_the_horizon_and_leaves_o
     assert traj.t_s[np.argmin(np.abs(traj.north_m - 120.0))] - traj.t_s[0] > 12.0
     soon = pipeline.timed_target_margin_m(prep, traj, 10.0)
     assert soon > 6.0 - domain_m + 10.0
-    # a target right at the start puts it under the escape rule: left out (the exact check holds it)
-    near = TargetState("near", 100.0 + domain_m - 0.5, 60.0, 0.0, 0.0, 0.0, length_m=4.0, beam_m=2.0)
+    # a target whose domain holds the start puts it under the escape rule, and counts all the same:
+    # the exact check only asks a way out to beat holding, the margin says how much domain it keeps
+    near = TargetState("near", 100.0 + domain_m - 8.0, 60.0, 0.0, 0.0, 0.0, length_m=4.0, beam_m=2.0)
     prep2 = pipeline.prepare_problem(snap.with_targets((near, far)), st, risk)
     assert prep2.escaping.tolist() == [True, False]
-    assert pipeline.timed_target_margin_m(prep2, traj, 60.0) == pytest.approx(6.0 - domain_m, abs=0.05)
+    assert 6.0 - domain_m > -8.0 + 0.5
+    assert pipeline.timed_target_margin_m(prep2, traj, 60.0) == pytest.approx(-8.0, abs=0.05)
     assert pipeline.timed_target_margin_m(pipeline.prepare_problem(snap.with_targets(()), st, risk), traj, 60.0) == math.inf
 
 

@@ -50,6 +50,10 @@ SMOOTHING_COST_TOLERANCE = 0.05
 # A smoothed curve, a schedule pass or the followed path must not lose more than this of the
 # margin a timed alternative keeps ...
 SEPARATION_TOLERANCE_M = 0.1
+# The escape ramp's domain is swept over the start-up lag and this much more (s): the timed boat
+# runs behind the cruise schedule the tree plans on while it gathers speed.
+ESCAPE_RAMP_TAU_S = 1.0
+ESCAPE_RAMP_SEED = 7919     # the escape ramp's search draws its own samples (not the main try's)
 # ... and the followed path gives way to the fresh search's path when that keeps this much more.
 KEPT_MARGIN_GAIN_M = 0.5
 
@@ -428,15 +432,16 @@ def stop_path(snapshot: WorldSnapshot) -> np.ndarray | None:
 
 def timed_target_margin_m(prep: PreparedProblem, traj: Trajectory, horizon_s: float) -> float:
     """The least margin (m) by which the timed samples within ``horizon_s`` of the trajectory's
-    start stay outside the exact domain (hull + own safety radius) of every target not under the
-    escape rule, at its predicted position; inf with none.  (An escaping target's rule is relative
-    to holding, not to the domain: the exact check holds it.)"""
+    start stay outside the exact domain (hull + own safety radius) of every target, at its
+    predicted position; inf with none.  A target under the escape rule counts too: the exact
+    check only asks a way out to beat holding, and where holding is itself a collision (its
+    track crosses the start) the candidate that keeps more of the domain is the one to take
+    (safety campaign 42, multi-20@0.2: plans that beat holding went 0.7 m into the domain)."""
     tg = prep.rd.targets
     if len(tg) == 0 or len(traj.t_s) == 0:
         return math.inf
-    tg = tg[~prep.escaping]
     soon = traj.t_s <= traj.t_s[0] + float(horizon_s)
-    if len(tg) == 0 or not np.any(soon):
+    if not np.any(soon):
         return math.inf
     return float(np.min(domain_margins_m(traj.east_m[soon], traj.north_m[soon], traj.t_s[soon], tg)))
 
@@ -796,6 +801,18 @@ def with_side_rays(prep: PreparedProblem, snapshot: WorldSnapshot, settings: Pla
     return with_cfg(prep, prep.cfg._replace(side_rays=np.ascontiguousarray(rays))), kept_ids, rules
 
 
+def with_escape_ramp(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings) -> PreparedProblem:
+    """``prep`` whose escaping targets (if any) must also be left behind: the separation from
+    each grows back to its domain (+ the planning margin) at ``settings.escape_ramp_mps`` after
+    the escape window (rrt_kernel.Cfg.escape_ramp_mps); ``prep`` itself with none or the ramp off."""
+    if not prep.escaping.any() or settings.escape_ramp_mps <= 0.0:
+        return prep
+    lag = startup_lag_s(snapshot.ownship.speed_mps, snapshot.limits)
+    return with_cfg(prep, prep.cfg._replace(escape_ramp_after_s=float(escape_window_for(prep.problem, settings, lag)),
+                                            escape_ramp_mps=float(settings.escape_ramp_mps),
+                                            escape_ramp_tau_s=float(lag) + ESCAPE_RAMP_TAU_S))
+
+
 def without_start_cone(prep: PreparedProblem) -> PreparedProblem:
     """``prep`` with no start cone and no turning circle for the corners near the start or the first leg."""
     return with_cfg(prep, prep.cfg._replace(start_cone_cos=-2.0, corner_radius_m=0.0, start_arc_radius_m=0.0))
@@ -1072,6 +1089,45 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
             _, raw_path, j_ref = tree
             path, curve, traj, j_timed = fresh
             margin = m_fresh
+    elif not kept_reference and kept is not None and tree is not None and not keeps_separation(margin, math.inf,
+                                                                                                   settings):
+        # ... and the other way round: a fresh path cheaper by the hysteresis that spends the margin
+        # round a target the followed path keeps clearly more of does not replace it (safety
+        # campaign 42, multi-20@0.2: a shorter fresh way out of an escaping target's domain kept
+        # 4.6 m less of it than the path being followed).
+        try:
+            followed = sailed(kept[0])
+        except PlanningError:
+            followed = None
+        m_followed = -math.inf if followed is None else timed_target_margin_m(prep, followed[2], horizon_s)
+        if m_followed >= margin + KEPT_MARGIN_GAIN_M:
+            log.info("plan %s: the fresh search's path keeps %.1f m of the %.1f m margin round targets, the "
+                     "followed path more: it is kept", plan_id, margin, settings.target_margin_m)
+            kept_reference = True
+            path, j_ref = kept
+            raw_path = path
+            path, curve, traj, j_timed = followed
+            margin = m_followed
+    escape_ramp = False
+    if not keeps_separation(margin, math.inf, settings):
+        # Under the escape rule a way out need only beat holding; where that spends the margin
+        # round a target, a search that must also get clear of its domain (with_escape_ramp)
+        # may find one that keeps clearly more - timed, it is taken if it does.
+        left = None if deadline_at is None else deadline_at - clock()
+        alt = _escape_ramp_search(prep, snapshot, settings, seed, make_term, left, rng)
+        try:
+            cand = None if alt is None else sailed(alt[0])
+        except PlanningError:
+            cand = None
+        m_alt = -math.inf if cand is None else timed_target_margin_m(prep, cand[2], horizon_s)
+        if m_alt >= margin + KEPT_MARGIN_GAIN_M:
+            log.info("plan %s: the way out keeps %.1f m of the %.1f m margin round targets, one that leaves "
+                     "the escaping target's domain %.1f m: it is taken", plan_id, margin, settings.target_margin_m,
+                     m_alt)
+            kept_reference, escape_ramp = False, True
+            _, raw_path, j_ref = alt
+            path, curve, traj, j_timed = cand
+            margin = m_alt
     raw_j, raw_d, _ = prep.objective.path_cost(raw_path)
     schedule_passes = 0
     if snapshot.targets and settings.schedule_passes > 0:
@@ -1121,7 +1177,26 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                "side_kept": () if side_released else side_kept,
                "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),
                "side_released": side_released, "kept_side_retries": kept_retries, "start_cone_released": cone_released, "turning_circle_released": circle_released,
-               "start_arc_released": arc_released, "turn_back": back is not None, "stats": result.stats})
+               "start_arc_released": arc_released, "escape_ramp": escape_ramp,
+               "turn_back": back is not None, "stats": result.stats})
+
+
+def _escape_ramp_search(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings, seed: int,
+                        make_term, left_s: float | None, rng):
+    """(path, raw path, J) of a search under ``prep``'s rules that must also get clear of every
+    escaping target's domain (with_escape_ramp), refined; None with no escaping target, the ramp
+    off, too little time left, or no such path found within planner.slow_max_time_s."""
+    ramp = with_escape_ramp(prep, snapshot, settings)
+    if ramp is prep or (left_s is not None and left_s <= 0.005):
+        return None
+    cap = float(settings.slow_max_time_s) if left_s is None else min(float(settings.slow_max_time_s), left_s)
+    result = RARRTStar(ramp.problem, ramp.checker, ramp.objective, ramp.sampler, settings,
+                       seed + ESCAPE_RAMP_SEED).solve(make_term(cap))
+    if not result.solved:
+        return None
+    raw = result.path_enu_m
+    path, j = K.refine_path(ramp.rd, ramp.cfg, np.ascontiguousarray(raw), int(settings.refine_iterations), rng)
+    return (path, raw, float(j)) if math.isfinite(j) else (raw, raw, math.inf)     # as the main try's
 
 
 def _finish_plan(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings, *, plan_id, path, raw_path,

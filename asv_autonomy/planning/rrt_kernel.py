@@ -99,6 +99,14 @@ class Cfg(NamedTuple):
     # this long (s) after t0_s, the exact domain beyond (the followed path's check,
     # PlannerSettings.keep_target_horizon_s); 1e18: the whole prediction
     target_horizon_s: float = 1e18
+    # planning only: under the escape rule (target_sep0_m), the separation from an escaping
+    # target must also, from escape_ramp_after_s after t0_s on, be no less than the start's at
+    # t0_s and grow from it to the domain (+ margin) at escape_ramp_mps - beating holding is
+    # not enough where holding is itself a collision (a target whose track crosses the start;
+    # safety campaign 42, multi-20@0.2).  escape_ramp_mps <= 0: no ramp (beating holding suffices)
+    escape_ramp_after_s: float = 0.0
+    escape_ramp_mps: float = 0.0
+    escape_ramp_tau_s: float = 0.0     # ... the ramp's domain swept over +-this (the start-up lag)
 
 
 class Tree(NamedTuple):
@@ -181,8 +189,9 @@ def targets_clear(rd, cfg, e, n, t):
     could replan) is allowed out.  The fallback is to stop (HOLD), so a way out must do
     better than holding: for that target the separation at each predicted time must exceed
     the separation a boat stopped at the start would have then, by ESCAPE_SLOPE_TARGET per
-    metre sailed, up to the full domain.  (No sweep for it: a swept track through the start
-    would make every direction, even toward the target, look the same.)"""
+    metre sailed, up to the full domain - and, with Cfg.escape_ramp_mps, at least a requirement
+    that ramps back up to the full domain after the escape window.  (No sweep for it: a swept
+    track through the start would make every direction, even toward the target, look the same.)"""
     # beyond the horizon (Cfg.target_horizon_s) only the exact domain: no margin, growth or sweep
     far = t - cfg.t0_s > cfg.target_horizon_s
     tau = 0.0 if far else cfg.time_margin_s
@@ -200,12 +209,24 @@ def targets_clear(rd, cfg, e, n, t):
             dy = ty - n
             hold = math.hypot(tx - cfg.start_east_m, ty - cfg.start_north_m)
             r2 = hold + ESCAPE_SLOPE_TARGET * math.hypot(e - cfg.start_east_m, n - cfg.start_north_m)
+            full = req
             if r2 < req:
                 req = r2
             # Tolerance: at the start itself sep == hold, and hypot(x, y)**2 may round above x*x + y*y,
             # which would reject every edge (the root) and leave no way out at all.
             if dx * dx + dy * dy < req * req - 1e-6:
                 return False
+            if cfg.escape_ramp_mps > 0.0:
+                # ... and, after the escape window, no closer than the start is now, opening up to
+                # the domain at escape_ramp_mps - swept, as the timed boat runs behind the cruise
+                # schedule while it gathers speed
+                d0 = cfg.t0_s - rd.targets[j, 4]
+                now = math.hypot(rd.targets[j, 0] + ve * d0 - cfg.start_east_m, rd.targets[j, 1] + vn * d0 - cfg.start_north_m)
+                ramp = now + cfg.escape_ramp_mps * (t - cfg.t0_s - cfg.escape_ramp_after_s)
+                if ramp > full:
+                    ramp = full
+                if ramp > 0.0 and swept_distance_sq(rd, j, e, n, t, cfg.escape_ramp_tau_s) < ramp * ramp:
+                    return False
             continue
         if cfg.target_growth_mps.shape[0] > j and dt > 0.0 and not far:
             req += min(cfg.target_growth_mps[j] * dt, cfg.target_growth_cap_m)

@@ -144,6 +144,15 @@ class PlannerSettings:
     # (the standstill lead-in redrawn ahead of the crawling boat) is fixed (reference_lead_enu_m).
     escape_manoeuvre: bool = True
     escape_hold_s: float = 30.0
+    # A start whose target's swept domain holds it is under the escape rule: a way out must only
+    # beat holding there (rrt_kernel.targets_clear).  Where the target's track crosses the start,
+    # holding is itself a collision, and a path that only beats it may still run into the
+    # domain while another keeps it (safety campaign 42, multi-20@0.2: 8 of 97 constant commands
+    # kept the domain, the plans beat holding by 1 m and went 0.7 m into it).  So the cruise try
+    # first also requires the separation from an escaping target to grow back to its domain
+    # (+ target_margin_m) at this rate (m/s) after the escape window; if no path does that, the
+    # plain escape rule.  0 turns it off.
+    escape_ramp_mps: float = 1.0
     # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
     # path replaces it only if its cost is lower by more than this fraction.  0 turns it off.
     path_hysteresis: float = 0.15
@@ -250,6 +259,8 @@ class PlannerSettings:
                 bad(name, f"expected true or false, got {getattr(self, name)!r}")
         if self.slow_max_time_s <= 0:
             bad("slow_max_time_s", "must be > 0")
+        if not 0.0 <= self.escape_ramp_mps <= 100.0:
+            bad("escape_ramp_mps", f"must be in [0, 100] m/s, got {self.escape_ramp_mps}")
         if not 0.0 <= self.escape_hold_s <= 600.0:
             bad("escape_hold_s", f"must be in [0, 600] s, got {self.escape_hold_s}")
         if self.give_way_horizon_s <= 0:
