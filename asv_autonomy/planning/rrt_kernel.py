@@ -216,16 +216,17 @@ def targets_clear(rd, cfg, e, n, t):
             # which would reject every edge (the root) and leave no way out at all.
             if dx * dx + dy * dy < req * req - 1e-6:
                 return False
-            if cfg.escape_ramp_mps > 0.0:
+            late = t - cfg.t0_s - cfg.escape_ramp_after_s
+            if cfg.escape_ramp_mps > 0.0 and late >= 0.0:
                 # ... and, after the escape window, no closer than the start is now, opening up to
                 # the domain at escape_ramp_mps - swept, as the timed boat runs behind the cruise
                 # schedule while it gathers speed
                 d0 = cfg.t0_s - rd.targets[j, 4]
                 now = math.hypot(rd.targets[j, 0] + ve * d0 - cfg.start_east_m, rd.targets[j, 1] + vn * d0 - cfg.start_north_m)
-                ramp = now + cfg.escape_ramp_mps * (t - cfg.t0_s - cfg.escape_ramp_after_s)
+                ramp = now + cfg.escape_ramp_mps * late
                 if ramp > full:
                     ramp = full
-                if ramp > 0.0 and swept_distance_sq(rd, j, e, n, t, cfg.escape_ramp_tau_s) < ramp * ramp:
+                if swept_distance_sq(rd, j, e, n, t, cfg.escape_ramp_tau_s) < ramp * ramp:
                     return False
             continue
         if cfg.target_growth_mps.shape[0] > j and dt > 0.0 and not far:
