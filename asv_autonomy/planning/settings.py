@@ -148,10 +148,11 @@ class PlannerSettings:
     # beat holding there (rrt_kernel.targets_clear).  Where the target's track crosses the start,
     # holding is itself a collision, and a path that only beats it may still run into the
     # domain while another keeps it (safety campaign 42, multi-20@0.2: 8 of 97 constant commands
-    # kept the domain, the plans beat holding by 1 m and went 0.7 m into it).  So the cruise try
-    # first also requires the separation from an escaping target to grow back to its domain
-    # (+ target_margin_m) at this rate (m/s) after the escape window; if no path does that, the
-    # plain escape rule.  0 turns it off.
+    # kept the domain, the plans beat holding by about 1 m and went 0.74 m into it).  So where
+    # the plan spends the margin round a target, a second search (at most slow_max_time_s) also
+    # asks the way out, after the escape window, to be no closer to an escaping target than the
+    # start is now and to open up to its domain (+ target_margin_m) at this rate (m/s); timed,
+    # its path is taken if it keeps clearly more.  0 turns it off.
     escape_ramp_mps: float = 1.0
     # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
     # path replaces it only if its cost is lower by more than this fraction.  0 turns it off.
