@@ -182,7 +182,8 @@ def test_a_followed_escape_is_not_kept_as_the_path_to_the_goal(risk):
     assert pipeline._reference_candidate(replace(quiet, reference_path_enu_m=short), prep, st, rng) is None
 
 
-@pytest.mark.parametrize("bad", [{"escape_hold_s": -1.0}, {"escape_hold_s": math.nan}, {"escape_manoeuvre": "yes"}])
+@pytest.mark.parametrize("bad", [{"escape_hold_s": -1.0}, {"escape_hold_s": math.nan}, {"escape_manoeuvre": "yes"},
+                                 {"escape_ramp_mps": -1.0}, {"escape_ramp_mps": math.inf}])
 def test_escape_settings_are_validated(bad):
     with pytest.raises(ValueError, match=f"planner.{next(iter(bad))}"):
         PlannerSettings(**bad)

@@ -802,9 +802,10 @@ def with_side_rays(prep: PreparedProblem, snapshot: WorldSnapshot, settings: Pla
 
 
 def with_escape_ramp(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings) -> PreparedProblem:
-    """``prep`` whose escaping targets (if any) must also be left behind: the separation from
-    each grows back to its domain (+ the planning margin) at ``settings.escape_ramp_mps`` after
-    the escape window (rrt_kernel.Cfg.escape_ramp_mps); ``prep`` itself with none or the ramp off."""
+    """``prep`` whose escaping targets (if any) must also be left behind: after the escape
+    window the separation from each is no less than the start's now and opens up to its domain
+    (+ the planning margin) at ``settings.escape_ramp_mps`` (rrt_kernel.Cfg.escape_ramp_*);
+    ``prep`` itself with none or the ramp off."""
     if not prep.escaping.any() or settings.escape_ramp_mps <= 0.0:
         return prep
     lag = startup_lag_s(snapshot.ownship.speed_mps, snapshot.limits)
