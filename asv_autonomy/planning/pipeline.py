@@ -1058,12 +1058,21 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     elif back is not None:
         path = raw_path = back      # drawn as the boat sails it: not refined (its corners are the circle's)
 
+    horizon_s = float(settings.keep_target_horizon_s)
+
     def sailed(path):
         """(path, curve, trajectory, timed J): on to the goal, with the lead-in, smoothed, timed."""
         path, start_dir = with_heading_lead_in(prep, snapshot, ending_at_goal(prep, path))
         return (path, *_smooth_and_time(prep, snapshot, settings, path, start_dir))
 
-    horizon_s = float(settings.keep_target_horizon_s)
+    def sailed_margin(path):
+        """(sailed(path), its timed margin round targets), or (None, -inf) where it fails the checks."""
+        try:
+            cand = sailed(path)
+        except PlanningError:
+            return None, -math.inf
+        return cand, timed_target_margin_m(prep, cand[2], horizon_s)
+
     try:
         path, curve, traj, j_timed = sailed(path)
     except PlanningError:
@@ -1078,11 +1087,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     if kept_reference and tree is not None and not keeps_separation(margin, math.inf, settings):
         # The followed path, re-joined and timed from where the boat is now, has spent the
         # margin round a target: the fresh search's path is taken if it keeps clearly more.
-        try:
-            fresh = sailed(tree[0])
-        except PlanningError:
-            fresh = None
-        m_fresh = -math.inf if fresh is None else timed_target_margin_m(prep, fresh[2], horizon_s)
+        fresh, m_fresh = sailed_margin(tree[0])
         if m_fresh >= margin + KEPT_MARGIN_GAIN_M:
             log.info("plan %s: the followed path keeps %.1f m of the %.1f m margin round targets, the fresh "
                      "search's path more: it is taken", plan_id, margin, settings.target_margin_m)
@@ -1096,11 +1101,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # round a target the followed path keeps clearly more of does not replace it (safety
         # campaign 42, multi-20@0.2: a shorter fresh way out of an escaping target's domain kept
         # 4.6 m less of it than the path being followed).
-        try:
-            followed = sailed(kept[0])
-        except PlanningError:
-            followed = None
-        m_followed = -math.inf if followed is None else timed_target_margin_m(prep, followed[2], horizon_s)
+        followed, m_followed = sailed_margin(kept[0])
         if m_followed >= margin + KEPT_MARGIN_GAIN_M:
             log.info("plan %s: the fresh search's path keeps %.1f m of the %.1f m margin round targets, the "
                      "followed path more: it is kept", plan_id, margin, settings.target_margin_m)
@@ -1116,11 +1117,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # may find one that keeps clearly more - timed, it is taken if it does.
         left = None if deadline_at is None else deadline_at - clock()
         alt = _escape_ramp_search(prep, snapshot, settings, seed, make_term, left, rng)
-        try:
-            cand = None if alt is None else sailed(alt[0])
-        except PlanningError:
-            cand = None
-        m_alt = -math.inf if cand is None else timed_target_margin_m(prep, cand[2], horizon_s)
+        cand, m_alt = (None, -math.inf) if alt is None else sailed_margin(alt[0])
         if m_alt >= margin + KEPT_MARGIN_GAIN_M:
             log.info("plan %s: the way out keeps %.1f m of the %.1f m margin round targets, one that leaves "
                      "the escaping target's domain %.1f m: it is taken", plan_id, margin, settings.target_margin_m,
