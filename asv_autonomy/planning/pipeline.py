@@ -1047,9 +1047,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     j_ref = math.inf
     if result.solved:
         raw_path = result.path_enu_m
-        path, j_ref = K.refine_path(prep.rd, prep.cfg, np.ascontiguousarray(raw_path), int(settings.refine_iterations), rng)
-        if not math.isfinite(j_ref):
-            path = raw_path
+        path, j_ref = _refined(prep, raw_path, settings, rng)
     tree = (path, raw_path, j_ref) if result.solved else None
     kept_reference = kept is not None and not (j_ref < (1.0 - settings.path_hysteresis) * kept[1])
     if kept_reference:
@@ -1179,6 +1177,12 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                "turn_back": back is not None, "stats": result.stats})
 
 
+def _refined(prep: PreparedProblem, raw_path: np.ndarray, settings: PlannerSettings, rng) -> tuple[np.ndarray, float]:
+    """(path, J) of a search's path refined under ``prep``; the raw path and inf where refining fails."""
+    path, j = K.refine_path(prep.rd, prep.cfg, np.ascontiguousarray(raw_path), int(settings.refine_iterations), rng)
+    return (path, float(j)) if math.isfinite(j) else (raw_path, j)
+
+
 def _escape_ramp_search(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings, seed: int,
                         make_term, left_s: float | None, rng):
     """(path, raw path, J) of a search under ``prep``'s rules that must also get clear of every
@@ -1192,9 +1196,8 @@ def _escape_ramp_search(prep: PreparedProblem, snapshot: WorldSnapshot, settings
                        seed + ESCAPE_RAMP_SEED).solve(make_term(cap))
     if not result.solved:
         return None
-    raw = result.path_enu_m
-    path, j = K.refine_path(ramp.rd, ramp.cfg, np.ascontiguousarray(raw), int(settings.refine_iterations), rng)
-    return (path, raw, float(j)) if math.isfinite(j) else (raw, raw, math.inf)     # as the main try's
+    path, j = _refined(ramp, result.path_enu_m, settings, rng)
+    return path, result.path_enu_m, j
 
 
 def _finish_plan(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings, *, plan_id, path, raw_path,
