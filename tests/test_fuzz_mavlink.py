@@ -76,35 +76,40 @@ def _garbage(rng, tx) -> bytes:
 
 
 def _with_start_markers(ts: int, rng) -> int:
-    """``ts`` (moved on from the last case), in half the cases with a start marker (0xFD/0xFE) put
-    into one of its slowly changing bytes 1-5.  There it sits in every frame for hundreds of
-    frames (byte 1) or for minutes to years (bytes 2-5); plain pymavlink re-synced on it frame
-    after frame and lost every genuine heartbeat after the garbage (2,500 of 5,000 cases)."""
+    """``ts``, in half the cases with a start marker (0xFD/0xFE) put into one of its slowly
+    changing bytes 1-5.  There it sits in every frame for hundreds of frames (byte 1) or for
+    minutes to years (bytes 2-5); plain pymavlink re-synced on it frame after frame and lost
+    every genuine heartbeat after the garbage (2,500 of 5,000 cases).  Never behind ``ts``:
+    a fresh receiver refuses a new stream more than a minute behind its clock."""
     if rng.random() < 0.5:
         return ts
     k = rng.randint(1, 5)
     marked = (ts & ~(0xFF << (8 * k))) | (rng.choice((0xFD, 0xFE)) << (8 * k))
-    return marked if marked > ts else marked | (1 << 44)   # never behind: the receiver would take it as a replay
+    if marked < ts:                   # byte k was 0xFE/0xFF: carry into the byte above
+        marked += 1 << (8 * (k + 1))
+    return marked if marked < 1 << 47 else ts     # the field is 48 bits: keep headroom
 
 
 GENUINE_AFTER = 20
 
 
 def test_parser_never_raises_and_every_genuine_frame_after_garbage_gets_through():
-    tx = _mav()
     marked = {"cases": 0}
 
     @FUZZ
     @given(seed=st.integers(0, 2**63))
     def case(seed):
         rng = random.Random(seed)
-        junk = [_garbage(rng, tx) for _ in range(rng.randint(1, 4))]
-        rx = _mav(component=191)
-        # a fresh receiver accepts a new stream only if it is < 1 min behind its clock; a real
-        # sender's clock moves on between cases, so move tx's along (it only counts frames)
-        ts = max(tx.signing.timestamp, signing_timestamp())
-        tx.signing.timestamp = _with_start_markers(ts, rng)
-        marked["cases"] += tx.signing.timestamp != ts
+        # Each case is a fresh link, so no case depends on the ones before it.  (A shared
+        # sender whose timestamp ratcheted up case after case once went backwards here; a
+        # junk frame sent before the bump, truncated and completed by the next chunk's first
+        # byte (1 in 256), was then newer than every genuine frame after it -- which the
+        # receiver rightly refused as replays.)
+        tx, rx = _mav(), _mav(component=191)
+        now = tx.signing.timestamp
+        tx.signing.timestamp = _with_start_markers(now, rng)
+        marked["cases"] += tx.signing.timestamp != now
+        junk = [_garbage(rng, tx) for _ in range(rng.randint(1, 4))]   # sent before what follows
         assert _heartbeats(parse_stream(rx, _heartbeat(tx))) == 1
         for chunk in junk:
             parse_stream(rx, chunk)      # must not raise (MavlinkLink would lose the whole chunk)
@@ -112,7 +117,7 @@ def test_parser_never_raises_and_every_genuine_frame_after_garbage_gets_through(
         # can tell the frame is false; parse_stream then re-scans those bytes, so not one genuine
         # heartbeat after the garbage is lost, whatever the timestamp bytes hold.
         got = sum(_heartbeats(parse_stream(rx, _heartbeat(tx))) for _ in range(GENUINE_AFTER))
-        assert got == GENUINE_AFTER, (got, [c.hex() for c in junk])
+        assert got == GENUINE_AFTER, (got, hex(tx.signing.timestamp), [c.hex() for c in junk])
         # bounded: the parser holds at most one partial frame
         assert len(rx.buf) - rx.buf_index <= 280
 
