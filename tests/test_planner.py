@@ -393,3 +393,32 @@ def test_a_plan_deadline_bounds_the_whole_search_retries_and_speed_ladder_includ
     assert clock.t < 0.2 + 0.05                             # and the plan ended at its deadline
     with pytest.raises(ValueError, match="planner.deadline_s"):
         PlannerSettings(deadline_s=0.0)
+
+
+def test_integer_inputs_reach_the_kernels_typed_as_declared(risk, scenes):
+    """numba compiles a kernel once per typing of its arguments: chart bounds, a goal or a setting
+    given as integers (a library user's Bounds(-60, 60, ...), a TOML ``escape_ramp_mps = 1``) must
+    not make every kernel that takes a Cfg compile again inside a planning call."""
+    import dataclasses
+
+    import numba
+
+    from asv_autonomy.planning.pipeline import with_cfg
+    from asv_autonomy.world.chart import Bounds
+
+    sc = scenes["harbour"]
+    snap = sc.snapshot(0.0)
+    b, g = snap.chart.bounds, snap.goal
+    assert all(float(v).is_integer() for v in (b.east_min_m, b.east_max_m, b.north_min_m, b.north_max_m,
+                                               g.east_m, g.north_m, g.radius_m))
+    as_int = dataclasses.replace(
+        snap, chart=dataclasses.replace(snap.chart, bounds=Bounds(*(int(v) for v in dataclasses.astuple(b)))),
+        goal=dataclasses.replace(g, east_m=int(g.east_m), north_m=int(g.north_m), radius_m=int(g.radius_m)))
+    st = _settings(sc, alpha=0.5)
+    p_float, p_int = prepare_problem(snap, st, risk), prepare_problem(as_int, st, risk)
+    assert p_int.cfg.east_max_m == p_float.cfg.east_max_m and p_int.cfg.goal_east_m == p_float.cfg.goal_east_m
+    assert numba.typeof(p_int.cfg) == numba.typeof(p_float.cfg)
+    # a field replaced by a value of another type (an int, an int array) is typed back
+    replaced = with_cfg(p_float, p_float.cfg._replace(escape_ramp_mps=1, start_lag_s=np.array([2, 2])))
+    assert numba.typeof(replaced.cfg) == numba.typeof(p_float.cfg)
+    assert replaced.cfg.escape_ramp_mps == 1.0 and list(replaced.cfg.start_lag_s) == [2.0, 2.0]

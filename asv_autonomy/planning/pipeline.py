@@ -836,6 +836,7 @@ def without_start_arc(prep: PreparedProblem) -> PreparedProblem:
 
 def with_cfg(prep: PreparedProblem, cfg: K.Cfg) -> PreparedProblem:
     """``prep`` planning under ``cfg``: its validity checker and objective rebuilt on it."""
+    cfg = K.typed_cfg(cfg)      # a _replace'd field of another type would compile every kernel again
     return replace(prep, cfg=cfg, checker=ValidityChecker(prep.rd, cfg), objective=RiskObjective(prep.rd, cfg))
 
 

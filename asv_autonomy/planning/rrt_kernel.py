@@ -109,6 +109,24 @@ class Cfg(NamedTuple):
     escape_ramp_tau_s: float = 0.0     # ... the ramp's domain swept over +-this (the start-up lag)
 
 
+def _declared(annotation) -> str:
+    name = getattr(annotation, "__forward_arg__", annotation)      # ForwardRef under __future__.annotations
+    return name if isinstance(name, str) else name.__name__
+
+
+_CASTS = {"float": float, "bool": bool, "np.ndarray": lambda v: np.ascontiguousarray(v, dtype=np.float64)}
+_CFG_CASTS = tuple(_CASTS[_declared(a)] for a in Cfg.__annotations__.values())   # KeyError: a new kind of field
+
+
+def typed_cfg(cfg: Cfg) -> Cfg:
+    """``cfg`` with every field of its declared type: floats as float, flags as bool, arrays as
+    C-contiguous float64.  numba compiles a kernel once per typing of its arguments, so one int
+    where a float is declared (integer chart bounds, a setting written ``1`` in a TOML file) had
+    every kernel that takes a Cfg compiled again - seconds to minutes inside a planning call
+    with a deadline.  The values are unchanged."""
+    return Cfg(*(cast(v) for cast, v in zip(_CFG_CASTS, cfg)))
+
+
 class Tree(NamedTuple):
     xy: np.ndarray          # (Nmax, 2)
     parent: np.ndarray      # (Nmax,) int64, -1 for the root

@@ -273,7 +273,7 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
     if gamma is None:
         # Karaman & Frazzoli: gamma > 2 (1 + 1/d)^(1/d) (mu(X_free) / zeta_d)^(1/d), d = 2
         gamma = 2.0 * math.sqrt(1.5) * math.sqrt(max(free_area_m2, 1.0) / math.pi) * 1.05
-    return K.Cfg(
+    return K.typed_cfg(K.Cfg(
         alpha=float(settings.alpha), beta=float(settings.beta), step_m=float(settings.step_m),
         goal_bias=float(settings.goal_bias), gamma_m=float(gamma),
         max_radius_m=float(settings.max_neighbour_radius_m or 1.75 * settings.step_m),
@@ -295,7 +295,7 @@ def make_cfg(problem: ProblemDefinition, settings: PlannerSettings, sampler: Ris
         side_rays=np.zeros((0, 3)) if (exact or side_rays is None or not len(tg))
         else np.ascontiguousarray(side_rays, dtype=np.float64).reshape(len(tg), 3),
         **_start_cone(problem, settings, exact, time_dependent and schedule is None),
-        **_manoeuvre_growth(problem, settings, exact, len(tg)))
+        **_manoeuvre_growth(problem, settings, exact, len(tg))))
 
 
 def _manoeuvre_growth(problem: ProblemDefinition, settings: PlannerSettings, exact: bool, n_targets: int) -> dict:
