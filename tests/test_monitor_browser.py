@@ -64,8 +64,11 @@ def driver(tmp_path):
         d.quit()
 
 
-def js_state(d) -> dict:
-    return json.loads(d.execute_script("return JSON.stringify(window.__monitorState)"))
+def js_state(d) -> dict | None:
+    """The monitor's state, or None before its script has set one (JSON.stringify(undefined) is
+    undefined: a slow page load made json.loads(None) raise out of wait_js)."""
+    raw = d.execute_script("return JSON.stringify(window.__monitorState)")
+    return None if raw is None else json.loads(raw)
 
 
 def wait_js(d, pred, what, timeout_s=15.0):
