@@ -135,7 +135,9 @@ def test_plain_pymavlink_loses_frames_that_parse_stream_keeps():
     counts = {}
     for name, parse in (("plain", lambda rx, b: rx.parse_buffer(b) or []), ("resync", parse_stream)):
         tx, rx = _mav(), _mav(component=191)
-        tx.signing.timestamp = (signing_timestamp() & ~(0xFF << 24)) | (0xFD << 24) | (1 << 44)
+        now = signing_timestamp()
+        marked = (now & ~(0xFF << 24)) | (0xFD << 24)
+        tx.signing.timestamp = marked if marked >= now else marked + (1 << 32)   # never behind rx's clock
         assert _heartbeats(parse(rx, _heartbeat(tx))) == 1
         counts[name] = _heartbeats(parse(rx, stream(tx)))
     assert counts["resync"] == GENUINE_AFTER
