@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from asv_autonomy.planning.smoothing import SmoothedPath, polyline_path, smooth_path
@@ -67,6 +67,8 @@ polylines = st.lists(
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(polylines)
+# a reversal within 0.25 m: the spline looped inside one 0.5 m sample (chord 0.058 m of 0.456 m)
+@example(np.array([(1, 0.125), (1, 0), (1, 0.25), (1, 0), (0, 0), (0, 1)], dtype=float))
 def test_random_polylines_pinned_and_uniform(wp):
     path = smooth_path(wp, accept_all, sample_step_m=0.5)
     check_common(path, wp, 0.5)

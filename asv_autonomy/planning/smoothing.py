@@ -305,6 +305,21 @@ def _has_cusp(path: SmoothedPath) -> bool:
     return bool(np.any(np.abs(dpsi - turned) > _CUSP_TOL_RAD + 0.25 * np.abs(turned)))
 
 
+def _hides_a_turn(path: SmoothedPath) -> bool:
+    """A turn tighter than the samples show: a sample whose chord is shorter than an arc of its
+    length could be at the largest curvature sampled around it (x 1.5) - a loop or hairpin inside
+    one sample, which no heading difference sees (a full loop turns 2 pi).  The timing, the exact
+    check and the autopilot see only the samples, so such a rung is not the curve it claims."""
+    if path.arc_length_m.size < 2:
+        return False
+    ds = np.diff(path.arc_length_m)
+    chords = np.hypot(*np.diff(path.points_enu_m, axis=0).T)
+    ak = np.abs(path.curvature_1pm)
+    pad = np.concatenate([[ak[0]], ak, [ak[-1]]])
+    k = 1.5 * np.maximum.reduce([pad[:-3], pad[1:-2], pad[2:-1], pad[3:]])
+    return bool(np.any(chords < ds * (1.0 - (k * ds) ** 2 / 12.0) - 1e-6))
+
+
 def _candidates(pts: np.ndarray, first, last, step: float,
                 start_direction=None) -> Iterator[tuple[str, Callable[[], SmoothedPath]]]:
     """Lazily built ladder, smoothest first.  Each item: (label, builder)."""
@@ -373,8 +388,8 @@ def smooth_path(
             continue
         if not (np.all(np.isfinite(cand.points_enu_m)) and np.all(np.isfinite(cand.curvature_1pm))):
             continue
-        if cand.method != "polyline" and _has_cusp(cand):
-            log.debug("smoothing rung %s has a cusp; skipped", label)
+        if cand.method != "polyline" and (_has_cusp(cand) or _hides_a_turn(cand)):
+            log.debug("smoothing rung %s has a cusp or a turn inside a sample; skipped", label)
             continue
         peak = cand.max_abs_curvature_1pm
         if best is not None and peak >= best.max_abs_curvature_1pm:
