@@ -230,7 +230,7 @@ def run_bridge(args) -> int:
     import zenoh
     from asv_autonomy.mavlink.link import MavlinkLink, parse_url
     from asv_autonomy.mavlink.signing import load_key
-    from sim_bridge.telemetry import TelemetryBridge
+    from sim_bridge.telemetry import BRIDGE_RATES_HZ, TelemetryBridge
     try:
         conf = zenoh.Config.from_file(args.config)
         parse_url(args.mavlink)
@@ -256,7 +256,8 @@ def run_bridge(args) -> int:
         log.error("zenoh session failed: %s", exc)
         return 1
     # a second companion component beside the node (191), on its own signing link id
-    link = MavlinkLink(args.mavlink, source_component=192, signing_key=key, signing_link_id=2, name="bridge")
+    link = MavlinkLink(args.mavlink, source_component=192, signing_key=key, signing_link_id=2, name="bridge",
+                       message_rates_hz=BRIDGE_RATES_HZ)
     try:
         link.start()
         bridge = TelemetryBridge(link, session, args.vessel_id)

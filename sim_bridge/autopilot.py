@@ -75,6 +75,13 @@ class AutopilotConfig:
     # MAV_CMD ids answered MAV_RESULT_UNSUPPORTED, as firmware without them answers (tests of the
     # fallbacks: e.g. MAV_CMD_DO_SET_MISSION_CURRENT, for which MISSION_SET_CURRENT serves)
     unsupported_commands: tuple[int, ...] = ()
+    guided_timeout_s: float = 3.0         # GUIDED heading/speed target held this long (sim seconds)
+    # A waypoint leg (re)started before its destination was reached begins from the stopping
+    # point at rest (AR_WPNav::set_desired_location): the commanded speed ramps up from 0 at this
+    # rate (m/s^2): a mission replaced every second never gets the boat going.
+    leg_restart_accel_mps2: float = 0.25
+    # Test hook: ignore every heading/speed or position setpoint (an autopilot that does not follow)
+    ignore_setpoints: bool = False
 
 
 @dataclass
@@ -162,6 +169,8 @@ class SimAutopilot:
         self.speed_cmd_mps = config.wp_speed_mps
         self.hold_point: tuple[float, float] | None = None
         self.guided_target: tuple[float, float] | None = None
+        self.guided_heading: tuple[float, float, float] | None = None   # (heading rad, speed m/s, sim_t sent)
+        self.leg_restart_sim_t: float | None = None
         self.reached: list[int] = []
         self.statustexts: list[str] = []
         self.upload: _Upload | None = None
@@ -430,9 +439,43 @@ class SimAutopilot:
             elif t == "MISSION_SET_CURRENT":
                 if self._set_current(int(m.seq)):
                     self._send_mission_current(c)
-            elif t == "SET_POSITION_TARGET_GLOBAL_INT":
-                if self.mode == MODE_GUIDED:
-                    self.guided_target = self.datum.to_enu(m.lat_int * 1e-7, m.lon_int * 1e-7)
+            elif t in ("SET_POSITION_TARGET_GLOBAL_INT", "SET_POSITION_TARGET_LOCAL_NED"):
+                self._setpoint(m)
+
+    def _setpoint(self, m) -> None:
+        """GUIDED targets as Rover takes them (GCS_MAVLINK_Rover::handle_set_position_target_*):
+        a position; or a velocity (its length the speed, capped at WP_SPEED) with the yaw field
+        as the heading, or the velocity's direction without it.  Acceleration must be masked."""
+        M = mavlink2
+        if self.mode != MODE_GUIDED or self.cfg.ignore_setpoints:
+            return
+        mask = int(m.type_mask)
+        pos_ignore = bool(mask & (M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE))
+        vel_ignore = bool(mask & (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE))
+        acc_ignore = bool(mask & (M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE))
+        yaw_ignore = bool(mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+        if not acc_ignore:
+            self._text(f"Ignoring {m.get_type()}; set ACC_IGNORE in mask")
+            return
+        if not pos_ignore:
+            if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT":
+                self.guided_target = self.datum.to_enu(m.lat_int * 1e-7, m.lon_int * 1e-7)
+            else:     # LOCAL_NED: metres north, east of the EKF origin (home here)
+                he, hn = self.home_enu or (0.0, 0.0)
+                self.guided_target = (he + float(m.y), hn + float(m.x))
+            self.guided_heading = None
+            return
+        if vel_ignore:
+            return
+        speed = min(math.hypot(m.vx, m.vy), self.cfg.wp_speed_mps)
+        if not yaw_ignore:
+            heading = float(m.yaw)
+            if m.vx < 0:
+                speed = 0.0      # Rover would reverse; a boat here does not
+        else:
+            heading = math.atan2(m.vy, m.vx)
+        self.guided_heading = (heading % (2 * math.pi), speed, self.sim_t)
+        self.guided_target = None
 
     def _handle_command(self, c: _Client, cmd: int, p: list[float]) -> None:
         M = mavlink2
@@ -497,12 +540,13 @@ class SimAutopilot:
         if mode in (MODE_HOLD, MODE_LOITER, MODE_GUIDED):
             self.hold_point = self._stopping_point()
             self.guided_target = None
+            self.guided_heading = None
         if mode == MODE_AUTO and prev != MODE_AUTO:
             self._enter_auto()
         return True
 
     def _enter_auto(self) -> None:
-        self.leg_origin = self._pos()
+        self._restart_leg()
         if self.mission_state in (MS_NOT_STARTED, MS_COMPLETE, MS_NO_MISSION):
             start = self.resume_seq if self.resume_seq is not None else 1
             self.resume_seq = None
@@ -511,12 +555,17 @@ class SimAutopilot:
             # Resume: restart the current command from where the boat is now.
             self._advance_from(self.current_seq)
 
+    def _restart_leg(self) -> None:
+        """The current leg starts again from where the boat is, at rest (module docstring)."""
+        self.leg_origin = self._pos()
+        self.leg_restart_sim_t = self.sim_t
+
     def _set_current(self, seq: int) -> bool:
         if not 0 <= seq < len(self.items) or len(self.items) <= 1:
             return False
         seq = max(seq, 1)
         if self.mode == MODE_AUTO and self.mission_state == MS_ACTIVE:
-            self.leg_origin = self._pos()
+            self._restart_leg()
             self._advance_from(seq)
         else:
             self.current_seq = seq
@@ -621,7 +670,7 @@ class SimAutopilot:
         n = len(self.items)
         if self.mode == MODE_AUTO and self.mission_state == MS_ACTIVE:
             if self.current_seq < n:
-                self.leg_origin = self._pos()
+                self._restart_leg()
                 self._advance_from(self.current_seq)
             else:
                 # Observed on ArduPilot: keeps driving to the old, deleted target.
@@ -715,6 +764,9 @@ class SimAutopilot:
         health = sensors if self.ekf_ready else M.MAV_SYS_STATUS_SENSOR_3D_GYRO
         self._broadcast(lambda mav: mav.sys_status_encode(sensors, sensors, health, 100, 12600, 150, 90,
                                                           0, 0, 0, 0, 0, 0))
+        # EKF_STATUS_REPORT flags as ArduPilot's: attitude only (constant position mode) before GPS
+        flags = 0x33F if self.ekf_ready else (M.EKF_ATTITUDE | M.EKF_CONST_POS_MODE)
+        self._broadcast(lambda mav: mav.ekf_status_report_encode(flags, 0.1, 0.1, 0.1, 0.1, 0.0))
         utc_us = int(self.clock.epoch_utc_s * 1e6 + self.sim_t * 1e6)
         tb = self._boot_ms()
         self._broadcast(lambda mav: mav.system_time_encode(utc_us, tb))
@@ -729,6 +781,13 @@ class SimAutopilot:
             return 0.0, None
         if self.mode == MODE_AUTO and self.mission_state == MS_ACTIVE and self.nav_target is not None:
             return self._follow_leg()
+        if self.mode == MODE_GUIDED and self.guided_heading is not None:
+            heading, speed, sent = self.guided_heading
+            if self.sim_t - sent <= self.cfg.guided_timeout_s:
+                return speed, heading
+            self._text("target not received last 3secs, stopping", mavlink2.MAV_SEVERITY_WARNING)
+            self.guided_heading = None
+            self.hold_point = self._stopping_point()
         if self.mode == MODE_GUIDED and self.guided_target is not None:
             tgt = self.guided_target
             d = math.hypot(tgt[0] - e, tgt[1] - n)
@@ -762,6 +821,8 @@ class SimAutopilot:
             return self._follow_leg()
         nxt = self._next_nav_enu(self.nav_seq)
         v = self.speed_cmd_mps
+        if self.leg_restart_sim_t is not None:
+            v = min(v, self.cfg.leg_restart_accel_mps2 * (self.sim_t - self.leg_restart_sim_t))
         if dist < self.gp.turn_slowdown_dist_m and nxt is not None:
             v *= turn_speed_factor(origin, tgt, nxt, self.gp)
         if nxt is None:
@@ -780,6 +841,7 @@ class SimAutopilot:
     def _reached(self, seq: int | None) -> None:
         if seq is None:
             return
+        self.leg_restart_sim_t = None       # the next leg is joined under way (a "fast waypoint")
         self.reached.append(seq)
         self._broadcast(lambda mav: mav.mission_item_reached_encode(seq))
         self.leg_origin = self.nav_target

@@ -137,7 +137,7 @@ def main(args) -> int:
         log.warning("sim up: autopilot %s, speedup %g", runner.ports or args.autopilot, args.speedup)
         parent = os.getppid()
         while not stop.wait(0.1):
-            if args.duration_s > 0 and runner.clock.now_s() >= args.duration_s:
+            if args.duration_s > 0 and (runner.clock.now_s() or 0.0) >= args.duration_s:
                 break
             if args.exit_with_parent and os.getppid() != parent:
                 log.warning("sim: parent process gone, stopping")

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 from asv_autonomy.mavlink.link import MavlinkLink
 
 from .autopilot import AutopilotConfig, SimAutopilot
-from .clock import SimClock
-from .telemetry import TelemetryBridge
+from .clock import AutopilotClock, SimClock
+from .telemetry import BRIDGE_RATES_HZ, TelemetryBridge
 from .traffic import SensorConfig, TrafficModel, TrafficPublisher
 from .truth import TruthRecorder
 from .vessel import VesselParams, VesselState
@@ -94,14 +94,20 @@ class SimRunner:
             from asv_autonomy.node.zenoh_util import open_session
             self.session = open_session(o.zenoh)
             self.token = self.session.liveliness().declare_token(keys.alive(o.vessel_id, "sim"))
+        if o.autopilot_url is not None:
+            # One time base: the external autopilot's clock (SITL runs at whatever speed it manages,
+            # not exactly --speedup), the scenario starting ekf_delay_s before it can sail.
+            self.clock = AutopilotClock(rate=self.clock.speedup, lead_s=o.autopilot.ekf_delay_s)
         if o.bridge and self.session is not None:
             url = o.autopilot_url or self.autopilot.url(0)
             # The bridge is a second companion component: it only listens.
             self.bridge_link = MavlinkLink(url, source_component=192, signing_key=o.signing_key,
-                                           signing_link_id=2, name="bridge").start()
+                                           signing_link_id=2, name="bridge", message_rates_hz=BRIDGE_RATES_HZ).start()
             self.bridge = TelemetryBridge(self.bridge_link, self.session, o.vessel_id, rate_hz=o.bridge_rate_hz,
                                           utc_clock=self.clock.utc_s, source="sim" if self.autopilot else "autopilot")
             self.bridge.set_datum(sc.datum)
+            if isinstance(self.clock, AutopilotClock):
+                self.bridge_link.subscribe(self.clock.observe)
         if o.traffic and self.session is not None:
             self.publisher = TrafficPublisher(self.session, o.vessel_id, sc.datum, self.model, self.clock, o.sensors,
                                               ownship_enu=self.ownship_enu, seed=o.seed)
@@ -151,10 +157,15 @@ class SimRunner:
 
     def _loop(self) -> None:
         dt = self.opt.traffic_dt_s
-        sim_t = self.clock.now_s()
+        sim_t = None
         stepped = self.clock.wall_step_s()
         while not self._stop.is_set():
             target = self.clock.now_s()
+            if target is None:          # an external autopilot not ready to sail yet
+                time.sleep(0.02)
+                continue
+            if sim_t is None:
+                sim_t = 0.0         # the targets are where the scene puts them at t = 0, and move from there
             # the machine's wall clock stepping (NTP, a VM's clock sync) no longer moves
             # simulated time (sim_bridge.clock), but a campaign should still know it happened
             now_stepped = self.clock.wall_step_s()
@@ -192,7 +203,7 @@ class SimRunner:
             rep["traffic"] = dict(self.publisher.counts)
         if self.bridge is not None:
             rep["bridge"] = {"published": self.bridge.published, "skipped_no_fix": self.bridge.skipped_no_fix}
-        rep["sim_time_s"] = round(self.clock.now_s(), 3)
+        rep["sim_time_s"] = round(self.clock.now_s() or 0.0, 3)
         with self._lock:
             rep["wall_clock_steps"] = list(self.wall_clock_steps)
         return rep

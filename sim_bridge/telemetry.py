@@ -27,6 +27,10 @@ from asv_autonomy.node import keys, wire
 
 log = logging.getLogger(__name__)
 
+# What the bridge asks the autopilot to stream (Hz of the autopilot's clock).
+BRIDGE_RATES_HZ = {"GLOBAL_POSITION_INT": 10.0, "VFR_HUD": 5.0, "ATTITUDE": 5.0, "SYSTEM_TIME": 1.0,
+                   "EKF_STATUS_REPORT": 1.0}
+
 
 class TelemetryBridge:
     def __init__(self, link: MavlinkLink, session, vessel_id: str, *, rate_hz: float = 5.0,
@@ -72,6 +76,8 @@ class TelemetryBridge:
                 return
             self._last_pub_boot_s = boot_s
         utc = boot_s + self._boot_to_utc if self._boot_to_utc is not None else self.utc_clock()
+        if utc is None:         # no time base yet (an external autopilot's clock before SYSTEM_TIME)
+            return
         heading, speed, course = vehicle_motion(gp, self.link.last.get("VFR_HUD"), self.link.last.get("ATTITUDE"))
         if heading is None:
             heading = 0.0

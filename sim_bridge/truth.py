@@ -30,6 +30,8 @@ class TruthRecorder:
     own_radius_m: float
     safety_radius_m: float
     encounter_range_m: float = 40.0
+    stop_speed_mps: float = 0.3           # slower than this ...
+    stop_min_s: float = 2.0               # ... for this long, once under way and before arriving: a stop
     start_s: float | None = None
     path_length_m: float = 0.0
     arrival_s: float | None = None
@@ -45,14 +47,22 @@ class TruthRecorder:
     _in_collision: dict = field(default_factory=dict)
     _grounded: bool = False
     _open: dict = field(default_factory=dict)
+    stops: list = field(default_factory=list)       # [start_s, duration_s] of each stop
+    _last_t: float | None = None
+    _under_way: bool = False
+    _slow_since: float | None = None
 
     def update(self, t_s: float, east_m: float, north_m: float, targets) -> None:
         """``targets``: iterable of objects with track_id, east_m, north_m, radius_m."""
         if self.start_s is None:
             self.start_s = t_s
         if self._last is not None:
-            self.path_length_m += math.hypot(east_m - self._last[0], north_m - self._last[1])
+            step = math.hypot(east_m - self._last[0], north_m - self._last[1])
+            self.path_length_m += step
+            if self._last_t is not None and t_s > self._last_t:
+                self._watch_stops(t_s, step / (t_s - self._last_t))
         self._last = (east_m, north_m)
+        self._last_t = t_s
         self.samples += 1
         land = float(self.chart.shore_distance_at(east_m, north_m))
         clear = float(self.chart.clearance_at(east_m, north_m))
@@ -86,6 +96,22 @@ class TruthRecorder:
                 enc.end_s = t_s
                 del self._open[tid]
 
+    def _watch_stops(self, t_s: float, speed_mps: float) -> None:
+        if self.arrival_s is not None:
+            return
+        if speed_mps >= self.stop_speed_mps:
+            if self._slow_since is not None and self._under_way and t_s - self._slow_since >= self.stop_min_s:
+                self.stops.append([round(self._slow_since - (self.start_s or 0.0), 2), round(t_s - self._slow_since, 2)])
+            self._under_way, self._slow_since = True, None
+        elif self._slow_since is None:
+            self._slow_since = t_s
+
+    def _open_stop(self) -> list:
+        """A stop still going on when the run ended short of the goal."""
+        if self.arrival_s is None and self._under_way and self._slow_since is not None and self._last_t is not None:
+            return [[round(self._slow_since - (self.start_s or 0.0), 2), round(self._last_t - self._slow_since, 2)]]
+        return []
+
     def report(self) -> dict:
         fin = lambda x: None if x is None or not math.isfinite(x) else round(float(x), 3)
         return {
@@ -98,6 +124,7 @@ class TruthRecorder:
             "min_hull_margin_m": {k: fin(v) for k, v in self.min_margin_m.items()},
             "encounters": [{"target": e.target, "cpa_m": fin(e.cpa_m),
                             "cpa_time_s": fin(e.cpa_time_s - (self.start_s or 0.0))} for e in self.encounters],
+            "stops": [list(x) for x in self.stops] + self._open_stop(),
             "collisions": self.collisions,
             "groundings": self.groundings,
             "safety_radius_m": self.safety_radius_m,

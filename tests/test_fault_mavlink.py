@@ -58,7 +58,7 @@ def _board_mission(ap, key_bytes):
 def test_link_drop_for_5_s_during_an_upload_completes_after_it_returns(key):
     key_bytes, key_file = key
     ap = _sim(key_bytes)
-    cmd = create({"url": ap.url(), "signing_key_file": key_file, "heartbeat_timeout_s": 1.0,
+    cmd = create({"url": ap.url(), "command": "mission", "signing_key_file": key_file, "heartbeat_timeout_s": 1.0,
                   "upload_attempts": 5}, DATUM)
     cut = {"at": None}
 
@@ -88,7 +88,7 @@ def test_link_drop_for_5_s_during_an_upload_completes_after_it_returns(key):
 def test_link_drop_for_5_s_during_a_mission_boat_continues_and_plan_is_resent(key):
     key_bytes, key_file = key
     ap = _sim(key_bytes, speedup=8.0)
-    cmd = create({"url": ap.url(), "signing_key_file": key_file, "heartbeat_timeout_s": 1.0,
+    cmd = create({"url": ap.url(), "command": "mission", "signing_key_file": key_file, "heartbeat_timeout_s": 1.0,
                   "allow_arm": True, "allow_auto": True}, DATUM)
     try:
         cmd.send_plan(plan_from_curve(densify([(0, 0), (0, 150), (20, 200)]), 3.0, plan_id="p-mission"), DATUM)
@@ -124,7 +124,7 @@ def test_autopilot_restart_under_a_running_node_plan_is_resent(key, tmp_path):
     sc = parse_scenario(tomllib.loads(SCENE_TOML.replace("lat_deg = 59.9", f"lat_deg = {DATUM.lat_deg}")
                                       .replace("lon_deg = 10.7", f"lon_deg = {DATUM.lon_deg}")), "scene.toml")
     cfg = parse_config({"node": {"vessel_id": "mavboat"}, "replan": {"period_s": 30.0},
-                        "mavlink": {"url": ap.url(), "signing_key_file": key_file, "heartbeat_timeout_s": 1.0},
+                        "mavlink": {"url": ap.url(), "command": "mission", "signing_key_file": key_file, "heartbeat_timeout_s": 1.0},
                         "publish": {"risk_map": False}}, "restart-test")
     vehicle = create(cfg.mavlink, sc.datum)
     node = Node(cfg, scenario=sc, vehicle=vehicle, core=Core(AvoidingPlanner(), domain_checker, None))

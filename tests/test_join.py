@@ -154,7 +154,7 @@ def test_commander_joins_slowly_where_the_turn_at_speed_would_go_ashore(firmware
         engaged_from.append(ap.resume_seq)
         enter_auto()
     ap._enter_auto = recording_enter_auto
-    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
+    cmd = create({"url": ap.url(), "command": "mission", "allow_arm": True, "allow_auto": True}, DATUM)
     cmd.set_join_check(wall_check(-5.0), JoinModel())
     try:
         plan, _ = north_mission()
@@ -183,7 +183,7 @@ def test_commander_joins_slowly_where_the_turn_at_speed_would_go_ashore(firmware
 @pytest.mark.integration
 def test_commander_holds_when_the_boat_cannot_join_and_goes_on_a_plan_from_there():
     ap = _sim(WEST)
-    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
+    cmd = create({"url": ap.url(), "command": "mission", "allow_arm": True, "allow_auto": True}, DATUM)
     asked = []
     cmd.set_join_check(wall_check(-1.0), JoinModel())
     cmd.set_join_hold_callback(asked.append)
@@ -212,7 +212,7 @@ def test_commander_guard_slows_a_boat_that_left_the_plan():
     """After the upload: the boat is pushed 90 degrees off its leg (as a truncated old mission did in
     safety campaign 20): the guard notices on its next tick, not only at upload."""
     ap = _sim(0.0)
-    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
+    cmd = create({"url": ap.url(), "command": "mission", "allow_arm": True, "allow_auto": True}, DATUM)
     cmd.set_join_check(wall_check(-14.0), JoinModel())
     try:
         plan, _ = north_mission(start=(0.0, 0.0))

@@ -44,7 +44,7 @@ def test_config_errors_name_the_field():
 @pytest.mark.integration
 def test_never_arms_or_engages_auto_unless_allowed():
     ap = _sim()
-    cmd = create({"url": ap.url()}, DATUM)
+    cmd = create({"url": ap.url(), "command": "mission"}, DATUM)
     try:
         assert isinstance(cmd, VehicleCommander)
         cmd.send_plan(plan_from_curve(densify([(0, 0), (0, 40), (30, 60)]), 2.0, plan_id="p1"), DATUM)
@@ -61,7 +61,7 @@ def test_never_arms_or_engages_auto_unless_allowed():
 @pytest.mark.integration
 def test_replan_mid_mission_continues_forward():
     ap = _sim()
-    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
+    cmd = create({"url": ap.url(), "command": "mission", "allow_arm": True, "allow_auto": True}, DATUM)
     try:
         p1 = plan_from_curve(densify([(0, 0), (0, 60), (10, 90), (10, 160)]), 3.0, plan_id="p1")
         cmd.send_plan(p1, DATUM)
@@ -92,7 +92,7 @@ def test_replan_mid_mission_continues_forward():
 @pytest.mark.integration
 def test_hold_and_resume():
     ap = _sim()
-    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
+    cmd = create({"url": ap.url(), "command": "mission", "allow_arm": True, "allow_auto": True}, DATUM)
     try:
         cmd.send_plan(plan_from_curve(densify([(0, 0), (0, 200)]), 3.0, plan_id="p1"), DATUM)
         wait_until(lambda: ap.snapshot()["speed_mps"] > 2.0, 20.0, "moving")
@@ -120,7 +120,7 @@ def test_autopilot_restart_plan_is_resent(tmp_path):
     key = write_key(tmp_path / "k.hex")
     ap = _sim(key=key)
     port = ap.ports[0]
-    cmd = create({"url": ap.url(), "signing_key_file": str(tmp_path / "k.hex"), "heartbeat_timeout_s": 1.0}, DATUM)
+    cmd = create({"url": ap.url(), "command": "mission", "signing_key_file": str(tmp_path / "k.hex"), "heartbeat_timeout_s": 1.0}, DATUM)
     try:
         cmd.send_plan(plan_from_curve(densify([(0, 0), (0, 50), (20, 80)]), 2.0, plan_id="p1"), DATUM)
         wait_until(lambda: cmd.status()["uploads"] == 1, 10.0, "first upload")
@@ -160,7 +160,7 @@ def test_autopilot_process_killed_and_restarted_plan_is_resent(tmp_path):
     proc = start()
     cmd = None
     try:
-        cmd = create({"url": f"tcp:127.0.0.1:{port}", "heartbeat_timeout_s": 1.0}, DATUM)
+        cmd = create({"url": f"tcp:127.0.0.1:{port}", "command": "mission", "heartbeat_timeout_s": 1.0}, DATUM)
         plan = plan_from_curve(densify([(30, 40), (60, 40), (90, 45)]), 2.0, plan_id="p1")
         cmd.send_plan(plan, DATUM)
         wait_until(lambda: cmd.status()["uploads"] == 1, 15.0, "first upload")
@@ -182,7 +182,7 @@ def test_autopilot_process_killed_and_restarted_plan_is_resent(tmp_path):
 @pytest.mark.integration
 def test_equivalent_replan_is_not_reuploaded_but_a_different_one_is():
     ap = _sim()
-    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True}, DATUM)
+    cmd = create({"url": ap.url(), "command": "mission", "allow_arm": True, "allow_auto": True}, DATUM)
     try:
         pts = [(0, 0), (0, 60), (30, 100), (30, 200)]
         cmd.send_plan(plan_from_curve(densify(pts), 3.0, plan_id="p1"), DATUM)
@@ -223,7 +223,7 @@ def _sail_late(keep: bool) -> tuple[float, dict]:
     from asv_autonomy.planning.schedule import schedule_lag_s
     ap = _sim(speedup=8.0)
     clock = ap.clock
-    cmd = create({"url": ap.url(), "allow_arm": True, "allow_auto": True, "keep_schedule": keep}, DATUM,
+    cmd = create({"url": ap.url(), "command": "mission", "allow_arm": True, "allow_auto": True, "keep_schedule": keep}, DATUM,
                  plan_clock=clock.now_s)
     try:
         wait_until(lambda: ap.snapshot()["ekf_ready"], 20.0, "EKF")

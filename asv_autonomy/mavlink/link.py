@@ -118,7 +118,8 @@ class MavlinkLink:
                  signing_key: bytes | None = None, signing_link_id: int = 1,
                  heartbeat_period_s: float = 1.0, heartbeat_timeout_s: float = 3.0,
                  reconnect_period_s: float = 0.5, connect_timeout_s: float = 1.0,
-                 send_heartbeat: bool = True, name: str = "mavlink"):
+                 send_heartbeat: bool = True, name: str = "mavlink",
+                 message_rates_hz: dict[str, float] | None = None):
         self.url = url
         self.kind, self.host, self.port = parse_url(url)
         if self.kind == "udp":
@@ -133,6 +134,10 @@ class MavlinkLink:
         self.connect_timeout_s = connect_timeout_s
         self.send_heartbeat = send_heartbeat
         self.name = name
+        # Messages to ask the autopilot for, at these rates (its own clock), each time it appears:
+        # ArduPilot streams little on a port nobody configured (SRn_* parameters), about 1 Hz.
+        self.message_rates_hz = dict(message_rates_hz or {})
+        self._rates_due = False
 
         self._lock = threading.RLock()        # guards socket + mav (send side)
         self._wlock = threading.Lock()        # guards the waiter list
@@ -263,6 +268,7 @@ class MavlinkLink:
                 if not self.autopilot_alive:
                     self.autopilot_alive = True
                     self.epoch += 1
+                    self._rates_due = bool(self.message_rates_hz)
                     log.info("%s: autopilot %d/%d is up (epoch %d)", self.name, sysid, compid, self.epoch)
                 self.last_rx_s["HEARTBEAT"] = now
                 self.last["HEARTBEAT"] = msg
@@ -408,6 +414,9 @@ class MavlinkLink:
         if self.send_heartbeat and self.connected and now >= next_hb:
             self._send_heartbeat()
             next_hb = now + self.heartbeat_period_s
+        if self._rates_due and self.autopilot_alive and self.connected:
+            self._rates_due = False
+            self._request_rates()
         if self.autopilot_alive:
             last = self.last_rx_s.get("HEARTBEAT", now)
             if now - last > self.heartbeat_timeout_s:
@@ -415,6 +424,21 @@ class MavlinkLink:
                 self.heartbeat_losses += 1
                 log.warning("%s: autopilot heartbeat lost (%.1f s silent)", self.name, now - last)
         return next_hb
+
+    def _request_rates(self) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for each of ``message_rates_hz`` (not waited for: an
+        autopilot that refuses keeps its own rates, and the link works with those)."""
+        ts, tc = self.targets()
+        for name, hz in self.message_rates_hz.items():
+            msg_id = getattr(mavlink2, f"MAVLINK_MSG_ID_{name}", None)
+            if msg_id is None or not hz > 0:
+                continue
+            try:
+                self.send(self.mav.command_long_encode(ts, tc, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(msg_id),
+                                                       1e6 / float(hz), 0, 0, 0, 0, 0))
+            except LinkDown:
+                self._rates_due = True
+                return
 
     # ------------------------------------------------------------------ status
     def status(self) -> dict:

@@ -14,9 +14,12 @@ At the end a report: arrival, time, path length, minimum distance to each target
 and to land, CPA per encounter, replans and uploads, collisions (ground truth
 from the simulator).  Exit status 0 when the boat arrived without a collision.
 
-``--autopilot tcp:127.0.0.1:5760`` drives ArduPilot Rover SITL instead of our
-simulator (see sim_bridge/README.md); the simulator process then only runs the
-traffic and the telemetry bridge (on ``--telemetry``, default the SITL port + 2).
+``--sitl [PATH]`` runs the loop against ArduPilot Rover SITL instead of our simulator: the
+demo starts SITL itself at the scene's start (home, heading, WP_SPEED / WP_RADIUS for the scene,
+``--speedup`` passed on), waits for its EKF, and stops it at the end.  The commander drives
+SERIAL1 (signing enforced there once set up), the telemetry bridge reads SERIAL0 (which starts
+SITL's clock); the simulator process then runs only the traffic, on SITL's clock.
+``--autopilot URL`` drives an autopilot someone else started (the bridge on ``--telemetry``).
 """
 
 from __future__ import annotations
@@ -46,6 +49,12 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--headless", action="store_true", help="plain progress lines instead of a live status line")
     parser.add_argument("--autopilot", default=None, metavar="URL",
                         help="drive this autopilot (ArduPilot Rover SITL: tcp:127.0.0.1:5760) instead of the simulator")
+    parser.add_argument("--sitl", nargs="?", const="", default=None, metavar="PATH",
+                        help="run against ArduPilot Rover SITL, started and stopped by the demo: PATH is an "
+                             "ardurover binary or a start script taking start-sitl.sh's options (default "
+                             "$ASV_ARDUPILOT_SITL, then ../shared/sitl/start-sitl.sh)")
+    parser.add_argument("--sitl-instance", type=int, default=None, metavar="I",
+                        help="with --sitl: SITL instance (ports 5760+10*I, +2, +3; default the first free one)")
     parser.add_argument("--telemetry", default=None, metavar="URL",
                         help="with --autopilot: where the telemetry bridge connects (default: same host, port + 2)")
     parser.add_argument("--signing-key", default=None, metavar="FILE",
@@ -53,7 +62,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vessel-id", default="asv1")
     parser.add_argument("--alpha", type=float, default=None, help="planner alpha (default: the scenario's)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--ekf-delay-s", type=float, default=3.0, help="simulated autopilot: seconds until arming is possible")
+    parser.add_argument("--ekf-delay-s", type=float, default=3.0,
+                        help="seconds into the scene at which the autopilot can sail: our simulator's EKF delay; "
+                             "with --sitl the scene (the traffic) starts this long before SITL's EKF is ready")
     parser.add_argument("--out", default=None, help="write the report JSON here")
     parser.add_argument("--keep-logs", default=None, metavar="DIR", help="keep the simulator log here")
     parser.add_argument("--record", default=None, metavar="FILE",
@@ -184,15 +195,17 @@ def _node_config(args, sc, zport: int, mav_url: str):
     return parse_config(data, "demo")
 
 
-def _start_sim(args, tmp: Path, zport: int, mport: int | None, epoch: float,
+def _start_sim(args, tmp: Path, zport: int, mport: int | None, epoch: float | None,
                goal_radius_m: float) -> tuple[subprocess.Popen, Path, Path]:
     from sim_bridge.process import start_sim_process
 
     ready, report = tmp / "sim_ready.json", tmp / "sim_report.json"
     cmd = [str(args.scenario), "--vessel-id", args.vessel_id,
-           "--speedup", repr(float(args.speedup)), "--clock-epoch", repr(epoch), "--zenoh-mode", "client",
+           "--speedup", repr(float(args.speedup)), "--zenoh-mode", "client",
            "--zenoh-connect", f"tcp/127.0.0.1:{zport}", "--report-out", str(report),
            "--ekf-delay-s", repr(float(args.ekf_delay_s)), "--seed", str(args.seed), "--exit-with-parent"]
+    if epoch is not None:
+        cmd += ["--clock-epoch", repr(epoch)]
     if args.signing_key:
         cmd += ["--signing-key", str(args.signing_key)]
     if mport is not None:
@@ -308,18 +321,49 @@ class _Forward(logging.Handler):
 
 
 def run_demo(args, out=sys.stdout) -> dict:
-    from ..mavlink.mission import chart_segment_checker
     from ..scenario import load_scenario
-    from sim_bridge.clock import SimClock
-    from sim_bridge.process import stop_process
-    from .app import Node
-    from .mavlink_commander import create
-    from .zenoh_util import free_port, loopback_config, open_session
+    from .zenoh_util import free_port
 
     if not args.speedup > 0:
         raise ValueError("--speedup must be > 0")
     sc = load_scenario(args.scenario)
     zport = free_port()
+    sitl = None
+    if getattr(args, "sitl", None) is not None:
+        if args.autopilot:
+            raise ValueError("--sitl starts its own autopilot: leave out --autopilot")
+        sitl = _start_sitl(args, sc)
+        args.autopilot, args.telemetry = sitl.url(1), sitl.url(0)
+    try:
+        return _run_demo(args, sc, zport, sitl, out)
+    finally:
+        if sitl is not None:
+            sitl.stop()          # (with --keep-logs its log is already there)
+
+
+def _start_sitl(args, sc):
+    """ArduPilot SITL at the scene's start, with the parameters the scene needs."""
+    from sim_bridge.ardupilot_sitl import find_sitl, scene_parameters, sitl_skip_reason, start_sitl
+    path = find_sitl(args.sitl or None)
+    if path is None:
+        raise RuntimeError(sitl_skip_reason())
+    lat, lon = sc.datum.to_wgs84(sc.start.east_m, sc.start.north_m)
+    home = (lat, lon, 0.0, math.degrees(sc.start.heading_rad) % 360.0)
+    log_path = Path(args.keep_logs) / "sitl.log" if getattr(args, "keep_logs", None) else None
+    if log_path is not None:
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+    return start_sitl(path, home=home, instance=getattr(args, "sitl_instance", None), speedup=float(args.speedup),
+                      parameters=scene_parameters(sc), log_path=log_path)
+
+
+def _run_demo(args, sc, zport: int, sitl, out) -> dict:
+    from ..mavlink.mission import chart_segment_checker
+    from sim_bridge.clock import AutopilotClock, SimClock
+    from sim_bridge.process import stop_process
+    from .app import Node
+    from .mavlink_commander import create
+    from .zenoh_util import free_port, loopback_config, open_session
+
     if args.autopilot:
         mport = None
         mav_url = args.autopilot
@@ -350,9 +394,17 @@ def run_demo(args, out=sys.stdout) -> dict:
         log.info("demo: warm-up plan failed: %s", exc)
     log.info("demo: planner warm-up %.1f s", time.monotonic() - t0)
     epoch = time.time()
-    clock = SimClock(epoch, float(args.speedup))
+    if mport is None:
+        # an external autopilot's clock is the time base (sim_bridge.clock.AutopilotClock); the
+        # commander's link sees the same clock and EKF state the simulator's traffic starts on
+        clock = AutopilotClock(rate=float(args.speedup), lead_s=float(args.ekf_delay_s))
+        vehicle.link.subscribe(clock.observe)
+        epoch = None
+    else:
+        clock = SimClock(epoch, float(args.speedup))
+    scene_now_s = lambda: clock.now_s() or 0.0
     t_wall0 = time.monotonic()
-    node_log = capture_log(args.node_log, clock.now_s) if getattr(args, "node_log", None) else None
+    node_log = capture_log(args.node_log, scene_now_s) if getattr(args, "node_log", None) else None
     # a node stall's thread stacks (publish.stall_report_s) beside the node's log
     stacks = open(stacks_path(args.node_log), "w") if node_log is not None else None
     node.stall_dump = stacks
@@ -377,15 +429,31 @@ def run_demo(args, out=sys.stdout) -> dict:
             if getattr(args, "record", None):
                 out.write(f"recording to {args.record}\n")
             tty = hasattr(out, "isatty") and out.isatty() and not args.headless
-            next_line = 0.0
-            arrived_at = None
+            next_line = next_wait_line = 0.0
+            arrived_at = planned_arrival = None
             while True:
                 t = clock.now_s()
+                if t is None:       # the external autopilot is not ready to sail yet (SITL: its EKF)
+                    if sitl is not None and not sitl.alive():
+                        raise RuntimeError(f"SITL exited early:\n{sitl.log_tail()}")
+                    if sim.poll() is not None:
+                        raise RuntimeError("the simulator exited early")
+                    if time.monotonic() - t_wall0 > max(120.0, 3.0 * 60.0 / float(args.speedup)):
+                        raise RuntimeError("the autopilot's EKF did not become ready (no EKF_STATUS_REPORT "
+                                           "with an absolute position)")
+                    if time.monotonic() >= next_wait_line:
+                        out.write("waiting for the autopilot's EKF (ArduPilot SITL: about 40 s simulated)\n")
+                        out.flush()
+                        next_wait_line = time.monotonic() + 5.0
+                    time.sleep(0.1)
+                    continue
                 state = node.replanner.state
                 if state == "goal_reached" and arrived_at is None:
                     arrived_at = t
                 if arrived_at is not None and t - arrived_at > 3.0:     # let it come to rest
                     break
+                if planned_arrival is None:
+                    planned_arrival = _planned_arrival_s(node, vehicle, t)
                 if t > args.timeout_s:
                     log.warning("demo: timeout after %.0f s simulated", t)
                     break
@@ -404,6 +472,7 @@ def run_demo(args, out=sys.stdout) -> dict:
             if tty:
                 out.write("\n")
             vstatus = vehicle.status()
+            nstatus = node.status_msg()
             replans = dict(node.replanner.replans)
             pstats = node.replanner.planner_stats()
             stalls = node.stalls
@@ -437,7 +506,11 @@ def run_demo(args, out=sys.stdout) -> dict:
         "encounters": truth.get("encounters", []), "collisions": truth.get("collisions"),
         "groundings": truth.get("groundings"), "safety_radius_m": sc.limits.safety_radius_m,
         "wall_clock_steps": truth.get("wall_clock_steps"),
+        "planned_arrival_s": None if planned_arrival is None else round(planned_arrival, 2),
+        "stops": truth.get("stops"),
         "replans": sum(replans.values()), "replans_by_trigger": replans,
+        "command": vstatus.get("command"), "mode_changes": vstatus.get("mode_changes"),
+        "rejected": dict(nstatus.rejected), "received": dict(nstatus.received),
         "uploads": vstatus.get("uploads"), "upload_failures": vstatus.get("upload_failures"),
         "uploads_skipped": vstatus.get("uploads_skipped"),
         # the commander's join check (mavlink.join): slowed onto a leg / held, the boat unable to join
@@ -448,6 +521,18 @@ def run_demo(args, out=sys.stdout) -> dict:
     return result
 
 
+def _planned_arrival_s(node, vehicle, t: float) -> float | None:
+    """Once the boat is engaged on a plan: when that plan has it arrive, on the scene clock."""
+    served = node.replanner.served
+    st = vehicle.status()
+    if served is None or st.get("mode") not in ("GUIDED", "AUTO") or not st.get("armed"):
+        return None
+    tr = served.plan.trajectory
+    if len(tr) == 0 or served.plan.extra.get("escape"):
+        return None
+    return t + max(0.0, float(tr.t_s[-1]) - node.clock.now_s())
+
+
 def _count(x) -> str:
     return "-" if x is None else str(x)
 
@@ -456,7 +541,9 @@ def format_report(r: dict) -> str:
     f = lambda x, u="": "-" if x is None else (f"{x:.1f}{u}" if isinstance(x, (int, float)) else str(x))
     lines = [
         f"== demo report: {r['scenario']} (speedup {r['speedup']:g}, wall {r['wall_time_s']:.1f} s) ==",
-        f"arrived:              {'yes' if r['arrived'] else 'NO'}" + (f" after {f(r['arrival_time_s'], ' s')}" if r['arrived'] else ""),
+        f"arrived:              {'yes' if r['arrived'] else 'NO'}" + (f" after {f(r['arrival_time_s'], ' s')}" if r['arrived'] else "")
+        + (f" (the plan it set off on: {f(r['planned_arrival_s'], ' s')})" if r.get("planned_arrival_s") else ""),
+        f"stops under way:      {len(r.get('stops') or [])}" + (f" {r['stops']}" if r.get("stops") else ""),
         f"path length:          {f(r['path_length_m'], ' m')}",
         f"min distance to land: {f(r['min_distance_land_m'], ' m')} (non-navigable water: {f(r['min_clearance_m'], ' m')})",
     ]
@@ -477,6 +564,10 @@ def format_report(r: dict) -> str:
         f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')}, "
         f"{r.get('uploads_skipped')} plans matched the mission on board; joined slowly "
         f"{_count(r.get('join_slow'))}, held unable to join {_count(r.get('join_holds'))})",
+        f"autopilot:            {r.get('command') or '-'}, {_count(r.get('mode_changes'))} mode changes",
+        f"messages rejected:    {sum((r.get('rejected') or {}).values())} of "
+        f"{sum((r.get('received') or {}).values()) + sum((r.get('rejected') or {}).values())}"
+        + (f" {r['rejected']}" if r.get("rejected") else ""),
         f"collisions:           {r.get('collisions')}   groundings: {r.get('groundings')}",
     ]
     return "\n".join(lines)

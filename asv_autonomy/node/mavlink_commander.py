@@ -62,6 +62,7 @@ from typing import Callable
 from ..geo import Datum
 from ..mavlink.join import Join, JoinCheck, JoinModel, VehiclePose, aligned, plan_join
 from ..mavlink.dialect import MISSION_STATE_NAMES, ROVER_MODES, mavlink2, mode_name, vehicle_motion
+from ..mavlink.guided import PathFollower, Setpoint
 from ..mavlink.link import LinkDown, MavlinkLink
 from ..mavlink.mission import (MAV_CMD_DO_CHANGE_SPEED, Mission, MissionSettings, SegmentCheck, equivalent_remaining,
                                plan_to_mission)
@@ -80,13 +81,31 @@ MOVED_SETTINGS = {"start_turn_speed_mps": "planner.start_turn_speed_mps",
 
 # Schedule keeping looks at least this far ahead along the plan for the speed it may command.
 SCHEDULE_AHEAD_MIN_M = 10.0
-# status last_error while AUTO waits for the vehicle's pose (the join check needs it)
-WAITING_FOR_POSE = "waiting for the vehicle's position and heading before engaging AUTO"
+# status last_error while AUTO / GUIDED waits for the vehicle's pose (and the EKF's position)
+WAITING_FOR_POSE = "waiting for the vehicle's position and heading before engaging the autopilot"
+# SET_POSITION_TARGET_*.type_mask: position, acceleration and yaw rate ignored - velocity and yaw used
+GUIDED_HEADING_SPEED_MASK = (mavlink2.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                             | mavlink2.POSITION_TARGET_TYPEMASK_Z_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                             | mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                             | mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+EKF_POS_HORIZ_ABS, EKF_CONST_POS_MODE = 16, 128      # EKF_STATUS_FLAGS
+# What the commander asks the autopilot to stream (Hz of the autopilot's clock): the boat's pose
+# for the setpoints and the join checks, the EKF's state before engaging, the mission's progress.
+COMMANDER_RATES_HZ = {"GLOBAL_POSITION_INT": 10.0, "VFR_HUD": 5.0, "ATTITUDE": 5.0, "EKF_STATUS_REPORT": 1.0,
+                      "MISSION_CURRENT": 2.0, "SYS_STATUS": 1.0, "SYSTEM_TIME": 1.0}
+
+
+COMMAND_PATHS = ("guided", "mission")
 
 
 @dataclass(frozen=True)
 class CommanderConfig:
     url: str = "tcp:127.0.0.1:5760"
+    # How plans reach the autopilot: "guided" streams heading and speed setpoints along the
+    # validated trajectory in GUIDED mode; "mission" uploads it as a mission sailed in AUTO
+    # (interfaces/mavlink.md, "Why GUIDED").
+    command: str = "guided"
+    setpoint_period_s: float = 0.2     # guided: one setpoint per this much plan-clock time
     signing_key_file: str = ""
     allow_arm: bool = False
     allow_auto: bool = False
@@ -152,6 +171,8 @@ class CommanderConfig:
         cfg = cls(**vals)
         if not 0 < cfg.max_leg_turn_deg <= 180:
             raise ValueError(f"mavlink.max_leg_turn_deg: expected 0 < x <= 180, got {cfg.max_leg_turn_deg:g}")
+        if cfg.command not in COMMAND_PATHS:
+            raise ValueError(f"mavlink.command: expected one of {', '.join(COMMAND_PATHS)}, got {cfg.command!r}")
         if cfg.hold_mode not in ("hold", "loiter"):
             raise ValueError(f"mavlink.hold_mode: expected 'hold' or 'loiter', got {cfg.hold_mode!r}")
         from ..mavlink.link import parse_url
@@ -184,7 +205,8 @@ class MavlinkCommander:
         self.link = link or MavlinkLink(config.url, source_system=config.source_system,
                                         source_component=config.source_component, signing_key=key,
                                         signing_link_id=config.signing_link_id,
-                                        heartbeat_timeout_s=config.heartbeat_timeout_s, name="commander")
+                                        heartbeat_timeout_s=config.heartbeat_timeout_s, name="commander",
+                                        message_rates_hz=COMMANDER_RATES_HZ)
         self.client = MissionClient(self.link, timeout_s=config.mission_timeout_s,
                                     item_timeout_s=config.item_timeout_s, retries=config.retries,
                                     command_timeout_s=config.command_timeout_s)
@@ -202,10 +224,15 @@ class MavlinkCommander:
         self._next_home_try = 0.0
         self._we_engaged = False      # we switched the vehicle to AUTO in this autopilot session
         self._override = False        # someone else changed the mode since: hands off until resume()
+        self._engaged_hb_rx_s = 0.0   # when the last heartbeat before our engaging arrived
         self.mission: Mission | None = None
         self.uploaded_plan_id: str | None = None     # the plan the mission on board came from
         self.last_plan_seen: str | None = None       # newest plan handled (uploaded or found equivalent)
-        self.counters = {"plans_received": 0, "uploads": 0, "uploads_skipped": 0, "upload_failures": 0, "resends": 0,
+        # guided: the plan being followed and the last setpoint sent
+        self._follower: PathFollower | None = None
+        self.setpoint: Setpoint | None = None
+        self._next_setpoint_s = -math.inf
+        self.counters = {"plans_received": 0, "plans_followed": 0, "setpoints": 0, "uploads": 0, "uploads_skipped": 0, "upload_failures": 0, "resends": 0,
                          "set_current": 0, "holds": 0, "arm_attempts": 0, "mode_changes": 0,
                          "schedule_nudges": 0, "join_slow": 0, "join_holds": 0}
         self.last_error: str | None = None
@@ -303,6 +330,7 @@ class MavlinkCommander:
             "last_upload_s": self.last_upload_s, "last_error": self.last_error,
             "signed": link["signed"], "dropped": link["dropped"], "heartbeat_losses": link["heartbeat_losses"],
             "operator_override": self._override, "allow_arm": self.cfg.allow_arm, "allow_auto": self.cfg.allow_auto,
+            "command": self.cfg.command, "setpoint": _setpoint_status(self.setpoint),
             "schedule_lag_s": self.schedule_lag_s, "join_refused_plan_id": self._join_refused,
             "slow_join": self._slow_join is not None, "last_join": self.last_join, **self.counters,
         }
@@ -310,8 +338,8 @@ class MavlinkCommander:
     # ------------------------------------------------------------------ worker
     def _run(self) -> None:
         while not self._stop.is_set():
-            # a slow join is watched closely: the leg's speed comes back once the boat heads right
-            self._wake.wait(0.05 if self._slow_join is not None else 0.1)
+            # guided setpoints and a slow join are served closely; mission uploads are not
+            self._wake.wait(0.02 if self.cfg.command == "guided" else 0.05 if self._slow_join is not None else 0.1)
             self._wake.clear()
             if self._stop.is_set():
                 break
@@ -363,11 +391,60 @@ class MavlinkCommander:
                 self._command_hold(want_hold)
                 self._we_engaged = False
             return
+        guided = self.cfg.command == "guided"
         if job is not None:
-            self._push(*job)
+            (self._adopt if guided else self._push)(*job)
         self._ensure_running()
-        self._guard_join()
-        self._keep_schedule()
+        if guided:
+            self._stream()
+        else:
+            self._guard_join()
+            self._keep_schedule()
+
+    # ------------------------------------------------------------------ guided (module docstring)
+    def _adopt(self, plan: Plan, datum: Datum) -> None:
+        """GUIDED: follow ``plan`` from the next setpoint on."""
+        if datum != self.datum:
+            self.datum = datum
+        with self._lock:
+            self._current = (plan, datum)
+        try:
+            self._follower = PathFollower(plan.trajectory)
+        except ValueError as exc:
+            self._follower = None
+            self.last_error = f"plan {plan.plan_id} cannot be followed: {exc}"
+            log.warning("commander: %s", self.last_error)
+            return
+        self.uploaded_plan_id = self.last_plan_seen = plan.plan_id
+        self._next_setpoint_s = -math.inf
+        self.counters["plans_followed"] += 1
+
+    def _stream(self) -> None:
+        """GUIDED: the next heading and speed setpoint along the followed plan, once per
+        ``setpoint_period_s`` of plan time (ArduPilot stops the boat 3 s after the last one)."""
+        f = self._follower
+        hb = self.link.last.get("HEARTBEAT")
+        if f is None or hb is None or hb.custom_mode != ROVER_MODES["GUIDED"] or self._override \
+                or not (hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED) or self._plan_clock is None:
+            return
+        now = float(self._plan_clock())
+        if now < self._next_setpoint_s:
+            return
+        pose = self._pose()
+        if pose is None:
+            return
+        self._next_setpoint_s = now + self.cfg.setpoint_period_s
+        sp = f.step(pose.east_m, pose.north_m, pose.speed_mps, now)
+        ts, tc = self.link.targets()
+        gp = self.link.last.get("GLOBAL_POSITION_INT")
+        # velocity + yaw: ArduPilot takes |v| as the speed and yaw as the heading; vx must not be
+        # negative, or Rover reads it as "reverse" (GCS_MAVLINK_Rover::handle_set_position_target_*)
+        self.link.send(self.link.mav.set_position_target_global_int_encode(
+            int(getattr(gp, "time_boot_ms", 0)), ts, tc, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            GUIDED_HEADING_SPEED_MASK, 0, 0, 0.0, float(sp.speed_mps), 0.0, 0.0, 0.0, 0.0, 0.0,
+            float(_wrap_pi(sp.heading_rad)), 0.0))
+        self.setpoint = sp
+        self.counters["setpoints"] += 1
 
     def _keep_schedule(self) -> None:
         """Nudge the autopilot's speed so the boat keeps to the schedule its plan was validated on."""
@@ -582,6 +659,14 @@ class MavlinkCommander:
         return VehiclePose(float(e), float(n), math.radians(heading), speed,
                            None if course is None else math.radians(course))
 
+    def _ekf_ready(self) -> bool:
+        """The autopilot's EKF has an absolute horizontal position (EKF_STATUS_REPORT; an
+        autopilot that does not send it is taken at its GLOBAL_POSITION_INT)."""
+        ekf = self.link.last.get("EKF_STATUS_REPORT")
+        if ekf is None:
+            return True
+        return bool(ekf.flags & EKF_POS_HORIZ_ABS) and not (ekf.flags & EKF_CONST_POS_MODE)
+
     def _decide_join(self, mission: Mission, seq: int) -> Join | None:
         """The join check for making ``seq`` current, or None when it does not apply (switched off,
         no check from the node, a mission that is neither the current plan's nor found equivalent to
@@ -677,13 +762,15 @@ class MavlinkCommander:
         """Arm and engage AUTO if allowed and a verified mission is on board.  If
         someone else changes the mode after we engaged AUTO (an operator taking
         over), we stop re-engaging until the node calls resume()."""
-        if self.mission is None or not (self.cfg.allow_arm or self.cfg.allow_auto):
+        guided = self.cfg.command == "guided"
+        if (self._follower if guided else self.mission) is None or not (self.cfg.allow_arm or self.cfg.allow_auto):
             return
         hb = self.link.last.get("HEARTBEAT")
         if hb is None:
             return
-        auto = ROVER_MODES["AUTO"]
-        if self._we_engaged and hb.custom_mode != auto and not self._override:
+        auto = ROVER_MODES["GUIDED" if guided else "AUTO"]
+        if self._we_engaged and hb.custom_mode != auto and not self._override \
+                and self.link.last_rx_s.get("HEARTBEAT", 0.0) > self._engaged_hb_rx_s:
             self._override = True
             log.warning("commander: mode changed to %s by someone else: not re-engaging AUTO until resume",
                         mode_name(hb.custom_mode))
@@ -701,6 +788,23 @@ class MavlinkCommander:
                 self.last_error = f"arming refused: {res}"     # e.g. EKF not ready yet: retried
                 return
             log.info("commander: armed")
+        if hb.custom_mode != auto and self.cfg.allow_auto and guided:
+            if self._pose() is None or not self._ekf_ready():
+                self.last_error = WAITING_FOR_POSE
+                return
+            if self.last_error == WAITING_FOR_POSE:
+                self.last_error = None
+            res = self.client.set_mode(auto)
+            self.counters["mode_changes"] += 1
+            if res != "MAV_RESULT_ACCEPTED":
+                self.last_error = f"GUIDED refused: {res}"
+                return
+            log.info("commander: GUIDED engaged, following plan %s", self.uploaded_plan_id)
+            self._we_engaged = True
+            # a heartbeat already on its way still shows the old mode: not an operator taking over
+            self._engaged_hb_rx_s = self.link.last_rx_s.get("HEARTBEAT", 0.0)
+            self._next_setpoint_s = -math.inf
+            return
         if hb.custom_mode != auto and self.cfg.allow_auto:
             if self.cfg.join_check and self._join_check is not None and self._pose() is None:
                 # the join cannot be checked before the autopilot reports where the boat is and
@@ -736,6 +840,18 @@ class MavlinkCommander:
                 time.sleep(0.02)
             self._we_engaged = True
             self._continue_along(self.mission)
+
+
+def _wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _setpoint_status(sp: Setpoint | None) -> dict | None:
+    if sp is None:
+        return None
+    return {"heading_deg": round(math.degrees(sp.heading_rad) % 360.0, 1), "speed_mps": round(sp.speed_mps, 2),
+            "lag_m": round(sp.lag_m, 2), "lag_s": round(sp.lag_s, 2), "xtrack_m": round(sp.xtrack_m, 2),
+            "arc_m": round(sp.arc_m, 1), "done": sp.done}
 
 
 def create(config_dict: dict, datum: Datum, *, segment_ok: SegmentCheck | None = None,
