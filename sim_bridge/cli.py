@@ -49,6 +49,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--current", type=_pair, default=(0.0, 0.0), metavar="E,N", help="water current m/s")
     parser.add_argument("--wind-drift", type=_pair, default=(0.0, 0.0), metavar="E,N", help="leeway from wind m/s")
     parser.add_argument("--signing-key", default=None, metavar="FILE", help="MAVLink 2 signing key file")
+    parser.add_argument("--ignore-setpoints", action="store_true",
+                        help="fault: the autopilot takes no GUIDED setpoints (how the node notices a vehicle "
+                             "that does not follow its plans)")
     parser.add_argument("--zenoh-connect", action="append", default=None, metavar="ENDPOINT",
                         help="zenoh endpoint to connect to (default tcp/127.0.0.1:7447, the node)")
     parser.add_argument("--zenoh-listen", action="append", default=None, metavar="ENDPOINT")
@@ -97,7 +100,7 @@ def build(args):
                            radar_period_s=args.radar_period_s, radar_range_m=args.radar_range_m,
                            radar_position_sigma_m=args.radar_noise_m, radar_dropout=args.radar_dropout)
     ap = AutopilotConfig(wp_speed_mps=args.wp_speed or sc.limits.cruise_speed_mps, wp_radius_m=args.wp_radius,
-                         ekf_delay_s=args.ekf_delay_s)
+                         ekf_delay_s=args.ekf_delay_s, ignore_setpoints=args.ignore_setpoints)
     opts = SimOptions(vessel_id=args.vessel_id, ports=tuple(args.port or [5760]), udp_ports=tuple(args.udp_port or []),
                       autopilot_url=args.autopilot,
                       zenoh=zen, traffic=not args.no_traffic, bridge=not args.no_bridge, sensors=sensors,

@@ -277,13 +277,14 @@ def test_clock_jumps_in_stamps_are_rejected_by_reason_and_plan_time_never_jumps(
     own(now)
     own(now + 3600.0)          # GNSS glitch: an hour ahead
     own(now - 86400.0)         # a day behind (week rollover, RTC reset)
-    own(now + 2.0)             # small skew within ingest.max_future_s: accepted
-    own(now + 0.5)             # older than the last accepted: not newer, ignored by the world model
+    own(now + 2.0)             # small skew within ingest.stamp_jitter_s: accepted
+    own(now + 0.5)             # older than the last accepted: counted out_of_order, the world model keeps the newer
     radar(now + 3600.0)
     radar(now - 3600.0)
     radar(now)
     assert node.rejected["stamp_future"] == 2 and node.rejected["stamp_past"] == 2
-    assert node.received["ownship"] == 3 and node.received["radar"] == 1
+    assert node.rejected["out_of_order"] == 1
+    assert node.received["ownship"] == 2 and node.received["radar"] == 1
     # every message counted exactly once
     assert sum(node.received.values()) + sum(node.rejected.values()) == sum(sent.values())
     own_state = node.world.ownship()

@@ -32,6 +32,7 @@ from ..world.track_store import TrackStore
 from . import keys, wire
 from .ais import AisPosition, AisStatic, NmeaAssembler, interpret
 from .clock import MessageClock, NodeClock, ScaledClock, WallClock, make_clock
+from .source_clock import SourceClocks
 from .config import NodeConfig, load_config, planner_settings
 from .replanner import Replanner, ServedPlan, abortable_terminations
 from .vehicle import VehicleCommander, create_vehicle
@@ -282,6 +283,10 @@ class Node:
         self._nmea = NmeaAssembler()
         self._nmea_lock = threading.Lock()
         self.reject_log = RejectLog(config.ingest.log_window_s)
+        # each source's clock against ours: stamps judged and corrected per source (source_clock.py)
+        ing = config.ingest
+        self.source_clocks = SourceClocks(jitter_s=ing.stamp_jitter_s, max_age_s=ing.max_age_s,
+                                          on_receipt=tuple(ing.stamp_on_receipt))
         self._started_mono = time.monotonic()
         self._plan_bytes: bytes | None = None
         self._latest_snapshot: WorldSnapshot | None = None
@@ -390,35 +395,60 @@ class Node:
     def _now_utc(self) -> float | None:
         return self.clock.now_utc_s()
 
+    def _judge_stamp(self, source: str, stamp_utc_s: float) -> float | None:
+        """The stamp to use for a message of ``source`` (its clock judged against ours), or None
+        when it is rejected (counted and logged here)."""
+        v = self.source_clocks.judge(source, stamp_utc_s, self._now_utc())
+        if v.stepped:
+            log.warning("%s", v.detail)
+        note = self.source_clocks.notable(source)
+        if note:
+            log.warning("%s", note)
+        if not v.accepted:
+            self._reject(source, wire.WireError(v.reason, v.detail, stamp_utc_s))
+            return None
+        return v.stamp_utc_s
+
     @_guarded("ownship")
     def _on_ownship(self, sample) -> None:
+        # On a message clock the own-ship stamps are the node's time base: judged against it
+        # directly (an offset learned against itself would feed back into it); otherwise against
+        # the sender's own clock (source_clock.py), like every other source.
+        follows = isinstance(self.clock, MessageClock)
         try:
             m = wire.decode_ownship_state(sample.payload.to_bytes(), vessel_id=self.vid,
-                                          now_utc_s=self._now_utc(), limits=self.limits)
+                                          now_utc_s=self._now_utc() if follows else None, limits=self.limits)
         except wire.WireError as exc:
             self._reject("ownship", exc)
             if exc.stamp_utc_s is not None:      # out of range against the clock: it may be the clock
                 self.clock.observe_rejected_ownship_utc(exc.stamp_utc_s)
             return
-        self.clock.observe_ownship_utc(m.stamp_utc_s)
+        stamp = m.stamp_utc_s if follows else self._judge_stamp("ownship", m.stamp_utc_s)
+        if stamp is None:
+            return
+        self.clock.observe_ownship_utc(stamp)
         e, n = self._to_enu(m.lat_deg, m.lon_deg)
         own = OwnShipState(e, n, math.radians(m.heading_deg), m.speed_mps,
                            None if m.course_deg is None else math.radians(m.course_deg),
-                           self.clock.from_utc(m.stamp_utc_s))
-        self.world.set_ownship(own)
+                           self.clock.from_utc(stamp))
+        if not self.world.set_ownship(own):
+            self._reject("ownship", wire.WireError("out_of_order", "older than the own-ship state held", stamp))
+            return
         self._count("ownship", True)
         self.replanner.poke()
 
     @_guarded("ais")
     def _on_ais(self, sample) -> None:
         try:
-            m = wire.decode_ais_track(sample.payload.to_bytes(), vessel_id=self.vid, now_utc_s=self._now_utc(),
-                                      limits=self.limits)
+            m = wire.decode_ais_track(sample.payload.to_bytes(), vessel_id=self.vid, limits=self.limits)
         except wire.WireError as exc:
             self._reject("ais", exc)
             return
+        stamp = self._judge_stamp("ais", m.stamp_utc_s)
+        if stamp is None:
+            return
         e, n = self._to_enu(m.lat_deg, m.lon_deg)
-        self.store.update_ais(m.mmsi, e, n, m.speed_mps, math.radians(m.course_deg), self.clock.from_utc(m.stamp_utc_s),
+        self.store.update_ais(m.mmsi, e, n, m.speed_mps, math.radians(m.course_deg), self.clock.from_utc(stamp),
                               length_m=m.length_m, beam_m=m.beam_m, name=m.name)
         self._count("ais", True)
         self.replanner.poke()
@@ -426,14 +456,16 @@ class Node:
     @_guarded("radar")
     def _on_radar(self, sample) -> None:
         try:
-            m = wire.decode_radar_track(sample.payload.to_bytes(), vessel_id=self.vid, now_utc_s=self._now_utc(),
-                                        limits=self.limits)
+            m = wire.decode_radar_track(sample.payload.to_bytes(), vessel_id=self.vid, limits=self.limits)
         except wire.WireError as exc:
             self._reject("radar", exc)
             return
+        stamp = self._judge_stamp("radar", m.stamp_utc_s)
+        if stamp is None:
+            return
         e, n = self._to_enu(m.lat_deg, m.lon_deg)
         self.store.update_radar(m.track_id, e, n, m.speed_mps, math.radians(m.course_deg),
-                                self.clock.from_utc(m.stamp_utc_s), length_m=m.length_m, beam_m=m.beam_m)
+                                self.clock.from_utc(stamp), length_m=m.length_m, beam_m=m.beam_m)
         self._count("radar", True)
         self.replanner.poke()
 
@@ -572,7 +604,8 @@ class Node:
             served.plan.plan_id if served else None,
             max(0.0, now - served.adopted_s) if served else None,
             route.goal_id if route else None, received, rejected, dict(rp.replans), rp.planner_stats(),
-            self.store.counts(), vehicle, enc)
+            self.store.counts(), vehicle, enc, rp.progress.as_dict() if rp.progress is not None else None,
+            self.source_clocks.status() or None)
 
     def _publish_status(self, state_override: str | None = None) -> None:
         pub = self._pubs.get("status")

@@ -38,12 +38,21 @@ class ZenohConfig:
     extra: dict = field(default_factory=dict)   # raw "path" = value inserts for a real boat
 
 
+# Inputs whose stamps the node judges per source (node/source_clock.py)
+STAMPED_SOURCES = ("ownship", "ais", "radar")
+
+
 @dataclass(frozen=True)
 class IngestConfig:
     max_payload_bytes: int = 65536
     max_speed_mps: float = 30.0
-    max_future_s: float = 5.0
+    # Stamps are judged against each source's own clock (node/source_clock.py): rejected when more
+    # than stamp_jitter_s ahead of where that source's stamps have been, or max_age_s behind.
+    stamp_jitter_s: float = 2.0
     max_age_s: float = 120.0
+    # Sources whose clocks are not to be trusted (e.g. a radar without GPS time): their messages are
+    # stamped with the receipt time.  Names: ownship, ais, radar.
+    stamp_on_receipt: tuple[str, ...] = ()
     ais_timeout_s: float = 60.0
     radar_timeout_s: float = 10.0
     gate_m: float = 30.0
@@ -64,7 +73,7 @@ class IngestConfig:
     target_accel_sigma_mps2: float = TrackStoreConfig.target_accel_sigma_mps2
 
     def decode_limits(self) -> DecodeLimits:
-        return DecodeLimits(self.max_payload_bytes, self.max_speed_mps, self.max_future_s, self.max_age_s)
+        return DecodeLimits(self.max_payload_bytes, self.max_speed_mps, self.stamp_jitter_s, self.max_age_s)
 
     def track_store(self) -> TrackStoreConfig:
         # the fields both have, by name (the filter switch is track_filter here)
@@ -89,6 +98,9 @@ class ReplanConfig:
     period_s: float = 1.0              # replan at least this often
     risk_threshold: float = 0.3        # replan when hazard along the rest of the path exceeds this
     deviation_m: float = 10.0          # replan when the own ship is this far off the trajectory
+    behind_s: float = 3.0              # ...or this late on its schedule (node/progress.py)
+    not_following_s: float = 8.0       # no headway this long while plans ask for way: alarm + HOLD
+    not_following_retry_s: float = 20.0   # ... and plan and command again after this
     target_change_m: float = 10.0      # ...or a target's prediction moved this far since plan time
     max_result_age_s: float = 1.5      # a result planned from an older snapshot is discarded...
     # ...unless it is late by at most late_factor * max_result_age_s and its trajectory still has
@@ -271,11 +283,18 @@ def _parse(data: dict, label: str) -> NodeConfig:
     if z.lease_ms < 100:
         _fail("zenoh.lease_ms", f"expected >= 100, got {z.lease_ms}")
 
-    ing = _section(IngestConfig, data.get("ingest"), "ingest")
+    ingest = data.get("ingest")
+    if isinstance(ingest, dict) and "max_future_s" in ingest:
+        _fail("ingest.max_future_s", "replaced by ingest.stamp_jitter_s: stamps are judged against each source's "
+              "own clock, not the node's (interfaces/README.md, 'Time base')")
+    ing = _section(IngestConfig, ingest, "ingest")
     if ing.max_payload_bytes < 256:
         _fail("ingest.max_payload_bytes", f"expected >= 256, got {ing.max_payload_bytes}")
+    for i, src in enumerate(ing.stamp_on_receipt):
+        if src not in STAMPED_SOURCES:
+            _fail(f"ingest.stamp_on_receipt[{i}]", f"expected one of {', '.join(STAMPED_SOURCES)}, got {src!r}")
     for f in fields(IngestConfig):
-        if f.name not in ("max_payload_bytes", "track_filter"):
+        if f.name not in ("max_payload_bytes", "track_filter", "stamp_on_receipt"):
             _positive(f"ingest.{f.name}", getattr(ing, f.name), allow_zero=f.name == "manoeuvre_berth_m")
 
     goal = _section(GoalConfig, data.get("goal"), "goal")

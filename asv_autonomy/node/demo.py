@@ -55,6 +55,12 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                              "$ASV_ARDUPILOT_SITL, then ../shared/sitl/start-sitl.sh)")
     parser.add_argument("--sitl-instance", type=int, default=None, metavar="I",
                         help="with --sitl: SITL instance (ports 5760+10*I, +2, +3; default the first free one)")
+    parser.add_argument("--sitl-param", action="append", default=[], metavar="NAME=VALUE",
+                        help="with --sitl: set an ArduPilot parameter (repeatable), e.g. --sitl-param "
+                             "FS_GCS_ENABLE=1; WP_SPEED and WP_RADIUS default to what the scene needs")
+    parser.add_argument("--sim-option", action="append", default=[], metavar="ARG",
+                        help="pass ARG to our simulator (repeatable; see 'asv-autonomy sim --help'), e.g. "
+                             "--sim-option=--current=0.3,0 or --sim-option=--ignore-setpoints")
     parser.add_argument("--telemetry", default=None, metavar="URL",
                         help="with --autopilot: where the telemetry bridge connects (default: same host, port + 2)")
     parser.add_argument("--signing-key", default=None, metavar="FILE",
@@ -186,7 +192,7 @@ def _node_config(args, sc, zport: int, mav_url: str):
                  "time_rate": float(args.speedup)},
         "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{zport}"], "connect": [], "lease_ms": 2000},
         "replan": {"seed": int(args.seed), "max_result_age_s": 1.5 * stretch, **overrides["replan"]},
-        "ingest": {"ownship_timeout_s": 5.0 * stretch, **overrides["ingest"]},
+        "ingest": {"ownship_timeout_s": 5.0 * stretch, "stamp_jitter_s": 2.0 * stretch, **overrides["ingest"]},
         "publish": {"risk_map": True, "risk_map_period_s": 2.0},
         "planner": planner,
         "mavlink": {"url": mav_url, "allow_arm": True, "allow_auto": True,
@@ -206,6 +212,7 @@ def _start_sim(args, tmp: Path, zport: int, mport: int | None, epoch: float | No
            "--ekf-delay-s", repr(float(args.ekf_delay_s)), "--seed", str(args.seed), "--exit-with-parent"]
     if epoch is not None:
         cmd += ["--clock-epoch", repr(epoch)]
+    cmd += [str(x) for x in getattr(args, "sim_option", None) or []]
     if args.signing_key:
         cmd += ["--signing-key", str(args.signing_key)]
     if mport is not None:
@@ -352,8 +359,17 @@ def _start_sitl(args, sc):
     log_path = Path(args.keep_logs) / "sitl.log" if getattr(args, "keep_logs", None) else None
     if log_path is not None:
         log_path.parent.mkdir(parents=True, exist_ok=True)
+    params = scene_parameters(sc)
+    for item in getattr(args, "sitl_param", None) or []:
+        name, sep, value = item.partition("=")
+        try:
+            if not sep or not name.strip():
+                raise ValueError
+            params[name.strip().upper()] = float(value)
+        except ValueError:
+            raise ValueError(f"--sitl-param {item!r}: expected NAME=NUMBER, e.g. WP_SPEED=2") from None
     return start_sitl(path, home=home, instance=getattr(args, "sitl_instance", None), speedup=float(args.speedup),
-                      parameters=scene_parameters(sc), log_path=log_path)
+                      parameters=params, log_path=log_path)
 
 
 def _run_demo(args, sc, zport: int, sitl, out) -> dict:

@@ -22,8 +22,11 @@ Triggers: ``no_plan``, ``goal`` (goal/route changed), ``period``, ``new_target``
 ``target_changed`` (a target's prediction moved more than ``target_change_m``
 since plan time), ``risk`` (hazard along the rest of the path rose above
 ``risk_threshold``), ``invalid`` (checker rejects the rest of the path),
-``deviation`` (own ship off the trajectory by more than ``deviation_m``), ``join`` (the vehicle
-could not get onto its mission from where it is and holds: mavlink.join).
+``deviation`` (own ship off the trajectory by more than ``deviation_m``), ``behind`` (the boat is
+later on its plan's schedule than ``behind_s``: planned again from where it is), ``join`` (the
+vehicle could not get onto its mission from where it is and holds: mavlink.join).  A boat that
+makes no headway while its plans ask for way is not following (node/progress.py): an alarm and
+HOLD, and a new try after ``not_following_retry_s``.
 
 Planner and checker are injected callables so this module runs (and is tested)
 without the real pipeline; the node wires in ``planning.pipeline``.
@@ -44,6 +47,7 @@ import numpy as np
 from ..planning.types import Plan, PlanningError
 from ..world.snapshot import WorldSnapshot
 from .config import ReplanConfig
+from .progress import Progress, ProgressSettings, ProgressWatch
 from .vehicle import VehicleCommander
 from .world_model import NotReady, Route, WorldModel
 
@@ -55,7 +59,8 @@ log = logging.getLogger(__name__)
 Planner = Callable[[WorldSnapshot, str, int, Callable[[], bool], bool], Plan]
 
 # Triggers where a fast answer matters more than the last percent of cost.
-URGENT_TRIGGERS = frozenset({"no_plan", "new_target", "target_changed", "invalid", "risk", "deviation", "join"})
+URGENT_TRIGGERS = frozenset({"no_plan", "new_target", "target_changed", "invalid", "risk", "deviation", "join",
+                             "behind"})
 Checker = Callable[[Plan, WorldSnapshot, float], Any]           # -> object with valid, reason, hazard_max
 
 
@@ -157,6 +162,13 @@ class Replanner:
         self.fallback_plans: dict[str, int] = {}   # adopted plans per rule relaxed to find them (Plan.fallbacks)
         self._give_way_since: float | None = None   # plan clock when the current give-way hold began
         self._give_way_off_until = -math.inf         # after holding max_give_way_s: no giving way until then
+        c = self.config
+        self.progress_watch = ProgressWatch(ProgressSettings(behind_s=c.behind_s, stall_s=c.not_following_s,
+                                                             retry_s=c.not_following_retry_s))
+        self.progress: Progress | None = None        # the newest verdict on the followed plan
+        self.not_following_alarms = 0
+        self._not_following_until = -math.inf        # after a "not following" alarm: no new try until then
+        self._last_behind_s = -math.inf
 
     # ------------------------------------------------------------------ control
     def start(self) -> None:
@@ -221,6 +233,8 @@ class Replanner:
         if adv == "next":
             snap, gv, route = self.world.snapshot(now)
         self.events.on_snapshot(snap)
+        if now < self._not_following_until:
+            return None         # the vehicle did not follow: holding, alarm raised, until the retry
         trigger = self._decide(snap, gv, now, forced)
         if trigger is None:
             return None
@@ -248,6 +262,22 @@ class Replanner:
             return t
         if self._deviation_m(served.plan, snap) > c.deviation_m:
             return "deviation"
+        o = snap.ownship
+        if self._holding:       # held on purpose (giving way, a hold request): no headway expected
+            self.progress_watch.reset()
+            p = self.progress = None
+        else:
+            self.progress = p = self.progress_watch.update(served.plan, o.east_m, o.north_m, now)
+        if p is None:
+            pass
+        elif p.state == "stalled":
+            self._not_following(p, now)
+            return None
+        # (behind: at most once per period, a new plan starts from the boat and its schedule afresh)
+        elif p.state == "behind" and now - self._last_behind_s >= c.period_s:
+            self._last_behind_s = now
+            log.warning("plan %s: %s: planning from where the boat is", served.plan.plan_id, p.describe())
+            return "behind"
         if self.checker is not None and now - self._last_check_s >= c.check_period_s:
             self._last_check_s = now
             chk = self.checker(served.plan, snap, now)
@@ -582,6 +612,16 @@ class Replanner:
         chk = self._served_check(served)
         return chk is not None and bool(chk.valid)
 
+    def _not_following(self, p: Progress, now: float) -> None:
+        """The vehicle makes no headway on the plans it is given: say so loudly and hold; a new plan
+        and a new try after not_following_retry_s."""
+        with self._lock:
+            self.not_following_alarms += 1
+        log.error("%s: HOLD; trying again in %.0f s", p.describe(), self.config.not_following_retry_s)
+        self._alarm(p.describe())
+        self.progress_watch.reset()
+        self._not_following_until = now + self.config.not_following_retry_s
+
     def _alarm(self, reason: str) -> None:
         with self._lock:
             self.served = None
@@ -628,6 +668,7 @@ class Replanner:
             return {"runs": self.runs, "failures": self.failures, "discarded": self.discarded + self.superseded,
                     "holds": self.holds, "slow_plans": self.slow_plans, "late_plans": self.late_plans,
                     "give_way_plans": self.give_way_plans, "invalid_while_planning": self.invalid_while_planning,
+                    "not_following_alarms": self.not_following_alarms,
                     "fallback_plans": dict(self.fallback_plans),
                     "last_time_s": ts[-1] if ts else None,
                     "mean_time_s": float(np.mean(ts)) if ts else None,

@@ -34,7 +34,7 @@ JSON_ENCODING = "application/json"
 REASONS = (
     "oversized", "malformed_json", "not_an_object", "wrong_schema", "unknown_field",
     "missing_field", "wrong_type", "non_finite", "out_of_range", "too_long", "bad_id",
-    "speed_limit", "stamp_future", "stamp_past", "vessel_mismatch", "bad_nmea",
+    "speed_limit", "stamp_future", "stamp_past", "out_of_order", "vessel_mismatch", "bad_nmea",
 )
 
 
@@ -259,6 +259,8 @@ SPECS: dict[str, tuple[F, ...]] = {
             F("invalid_while_planning", "integer", "Times the followed plan failed its check while a new plan "
               "was being searched for: a routine search stopped for the urgent one, or (the urgent search "
               "still running after replan.max_result_age_s) a HOLD.", required=False, lo=0),
+            F("not_following_alarms", "integer", "Alarms (and HOLDs) because the vehicle made no headway while "
+              "its plans asked for way (node/progress.py).", required=False, lo=0),
             F("fallback_plans", "map", "Plans adopted that were found only by relaxing a rule, per rule "
               f"(the plan message's fallbacks: {', '.join(FALLBACKS)}).", required=False, max_len=len(FALLBACKS),
               items=F("", "integer", "", lo=0)),
@@ -274,6 +276,18 @@ SPECS: dict[str, tuple[F, ...]] = {
               F("range_m", "number", "Distance now, m.", lo=0.0),
               F("tcpa_s", "number", "Time to the closest point of approach, s (0 when opening).", lo=0.0),
               F("dcpa_m", "number", "Distance at the closest point of approach, m.", lo=0.0)))),
+        F("progress", "object", "The boat against the followed plan's schedule (node/progress.py); absent "
+          "without a plan or while holding.", required=False, items=(
+              F("state", "string", "on_plan, behind (re-planned from where the boat is) or stalled (not "
+                "following: alarm and HOLD).", enum=("on_plan", "behind", "stalled")),
+              F("lag_s", "number", "Seconds later than the plan has the boat now (negative: early)."),
+              F("xtrack_m", "number", "Distance from the plan's path, m.", lo=0.0),
+              F("commanded_mps", "number", "The plan's speed now, m/s.", lo=0.0),
+              F("stalled_s", "number", "How long the boat has made no headway while asked for way, s.", lo=0.0))),
+        F("clocks", "map", "Each source's clock against the node's (interfaces/README.md, 'Time base'): "
+          "offset_s = stamp - node clock at receipt (a high percentile of recent messages), corrected_s taken "
+          "off its stamps (its clock ahead of ours), spread_s, accepted, rejected, steps; or "
+          "stamped_on_receipt.", required=False, max_len=16, items=F("", "any", "")),
     ),
 }
 
@@ -651,6 +665,8 @@ class StatusMsg:
     tracks: dict
     vehicle: dict = field(default_factory=dict)
     encounters: list | None = None
+    progress: dict | None = None
+    clocks: dict | None = None
     frame: str = "none"
     schema: str = "asv.status/v1"
 
