@@ -26,12 +26,15 @@ def test_harbour_closed_loop_reaches_goal_without_collision(tmp_path):
     assert r["collisions"] == 0 and r["groundings"] == 0
     assert r["min_distance_target_m"]["boat-1"] > r["safety_radius_m"]
     assert r["min_distance_land_m"] > 0.0
-    assert r["replans"] >= 2 and r["uploads"] >= 2 and r["upload_failures"] == 0
+    assert r["replans"] >= 2 and r["plans_followed"] >= 2 and r["setpoints"] > 50
     assert r["encounters"] and r["encounters"][0]["target"] == "boat-1"
+    # sailed as planned: no stop on the way, on time within 15 %, engaged once and held at the goal
+    assert r["stops"] == [] and r["arrival_time_s"] <= 1.15 * r["planned_arrival_s"]
+    assert r["mode_changes"] <= 2 and r["rejected"] == {}
     # The monitor saw the run through the wire contract only.
     lines = out.getvalue().splitlines()
     assert lines[0].startswith("monitor: http://127.0.0.1:")
-    assert any("node=tracking" in ln and "mode=AUTO" in ln for ln in lines)
+    assert any("node=tracking" in ln and "mode=GUIDED" in ln for ln in lines)
     text = demo.format_report(r)
     assert "arrived:              yes" in text and "collisions:           0" in text
     assert "plans found only by relaxing a rule (or escapes): " in text

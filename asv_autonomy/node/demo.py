@@ -526,7 +526,9 @@ def _run_demo(args, sc, zport: int, sitl, out) -> dict:
         "stops": truth.get("stops"),
         "replans": sum(replans.values()), "replans_by_trigger": replans,
         "command": vstatus.get("command"), "mode_changes": vstatus.get("mode_changes"),
-        "rejected": dict(nstatus.rejected), "received": dict(nstatus.received),
+        "vehicle_holds": vstatus.get("holds"), "setpoints": vstatus.get("setpoints"),
+        "plans_followed": vstatus.get("plans_followed"),
+        "rejected": dict(nstatus.rejected), "received": dict(nstatus.received), "clocks": nstatus.clocks,
         "uploads": vstatus.get("uploads"), "upload_failures": vstatus.get("upload_failures"),
         "uploads_skipped": vstatus.get("uploads_skipped"),
         # the commander's join check (mavlink.join): slowed onto a leg / held, the boat unable to join
@@ -580,7 +582,9 @@ def format_report(r: dict) -> str:
         f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')}, "
         f"{r.get('uploads_skipped')} plans matched the mission on board; joined slowly "
         f"{_count(r.get('join_slow'))}, held unable to join {_count(r.get('join_holds'))})",
-        f"autopilot:            {r.get('command') or '-'}, {_count(r.get('mode_changes'))} mode changes",
+        f"autopilot:            {r.get('command') or '-'}: {_count(r.get('mode_changes'))} mode changes, "
+        f"{_count(r.get('vehicle_holds'))} HOLD" + (f", {r['plans_followed']} plans followed with {r['setpoints']} "
+                                                    "setpoints" if r.get("command") == "guided" else ""),
         f"messages rejected:    {sum((r.get('rejected') or {}).values())} of "
         f"{sum((r.get('received') or {}).values()) + sum((r.get('rejected') or {}).values())}"
         + (f" {r['rejected']}" if r.get("rejected") else ""),

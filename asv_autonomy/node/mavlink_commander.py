@@ -221,6 +221,7 @@ class MavlinkCommander:
         self._mission_epoch = -1      # autopilot session the current mission was uploaded in
         self._home: tuple[float, float] | None = None
         self._next_arm_try = 0.0
+        self._next_engage_try = 0.0
         self._next_home_try = 0.0
         self._we_engaged = False      # we switched the vehicle to AUTO in this autopilot session
         self._override = False        # someone else changed the mode since: hands off until resume()
@@ -233,7 +234,7 @@ class MavlinkCommander:
         self.setpoint: Setpoint | None = None
         self._next_setpoint_s = -math.inf
         self.counters = {"plans_received": 0, "plans_followed": 0, "setpoints": 0, "uploads": 0, "uploads_skipped": 0, "upload_failures": 0, "resends": 0,
-                         "set_current": 0, "holds": 0, "arm_attempts": 0, "mode_changes": 0,
+                         "set_current": 0, "holds": 0, "arm_attempts": 0, "mode_changes": 0, "mode_refusals": 0,
                          "schedule_nudges": 0, "join_slow": 0, "join_holds": 0}
         self.last_error: str | None = None
         self.last_upload_s: float | None = None
@@ -282,6 +283,16 @@ class MavlinkCommander:
             if self._current is not None and self._pending is None:
                 self._pending = self._current    # put the plan back in force
         self._wake.set()
+
+    def engaged(self) -> bool:
+        """The autopilot is armed, in the mode we drive it in (GUIDED / AUTO), sailing what we sent,
+        and no one else has taken over: what the node's progress watch judges."""
+        hb = self.link.last.get("HEARTBEAT")
+        if hb is None or not self.link.autopilot_alive or self._override or self._want_hold is not None:
+            return False
+        mode = ROVER_MODES["GUIDED" if self.cfg.command == "guided" else "AUTO"]
+        return bool(hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED) and hb.custom_mode == mode \
+            and self.uploaded_plan_id is not None
 
     def set_segment_checker(self, segment_ok: SegmentCheck | None) -> None:
         self._segment_ok = segment_ok
@@ -794,11 +805,15 @@ class MavlinkCommander:
                 return
             if self.last_error == WAITING_FOR_POSE:
                 self.last_error = None
+            if now < self._next_engage_try:
+                return
             res = self.client.set_mode(auto)
-            self.counters["mode_changes"] += 1
             if res != "MAV_RESULT_ACCEPTED":
+                self.counters["mode_refusals"] += 1
+                self._next_engage_try = now + self.cfg.arm_retry_s
                 self.last_error = f"GUIDED refused: {res}"
                 return
+            self.counters["mode_changes"] += 1
             log.info("commander: GUIDED engaged, following plan %s", self.uploaded_plan_id)
             self._we_engaged = True
             # a heartbeat already on its way still shows the old mode: not an operator taking over
@@ -822,10 +837,11 @@ class MavlinkCommander:
                 # start at the waypoint itself, past its leg's speed item: AUTO would run that first
                 self._make_current(join.seq)
             res = self.client.set_mode(auto)
-            self.counters["mode_changes"] += 1
             if res != "MAV_RESULT_ACCEPTED":
+                self.counters["mode_refusals"] += 1
                 self.last_error = f"AUTO refused: {res}"
                 return
+            self.counters["mode_changes"] += 1
             if slow:
                 # at once, not after the heartbeat shows AUTO: the boat would otherwise set off at
                 # the default speed on the turn the join check found too fast (AUTO resets the

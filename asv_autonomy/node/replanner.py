@@ -263,7 +263,10 @@ class Replanner:
         if self._deviation_m(served.plan, snap) > c.deviation_m:
             return "deviation"
         o = snap.ownship
-        if self._holding:       # held on purpose (giving way, a hold request): no headway expected
+        engaged = getattr(self.vehicle, "engaged", None)
+        if self._holding or (engaged is not None and not engaged()):
+            # held on purpose (giving way, a hold request), or the vehicle not (yet) driven on our
+            # plans (waiting for its EKF, arming, an operator's mode): no headway expected of it
             self.progress_watch.reset()
             p = self.progress = None
         else:

@@ -33,6 +33,10 @@ class VehicleCommander(Protocol):
     def status(self) -> dict:
         """Link state for the status message (JSON-serialisable dict)."""
 
+    # Optional: ``engaged() -> bool`` - the vehicle is being driven on the node's plans (armed, in
+    # the autonomous mode, no one else in control).  The node judges the boat's progress on its
+    # plan only then (node/progress.py); a commander without it is judged whenever a plan is served.
+
     def close(self) -> None:
         ...
 
