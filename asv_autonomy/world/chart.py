@@ -12,6 +12,10 @@ A :class:`Chart` is built once per scenario from land polygons and depth areas
 Queries use nearest-cell lookup; the resolution (default 0.5 m) bounds the
 error, and hard checks add half a cell diagonal of margin for that reason.
 Points outside the bounds are treated as non-navigable.
+
+Hand-drawn TOML scenes come through :func:`build_chart`; electronic navigational
+charts and coastline files (``world/charts``) rasterise land and depth themselves and
+come through :func:`chart_from_rasters`, so both feed the same structure.
 """
 
 from __future__ import annotations
@@ -74,6 +78,10 @@ class Chart:
     depth_m: np.ndarray
     shore_distance_m: np.ndarray
     clearance_m: np.ndarray
+    # Where the rasters came from (chart files, their editions); empty for a hand-drawn scene.
+    # A chart with sources has its depth in the raster only: depth_areas are then just the
+    # outlines of the non-navigable water, for drawing.
+    sources: tuple[str, ...] = ()
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -152,17 +160,43 @@ def build_chart(
         depth[_rasterise(area.vertices_enu_m, east, north)] = float(area.depth_m)
     depth[land] = 0.0
 
+    return chart_from_rasters(bounds, resolution_m, land, depth, draught_m=draught_m,
+                              land_polygons=tuple(land_polygons), depth_areas=tuple(depth_areas),
+                              default_depth_m=default_depth_m)
+
+
+def chart_from_rasters(
+    bounds: Bounds,
+    resolution_m: float,
+    land: np.ndarray,
+    depth_m: np.ndarray,
+    *,
+    draught_m: float,
+    land_polygons: tuple[Polygon, ...] = (),
+    depth_areas: tuple[DepthArea, ...] = (),
+    default_depth_m: float = 0.0,
+    sources: tuple[str, ...] = (),
+) -> Chart:
+    """A chart from a land mask and a depth raster on the grid of ``bounds`` / ``resolution_m``
+    (row 0 = southernmost).  Derives shore distance and clearance the same way for every chart."""
+    land = np.array(land, dtype=bool)
+    depth = np.array(depth_m, dtype=float)
+    if land.shape != depth.shape or land.ndim != 2:
+        raise ValueError(f"land {land.shape} and depth {depth.shape} rasters must be the same 2-D shape")
+    depth[land] = 0.0
+    ny, nx = land.shape
     if land.any():
         shore = ndimage.distance_transform_edt(~land) * resolution_m
     else:
         shore = np.full((ny, nx), np.hypot(bounds.width_m, bounds.height_m))
-    blocked = land | (depth < draught_m)
+    blocked = land | ~(depth >= draught_m)      # NaN depth (no data) is blocked too
     # The bounds are a wall too: pad with a ring of blocked cells before the transform.
     padded = np.pad(blocked, 1, constant_values=True)
     clearance = ndimage.distance_transform_edt(~padded)[1:-1, 1:-1] * resolution_m
     # Distance from a cell centre to the edge of the blocked cell, not to its centre.
     clearance = np.maximum(clearance - 0.5 * resolution_m, 0.0)
     clearance[blocked] = 0.0
+    depth = np.nan_to_num(depth, nan=0.0)
 
     return Chart(
         bounds=bounds,
@@ -175,4 +209,5 @@ def build_chart(
         depth_m=_readonly(depth),
         shore_distance_m=_readonly(shore.astype(float)),
         clearance_m=_readonly(clearance.astype(float)),
+        sources=tuple(sources),
     )
