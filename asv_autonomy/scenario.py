@@ -18,6 +18,18 @@ courses/headings from north clockwise; see README "Scenario files")::
                 mmsi (optional), route = [[e, n], ...] (optional, simulator only)
     [planner]   optional defaults for the planner (alpha, iterations, time_budget_s, ...)
 
+A scene on real charts names chart files instead of drawing polygons (docs/charts.md)::
+
+    [chart]     sources = ["US4MD81M.000", {path = "land.gpkg", scale = 10000}],
+                resolution_m, margin_m, default_depth_m, tide_m, hazard_radius_m, cache_dir
+    [start]     lat_deg, lon_deg, heading_deg = 0, speed_mps = 0
+    [goal]      lat_deg, lon_deg, radius_m
+    [[targets]] lat_deg, lon_deg instead of east_m, north_m
+
+``[datum]`` and ``[bounds]`` are then optional: the datum is the start/goal midpoint and the
+bounds their box plus a margin (``world.charts.spec.area_around``).  Paths are relative to
+the scenario file.
+
 Every problem is reported as one :class:`ScenarioError` naming the field, e.g.
 ``harbour.toml: targets[0].speed_mps: expected a number >= 0, got -3``.
 """
@@ -76,6 +88,7 @@ class Scenario:
     targets: tuple[TargetSpec, ...]
     planner: dict[str, Any] = field(default_factory=dict)
     source: str = ""
+    chart_build: Any = None     # world.charts.raster.ChartBuild of a scene on chart files
 
     def snapshot(self, t_s: float = 0.0) -> WorldSnapshot:
         """World as seen at scenario time t_s with the own ship at the start."""
@@ -165,8 +178,14 @@ def _limits(r: _Reader, tbl: dict) -> OwnShipLimits:
     return lim
 
 
-def parse_scenario(data: dict, label: str = "<scenario>") -> Scenario:
+def parse_scenario(data: dict, label: str = "<scenario>", base_dir: Path | None = None,
+                   chart_spec=None) -> Scenario:
+    """``chart_spec`` (a ``world.charts.ChartSpec``) replaces the file's chart with one built from
+    chart files around the scene's start and goal (the node config's ``[chart]``)."""
     r = _Reader(label)
+    ct0 = data.get("chart")
+    if chart_spec is not None or (isinstance(ct0, dict) and "sources" in ct0):
+        return _parse_chart_scene(r, data, label, base_dir, chart_spec)
     r.unknown(data, {"scenario", "datum", "bounds", "chart", "start", "goal", "ownship", "targets", "planner"}, "")
     meta = r.table(data.get("scenario"), "scenario", required=False)
     name = r.string(meta, "name", "scenario", default=label)
@@ -257,12 +276,14 @@ def parse_scenario(data: dict, label: str = "<scenario>") -> Scenario:
     return Scenario(name, description, datum, chart, start, goal, limits, tuple(targets), dict(planner), label)
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a shipped scene by name (``harbour``) or a TOML file by path."""
+def load_scenario(name_or_path: str | Path, chart_spec=None) -> Scenario:
+    """Load a shipped scene by name (``harbour``) or a TOML file by path; ``chart_spec`` puts the
+    scene on chart files instead of its own chart (see :func:`parse_scenario`)."""
     p = Path(name_or_path)
     if p.suffix != ".toml" and not p.exists() and str(name_or_path) in SHIPPED_SCENES:
         text = resources.files("asv_autonomy.scenarios").joinpath(f"{name_or_path}.toml").read_text()
         label = f"{name_or_path}.toml"
+        base_dir = None
     else:
         if not p.exists():
             raise ScenarioError(f"{name_or_path}: no such file, and not a shipped scene ({', '.join(SHIPPED_SCENES)})")
@@ -271,8 +292,131 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         except (OSError, UnicodeDecodeError) as exc:
             raise ScenarioError(f"{p}: cannot read: {exc}") from None
         label = p.name
+        base_dir = p.resolve().parent
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{label}: not valid TOML: {exc}") from None
-    return parse_scenario(data, label)
+    return parse_scenario(data, label, base_dir, chart_spec)
+
+
+# --------------------------------------------------------------------------- scenes on chart files
+def chart_planner_defaults(chart: Chart, start_enu, goal_enu) -> dict[str, Any]:
+    """Planner steps scaled to a chart scene.  The defaults are for a 160 m basin at 0.5 m
+    (8 m steer, 0.5 m edge checks); a passage of kilometres on a 10 m grid needs steps of
+    tens of metres to reach the goal within the iteration budget, and checking an edge
+    finer than the grid only repeats the same cells."""
+    dist = math.hypot(goal_enu[0] - start_enu[0], goal_enu[1] - start_enu[1])
+    res = chart.resolution_m
+    out: dict[str, Any] = {}
+    step = min(250.0, max(8.0, dist / 40.0, 4.0 * res))
+    if step > 8.0:
+        out["step_m"] = round(step, 1)
+    if res > 0.5:
+        out["edge_step_m"] = round(min(res, step / 4.0) / 2.0, 2)
+        out["risk_step_m"] = round(max(1.0, min(res, step / 4.0)), 2)
+        out["sample_step_m"] = round(max(0.5, min(res, step / 4.0) / 2.0), 2)
+    return out
+
+
+def scenario_on_charts(spec, start_ll: tuple[float, float], goal_ll: tuple[float, float], *,
+                       heading_deg: float = 0.0, speed_mps: float = 0.0, goal_radius_m: float | None = None,
+                       limits: OwnShipLimits | None = None, name: str = "chart", description: str = "",
+                       datum: Datum | None = None, bounds: Bounds | None = None, targets_ll=(),
+                       planner: dict | None = None, label: str = "") -> Scenario:
+    """A scene on chart files: the chart rasterised around start and goal (``(lat_deg, lon_deg)``),
+    both checked (covered, not on land, deep enough).  ``targets_ll``: (TargetSpec with
+    east_m/north_m ignored, lat_deg, lon_deg).  Raises ``world.charts.ChartError``."""
+    from .world.charts.raster import build_chart_area, check_point
+    from .world.charts.spec import area_around
+
+    limits = limits or OwnShipLimits()
+    area = area_around([start_ll, goal_ll], spec, datum=datum, bounds=bounds)
+    build = build_chart_area(spec, area, limits.draught_m)
+    check_point(build, "start", *start_ll, limits.draught_m)
+    check_point(build, "goal", *goal_ll, limits.draught_m)
+    chart = build.chart
+    se, sn = area.datum.to_enu(*start_ll)
+    ge, gn = area.datum.to_enu(*goal_ll)
+    radius = goal_radius_m if goal_radius_m is not None else max(3.0, 2.0 * chart.resolution_m)
+    targets = []
+    for t, lat, lon in targets_ll:
+        e, n = area.datum.to_enu(lat, lon)
+        targets.append(TargetSpec(t.track_id, e, n, t.course_rad, t.speed_mps, t.length_m, t.beam_m, t.mmsi,
+                                  t.route_enu_m))
+    pl = chart_planner_defaults(chart, (se, sn), (ge, gn))
+    pl.update(planner or {})
+    desc = description or "; ".join(chart.sources)
+    return Scenario(name, desc, area.datum, chart, OwnShipState(se, sn, math.radians(heading_deg), speed_mps),
+                    Goal(ge, gn, radius), limits, tuple(targets), pl, label or name, build)
+
+
+def _parse_chart_scene(r: _Reader, data: dict, label: str, base_dir: Path | None, chart_spec) -> Scenario:
+    from .world.charts.spec import ChartError, parse_chart_spec
+
+    r.unknown(data, {"scenario", "datum", "bounds", "chart", "start", "goal", "ownship", "targets", "planner"}, "")
+    meta = r.table(data.get("scenario"), "scenario", required=False)
+    name = r.string(meta, "name", "scenario", default=label)
+    description = meta.get("description", "")
+    if not isinstance(description, str):
+        r.fail("scenario.description", "expected a string")
+    limits = _limits(r, r.table(data.get("ownship"), "ownship", required=False))
+    try:
+        spec = chart_spec if chart_spec is not None else parse_chart_spec(r.table(data.get("chart"), "chart"), "chart",
+                                                                          base_dir)
+    except ChartError as exc:
+        raise ScenarioError(f"{label}: {exc}") from None
+    datum = None
+    if "datum" in data:
+        dt = r.table(data.get("datum"), "datum")
+        r.unknown(dt, {"lat_deg", "lon_deg"}, "datum")
+        datum = Datum(r.number(dt, "lat_deg", "datum", lo=-89, hi=89), r.number(dt, "lon_deg", "datum", lo=-180, hi=180))
+
+    def point(tbl, path, extra):
+        if "lat_deg" in tbl or "lon_deg" in tbl:
+            r.unknown(tbl, {"lat_deg", "lon_deg", *extra}, path)
+            return r.number(tbl, "lat_deg", path, lo=-89, hi=89), r.number(tbl, "lon_deg", path, lo=-180, hi=180)
+        if datum is None:
+            r.fail(f"{path}.lat_deg", "a scene on chart files needs lat_deg / lon_deg (or a [datum] for east_m / north_m)")
+        r.unknown(tbl, {"east_m", "north_m", *extra}, path)
+        return datum.to_wgs84(r.number(tbl, "east_m", path), r.number(tbl, "north_m", path))
+
+    st = r.table(data.get("start"), "start")
+    start_ll = point(st, "start", {"heading_deg", "speed_mps"})
+    gt = r.table(data.get("goal"), "goal")
+    goal_ll = point(gt, "goal", {"radius_m"})
+    bounds = None
+    if "bounds" in data:
+        if datum is None:
+            r.fail("bounds", "bounds in east_m / north_m need a [datum]")
+        bt = r.table(data.get("bounds"), "bounds")
+        r.unknown(bt, {"east_min_m", "east_max_m", "north_min_m", "north_max_m"}, "bounds")
+        bounds = Bounds(*(r.number(bt, k, "bounds", lo=-50_000, hi=50_000)
+                          for k in ("east_min_m", "east_max_m", "north_min_m", "north_max_m")))
+        if bounds.width_m <= 0 or bounds.height_m <= 0:
+            r.fail("bounds", "east_max_m / north_max_m must be greater than east_min_m / north_min_m")
+    targets = []
+    raw_targets = data.get("targets", [])
+    if not isinstance(raw_targets, list):
+        r.fail("targets", "expected an array of tables [[targets]]")
+    for i, tt in enumerate(raw_targets):
+        p = f"targets[{i}]"
+        tt = r.table(tt, p)
+        ll = point(tt, p, {"id", "course_deg", "speed_mps", "length_m", "beam_m", "mmsi"})
+        t = TargetSpec(r.string(tt, "id", p), 0.0, 0.0, math.radians(r.number(tt, "course_deg", p, lo=-360, hi=360)),
+                       r.number(tt, "speed_mps", p, lo=0.0, hi=30.0),
+                       r.number(tt, "length_m", p, default=10.0, lo=0.0, lo_open=True, hi=500.0),
+                       r.number(tt, "beam_m", p, default=3.0, lo=0.0, lo_open=True, hi=100.0),
+                       tt.get("mmsi") if isinstance(tt.get("mmsi"), int) else None)
+        targets.append((t, *ll))
+    planner = r.table(data.get("planner"), "planner", required=False)
+    try:
+        return scenario_on_charts(
+            spec, start_ll, goal_ll,
+            heading_deg=r.number(st, "heading_deg", "start", default=0.0, lo=-360, hi=360),
+            speed_mps=r.number(st, "speed_mps", "start", default=0.0, lo=0.0, hi=limits.max_speed_mps),
+            goal_radius_m=r.number(gt, "radius_m", "goal", default=0.0, lo=0.0) or None,
+            limits=limits, name=name, description=description, datum=datum, bounds=bounds, targets_ll=targets,
+            planner=dict(planner), label=label)
+    except ChartError as exc:
+        raise ScenarioError(f"{label}: {exc}") from None

@@ -14,6 +14,8 @@ from matplotlib.patches import Circle, Polygon as MplPolygon  # noqa: E402
 def draw_chart(ax, chart, *, risk=None, risk_label="hazard h = P(collision) + P(grounding)", vmax=0.6):
     b = chart.bounds
     im = None
+    if chart.sources:
+        return _draw_chart_from_files(ax, chart, risk, risk_label, vmax)
     if risk is not None:
         im = ax.pcolormesh(risk.east_m, risk.north_m, risk.hazard, cmap="magma_r", vmin=0.0, vmax=vmax,
                            shading="auto", alpha=0.85, zorder=0)
@@ -32,6 +34,52 @@ def draw_chart(ax, chart, *, risk=None, risk_label="hazard h = P(collision) + P(
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
     return im
+
+
+def _draw_chart_from_files(ax, chart, risk, risk_label, vmax):
+    """A chart from ENC / vector files: depth shaded as on a paper chart (shallow blue, deep
+    white), water the boat cannot sail hatched, land buff; the risk map over it where h > 1 %."""
+    b = chart.bounds
+    ext = (b.east_min_m, b.east_min_m + chart.shape[1] * chart.resolution_m,
+           b.north_min_m, b.north_min_m + chart.shape[0] * chart.resolution_m)
+    depth = np.ma.masked_where(chart.land, chart.depth_m)
+    ax.imshow(depth, origin="lower", extent=ext, cmap="Blues_r", vmin=-0.5 * max(chart.draught_m, 1.0),
+              vmax=max(20.0, 4.0 * chart.draught_m), interpolation="nearest", zorder=0, alpha=0.55)
+    ax.imshow(np.ma.masked_where(~chart.land, np.ones(chart.shape)), origin="lower", extent=ext,
+              cmap=matplotlib.colors.ListedColormap(["#d9c89e"]), interpolation="nearest", zorder=1)
+    im = None
+    if risk is not None:
+        im = ax.pcolormesh(risk.east_m, risk.north_m, np.ma.masked_less(risk.hazard, 0.01), cmap="magma_r",
+                           vmin=0.0, vmax=vmax, shading="auto", alpha=0.6, zorder=1.5)
+        cb = ax.figure.colorbar(im, ax=ax, fraction=0.046, pad=0.02)
+        cb.set_label(risk_label)
+    for a in chart.depth_areas:
+        ax.add_patch(MplPolygon(np.asarray(a.vertices_enu_m), closed=True, fill=False, ec="#08519c", lw=0.6,
+                                hatch="///", zorder=2))
+    for p in chart.land_polygons:
+        ax.add_patch(MplPolygon(np.asarray(p.vertices_enu_m), closed=True, fill=False, ec="#7a6a3a", lw=0.8, zorder=3))
+    ax.text(0.01, 0.01, "\n".join(chart.sources) + f"\nhatched: not navigable at draught {chart.draught_m:g} m; "
+            f"grid {chart.resolution_m:g} m", transform=ax.transAxes, fontsize=6, color="#333333", va="bottom",
+            zorder=9, bbox=dict(fc="white", alpha=0.7, lw=0))
+    ax.set_xlim(b.east_min_m, b.east_max_m)
+    ax.set_ylim(b.north_min_m, b.north_max_m)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    return im
+
+
+def plot_chart(path_png: str, chart, *, title: str = "", points=()) -> None:
+    """The chart alone (``asv-autonomy plot`` of chart files); ``points``: (east, north, label)."""
+    fig, ax = plt.subplots(figsize=(8.5, 7.5))
+    draw_chart(ax, chart)
+    for e, n, label in points:
+        ax.plot(e, n, "o", color="#1a9850", ms=7, zorder=8)
+        ax.text(e, n, f" {label}", color="#1a9850", fontsize=9, zorder=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path_png, dpi=130)
+    plt.close(fig)
 
 
 def draw_targets(ax, targets, t_s: float, *, horizon_s: float = 60.0, color="#ff7f0e"):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 from pathlib import Path
 
@@ -33,6 +34,8 @@ nodes that took each target's newest report: --set ingest.track_filter=false rep
 EXAMPLES = """\
 examples:
   asv-autonomy plan harbour --alpha 0.5 --seed 1 --out out/harbour
+  asv-autonomy plan --chart US4MD81M.zip --start 38.7095,-76.5000,90 --goal 38.7300,-76.4400 --draught 1.2
+  asv-autonomy plan --chart ENC_ROOT/US5MD1MC/US5MD1MC.000 --chart land.gpkg --start ... --goal ... --resolution 2
   asv-autonomy plan channel --alpha 0.9 --iterations 3000
   asv-autonomy plan my_scene.toml --bbn my_network.xdsl --out out/mine
   asv-autonomy plan failures/turning-3-a0.5.jsonl.gz --at 44.5 --out out/why
@@ -46,8 +49,8 @@ examples:
 def configure_parser(p: argparse.ArgumentParser) -> None:
     p.description = DESCRIPTION
     p.epilog = EXAMPLES
-    p.add_argument("scenario", help="shipped scene name (harbour, channel, open_water), a scenario TOML file, "
-                   "or a demo recording (.jsonl / .jsonl.gz) with --at")
+    p.add_argument("scenario", nargs="?", help="shipped scene name (harbour, channel, open_water), a scenario TOML "
+                   "file, or a demo recording (.jsonl / .jsonl.gz) with --at; none with --chart")
     p.add_argument("--alpha", type=float, default=None, help="weight of length vs risk in [0, 1] (default: scene's, else 0.5)")
     p.add_argument("--beta", type=float, default=None, help="risk normalisation beta (default 10 = 1/h_ref, h_ref 0.1)")
     p.add_argument("--seed", type=int, default=None, help="random seed (default 0; a recording: the node's)")
@@ -60,6 +63,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--t", type=float, default=0.0, dest="t_s", help="scenario time of the snapshot [s] (targets move)")
     p.add_argument("--out", default="out/plan", help="output directory (default out/plan)")
     p.add_argument("--no-png", action="store_true", help="skip the figure")
+    add_chart_arguments(p)
     g = p.add_argument_group("re-planning a recorded run")
     g.add_argument("--at", type=float, default=None, dest="at_s", metavar="T",
                    help="simulated seconds into the recorded run (the node log's t=)")
@@ -88,7 +92,14 @@ def main(args) -> int:
     from ..scenario import ScenarioError, load_scenario
     from .types import PlanningError
 
-    if is_recording(args.scenario):
+    if args.scenario is None and not args.chart:
+        print("error: give a scene (harbour, a .toml, a recording) or --chart FILE --start LAT,LON --goal LAT,LON",
+              file=sys.stderr)
+        return 2
+    if args.chart and args.scenario is not None and args.scenario.endswith((".jsonl", ".jsonl.gz")):
+        print("error: --chart plans a new scene on chart files; it does not apply to a recording", file=sys.stderr)
+        return 2
+    if args.scenario is not None and is_recording(args.scenario):
         from ..experiments.replay_plan import run
         return run(args)
     if args.at_s is not None or args.set or args.urgent or args.escapes or args.truth is not None:
@@ -100,10 +111,14 @@ def main(args) -> int:
         args.seed = 0
 
     try:
-        scenario = load_scenario(args.scenario)
+        scenario = scenario_from_chart_args(args) if args.chart else load_scenario(args.scenario)
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if scenario.chart_build is not None:
+        b = scenario.chart_build
+        print(f"chart: {'; '.join(scenario.chart.sources)}\n       {b.area.shape[1]} x {b.area.shape[0]} cells, "
+              f"{b.area.how}; {'from the cache' if b.cached else 'rasterised'} in {b.load_s:.2f} s")
     try:
         from ..risk.model import load_risk_model
         from .export import plan_to_dict
@@ -133,6 +148,81 @@ def main(args) -> int:
     return 0
 
 
+def add_chart_arguments(p: argparse.ArgumentParser) -> None:
+    """--chart FILE... --start --goal and the chart raster's options (plan and plot)."""
+    c = p.add_argument_group("a scene on chart files (needs the charts extra: pip install 'asv-autonomy[charts]')")
+    c.add_argument("--chart", action="append", default=[], metavar="FILE",
+                   help="S-57 ENC cell (.000, its .001... updates beside it, applied), a .zip of cells as NOAA "
+                        "ships them, a directory of cells, or GeoJSON / GeoPackage / shapefile land and depth "
+                        "polygons (any CRS); repeat for several, the largest scale wins where they overlap")
+    c.add_argument("--start", metavar="LAT,LON[,HEADING]", help="start in WGS84 degrees, heading degrees from north")
+    c.add_argument("--goal", metavar="LAT,LON", help="goal in WGS84 degrees")
+    c.add_argument("--resolution", type=float, default=None, metavar="M",
+                   help="grid cell size in metres (default: the finest of 0.5, 1, 2, 2.5, 5, 10... m that keeps the "
+                        "area within 4 million cells)")
+    c.add_argument("--margin", type=float, default=None, metavar="M",
+                   help="area around the start/goal box (default max(300 m, 0.3 x their distance))")
+    c.add_argument("--draught", type=float, default=None, metavar="M", help="own ship's draught (default 0.5 m)")
+    c.add_argument("--tide", type=float, default=0.0, metavar="M",
+                   help="height of tide above chart datum added to every charted depth (default 0)")
+    c.add_argument("--default-depth", type=float, default=None, metavar="M",
+                   help="depth of water in a vector file without depth areas (default 10 m)")
+    c.add_argument("--chart-cache", default=None, metavar="DIR",
+                   help="chart raster cache (default $ASV_AUTONOMY_CACHE/charts or ~/.cache/asv-autonomy/charts)")
+    c.add_argument("--no-chart-cache", action="store_true", help="rasterise again and do not keep the result")
+
+
+def _lat_lon(text: str | None, what: str, with_heading: bool):
+    from ..scenario import ScenarioError
+
+    if not text:
+        raise ScenarioError(f"--{what}: missing (LAT,LON{',HEADING' if with_heading else ''} in degrees)")
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) not in ((2, 3) if with_heading else (2,)) or not all(map(math.isfinite, vals)):
+        raise ScenarioError(f"--{what} {text!r}: expected LAT,LON{'[,HEADING]' if with_heading else ''} in degrees")
+    if not (-89 <= vals[0] <= 89 and -180 <= vals[1] <= 180):
+        raise ScenarioError(f"--{what} {text!r}: latitude must be in [-89, 89] and longitude in [-180, 180]")
+    return vals
+
+
+def chart_spec_from_args(args):
+    from ..world.charts.spec import ChartSpec, SourceSpec
+
+    return ChartSpec(tuple(SourceSpec(str(Path(c).expanduser())) for c in args.chart), resolution_m=args.resolution,
+                     margin_m=args.margin, tide_m=args.tide,
+                     default_depth_m=10.0 if args.default_depth is None else args.default_depth,
+                     cache_dir=args.chart_cache, use_cache=not args.no_chart_cache)
+
+
+def scenario_from_chart_args(args):
+    """The scene ``--chart ... --start ... --goal ...`` describes (errors as ScenarioError)."""
+    from ..scenario import ScenarioError, scenario_on_charts
+    from ..world.charts.spec import ChartError
+    from ..world.snapshot import OwnShipLimits
+
+    start = _lat_lon(args.start, "start", True)
+    goal = _lat_lon(args.goal, "goal", False)
+    for name in ("resolution", "margin", "draught", "default_depth"):
+        v = getattr(args, name)
+        if v is not None and not (math.isfinite(v) and v >= 0 and (v > 0 or name in ("margin", "default_depth"))):
+            raise ScenarioError(f"--{name.replace('_', '-')} {v!r}: expected a positive number of metres")
+    limits = OwnShipLimits() if args.draught is None else OwnShipLimits(draught_m=args.draught)
+    try:
+        return scenario_on_charts(chart_spec_from_args(args), (start[0], start[1]), (goal[0], goal[1]),
+                                  heading_deg=start[2] if len(start) > 2 else 0.0, limits=limits,
+                                  name=Path(args.chart[0]).name.split(".")[0])
+    except ChartError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
+def figure_risk_resolution_m(chart, max_cells: int = 1_000_000) -> float:
+    """The risk map drawn under a plan: 1 m on a harbour scene, coarser on kilometres of chart."""
+    return max(1.0, chart.resolution_m, math.sqrt(chart.bounds.width_m * chart.bounds.height_m / max_cells))
+
+
 def write_plan_files(out: Path, p, doc: dict, scenario, snapshot, risk, *, png: bool = True, title: str | None = None,
                      followed=None) -> str:
     """OUT/plan.json (``doc``), plan.geojson and (``png``) plan.png; returns the line that says so."""
@@ -145,6 +235,7 @@ def write_plan_files(out: Path, p, doc: dict, scenario, snapshot, risk, *, png: 
     if png:
         from ..experiments.figures import plot_plan
 
-        plot_plan(str(out / "plan.png"), scenario, snapshot, p, risk_map(snapshot, risk, resolution_m=1.0),
+        plot_plan(str(out / "plan.png"), scenario, snapshot, p,
+                  risk_map(snapshot, risk, resolution_m=figure_risk_resolution_m(scenario.chart)),
                   title=title, followed=followed)
     return f"wrote {out / 'plan.json'}, {out / 'plan.geojson'}" + (f", {out / 'plan.png'}" if png else "")

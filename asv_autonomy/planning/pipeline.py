@@ -93,9 +93,12 @@ def prepare_problem(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ri
     problem = ProblemDefinition.from_snapshot(snapshot, start_enu_m, lags)
     check_reachable(snapshot.chart, problem)
     rd = risk.prepare(snapshot)
-    smap = risk_map(snapshot, risk, resolution_m=SAMPLER_RESOLUTION_M, heading_mode="goal")
+    # Never finer than the chart: a 2 m sampler grid over kilometres of chart on a 10 m grid
+    # is tens of millions of risk evaluations that only repeat the chart's cells.
+    sampler_res = max(SAMPLER_RESOLUTION_M, snapshot.chart.resolution_m)
+    smap = risk_map(snapshot, risk, resolution_m=sampler_res, heading_mode="goal")
     sampler = RiskBiasedSampler(smap.hazard, snapshot.chart.bounds.east_min_m, snapshot.chart.bounds.north_min_m,
-                                SAMPLER_RESOLUTION_M, settings.alpha, settings.risk_bias)
+                                sampler_res, settings.alpha, settings.risk_bias)
     free_area = float(np.count_nonzero(snapshot.chart.clearance_m >= problem.land_clearance_m)) * snapshot.chart.resolution_m ** 2
     lag = startup_lag_s(snapshot.ownship.speed_mps, snapshot.limits)
     cfg = make_cfg(problem, settings, sampler, len(snapshot.targets) > 0, free_area, lag_s=lag, targets=rd.targets)

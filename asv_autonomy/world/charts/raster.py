@@ -305,8 +305,8 @@ def check_point(build: ChartBuild, what: str, lat_deg: float, lon_deg: float, dr
     d = float(ch.depth_at(e, n))
     if float(ch.clearance_at(e, n)) <= 0.0:
         if d <= 0.0:
-            raise ChartError(f"{where} is in water not navigable in {src} (a hazard, unsurveyed, drying, or no "
-                             f"depth charted)")
+            raise ChartError(f"{where} is in water not navigable in {src}: charted depth 0 m or none (a depth "
+                             f"area from 0 m, drying, a hazard, unsurveyed, or no depth area)")
         raise ChartError(f"{where} is in water {d:.1f} m deep in {src}, shallower than the draught {draught_m:g} m")
 
 

@@ -342,6 +342,11 @@ def read_vector(gdal_path: str, label: str, spec: SourceSpec, digest: str, defau
         except Exception as exc:   # noqa: BLE001
             raise ChartError(f"{label}: layer {layer}: cannot read: {str(exc).splitlines()[0]}") from None
         crs = info.get("crs")
+        tb = info.get("total_bounds")
+        if crs is None and tb is not None and np.all(np.isfinite(tb)) and (
+                max(abs(tb[0]), abs(tb[2])) > 180.0 or max(abs(tb[1]), abs(tb[3])) > 90.0):
+            raise ChartError(f"{label}: no coordinate reference system, and the coordinates are not longitude / "
+                             f"latitude degrees: add a .prj (shapefile) or save it with its CRS")
         lbbox = None
         if bbox is not None and crs is not None:
             lbbox = _bbox_in(crs, bbox, label)
