@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +19,6 @@ from asv_autonomy.world.charts.spec import ChartError, ChartSpec, SourceSpec, ar
 FIX = Path(__file__).parent / "fixtures" / "charts"
 CELL = FIX / "US4MD81M.zip"
 NE_LAND = FIX / "ne_10m_land_chesapeake.geojson"
-REPO = Path(__file__).resolve().parents[1]
 
 needs_charts = pytest.mark.skipif(not chart_spec.charts_available(),
                                   reason="the charts extra is not installed (pip install 'asv-autonomy[charts]')")
@@ -93,9 +90,9 @@ def test_gdal_wheel_reads_s57_and_applies_updates():
     from asv_autonomy.world.charts.sources import expand_source, read_source
 
     (entry,) = expand_source(SourceSpec(str(CELL)))
-    cell = read_source(entry, 10.0)
-    assert "ENC 1:80000" in cell.description and "edition 31 update 3" in cell.description
     lat, lon = UPDATE3_WRECK
+    cell = read_source(entry, 10.0, bbox=(lon - 0.01, lat - 0.01, lon + 0.01, lat + 0.01))
+    assert "ENC 1:80000" in cell.description and "edition 31 update 3" in cell.description
     near = [h for h in cell.hazards if h.what == "WRECKS" and h.geometry.distance(
         __import__("shapely").Point(lon, lat)) < 1e-6]
     assert len(near) == 1 and near[0].depth_m == pytest.approx(11.9)
@@ -203,9 +200,13 @@ def test_bad_charts_get_messages_naming_the_file(bay, tmp_path):
     from asv_autonomy.scenario import scenario_on_charts
     from asv_autonomy.world.snapshot import OwnShipLimits
 
-    _, _, cache = bay
-    spec = ChartSpec((SourceSpec(str(CELL)),), resolution_m=20.0, cache_dir=str(cache))
+    area, _, cache = bay
+    spec = ChartSpec((SourceSpec(str(CELL)),), resolution_m=area.resolution_m, cache_dir=str(cache))
     go = (38.76, -76.45)
+
+    def on_bay(start, goal, **kw):              # the fixture's grid: rasterised once, from the cache after
+        return scenario_on_charts(spec, start, goal, datum=area.datum, bounds=area.bounds, **kw)
+
     with pytest.raises(ChartError, match="nope.000: no such chart file"):
         scenario_on_charts(ChartSpec((SourceSpec(str(tmp_path / "nope.000")),)), (38.70, -76.50), go)
     bad = tmp_path / "US5XX01M.000"
@@ -213,11 +214,11 @@ def test_bad_charts_get_messages_naming_the_file(bay, tmp_path):
     with pytest.raises(ChartError, match="US5XX01M.000"):
         scenario_on_charts(ChartSpec((SourceSpec(str(bad)),)), (38.70, -76.50), go)
     with pytest.raises(ChartError, match=r"start .* not covered .*US4MD81M.000 covers lat"):
-        scenario_on_charts(spec, (38.75, -76.70), go)
+        on_bay((38.75, -76.70), go)
     with pytest.raises(ChartError, match=r"start .* on land in US4MD81M.zip:US4MD81M.000"):
-        scenario_on_charts(spec, LAND_PTS[0], go)
+        on_bay(LAND_PTS[0], go)
     with pytest.raises(ChartError, match=r"goal .* 5.4 m deep .* shallower than the draught 6 m"):
-        scenario_on_charts(spec, (38.76, -76.45), (38.70, -76.40), limits=OwnShipLimits(draught_m=6.0))
+        on_bay((38.76, -76.45), (38.70, -76.40), limits=OwnShipLimits(draught_m=6.0))
     import shapely
     from pyogrio.raw import write
 
@@ -247,10 +248,11 @@ def test_plan_between_real_points_stays_in_deep_enough_water(bay):
     from asv_autonomy.scenario import scenario_on_charts
     from asv_autonomy.world.snapshot import OwnShipLimits
 
-    _, _, cache = bay
+    area, _, cache = bay
     draught = 1.0
-    sc = scenario_on_charts(ChartSpec((SourceSpec(str(CELL)),), cache_dir=str(cache)), (38.70, -76.50, ),
-                            (38.76, -76.45), heading_deg=90.0, limits=OwnShipLimits(draught_m=draught))
+    sc = scenario_on_charts(ChartSpec((SourceSpec(str(CELL)),), resolution_m=area.resolution_m, cache_dir=str(cache)),
+                            (38.70, -76.50), (38.76, -76.45), heading_deg=90.0, limits=OwnShipLimits(draught_m=draught),
+                            datum=area.datum, bounds=area.bounds)
     p = plan(sc.snapshot(0.0), PlannerSettings.from_dict(sc.planner), load_risk_model(), seed=0)
     tr = p.trajectory
     assert np.hypot(tr.east_m[-1] - sc.goal.east_m, tr.north_m[-1] - sc.goal.north_m) <= sc.goal.radius_m + 1e-6
@@ -269,7 +271,7 @@ def test_plan_between_real_points_stays_in_deep_enough_water(bay):
 
 
 @needs_charts
-def test_scenario_file_and_cli_on_the_chart(tmp_path):
+def test_scenario_file_and_cli_on_the_chart(tmp_path, capsys):
     toml = tmp_path / "bay.toml"
     shutil.copy(CELL, tmp_path / CELL.name)
     toml.write_text(f"""
@@ -300,18 +302,20 @@ speed_mps = 2.0
     assert sc.chart.resolution_m == 25 and sc.chart.sources and sc.targets[0].track_id == "tug"
     e, n = sc.datum.to_enu(38.73, -76.47)
     assert sc.targets[0].east_m == pytest.approx(e) and sc.targets[0].north_m == pytest.approx(n)
+    from asv_autonomy.cli import main
+
     out = tmp_path / "out"
-    env = {"PYTHONPATH": str(REPO), "ASV_AUTONOMY_CACHE": str(tmp_path / "c"), "PATH": "/usr/bin:/bin"}
-    r = subprocess.run([sys.executable, "-m", "asv_autonomy", "plan", "--chart", str(CELL), "--start",
-                        "38.70,-76.50,90", "--goal", "38.76,-76.45", "--draught", "1", "--resolution", "25",
-                        "--no-png", "--out", str(out)], capture_output=True, text=True, env=env, timeout=120)
-    assert r.returncode == 0, r.stderr
+    cli = ["plan", "--chart", str(tmp_path / CELL.name), "--goal", "38.76,-76.45", "--draught", "1", "--resolution",
+           "25", "--chart-cache", str(tmp_path / "cache"), "--no-png", "--out", str(out)]
+    assert main(cli + ["--start", "38.70,-76.50,90"]) == 0
+    said = capsys.readouterr().out
+    assert "from the cache" in said and "edition 31 update 3" in said      # the TOML scene's raster
     doc = json.loads((out / "plan.json").read_text())
     assert doc["waypoints"][0]["lat_deg"] == pytest.approx(38.70, abs=1e-4)
     gj = json.loads((out / "plan.geojson").read_text())
     assert any(f["properties"].get("kind") == "land" for f in gj["features"])
-    r = subprocess.run([sys.executable, "-m", "asv_autonomy", "plan", "--chart", str(CELL), "--start",
-                        "38.72,-76.55", "--goal", "38.76,-76.45", "--resolution", "25", "--no-png", "--out",
-                        str(out)], capture_output=True, text=True, env=env, timeout=120)
-    assert r.returncode == 2 and "on land in US4MD81M.zip:US4MD81M.000" in r.stderr
-    assert "Traceback" not in r.stderr
+    assert main(cli + ["--start", "38.72,-76.55"]) == 2
+    err = capsys.readouterr().err
+    assert "on land in US4MD81M.zip:US4MD81M.000" in err and "Traceback" not in err
+    assert main(["plan", "--chart", str(tmp_path / "gone.000"), "--start", "38.7,-76.5", "--goal", "38.76,-76.45"]) == 2
+    assert "gone.000: no such chart file" in capsys.readouterr().err

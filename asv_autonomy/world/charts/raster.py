@@ -36,7 +36,7 @@ from .sources import SourceFeatures, expand_source, read_source
 
 log = logging.getLogger(__name__)
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 MAX_DRAWN_POLYGONS = 400        # land / shallow outlines kept for drawing (monitor, figures, GeoJSON)
 
 
@@ -190,12 +190,14 @@ def _outlines(mask: np.ndarray, area: ChartArea, limit: int) -> list[tuple[float
 
 
 # --------------------------------------------------------------------------- entry point
-def _cache_key(entries, spec: ChartSpec, area: ChartArea, draught_m: float) -> str:
+def _cache_key(entries, spec: ChartSpec, area: ChartArea) -> str:
+    """Of the files' content, the grid and the settings that change the rasters (not the draught:
+    clearance is derived on load, so boats of any draught share an entry)."""
     doc = {"v": CACHE_VERSION, "sources": [[e[3], e[2].scale] for e in entries],
            "datum": [area.datum.lat_deg, area.datum.lon_deg],
            "bounds": [area.bounds.east_min_m, area.bounds.east_max_m, area.bounds.north_min_m, area.bounds.north_max_m],
            "res": area.resolution_m, "default_depth": spec.default_depth_m, "tide": spec.tide_m,
-           "hazard_r": spec.hazard_radius_m, "draught": draught_m}
+           "hazard_r": spec.hazard_radius_m}
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:32]
 
 
@@ -212,7 +214,7 @@ def build_chart_area(spec: ChartSpec, area: ChartArea, draught_m: float) -> Char
     require_chart_libs()
     t0 = time.perf_counter()
     entries = [e for s in spec.sources for e in expand_source(s)]
-    key = _cache_key(entries, spec, area, draught_m)
+    key = _cache_key(entries, spec, area)
     cache_file = Path(spec.cache_dir) / f"{key}.npz" if spec.cache_dir else default_cache_dir() / f"{key}.npz"
     if spec.use_cache and cache_file.exists():
         try:
@@ -244,23 +246,22 @@ def build_chart_area(spec: ChartSpec, area: ChartArea, draught_m: float) -> Char
     cov_text = tuple(_coverage_text(s) for s in sources)
     descriptions = tuple(s.description for s in sources)
     land_out = _outlines(land, area, MAX_DRAWN_POLYGONS)
-    shallow_out = _outlines(~land & ~(depth >= draught_m) & claimed, area, MAX_DRAWN_POLYGONS)
     if spec.use_cache:
         try:
             cache_file.parent.mkdir(parents=True, exist_ok=True)
             tmp = cache_file.with_suffix(".tmp.npz")
             np.savez_compressed(tmp, land=land, depth=depth.astype(np.float32), winner=winner,
                                 meta=np.array(json.dumps({"labels": labels, "coverage": cov_text,
-                                                          "descriptions": descriptions, "land": land_out,
-                                                          "shallow": shallow_out})))
+                                                          "descriptions": descriptions, "land": land_out})))
             os.replace(tmp, cache_file)
         except OSError as exc:
             log.warning("chart cache %s not written: %s", cache_file, exc)
-    chart = _chart(area, land, depth, draught_m, land_out, shallow_out, descriptions)
+    chart = _chart(area, land, depth, winner, draught_m, land_out, descriptions)
     return ChartBuild(chart, area, winner, labels, cov_text, False, time.perf_counter() - t0)
 
 
-def _chart(area, land, depth, draught_m, land_out, shallow_out, descriptions) -> Chart:
+def _chart(area, land, depth, winner, draught_m, land_out, descriptions) -> Chart:
+    shallow_out = _outlines(~land & ~(depth >= draught_m) & (winner >= 0), area, MAX_DRAWN_POLYGONS)
     return chart_from_rasters(
         area.bounds, area.resolution_m, land, depth, draught_m=draught_m,
         land_polygons=tuple(Polygon(f"land {k}", tuple(map(tuple, ring))) for k, (_, ring) in enumerate(land_out)),
@@ -277,7 +278,7 @@ def _from_cache(path: Path, area: ChartArea, draught_m: float, t0: float) -> Cha
         meta = json.loads(str(z["meta"]))
     if land.shape != area.shape:
         raise ValueError(f"cached grid {land.shape} is not the area's {area.shape}")
-    chart = _chart(area, land, depth, draught_m, meta["land"], meta["shallow"], meta["descriptions"])
+    chart = _chart(area, land, depth, winner, draught_m, meta["land"], meta["descriptions"])
     return ChartBuild(chart, area, winner, tuple(meta["labels"]), tuple(meta["coverage"]), True,
                       time.perf_counter() - t0)
 
