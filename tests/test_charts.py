@@ -319,3 +319,48 @@ speed_mps = 2.0
     assert "on land in US4MD81M.zip:US4MD81M.000" in err and "Traceback" not in err
     assert main(["plan", "--chart", str(tmp_path / "gone.000"), "--start", "38.7,-76.5", "--goal", "38.76,-76.45"]) == 2
     assert "gone.000: no such chart file" in capsys.readouterr().err
+
+
+@needs_charts
+def test_node_config_chart_section(tmp_path, capsys, caplog):
+    """`[chart]` in the node's config puts its scenario on chart files; `run --check-config` builds it."""
+    from asv_autonomy.cli import main
+    from asv_autonomy.node.config import ConfigError, load_config
+    from asv_autonomy.scenario import load_scenario
+
+    shutil.copy(CELL, tmp_path / CELL.name)
+    (tmp_path / "bay.toml").write_text("""
+[datum]
+lat_deg = 38.73
+lon_deg = -76.475
+[start]
+east_m = -2170.0
+north_m = -3330.0
+[goal]
+east_m = 2170.0
+north_m = 3330.0
+[ownship]
+draught_m = 1.0
+""")
+    cfg_file = tmp_path / "node.toml"
+    cfg_file.write_text(f"""
+[node]
+scenario = "{tmp_path / 'bay.toml'}"
+[chart]
+sources = ["{CELL.name}"]
+resolution_m = 25
+cache_dir = "{tmp_path / 'cache'}"
+""")
+    cfg = load_config(cfg_file)
+    assert cfg.chart.sources[0].path == str(tmp_path / CELL.name) and cfg.chart.resolution_m == 25
+    sc = load_scenario(cfg.scenario, cfg.chart)
+    assert sc.chart.sources and sc.datum.lat_deg == 38.73 and sc.chart.resolution_m == 25
+    assert main(["run", "--config", str(cfg_file), "--check-config"]) == 0
+    assert "ok" in capsys.readouterr().out
+    cfg_file.write_text(f'[node]\nscenario = "harbour"\n[chart]\nsources = ["{CELL.name}"]\nresolution_m = 25\n'
+                        f'cache_dir = "{tmp_path / "cache"}"\n')
+    assert main(["run", "--config", str(cfg_file), "--check-config"]) == 2    # Trondheim is not in the bay
+    assert "harbour.toml: start 63.44" in caplog.text and "not covered by any chart" in caplog.text
+    cfg_file.write_text('[chart]\nsources = []\n')
+    with pytest.raises(ConfigError, match=r"chart.sources: expected a list of chart files"):
+        load_config(cfg_file)

@@ -31,8 +31,15 @@ LAYERS = ("hazard", "p_collision", "p_grounding", "none")
 T0_UTC_S = 1.7e9       # offline plans have no wall time; any fixed epoch keeps stamps valid
 
 
+CHART_SUFFIXES = (".000", ".zip", ".geojson", ".gpkg", ".shp", ".fgb")
+
+
 def configure_parser(p: argparse.ArgumentParser) -> None:
-    p.add_argument("source", help="scenario name / .toml, plan .json (asv.plan/v1), or recording .jsonl[.gz]")
+    from ..planning.cli import add_chart_arguments
+
+    p.add_argument("source", nargs="?", help="scenario name / .toml, plan .json (asv.plan/v1), recording "
+                   ".jsonl[.gz], or a chart file (S-57 .000 / .zip, .geojson, .gpkg, .shp): the whole chart, or "
+                   "with --start/--goal a plan on it")
     p.add_argument("--out", metavar="PREFIX", help="output prefix: writes PREFIX.png and PREFIX.svg "
                    "(default out/<source name>)")
     p.add_argument("--scenario", metavar="NAME|FILE", help="chart and datum for plan/recording sources")
@@ -48,7 +55,10 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dpi", type=int, default=150)
     p.epilog = ("examples:\n  asv-autonomy plot harbour --alpha 0.3 --tree --out out/harbour_a03\n"
                 "  asv-autonomy plot out/run.jsonl.gz --scenario harbour --at 60\n"
-                "  asv-autonomy plot plan.json --risk risk.json --scenario harbour\n")
+                "  asv-autonomy plot plan.json --risk risk.json --scenario harbour\n"
+                "  asv-autonomy plot US4MD81M.zip --draught 1.2            (the chart: depths, land, not navigable)\n"
+                "  asv-autonomy plot --chart US4MD81M.zip --start 38.70,-76.50,90 --goal 38.76,-76.45\n")
+    add_chart_arguments(p)
 
 
 # --------------------------------------------------------------------------- sources -> MonitorState
@@ -250,8 +260,9 @@ def draw(snapshot: dict, vessel_id: str | None = None, *, layer: str = "hazard",
             ax.add_patch(Polygon(a["polygon"], closed=True, facecolor="#e7d9a8" if a["shallow"] else "#d5e9d9",
                                  edgecolor="#6f8fa3", ls="--", lw=0.8, hatch="...." if a["shallow"] else None,
                                  zorder=1, label=None))
-            c = np.mean(a["polygon"], axis=0)
-            ax.text(c[0], c[1], f'{a["depth_m"]:g} m', fontsize=7, color="#41657c", ha="center", zorder=6)
+            if chart.get("labels", True):
+                c = np.mean(a["polygon"], axis=0)
+                ax.text(c[0], c[1], f'{a["depth_m"]:g} m', fontsize=7, color="#41657c", ha="center", zorder=6)
     im = None
     rk = None
     for vid in vids:
@@ -271,8 +282,12 @@ def draw(snapshot: dict, vessel_id: str | None = None, *, layer: str = "hazard",
         for p in chart["land"]:
             ax.add_patch(Polygon(p["polygon"], closed=True, facecolor="#d9c9a3", edgecolor="#7d6a45", lw=1.0,
                                  zorder=3))
-            c = np.mean(p["polygon"], axis=0)
-            ax.text(c[0], c[1], p["name"], fontsize=8, color="#5d4d2e", ha="center", va="center", zorder=6)
+            if chart.get("labels", True):
+                c = np.mean(p["polygon"], axis=0)
+                ax.text(c[0], c[1], p["name"], fontsize=8, color="#5d4d2e", ha="center", va="center", zorder=6)
+        if chart.get("sources"):
+            ax.text(0.01, 0.01, "\n".join(chart["sources"]), transform=ax.transAxes, fontsize=6, color="#333333",
+                    va="bottom", zorder=9, bbox=dict(fc="white", alpha=0.7, lw=0))
         if chart.get("goal"):
             g = chart["goal"]
             ax.add_patch(Circle((g["east_m"], g["north_m"]), g["radius_m"], fill=False, ec="#1b5e20", ls=":",
@@ -408,12 +423,59 @@ def _is_recording(p: Path) -> bool:
     return p.name.endswith((".jsonl", ".jsonl.gz", ".ndjson"))
 
 
+def _plot_charts(args, charts: list[str]) -> int:
+    """Chart files: the whole chart, or (--start/--goal) a plan on it, as for a scenario."""
+    from ..planning.cli import chart_spec_from_args, scenario_from_chart_args
+    from ..planning.types import PlanningError
+    from ..scenario import ScenarioError
+    from ..world.charts.spec import ChartError
+
+    args.chart = charts
+    try:
+        if args.start or args.goal:
+            scenario = scenario_from_chart_args(args)
+            state, p = state_from_scenario(scenario, alpha=args.alpha, seed=args.seed, keep_tree=args.tree)
+            fig = draw(state.snapshot(), None, layer=args.layer, tree_edges=p.tree_edges_enu_m,
+                       title=f"{scenario.name}: α={p.alpha:.2f}  D={p.length_m:.1f} m  h_max={p.hazard_max:.3f}")
+            name = scenario.name
+        else:
+            import matplotlib
+            matplotlib.use("Agg", force=False)
+            import matplotlib.pyplot as plt
+
+            from ..experiments.figures import draw_chart
+            from ..world.charts.raster import build_chart_area, whole_chart_area
+
+            spec = chart_spec_from_args(args).with_overrides(max_cells=2_000_000)
+            area = whole_chart_area(spec)
+            build = build_chart_area(spec, area, 0.5 if args.draught is None else args.draught)
+            fig, ax = plt.subplots(figsize=(8.5, 8.5), constrained_layout=True)
+            draw_chart(ax, build.chart)
+            ax.set_title(f"{Path(charts[0]).name}: {area.shape[1]} x {area.shape[0]} cells of "
+                         f"{area.resolution_m:g} m; origin {area.datum.lat_deg:.5f}, {area.datum.lon_deg:.5f}")
+            name = Path(charts[0]).name.split(".")[0]
+    except (ScenarioError, ChartError, PlanningError) as exc:
+        sys.stderr.write(f"plot: {exc}\n")
+        return 2
+    for p in save(fig, args.out or Path("out") / name, dpi=args.dpi):
+        sys.stdout.write(f"wrote {p}\n")
+    return 0
+
+
 def main(args) -> int:
     from ..monitor.record import RecordingError
     from ..node.wire import WireError
     from ..planning.types import PlanningError
     from ..scenario import SHIPPED_SCENES, ScenarioError, load_scenario
 
+    charts = list(getattr(args, "chart", []) or [])
+    if args.source and args.source.lower().endswith(CHART_SUFFIXES):
+        charts.insert(0, args.source)
+    if charts:
+        return _plot_charts(args, charts)
+    if not args.source:
+        sys.stderr.write("plot: give a scenario, plan .json, recording or chart file\n")
+        return 2
     src = Path(args.source)
     try:
         scenario = load_scenario(args.scenario) if args.scenario else None

@@ -98,6 +98,10 @@ def chart_view(scenario) -> dict:
                    "north_min_m": b.north_min_m, "north_max_m": b.north_max_m},
         "draught_m": ch.draught_m,
         "default_depth_m": ch.default_depth_m,
+        # A chart from ENC / coastline files: outlines traced from its rasters, not named areas;
+        # the files (cell, edition, update) are shown instead of labels.
+        "sources": list(ch.sources),
+        "labels": not ch.sources,
         "land": [{"name": p.name, "polygon": [list(v) for v in p.vertices_enu_m]} for p in ch.land_polygons],
         "depth": [{"name": a.name, "depth_m": a.depth_m, "shallow": a.depth_m < ch.draught_m,
                    "polygon": [list(v) for v in a.vertices_enu_m]} for a in ch.depth_areas],

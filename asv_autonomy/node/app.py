@@ -227,7 +227,7 @@ class Node:
         self.stall_dump = None
         self.stalls = 0
         self.vid = config.vessel_id
-        self.scenario = scenario if scenario is not None else load_scenario(config.scenario)
+        self.scenario = scenario if scenario is not None else load_scenario(config.scenario, config.chart)
         self.datum: Datum = self.scenario.datum
         self._to_enu = fast_enu(self.datum)
         self.clock: NodeClock = clock or make_clock(config.time_source, config.time_rate)
@@ -666,7 +666,7 @@ def main(args) -> int:
             raise ConfigError(f"{cfg.source}: " + "; ".join(missing))
         if args.check_config:
             from ..scenario import load_scenario
-            load_scenario(cfg.scenario)
+            load_scenario(cfg.scenario, cfg.chart)
             print(f"{cfg.source}: ok")      # CLI output, not library code
             return 0
         node = Node(cfg)

@@ -149,6 +149,9 @@ class NodeConfig:
     planner: dict = field(default_factory=dict)
     mavlink: dict | None = None
     source: str = "<defaults>"
+    # [chart]: plan on chart files (world.charts.ChartSpec) instead of the scenario's own chart,
+    # rasterised around the scenario's start and goal; None: the scenario's chart.
+    chart: Any = None
 
     def zenoh_json5(self) -> dict[str, Any]:
         """path -> value pairs for ``zenoh.Config.insert_json5``."""
@@ -227,15 +230,30 @@ def _points(path: str, pts, lo0, hi0, lo1, hi1):
             _fail(f"{path}[{i}]", f"{p!r} out of range")
 
 
-def parse_config(data: dict, label: str = "<config>") -> NodeConfig:
+def parse_config(data: dict, label: str = "<config>", base_dir: Path | None = None) -> NodeConfig:
+    """``base_dir``: where relative chart paths in ``[chart]`` start (the config file's directory)."""
     try:
-        return _parse(data, label)
+        return _parse(data, label, base_dir)
     except ConfigError as exc:
         raise ConfigError(f"{label}: {exc}") from None
 
 
-def _parse(data: dict, label: str) -> NodeConfig:
-    allowed = {"node", "zenoh", "ingest", "goal", "replan", "publish", "planner", "mavlink"}
+def _chart_section(tbl, base_dir: Path | None):
+    """``[chart] sources = [...]`` (+ resolution_m, margin_m, tide_m, ...; docs/charts.md)."""
+    if tbl is None:
+        return None
+    if not isinstance(tbl, dict):
+        _fail("chart", "expected a table")
+    from ..world.charts.spec import ChartError, parse_chart_spec   # light: no GDAL until the chart is built
+
+    try:
+        return parse_chart_spec(tbl, "chart", base_dir)
+    except ChartError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def _parse(data: dict, label: str, base_dir: Path | None = None) -> NodeConfig:
+    allowed = {"node", "zenoh", "ingest", "goal", "replan", "publish", "planner", "mavlink", "chart"}
     for k in data:
         if k not in allowed:
             _fail(k, f"unknown section (allowed: {', '.join(sorted(allowed))})")
@@ -319,7 +337,7 @@ def _parse(data: dict, label: str) -> NodeConfig:
     if mavlink is not None and not isinstance(mavlink, dict):
         _fail("mavlink", "expected a table")
     return NodeConfig(vessel_id, scenario, time_source, float(time_rate), z, ing, goal, rp, pb, dict(planner),
-                      None if mavlink is None else dict(mavlink), label)
+                      None if mavlink is None else dict(mavlink), label, _chart_section(data.get("chart"), base_dir))
 
 
 def validate_planner_section(cfg: NodeConfig):
@@ -359,7 +377,7 @@ def load_config(path: str | Path | None = None) -> NodeConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{label}: not valid TOML: {exc}") from None
-    return parse_config(data, label)
+    return parse_config(data, label, None if path is None else Path(path).resolve().parent)
 
 
 TLS_FILE_KEYS = ("root_ca_certificate", "listen_certificate", "listen_private_key",

@@ -154,6 +154,11 @@
       ctx.fillStyle = "#d9c9a3"; ctx.fill();
       ctx.strokeStyle = "#7d6a45"; ctx.lineWidth = 1.2; ctx.stroke();
     }
+    if (ch.labels === false) {       // a chart from ENC / coastline files: say which, not area names
+      ctx.font = "11px system-ui, sans-serif"; ctx.fillStyle = "#41657c"; ctx.textAlign = "left";
+      (ch.sources || []).forEach((s, i) => ctx.fillText(s, 8, cssH - 10 - 14 * i));
+      return;
+    }
     ctx.font = "11px system-ui, sans-serif"; ctx.fillStyle = "#5d4d2e"; ctx.textAlign = "center";
     for (const p of ch.land) {
       let e = 0, n = 0; for (const q of p.polygon) { e += q[0]; n += q[1]; }

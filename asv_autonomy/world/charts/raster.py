@@ -314,3 +314,27 @@ def check_point(build: ChartBuild, what: str, lat_deg: float, lon_deg: float, dr
 def chart_bounds_enu(datum: Datum, lat_min, lon_min, lat_max, lon_max) -> Bounds:
     e, n = datum.to_enu(np.array([lat_min, lat_max, lat_min, lat_max]), np.array([lon_min, lon_min, lon_max, lon_max]))
     return Bounds(float(np.min(e)), float(np.max(e)), float(np.min(n)), float(np.max(n)))
+
+
+def whole_chart_area(spec: ChartSpec) -> ChartArea:
+    """The grid over everything the sources cover (``asv-autonomy plot CELL.000``): the union of
+    the cells' coverage, or a vector file's extent."""
+    import shapely
+
+    from .spec import area_around
+
+    require_chart_libs()
+    boxes = []
+    for entry in (e for s in spec.sources for e in expand_source(s)):
+        src = read_source(entry, spec.default_depth_m)
+        if src.coverage is not None:
+            boxes.append(src.coverage.bounds)
+        else:
+            geoms = src.land + src.coastline + [g for g, _ in src.depth_areas]
+            if geoms:
+                boxes.append(shapely.union_all(geoms).bounds)
+    if not boxes:
+        raise ChartError(f"{', '.join(s.path for s in spec.sources)}: nothing to draw")
+    b = np.asarray(boxes)
+    return area_around([(float(b[:, 1].min()), float(b[:, 0].min())), (float(b[:, 3].max()), float(b[:, 2].max()))],
+                       spec.with_overrides(margin_m=spec.margin_m if spec.margin_m is not None else 0.0))
