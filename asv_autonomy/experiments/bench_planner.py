@@ -25,9 +25,131 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--alphas", default="0.1,0.5,0.9", help="comma-separated alpha values")
     p.add_argument("--runs", type=int, default=20, help="seeded runs per scene and alpha (default 20)")
     p.add_argument("--out", default="out/bench_planner", help="output directory")
+    p.add_argument("--charts", nargs="+", metavar="FILE", default=None,
+                   help="instead of the scenes: chart load + rasterisation time and memory (first load and "
+                        "cached) and planning time on ENC / coastline files, for a harbour-sized and a 20 x 20 km "
+                        "area (-> charts.md); the areas' start/goal are --chart-points (default: in the "
+                        "tests' NOAA cell US4MD81M)")
+    p.add_argument("--chart-points", default=CHART_POINTS_DEFAULT, metavar="SIDE_KM:LAT,LON:LAT,LON;...",
+                   help="per area: side of the square (km) centred between start and goal, start, goal "
+                        f"(default {CHART_POINTS_DEFAULT!r})")
+    p.add_argument("--draught", type=float, default=1.0, help="draught for the chart areas (default 1 m)")
     p.add_argument("--ompl", action="store_true",
                    help="also run OMPL RRT* and BIT* (budgets 0.1 s and 0.5 s) on the same objective -> ompl.md "
                         "(needs the optional 'ompl' extra)")
+
+
+CHART_POINTS_DEFAULT = "5:38.8619,-76.5135:38.8748,-76.4755;20:38.6700,-76.4900:38.7900,-76.4000"
+
+_CHART_PROBE = """
+import json, sys, time
+t_import = time.perf_counter()
+from asv_autonomy.geo import Datum
+from asv_autonomy.world.chart import Bounds
+from asv_autonomy.world.charts.spec import ChartArea, ChartSpec, SourceSpec, area_around
+from asv_autonomy.world.charts.raster import build_chart_area
+a = json.loads(sys.argv[1])
+spec = ChartSpec(tuple(SourceSpec(f) for f in a["files"]), cache_dir=a["cache"])
+(s_lat, s_lon), (g_lat, g_lon) = a["start"], a["goal"]
+d = Datum(0.5 * (s_lat + g_lat), 0.5 * (s_lon + g_lon))
+h = 500.0 * a["side_km"]
+area = area_around([a["start"], a["goal"]], spec, datum=d, bounds=Bounds(-h, h, -h, h))
+hwm0 = [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")][0] / 1024.0
+build = build_chart_area(spec, area, a["draught"])
+out = {"load_s": build.load_s, "cached": build.cached, "cells": area.shape[0] * area.shape[1],
+       "resolution_m": area.resolution_m, "shape": area.shape}
+if a["plan_runs"]:
+    from asv_autonomy.planning.pipeline import plan
+    from asv_autonomy.planning.settings import PlannerSettings
+    from asv_autonomy.planning.types import PlanningError
+    from asv_autonomy.risk.model import load_risk_model
+    from asv_autonomy.scenario import scenario_on_charts
+    from asv_autonomy.world.snapshot import OwnShipLimits
+    sc = scenario_on_charts(spec, tuple(a["start"]), tuple(a["goal"]), limits=OwnShipLimits(draught_m=a["draught"]),
+                            datum=d, bounds=area.bounds)
+    risk = load_risk_model()
+    snap = sc.snapshot(0.0)
+    st = PlannerSettings.from_dict(sc.planner, alpha=0.5)
+    t0 = time.perf_counter(); risk.static_layers(sc.chart); out["static_layers_s"] = time.perf_counter() - t0
+    walls, pipes, fails, lengths = [], [], 0, []
+    for seed in range(a["plan_runs"] + 1):       # the first run compiles / warms up: not counted
+        t0 = time.perf_counter()
+        try:
+            p = plan(snap, st, risk, seed=seed)
+        except PlanningError:
+            fails += seed > 0
+            continue
+        if seed:
+            walls.append(time.perf_counter() - t0); pipes.append(p.planning_time_s); lengths.append(p.length_m)
+    out.update(plan_wall_s=walls, plan_pipeline_s=pipes, plan_fails=fails, path_m=lengths,
+               direct_m=float(((sc.goal.east_m - sc.start.east_m) ** 2 + (sc.goal.north_m - sc.start.north_m) ** 2) ** 0.5))
+out["peak_rss_mb"] = [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")][0] / 1024.0
+out["rss_before_chart_mb"] = hwm0
+print(json.dumps(out))
+"""
+
+
+def _chart_probe(args: dict) -> dict:
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", _CHART_PROBE, json.dumps(args)], capture_output=True, text=True,
+                       timeout=900)
+    if r.returncode != 0:
+        raise RuntimeError(f"chart probe failed: {r.stderr.strip().splitlines()[-1] if r.stderr.strip() else r.returncode}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def chart_bench(files, points: str, runs: int, draught_m: float, out: Path) -> str:
+    """charts.md: per area, first load (empty cache) and cached load in fresh processes (time,
+    peak RSS), then planning on it (median of ``runs`` seeds after one warm-up)."""
+    import tempfile
+
+    from tqdm import tqdm
+
+    areas = []
+    for part in points.split(";"):
+        side, s, g = part.split(":")
+        areas.append((float(side), [float(v) for v in s.split(",")], [float(v) for v in g.split(",")]))
+    files = [str(Path(f).resolve()) for f in files]
+    rows = []
+    bar = tqdm(total=len(areas) * (2 * 3 + 1), desc="bench planner --charts", unit="probe")
+    for side, start, goal in areas:
+        first, cached = [], []
+        for rep in range(3):
+            with tempfile.TemporaryDirectory() as cache:
+                a = {"files": files, "cache": cache, "start": start, "goal": goal, "side_km": side,
+                     "draught": draught_m, "plan_runs": 0}
+                first.append(_chart_probe(a))
+                bar.update(1)
+                cached.append(_chart_probe(a))
+                bar.update(1)
+                if rep == 0:
+                    planned = _chart_probe({**a, "plan_runs": runs})
+                    bar.update(1)
+        rows.append({"side_km": side, "start": start, "goal": goal, "first": first, "cached": cached,
+                     "planned": planned})
+    bar.close()
+    md = [f"chart files: {', '.join(Path(f).name for f in files)}; draught {draught_m:g} m; each load in a fresh "
+          f"process (3 repeats, median), planning {runs} seeds after a warm-up run, alpha 0.5",
+          "",
+          "| area | grid | first load [s] | cached load [s] | peak RSS first / cached [MB] | risk layers [s] | "
+          "plan median / p95 [s] | pipeline median [s] | path / direct [m] | failures | peak RSS planning [MB] |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        f0, c0, pl = r["first"][0], r["cached"][0], r["planned"]
+        md.append(
+            f"| {r['side_km']:g} x {r['side_km']:g} km | {f0['shape'][1]} x {f0['shape'][0]} at {f0['resolution_m']:g} m | "
+            f"{median([x['load_s'] for x in r['first']]):.2f} | {median([x['load_s'] for x in r['cached']]):.2f} | "
+            f"{median([x['peak_rss_mb'] for x in r['first']]):.0f} / {median([x['peak_rss_mb'] for x in r['cached']]):.0f} "
+            f"(before: {f0['rss_before_chart_mb']:.0f}) | {pl.get('static_layers_s', float('nan')):.2f} | "
+            f"{median(pl['plan_wall_s']):.2f} / {p95(pl['plan_wall_s']):.2f} | {median(pl['plan_pipeline_s']):.2f} | "
+            f"{median(pl['path_m']):.0f} / {pl['direct_m']:.0f} | {pl['plan_fails']}/{runs} | {pl['peak_rss_mb']:.0f} |")
+    text = "\n".join(md)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "charts.md").write_text(text + "\n")
+    (out / "charts.json").write_text(json.dumps(rows, indent=1))
+    return text
 
 
 def map_throughput(risk, snapshot, n_points: int = 2_000_000, repeats: int = 5) -> dict:
@@ -152,6 +274,17 @@ def main(args) -> int:
     from ..risk.model import load_risk_model
     from ..scenario import load_scenario
 
+    if getattr(args, "charts", None):
+        from ..world.charts.spec import ChartError, charts_available
+        if not charts_available():
+            print("--charts: the charts extra is not installed (pip install 'asv-autonomy[charts]')")
+            return 2
+        try:
+            print(chart_bench(args.charts, args.chart_points, args.runs, args.draught, Path(args.out)))
+        except (ChartError, RuntimeError, ValueError) as exc:
+            print(f"error: {exc}")
+            return 2
+        return 0
     scenes = [s for s in args.scenes.split(",") if s]
     alphas = [float(a) for a in args.alphas.split(",") if a]
     risk = load_risk_model()
