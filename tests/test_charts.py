@@ -364,3 +364,14 @@ cache_dir = "{tmp_path / 'cache'}"
     cfg_file.write_text('[chart]\nsources = []\n')
     with pytest.raises(ConfigError, match=r"chart.sources: expected a list of chart files"):
         load_config(cfg_file)
+
+
+@needs_charts
+def test_plot_draws_a_chart_file(tmp_path, capsys):
+    from asv_autonomy.cli import main
+
+    prefix = tmp_path / "land"
+    assert main(["plot", str(NE_LAND), "--resolution", "250", "--no-chart-cache", "--out", str(prefix)]) == 0
+    assert prefix.with_suffix(".png").stat().st_size > 10_000 and prefix.with_suffix(".svg").exists()
+    assert main(["plot", str(tmp_path / "missing.geojson"), "--out", str(prefix)]) == 2
+    assert "missing.geojson: no such chart file" in capsys.readouterr().err
