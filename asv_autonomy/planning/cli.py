@@ -119,6 +119,8 @@ def main(args) -> int:
         b = scenario.chart_build
         print(f"chart: {'; '.join(scenario.chart.sources)}\n       {b.area.shape[1]} x {b.area.shape[0]} cells, "
               f"{b.area.how}; {'from the cache' if b.cached else 'rasterised'} in {b.load_s:.2f} s")
+        for note in b.notes():
+            print(f"       {note}")
     try:
         from ..risk.model import load_risk_model
         from .export import plan_to_dict

@@ -36,7 +36,7 @@ from .sources import SourceFeatures, expand_source, read_source
 
 log = logging.getLogger(__name__)
 
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 MAX_DRAWN_POLYGONS = 400        # land / shallow outlines kept for drawing (monitor, figures, GeoJSON)
 
 
@@ -56,6 +56,26 @@ class ChartBuild:
     coverage_text: tuple[str, ...]  # per source: "lat a..b, lon c..d"
     cached: bool
     load_s: float
+    scales: tuple[int, ...] = ()    # per source: ENC compilation scale, 0 for a vector file without one
+
+    def notes(self) -> list[str]:
+        """What a mariner should know about this chart: which file speaks for how much of the
+        area, and where the grid is finer than a cell's accuracy (ECDIS's overscale)."""
+        n = self.winner.size
+        out = []
+        for k, label in enumerate(self.labels):
+            share = float(np.count_nonzero(self.winner == k)) / n
+            if share > 0:
+                out.append(f"{label}: {100 * share:.0f} % of the area")
+        none = float(np.count_nonzero(self.winner < 0)) / n
+        if none > 0:
+            out.append(f"no chart: {100 * none:.0f} % of the area (not navigable)")
+        for label, scale in zip(self.labels, self.scales):
+            acc = 0.0002 * scale
+            if scale and acc > 2.0 * self.area.resolution_m and np.any(self.winner == self.labels.index(label)):
+                out.append(f"{label} is 1:{scale}: its positions are good to ~{acc:.0f} m, the {self.area.resolution_m:g} m "
+                           f"grid does not make them better (overscale)")
+        return out
 
     def source_at(self, east_m: float, north_m: float) -> str | None:
         row, col, inside = self.chart.index(east_m, north_m)
@@ -245,6 +265,7 @@ def build_chart_area(spec: ChartSpec, area: ChartArea, draught_m: float) -> Char
     labels = tuple(s.label for s in sources)
     cov_text = tuple(_coverage_text(s) for s in sources)
     descriptions = tuple(s.description for s in sources)
+    scales = tuple(s.scale if s.kind == "enc" or s.scale < 10_000_000 else 0 for s in sources)
     land_out = _outlines(land, area, MAX_DRAWN_POLYGONS)
     if spec.use_cache:
         try:
@@ -252,12 +273,13 @@ def build_chart_area(spec: ChartSpec, area: ChartArea, draught_m: float) -> Char
             tmp = cache_file.with_suffix(".tmp.npz")
             np.savez_compressed(tmp, land=land, depth=depth.astype(np.float32), winner=winner,
                                 meta=np.array(json.dumps({"labels": labels, "coverage": cov_text,
-                                                          "descriptions": descriptions, "land": land_out})))
+                                                          "descriptions": descriptions, "land": land_out,
+                                                          "scales": scales})))
             os.replace(tmp, cache_file)
         except OSError as exc:
             log.warning("chart cache %s not written: %s", cache_file, exc)
     chart = _chart(area, land, depth, winner, draught_m, land_out, descriptions)
-    return ChartBuild(chart, area, winner, labels, cov_text, False, time.perf_counter() - t0)
+    return ChartBuild(chart, area, winner, labels, cov_text, False, time.perf_counter() - t0, scales)
 
 
 def _chart(area, land, depth, winner, draught_m, land_out, descriptions) -> Chart:
@@ -280,7 +302,7 @@ def _from_cache(path: Path, area: ChartArea, draught_m: float, t0: float) -> Cha
         raise ValueError(f"cached grid {land.shape} is not the area's {area.shape}")
     chart = _chart(area, land, depth, winner, draught_m, meta["land"], meta["descriptions"])
     return ChartBuild(chart, area, winner, tuple(meta["labels"]), tuple(meta["coverage"]), True,
-                      time.perf_counter() - t0)
+                      time.perf_counter() - t0, tuple(meta.get("scales", ())))
 
 
 def _coverage_text(src: SourceFeatures) -> str:
