@@ -77,8 +77,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                         help="record every Zenoh sample of the run (JSON lines, .gz ok); replay it with "
                              "'asv-autonomy monitor --replay FILE' or render it with 'asv-autonomy plot'")
     parser.add_argument("--set", action="append", default=[], dest="node_set", metavar="SECTION.KEY=VALUE",
-                        help="change one of the node's planner, replan or ingest settings (repeatable; VALUE "
-                             "as in TOML; SECTION is planner, replan or ingest), e.g. --set "
+                        help="change one of the node's planner, replan, ingest or mavlink settings (repeatable; "
+                             "VALUE as in TOML), e.g. --set mavlink.command=mission to drive AUTO missions, --set "
                              "replan.executor=process to plan in a child process, --set planner.deadline_s=0.75, "
                              "--set ingest.track_filter=false to take each target's newest report unfiltered")
     parser.add_argument("--node-log", default=None, metavar="FILE",
@@ -174,7 +174,7 @@ class Monitor:
 def _node_config(args, sc, zport: int, mav_url: str):
     from .config import parse_config
     from ..planning.settings import parse_section_overrides
-    overrides = parse_section_overrides(getattr(args, "node_set", None), ("planner", "replan", "ingest"))
+    overrides = parse_section_overrides(getattr(args, "node_set", None), ("planner", "replan", "ingest", "mavlink"))
     planner = {**sc.planner, **overrides["planner"]}
     if args.alpha is not None:
         planner["alpha"] = float(args.alpha)
@@ -196,7 +196,7 @@ def _node_config(args, sc, zport: int, mav_url: str):
         "publish": {"risk_map": True, "risk_map_period_s": 2.0},
         "planner": planner,
         "mavlink": {"url": mav_url, "allow_arm": True, "allow_auto": True,
-                    **({"signing_key_file": str(args.signing_key)} if args.signing_key else {})},
+                    **({"signing_key_file": str(args.signing_key)} if args.signing_key else {}), **overrides["mavlink"]},
     }
     return parse_config(data, "demo")
 
