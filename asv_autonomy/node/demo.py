@@ -348,9 +348,13 @@ def run_demo(args, out=sys.stdout) -> dict:
             sitl.stop()          # (with --keep-logs its log is already there)
 
 
+SITL_BOOT_SPEEDUP = 10.0
+
+
 def _start_sitl(args, sc):
     """ArduPilot SITL at the scene's start, with the parameters the scene needs."""
-    from sim_bridge.ardupilot_sitl import find_sitl, scene_parameters, sitl_skip_reason, start_sitl
+    from sim_bridge.ardupilot_sitl import (SitlError, find_sitl, free_instance, scene_parameters, sitl_skip_reason,
+                                           start_sitl)
     path = find_sitl(args.sitl or None)
     if path is None:
         raise RuntimeError(sitl_skip_reason())
@@ -368,8 +372,20 @@ def _start_sitl(args, sc):
             params[name.strip().upper()] = float(value)
         except ValueError:
             raise ValueError(f"--sitl-param {item!r}: expected NAME=NUMBER, e.g. WP_SPEED=2") from None
-    return start_sitl(path, home=home, instance=getattr(args, "sitl_instance", None), speedup=float(args.speedup),
-                      parameters=params, log_path=log_path)
+    # SITL boots (EKF, GPS: ~40 simulated s) at a brisk speed-up and runs the scene at --speedup: the
+    # demo sets SIM_SPEEDUP once the EKF is ready (_run_demo)
+    boot = max(float(args.speedup), SITL_BOOT_SPEEDUP)
+    last = None
+    for attempt in range(3):     # two runs side by side may pick the same free instance
+        inst = getattr(args, "sitl_instance", None)
+        try:
+            return start_sitl(path, home=home, instance=inst if inst is not None else free_instance(attempt * 3),
+                              speedup=boot, parameters=params, log_path=log_path)
+        except SitlError as exc:
+            last = exc
+            if inst is not None:
+                break
+    raise last
 
 
 def _run_demo(args, sc, zport: int, sitl, out) -> dict:
@@ -447,8 +463,11 @@ def _run_demo(args, sc, zport: int, sitl, out) -> dict:
             tty = hasattr(out, "isatty") and out.isatty() and not args.headless
             next_line = next_wait_line = 0.0
             arrived_at = planned_arrival = None
+            sitl_speed_set = False
             while True:
                 t = clock.now_s()
+                if t is not None and sitl is not None and not sitl_speed_set:
+                    sitl_speed_set = _set_sitl_speedup(vehicle, float(args.speedup))
                 if t is None:       # the external autopilot is not ready to sail yet (SITL: its EKF)
                     if sitl is not None and not sitl.alive():
                         raise RuntimeError(f"SITL exited early:\n{sitl.log_tail()}")
@@ -537,6 +556,20 @@ def _run_demo(args, sc, zport: int, sitl, out) -> dict:
         "autopilot": truth.get("autopilot"), "traffic": truth.get("traffic"),
     }
     return result
+
+
+def _set_sitl_speedup(vehicle, speedup: float) -> bool:
+    """SIM_SPEEDUP to the run's speed-up (SITL booted faster).  True once sent."""
+    from ..mavlink.dialect import mavlink2
+    from ..mavlink.link import LinkDown
+    try:
+        ts, tc = vehicle.link.targets()
+        vehicle.link.send(vehicle.link.mav.param_set_encode(ts, tc, b"SIM_SPEEDUP", float(speedup),
+                                                            mavlink2.MAV_PARAM_TYPE_REAL32))
+    except LinkDown:
+        return False
+    log.info("demo: SITL ready; SIM_SPEEDUP %g for the run", speedup)
+    return True
 
 
 def _planned_arrival_s(node, vehicle, t: float) -> float | None:

@@ -89,6 +89,7 @@ GUIDED_HEADING_SPEED_MASK = (mavlink2.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlin
                              | mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
                              | mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 EKF_POS_HORIZ_ABS, EKF_CONST_POS_MODE = 16, 128      # EKF_STATUS_FLAGS
+ENGAGE_RETRY_S = 0.3          # a refused GUIDED is asked again this much later (wall seconds)
 # What the commander asks the autopilot to stream (Hz of the autopilot's clock): the boat's pose
 # for the setpoints and the join checks, the EKF's state before engaging, the mission's progress.
 COMMANDER_RATES_HZ = {"GLOBAL_POSITION_INT": 10.0, "VFR_HUD": 5.0, "ATTITUDE": 5.0, "EKF_STATUS_REPORT": 1.0,
@@ -810,7 +811,8 @@ class MavlinkCommander:
             res = self.client.set_mode(auto)
             if res != "MAV_RESULT_ACCEPTED":
                 self.counters["mode_refusals"] += 1
-                self._next_engage_try = now + self.cfg.arm_retry_s
+                # (ArduPilot refuses GUIDED for a moment after its EKF reports a position)
+                self._next_engage_try = now + ENGAGE_RETRY_S
                 self.last_error = f"GUIDED refused: {res}"
                 return
             self.counters["mode_changes"] += 1
