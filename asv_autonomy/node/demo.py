@@ -612,9 +612,11 @@ def format_report(r: dict) -> str:
         f"followed plan invalid while planning: {pl.get('invalid_while_planning', '-')}",
         "plans found only by relaxing a rule (or escapes): " + (", ".join(f"{k} {v}" for k, v in (pl.get("fallback_plans") or {}).items())
                                                    or "none"),
+    ] + ([
         f"mission uploads:      {r.get('uploads')} (failures {r.get('upload_failures')}, "
         f"{r.get('uploads_skipped')} plans matched the mission on board; joined slowly "
         f"{_count(r.get('join_slow'))}, held unable to join {_count(r.get('join_holds'))})",
+    ] if r.get("command") == "mission" else []) + [
         f"autopilot:            {r.get('command') or '-'}: {_count(r.get('mode_changes'))} mode changes, "
         f"{_count(r.get('vehicle_holds'))} HOLD" + (f", {r['plans_followed']} plans followed with {r['setpoints']} "
                                                     "setpoints" if r.get("command") == "guided" else ""),
