@@ -3,7 +3,9 @@
 Each run is the full demo loop on loopback (simulated autopilot over MAVLink 2,
 traffic on Zenoh, the node with the real planner; asv_autonomy.node.demo) on one
 seeded encounter from :mod:`.encounters`, for each risk-aware alpha and for the
-alpha = 1 geometry-only baseline.  Ground truth comes from the simulator.
+alpha = 1 geometry-only baseline.  Ground truth comes from the simulator.  With ``--sitl``
+the autopilot is ArduPilot Rover SITL, one instance per run (``--jobs J``: each worker its own
+SITL instance, ports 5760 + 10 I with I from 20 on).
 
 Outcome definitions (per run):
 
@@ -65,6 +67,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--repeat", type=int, default=1, metavar="K",
                    help="run every encounter K times (repeat r > 0 is keyed ENC@ALPHA#r and has its own run seed)")
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (each is 2 processes; default 1)")
+    p.add_argument("--sitl", nargs="?", const="", default=None, metavar="PATH",
+                   help="run against ArduPilot Rover SITL instead of our simulator (PATH as for 'demo --sitl'; "
+                        "each parallel job its own SITL instance)")
     p.add_argument("--max-runs", type=int, default=None, help="do at most this many new runs, then stop (chunking)")
     p.add_argument("--out", default="out/bench_safety", help="output directory (results.jsonl, failures/, table)")
     p.add_argument("--doc", default=None, metavar="FILE", help="also write the table as Markdown here (docs/bench_safety.md)")
@@ -120,16 +125,34 @@ def campaign_command(args, alphas, templates, planner: dict | None = None, node:
     if getattr(args, "repeat", 1) != 1:
         parts.append(f"--repeat {args.repeat}")
     parts.append(f"--jobs {args.jobs}")
+    if getattr(args, "sitl", None) is not None:
+        parts.append("--sitl" + (f" {args.sitl}" if args.sitl else ""))
     return " ".join(parts + set_args("planner", planner) + node_set_args(node))
+
+
+# the SITL instance of this worker process (set by the pool's initializer; None: any free one)
+_WORKER_SITL_INSTANCE: int | None = None
+SITL_INSTANCE_BASE = 20
+
+
+def _init_worker(counter) -> None:
+    global _WORKER_SITL_INSTANCE
+    with counter.get_lock():
+        _WORKER_SITL_INSTANCE = SITL_INSTANCE_BASE + counter.value
+        counter.value += 1
 
 
 def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, timeout_s: float,
                record_path: str | None = None, log_path: str | None = None, node: dict | None = None,
-               sim_log_dir: str | None = None):
+               sim_log_dir: str | None = None, sitl: str | None = None):
     from ..node import demo
     p = argparse.ArgumentParser()
     demo.configure_parser(p)
     extra = ["--record", record_path] if record_path else []
+    if sitl is not None:
+        extra += ["--sitl"] + ([sitl] if sitl else [])
+        if _WORKER_SITL_INSTANCE is not None:
+            extra += ["--sitl-instance", str(_WORKER_SITL_INSTANCE)]
     extra += ["--node-log", log_path] if log_path else []
     extra += ["--keep-logs", sim_log_dir] if sim_log_dir else []
     extra += node_set_args(node)
@@ -249,7 +272,7 @@ def run_one(task: dict) -> dict:
             path = enc.write_scenario(sc, Path(td) / f"{task['encounter']}.toml")
             args = _demo_args(str(path), task["alpha"], task.get("run_seed", task["seed"]), task["speedup"], task["timeout_s"],
                               str(recording) if recording else None, str(node_log) if node_log else None,
-                              task.get("node"), str(sim_log_dir) if sim_log_dir else None)
+                              task.get("node"), str(sim_log_dir) if sim_log_dir else None, task.get("sitl"))
             for attempt in range(START_ATTEMPTS):
                 try:
                     report = demo.run_demo(args, out=io.StringIO())
@@ -458,7 +481,7 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
     lines = [
         "# Safety campaign (`asv-autonomy bench safety`)", "",
         f"{_which(meta)} ({', '.join(meta['templates'])}), closed loop on loopback "
-        f"(simulated autopilot over MAVLink 2, traffic on Zenoh, node with the real planner), "
+        f"({meta.get('autopilot', 'sim_bridge')} autopilot over MAVLink 2, traffic on Zenoh, node with the real planner), "
         f"speed-up {meta['speedup']:g}, timeout {meta['timeout_s']:g} s simulated.  Command: `{meta['command']}`.", "",
         "Collision = own safety domain violated (centre distance minus target hull radius below the own "
         "`safety_radius_m`, 5 m); hull contact = hulls overlapping; grounding = land or water shallower than "
@@ -575,7 +598,8 @@ RUN_SEED_STRIDE = 100_000
 
 
 def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: float,
-              planner: dict | None = None, node: dict | None = None, *, only=(), repeat: int = 1) -> list[dict]:
+              planner: dict | None = None, node: dict | None = None, *, only=(), repeat: int = 1,
+              sitl: str | None = None) -> list[dict]:
     """The campaign's runs: each encounter at each alpha, ``repeat`` times (repeat r > 0: key
     ``ENC@A#r``, the same encounter with another run seed - a closed loop on a wall-clock planner
     is not repeatable anyway, and repeats of the hard encounters measure how often each fails);
@@ -597,15 +621,16 @@ def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: 
                               "seed": seed, "alpha": float(a), "speedup": speedup, "timeout_s": timeout_s,
                               **({"repeat": r, "run_seed": seed + RUN_SEED_STRIDE * r} if r else {}),
                               **({"planner": planner} if planner else {}),
-                              **({"node": node} if node else {})})
+                              **({"node": node} if node else {}),
+                              **({"sitl": sitl} if sitl is not None else {})})
     return tasks
 
 
 def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templates=enc.TEMPLATES,
                  speedup: float = 8.0, timeout_s: float = DEFAULT_TIMEOUT_S, jobs: int = 1, max_runs: int | None = None,
                  progress: bool = True, runner=run_one, record_failures: bool = True,
-                 planner: dict | None = None, node: dict | None = None, only=(), repeat: int = 1
-                 ) -> tuple[list[dict], list[dict]]:
+                 planner: dict | None = None, node: dict | None = None, only=(), repeat: int = 1,
+                 sitl: str | None = None) -> tuple[list[dict], list[dict]]:
     """Run (or resume) the campaign; returns (table rows, all records).  With ``record_failures``
     every run is recorded and a failing run's recording kept in ``out_dir/failures/``.
     ``planner``, ``node`` ({"replan": {...}, "ingest": {...}}): the node's settings changed in every
@@ -625,11 +650,17 @@ def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templat
         if records and before != wanted_ov:
             raise ValueError(f"{out} holds results of a campaign with {section} overrides {before or 'none'}, "
                              f"not {wanted_ov or 'none'}: use another --out")
+    autopilot = "sitl" if sitl is not None else "sim"
+    ap_path = out / "autopilot.json"
+    ap_before = json.loads(ap_path.read_text()).get("autopilot", "sim") if ap_path.exists() else "sim"
+    if records and ap_before != autopilot:
+        raise ValueError(f"{out} holds results of a campaign against {ap_before}, not {autopilot}: use another --out")
+    ap_path.write_text(json.dumps({"autopilot": autopilot}) + "\n")
     for section, wanted_ov in sections:
         (out / f"{section}_overrides.json").write_text(json.dumps(wanted_ov) + "\n")
     done = {r["key"] for r in records}
     todo = [t for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s, planner, node,
-                                 only=only, repeat=repeat) if t["key"] not in done]
+                                 only=only, repeat=repeat, sitl=sitl) if t["key"] not in done]
     if max_runs is not None:
         todo = todo[:max(0, max_runs)]
     if record_failures:
@@ -657,7 +688,10 @@ def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templat
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor, as_completed
             # spawn, not fork: the parent may hold Zenoh/numba threads
-            with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            ctx = multiprocessing.get_context("spawn")
+            # each worker its own SITL instance (ports), so parallel runs never share one
+            with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
+                                     initargs=(ctx.Value("i", 0),)) as pool:
                 futs = [pool.submit(runner, t) for t in todo]
                 try:
                     for fu in as_completed(futs):
@@ -709,14 +743,14 @@ def main(args) -> int:
                                      speedup=args.speedup, timeout_s=args.timeout_s, jobs=args.jobs,
                                      max_runs=args.max_runs, progress=not args.no_progress,
                                      record_failures=not args.no_record, planner=planner, node=node,
-                                     only=only, repeat=args.repeat)
+                                     only=only, repeat=args.repeat, sitl=args.sitl)
     except ValueError as exc:
         log.error("bench safety: %s", exc)
         return 2
     wall = time.monotonic() - t0
     cmd = campaign_command(args, alphas, templates, planner, node)
     meta = {"encounters": args.encounters, "only": list(only), "repeat": args.repeat, "templates": templates,
-            "speedup": args.speedup,
+            "speedup": args.speedup, "autopilot": "ArduPilot Rover SITL" if args.sitl is not None else "sim_bridge",
             "timeout_s": args.timeout_s, "command": cmd, "planner": planner,
             **{s_: node.get(s_, {}) for s_ in NODE_SECTIONS}}
     md = markdown(rows, records, alphas, meta)
