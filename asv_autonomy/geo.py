@@ -1,9 +1,16 @@
 """Datum and local ENU frame (metres) <-> WGS84 degrees.
 
-The local frame is a tangent plane at the datum: east_m, north_m.  We use the
-WGS84 radii of curvature at the datum latitude (meridional M and prime-vertical
-N).  Over the few kilometres an ASV plans in, this is within centimetres of a
-full ECEF->ENU conversion, is exactly invertible, and vectorises trivially.
+The local frame is the azimuthal equidistant projection of the WGS84 ellipsoid centred on
+the datum (PROJ ``aeqd`` through pyproj): east_m, north_m.  Distances and bearings from the
+datum are geodesic ones (to the nanometre), a small area looks as it does on a tangent plane,
+and it is a proper 2-D map, so ENU -> WGS84 -> ENU is exact.  Between two points far from the
+datum the scale grows as 1 + (s/R)^2/6 across the radius (1e-5 at 50 km): centimetres between
+two ships a kilometre apart.  The flat-earth radii of curvature used before were 109 m out in
+range at 50 km and 437 m at 100 km (tests/test_geo.py measures both against a geodesic).
+
+Grid north is true north only along the datum's meridian: :meth:`Datum.true_to_grid_rad`
+turns a course or bearing over true north at a position into the grid angle, so a target's
+velocity points the right way far from the datum (0.7 degrees at 50 km east at 56 N).
 
 Headings everywhere in this project are radians from north, clockwise
 (nautical convention): east = sin(heading), north = cos(heading).
@@ -13,12 +20,36 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
-WGS84_A_M = 6378137.0
-WGS84_F = 1.0 / 298.257223563
-WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
+# metres of latitude used for the finite difference that finds true north in the grid
+_NORTH_STEP_DEG = 1e-4
+# PROJ's aeqd snaps points within 1e-10 rad (0.6 mm) of the centre onto it; closer than this
+# the frame is the tangent plane to 1e-7 m, so there the radii of curvature are used instead
+_NEAR_CENTRE_M = 1.0
+_WGS84_A_M = 6378137.0
+_WGS84_E2 = (1.0 / 298.257223563) * (2.0 - 1.0 / 298.257223563)
+
+
+@lru_cache(maxsize=16)
+def _radii_m(lat_deg: float) -> tuple[float, float]:
+    """(metres per radian of latitude, metres per radian of longitude) at the datum."""
+    s2 = math.sin(math.radians(lat_deg)) ** 2
+    return (_WGS84_A_M * (1.0 - _WGS84_E2) / (1.0 - _WGS84_E2 * s2) ** 1.5,
+            _WGS84_A_M / math.sqrt(1.0 - _WGS84_E2 * s2) * math.cos(math.radians(lat_deg)))
+
+
+@lru_cache(maxsize=16)
+def _transformers(lat_deg: float, lon_deg: float):
+    """(forward, inverse) pyproj transformers of one datum.  Built once per datum and kept
+    here, not on the (frozen, picklable) Datum; pyproj's Transformer is thread-safe."""
+    from pyproj import CRS, Transformer
+    crs = CRS.from_proj4(f"+proj=aeqd +lat_0={lat_deg!r} +lon_0={lon_deg!r} +x_0=0 +y_0=0 "
+                         "+ellps=WGS84 +units=m +no_defs")
+    return (Transformer.from_crs("EPSG:4326", crs, always_xy=True),
+            Transformer.from_crs(crs, "EPSG:4326", always_xy=True))
 
 
 @dataclass(frozen=True)
@@ -34,33 +65,57 @@ class Datum:
         if not (math.isfinite(self.lon_deg) and -180.0 <= self.lon_deg <= 180.0):
             raise ValueError(f"datum longitude {self.lon_deg!r} outside [-180, 180] degrees")
 
-    @property
-    def _radii_m(self) -> tuple[float, float]:
-        phi = math.radians(self.lat_deg)
-        s2 = math.sin(phi) ** 2
-        meridional = WGS84_A_M * (1.0 - WGS84_E2) / (1.0 - WGS84_E2 * s2) ** 1.5
-        prime_vertical = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s2)
-        return meridional, prime_vertical * math.cos(phi)
-
     def to_enu(self, lat_deg, lon_deg):
         """WGS84 degrees -> (east_m, north_m).  Accepts scalars or arrays."""
-        m, n_cos = self._radii_m
-        dlon = (np.asarray(lon_deg, dtype=float) - self.lon_deg + 180.0) % 360.0 - 180.0
-        east = np.radians(dlon) * n_cos
-        north = np.radians(np.asarray(lat_deg, dtype=float) - self.lat_deg) * m
-        if np.ndim(east) == 0:
-            return float(east), float(north)
-        return east, north
+        fwd = _transformers(float(self.lat_deg), float(self.lon_deg))[0]
+        m_lat, m_lon = _radii_m(float(self.lat_deg))
+        if np.ndim(lat_deg) == 0 and np.ndim(lon_deg) == 0:
+            dn = math.radians(float(lat_deg) - self.lat_deg) * m_lat
+            de = math.radians((float(lon_deg) - self.lon_deg + 180.0) % 360.0 - 180.0) * m_lon
+            if de * de + dn * dn < _NEAR_CENTRE_M ** 2:
+                return de, dn
+            e, n = fwd.transform(float(lon_deg), float(lat_deg))
+            return float(e), float(n)
+        lat, lon = np.broadcast_arrays(np.asarray(lat_deg, dtype=float), np.asarray(lon_deg, dtype=float))
+        e, n = fwd.transform(lon, lat)
+        e, n = np.array(e, dtype=float), np.array(n, dtype=float)
+        dn = np.radians(lat - self.lat_deg) * m_lat
+        de = np.radians((lon - self.lon_deg + 180.0) % 360.0 - 180.0) * m_lon
+        near = de * de + dn * dn < _NEAR_CENTRE_M ** 2
+        e[near], n[near] = de[near], dn[near]
+        return e, n
 
     def to_wgs84(self, east_m, north_m):
         """(east_m, north_m) -> WGS84 (lat_deg, lon_deg).  Accepts scalars or arrays."""
-        m, n_cos = self._radii_m
-        lat = self.lat_deg + np.degrees(np.asarray(north_m, dtype=float) / m)
-        lon = self.lon_deg + np.degrees(np.asarray(east_m, dtype=float) / n_cos)
-        lon = (lon + 180.0) % 360.0 - 180.0
-        if np.ndim(lat) == 0:
-            return float(lat), float(lon)
-        return lat, lon
+        inv = _transformers(float(self.lat_deg), float(self.lon_deg))[1]
+        m_lat, m_lon = _radii_m(float(self.lat_deg))
+        if np.ndim(east_m) == 0 and np.ndim(north_m) == 0:
+            e, n = float(east_m), float(north_m)
+            if e * e + n * n < _NEAR_CENTRE_M ** 2:
+                lat, lon = self.lat_deg + math.degrees(n / m_lat), self.lon_deg + math.degrees(e / m_lon)
+            else:
+                lon, lat = inv.transform(e, n)
+            return float(lat), (float(lon) + 180.0) % 360.0 - 180.0
+        e, n = np.broadcast_arrays(np.asarray(east_m, dtype=float), np.asarray(north_m, dtype=float))
+        lon, lat = inv.transform(e, n)
+        lat, lon = np.array(lat, dtype=float), np.array(lon, dtype=float)
+        near = e * e + n * n < _NEAR_CENTRE_M ** 2
+        lat[near] = self.lat_deg + np.degrees(n[near] / m_lat)
+        lon[near] = self.lon_deg + np.degrees(e[near] / m_lon)
+        return lat, (lon + 180.0) % 360.0 - 180.0
+
+    def true_to_grid_rad(self, lat_deg, lon_deg, angle_rad):
+        """A course/bearing over true north at (lat, lon) -> the same direction in the local
+        grid (radians from the grid's north, clockwise).  Scalars or arrays."""
+        fwd = _transformers(float(self.lat_deg), float(self.lon_deg))[0]
+        lat = np.asarray(lat_deg, dtype=float)
+        lon = np.asarray(lon_deg, dtype=float)
+        step = np.where(lat > 89.0, -_NORTH_STEP_DEG, _NORTH_STEP_DEG)
+        e0, n0 = fwd.transform(lon, lat)
+        e1, n1 = fwd.transform(lon, lat + step)
+        north_grid = np.arctan2((np.asarray(e1) - e0) * np.sign(step), (np.asarray(n1) - n0) * np.sign(step))
+        out = np.mod(np.asarray(angle_rad, dtype=float) + north_grid, 2.0 * np.pi)
+        return float(out) if np.ndim(out) == 0 else out
 
 
 def wrap_angle_rad(angle):

@@ -46,17 +46,9 @@ def _deg(rad):
 
 
 def fast_enu(datum: Datum) -> Callable[[float, float], tuple[float, float]]:
-    """Scalar WGS84 -> ENU with the same tangent-plane formulas as Datum.to_enu, without
-    numpy's per-call overhead (runs once per ingested message)."""
-    m, n_cos = datum._radii_m
-    lat0, lon0 = datum.lat_deg, datum.lon_deg
-    rad = math.pi / 180.0
-
-    def to_enu(lat_deg: float, lon_deg: float) -> tuple[float, float]:
-        dlon = (lon_deg - lon0 + 180.0) % 360.0 - 180.0
-        return dlon * rad * n_cos, (lat_deg - lat0) * rad * m
-
-    return to_enu
+    """Scalar WGS84 -> ENU for the ingest paths (Datum.to_enu's scalar path: one PROJ call,
+    about 2 us; runs once per ingested message)."""
+    return datum.to_enu
 
 
 def _none_if_inf(x: float) -> float | None:
