@@ -31,6 +31,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .geo import Datum
 from .world.chart import Bounds, Chart, DepthArea, Polygon, build_chart
 from .world.snapshot import Goal, OwnShipLimits, OwnShipState, WorldSnapshot
@@ -76,6 +78,53 @@ class Scenario:
     targets: tuple[TargetSpec, ...]
     planner: dict[str, Any] = field(default_factory=dict)
     source: str = ""
+
+    def on_datum(self, datum: Datum) -> "Scenario":
+        """The same scene with its local frame at another datum: every point (chart polygons,
+        start, goal, targets) goes through WGS84 to the new frame, the chart is rasterised
+        again, and the bounds are the largest axis-aligned box inside the old ones (what lay
+        outside them is unknown water).  Courses turn with the frames' grid north."""
+        if datum == self.datum:
+            return self
+        from dataclasses import replace
+
+        def move(pts):
+            pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+            lat, lon = self.datum.to_wgs84(pts[:, 0], pts[:, 1])
+            e, n = datum.to_enu(lat, lon)
+            return tuple(zip(np.atleast_1d(e).tolist(), np.atleast_1d(n).tolist()))
+
+        def turn(e: float, n: float, angle_rad: float) -> float:
+            lat, lon = self.datum.to_wgs84(e, n)
+            # an angle over the old grid north -> over true north -> over the new grid north
+            true = angle_rad - (self.datum.true_to_grid_rad(lat, lon, 0.0))
+            return float(datum.true_to_grid_rad(lat, lon, true))
+
+        b = self.chart.bounds
+        s = np.linspace(0.0, 1.0, 33)
+        edges = {"w": [(b.east_min_m, b.north_min_m + f * b.height_m) for f in s],
+                 "e": [(b.east_max_m, b.north_min_m + f * b.height_m) for f in s],
+                 "s": [(b.east_min_m + f * b.width_m, b.north_min_m) for f in s],
+                 "n": [(b.east_min_m + f * b.width_m, b.north_max_m) for f in s]}
+        m = {k: np.array(move(v)) for k, v in edges.items()}
+        bounds = Bounds(float(m["w"][:, 0].max()), float(m["e"][:, 0].min()),
+                        float(m["s"][:, 1].max()), float(m["n"][:, 1].min()))
+        c = self.chart
+        land = tuple(Polygon(p.name, move(p.vertices_enu_m)) for p in c.land_polygons)
+        depth = tuple(DepthArea(a.name, a.depth_m, move(a.vertices_enu_m)) for a in c.depth_areas)
+        chart = build_chart(bounds, land, depth, default_depth_m=c.default_depth_m, draught_m=c.draught_m,
+                            resolution_m=c.resolution_m)
+        (se, sn), = move([(self.start.east_m, self.start.north_m)])
+        start = replace(self.start, east_m=se, north_m=sn,
+                        heading_rad=turn(self.start.east_m, self.start.north_m, self.start.heading_rad))
+        (ge, gn), = move([(self.goal.east_m, self.goal.north_m)])
+        targets = []
+        for t in self.targets:
+            (te, tn), = move([(t.east_m, t.north_m)])
+            targets.append(replace(t, east_m=te, north_m=tn, course_rad=turn(t.east_m, t.north_m, t.course_rad),
+                                   route_enu_m=move(t.route_enu_m) if t.route_enu_m else ()))
+        return replace(self, datum=datum, chart=chart, start=start, goal=replace(self.goal, east_m=ge, north_m=gn),
+                       targets=tuple(targets))
 
     def snapshot(self, t_s: float = 0.0) -> WorldSnapshot:
         """World as seen at scenario time t_s with the own ship at the start."""

@@ -158,10 +158,18 @@ def run_node(args) -> int:
         sd_notify("STATUS=refusing to start: " + problems[0][:200])
         return 2
     try:
-        node = Node(cfg)
+        datum = None
+        if cfg.datum.source == "ownship":
+            from asv_autonomy.node.app import wait_for_ownship_datum
+            sd_notify("STATUS=waiting for the first own-ship fix (datum.source = ownship)")
+            datum = wait_for_ownship_datum(cfg)
+        node = Node(cfg, datum=datum)
     except (ScenarioError, ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
+    except TimeoutError as exc:
+        log.error("%s", exc)
+        return 1
     stop = stop_on_signals()
     try:
         node.start()

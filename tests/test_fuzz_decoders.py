@@ -25,7 +25,7 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from asv_autonomy.node import wire
-from asv_autonomy.node.ais import NmeaAssembler, encode_position_nmea, encode_static_nmea, interpret
+from asv_autonomy.node.ais import AisDecoder, encode_position_nmea, encode_static_nmea
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "interfaces" / "examples"
@@ -246,13 +246,17 @@ def test_memory_and_track_store_stay_bounded_under_a_flood_of_fresh_ids(node):
             node._on_radar(_Sample(b"\xff" * (i % 300)))
 
     flood(cap + 500, 0)                              # warm up: fill the store to its cap
+    # at the cap a fresh id evicts the least recently heard track: fill it once more with
+    # tracemalloc on, so the tracks evicted below were allocated under it and count as freed
     tracemalloc.start()
+    flood(cap, 10**5)
     snap0 = tracemalloc.take_snapshot()
+    evicted0 = node.store.evicted
     flood(5000, 10**6)
     snap1 = tracemalloc.take_snapshot()
     tracemalloc.stop()
     growth = sum(s.size_diff for s in snap1.compare_to(snap0, "filename"))
-    assert len(node.store) <= cap
+    assert len(node.store) <= cap and node.store.evicted - evicted0 == 5000
     assert growth < 2_000_000, f"heap grew {growth} bytes over 5000 fresh ids at the cap"
 
 
@@ -285,7 +289,7 @@ def _nmea_junk(rng) -> str:
 
 
 def test_nmea_assembler_never_raises_bounded_and_valid_sentences_survive():
-    asm = NmeaAssembler()
+    dec = AisDecoder()
     stats = {"cases": 0, "max_pending": 0}
     clock = [0.0]
 
@@ -296,17 +300,19 @@ def test_nmea_assembler_never_raises_bounded_and_valid_sentences_survive():
         clock[0] += 0.01
         junk = [_nmea_junk(rng) for _ in range(rng.randint(1, 3))]
         try:
-            asm.feed_text("\n".join(junk), clock[0])
+            dec.feed_and_use("\n".join(junk), clock[0])
+            dec.feed_and_use("\n".join(junk).encode("utf-8", "surrogatepass"), clock[0])
         except Exception as exc:                     # the node's ingest relies on this
-            raise AssertionError(f"feed_text raised {exc!r} on {junk!r}") from None
+            raise AssertionError(f"feed raised {exc!r} on {junk!r}") from None
         i = rng.randrange(len(VALID_NMEA))
-        msgs, errors = asm.feed_text("\r\n".join(VALID_NMEA[i]), clock[0])
-        assert all(isinstance(e, wire.WireError) for e in errors)
-        updates = [interpret(m) for m in msgs]
+        updates = [d.update for d in dec.feed_and_use("\r\n".join(VALID_NMEA[i]), clock[0])]
         assert any(getattr(u, "mmsi", None) == 257000000 + i for u in updates), (junk, i)
+        st = dec.status()
+        assert st["lines"] == st["accepted"] + sum(st["rejected"].values()) + sum(st["ignored"].values()) \
+            + st["pending"]
         stats["cases"] += 1
-        stats["max_pending"] = max(stats["max_pending"], asm.pending)
+        stats["max_pending"] = max(stats["max_pending"], dec.pending)
 
     case()
     assert stats["cases"] >= N
-    assert stats["max_pending"] <= 256          # NmeaAssembler's max_pending: lost fragments do not pile up
+    assert stats["max_pending"] <= 256          # AisDecoder's max_pending: lost fragments do not pile up

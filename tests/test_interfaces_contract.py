@@ -88,8 +88,11 @@ def test_examples_validate_and_decode(short):
 
 
 def test_nmea_example_decodes():
-    from asv_autonomy.node.ais import NmeaAssembler, interpret
-    msgs, errs = NmeaAssembler().feed_text((EXAMPLES / "ais_nmea.txt").read_text(), 0.0)
-    assert not errs
-    kinds = sorted(type(interpret(m)).__name__ for m in msgs)
-    assert kinds == ["AisPosition", "AisStatic"]
+    from asv_autonomy.node.ais import AisDecoder
+    dec = AisDecoder()
+    out = dec.feed_and_use((EXAMPLES / "ais_nmea.txt").read_text(), 0.0)
+    assert not dec.ledger.rejected and dec.ledger.accepted == dec.ledger.lines
+    kinds = sorted(type(d.update).__name__ for d in out)
+    assert kinds == ["AisPosition", "AisPosition", "AisPosition", "AisStatic"]
+    tagged = [d for d in out if d.tag is not None]
+    assert tagged and tagged[0].tag.time_utc_s == 1765500000.0 and tagged[0].tag.source == "r003669945"

@@ -13,7 +13,7 @@ import pytest
 
 from asv_autonomy.geo import Datum
 from asv_autonomy.node import keys, wire
-from asv_autonomy.node.ais import NmeaAssembler, interpret
+from asv_autonomy.node.ais import AisDecoder
 from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_session
 from asv_autonomy.scenario import load_scenario
 from sim_bridge.traffic import SimTarget, TrafficModel
@@ -134,9 +134,9 @@ def test_sim_command_publishes_contract_messages(tmp_path):
     assert got["radar"][-1].track_id == "R001"
     enc, text = got["nmea"][0]
     assert enc.startswith("text/plain") and text.startswith("!AIVDM")
-    asm = NmeaAssembler()
-    decoded = [interpret(m) for _, t in got["nmea"] for m in asm.feed_text(t, time.monotonic())[0]]
-    assert any(getattr(d, "mmsi", None) == 257000001 for d in decoded if d is not None)
+    dec = AisDecoder()
+    decoded = [d.update for _, t in got["nmea"] for d in dec.feed_and_use(t, time.monotonic())]
+    assert any(getattr(d, "mmsi", None) == 257000001 for d in decoded)
     # Every JSON payload conforms to the language-neutral schema files and names it in its encoding.
     import jsonschema
     for enc, b in raw:

@@ -30,7 +30,7 @@ from ..planning.types import Plan
 from ..world.snapshot import OwnShipState, WorldSnapshot
 from ..world.track_store import TrackStore
 from . import keys, wire
-from .ais import AisPosition, AisStatic, NmeaAssembler, interpret
+from .ais import AisDecoder, AisPosition, AisStatic
 from .clock import MessageClock, NodeClock, ScaledClock, WallClock, make_clock
 from .config import NodeConfig, load_config, planner_settings
 from .replanner import Replanner, ServedPlan, abortable_terminations
@@ -114,6 +114,57 @@ def risk_map_to_msg(grid: Any, vessel_id: str, clock: NodeClock, datum: Datum, n
         {"lat_min_deg": min(lat0, lat1), "lat_max_deg": max(lat0, lat1),
          "lon_min_deg": min(lon0, lon1), "lon_max_deg": max(lon0, lon1)},
         pc.tolist(), pg.tolist())
+
+
+def node_datum(cfg: NodeConfig, scenario, given: Datum | None = None) -> Datum:
+    """The datum the node's local frame uses: ``given`` (a resolved first own-ship fix) if any,
+    else the config's ``[datum]`` (source "config"), else the scenario's."""
+    if given is not None:
+        return given
+    d = cfg.datum
+    if d.source == "config":
+        return Datum(float(d.lat_deg), float(d.lon_deg))
+    if d.source == "ownship":
+        raise ValueError(f"{cfg.source}: datum.source = 'ownship' needs the first own-ship fix "
+                         "(asv-autonomy run waits for it; in code, pass datum=)")
+    return scenario.datum
+
+
+def wait_for_ownship_datum(cfg: NodeConfig, timeout_s: float | None = None) -> Datum:
+    """The first own-ship fix on the node's key, as a datum (rounded to 1e-7 degrees): for
+    ``datum.source = "ownship"``.  Opens its own short Zenoh session on the node's config.
+    Raises TimeoutError when none arrives within ``datum.wait_s``."""
+    import zenoh
+    from .zenoh_util import make_config
+    got: list[Datum] = []
+    done = threading.Event()
+
+    def on_sample(sample):
+        if done.is_set():
+            return
+        try:
+            m = wire.decode_ownship_state(sample.payload.to_bytes(), vessel_id=cfg.vessel_id, now_utc_s=None,
+                                          limits=cfg.ingest.decode_limits())
+            got.append(Datum(round(m.lat_deg, 7), round(m.lon_deg, 7)))
+            done.set()
+        except (wire.WireError, ValueError) as exc:
+            log.info("waiting for the first own-ship fix for the datum: %s", exc)
+
+    wait = cfg.datum.wait_s if timeout_s is None else timeout_s
+    log.info("datum.source = ownship: waiting up to %.0f s for the first own-ship fix on %s", wait,
+             keys.ownship_state(cfg.vessel_id))
+    session = zenoh.open(make_config(cfg.zenoh_json5()))
+    try:
+        sub = session.declare_subscriber(keys.ownship_state(cfg.vessel_id), on_sample)
+        ok = done.wait(wait)
+        sub.undeclare()
+    finally:
+        session.close()
+    if not ok:
+        raise TimeoutError(f"no own-ship fix on {keys.ownship_state(cfg.vessel_id)} within {wait:.0f} s "
+                           "(datum.source = 'ownship')")
+    log.info("datum from the first own-ship fix: %.7f, %.7f", got[0].lat_deg, got[0].lon_deg)
+    return got[0]
 
 
 # --------------------------------------------------------------------------- rate-limited rejection log
@@ -211,7 +262,7 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
 
 class Node:
     def __init__(self, config: NodeConfig, *, scenario=None, clock: NodeClock | None = None,
-                 vehicle: VehicleCommander | None = None, core: Core | None = None):
+                 vehicle: VehicleCommander | None = None, core: Core | None = None, datum: Datum | None = None):
         from ..scenario import load_scenario
         self.config = config
         # where the publish loop's stall report writes every thread's stack (a file with a
@@ -219,7 +270,9 @@ class Node:
         self.stall_dump = None
         self.stalls = 0
         self.vid = config.vessel_id
-        self.scenario = scenario if scenario is not None else load_scenario(config.scenario)
+        sc = scenario if scenario is not None else load_scenario(config.scenario)
+        # the local frame's origin ([datum] of the node config; "ownship": resolved by main())
+        self.scenario = sc.on_datum(node_datum(config, sc, datum))
         self.datum: Datum = self.scenario.datum
         self._to_enu = fast_enu(self.datum)
         self.clock: NodeClock = clock or make_clock(config.time_source, config.time_rate)
@@ -271,8 +324,9 @@ class Node:
         self.received: Counter = Counter()
         self.rejected: Counter = Counter()
         self._count_lock = threading.Lock()
-        self._nmea = NmeaAssembler()
+        self._nmea = AisDecoder(config.ingest.nmea_fragment_timeout_s, max_speed_kn=config.ingest.ais_max_speed_kn)
         self._nmea_lock = threading.Lock()
+        self._nmea_stamps = Counter()       # which time stamped each NMEA report: tag (c:) or receipt
         self.reject_log = RejectLog(config.ingest.log_window_s)
         self._started_mono = time.monotonic()
         self._plan_bytes: bytes | None = None
@@ -410,10 +464,12 @@ class Node:
             self._reject("ais", exc)
             return
         e, n = self._to_enu(m.lat_deg, m.lon_deg)
-        self.store.update_ais(m.mmsi, e, n, m.speed_mps, math.radians(m.course_deg), self.clock.from_utc(m.stamp_utc_s),
+        course = self.datum.true_to_grid_rad(m.lat_deg, m.lon_deg, math.radians(m.course_deg))
+        self.store.update_ais(m.mmsi, e, n, m.speed_mps, course, self.clock.from_utc(m.stamp_utc_s),
                               length_m=m.length_m, beam_m=m.beam_m, name=m.name)
         self._count("ais", True)
-        self.replanner.poke()
+        if self.store.matters(f"ais:{m.mmsi}"):      # a far-off vessel's report changes no plan
+            self.replanner.poke()
 
     @_guarded("radar")
     def _on_radar(self, sample) -> None:
@@ -424,45 +480,78 @@ class Node:
             self._reject("radar", exc)
             return
         e, n = self._to_enu(m.lat_deg, m.lon_deg)
-        self.store.update_radar(m.track_id, e, n, m.speed_mps, math.radians(m.course_deg),
+        self.store.update_radar(m.track_id, e, n, m.speed_mps,
+                                self.datum.true_to_grid_rad(m.lat_deg, m.lon_deg, math.radians(m.course_deg)),
                                 self.clock.from_utc(m.stamp_utc_s), length_m=m.length_m, beam_m=m.beam_m)
         self._count("radar", True)
-        self.replanner.poke()
+        if self.store.matters(f"radar:{m.track_id}"):
+            self.replanner.poke()
 
     @_guarded("nmea")
     def _on_nmea(self, sample) -> None:
         raw = sample.payload.to_bytes()
-        if len(raw) > self.limits.max_payload_bytes:
+        if len(raw) > self.config.ingest.max_nmea_payload_bytes:
+            with self._nmea_lock:
+                self._nmea.ledger.lines += 1
+                self._nmea.ledger.rejected["oversized"] += 1
             self._reject("nmea", wire.WireError("oversized", f"{len(raw)} bytes"))
             return
-        try:
-            text = raw.decode("ascii")
-        except UnicodeDecodeError:
-            self._reject("nmea", wire.WireError("bad_nmea", "not ASCII"))
-            return
         now = self.clock.now_s()
+        now_utc = self._now_utc()
+        poke = False
         with self._nmea_lock:
-            msgs, errors = self._nmea.feed_text(text, now)
-        for err in errors:
-            self._reject("nmea", err)
-        for msg in msgs:
-            try:
-                upd = interpret(msg)
-            except wire.WireError as exc:
-                self._reject("nmea", exc)
-                continue
-            if isinstance(upd, AisPosition):
-                if upd.speed_mps > self.limits.max_speed_mps:
-                    self._reject("nmea", wire.WireError("speed_limit", f"AIS {upd.mmsi} {upd.speed_mps:.1f} m/s"))
-                    continue
-                e, n = self._to_enu(upd.lat_deg, upd.lon_deg)
-                # AIS position reports carry only the UTC second: the receipt time is the honest stamp
-                self.store.update_ais(upd.mmsi, e, n, upd.speed_mps, math.radians(upd.course_deg), now)
-            elif isinstance(upd, AisStatic):
-                self.store.update_ais_static(upd.mmsi, length_m=upd.length_m, beam_m=upd.beam_m, name=upd.name)
-            self._count("nmea", True)
-        if msgs:
+            dec = self._nmea
+            rejected0 = sum(dec.ledger.rejected.values())
+            for d in dec.feed(raw, now):
+                outcome = self._nmea_update(d, now, now_utc)
+                dec.done(d, None if outcome != "stale" else "stale")
+                poke = poke or (isinstance(d.update, AisPosition) and self.store.matters(f"ais:{d.update.mmsi}"))
+            bad = sum(dec.ledger.rejected.values()) - rejected0
+            accepted = dec.ledger.accepted
+            last = dec.last_reject
+        if bad:
+            with self._count_lock:
+                self.rejected["bad_nmea"] += bad
+            if last is not None:
+                self.reject_log("nmea", "bad_nmea", f"{last[0]}: {last[1]}")
+        with self._count_lock:
+            self.received["nmea"] = accepted
+        if poke:
             self.replanner.poke()
+
+    def _nmea_update(self, d, now_s: float, now_utc: float | None) -> str:
+        """One decoded AIS message into the store; returns the store's event."""
+        u = d.update
+        if isinstance(u, AisStatic):
+            self.store.update_ais_static(u.mmsi, length_m=u.length_m, beam_m=u.beam_m, name=u.name)
+            return "static"
+        # the receiver's tag-block time where it is plausible against ours, else the receipt time
+        stamp = now_s
+        c = d.tag.time_utc_s if d.tag is not None else None
+        lim = self.limits
+        if c is not None and now_utc is not None and now_utc - lim.max_age_s <= c <= now_utc + lim.max_future_s:
+            stamp = min(now_s, self.clock.from_utc(c))
+            self._nmea_stamps["tag"] += 1
+        else:
+            self._nmea_stamps["receipt"] += 1
+        course = u.course_or_heading_deg
+        speed = u.speed_mps if u.speed_mps is not None and course is not None else 0.0   # no direction: hold it
+        course_grid = self.datum.true_to_grid_rad(u.lat_deg, u.lon_deg, math.radians(course or 0.0))
+        e, n = self._to_enu(u.lat_deg, u.lon_deg)
+        return self.store.update_ais(u.mmsi, e, n, speed, course_grid, stamp, sar=u.sar)
+
+    def nmea_status(self) -> dict:
+        with self._nmea_lock:
+            st = self._nmea.status()
+            st["tag_time_used"] = self._nmea_stamps["tag"]
+            st["receipt_time_used"] = self._nmea_stamps["receipt"]
+        return st
+
+    def traffic_status(self) -> dict:
+        rs, rc = self.store.relevance_stats, self.store.config.relevance
+        return {"held": len(self.store), "relevant": int(rs["relevant"]), "over_cap": int(rs["over_cap"]),
+                "evicted": int(self.store.evicted), "sar": list(rs["sar"]), "horizon_s": float(rc.horizon_s),
+                "reach_m": float(rc.reach_m), "max_targets": int(rc.max_targets)}
 
     # ------------------------------------------------------------------ goals
     def handle_goal(self, payload: bytes) -> wire.GoalReplyMsg:
@@ -564,7 +653,7 @@ class Node:
             served.plan.plan_id if served else None,
             max(0.0, now - served.adopted_s) if served else None,
             route.goal_id if route else None, received, rejected, dict(rp.replans), rp.planner_stats(),
-            self.store.counts(), vehicle, enc)
+            self.store.counts(), vehicle, enc, self.nmea_status(), self.traffic_status())
 
     def _publish_status(self, state_override: str | None = None) -> None:
         pub = self._pubs.get("status")
@@ -661,10 +750,14 @@ def main(args) -> int:
             load_scenario(cfg.scenario)
             print(f"{cfg.source}: ok")      # CLI output, not library code
             return 0
-        node = Node(cfg)
+        datum = wait_for_ownship_datum(cfg) if cfg.datum.source == "ownship" else None
+        node = Node(cfg, datum=datum)
     except (ConfigError, ScenarioError, ValueError) as exc:
         log.error("%s", exc)
         return 2
+    except TimeoutError as exc:
+        log.error("%s", exc)
+        return 1
     stop = threading.Event()
 
     def _sig(signum, frame):

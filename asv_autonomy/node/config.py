@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ..world.track_store import TrackStoreConfig
+from ..world.tracks import RelevanceConfig
 from .keys import check_id
 from .wire import DecodeLimits
 
@@ -62,14 +63,45 @@ class IngestConfig:
     radar_speed_sigma_mps: float = TrackStoreConfig.radar_speed_sigma_mps
     radar_course_sigma_deg: float = TrackStoreConfig.radar_course_sigma_deg
     target_accel_sigma_mps2: float = TrackStoreConfig.target_accel_sigma_mps2
+    # The store keeps every vessel it hears, up to max_tracks (then the least recently heard
+    # goes); the planner and the risk map get only those that could come within
+    # relevance_reach_m within relevance_horizon_s, at most relevance_max_targets of them
+    # (search-and-rescue devices always).  relevance = false passes every live track.
+    max_tracks: int = TrackStoreConfig.max_tracks
+    relevance: bool = RelevanceConfig.enabled
+    relevance_horizon_s: float = RelevanceConfig.horizon_s
+    relevance_reach_m: float = RelevanceConfig.reach_m
+    relevance_max_targets: int = RelevanceConfig.max_targets
+    # raw NMEA on the ais/nmea key: a sample may carry many lines (a bridge batches them)
+    max_nmea_payload_bytes: int = 1_048_576
+    ais_max_speed_kn: float = 50.0          # faster AIS reports are bad fixes (rejected speed_limit)
+    nmea_fragment_timeout_s: float = 5.0    # a multi-part message not complete by then is dropped
 
     def decode_limits(self) -> DecodeLimits:
         return DecodeLimits(self.max_payload_bytes, self.max_speed_mps, self.max_future_s, self.max_age_s)
 
+    def relevance_config(self) -> RelevanceConfig:
+        return RelevanceConfig(self.relevance, self.relevance_horizon_s, self.relevance_reach_m,
+                               self.relevance_max_targets)
+
     def track_store(self) -> TrackStoreConfig:
         # the fields both have, by name (the filter switch is track_filter here)
-        shared = {f.name for f in fields(TrackStoreConfig)} & {f.name for f in fields(self)}
-        return TrackStoreConfig(filter=self.track_filter, **{name: getattr(self, name) for name in shared})
+        shared = ({f.name for f in fields(TrackStoreConfig)} & {f.name for f in fields(self)}) - {"relevance"}
+        return TrackStoreConfig(filter=self.track_filter, relevance=self.relevance_config(),
+                                **{name: getattr(self, name) for name in shared})
+
+
+@dataclass(frozen=True)
+class DatumConfig:
+    """Origin of the node's local frame.  ``source = "scenario"``: the scenario's datum;
+    ``"config"``: ``lat_deg``/``lon_deg`` here; ``"ownship"``: the first own-ship fix (the node
+    waits for it at start).  With "config" or "ownship" the scenario (chart, start, goal) is
+    re-expressed on the new datum through WGS84."""
+
+    source: str = "scenario"
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    wait_s: float = 60.0        # "ownship": how long to wait for the first fix before giving up
 
 
 @dataclass(frozen=True)
@@ -149,6 +181,7 @@ class NodeConfig:
     planner: dict = field(default_factory=dict)
     mavlink: dict | None = None
     source: str = "<defaults>"
+    datum: DatumConfig = field(default_factory=DatumConfig)
 
     def zenoh_json5(self) -> dict[str, Any]:
         """path -> value pairs for ``zenoh.Config.insert_json5``."""
@@ -235,7 +268,7 @@ def parse_config(data: dict, label: str = "<config>") -> NodeConfig:
 
 
 def _parse(data: dict, label: str) -> NodeConfig:
-    allowed = {"node", "zenoh", "ingest", "goal", "replan", "publish", "planner", "mavlink"}
+    allowed = {"node", "zenoh", "ingest", "goal", "replan", "publish", "planner", "mavlink", "datum"}
     for k in data:
         if k not in allowed:
             _fail(k, f"unknown section (allowed: {', '.join(sorted(allowed))})")
@@ -274,9 +307,25 @@ def _parse(data: dict, label: str) -> NodeConfig:
     ing = _section(IngestConfig, data.get("ingest"), "ingest")
     if ing.max_payload_bytes < 256:
         _fail("ingest.max_payload_bytes", f"expected >= 256, got {ing.max_payload_bytes}")
+    if ing.max_nmea_payload_bytes < 256:
+        _fail("ingest.max_nmea_payload_bytes", f"expected >= 256, got {ing.max_nmea_payload_bytes}")
     for f in fields(IngestConfig):
-        if f.name not in ("max_payload_bytes", "track_filter"):
+        if f.name not in ("max_payload_bytes", "track_filter", "relevance"):
             _positive(f"ingest.{f.name}", getattr(ing, f.name), allow_zero=f.name == "manoeuvre_berth_m")
+
+    dt = _section(DatumConfig, data.get("datum"), "datum")
+    if dt.source not in ("scenario", "config", "ownship"):
+        _fail("datum.source", f"expected scenario, config or ownship, got {dt.source!r}")
+    if dt.source == "config":
+        if dt.lat_deg is None or dt.lon_deg is None:
+            _fail("datum.lat_deg", "source = 'config' needs lat_deg and lon_deg")
+        if not (-89.0 <= dt.lat_deg <= 89.0):
+            _fail("datum.lat_deg", f"expected a latitude in [-89, 89], got {dt.lat_deg!r}")
+        if not (-180.0 <= dt.lon_deg <= 180.0):
+            _fail("datum.lon_deg", f"expected a longitude in [-180, 180], got {dt.lon_deg!r}")
+    elif dt.lat_deg is not None or dt.lon_deg is not None:
+        _fail("datum.lat_deg", f"lat_deg/lon_deg are used only with source = 'config' (source is {dt.source!r})")
+    _positive("datum.wait_s", dt.wait_s)
 
     goal = _section(GoalConfig, data.get("goal"), "goal")
     if goal.source not in ("scenario", "config", "none"):
@@ -319,7 +368,7 @@ def _parse(data: dict, label: str) -> NodeConfig:
     if mavlink is not None and not isinstance(mavlink, dict):
         _fail("mavlink", "expected a table")
     return NodeConfig(vessel_id, scenario, time_source, float(time_rate), z, ing, goal, rp, pb, dict(planner),
-                      None if mavlink is None else dict(mavlink), label)
+                      None if mavlink is None else dict(mavlink), label, dt)
 
 
 def validate_planner_section(cfg: NodeConfig):

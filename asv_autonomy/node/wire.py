@@ -274,6 +274,32 @@ SPECS: dict[str, tuple[F, ...]] = {
               F("range_m", "number", "Distance now, m.", lo=0.0),
               F("tcpa_s", "number", "Time to the closest point of approach, s (0 when opening).", lo=0.0),
               F("dcpa_m", "number", "Distance at the closest point of approach, m.", lo=0.0)))),
+        F("nmea", "object", "Raw NMEA lines on the ais/nmea key, every one accounted for: lines = accepted + "
+          "rejected + ignored + pending.", required=False, items=(
+              F("lines", "integer", "Lines received (a blank sample counts as one blank line).", lo=0),
+              F("accepted", "integer", "Lines that made a track update (all fragments of a message).", lo=0),
+              F("rejected", "map", "Lines rejected, per reason: not_ascii, too_long, malformed, bad_checksum, "
+                "bad_tag_block, bad_ais, bad_fragment, incomplete (fragments that never completed), bad_mmsi, "
+                "speed_limit, oversized.", items=F("", "integer", "", lo=0)),
+              F("ignored", "map", "Well-formed lines not used, per reason: blank, comment, own_vessel (!AIVDO), "
+                "unused_type, unused_sentence, no_position, stale.", items=F("", "integer", "", lo=0)),
+              F("pending", "integer", "Fragments waiting for the rest of their message.", lo=0),
+              F("tag_time_used", "integer", "Reports stamped with their tag block's c: time.", lo=0),
+              F("receipt_time_used", "integer", "Reports stamped with the receipt time (no c:, or not plausible).",
+                lo=0))),
+        F("traffic", "object", "Which of the tracks held the planner and the risk map get (relevance).",
+          required=False, items=(
+              F("held", "integer", "Live tracks in the store.", lo=0),
+              F("relevant", "integer", "Targets passed to the planner at the last snapshot.", lo=0),
+              F("over_cap", "integer", "Relevant targets left out at the last snapshot (beyond max_targets).", lo=0),
+              F("evicted", "integer", "Tracks dropped (least recently heard first) to stay within max_tracks.",
+                lo=0),
+              F("sar", "array", "Search-and-rescue devices held (AIS-SART, MOB, EPIRB): always passed on.",
+                max_len=50, items=F("", "string", "", max_len=80)),
+              F("horizon_s", "number", "Relevance horizon, s.", lo=0.0),
+              F("reach_m", "number", "A target that could come this close within the horizon is relevant, m.",
+                lo=0.0),
+              F("max_targets", "integer", "At most this many targets are passed on.", lo=0))),
     ),
 }
 
@@ -651,6 +677,8 @@ class StatusMsg:
     tracks: dict
     vehicle: dict = field(default_factory=dict)
     encounters: list | None = None
+    nmea: dict | None = None
+    traffic: dict | None = None
     frame: str = "none"
     schema: str = "asv.status/v1"
 

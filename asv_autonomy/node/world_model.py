@@ -150,6 +150,8 @@ class WorldModel:
         ve, vn = own.velocity_mps
         own_now = replace(own, east_m=own.east_m + ve * dt, north_m=own.north_m + vn * dt, stamp_s=now_s)
         e, n = route.current
+        # the planner and the risk map get the targets that can matter within the planning
+        # horizon, not every vessel the receiver hears (TrackStore.relevant_targets)
         snap = WorldSnapshot(now_s, self.datum, self.chart, self.limits, own_now, Goal(e, n, route.radius_m),
-                             self.store.targets(now_s))
+                             self.store.relevant_targets(own_now, now_s))
         return snap, gv, route

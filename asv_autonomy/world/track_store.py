@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 
 from .snapshot import OwnShipState
 from .track_filter import CvFilter, SensorNoise
-from .tracks import TargetState, cpa
+from .tracks import RelevanceConfig, TargetState, closest_within_s, cpa, worst_case_gap_m
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,7 @@ class TrackStoreConfig:
     release_factor: float = 2.0         # an association is dropped only beyond factor*gate (hysteresis)
     default_length_m: float = 10.0
     default_beam_m: float = 3.0
-    max_tracks: int = 2000              # bounded memory under a flood of fresh ids
+    max_tracks: int = 2000              # bounded memory: beyond it the least recently heard track goes
     # Manoeuvre berth: a target whose course over ground changed by more than
     # manoeuvre_course_change_deg within the last manoeuvre_window_s (while making at least
     # manoeuvre_min_speed_mps: a slow target's course is mostly noise) gets manoeuvre_berth_m
@@ -61,6 +61,8 @@ class TrackStoreConfig:
     radar_speed_sigma_mps: float = 0.1
     radar_course_sigma_deg: float = 2.0
     target_accel_sigma_mps2: float = 0.2
+    # which tracks the planner and the risk map get (tracks.RelevanceConfig)
+    relevance: RelevanceConfig = field(default_factory=RelevanceConfig)
 
     @property
     def ais_noise(self) -> SensorNoise:
@@ -118,10 +120,13 @@ class _Track:
     # largest course change between the latest of them and any other; kept at update time
     # because the store is queried (every snapshot) far more often than a track is updated
     course_change_rad: float = 0.0
+    sar: str | None = None   # "ais_sart", "mob", "epirb": never evicted, always relevant
+    heard_s: float = 0.0     # stamp of the newest report of any kind (eviction order)
 
     def update(self, st: TargetState, c: "TrackStoreConfig") -> None:
         self.state = st
         self.updates += 1
+        self.heard_s = max(self.heard_s, st.stamp_s)
         self.record(st, c)
 
     def record(self, st: TargetState, c: "TrackStoreConfig") -> None:
@@ -158,34 +163,46 @@ class TrackStore:
         self._radar_to_mmsi: dict[str, int] = {}
         self._mmsi_to_radar: dict[int, str] = {}
         self.structure_version = 0      # bumps whenever a fused target appears or disappears
-        self.dropped_full = 0
+        self.evicted = 0                # tracks dropped for a new one at max_tracks
+        # the last relevance selection (own ship, time, ids, counts), for the status and for
+        # matters(): an update of a track nobody plans with need not wake the replanner
+        self._reference: tuple[OwnShipState, float] | None = None
+        self._relevant_ids: frozenset[str] = frozenset()
+        self.relevance_stats: dict = {"relevant": 0, "held": 0, "over_cap": 0, "sar": []}
+
+    @property
+    def dropped_full(self) -> int:
+        """Tracks evicted at the cap (the old name of :attr:`evicted`)."""
+        return self.evicted
 
     # ------------------------------------------------------------------ updates
     def update_ais(self, mmsi: int, east_m: float, north_m: float, speed_mps: float, course_rad: float,
                    stamp_s: float, *, length_m: float | None = None, beam_m: float | None = None,
-                   name: str | None = None) -> str:
-        """Position report.  Returns "new", "update", "stale" (older than held) or "full"."""
+                   name: str | None = None, sar: str | None = None) -> str:
+        """Position report.  Returns "new", "update", "stale" (older than held) or "full" (the
+        store is full of search-and-rescue devices; anything else makes room by eviction).
+        ``sar`` marks an AIS-SART / MOB / EPIRB: never evicted, always relevant."""
         with self._lock:
             if length_m is not None or beam_m is not None or name is not None:
                 self._merge_static(mmsi, length_m, beam_m, name)
             old = self._ais.get(mmsi)
             if old is not None and stamp_s < old.state.stamp_s:
                 return "stale"
-            if old is None and self._full():
-                self.dropped_full += 1
+            if old is None and self._full() and not self._evict():
                 return "full"
             ln, bm, _ = self._static.get(mmsi, (None, None, None))
             st = TargetState(f"ais:{mmsi}", float(east_m), float(north_m), float(speed_mps), float(course_rad),
                              float(stamp_s), ln or self.config.default_length_m, bm or self.config.default_beam_m,
                              "ais", int(mmsi))
             if old is None:
-                self._ais[mmsi] = tr = _Track(f"ais:{mmsi}", st)
+                self._ais[mmsi] = tr = _Track(f"ais:{mmsi}", st, sar=sar, heard_s=float(stamp_s))
                 tr.record(st, self.config)
                 self._filter(tr, st, "ais")
                 self._associate_ais(mmsi)
                 self.structure_version += 1
                 return "new"
             old.update(st, self.config)
+            old.sar = old.sar or sar
             self._filter(old, st, "ais")
             return "update"
 
@@ -205,14 +222,13 @@ class TrackStore:
             old = self._radar.get(track_id)
             if old is not None and stamp_s < old.state.stamp_s:
                 return "stale"
-            if old is None and self._full():
-                self.dropped_full += 1
+            if old is None and self._full() and not self._evict():
                 return "full"
             st = TargetState(f"radar:{track_id}", float(east_m), float(north_m), float(speed_mps),
                              float(course_rad), float(stamp_s), length_m or self.config.default_length_m,
                              beam_m or self.config.default_beam_m, "radar", None)
             if old is None:
-                self._radar[track_id] = tr = _Track(f"radar:{track_id}", st)
+                self._radar[track_id] = tr = _Track(f"radar:{track_id}", st, heard_s=float(stamp_s))
                 tr.record(st, self.config)
                 event = "new"
             else:
@@ -236,34 +252,30 @@ class TrackStore:
         """Drop tracks not updated within their timeout; returns the removed keys."""
         removed = []
         with self._lock:
-            for mmsi, t in list(self._ais.items()):
+            for t in list(self._ais.values()):
                 if now_s - t.state.stamp_s > self.config.ais_timeout_s:
-                    del self._ais[mmsi]
-                    self._static.pop(mmsi, None)
-                    rid = self._mmsi_to_radar.pop(mmsi, None)
-                    if rid is not None:
-                        self._radar_to_mmsi.pop(rid, None)
+                    self._remove(t.key)
                     removed.append(t.key)
-            for rid, t in list(self._radar.items()):
+            for t in list(self._radar.values()):
                 if now_s - t.state.stamp_s > self.config.radar_timeout_s:
-                    del self._radar[rid]
-                    mmsi = self._radar_to_mmsi.pop(rid, None)
-                    if mmsi is not None:
-                        self._mmsi_to_radar.pop(mmsi, None)
+                    self._remove(t.key)
                     removed.append(t.key)
             if removed:
                 self.structure_version += 1
         return removed
 
     # ------------------------------------------------------------------ queries
-    def targets(self, now_s: float | None = None) -> tuple[TargetState, ...]:
+    def targets(self, now_s: float | None = None, keep=None) -> tuple[TargetState, ...]:
         """Fused targets, sorted by id.  With ``now_s`` expired tracks are left out
-        (without removing them; call :meth:`expire` for that)."""
+        (without removing them; call :meth:`expire` for that).  ``keep(track)``, if given,
+        is asked first, with the track's newest report, whether to build the target at all."""
         c = self.config
         out = []
         with self._lock:
             for mmsi, t in self._ais.items():
                 if now_s is not None and now_s - t.state.stamp_s > c.ais_timeout_s:
+                    continue
+                if keep is not None and not keep(t):
                     continue
                 st = _estimate(t)
                 turned = t.course_change_rad
@@ -285,13 +297,84 @@ class TrackStore:
                     continue
                 if now_s is not None and now_s - t.state.stamp_s > c.radar_timeout_s:
                     continue
+                if keep is not None and not keep(t):
+                    continue
                 out.append(self._with_berth(_estimate(t), t.course_change_rad))
         out.sort(key=lambda s: s.track_id)
         return tuple(out)
 
+    def relevant_targets(self, own: OwnShipState, now_s: float) -> tuple[TargetState, ...]:
+        """The targets that can matter to the own ship within the planning horizon
+        (:class:`~.tracks.RelevanceConfig`), sorted by id; every live one with relevance off.
+        Search-and-rescue devices are always in.  Remembers the selection for :meth:`matters`
+        and :attr:`relevance_stats`."""
+        rc = self.config.relevance
+        ve_own, vn_own = own.velocity_mps
+        own_speed = math.hypot(ve_own, vn_own)
+        sar_ids = []
+
+        def gate(t: _Track) -> bool:
+            if t.sar is not None:
+                sar_ids.append(t.key)
+                return True
+            if not rc.enabled:
+                return True
+            st = t.state
+            dt = now_s - st.stamp_s
+            se, ce = math.sin(st.course_rad), math.cos(st.course_rad)
+            re = st.east_m + st.speed_mps * se * dt - (own.east_m + ve_own * (now_s - own.stamp_s))
+            rn = st.north_m + st.speed_mps * ce * dt - (own.north_m + vn_own * (now_s - own.stamp_s))
+            return worst_case_gap_m(re, rn, st.speed_mps, own_speed, rc.horizon_s) <= rc.reach_m
+
+        held = len(self)
+        ts = self.targets(now_s, keep=gate)
+        over = 0
+        if rc.enabled and len(ts) > rc.max_targets:
+            oe = own.east_m + ve_own * (now_s - own.stamp_s)
+            on = own.north_m + vn_own * (now_s - own.stamp_s)
+            sar = set(sar_ids)
+
+            def rank(t: TargetState):
+                e, n = t.position_at(now_s)
+                ve, vn = t.velocity_mps
+                re, rn = float(e) - oe, float(n) - on
+                return (t.track_id not in sar, closest_within_s(re, rn, ve - ve_own, vn - vn_own, rc.horizon_s),
+                        math.hypot(re, rn), t.track_id)
+            ranked = sorted(ts, key=rank)
+            keep_n = max(rc.max_targets, sum(1 for t in ts if t.track_id in sar))
+            over = len(ranked) - keep_n
+            ts = tuple(sorted(ranked[:keep_n], key=lambda t: t.track_id))
+        with self._lock:
+            self._reference = (own, now_s)
+            self._relevant_ids = frozenset(t.track_id for t in ts)
+            self.relevance_stats = {"relevant": len(ts), "held": held, "over_cap": over, "sar": sorted(sar_ids)[:50]}
+        return ts
+
+    def matters(self, track_id: str) -> bool:
+        """Whether an update of this track can change what the planner sees: it was relevant at
+        the last selection, or it could be now (judged against the own ship of that selection).
+        True before any selection."""
+        rc = self.config.relevance
+        with self._lock:
+            if self._reference is None or not rc.enabled or track_id in self._relevant_ids:
+                return True
+            own, then_s = self._reference
+            kind, _, ident = track_id.partition(":")
+            t = self._ais.get(int(ident)) if kind == "ais" and ident.isdigit() else self._radar.get(ident)
+            if t is None:
+                return False
+            if t.sar is not None:
+                return True
+            st = t.state
+            ve, vn = own.velocity_mps
+            re = st.east_m - (own.east_m + ve * (st.stamp_s - own.stamp_s))
+            rn = st.north_m - (own.north_m + vn * (st.stamp_s - own.stamp_s))
+            return worst_case_gap_m(re, rn, st.speed_mps, math.hypot(ve, vn), rc.horizon_s) <= rc.reach_m
+
     def encounters(self, own: OwnShipState, now_s: float) -> list[Encounter]:
-        """Range, TCPA and DCPA to every live target at ``now_s``, nearest DCPA first."""
-        ts = self.targets(now_s)
+        """Range, TCPA and DCPA to every relevant target at ``now_s`` (every live one with
+        relevance off), nearest DCPA first."""
+        ts = self.relevant_targets(own, now_s)
         if not ts:
             return []
         oe = own.east_m + own.velocity_mps[0] * (now_s - own.stamp_s)
@@ -344,6 +427,35 @@ class TrackStore:
 
     def _full(self) -> bool:
         return len(self._ais) + len(self._radar) >= self.config.max_tracks
+
+    def _evict(self) -> bool:
+        """Drop the least recently heard track that is not a search-and-rescue device to make
+        room; False if every held track is one.  O(tracks), and only at the cap."""
+        victim, oldest = None, math.inf
+        for t in (*self._ais.values(), *self._radar.values()):
+            if t.sar is None and t.heard_s < oldest:
+                victim, oldest = t, t.heard_s
+        if victim is None:
+            return False
+        self._remove(victim.key)
+        self.evicted += 1
+        self.structure_version += 1
+        return True
+
+    def _remove(self, key: str) -> None:
+        kind, _, ident = key.partition(":")
+        if kind == "ais":
+            mmsi = int(ident)
+            del self._ais[mmsi]
+            self._static.pop(mmsi, None)
+            rid = self._mmsi_to_radar.pop(mmsi, None)
+            if rid is not None:
+                self._radar_to_mmsi.pop(rid, None)
+        else:
+            del self._radar[ident]
+            mmsi = self._radar_to_mmsi.pop(ident, None)
+            if mmsi is not None:
+                self._mmsi_to_radar.pop(mmsi, None)
 
     def _merge_static(self, mmsi, length_m, beam_m, name):
         ln, bm, nm = self._static.get(mmsi, (None, None, None))

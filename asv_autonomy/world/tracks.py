@@ -75,3 +75,48 @@ def cpa(rel_east_m, rel_north_m, rel_ve_mps, rel_vn_mps):
     dx = rx + vx * tcpa
     dy = ry + vy * tcpa
     return tcpa, np.hypot(dx, dy)
+
+
+# --------------------------------------------------------------------------- relevance
+@dataclass(frozen=True)
+class RelevanceConfig:
+    """Which of the tracks the store holds the planner and the risk map get.
+
+    A target is relevant when it could come within ``reach_m`` of the own ship within
+    ``horizon_s`` whatever either of them does: range now minus (target speed + own speed)
+    times the horizon, at most ``reach_m``.  That bound is range and closing speed at its
+    worst, so no target that a constant-velocity CPA (or a turn) could bring close is left
+    out.  Of the relevant ones at most ``max_targets`` are passed on, search-and-rescue
+    devices (AIS-SART, MOB, EPIRB) first and always, then the smallest closest approach
+    within the horizon under constant velocity, then the nearest.  ``enabled = False`` passes
+    every live track (as before).
+    """
+
+    enabled: bool = True
+    horizon_s: float = 180.0
+    reach_m: float = 250.0
+    max_targets: int = 50
+
+    def __post_init__(self):
+        for name in ("horizon_s", "reach_m"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a number > 0, got {v!r}")
+        if isinstance(self.max_targets, bool) or not (isinstance(self.max_targets, int) and self.max_targets >= 1):
+            raise ValueError(f"max_targets: expected an integer >= 1, got {self.max_targets!r}")
+
+
+def worst_case_gap_m(rel_east_m: float, rel_north_m: float, target_speed_mps: float, own_speed_mps: float,
+                     horizon_s: float) -> float:
+    """How close a target can get to the own ship within the horizon, both going flat out at
+    each other at their present speeds (negative: they could meet).  Plain floats: it runs
+    for every held track at every snapshot."""
+    return math.hypot(rel_east_m, rel_north_m) - (target_speed_mps + own_speed_mps) * horizon_s
+
+
+def closest_within_s(rel_east_m: float, rel_north_m: float, rel_ve_mps: float, rel_vn_mps: float,
+                     horizon_s: float) -> float:
+    """Constant-velocity closest approach within [0, horizon_s] (m)."""
+    v2 = rel_ve_mps * rel_ve_mps + rel_vn_mps * rel_vn_mps
+    t = 0.0 if v2 <= 1e-12 else min(max(-(rel_east_m * rel_ve_mps + rel_north_m * rel_vn_mps) / v2, 0.0), horizon_s)
+    return math.hypot(rel_east_m + rel_ve_mps * t, rel_north_m + rel_vn_mps * t)

@@ -1,0 +1,1 @@
+"""Sensor feeds: NMEA 0183 framing, AIS and ARPA radar decoding, the feed bridge."""
