@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "monitor": ("asv_autonomy.monitor.app", "serve the live web monitor for one or more vessels"),
     "plot": ("asv_autonomy.experiments.plot", "render a plan / risk snapshot or a recorded run to PNG/SVG"),
     "bench": ("asv_autonomy.experiments.bench", "benchmarks: paper | planner | node | mission | safety | soak"),
+    "bridge": ("asv_autonomy.feeds.bridge", "sensor feeds onto the node's keys: nmea (AIS receivers, ARPA radar; UDP, TCP, serial, file)"),
     "service": ("asv_autonomy.service", "systemd entry points on a boat: node | router | bridge (deploy/README.md)"),
 }
 

@@ -83,6 +83,11 @@ def status(vessel_id: str) -> str:
     return f"{base(vessel_id)}/status"
 
 
+def feed_status(vessel_id: str, feed: str) -> str:
+    """Status of one feed bridge (``asv-autonomy bridge nmea --name FEED``)."""
+    return f"{base(vessel_id)}/feeds/{check_id(feed, 'feed')}/status"
+
+
 def alive(vessel_id: str, process: str) -> str:
     """Liveliness token of one process (``node``, ``sim``, ``traffic``, ``bridge``, ...)."""
     return f"{base(vessel_id)}/alive/{check_id(process, 'process')}"
@@ -97,12 +102,13 @@ TABLE: dict[str, tuple[str, str, str, str]] = {
     "ownship/state": ("asv/@v1/{vessel_id}/ownship/state", "telemetry bridge", "put", "asv.ownship_state/v1"),
     "tracks/ais": ("asv/@v1/{vessel_id}/tracks/ais/{mmsi}", "AIS receiver / traffic sim", "put", "asv.ais_track/v1"),
     "tracks/radar": ("asv/@v1/{vessel_id}/tracks/radar/{track_id}", "radar tracker / traffic sim", "put", "asv.radar_track/v1"),
-    "ais/nmea": ("asv/@v1/{vessel_id}/ais/nmea", "AIS receiver / traffic sim", "put", "text/plain: NMEA 0183 !AIVDM/!AIVDO lines"),
+    "ais/nmea": ("asv/@v1/{vessel_id}/ais/nmea", "feed bridge / AIS receiver / traffic sim", "put", "text/plain: NMEA 0183 !AIVDM/!AIVDO lines, NMEA 4.0 tag blocks allowed"),
     "goal/set": ("asv/@v1/{vessel_id}/goal/set", "operator / mission", "query or put", "asv.goal_request/v1"),
     "goal/reply": ("asv/@v1/{vessel_id}/goal/reply", "node", "put; also the query reply", "asv.goal_reply/v1"),
     "plan": ("asv/@v1/{vessel_id}/plan", "node", "put", "asv.plan/v1"),
     "plan/current": ("asv/@v1/{vessel_id}/plan/current", "node", "queryable", "asv.plan/v1"),
     "risk/map": ("asv/@v1/{vessel_id}/risk/map", "node", "put", "asv.risk_map/v1"),
     "status": ("asv/@v1/{vessel_id}/status", "node", "put", "asv.status/v1"),
+    "feeds/status": ("asv/@v1/{vessel_id}/feeds/{feed}/status", "feed bridge", "put", "asv.feed_status/v1"),
     "alive": ("asv/@v1/{vessel_id}/alive/{process}", "every process", "liveliness token", "-"),
 }

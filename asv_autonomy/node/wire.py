@@ -301,13 +301,37 @@ SPECS: dict[str, tuple[F, ...]] = {
                 lo=0.0),
               F("max_targets", "integer", "At most this many targets are passed on.", lo=0))),
     ),
+    "asv.feed_status/v1": _envelope("asv.feed_status/v1", ("none",), "the status") + (
+        F("feed", "string", "The bridge's name (the key's {feed} chunk).", pattern=_ID_PATTERN),
+        F("uptime_s", "number", "Seconds since the bridge started.", lo=0.0),
+        F("lines", "integer", "NMEA lines read from all sources: = ais_forwarded + radar_lines + rejected "
+          "+ ignored.", lo=0),
+        F("bytes", "integer", "Bytes read from all sources.", lo=0),
+        F("ais_forwarded", "integer", "!AIVDM/!AIVDO lines forwarded to the node's ais/nmea key (the node "
+          "judges them: its status 'nmea').", lo=0),
+        F("radar_lines", "integer", "Radar and own-ship reference lines used (TTM, TLL, OSD, RMC, GGA, GNS, "
+          "HDT, VTG).", lo=0),
+        F("radar_reports", "integer", "asv.radar_track/v1 messages published.", lo=0),
+        F("rejected", "map", "Lines rejected, per reason.", items=F("", "integer", "", lo=0)),
+        F("ignored", "map", "Lines not used, per reason.", items=F("", "integer", "", lo=0)),
+        F("sources", "array", "Each source and its link.", max_len=32, items=F("", "object", "", items=(
+            F("url", "string", "The source as configured (udp://, tcp://, serial://, file://).", max_len=256),
+            F("connected", "boolean", "Open and reading now."),
+            F("lines", "integer", "", lo=0),
+            F("bytes", "integer", "", lo=0),
+            F("reconnects", "integer", "Times the source was opened again after it failed or ended.", lo=0),
+            F("last_error", "string", "The newest error of this source, null if none.", nullable=True,
+              max_len=512),
+            F("last_error_age_s", "number", "Seconds since last_error, null if none.", nullable=True,
+              lo=0.0)))),
+    ),
 }
 
 NAMES = {
     "ownship_state": "asv.ownship_state/v1", "ais_track": "asv.ais_track/v1",
     "radar_track": "asv.radar_track/v1", "goal_request": "asv.goal_request/v1",
     "goal_reply": "asv.goal_reply/v1", "plan": "asv.plan/v1", "risk_map": "asv.risk_map/v1",
-    "status": "asv.status/v1",
+    "status": "asv.status/v1", "feed_status": "asv.feed_status/v1",
 }
 
 
@@ -683,11 +707,29 @@ class StatusMsg:
     schema: str = "asv.status/v1"
 
 
+@dataclass(frozen=True)
+class FeedStatusMsg:
+    vessel_id: str
+    stamp_utc_s: float
+    feed: str
+    uptime_s: float
+    lines: int
+    bytes: int
+    ais_forwarded: int
+    radar_lines: int
+    radar_reports: int
+    rejected: dict
+    ignored: dict
+    sources: list
+    frame: str = "none"
+    schema: str = "asv.feed_status/v1"
+
+
 TYPES: dict[str, type] = {
     "asv.ownship_state/v1": OwnShipStateMsg, "asv.ais_track/v1": AisTrackMsg,
     "asv.radar_track/v1": RadarTrackMsg, "asv.goal_request/v1": GoalRequestMsg,
     "asv.goal_reply/v1": GoalReplyMsg, "asv.plan/v1": PlanMsg, "asv.risk_map/v1": RiskMapMsg,
-    "asv.status/v1": StatusMsg,
+    "asv.status/v1": StatusMsg, "asv.feed_status/v1": FeedStatusMsg,
 }
 
 
@@ -761,6 +803,10 @@ def encode_status(msg: StatusMsg) -> bytes:
     return encode(msg)
 
 
+def encode_feed_status(msg: FeedStatusMsg) -> bytes:
+    return encode(msg)
+
+
 # --------------------------------------------------------------------------- decode
 def _load(schema: str, payload, limits: DecodeLimits) -> dict:
     obj = parse_json(payload, limits)
@@ -830,7 +876,12 @@ def decode_status(payload, *, limits: DecodeLimits = _OUT_LIMITS) -> StatusMsg:
     return StatusMsg(**_load("asv.status/v1", payload, limits))
 
 
+def decode_feed_status(payload, *, limits: DecodeLimits = _OUT_LIMITS) -> FeedStatusMsg:
+    return FeedStatusMsg(**_load("asv.feed_status/v1", payload, limits))
+
+
 DECODERS = {
+    "asv.feed_status/v1": decode_feed_status,
     "asv.ownship_state/v1": decode_ownship_state, "asv.ais_track/v1": decode_ais_track,
     "asv.radar_track/v1": decode_radar_track, "asv.goal_request/v1": decode_goal_request,
     "asv.goal_reply/v1": decode_goal_reply, "asv.plan/v1": decode_plan,
