@@ -3,6 +3,7 @@
     asv-autonomy service node   --config /etc/asv-autonomy/node.toml
     asv-autonomy service router --config /etc/asv-autonomy/zenoh-router.json5
     asv-autonomy service bridge --config /etc/asv-autonomy/zenoh-client-telemetry.json5 --mavlink udpout:127.0.0.1:14552 --signing-key FILE
+    asv-autonomy service nmea-bridge --config /etc/asv-autonomy/nmea-bridge.toml
 
 Both speak the sd_notify protocol themselves (no python-systemd dependency):
 READY=1 once up, STATUS=... lines, and WATCHDOG=1 every WatchdogSec/3 -- the node
@@ -279,14 +280,61 @@ def run_bridge(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- NMEA feed bridge
+def run_nmea_bridge(args) -> int:
+    """AIS receivers and ARPA radars onto Zenoh (asv_autonomy.feeds.bridge), from a bridge TOML;
+    the watchdog is fed while every source thread lives (a dead one is a bug: systemd restarts)."""
+    from asv_autonomy.feeds import bridge as br
+    try:
+        cfg = br.load_bridge_config(args.config)
+        if not cfg.sources:
+            raise br.SourceError(f"{args.config}: no [[source]]")
+    except br.SourceError as exc:
+        log.error("%s", exc)
+        return 2
+    problems = []
+    if cfg.zenoh_config:
+        import zenoh
+        try:
+            problems = tls_problems(zenoh_items(zenoh.Config.from_file(cfg.zenoh_config)))
+        except Exception as exc:
+            problems = [f"{cfg.zenoh_config}: {exc}"]
+    if problems:
+        for p in problems:
+            log.error("%s", p)
+        sd_notify("STATUS=refusing to start: " + problems[0][:200])
+        return 2
+    stop = stop_on_signals()
+    period = watchdog_period_s() or 1.0
+    last = [0.0]
+
+    def on_status(st):
+        import time
+        now = time.monotonic()
+        if now - last[0] >= period:
+            last[0] = now
+            errs = [s["last_error"] for s in st["sources"] if s["last_error"] and not s["connected"]]
+            sd_notify(f"WATCHDOG=1\nSTATUS=feed {st['feed']}: {st['lines']} lines, {st['ais_forwarded']} AIS, "
+                      f"{st['radar_reports']} radar" + (f"; {errs[0][:80]}" if errs else ""))
+    try:
+        br.run(cfg, stop, on_status=on_status, ready=lambda: sd_notify(f"READY=1\nSTATUS=feed {cfg.name} up"))
+    except Exception as exc:
+        log.error("nmea bridge failed: %s", exc)
+        return 1
+    finally:
+        sd_notify("STOPPING=1")
+    return 0
+
+
 def configure_parser(p: argparse.ArgumentParser) -> None:
     p.description = (__doc__.split("\n\n")[0] + "\n\n" + __doc__.split("\n\n")[1]
                      + "\n\nIt refuses (exit 2) configs that are unsafe on a boat: TLS named but its files "
                      "missing, MAVLink without a 0600 signing key, a router on a wildcard address.")
-    p.add_argument("what", choices=("node", "router", "bridge"),
+    p.add_argument("what", choices=("node", "router", "bridge", "nmea-bridge"),
                    help="node: the autonomy node; router: a Zenoh router (a Python session in router mode); "
-                        "bridge: autopilot MAVLink telemetry -> Zenoh own-ship state")
-    p.add_argument("--config", required=True, help="node TOML, or Zenoh JSON5 for router / bridge")
+                        "bridge: autopilot MAVLink telemetry -> Zenoh own-ship state; nmea-bridge: AIS "
+                        "receivers and ARPA radars -> Zenoh (asv-autonomy bridge nmea)")
+    p.add_argument("--config", required=True, help="node TOML, Zenoh JSON5 for router / bridge, bridge TOML for nmea-bridge")
     p.add_argument("--allow-unsigned", action="store_true", help="allow MAVLink without signing (bench only)")
     p.add_argument("--mavlink", default="udpout:127.0.0.1:14552", help="bridge: autopilot MAVLink url")
     p.add_argument("--signing-key", default=None, help="bridge: MAVLink 2 signing key file")
@@ -297,4 +345,5 @@ def main(args) -> int:
     # journald adds the time; keep lines short and greppable
     logging.basicConfig(level=os.environ.get("ASV_LOG_LEVEL", "INFO"), stream=sys.stderr,
                         format="%(levelname)s %(name)s: %(message)s", force=True)
-    return {"node": run_node, "router": run_router, "bridge": run_bridge}[args.what](args)
+    return {"node": run_node, "router": run_router, "bridge": run_bridge,
+            "nmea-bridge": run_nmea_bridge}[args.what](args)

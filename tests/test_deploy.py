@@ -20,7 +20,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy"
 PROVISION = DEPLOY / "bin" / "asv-provision-keys.sh"
-NODE_TOMLS = sorted((DEPLOY / "etc" / "asv-autonomy").glob("*.toml"))
+NODE_TOMLS = sorted(p for p in (DEPLOY / "etc" / "asv-autonomy").glob("*.toml") if p.name != "nmea-bridge.toml")
 JSON5S = sorted(DEPLOY.rglob("*.json5"))
 UNITS = sorted((DEPLOY / "systemd").glob("*.service"))
 
@@ -37,9 +37,9 @@ def test_deploy_tree_has_what_an_integrator_needs():
     names = {p.name for p in DEPLOY.rglob("*") if p.is_file()}
     for n in ("README.md", "asv-autonomy-node.service", "asv-zenoh-router.service", "asv-mavlink-router.service",
               "node.toml", "node-sitl.toml", "zenoh-router.json5", "asv-autonomy.env", "main-serial.conf",
-              "main-udp.conf", "asv-provision-keys.sh"):
+              "main-udp.conf", "asv-provision-keys.sh", "asv-nmea-bridge.service", "nmea-bridge.toml"):
         assert n in names, n
-    assert NODE_TOMLS and JSON5S and len(UNITS) == 4
+    assert NODE_TOMLS and JSON5S and len(UNITS) == 5
 
 
 # --------------------------------------------------------------------------- systemd
@@ -358,3 +358,24 @@ def test_router_refuses_wildcard_listen_address():
     assert any("wildcard" in p for p in asv_service.router_config_problems(ipv6))
     assert asv_service.router_config_problems({"mode": "router", "listen/endpoints": ["tcp/127.0.0.1:7447"]}) == []
     assert asv_service.router_config_problems({"mode": "peer"}) == ['mode must be "router"']
+
+
+def test_nmea_bridge_unit_and_config():
+    from asv_autonomy.feeds.bridge import load_bridge_config, parse_source
+    u = _unit(DEPLOY / "systemd" / "asv-nmea-bridge.service")
+    s = u["Service"]
+    assert s["Type"] == "notify" and "asv-autonomy service nmea-bridge" in s["ExecStart"] and int(s["WatchdogSec"]) > 0
+    assert "dialout" in s["SupplementaryGroups"] and "asv-zenoh-router.service" in u["Unit"]["Requires"]
+    cfg = load_bridge_config(DEPLOY / "etc/asv-autonomy/nmea-bridge.toml")
+    assert cfg.sources and all(parse_source(x).kind == "serial" for x in cfg.sources)
+    assert cfg.zenoh_config == "/etc/asv-autonomy/zenoh-client-sensors.json5"
+    env = dict(ln.split("=", 1) for ln in (DEPLOY / "etc/asv-autonomy/asv-autonomy.env").read_text().splitlines()
+               if ln and not ln.startswith("#"))
+    assert env["ASV_NMEA_BRIDGE_CONFIG"] == "/etc/asv-autonomy/nmea-bridge.toml"
+
+
+def test_nmea_bridge_service_refuses_a_config_without_sources(tmp_path):
+    p = tmp_path / "b.toml"
+    p.write_text("[bridge]\nvessel_id = 'asv1'\n")
+    r = _run_service("nmea-bridge", "--config", str(p))
+    assert r.returncode == 2 and "no [[source]]" in r.stderr

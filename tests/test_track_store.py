@@ -199,3 +199,84 @@ def test_the_planner_keeps_the_berth_from_a_manoeuvring_target():
     t = TargetState("x", 0.0, 0.0, 2.0, 0.0, 0.0, length_m=8.0, beam_m=3.0)
     plain, turned = traffic_arrays([t, replace(t, berth_extra_m=3.0)], 5.0)[:, 5]
     assert turned == pytest.approx(plain + 3.0)
+
+
+# --------------------------------------------------------------------------- relevance and bounds
+import numpy as np  # noqa: E402
+from asv_autonomy.world.chart import Bounds  # noqa: E402
+
+from asv_autonomy.world.tracks import RelevanceConfig, worst_case_gap_m  # noqa: E402
+
+
+def _store(**rel):
+    return TrackStore(TrackStoreConfig(relevance=RelevanceConfig(**rel), filter=False))
+
+
+def test_relevance_keeps_what_can_come_close_and_drops_the_rest():
+    s = _store(horizon_s=100.0, reach_m=200.0)
+    own = OwnShipState(0.0, 0.0, 0.0, 2.0, 0.0, 0.0)          # 2 m/s north
+    s.update_ais(244000001, 500.0, 0.0, 0.0, 0.0, 0.0)        # moored 500 m east: 500 - 2*100 = 300 > 200
+    s.update_ais(244000002, 350.0, 0.0, 0.0, 0.0, 0.0)        # moored 350 m east: 150 <= 200
+    s.update_ais(244000003, 3000.0, 0.0, 10.0, math.pi * 1.5, 0.0)   # 3 km, 10 m/s westward: 3000 - 1200 = 1800
+    s.update_ais(244000004, 0.0, 2000.0, 20.0, math.pi, 0.0)         # 2 km ahead, 20 m/s at us: -200
+    s.update_ais(970000001, 50_000.0, 0.0, 0.0, 0.0, 0.0, sar="ais_sart")   # a SART, far: always
+    ids = {t.track_id for t in s.relevant_targets(own, 0.0)}
+    assert ids == {"ais:244000002", "ais:244000004", "ais:970000001"}
+    assert s.relevance_stats["relevant"] == 3 and s.relevance_stats["held"] == 5
+    assert s.relevance_stats["sar"] == ["ais:970000001"]
+    # the planning area: the moored vessel at 350 m is 300 m from a 50 m box round the own ship
+    area = Bounds(-50.0, 50.0, -50.0, 50.0)
+    ids = {t.track_id for t in s.relevant_targets(own, 0.0, area)}
+    assert ids == {"ais:244000004", "ais:970000001"}
+    assert not s.matters("ais:244000001") and s.matters("ais:244000004") and s.matters("ais:970000001")
+    assert {t.track_id for t in _store(enabled=False).targets()} == set()
+
+
+def test_relevance_gate_never_drops_a_target_on_a_close_cpa():
+    """Property: any target whose constant-velocity track comes within reach_m of the own ship's
+    within the horizon passes the gate (the gate is a worst case of range and closing speed)."""
+    rng = np.random.default_rng(0)
+    rc = RelevanceConfig(horizon_s=120.0, reach_m=150.0, max_targets=10_000)
+    s = TrackStore(TrackStoreConfig(relevance=rc, filter=False, max_tracks=10_000))
+    own = OwnShipState(0.0, 0.0, 0.3, 3.0, 0.3, 0.0)
+    close = set()
+    for i in range(2000):
+        e, n = rng.uniform(-4000, 4000, 2)
+        v, c = rng.uniform(0, 15), rng.uniform(0, 2 * math.pi)
+        mmsi = 244000000 + i
+        s.update_ais(mmsi, e, n, v, c, 0.0)
+        t = np.linspace(0, rc.horizon_s, 241)
+        d = np.hypot(e + v * np.sin(c) * t - own.velocity_mps[0] * t, n + v * np.cos(c) * t - own.velocity_mps[1] * t)
+        if d.min() <= rc.reach_m:
+            close.add(f"ais:{mmsi}")
+    got = {t.track_id for t in s.relevant_targets(own, 0.0)}
+    assert close and close <= got
+    assert len(got) < 2000 / 2                                          # and it does drop the far ones
+
+
+def test_relevance_cap_ranks_sar_first_then_closest_approach():
+    s = _store(horizon_s=100.0, reach_m=500.0, max_targets=3)
+    own = OwnShipState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for i, d in enumerate((100.0, 200.0, 300.0, 400.0)):
+        s.update_ais(244000010 + i, d, 0.0, 0.0, 0.0, 0.0)
+    s.update_ais(972000001, 450.0, 0.0, 0.0, 0.0, 0.0, sar="mob")
+    ids = [t.track_id for t in s.relevant_targets(own, 0.0)]
+    assert set(ids) == {"ais:972000001", "ais:244000010", "ais:244000011"}
+    assert s.relevance_stats["over_cap"] == 2
+
+
+def test_eviction_drops_the_least_recently_heard_but_never_a_sar_device():
+    s = TrackStore(TrackStoreConfig(max_tracks=3, filter=False))
+    s.update_ais(974000001, 0, 0, 0, 0, 0.0, sar="epirb")
+    s.update_ais(244000001, 0, 0, 0, 0, 1.0)
+    s.update_ais(244000002, 0, 0, 0, 0, 2.0)
+    s.update_ais(244000001, 0, 0, 0, 0, 3.0)               # heard again: now 244000002 is the oldest
+    assert s.update_ais(244000003, 0, 0, 0, 0, 4.0) == "new"
+    assert {t.mmsi for t in s.targets()} == {974000001, 244000001, 244000003} and s.evicted == 1
+    full = TrackStore(TrackStoreConfig(max_tracks=1, filter=False))
+    full.update_ais(970000001, 0, 0, 0, 0, 0.0, sar="ais_sart")
+    assert full.update_ais(244000001, 0, 0, 0, 0, 1.0) == "full" and len(full) == 1
+
+
+def test_worst_case_gap():
+    assert worst_case_gap_m(300.0, 400.0, 1.0, 2.0, 100.0) == pytest.approx(200.0)

@@ -56,6 +56,22 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="harbour")
     parser.add_argument("--out", default=None, help="write results JSON here")
     parser.add_argument("--seed", type=int, default=1)
+    g = parser.add_argument_group("real AIS traffic (--nmea FILE)", description=(
+        "Replay NMEA lines (e.g. public captures moved around the own ship: python -m "
+        "asv_autonomy.experiments.nmea_replay) on the node's raw ais/nmea key, the way a feed bridge "
+        "does (batches, congestion control BLOCK): an ingest burst, then a cruise along the served "
+        "plans with the traffic replayed at a steady rate. Reports planning time, plans discarded "
+        "for age, ingest rate and loss (every line sent against the node's line count) and the "
+        "node's CPU while cruising."))
+    g.add_argument("--nmea", default=None, metavar="FILE", help="NMEA replay file: run the traffic bench instead")
+    g.add_argument("--nmea-rate", type=float, default=6000.0, help="lines/s in the ingest burst")
+    g.add_argument("--nmea-passes", type=int, default=3, help="times the file is sent in the ingest burst")
+    g.add_argument("--nmea-batch", type=int, default=50, help="lines per Zenoh sample")
+    g.add_argument("--cruise-rate", type=float, default=500.0, help="lines/s while cruising")
+    g.add_argument("--cruise-seconds", type=float, default=40.0, help="length of the cruise")
+    g.add_argument("--no-relevance", action="store_true", help="pass every track to the planner (the old way)")
+    g.add_argument("--set-ingest", action="append", default=[], metavar="KEY=VALUE",
+                   help="an [ingest] setting of the node, e.g. relevance_max_targets=30 (repeatable)")
 
 
 # --------------------------------------------------------------------------- flood worker (separate process)
@@ -115,7 +131,7 @@ class _Monitor:
 
 
 def _write_config(path: Path, port: int, scenario: str, time_budget_s: float, refine_iterations: int,
-                  executor: str = "thread") -> None:
+                  executor: str = "thread", ingest_extra: str = "") -> None:
     path.write_text(f"""
 [node]
 vessel_id = "{VID}"
@@ -125,6 +141,7 @@ listen = ["tcp/127.0.0.1:{port}"]
 lease_ms = 2000
 [ingest]
 radar_timeout_s = 30.0
+{ingest_extra}
 [replan]
 period_s = 1.0
 check_period_s = 0.1
@@ -318,6 +335,8 @@ def run_bench(args) -> dict:
 
 
 def main(args) -> int:
+    if args.nmea:
+        return nmea_main(args)
     res = run_bench(args)
     text = json.dumps(res, indent=2, default=float)
     if args.out:
@@ -332,6 +351,224 @@ def main(args) -> int:
         f"loss {100 * thr['loss_fraction']:.1f} %, drain {thr['drain_s']:.2f} s, "
         f"replan latency during the flood: median {thr['flood_latency_median_ms']:.0f} ms, "
         f"p95 {thr['flood_latency_p95_ms']:.0f} ms over {thr['flood_events']} events\n")
+    return 0
+
+
+# --------------------------------------------------------------------------- real AIS traffic
+def _proc_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process (Linux /proc)."""
+    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class _NmeaPublisher:
+    """The replay's lines onto the raw key in batches at a rate (a bridge's behaviour)."""
+
+    def __init__(self, session, lines: list[bytes], batch: int):
+        import zenoh
+        self.pub = session.declare_publisher(keys.ais_nmea(VID), encoding=zenoh.Encoding("text/plain"),
+                                             congestion_control=zenoh.CongestionControl.BLOCK)
+        self.lines = lines
+        self.batch = max(1, batch)
+        self.sent = 0
+
+    def send(self, rate_hz: float, passes: float, stop: threading.Event | None = None) -> tuple[int, float]:
+        """Send ``passes`` times the file at ``rate_hz`` lines/s; (lines sent, seconds)."""
+        total = int(len(self.lines) * passes)
+        t0 = time.monotonic()
+        i = 0
+        while i < total and not (stop is not None and stop.is_set()):
+            due = t0 + i / rate_hz
+            wait = due - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            k = min(self.batch, total - i)
+            chunk = [self.lines[(i + j) % len(self.lines)] for j in range(k)]
+            self.pub.put(b"\n".join(chunk))
+            i += k
+        self.sent += i
+        return i, time.monotonic() - t0
+
+
+def _plan_position(plan: dict, now_utc: float):
+    """(lat, lon, heading_deg, speed_mps) on a plan's trajectory at a time (its end after it)."""
+    tr = plan["trajectory"]
+    t = tr["t_utc_s"]
+    if not t:
+        return None
+    j = int(np.searchsorted(t, now_utc))
+    if j <= 0:
+        j = 1 if len(t) > 1 else 0
+    if j >= len(t):
+        return tr["lat_deg"][-1], tr["lon_deg"][-1], tr["heading_deg"][-1], 0.0
+    f = (now_utc - t[j - 1]) / max(1e-9, t[j] - t[j - 1])
+    lat = tr["lat_deg"][j - 1] + f * (tr["lat_deg"][j] - tr["lat_deg"][j - 1])
+    lon = tr["lon_deg"][j - 1] + f * (tr["lon_deg"][j] - tr["lon_deg"][j - 1])
+    return lat, lon, tr["heading_deg"][j], tr["speed_mps"][j]
+
+
+def run_nmea_bench(args) -> dict:
+    from ..scenario import load_scenario
+    from .nmea_replay import vessels_within
+    sc = load_scenario(args.scenario)
+    # the lines a receiver sends (blank ones would vanish at the end of a batch, as at a bridge)
+    lines = [ln for ln in Path(args.nmea).read_bytes().splitlines() if ln.strip()]
+    if not lines:
+        raise RuntimeError(f"{args.nmea}: no lines")
+    own_lat, own_lon = sc.datum.to_wgs84(sc.start.east_m, sc.start.north_m)
+    port = free_port()
+    tmp = Path(tempfile.mkdtemp(prefix="bench_node_nmea_"))
+    cfg = tmp / "node.toml"
+    extra = ["relevance = false"] if args.no_relevance else []
+    extra += [kv.strip() for kv in args.set_ingest]
+    _write_config(cfg, port, args.scenario, args.time_budget, args.refine_iterations, args.executor,
+                  ingest_extra="\n".join(extra))
+    node = subprocess.Popen([sys.executable, "-m", "asv_autonomy", "-v", "run", "--config", str(cfg)],
+                            stdout=subprocess.DEVNULL, stderr=open(tmp / "node.log", "w"), env=dict(os.environ))
+    stop = threading.Event()
+    follow = threading.Event()
+    result: dict = {"file": str(args.nmea), "lines_in_file": len(lines), "scenario": args.scenario,
+                    "time_budget_s": args.time_budget, "executor": args.executor,
+                    "relevance": not args.no_relevance, "ingest_settings": extra,
+                    **vessels_within(lines, own_lat, own_lon)}
+    ok_run = False
+    try:
+        with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"],
+                                          extra={"connect/timeout_ms": 30000})) as s:
+            mon = _Monitor(s)
+            own_pub = s.declare_publisher(keys.ownship_state(VID))
+            nmea = _NmeaPublisher(s, lines, args.nmea_batch)
+
+            def feed_own():
+                while not stop.is_set():
+                    now = time.time()
+                    st = (own_lat, own_lon, math.degrees(sc.start.heading_rad) % 360, 0.0)
+                    if follow.is_set():
+                        with mon.lock:
+                            plan = mon.plans[-1][1] if mon.plans else None
+                        p = _plan_position(plan, now) if plan else None
+                        if p is not None:
+                            st = p
+                    own_pub.put(wire.encode_ownship_state(wire.OwnShipStateMsg(
+                        VID, now, float(st[0]), float(st[1]), float(st[2]) % 360.0, max(0.0, float(st[3])))))
+                    stop.wait(0.1)
+            feeder = threading.Thread(target=feed_own, daemon=True)
+            feeder.start()
+
+            def status():
+                with mon.lock:
+                    return dict(mon.status or {}), mon.status_t
+
+            # ---- warm-up: the traffic once at a receiver's pace, and the first plan
+            with mon.cond:
+                mon.cond.wait_for(lambda: mon.status is not None, timeout=90)
+            nmea.send(1000.0, 1.0)
+            with mon.cond:
+                if not mon.cond.wait_for(lambda: mon.plans, timeout=90):
+                    raise RuntimeError(f"no first plan from the node; see {tmp / 'node.log'}")
+
+            def nmea_lines():
+                return (status()[0].get("nmea") or {}).get("lines", 0)
+
+            def settle(timeout_s=10.0):
+                """Wait until the node's line count stops moving; (count, when it last moved)."""
+                last, last_change = nmea_lines(), time.time()
+                t_end = time.time() + timeout_s
+                while time.time() < t_end:
+                    time.sleep(0.05)
+                    c = nmea_lines()
+                    if c != last:
+                        last, last_change = c, time.time()
+                    elif time.time() - last_change > 1.0:
+                        break
+                return last, last_change
+            c0, _ = settle()
+            base_sent = nmea.sent
+            # ---- ingest burst
+            sent, secs = nmea.send(args.nmea_rate, args.nmea_passes)
+            t_end = time.time()
+            c1, last_change = settle()
+            got = c1 - c0
+            st = status()[0]
+            result["ingest"] = {
+                "lines_sent": sent, "seconds": round(secs, 3), "offered_lines_per_s": round(sent / secs, 1),
+                "lines_counted": got, "ingested_lines_per_s": round(got / secs, 1),
+                "loss_fraction": max(0.0, 1.0 - got / max(1, sent)), "drain_s": round(max(0.0, last_change - t_end), 3),
+                "all_lines_sent_so_far": nmea.sent, "node_lines_total": c1, "node_lines_before_bench": c0 - base_sent}
+            result["nmea_status_after_ingest"] = st.get("nmea")
+            # ---- cruise along the served plans, the traffic replayed at a steady rate
+            follow.set()
+            with mon.lock:
+                n_plans0 = len(mon.plans)
+            planner0 = status()[0].get("planner", {})
+            cpu0, wall0 = _proc_cpu_s(node.pid), time.monotonic()
+            cruise_stop = threading.Event()
+            t_cr = threading.Thread(target=lambda: nmea.send(args.cruise_rate, 1e9, cruise_stop), daemon=True)
+            t_cr.start()
+            traffic = []
+            t_stop = time.monotonic() + args.cruise_seconds
+            while time.monotonic() < t_stop:
+                time.sleep(1.0)
+                tr = status()[0].get("traffic")
+                if tr:
+                    traffic.append(tr)
+            cpu1, wall1 = _proc_cpu_s(node.pid), time.monotonic()
+            cruise_stop.set()
+            t_cr.join(5)
+            with mon.lock:
+                plans = [p for _, p in mon.plans[n_plans0:]]
+            st = status()[0]
+            pl = st.get("planner", {})
+            times = [p["planning_time_s"] for p in plans]
+            result["cruise"] = {
+                "seconds": round(wall1 - wall0, 2), "plans": len(plans),
+                "planning_median_ms": 1e3 * _pct(times, 50), "planning_p95_ms": 1e3 * _pct(times, 95),
+                "planning_max_ms": 1e3 * max(times) if times else float("nan"),
+                "runs": pl.get("runs", 0) - planner0.get("runs", 0),
+                "discarded": pl.get("discarded", 0) - planner0.get("discarded", 0),
+                "node_cpu_s": round(cpu1 - cpu0, 2), "node_cpu_fraction_of_one_core": round((cpu1 - cpu0) / (wall1 - wall0), 3),
+                "traffic_held_median": float(np.median([t["held"] for t in traffic])) if traffic else None,
+                "traffic_relevant_median": float(np.median([t["relevant"] for t in traffic])) if traffic else None,
+                "traffic_relevant_max": max(t["relevant"] for t in traffic) if traffic else None,
+                "over_cap_max": max(t["over_cap"] for t in traffic) if traffic else None,
+                "state": st.get("state"), "last_discard": pl.get("last_discard")}
+            result["nmea_status_end"] = st.get("nmea")
+            result["traffic_end"] = st.get("traffic")
+            stop.set()
+            feeder.join(2)
+        ok_run = True
+    finally:
+        stop.set()
+        stop_process(node)
+        log_text = (tmp / "node.log").read_text(errors="replace") if (tmp / "node.log").exists() else ""
+        result["discarded_for_age_whole_run"] = sum(1 for ln in log_text.splitlines()
+                                                    if "discarding plan" in ln and " s old" in ln)
+        result["discard_lines"] = [ln[:200] for ln in log_text.splitlines() if "discarding plan" in ln][:20]
+        if ok_run:
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            result["node_log"] = str(tmp / "node.log")
+    return result
+
+
+def nmea_main(args) -> int:
+    res = run_nmea_bench(args)
+    text = json.dumps(res, indent=2, default=float)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    ing, cr = res["ingest"], res["cruise"]
+    sys.stdout.write(
+        f"traffic: {res['lines_in_file']} lines; vessels within 1 km {res['within_1000_m']}, 5 km "
+        f"{res['within_5000_m']}, 10 km {res['within_10000_m']}; held {cr['traffic_held_median']}, "
+        f"to the planner {cr['traffic_relevant_median']} (max {cr['traffic_relevant_max']})\n"
+        f"ingest: {ing['lines_sent']} lines at {ing['offered_lines_per_s']:.0f} lines/s offered, "
+        f"{ing['ingested_lines_per_s']:.0f} lines/s counted, loss {100 * ing['loss_fraction']:.2f} %, "
+        f"drain {ing['drain_s']:.2f} s\n"
+        f"cruise {cr['seconds']:.0f} s: {cr['plans']} plans, planning median {cr['planning_median_ms']:.0f} ms, "
+        f"p95 {cr['planning_p95_ms']:.0f} ms, max {cr['planning_max_ms']:.0f} ms; discarded {cr['discarded']} "
+        f"(for age, whole run: {res['discarded_for_age_whole_run']}); node CPU {cr['node_cpu_s']:.1f} s "
+        f"({100 * cr['node_cpu_fraction_of_one_core']:.0f} % of one core)\n")
     return 0
 
 

@@ -646,7 +646,7 @@ class Node:
         enc = None
         if own is not None:
             enc = [{"track_id": e.track_id, "range_m": round(e.range_m, 2), "tcpa_s": round(e.tcpa_s, 2),
-                    "dcpa_m": round(e.dcpa_m, 2)} for e in self.store.encounters(own, now)[:10]]
+                    "dcpa_m": round(e.dcpa_m, 2)} for e in self.store.encounters(own, now, self.scenario.chart.bounds)[:10]]
         return wire.StatusMsg(
             self.vid, now_utc if now_utc is not None else time.time(), state_override or rp.state, bool(rp.alarm),
             str(rp.reason)[:500], time.monotonic() - self._started_mono,

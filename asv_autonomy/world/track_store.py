@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 
 from .snapshot import OwnShipState
 from .track_filter import CvFilter, SensorNoise
-from .tracks import RelevanceConfig, TargetState, closest_within_s, cpa, worst_case_gap_m
+from .tracks import RelevanceConfig, TargetState, closest_within_s, cpa, distance_to_box_m, worst_case_gap_m
 
 
 @dataclass(frozen=True)
@@ -166,7 +166,7 @@ class TrackStore:
         self.evicted = 0                # tracks dropped for a new one at max_tracks
         # the last relevance selection (own ship, time, ids, counts), for the status and for
         # matters(): an update of a track nobody plans with need not wake the replanner
-        self._reference: tuple[OwnShipState, float] | None = None
+        self._reference: tuple | None = None      # (own ship, time, planning area box or None)
         self._relevant_ids: frozenset[str] = frozenset()
         self.relevance_stats: dict = {"relevant": 0, "held": 0, "over_cap": 0, "sar": []}
 
@@ -303,12 +303,16 @@ class TrackStore:
         out.sort(key=lambda s: s.track_id)
         return tuple(out)
 
-    def relevant_targets(self, own: OwnShipState, now_s: float) -> tuple[TargetState, ...]:
+    def relevant_targets(self, own: OwnShipState, now_s: float, area=None) -> tuple[TargetState, ...]:
         """The targets that can matter to the own ship within the planning horizon
         (:class:`~.tracks.RelevanceConfig`), sorted by id; every live one with relevance off.
+        ``area``: the planning area (an object with east_min_m, east_max_m, north_min_m,
+        north_max_m: the chart's bounds), which a relevant target must also be able to reach.
         Search-and-rescue devices are always in.  Remembers the selection for :meth:`matters`
         and :attr:`relevance_stats`."""
         rc = self.config.relevance
+        box = None if area is None else (float(area.east_min_m), float(area.east_max_m), float(area.north_min_m),
+                                          float(area.north_max_m))
         ve_own, vn_own = own.velocity_mps
         own_speed = math.hypot(ve_own, vn_own)
         sar_ids = []
@@ -322,9 +326,12 @@ class TrackStore:
             st = t.state
             dt = now_s - st.stamp_s
             se, ce = math.sin(st.course_rad), math.cos(st.course_rad)
-            re = st.east_m + st.speed_mps * se * dt - (own.east_m + ve_own * (now_s - own.stamp_s))
-            rn = st.north_m + st.speed_mps * ce * dt - (own.north_m + vn_own * (now_s - own.stamp_s))
-            return worst_case_gap_m(re, rn, st.speed_mps, own_speed, rc.horizon_s) <= rc.reach_m
+            te, tn = st.east_m + st.speed_mps * se * dt, st.north_m + st.speed_mps * ce * dt
+            re = te - (own.east_m + ve_own * (now_s - own.stamp_s))
+            rn = tn - (own.north_m + vn_own * (now_s - own.stamp_s))
+            if worst_case_gap_m(re, rn, st.speed_mps, own_speed, rc.horizon_s) > rc.reach_m:
+                return False
+            return box is None or distance_to_box_m(te, tn, *box) - st.speed_mps * rc.horizon_s <= rc.reach_m
 
         held = len(self)
         ts = self.targets(now_s, keep=gate)
@@ -345,7 +352,7 @@ class TrackStore:
             over = len(ranked) - keep_n
             ts = tuple(sorted(ranked[:keep_n], key=lambda t: t.track_id))
         with self._lock:
-            self._reference = (own, now_s)
+            self._reference = (own, now_s, box)
             self._relevant_ids = frozenset(t.track_id for t in ts)
             self.relevance_stats = {"relevant": len(ts), "held": held, "over_cap": over, "sar": sorted(sar_ids)[:50]}
         return ts
@@ -358,7 +365,7 @@ class TrackStore:
         with self._lock:
             if self._reference is None or not rc.enabled or track_id in self._relevant_ids:
                 return True
-            own, then_s = self._reference
+            own, then_s, box = self._reference
             kind, _, ident = track_id.partition(":")
             t = self._ais.get(int(ident)) if kind == "ais" and ident.isdigit() else self._radar.get(ident)
             if t is None:
@@ -369,12 +376,14 @@ class TrackStore:
             ve, vn = own.velocity_mps
             re = st.east_m - (own.east_m + ve * (st.stamp_s - own.stamp_s))
             rn = st.north_m - (own.north_m + vn * (st.stamp_s - own.stamp_s))
-            return worst_case_gap_m(re, rn, st.speed_mps, math.hypot(ve, vn), rc.horizon_s) <= rc.reach_m
+            if worst_case_gap_m(re, rn, st.speed_mps, math.hypot(ve, vn), rc.horizon_s) > rc.reach_m:
+                return False
+            return box is None or distance_to_box_m(st.east_m, st.north_m, *box) - st.speed_mps * rc.horizon_s <= rc.reach_m
 
-    def encounters(self, own: OwnShipState, now_s: float) -> list[Encounter]:
+    def encounters(self, own: OwnShipState, now_s: float, area=None) -> list[Encounter]:
         """Range, TCPA and DCPA to every relevant target at ``now_s`` (every live one with
         relevance off), nearest DCPA first."""
-        ts = self.relevant_targets(own, now_s)
+        ts = self.relevant_targets(own, now_s, area)
         if not ts:
             return []
         oe = own.east_m + own.velocity_mps[0] * (now_s - own.stamp_s)

@@ -83,10 +83,12 @@ class RelevanceConfig:
     """Which of the tracks the store holds the planner and the risk map get.
 
     A target is relevant when it could come within ``reach_m`` of the own ship within
-    ``horizon_s`` whatever either of them does: range now minus (target speed + own speed)
-    times the horizon, at most ``reach_m``.  That bound is range and closing speed at its
-    worst, so no target that a constant-velocity CPA (or a turn) could bring close is left
-    out.  Of the relevant ones at most ``max_targets`` are passed on, search-and-rescue
+    ``horizon_s`` whatever either of them does (range now minus (target speed + own speed)
+    times the horizon, at most ``reach_m``) and, when the planning area is given (the chart's
+    bounds: the planner never leaves them), it could come within ``reach_m`` of that area
+    (distance to it minus its speed times the horizon).  Both bounds take range and closing
+    speed at their worst, so no target that a constant-velocity CPA (or a turn) could bring
+    close is left out.  Of the relevant ones at most ``max_targets`` are passed on, search-and-rescue
     devices (AIS-SART, MOB, EPIRB) first and always, then the smallest closest approach
     within the horizon under constant velocity, then the nearest.  ``enabled = False`` passes
     every live track (as before).
@@ -112,6 +114,14 @@ def worst_case_gap_m(rel_east_m: float, rel_north_m: float, target_speed_mps: fl
     each other at their present speeds (negative: they could meet).  Plain floats: it runs
     for every held track at every snapshot."""
     return math.hypot(rel_east_m, rel_north_m) - (target_speed_mps + own_speed_mps) * horizon_s
+
+
+def distance_to_box_m(east_m: float, north_m: float, east_min_m: float, east_max_m: float, north_min_m: float,
+                      north_max_m: float) -> float:
+    """Distance from a point to an axis-aligned box (0 inside)."""
+    de = max(east_min_m - east_m, 0.0, east_m - east_max_m)
+    dn = max(north_min_m - north_m, 0.0, north_m - north_max_m)
+    return math.hypot(de, dn)
 
 
 def closest_within_s(rel_east_m: float, rel_north_m: float, rel_ve_mps: float, rel_vn_mps: float,
