@@ -32,6 +32,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -531,7 +532,13 @@ def run_nmea_bench(args) -> dict:
                 "traffic_relevant_median": float(np.median([t["relevant"] for t in traffic])) if traffic else None,
                 "traffic_relevant_max": max(t["relevant"] for t in traffic) if traffic else None,
                 "over_cap_max": max(t["over_cap"] for t in traffic) if traffic else None,
-                "state": st.get("state"), "last_discard": pl.get("last_discard")}
+                "state": st.get("state"), "last_discard": pl.get("last_discard"),
+                "triggers": dict(Counter(p["trigger"] for p in plans)),
+                "slowed_plans": sum(1 for p in plans if p.get("speed_fraction", 1.0) < 1.0),
+                "fallbacks": dict(Counter(f for p in plans for f in p.get("fallbacks", ()))),
+                "min_distance_target_m_median": float(np.median([p["min_distance_target_m"] for p in plans
+                                                                if p.get("min_distance_target_m") is not None]))
+                if any(p.get("min_distance_target_m") is not None for p in plans) else None}
             result["nmea_status_end"] = st.get("nmea")
             result["traffic_end"] = st.get("traffic")
             stop.set()
