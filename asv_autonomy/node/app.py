@@ -538,7 +538,11 @@ class Node:
         speed = u.speed_mps if u.speed_mps is not None and course is not None else 0.0   # no direction: hold it
         course_grid = self.datum.true_to_grid_rad(u.lat_deg, u.lon_deg, math.radians(course or 0.0))
         e, n = self._to_enu(u.lat_deg, u.lon_deg)
-        return self.store.update_ais(u.mmsi, e, n, speed, course_grid, stamp, sar=u.sar)
+        event = self.store.update_ais(u.mmsi, e, n, speed, course_grid, stamp, sar=u.sar)
+        if u.sar is not None and event == "new":
+            log.warning("search-and-rescue device heard: %s MMSI %09d at %.5f, %.5f", u.sar, u.mmsi, u.lat_deg,
+                        u.lon_deg)
+        return event
 
     def nmea_status(self) -> dict:
         with self._nmea_lock:
@@ -646,7 +650,8 @@ class Node:
         enc = None
         if own is not None:
             enc = [{"track_id": e.track_id, "range_m": round(e.range_m, 2), "tcpa_s": round(e.tcpa_s, 2),
-                    "dcpa_m": round(e.dcpa_m, 2)} for e in self.store.encounters(own, now, self.scenario.chart.bounds)[:10]]
+                    "dcpa_m": round(e.dcpa_m, 2)} for e in self.store.encounters(own, now, self.scenario.chart.bounds,
+                                                                   self.scenario.limits.max_speed_mps)[:10]]
         return wire.StatusMsg(
             self.vid, now_utc if now_utc is not None else time.time(), state_override or rp.state, bool(rp.alarm),
             str(rp.reason)[:500], time.monotonic() - self._started_mono,

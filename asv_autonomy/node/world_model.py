@@ -153,5 +153,6 @@ class WorldModel:
         # the planner and the risk map get the targets that can matter within the planning
         # horizon, not every vessel the receiver hears (TrackStore.relevant_targets)
         snap = WorldSnapshot(now_s, self.datum, self.chart, self.limits, own_now, Goal(e, n, route.radius_m),
-                             self.store.relevant_targets(own_now, now_s, self.chart.bounds))
+                             self.store.relevant_targets(own_now, now_s, self.chart.bounds,
+                                                         self.limits.max_speed_mps))
         return snap, gv, route

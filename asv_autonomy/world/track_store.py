@@ -166,7 +166,7 @@ class TrackStore:
         self.evicted = 0                # tracks dropped for a new one at max_tracks
         # the last relevance selection (own ship, time, ids, counts), for the status and for
         # matters(): an update of a track nobody plans with need not wake the replanner
-        self._reference: tuple | None = None      # (own ship, time, planning area box or None)
+        self._reference: tuple | None = None      # (own ship, time, planning area box or None, own speed)
         self._relevant_ids: frozenset[str] = frozenset()
         self.relevance_stats: dict = {"relevant": 0, "held": 0, "over_cap": 0, "sar": []}
 
@@ -303,18 +303,21 @@ class TrackStore:
         out.sort(key=lambda s: s.track_id)
         return tuple(out)
 
-    def relevant_targets(self, own: OwnShipState, now_s: float, area=None) -> tuple[TargetState, ...]:
+    def relevant_targets(self, own: OwnShipState, now_s: float, area=None,
+                         own_max_speed_mps: float = 0.0) -> tuple[TargetState, ...]:
         """The targets that can matter to the own ship within the planning horizon
         (:class:`~.tracks.RelevanceConfig`), sorted by id; every live one with relevance off.
         ``area``: the planning area (an object with east_min_m, east_max_m, north_min_m,
         north_max_m: the chart's bounds), which a relevant target must also be able to reach.
+        ``own_max_speed_mps``: the own ship's worst case is at least this fast (a boat at rest
+        now may be under way at full speed within the horizon).
         Search-and-rescue devices are always in.  Remembers the selection for :meth:`matters`
         and :attr:`relevance_stats`."""
         rc = self.config.relevance
         box = None if area is None else (float(area.east_min_m), float(area.east_max_m), float(area.north_min_m),
                                           float(area.north_max_m))
         ve_own, vn_own = own.velocity_mps
-        own_speed = math.hypot(ve_own, vn_own)
+        own_speed = max(math.hypot(ve_own, vn_own), float(own_max_speed_mps))
         sar_ids = []
 
         def gate(t: _Track) -> bool:
@@ -352,7 +355,7 @@ class TrackStore:
             over = len(ranked) - keep_n
             ts = tuple(sorted(ranked[:keep_n], key=lambda t: t.track_id))
         with self._lock:
-            self._reference = (own, now_s, box)
+            self._reference = (own, now_s, box, own_speed)
             self._relevant_ids = frozenset(t.track_id for t in ts)
             self.relevance_stats = {"relevant": len(ts), "held": held, "over_cap": over, "sar": sorted(sar_ids)[:50]}
         return ts
@@ -365,7 +368,7 @@ class TrackStore:
         with self._lock:
             if self._reference is None or not rc.enabled or track_id in self._relevant_ids:
                 return True
-            own, then_s, box = self._reference
+            own, then_s, box, own_speed = self._reference
             kind, _, ident = track_id.partition(":")
             t = self._ais.get(int(ident)) if kind == "ais" and ident.isdigit() else self._radar.get(ident)
             if t is None:
@@ -376,14 +379,14 @@ class TrackStore:
             ve, vn = own.velocity_mps
             re = st.east_m - (own.east_m + ve * (st.stamp_s - own.stamp_s))
             rn = st.north_m - (own.north_m + vn * (st.stamp_s - own.stamp_s))
-            if worst_case_gap_m(re, rn, st.speed_mps, math.hypot(ve, vn), rc.horizon_s) > rc.reach_m:
+            if worst_case_gap_m(re, rn, st.speed_mps, own_speed, rc.horizon_s) > rc.reach_m:
                 return False
             return box is None or distance_to_box_m(st.east_m, st.north_m, *box) - st.speed_mps * rc.horizon_s <= rc.reach_m
 
-    def encounters(self, own: OwnShipState, now_s: float, area=None) -> list[Encounter]:
+    def encounters(self, own: OwnShipState, now_s: float, area=None, own_max_speed_mps: float = 0.0) -> list[Encounter]:
         """Range, TCPA and DCPA to every relevant target at ``now_s`` (every live one with
         relevance off), nearest DCPA first."""
-        ts = self.relevant_targets(own, now_s, area)
+        ts = self.relevant_targets(own, now_s, area, own_max_speed_mps)
         if not ts:
             return []
         oe = own.east_m + own.velocity_mps[0] * (now_s - own.stamp_s)

@@ -83,8 +83,8 @@ class RelevanceConfig:
     """Which of the tracks the store holds the planner and the risk map get.
 
     A target is relevant when it could come within ``reach_m`` of the own ship within
-    ``horizon_s`` whatever either of them does (range now minus (target speed + own speed)
-    times the horizon, at most ``reach_m``) and, when the planning area is given (the chart's
+    ``horizon_s`` whatever either of them does (range now minus (target speed + own speed, at
+    least the own ship's maximum) times the horizon, at most ``reach_m``) and, when the planning area is given (the chart's
     bounds: the planner never leaves them), it could come within ``reach_m`` of that area
     (distance to it minus its speed times the horizon).  Both bounds take range and closing
     speed at their worst, so no target that a constant-velocity CPA (or a turn) could bring
