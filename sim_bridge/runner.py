@@ -165,7 +165,18 @@ class SimRunner:
                 time.sleep(0.02)
                 continue
             if sim_t is None:
-                sim_t = 0.0         # the targets are where the scene puts them at t = 0, and move from there
+                # The scene begins when the autopilot's clock does: our simulator's with its first
+                # client (as SITL's clock starts with its first client on SERIAL0), an external
+                # autopilot's at its AutopilotClock's 0.  The targets are where the scene puts them
+                # at t = 0 and move from there.
+                if self.autopilot is not None:
+                    start = self.autopilot.first_client_sim_t
+                    if start is None:
+                        time.sleep(0.02)
+                        continue
+                    sim_t = float(start)
+                else:
+                    sim_t = 0.0
             # the machine's wall clock stepping (NTP, a VM's clock sync) no longer moves
             # simulated time (sim_bridge.clock), but a campaign should still know it happened
             now_stepped = self.clock.wall_step_s()

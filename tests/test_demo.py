@@ -29,7 +29,7 @@ def test_harbour_closed_loop_reaches_goal_without_collision(tmp_path):
     assert r["replans"] >= 2 and r["plans_followed"] >= 2 and r["setpoints"] > 50
     assert r["encounters"] and r["encounters"][0]["target"] == "boat-1"
     # sailed as planned: no stop on the way, on time within 15 %, engaged once and held at the goal
-    assert r["stops"] == [] and r["arrival_time_s"] <= 1.15 * r["planned_arrival_s"]
+    assert r["stops"] == [] and r["sailed_s"] <= 1.15 * r["planned_s"]
     assert r["mode_changes"] <= 2 and r["rejected"] == {}
     # The monitor saw the run through the wire contract only.
     lines = out.getvalue().splitlines()

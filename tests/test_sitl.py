@@ -52,7 +52,7 @@ def test_closed_loop_on_ardupilot_arrives_on_time_without_stopping(scene, speedu
     assert r["received"].get("radar", 0) > 20 and r["received"].get("ais", 0) > 10, where
     # sailed as planned: on time within 15 % of the plan it set off on, no stop on the way, engaged
     # once (GUIDED) and held at the goal
-    assert r["planned_arrival_s"] and r["arrival_time_s"] <= 1.15 * r["planned_arrival_s"], where
+    assert r["planned_s"] and r["sailed_s"] <= 1.15 * r["planned_s"], where
     assert r["stops"] == [], where
     assert r["mode_changes"] <= 2 and r["vehicle_holds"] <= 2, where
     assert r["planner"]["not_following_alarms"] == 0, where

@@ -56,19 +56,19 @@ def run_one(scene: str, autopilot: str, command: str, seed: int, speedup: float,
             "command": command, "seed": seed, "speedup": speedup, **{k: r.get(k) for k in KEEP}}
 
 
-KEEP = ("arrived", "arrival_time_s", "planned_arrival_s", "stops", "path_length_m", "min_distance_target_m",
+KEEP = ("arrived", "arrival_time_s", "sailed_s", "planned_s", "stops", "path_length_m", "min_distance_target_m",
         "min_hull_margin_m", "min_distance_land_m", "min_clearance_m", "collisions", "groundings", "mode_changes",
         "vehicle_holds", "uploads", "setpoints", "plans_followed", "rejected", "replans", "wall_time_s", "planner")
 
 
 def table(rows: list[dict]) -> str:
     f = lambda x, nd=1: "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
-    out = ["| scene | autopilot | command | seed | arrived after (s) | plan set off on (s) | ratio | stops | "
+    out = ["| scene | autopilot | command | seed | sailed from engaging (s) | the plan set off on (s) | ratio | stops | "
            "mode changes / HOLD | uploads / setpoints | path (m) | closest target, hull margin (m) | land (m) | "
            "collisions / groundings | rejected |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(rows, key=lambda r: (r["scene"], r["seed"], r["command"], r["autopilot"])):
-        arr, plan = r.get("arrival_time_s"), r.get("planned_arrival_s")
+        arr, plan = r.get("sailed_s"), r.get("planned_s")
         ratio = arr / plan if r.get("arrived") and arr and plan else None
         margins = r.get("min_hull_margin_m") or {}
         closest = ", ".join(f"{k} {f(v)}" for k, v in sorted(margins.items())) or "-"

@@ -462,7 +462,7 @@ def _run_demo(args, sc, zport: int, sitl, out) -> dict:
                 out.write(f"recording to {args.record}\n")
             tty = hasattr(out, "isatty") and out.isatty() and not args.headless
             next_line = next_wait_line = 0.0
-            arrived_at = planned_arrival = None
+            arrived_at = departure = None      # (departure: scene time engaged, the plan's duration then)
             sitl_speed_set = False
             while True:
                 t = clock.now_s()
@@ -487,8 +487,8 @@ def _run_demo(args, sc, zport: int, sitl, out) -> dict:
                     arrived_at = t
                 if arrived_at is not None and t - arrived_at > 3.0:     # let it come to rest
                     break
-                if planned_arrival is None:
-                    planned_arrival = _planned_arrival_s(node, vehicle, t)
+                if departure is None:
+                    departure = _departure(node, vehicle, t)
                 if t > args.timeout_s:
                     log.warning("demo: timeout after %.0f s simulated", t)
                     break
@@ -541,7 +541,9 @@ def _run_demo(args, sc, zport: int, sitl, out) -> dict:
         "encounters": truth.get("encounters", []), "collisions": truth.get("collisions"),
         "groundings": truth.get("groundings"), "safety_radius_m": sc.limits.safety_radius_m,
         "wall_clock_steps": truth.get("wall_clock_steps"),
-        "planned_arrival_s": None if planned_arrival is None else round(planned_arrival, 2),
+        # from engaging the autopilot to the node's goal_reached, against the plan set off on
+        "sailed_s": None if departure is None or arrived_at is None else round(arrived_at - departure[0], 2),
+        "planned_s": None if departure is None else round(departure[1], 2),
         "stops": truth.get("stops"),
         "replans": sum(replans.values()), "replans_by_trigger": replans,
         "command": vstatus.get("command"), "mode_changes": vstatus.get("mode_changes"),
@@ -572,8 +574,8 @@ def _set_sitl_speedup(vehicle, speedup: float) -> bool:
     return True
 
 
-def _planned_arrival_s(node, vehicle, t: float) -> float | None:
-    """Once the boat is engaged on a plan: when that plan has it arrive, on the scene clock."""
+def _departure(node, vehicle, t: float) -> tuple[float, float] | None:
+    """Once the boat is engaged on a plan to the goal: (scene time, how long that plan takes from now)."""
     served = node.replanner.served
     st = vehicle.status()
     if served is None or st.get("mode") not in ("GUIDED", "AUTO") or not st.get("armed"):
@@ -581,7 +583,7 @@ def _planned_arrival_s(node, vehicle, t: float) -> float | None:
     tr = served.plan.trajectory
     if len(tr) == 0 or served.plan.extra.get("escape"):
         return None
-    return t + max(0.0, float(tr.t_s[-1]) - node.clock.now_s())
+    return t, max(0.0, float(tr.t_s[-1]) - node.clock.now_s())
 
 
 def _count(x) -> str:
@@ -593,7 +595,8 @@ def format_report(r: dict) -> str:
     lines = [
         f"== demo report: {r['scenario']} (speedup {r['speedup']:g}, wall {r['wall_time_s']:.1f} s) ==",
         f"arrived:              {'yes' if r['arrived'] else 'NO'}" + (f" after {f(r['arrival_time_s'], ' s')}" if r['arrived'] else "")
-        + (f" (the plan it set off on: {f(r['planned_arrival_s'], ' s')})" if r.get("planned_arrival_s") else ""),
+        + (f"; {f(r['sailed_s'], ' s')} from engaging, the plan it set off on took {f(r['planned_s'], ' s')}"
+           if r.get("sailed_s") else ""),
         f"stops under way:      {len(r.get('stops') or [])}" + (f" {r['stops']}" if r.get("stops") else ""),
         f"path length:          {f(r['path_length_m'], ' m')}",
         f"min distance to land: {f(r['min_distance_land_m'], ' m')} (non-navigable water: {f(r['min_clearance_m'], ' m')})",

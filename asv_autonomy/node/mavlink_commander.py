@@ -801,6 +801,8 @@ class MavlinkCommander:
                 return
             log.info("commander: armed")
         if hb.custom_mode != auto and self.cfg.allow_auto and guided:
+            if self._we_engaged and self.link.last_rx_s.get("HEARTBEAT", 0.0) <= self._engaged_hb_rx_s:
+                return      # engaged: the heartbeat showing it is on its way
             if self._pose() is None or not self._ekf_ready():
                 self.last_error = WAITING_FOR_POSE
                 return
