@@ -32,6 +32,7 @@ class TruthRecorder:
     encounter_range_m: float = 40.0
     stop_speed_mps: float = 0.3           # slower than this ...
     stop_min_s: float = 2.0               # ... for this long, once under way and before arriving: a stop
+    under_way_mps: float = 1.0            # under way from the first time this fast (not a drift before departure)
     start_s: float | None = None
     path_length_m: float = 0.0
     arrival_s: float | None = None
@@ -51,18 +52,23 @@ class TruthRecorder:
     _last_t: float | None = None
     _under_way: bool = False
     _slow_since: float | None = None
+    _speed_ref: tuple | None = None
 
     def update(self, t_s: float, east_m: float, north_m: float, targets) -> None:
         """``targets``: iterable of objects with track_id, east_m, north_m, radius_m."""
         if self.start_s is None:
             self.start_s = t_s
         if self._last is not None:
-            step = math.hypot(east_m - self._last[0], north_m - self._last[1])
-            self.path_length_m += step
-            if self._last_t is not None and t_s > self._last_t:
-                self._watch_stops(t_s, step / (t_s - self._last_t))
+            self.path_length_m += math.hypot(east_m - self._last[0], north_m - self._last[1])
         self._last = (east_m, north_m)
         self._last_t = t_s
+        # speed over half a second at least: a position that updates slower than we sample is no stop
+        ref = self._speed_ref
+        if ref is None:
+            self._speed_ref = (t_s, east_m, north_m)
+        elif t_s - ref[0] >= 0.5:
+            self._watch_stops(ref[0], math.hypot(east_m - ref[1], north_m - ref[2]) / (t_s - ref[0]))
+            self._speed_ref = (t_s, east_m, north_m)
         self.samples += 1
         land = float(self.chart.shore_distance_at(east_m, north_m))
         clear = float(self.chart.clearance_at(east_m, north_m))
@@ -97,12 +103,14 @@ class TruthRecorder:
                 del self._open[tid]
 
     def _watch_stops(self, t_s: float, speed_mps: float) -> None:
+        """``speed_mps``: the boat's speed over a window that began at ``t_s``."""
         if self.arrival_s is not None:
             return
         if speed_mps >= self.stop_speed_mps:
             if self._slow_since is not None and self._under_way and t_s - self._slow_since >= self.stop_min_s:
                 self.stops.append([round(self._slow_since - (self.start_s or 0.0), 2), round(t_s - self._slow_since, 2)])
-            self._under_way, self._slow_since = True, None
+            self._slow_since = None
+            self._under_way = self._under_way or speed_mps >= self.under_way_mps
         elif self._slow_since is None:
             self._slow_since = t_s
 
