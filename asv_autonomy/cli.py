@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("asv_autonomy.node.app", "run the online autonomy node (Zenoh in/out, MAVLink out)"),
     "sim": ("sim_bridge.cli", "run the SITL-style vessel autopilot and traffic simulator"),
     "monitor": ("asv_autonomy.monitor.app", "serve the live web monitor for one or more vessels"),
+    "command": ("asv_autonomy.node.command_cli", "an operator's signed goal / route / hold / resume request to a node"),
     "plot": ("asv_autonomy.experiments.plot", "render a plan / risk snapshot or a recorded run to PNG/SVG"),
     "bench": ("asv_autonomy.experiments.bench", "benchmarks: paper | planner | node | mission | safety | soak"),
     "service": ("asv_autonomy.service", "systemd entry points on a boat: node | router | bridge (deploy/README.md)"),

@@ -101,6 +101,34 @@ class AvoidingPlanner:
         raise PlanningError("no_solution", "all offsets blocked")
 
 
+# --------------------------------------------------------------------------- the operator's key (signed requests)
+OPERATOR_KEY_ID = "test-operator"
+OPERATOR_KEY = bytes(range(32))
+
+
+def _operator_keys_file() -> str:
+    import atexit
+    import os
+    import shutil
+    import tempfile
+    d = tempfile.mkdtemp(prefix="asv-test-keys-")
+    atexit.register(shutil.rmtree, d, True)
+    path = os.path.join(d, "operator-keys")
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(f"{OPERATOR_KEY_ID} {OPERATOR_KEY.hex()}\n")
+    return path
+
+
+OPERATOR_KEYS_FILE = _operator_keys_file()      # the node's keyring in tests: [command] keys_file
+
+
+def signed(msg, **kw) -> bytes:
+    """A goal / hold request signed with the tests' operator key (asv.signed_request/v1)."""
+    from asv_autonomy.node.command_auth import sign_message
+    return sign_message(msg, OPERATOR_KEY_ID, OPERATOR_KEY, **kw)
+
+
 # --------------------------------------------------------------------------- scene + processes for integration tests
 SCENE_TOML = """
 [scenario]
@@ -148,6 +176,8 @@ check_period_s = 0.1
 [publish]
 status_period_s = 0.2
 risk_map = false
+[command]
+keys_file = "{OPERATOR_KEYS_FILE}"
 {extra}
 """)
     return cfg

@@ -26,7 +26,7 @@ from asv_autonomy.node.config import ConfigError, parse_config
 from asv_autonomy.node.vehicle import NullVehicle
 from asv_autonomy.planning.types import PlanningError
 from asv_autonomy.scenario import parse_scenario
-from node_fakes import AvoidingPlanner, DATUM, SCENE_TOML, domain_checker, wait_until
+from node_fakes import AvoidingPlanner, DATUM, OPERATOR_KEYS_FILE, SCENE_TOML, domain_checker, signed, wait_until
 
 VID = "faultboat"
 
@@ -96,7 +96,7 @@ def _node(planner=None, **sections):
     data = {"node": {"vessel_id": VID}, "ingest": {"ownship_timeout_s": 0.5},
             "replan": {"period_s": 0.3, "check_period_s": 0.05, "max_result_age_s": 0.4, "min_interval_s": 0.01,
                        "late_factor": 1.0},     # stale means stale here: no late adoption
-            "publish": {"risk_map": False}}
+            "publish": {"risk_map": False}, "command": {"keys_file": OPERATOR_KEYS_FILE}}
     for k, v in sections.items():
         data[k] = {**data.get(k, {}), **v}
     cfg = parse_config(data, "fault-test")
@@ -193,8 +193,7 @@ def test_bad_goals_are_rejected_with_a_reason(where, reason):
     e, n = where
     if math.isfinite(e):
         lat, lon = DATUM.to_wgs84(e, n)
-        payload = wire.encode_goal_request(wire.GoalRequestMsg(VID, time.time(), "g-bad",
-                                                               (wire.Waypoint(float(lat), float(lon)),)))
+        payload = signed(wire.GoalRequestMsg(VID, time.time(), "g-bad", (wire.Waypoint(float(lat), float(lon)),)))
     else:
         payload = b'{"schema":"asv.goal_request/v1","vessel_id":"faultboat","goal_id":"g","waypoints":[{"lat_deg":NaN}]}'
     before = sum(node.received.values()) + sum(node.rejected.values())
@@ -212,11 +211,11 @@ depth_m = 0.2
 polygon = [[40, 40], [80, 40], [80, 80], [40, 80]]
 """
     sc = parse_scenario(tomllib.loads(sc_toml), "scene.toml")
-    node = Node(parse_config({"node": {"vessel_id": VID}, "goal": {"source": "none"}}), scenario=sc,
+    node = Node(parse_config({"node": {"vessel_id": VID}, "goal": {"source": "none"},
+                              "command": {"keys_file": OPERATOR_KEYS_FILE}}), scenario=sc,
                 vehicle=NullVehicle(), core=Core(AvoidingPlanner(), domain_checker, None))
     lat, lon = DATUM.to_wgs84(60.0, 60.0)
-    r = node.handle_goal(wire.encode_goal_request(wire.GoalRequestMsg(VID, time.time(), "g-shoal",
-                                                                      (wire.Waypoint(float(lat), float(lon)),))))
+    r = node.handle_goal(signed(wire.GoalRequestMsg(VID, time.time(), "g-shoal", (wire.Waypoint(float(lat), float(lon)),))))
     assert not r.accepted and "shallower than the draught" in r.reason
 
 
@@ -233,13 +232,13 @@ polygon = [[60, 160], [140, 160], [140, 240], [60, 240], [60, 230], [130, 230], 
                                    ring)
     sc = parse_scenario(tomllib.loads(toml_text), "atoll.toml")
     cfg = parse_config({"node": {"vessel_id": VID}, "goal": {"source": "none"},
+                        "command": {"keys_file": OPERATOR_KEYS_FILE},
                         "planner": {"time_budget_s": 0.05, "max_time_s": 0.3, "max_iterations": 3000},
                         "publish": {"risk_map": False}}, "atoll")
     vehicle = NullVehicle()
     node = Node(cfg, scenario=sc, vehicle=vehicle, core=pipeline_core(cfg))
     lat, lon = DATUM.to_wgs84(100.0, 200.0)              # inside the atoll: water, not land
-    r = node.handle_goal(wire.encode_goal_request(wire.GoalRequestMsg(VID, time.time(), "g-atoll",
-                                                                      (wire.Waypoint(float(lat), float(lon)),))))
+    r = node.handle_goal(signed(wire.GoalRequestMsg(VID, time.time(), "g-atoll", (wire.Waypoint(float(lat), float(lon)),))))
     assert r.accepted                                   # locally a fine goal; only planning can tell
     feeder = OwnShipFeeder(node)
     feeder.run.set()

@@ -15,7 +15,7 @@ from asv_autonomy.node.config import parse_config
 from asv_autonomy.scenario import parse_scenario
 import tomllib
 
-from node_fakes import SCENE_TOML, fake_core
+from node_fakes import OPERATOR_KEYS_FILE, SCENE_TOML, fake_core, signed
 
 VID = "testboat"
 
@@ -36,7 +36,8 @@ class _S:
 @pytest.fixture(scope="module")
 def node():
     sc = parse_scenario(tomllib.loads(SCENE_TOML), "scene.toml")
-    return Node(parse_config({"node": {"vessel_id": VID}, "goal": {"source": "none"}}), scenario=sc, core=fake_core())
+    return Node(parse_config({"node": {"vessel_id": VID}, "goal": {"source": "none"},
+                              "command": {"keys_file": OPERATOR_KEYS_FILE}}), scenario=sc, core=fake_core())
 
 
 def _valid_radar(tid="r1", e_deg=0.0):
@@ -58,13 +59,14 @@ def test_goal_handling_replies_with_reasons(node):
     bad = node.handle_goal(b"not json")
     assert not bad.accepted and bad.reason.startswith("malformed_json") and bad.goal_id == "unknown"
     req = wire.GoalRequestMsg(VID, time.time(), "g1", (wire.Waypoint(60.5, 10.7),))        # far outside
-    r = node.handle_goal(wire.encode_goal_request(req))
+    r = node.handle_goal(signed(req))
     assert not r.accepted and "outside" in r.reason and r.goal_id == "g1"
     req = wire.GoalRequestMsg(VID, time.time(), "g2", (wire.Waypoint(59.9005, 10.7),))
-    assert node.handle_goal(wire.encode_goal_request(req)).accepted
+    assert not node.handle_goal(wire.encode_goal_request(req)).accepted          # unsigned: no authority
+    assert node.handle_goal(signed(req)).accepted
     assert node.world.route().goal_id == "g2"
     clr = wire.GoalRequestMsg(VID, time.time(), "g3", (), action="clear")
-    assert node.handle_goal(wire.encode_goal_request(clr)).accepted and node.world.route() is None
+    assert node.handle_goal(signed(clr)).accepted and node.world.route() is None
 
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -20,7 +20,7 @@ import zenoh
 from asv_autonomy.node import keys, wire
 from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_session
 
-from node_fakes import DATUM, write_node_files
+from node_fakes import DATUM, signed, write_node_files
 
 pytestmark = pytest.mark.integration
 HERE = Path(__file__).resolve().parent
@@ -200,12 +200,12 @@ def test_goal_query_accepts_and_rejects_with_reason(node_env):
     port, node, mon = node_env
     lat, lon = DATUM.to_wgs84(150.0, 150.0)                      # on the rock
     req = wire.GoalRequestMsg(VID, time.time(), "g-land", (wire.Waypoint(lat, lon),))
-    (r,) = list(mon.s.get(keys.goal_set(VID), payload=wire.encode_goal_request(req), timeout=5.0))
+    (r,) = list(mon.s.get(keys.goal_set(VID), payload=signed(req), timeout=5.0))
     rep = wire.decode_goal_reply(r.ok.payload.to_bytes())
     assert not rep.accepted and "land" in rep.reason and rep.goal_id == "g-land"
     lat, lon = DATUM.to_wgs84(50.0, 200.0)
     req = wire.GoalRequestMsg(VID, time.time(), "g2", (wire.Waypoint(lat, lon),))
-    (r,) = list(mon.s.get(keys.goal_set(VID), payload=wire.encode_goal_request(req), timeout=5.0))
+    (r,) = list(mon.s.get(keys.goal_set(VID), payload=signed(req), timeout=5.0))
     assert wire.decode_goal_reply(r.ok.payload.to_bytes()).accepted
     plan = mon.wait_for(lambda: next((p for _, p in reversed(mon.plans) if p["goal_id"] == "g2"), None), "plan for g2")
     e, n = _enu(plan["trajectory"]["lat_deg"][-1], plan["trajectory"]["lon_deg"][-1])

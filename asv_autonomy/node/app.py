@@ -142,8 +142,13 @@ class RejectLog:
                 return
             self._last[reason] = now
             n = self._suppressed.pop(reason, 0)
-        log.warning("rejected %s message: %s: %s%s", source, reason, detail[:200],
+        log.warning("rejected %s message: %s: %s%s", source, reason, printable(detail[:200]),
                     f" (+{n} more since last report)" if n else "")
+
+
+def printable(text: str) -> str:
+    """Control characters escaped: text from the wire cannot start a forged log line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
 
 
 # --------------------------------------------------------------------------- the node
@@ -238,6 +243,7 @@ class Node:
                                 config.ingest.ownship_timeout_s,
                                 config.goal.radius_m or self.scenario.goal.radius_m)
         self._initial_goal()
+        self.verifier = self._make_verifier()
         # the vehicle link last: it may start threads/sockets that a failed start-up would leak
         if vehicle is None and config.mavlink is not None:
             from ..mavlink.mission import chart_segment_checker
@@ -320,6 +326,8 @@ class Node:
             s.declare_subscriber(keys.ais_nmea(v), self._on_nmea),
             s.declare_subscriber(keys.goal_set(v), self._on_goal_put),
             s.declare_queryable(keys.goal_set(v), self._on_goal_query),
+            s.declare_subscriber(keys.hold_set(v), self._on_hold_put),
+            s.declare_queryable(keys.hold_set(v), self._on_hold_query),
             s.declare_queryable(keys.plan_current(v), self._on_plan_query),
         ]
         for name, key in (("plan", keys.plan(v)), ("status", keys.status(v)), ("risk_map", keys.risk_map(v)),
@@ -472,21 +480,52 @@ class Node:
         if msgs:
             self.replanner.poke()
 
-    # ------------------------------------------------------------------ goals
+    # ------------------------------------------------------------------ operator requests
+    def _make_verifier(self):
+        """The operator keyring's verifier, or None (every request refused) without ``[command] keys_file``."""
+        c = self.config.command
+        if not c.keys_file:
+            log.warning("no [command] keys_file: every goal, route, hold and resume request over Zenoh will be "
+                        "refused (unsigned requests are never accepted)")
+            return None
+        from .command_auth import Verifier, load_keyring
+        keyring = load_keyring(c.keys_file)     # KeyFileError (a ValueError): the caller reports it, no traceback
+        return Verifier(keyring, self.vid, max_validity_s=c.max_validity_s, max_skew_s=c.max_skew_s,
+                        max_nonces=c.max_nonces)
+
+    def _authorised(self, source: str, payload: bytes, expect_schema: str):
+        """The verified inner request bytes, or a refusal reply (counted, logged once per window)."""
+        if self.verifier is None:
+            exc = wire.WireError("unknown_key", "this node has no operator keyring ([command] keys_file)")
+        else:
+            try:
+                return self.verifier.verify(payload, expect_schema, self.limits), None
+            except wire.WireError as e:
+                exc = e
+        self._reject(source, exc)
+        now_utc = self._now_utc()
+        return None, wire.GoalReplyMsg(self.vid, now_utc if now_utc is not None else time.time(), "unknown", False,
+                                       f"{exc.reason}: {exc.detail}"[:500])
+
     def handle_goal(self, payload: bytes) -> wire.GoalReplyMsg:
+        """A signed goal / route / clear request -> the reply.  Nothing changes unless it verifies."""
+        verified, refusal = self._authorised("goal", payload, "asv.goal_request/v1")
+        if refusal is not None:
+            return refusal
         now_utc = self._now_utc()
         stamp = now_utc if now_utc is not None else time.time()
         # On simulated time an operator's wall-clock stamp is legitimately "off": only a
         # wall-clock node range-checks goal stamps.
         check_utc = now_utc if isinstance(self.clock, WallClock) else None
         try:
-            m = wire.decode_goal_request(payload, vessel_id=self.vid, now_utc_s=check_utc, limits=self.limits)
+            m = wire.decode_goal_request(verified.body, vessel_id=self.vid, now_utc_s=check_utc, limits=self.limits)
         except wire.WireError as exc:
             self._reject("goal", exc)
             return wire.GoalReplyMsg(self.vid, stamp, "unknown", False, f"{exc.reason}: {exc.detail}"[:500])
         if m.action == "clear":
             self.world.clear_route()
             self._count("goal", True)
+            log.info("goal cleared (key %s)", verified.key_id)
             self.replanner.poke()
             return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, True, "goal cleared")
         wps = [self.datum.to_enu(w.lat_deg, w.lon_deg) for w in m.waypoints]
@@ -496,21 +535,54 @@ class Node:
             log.info("goal %s rejected: %s", m.goal_id, why)
             return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, False, why[:500])
         self._count("goal", True)
-        log.info("goal %s accepted (%d waypoints)", m.goal_id, len(wps))
+        log.info("goal %s accepted (%d waypoints, key %s)", m.goal_id, len(wps), verified.key_id)
         self.replanner.poke()
         return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, True, "ok")
 
+    def handle_hold(self, payload: bytes) -> wire.GoalReplyMsg:
+        """A signed HOLD / RESUME request -> the reply."""
+        verified, refusal = self._authorised("hold", payload, "asv.hold_request/v1")
+        if refusal is not None:
+            return refusal
+        now_utc = self._now_utc()
+        stamp = now_utc if now_utc is not None else time.time()
+        check_utc = now_utc if isinstance(self.clock, WallClock) else None
+        try:
+            m = wire.decode_hold_request(verified.body, vessel_id=self.vid, now_utc_s=check_utc, limits=self.limits)
+        except wire.WireError as exc:
+            self._reject("hold", exc)
+            return wire.GoalReplyMsg(self.vid, stamp, "unknown", False, f"{exc.reason}: {exc.detail}"[:500])
+        if m.action == "hold":
+            why = f"{m.reason or 'no reason given'} (request {m.request_id}, key {verified.key_id})"
+            self.world.set_hold(why)
+            log.warning("operator HOLD: %s", why)
+        else:
+            self.world.set_hold(None)
+            log.info("operator RESUME (request %s, key %s)", m.request_id, verified.key_id)
+        self._count("hold", True)
+        self.replanner.poke()
+        return wire.GoalReplyMsg(self.vid, stamp, m.request_id, True, "holding" if m.action == "hold" else "resumed")
+
+    def _reply_query(self, query, handler) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        reply = handler(payload)
+        query.reply(query.key_expr, wire.encode_goal_reply(reply), encoding=wire.zenoh_encoding("asv.goal_reply/v1"))
+
     @_guarded("goal")
     def _on_goal_query(self, query) -> None:
-        payload = query.payload.to_bytes() if query.payload is not None else b""
-        reply = self.handle_goal(payload)
-        query.reply(query.key_expr, wire.encode_goal_reply(reply),
-                    encoding=wire.zenoh_encoding("asv.goal_reply/v1"))
+        self._reply_query(query, self.handle_goal)
 
     @_guarded("goal")
     def _on_goal_put(self, sample) -> None:
-        reply = self.handle_goal(sample.payload.to_bytes())
-        self._pubs["goal_reply"].put(wire.encode_goal_reply(reply))
+        self._pubs["goal_reply"].put(wire.encode_goal_reply(self.handle_goal(sample.payload.to_bytes())))
+
+    @_guarded("hold")
+    def _on_hold_query(self, query) -> None:
+        self._reply_query(query, self.handle_hold)
+
+    @_guarded("hold")
+    def _on_hold_put(self, sample) -> None:
+        self._pubs["goal_reply"].put(wire.encode_goal_reply(self.handle_hold(sample.payload.to_bytes())))
 
     @_guarded("plan_query")
     def _on_plan_query(self, query) -> None:

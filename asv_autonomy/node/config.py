@@ -136,6 +136,18 @@ class PublishConfig:
 
 
 @dataclass(frozen=True)
+class CommandConfig:
+    """Operator requests (goal, route, clear, hold, resume) are accepted only signed with a key of
+    this keyring (node/command_auth.py, interfaces/commands.md).  Without one, every request is
+    refused: a goal then comes only from ``[goal]``."""
+
+    keys_file: str = ""                # KEY_ID HEX lines, 0600
+    max_validity_s: float = 30.0       # a request may be valid for at most this long
+    max_skew_s: float = 5.0            # clock difference tolerated between operator and node
+    max_nonces: int = 4096             # nonces remembered within their validity (requests beyond: refused)
+
+
+@dataclass(frozen=True)
 class NodeConfig:
     vessel_id: str = "asv1"
     scenario: str = "harbour"
@@ -149,6 +161,7 @@ class NodeConfig:
     planner: dict = field(default_factory=dict)
     mavlink: dict | None = None
     source: str = "<defaults>"
+    command: CommandConfig = field(default_factory=CommandConfig)
 
     def zenoh_json5(self) -> dict[str, Any]:
         """path -> value pairs for ``zenoh.Config.insert_json5``."""
@@ -235,7 +248,7 @@ def parse_config(data: dict, label: str = "<config>") -> NodeConfig:
 
 
 def _parse(data: dict, label: str) -> NodeConfig:
-    allowed = {"node", "zenoh", "ingest", "goal", "replan", "publish", "planner", "mavlink"}
+    allowed = {"node", "zenoh", "ingest", "goal", "replan", "publish", "planner", "mavlink", "command"}
     for k in data:
         if k not in allowed:
             _fail(k, f"unknown section (allowed: {', '.join(sorted(allowed))})")
@@ -318,8 +331,14 @@ def _parse(data: dict, label: str) -> NodeConfig:
     mavlink = data.get("mavlink")
     if mavlink is not None and not isinstance(mavlink, dict):
         _fail("mavlink", "expected a table")
+    cmd = _section(CommandConfig, data.get("command"), "command")
+    for name in ("max_validity_s", "max_skew_s", "max_nonces"):
+        _positive(f"command.{name}", getattr(cmd, name))
+    if cmd.max_validity_s > 300:
+        _fail("command.max_validity_s", f"expected at most 300 s (a captured request stays usable that long), "
+              f"got {cmd.max_validity_s!r}")
     return NodeConfig(vessel_id, scenario, time_source, float(time_rate), z, ing, goal, rp, pb, dict(planner),
-                      None if mavlink is None else dict(mavlink), label)
+                      None if mavlink is None else dict(mavlink), label, cmd)
 
 
 def validate_planner_section(cfg: NodeConfig):

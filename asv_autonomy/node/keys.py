@@ -21,7 +21,7 @@ _ID_RE = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")
 
 def check_id(value: str, what: str = "id") -> str:
     """Key chunks must not contain '/', wildcards, '$', '#', '?' or start with '@'."""
-    if not isinstance(value, str) or not _ID_RE.match(value):
+    if not isinstance(value, str) or not _ID_RE.fullmatch(value):    # fullmatch: "$" alone lets a trailing "\n" in
         raise ValueError(f"{what} {value!r} is not a valid key chunk (1-64 of A-Z a-z 0-9 _ . : -)")
     return value
 
@@ -58,6 +58,11 @@ def ais_nmea(vessel_id: str) -> str:
 def goal_set(vessel_id: str) -> str:
     """Queryable (request/reply) and subscriber (fire-and-forget) for goals/routes."""
     return f"{base(vessel_id)}/goal/set"
+
+
+def hold_set(vessel_id: str) -> str:
+    """Queryable and subscriber for HOLD / RESUME requests."""
+    return f"{base(vessel_id)}/hold/set"
 
 
 # ---- outputs of the node
@@ -98,7 +103,10 @@ TABLE: dict[str, tuple[str, str, str, str]] = {
     "tracks/ais": ("asv/@v1/{vessel_id}/tracks/ais/{mmsi}", "AIS receiver / traffic sim", "put", "asv.ais_track/v1"),
     "tracks/radar": ("asv/@v1/{vessel_id}/tracks/radar/{track_id}", "radar tracker / traffic sim", "put", "asv.radar_track/v1"),
     "ais/nmea": ("asv/@v1/{vessel_id}/ais/nmea", "AIS receiver / traffic sim", "put", "text/plain: NMEA 0183 !AIVDM/!AIVDO lines"),
-    "goal/set": ("asv/@v1/{vessel_id}/goal/set", "operator / mission", "query or put", "asv.goal_request/v1"),
+    "goal/set": ("asv/@v1/{vessel_id}/goal/set", "operator / mission", "query or put",
+                 "asv.signed_request/v1 around asv.goal_request/v1"),
+    "hold/set": ("asv/@v1/{vessel_id}/hold/set", "operator", "query or put",
+                 "asv.signed_request/v1 around asv.hold_request/v1"),
     "goal/reply": ("asv/@v1/{vessel_id}/goal/reply", "node", "put; also the query reply", "asv.goal_reply/v1"),
     "plan": ("asv/@v1/{vessel_id}/plan", "node", "put", "asv.plan/v1"),
     "plan/current": ("asv/@v1/{vessel_id}/plan/current", "node", "queryable", "asv.plan/v1"),

@@ -604,6 +604,13 @@ class Replanner:
                     self.served = None
                 self._set_state("alarm", "own-ship state is stale", True)
                 self._hold("own-ship state is stale")
+        elif reason == "operator_hold":
+            if self.served is not None or self.state != "holding":
+                with self._lock:
+                    self.served = None
+                self._give_way_since = None
+                self._set_state("holding", f"operator hold: {self.world.hold_reason}", False)
+                self._hold(f"operator hold: {self.world.hold_reason}")
         elif reason == "goal_reached":
             pass
 

@@ -35,6 +35,9 @@ REASONS = (
     "oversized", "malformed_json", "not_an_object", "wrong_schema", "unknown_field",
     "missing_field", "wrong_type", "non_finite", "out_of_range", "too_long", "bad_id",
     "speed_limit", "stamp_future", "stamp_past", "vessel_mismatch", "bad_nmea",
+    # operator requests (asv.signed_request/v1, node/command_auth.py): refused before they act
+    "unsigned", "unknown_key", "bad_mac", "not_yet_valid", "expired", "validity_too_long",
+    "issued_before_start", "replayed", "wrong_request", "rate_limited",
 )
 
 
@@ -82,6 +85,7 @@ class F:
 
 
 _ID_PATTERN = r"^[A-Za-z0-9_.:-]{1,64}$"
+_TEXT_PATTERN = r"^[^\u0000-\u001f\u007f]*$"      # printable: no line breaks to forge a log line with
 _LAT = dict(lo=-90.0, hi=90.0)
 _LON = dict(lo=-180.0, hi=180.0)
 _DEG = dict(lo=0.0, hi=360.0)
@@ -158,6 +162,32 @@ SPECS: dict[str, tuple[F, ...]] = {
         F("waypoints", "array", "The goal (one waypoint) or route (several, visited in order). Empty for 'clear'.",
           items=F("", "object", "", items=WAYPOINT), max_len=1000),
         F("radius_m", "number", "Acceptance radius around each waypoint, m.", required=False, lo=0.5, hi=1000.0),
+    ),
+    "asv.hold_request/v1": _envelope("asv.hold_request/v1", ("none",), "the request") + (
+        F("request_id", "string", "Requester-chosen id, echoed in the reply.", pattern=_ID_PATTERN),
+        F("action", "string", "'hold': the node commands the vehicle to hold and serves no plan until "
+          "'resume'; 'resume': plan for the current goal again.", enum=("hold", "resume")),
+        F("reason", "string", "Why (shown in the node's status and log).", required=False, max_len=200,
+          pattern=_TEXT_PATTERN),
+    ),
+    "asv.signed_request/v1": (
+        F("schema", "string", "Message type and version; always 'asv.signed_request/v1'.",
+          const="asv.signed_request/v1"),
+        F("vessel_id", "string", "The vessel the request is for (same as in the key).", pattern=_ID_PATTERN),
+        F("key_id", "string", "Which operator key made the MAC (an entry of the node's operator keyring).",
+          pattern=_ID_PATTERN),
+        F("nonce", "string", "128 random bits, 32 lowercase hex digits; never reused with a key.",
+          pattern=r"^[0-9a-f]{32}$"),
+        F("issued_ms", "integer", "When the request was signed, UTC milliseconds since the Unix epoch.",
+          lo=0, hi=10**14),
+        F("expires_ms", "integer", "Not valid after this, UTC milliseconds since the Unix epoch; at most "
+          "the node's command.max_validity_s after issued_ms.", lo=0, hi=10**14),
+        F("body_schema", "string", "The schema of the request inside.",
+          enum=("asv.goal_request/v1", "asv.hold_request/v1")),
+        F("body", "string", "The request inside: its JSON bytes in standard base64 (with padding).",
+          max_len=60_000, pattern=r"^[A-Za-z0-9+/]*={0,2}$"),
+        F("mac", "string", "HMAC-SHA256 with the operator key over the canonical bytes (interfaces/commands.md), "
+          "64 lowercase hex digits.", pattern=r"^[0-9a-f]{64}$"),
     ),
     "asv.goal_reply/v1": _envelope("asv.goal_reply/v1", ("none",), "the decision") + (
         F("goal_id", "string", "The id of the request (or 'unknown' if it could not be read).", max_len=64),
@@ -281,7 +311,7 @@ NAMES = {
     "ownship_state": "asv.ownship_state/v1", "ais_track": "asv.ais_track/v1",
     "radar_track": "asv.radar_track/v1", "goal_request": "asv.goal_request/v1",
     "goal_reply": "asv.goal_reply/v1", "plan": "asv.plan/v1", "risk_map": "asv.risk_map/v1",
-    "status": "asv.status/v1",
+    "status": "asv.status/v1", "hold_request": "asv.hold_request/v1", "signed_request": "asv.signed_request/v1",
 }
 
 
@@ -375,7 +405,7 @@ def _check(f: F, v: Any, path: str) -> None:
             raise WireError("wrong_type", f"{path}: expected a string, got {type(v).__name__}")
         if f.max_len is not None and len(v) > f.max_len:
             raise WireError("too_long", f"{path}: longer than {f.max_len}")
-        if f.pattern is not None and not _pattern(f.pattern).match(v):
+        if f.pattern is not None and not _pattern(f.pattern).fullmatch(v):   # as JSON Schema: no trailing "\n"
             raise WireError("bad_id", f"{path}: {v[:70]!r} does not match {f.pattern}")
         if f.const is not None and v != f.const:
             raise WireError("wrong_schema", f"{path}: expected {f.const!r}, got {v[:70]!r}")
@@ -428,7 +458,7 @@ def _check_object(specs: tuple[F, ...], obj: dict, path: str) -> None:
     by_name = _index(specs)
     for key in obj:
         if key not in by_name:
-            raise WireError("unknown_field", f"{path}.{str(key)[:40]}" if path else str(key)[:40])
+            raise WireError("unknown_field", f"{path}.{str(key)[:40]!r}" if path else repr(str(key)[:40]))
     for f in specs:
         if f.name in obj:
             _check(f, obj[f.name], f"{path}.{f.name}" if path else f.name)
@@ -561,6 +591,30 @@ class GoalRequestMsg:
 
 
 @dataclass(frozen=True)
+class HoldRequestMsg:
+    vessel_id: str
+    stamp_utc_s: float
+    request_id: str
+    action: str = "hold"
+    reason: str | None = None
+    frame: str = "none"
+    schema: str = "asv.hold_request/v1"
+
+
+@dataclass(frozen=True)
+class SignedRequestMsg:
+    vessel_id: str
+    key_id: str
+    nonce: str
+    issued_ms: int
+    expires_ms: int
+    body_schema: str
+    body: str
+    mac: str
+    schema: str = "asv.signed_request/v1"
+
+
+@dataclass(frozen=True)
 class GoalReplyMsg:
     vessel_id: str
     stamp_utc_s: float
@@ -659,7 +713,7 @@ TYPES: dict[str, type] = {
     "asv.ownship_state/v1": OwnShipStateMsg, "asv.ais_track/v1": AisTrackMsg,
     "asv.radar_track/v1": RadarTrackMsg, "asv.goal_request/v1": GoalRequestMsg,
     "asv.goal_reply/v1": GoalReplyMsg, "asv.plan/v1": PlanMsg, "asv.risk_map/v1": RiskMapMsg,
-    "asv.status/v1": StatusMsg,
+    "asv.status/v1": StatusMsg, "asv.hold_request/v1": HoldRequestMsg, "asv.signed_request/v1": SignedRequestMsg,
 }
 
 
@@ -714,6 +768,14 @@ def encode_radar_track(msg: RadarTrackMsg) -> bytes:
 
 
 def encode_goal_request(msg: GoalRequestMsg) -> bytes:
+    return encode(msg)
+
+
+def encode_hold_request(msg: HoldRequestMsg) -> bytes:
+    return encode(msg)
+
+
+def encode_signed_request(msg: SignedRequestMsg) -> bytes:
     return encode(msg)
 
 
@@ -778,6 +840,22 @@ def decode_goal_request(payload, *, vessel_id: str | None = None, now_utc_s: flo
     return GoalRequestMsg(**o)
 
 
+def decode_hold_request(payload, *, vessel_id: str | None = None, now_utc_s: float | None = None,
+                        limits: DecodeLimits = DEFAULT_LIMITS) -> HoldRequestMsg:
+    o = _load("asv.hold_request/v1", payload, limits)
+    _check_common(o, vessel_id, now_utc_s, limits)
+    return HoldRequestMsg(**o)
+
+
+def decode_signed_request(payload, *, vessel_id: str | None = None,
+                          limits: DecodeLimits = DEFAULT_LIMITS) -> SignedRequestMsg:
+    """The envelope only: its MAC, validity and nonce are checked by node/command_auth.py."""
+    o = _load("asv.signed_request/v1", payload, limits)
+    if vessel_id is not None and o["vessel_id"] != vessel_id:
+        raise WireError("vessel_mismatch", f"request for {o['vessel_id']!r}, this node is {vessel_id!r}")
+    return SignedRequestMsg(**o)
+
+
 def decode_goal_reply(payload, *, limits: DecodeLimits = DEFAULT_LIMITS) -> GoalReplyMsg:
     return GoalReplyMsg(**_load("asv.goal_reply/v1", payload, limits))
 
@@ -807,6 +885,7 @@ DECODERS = {
     "asv.radar_track/v1": decode_radar_track, "asv.goal_request/v1": decode_goal_request,
     "asv.goal_reply/v1": decode_goal_reply, "asv.plan/v1": decode_plan,
     "asv.risk_map/v1": decode_risk_map, "asv.status/v1": decode_status,
+    "asv.hold_request/v1": decode_hold_request, "asv.signed_request/v1": decode_signed_request,
 }
 
 

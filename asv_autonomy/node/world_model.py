@@ -59,6 +59,7 @@ class WorldModel:
         self._route: Route | None = None
         self.goal_version = 0
         self.goal_reached = False
+        self.hold_reason: str | None = None    # an operator's HOLD: no snapshot (no plan) until resumed
 
     # ------------------------------------------------------------------ own ship
     def set_ownship(self, own: OwnShipState) -> bool:
@@ -115,6 +116,12 @@ class WorldModel:
         with self._lock:
             return self._route
 
+    def set_hold(self, reason: str | None) -> None:
+        """An operator's HOLD (``reason``) or RESUME (None); a plan in flight is discarded (goal changed)."""
+        with self._lock:
+            self.hold_reason = reason
+            self.goal_version += 1
+
     def advance(self, east_m: float, north_m: float) -> str | None:
         """Move along the route when the own ship is inside the current waypoint's radius.
         Returns "next", "reached" or None."""
@@ -137,6 +144,9 @@ class WorldModel:
         """(snapshot at now_s, goal version, route).  Raises NotReady."""
         with self._lock:
             own, route, gv, reached = self._own, self._route, self.goal_version, self.goal_reached
+            held = self.hold_reason is not None
+        if held:
+            raise NotReady("operator_hold")
         if own is None:
             raise NotReady("no_ownship")
         age = now_s - own.stamp_s

@@ -1,0 +1,127 @@
+"""`asv-autonomy command`: an operator's signed goal, route, clear, hold and resume requests.
+
+    asv-autonomy command new-key --key-id op-laptop-1 --out ~/.asv/operator.key
+    asv-autonomy command goal 63.4410 10.4021 --key ~/.asv/operator.key
+    asv-autonomy command route 63.4410,10.4021 63.4420,10.4040 --radius 5 --key FILE
+    asv-autonomy command hold --reason "swimmer ahead" --key FILE
+    asv-autonomy command resume --key FILE
+
+Each request is signed (HMAC-SHA256, a fresh nonce, valid ``--validity-s`` seconds; see
+interfaces/commands.md) and sent as a Zenoh query; the node's reply is printed and the exit
+status is 0 only when it was accepted.  Add the key's line (``new-key`` prints it) to the
+node's ``[command] keys_file``.  ``--zenoh-config FILE`` takes a JSON5 client config (mutual TLS
+with the operator certificate, as deploy/etc/asv-autonomy/zenoh-client-operator.json5).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+ACTIONS = ("goal", "route", "clear", "hold", "resume", "new-key")
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.description = __doc__.split("\n\n")[0]
+    p.epilog = __doc__.split("\n\n", 1)[1]
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.add_argument("action", choices=ACTIONS, help="what to ask the node (new-key: write a fresh operator key)")
+    p.add_argument("points", nargs="*", help="goal: LAT LON; route: LAT,LON LAT,LON ... (WGS84 degrees)")
+    p.add_argument("--key", help="operator key file (KEY_ID HEX, mode 0600)")
+    p.add_argument("--key-id", help="which key of --key (default: its first); new-key: the id to give it")
+    p.add_argument("--out", help="new-key: where to write the key (refuses an existing file)")
+    p.add_argument("--vessel-id", default="asv1")
+    p.add_argument("--connect", action="append", help="Zenoh endpoint (default tcp/127.0.0.1:7447)")
+    p.add_argument("--zenoh-config", help="Zenoh client config file (JSON5), e.g. with the operator's TLS certificate")
+    p.add_argument("--radius", type=float, default=None, help="acceptance radius per waypoint, m")
+    p.add_argument("--reason", default=None, help="hold: why (shown in the node's status)")
+    p.add_argument("--id", default=None, help="request id (default: the action and the time)")
+    p.add_argument("--validity-s", type=float, default=10.0, help="how long the signed request stays valid (default 10)")
+    p.add_argument("--timeout-s", type=float, default=5.0, help="how long to wait for the node's reply")
+
+
+def _points(args) -> list[tuple[float, float]]:
+    if args.action == "goal":
+        if len(args.points) != 2:
+            raise ValueError("goal needs LAT LON")
+        return [(float(args.points[0]), float(args.points[1]))]
+    if not args.points:
+        raise ValueError("route needs LAT,LON points")
+    out = []
+    for pt in args.points:
+        lat, sep, lon = pt.partition(",")
+        if not sep:
+            raise ValueError(f"route point {pt!r}: expected LAT,LON")
+        out.append((float(lat), float(lon)))
+    return out
+
+
+def build_request(args, now_utc_s: float) -> tuple[str, object]:
+    """(key expression, typed inner request) for the action."""
+    from . import keys, wire
+    rid = args.id or f"{args.action}-{int(now_utc_s * 1000)}"
+    if args.action in ("hold", "resume"):
+        return keys.hold_set(args.vessel_id), wire.HoldRequestMsg(args.vessel_id, now_utc_s, rid, args.action,
+                                                                  args.reason)
+    wps = () if args.action == "clear" else tuple(wire.Waypoint(a, b) for a, b in _points(args))
+    return keys.goal_set(args.vessel_id), wire.GoalRequestMsg(args.vessel_id, now_utc_s, rid, wps,
+                                                              "clear" if args.action == "clear" else "set", args.radius)
+
+
+def main(args) -> int:
+    from . import wire
+    from .command_auth import KeyFileError, load_keyring, sign_message, write_new_keyring
+    try:
+        if args.action == "new-key":
+            if not (args.key_id and args.out):
+                raise ValueError("new-key needs --key-id and --out")
+            try:
+                ring = write_new_keyring(args.out, args.key_id)
+            except FileExistsError:
+                raise ValueError(f"{args.out} exists; refusing to replace a key (move it away first)") from None
+            except OSError as exc:
+                raise ValueError(f"{args.out}: {exc.strerror}") from None
+            sys.stdout.write(f"wrote {args.out} (0600). Add this line to the node's [command] keys_file:\n"
+                             f"{args.key_id} {ring[args.key_id].hex()}\n")
+            return 0
+        if not args.key:
+            raise ValueError("--key FILE is required (asv-autonomy command new-key makes one)")
+        ring = load_keyring(args.key)
+        key_id = args.key_id or next(iter(ring))
+        if key_id not in ring:
+            raise ValueError(f"{args.key}: no key {key_id!r}")
+        now = time.time()
+        key, msg = build_request(args, now)
+        payload = sign_message(msg, key_id, ring[key_id], validity_s=args.validity_s, now_utc_s=now)
+    except (KeyFileError, ValueError) as exc:
+        sys.stderr.write(f"command: {exc}\n")
+        return 2
+    import zenoh
+    from .zenoh_util import loopback_config, make_config
+    try:
+        if args.zenoh_config:
+            conf = zenoh.Config.from_file(args.zenoh_config)
+        else:
+            conf = make_config(loopback_config("client", connect=args.connect or ["tcp/127.0.0.1:7447"]))
+        session = zenoh.open(conf)
+    except Exception as exc:      # zenoh.ZError: nothing listening, TLS refused
+        sys.stderr.write(f"command: cannot open the Zenoh session: {exc}\n")
+        return 2
+    try:
+        replies = list(session.get(key, payload=payload, timeout=args.timeout_s))
+    finally:
+        session.close()
+    for r in replies:
+        if r.ok is None:
+            continue
+        try:
+            rep = wire.decode_goal_reply(r.ok.payload.to_bytes())
+        except wire.WireError as exc:
+            sys.stderr.write(f"command: unreadable reply: {exc}\n")
+            continue
+        sys.stdout.write(f"{'accepted' if rep.accepted else 'refused'}: {rep.goal_id}: {rep.reason}\n")
+        return 0 if rep.accepted else 1
+    sys.stderr.write(f"command: no reply from {key} within {args.timeout_s:g} s (is the node up, and may this "
+                     "identity query it?)\n")
+    return 1
