@@ -122,16 +122,12 @@ def zenoh_items(conf) -> dict:
 
 
 def mavlink_key_problem(mavlink: dict | None) -> str | None:
-    """A signing key file that is missing, or readable by group/others."""
+    """A signing key file that is missing, not a regular file, or readable by group/others."""
     if not mavlink or not mavlink.get("signing_key_file"):
         return None
-    p = Path(mavlink["signing_key_file"])
-    if not p.is_file():
-        return f"mavlink.signing_key_file: {p} does not exist"
-    mode = p.stat().st_mode & 0o777
-    if mode & 0o077:
-        return f"mavlink.signing_key_file: {p} has mode {mode:o}; it must be 0600 (chmod 600)"
-    return None
+    from .node.command_auth import key_file_problem
+    why = key_file_problem(mavlink["signing_key_file"])
+    return f"mavlink.signing_key_file: {why}" if why else None
 
 
 # --------------------------------------------------------------------------- node
@@ -149,6 +145,11 @@ def run_node(args) -> int:
     key_problem = mavlink_key_problem(cfg.mavlink)
     if key_problem:
         problems.append(key_problem)
+    if cfg.command.keys_file:
+        from .node.command_auth import key_file_problem
+        why = key_file_problem(cfg.command.keys_file)
+        if why:
+            problems.append(f"command.keys_file: {why}")
     if cfg.mavlink is not None and not cfg.mavlink.get("signing_key_file") and not args.allow_unsigned:
         problems.append("mavlink.signing_key_file is not set: MAVLink 2 signing is required on a boat "
                         "(--allow-unsigned to override, e.g. on a bench)")
@@ -184,41 +185,196 @@ def run_node(args) -> int:
 
 
 # --------------------------------------------------------------------------- router
-def router_config_problems(items: dict) -> list[str]:
-    """Why a router config must not start (empty: fine).  Checked before any socket opens."""
+# what a peer may cost the router at most, before and after authentication (docs/decisions/001)
+ROUTER_LIMITS = {
+    "transport/link/rx/max_message_size": 1 << 20,
+    "transport/unicast/max_sessions": 256,
+    "transport/unicast/accept_pending": 1024,
+    "transport/unicast/accept_timeout": 5000,
+}
+MAX_HANDSHAKE_TIMEOUT_MS = 5000
+
+
+def endpoint_host(endpoint: str) -> tuple[str, str, str, dict]:
+    """``proto/HOST:PORT#k=v;...`` -> (proto, host, port, params); IPv6 hosts in brackets."""
+    ep, _, meta = str(endpoint).partition("#")
+    proto, _, addr = ep.partition("/")
+    host, _, port = addr.rpartition(":")
+    params = dict(kv.partition("=")[::2] for kv in meta.split(";") if kv)
+    return proto, host.strip("[]"), port, params
+
+
+def explicit_address_problem(endpoint: str) -> str | None:
+    """An endpoint must name one interface by IP address: not a wildcard (0.0.0.0, ::, "0", "")
+    nor a host name (which may resolve to one)."""
+    import ipaddress
+    from .node.zenoh_util import is_wildcard_host
+    _, host, port, _ = endpoint_host(endpoint)
+    if is_wildcard_host(host):
+        return f"endpoint {endpoint}: refusing a wildcard address; give an explicit interface"
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        return f"endpoint {endpoint}: {host!r} is not an IP address; give an explicit interface address"
+    if not port.isdigit():
+        return f"endpoint {endpoint}: port {port!r} is not a number"
+    return None
+
+
+def pinned_certificate_problems(bundle_path: str, acl_names: set[str]) -> list[str]:
+    """The router's client trust file must hold only pinned end-entity certificates (no CA: a CA
+    could issue any identity), each for an identity the access control knows."""
+    from cryptography import x509
+    from cryptography.x509.oid import NameOID
+    try:
+        certs = x509.load_pem_x509_certificates(Path(bundle_path).read_bytes())
+    except (OSError, ValueError) as exc:
+        return [f"{bundle_path}: cannot read the pinned client certificates: {exc}"]
+    problems = []
+    for c in certs:
+        cns = [a.value for a in c.subject.get_attributes_for_oid(NameOID.COMMON_NAME)]
+        cn = cns[0] if cns else ""
+        try:
+            is_ca = c.extensions.get_extension_for_class(x509.BasicConstraints).value.ca
+        except x509.ExtensionNotFound:
+            is_ca = False
+        if is_ca:
+            problems.append(f"{bundle_path}: {cn!r} is a CA certificate; the router pins client certificates, "
+                            "it must not trust an issuer (asv-provision-keys.sh tls)")
+        elif cn not in acl_names:
+            problems.append(f"{bundle_path}: pinned certificate CN {cn!r} has no access-control subject; "
+                            "revoke it (asv-provision-keys.sh revoke) or add the identity")
+    return problems
+
+
+def router_config_problems(items: dict, conf_json: dict | None = None) -> list[str]:
+    """Why a router config must not start on a boat (empty: fine).  Checked before any socket
+    opens.  ``conf_json``: the whole config as JSON (access control, limits)."""
     if items.get("mode") != "router":
         return ['mode must be "router"']
     problems = tls_problems(items)
-    problems += [f"endpoint {e}: refusing a wildcard address; give an explicit interface"
-                 for e in _endpoints(items, "listen") + _endpoints(items, "connect") if "0.0.0.0" in e or "[::]" in e]
+    listen = _endpoints(items, "listen")
+    if not listen:
+        problems.append("no listen endpoint")
+    for e in listen + _endpoints(items, "connect"):
+        why = explicit_address_problem(e)
+        if why:
+            problems.append(why)
+        proto, _, _, params = endpoint_host(e)
+        if proto != "tls":
+            problems.append(f"endpoint {e}: only tls/ endpoints (mutual TLS) are allowed on a boat router")
+        elif int(params.get("tls_handshake_timeout_ms", 10_000) or 10_000) > MAX_HANDSHAKE_TIMEOUT_MS:
+            problems.append(f"endpoint {e}: add #tls_handshake_timeout_ms=2000 (default 10 s lets stalled "
+                            f"handshakes hold the listener; at most {MAX_HANDSHAKE_TIMEOUT_MS} ms)")
+    conf_json = conf_json or {}
+    tls = (((conf_json.get("transport") or {}).get("link") or {}).get("tls") or {})
+    if not tls.get("enable_mtls"):
+        problems.append("transport/link/tls/enable_mtls must be true: clients prove their identity")
+    acl = conf_json.get("access_control") or {}
+    if not acl.get("enabled") or acl.get("default_permission", "deny") != "deny":
+        problems.append("access_control must be enabled with default_permission deny")
+    for path, most in ROUTER_LIMITS.items():
+        node = conf_json
+        for part in path.split("/"):
+            node = (node or {}).get(part) if isinstance(node, dict) else None
+        if not isinstance(node, int) or node > most:
+            problems.append(f"{path} is {node}; set it (at most {most}) so a peer cannot cost the router more")
+    shm = ((conf_json.get("transport") or {}).get("shared_memory") or {})
+    if shm.get("enabled", True):
+        problems.append("transport/shared_memory/enabled must be false (a local peer's buffers would bypass "
+                        "the message-size limit)")
+    if tls.get("root_ca_certificate") and Path(str(tls["root_ca_certificate"])).is_file():
+        names = {n for s in acl.get("subjects") or [] for n in s.get("cert_common_names") or []}
+        problems += pinned_certificate_problems(str(tls["root_ca_certificate"]), names)
     return problems
+
+
+def parse_guard(spec: str, router_listen: list[str]) -> tuple[tuple[str, int], tuple[str, int]]:
+    """``LISTEN_IP:PORT=127.0.0.1:PORT``: the guard's network address and the router's loopback TLS
+    listener it forwards to."""
+    import ipaddress
+    outside, sep, inside = spec.partition("=")
+    if not sep:
+        raise ValueError(f"--guard {spec!r}: expected LISTEN_IP:PORT=127.0.0.1:PORT")
+    why = explicit_address_problem(f"tcp/{outside}")
+    if why:
+        raise ValueError(f"--guard {spec!r}: {why}")
+    host, _, port = inside.rpartition(":")
+    if not ipaddress.ip_address(host.strip("[]") or "0.0.0.0").is_loopback or not port.isdigit():
+        raise ValueError(f"--guard {spec!r}: the target must be a loopback address and port")
+    targets = {(h, p) for pr, h, p, _ in map(endpoint_host, router_listen) if pr == "tls"}
+    if (host.strip("[]"), port) not in targets:
+        raise ValueError(f"--guard {spec!r}: {inside} is not one of the router's tls listen endpoints")
+    oh, _, op = outside.rpartition(":")
+    return (oh.strip("[]"), int(op)), (host.strip("[]"), int(port))
+
+
+def _load_router(path: str):
+    import json
+    import zenoh
+    conf = zenoh.Config.from_file(path)
+    whole = {k: json.loads(conf.get_json(k)) for k in ("transport", "access_control")}
+    return conf, zenoh_items(conf), whole
 
 
 def run_router(args) -> int:
     import zenoh
-    try:
-        conf = zenoh.Config.from_file(args.config)
-    except Exception as exc:
-        log.error("%s: %s", args.config, exc)
-        return 2
-    problems = router_config_problems(zenoh_items(conf))
+    from .accept_guard import AcceptGuard
+
+    def checked():
+        try:
+            conf, items, whole = _load_router(args.config)
+        except Exception as exc:
+            return None, [f"{exc}"], []
+        problems = router_config_problems(items, whole)
+        guards = []
+        for spec in args.guard or []:
+            try:
+                guards.append(parse_guard(spec, _endpoints(items, "listen")))
+            except ValueError as exc:
+                problems.append(str(exc))
+        return conf, problems, guards
+
+    conf, problems, guards = checked()
     if problems:
         for p in problems:
             log.error("%s: %s", args.config, p)
+        sd_notify("STATUS=refusing to start: " + problems[0][:200])
         return 2
     stop = stop_on_signals()
+    reload = threading.Event()
+    signal.signal(signal.SIGHUP, lambda *a: reload.set())
     try:
         session = zenoh.open(conf)
     except Exception as exc:
         log.error("zenoh router failed to start: %s", exc)
         return 1
+    fronts = []
     try:
+        for outside, inside in guards:
+            fronts.append(AcceptGuard(outside, inside).start())
+            log.info("accept guard on %s:%d -> %s:%d", *outside, *inside)
         sd_notify(f"READY=1\nSTATUS=zenoh router {session.zid()} listening")
         period = watchdog_period_s() or 1.0
         while not stop.wait(period):
             sd_notify("WATCHDOG=1")
+            if reload.is_set():
+                # revocation at once: a new session with the file's pins; every link is re-admitted
+                reload.clear()
+                new_conf, problems, _ = checked()
+                if problems:
+                    for p in problems:
+                        log.error("reload refused, keeping the running router: %s: %s", args.config, p)
+                    continue
+                sd_notify("RELOADING=1")
+                session.close()
+                session = zenoh.open(new_conf)
+                log.info("router reloaded %s (pinned certificates re-read)", args.config)
+                sd_notify("READY=1")
     finally:
         sd_notify("STOPPING=1")
+        for f in fronts:
+            f.close()
         session.close()
     return 0
 
@@ -283,6 +439,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mavlink", default="udpout:127.0.0.1:14552", help="bridge: autopilot MAVLink url")
     p.add_argument("--signing-key", default=None, help="bridge: MAVLink 2 signing key file")
     p.add_argument("--vessel-id", default="asv1", help="bridge: vessel id (key chunk)")
+    p.add_argument("--guard", action="append", metavar="LISTEN_IP:PORT=127.0.0.1:PORT",
+                   help="router: an accept guard on the boat network in front of a loopback TLS listener "
+                        "(asv_autonomy/accept_guard.py); repeatable")
 
 
 def main(args) -> int:

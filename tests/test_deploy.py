@@ -282,19 +282,21 @@ def _stop(proc) -> int:
 
 @pytest.mark.integration
 def test_router_service_notifies_ready_and_watchdog(tmp_path):
+    from pki import client_config, need_openssl, provision, router_config_text
+    need_openssl()
+    kd = tmp_path / "keys"
+    assert provision(kd, "tls", CLIENTS="asv-monitor").returncode == 0
     port = _free_port()
     conf = tmp_path / "router.json5"
-    conf.write_text('{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:%d"] },'
-                    ' scouting: { multicast: { enabled: false }, gossip: { enabled: false } } }' % port)
+    conf.write_text(router_config_text(kd, port, _free_port()))
     notify = _NotifySocket(tmp_path)
     proc = _service_proc(tmp_path, "router", "--config", str(conf), notify=notify)
     try:
         assert notify.wait_for("READY=1", 30), (tmp_path / "svc.log").read_text()
         assert notify.wait_for("WATCHDOG=1", 5)
-        # it is a real router: a client can open a session through it
+        # it is a real router: a client with a pinned certificate can open a session through it
         import zenoh
-        from asv_autonomy.node.zenoh_util import loopback_config, open_session
-        with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"])) as s:
+        with zenoh.open(client_config(kd, "asv-monitor", f"tls/127.0.0.1:{port}")) as s:
             assert isinstance(s, zenoh.Session)
     finally:
         rc = _stop(proc)
@@ -343,7 +345,7 @@ def test_key_provisioning_is_private_and_never_overwrites(tmp_path):
     assert asv_service.mavlink_key_problem({"signing_key_file": str(kd / "mavlink-signing.key")}) is None
     before = {p: p.read_bytes() for p in files}
     r = subprocess.run(["sh", str(PROVISION), "all"], env=env, capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0 and "keep existing" in r.stderr
+    assert r.returncode == 0 and "keep existing" in r.stderr, r.stderr
     assert all(p.read_bytes() == b for p, b in before.items())
     cn = subprocess.run(["openssl", "x509", "-in", str(kd / "tls/asv-node.pem"), "-noout", "-subject"],
                         capture_output=True, text=True).stdout
@@ -352,9 +354,9 @@ def test_key_provisioning_is_private_and_never_overwrites(tmp_path):
 
 def test_router_refuses_wildcard_listen_address():
     # the check itself, not a started router: a regression must never be able to bind all interfaces
-    wildcard = {"mode": "router", "listen/endpoints": ["tcp/0.0.0.0:7447"]}
-    assert any("wildcard" in p for p in asv_service.router_config_problems(wildcard))
-    ipv6 = {"mode": "router", "listen/endpoints": ["tcp/[::]:7447"]}
-    assert any("wildcard" in p for p in asv_service.router_config_problems(ipv6))
-    assert asv_service.router_config_problems({"mode": "router", "listen/endpoints": ["tcp/127.0.0.1:7447"]}) == []
+    for host in ("0.0.0.0", "[::]", "0", "0x0", "0.0", "[::0]", "[0:0::0]"):
+        items = {"mode": "router", "listen/endpoints": [f"tls/{host}:7447#tls_handshake_timeout_ms=2000"]}
+        assert any("wildcard" in p for p in asv_service.router_config_problems(items)), host
+    named = {"mode": "router", "listen/endpoints": ["tls/localhost:7447"]}
+    assert any("not an IP address" in p for p in asv_service.router_config_problems(named))
     assert asv_service.router_config_problems({"mode": "peer"}) == ['mode must be "router"']

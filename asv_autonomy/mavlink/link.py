@@ -9,7 +9,11 @@
   ``epoch`` counter grows, so a user can re-send state after a restart.
 * The target system/component are taken from the autopilot's HEARTBEAT.
 * With a signing key every outgoing message is signed and unsigned or wrongly
-  signed input is dropped and counted.
+  signed input is dropped and counted.  The replay memory (the newest timestamp seen per
+  signing stream) outlives a connection: a frame captured earlier and played back on a new
+  connection is refused, as ArduPilot does per channel.  Frames that fail the signature
+  while no authentic heartbeat has come for ``signing_alarm_s`` raise :attr:`signing_alarm`
+  (a key mismatch, or an autopilot that does not sign): in the status and the log, never silent.
 
 Timeouts here are real (wall) time: they are about the network, not the vessel.
 """
@@ -118,7 +122,7 @@ class MavlinkLink:
                  signing_key: bytes | None = None, signing_link_id: int = 1,
                  heartbeat_period_s: float = 1.0, heartbeat_timeout_s: float = 3.0,
                  reconnect_period_s: float = 0.5, connect_timeout_s: float = 1.0,
-                 send_heartbeat: bool = True, name: str = "mavlink"):
+                 send_heartbeat: bool = True, name: str = "mavlink", signing_alarm_s: float = 3.0):
         self.url = url
         self.kind, self.host, self.port = parse_url(url)
         if self.kind == "udp":
@@ -144,6 +148,13 @@ class MavlinkLink:
         self._threads: list[threading.Thread] = []
         self._sign_ts = 0
         self._dropped_base = {"bad_signature": 0, "unsigned": 0}
+        # (link id, system, component) -> newest signed timestamp accepted: shared by every
+        # connection's parser, so replay protection does not start afresh on a reconnect
+        self._stream_ts: dict = {}
+        self.signing_alarm_s = signing_alarm_s
+        self.signing_alarm: str | None = None
+        self._connected_at = time.monotonic()
+        self._dropped_at_connect = 0
 
         self.target_system: int | None = None
         self.target_component: int | None = None
@@ -309,9 +320,12 @@ class MavlinkLink:
         mav.robust_parsing = True
         if self.signing_key:
             setup_signing(mav, self.signing_key, link_id=self.signing_link_id, timestamp=self._sign_ts)
+            mav.signing.stream_timestamps = self._stream_ts
         with self._lock:
             self._sock, self._mav = sock, mav
             self.connects += 1
+            self._connected_at = time.monotonic()
+            self._dropped_at_connect = sum(self._dropped_base.values())
         log.info("%s: connected to %s", self.name, self.url)
         if self.send_heartbeat:
             self._send_heartbeat()
@@ -414,7 +428,34 @@ class MavlinkLink:
                 self.autopilot_alive = False
                 self.heartbeat_losses += 1
                 log.warning("%s: autopilot heartbeat lost (%.1f s silent)", self.name, now - last)
+        self._check_signing(now)
         return next_hb
+
+    def _check_signing(self, now: float) -> None:
+        """Frames refused by signing and no authentic heartbeat for signing_alarm_s: an alarm."""
+        if not self.signing_key:
+            return
+        if self.autopilot_alive:
+            if self.signing_alarm is not None:
+                log.warning("%s: signing alarm cleared: authentic heartbeats from the autopilot again", self.name)
+                self.signing_alarm = None
+            return
+        if not self.connected or now - self._connected_at < self.signing_alarm_s:
+            return
+        last_hb = self.last_rx_s.get("HEARTBEAT")
+        if last_hb is not None and now - last_hb < self.signing_alarm_s:
+            return
+        d = self.dropped
+        if sum(d.values()) - self._dropped_at_connect <= 0 or self.signing_alarm is not None:
+            return
+        if d["bad_signature"] >= d["unsigned"]:
+            why = (f"signing key mismatch: {d['bad_signature']} frames failed the signature check and no authentic "
+                   f"heartbeat came for {self.signing_alarm_s:g} s - the autopilot has another key")
+        else:
+            why = (f"autopilot does not sign: {d['unsigned']} unsigned frames refused and no signed heartbeat for "
+                   f"{self.signing_alarm_s:g} s - set up signing on the autopilot (deploy/README.md)")
+        self.signing_alarm = why
+        log.error("%s: %s (%s)", self.name, why, self.url)
 
     # ------------------------------------------------------------------ status
     def status(self) -> dict:
@@ -429,5 +470,6 @@ class MavlinkLink:
             "armed": bool(getattr(hb, "base_mode", 0) & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED) if hb else None,
             "connects": self.connects, "disconnects": self.disconnects, "heartbeat_losses": self.heartbeat_losses,
             "signed": bool(self.signing_key), "dropped": self.dropped, "rx": self.rx_count, "tx": self.tx_count,
+            "signing_alarm": self.signing_alarm,
             "parse_errors": self.parse_errors, "unknown": self.unknown_count,
         }

@@ -638,9 +638,12 @@ class Node:
         if own is not None:
             enc = [{"track_id": e.track_id, "range_m": round(e.range_m, 2), "tcpa_s": round(e.tcpa_s, 2),
                     "dcpa_m": round(e.dcpa_m, 2)} for e in self.store.encounters(own, now)[:10]]
+        alarm, reason = bool(rp.alarm), str(rp.reason)
+        if vehicle.get("alarm"):       # e.g. a signing key mismatch: the autopilot does not hear us
+            alarm, reason = True, f"vehicle link: {vehicle['alarm']}; {reason}"
         return wire.StatusMsg(
-            self.vid, now_utc if now_utc is not None else time.time(), state_override or rp.state, bool(rp.alarm),
-            str(rp.reason)[:500], time.monotonic() - self._started_mono,
+            self.vid, now_utc if now_utc is not None else time.time(), state_override or rp.state, alarm,
+            reason[:500], time.monotonic() - self._started_mono,
             served.plan.plan_id if served else None,
             max(0.0, now - served.adopted_s) if served else None,
             route.goal_id if route else None, received, rejected, dict(rp.replans), rp.planner_stats(),
@@ -726,6 +729,27 @@ def _overrides(cfg: NodeConfig, args) -> NodeConfig:
     return cfg
 
 
+def _check_signing_config(cfg: NodeConfig) -> None:
+    """`run` refuses a signing key it cannot trust and says loudly when the link is unsigned."""
+    from .config import ConfigError
+    if cfg.mavlink is None:
+        return
+    from ..service import mavlink_key_problem
+    why = mavlink_key_problem(cfg.mavlink)
+    if why:
+        raise ConfigError(f"{cfg.source}: {why}")
+    if cfg.mavlink.get("signing_key_file"):
+        from ..mavlink.signing import load_key
+        try:
+            load_key(cfg.mavlink["signing_key_file"])
+        except (OSError, ValueError) as exc:        # unreadable, not UTF-8, empty
+            raise ConfigError(f"{cfg.source}: mavlink.signing_key_file: {exc}") from None
+    else:
+        log.warning("MAVLINK SIGNING IS OFF (%s has no [mavlink] signing_key_file): anyone who reaches %s can "
+                    "command the autopilot; `asv-autonomy service node` refuses this on a boat",
+                    cfg.source, cfg.mavlink.get("url"))
+
+
 def main(args) -> int:
     from .config import ConfigError
     from ..scenario import ScenarioError
@@ -736,13 +760,14 @@ def main(args) -> int:
         missing = tls_file_problems(cfg)
         if missing:     # TLS configured but its files absent: refuse, never fall back or retry forever
             raise ConfigError(f"{cfg.source}: " + "; ".join(missing))
+        _check_signing_config(cfg)
         if args.check_config:
             from ..scenario import load_scenario
             load_scenario(cfg.scenario)
             print(f"{cfg.source}: ok")      # CLI output, not library code
             return 0
         node = Node(cfg)
-    except (ConfigError, ScenarioError, ValueError) as exc:
+    except (ConfigError, ScenarioError, ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
     stop = threading.Event()

@@ -36,6 +36,7 @@ class ZenohConfig:
     multicast_scouting: bool = False
     gossip: bool = False
     extra: dict = field(default_factory=dict)   # raw "path" = value inserts for a real boat
+    max_message_bytes: int = 131072    # Zenoh drops larger messages before reassembling them
 
 
 @dataclass(frozen=True)
@@ -173,6 +174,9 @@ class NodeConfig:
             "scouting/multicast/enabled": z.multicast_scouting,
             "scouting/gossip/enabled": z.gossip,
             "transport/link/tx/lease": z.lease_ms,
+            # bounded reassembly and no shared memory: a 50 MB put is dropped at the link (docs/decisions/001)
+            "transport/link/rx/max_message_size": z.max_message_bytes,
+            "transport/shared_memory/enabled": False,
         }
         d.update(z.extra)
         return d
@@ -281,6 +285,8 @@ def _parse(data: dict, label: str) -> NodeConfig:
                 _fail(f"zenoh.{name}[{i}]", f"expected an endpoint like 'tcp/127.0.0.1:7447', got {ep!r}")
     if z.mode == "client" and not z.connect:
         _fail("zenoh.connect", "client mode needs at least one endpoint to connect to")
+    if not 1024 <= z.max_message_bytes <= 1 << 24:
+        _fail("zenoh.max_message_bytes", f"expected 1024 .. 16 MiB, got {z.max_message_bytes}")
     if z.lease_ms < 100:
         _fail("zenoh.lease_ms", f"expected >= 100, got {z.lease_ms}")
 

@@ -300,8 +300,11 @@ class MavlinkCommander:
             "mission_seq": getattr(mc, "seq", None), "mission_total": getattr(mc, "total", None),
             "plan_id": self.uploaded_plan_id, "last_plan_id": self.last_plan_seen, "pending_plan_id": pending,
             "mission_items": len(self.mission) if self.mission else 0,
-            "last_upload_s": self.last_upload_s, "last_error": self.last_error,
+            "last_upload_s": self.last_upload_s, "last_error": link.get("signing_alarm") or self.last_error,
             "signed": link["signed"], "dropped": link["dropped"], "heartbeat_losses": link["heartbeat_losses"],
+            # a reason the vehicle cannot be trusted to follow commands (the node's status raises an alarm)
+            "alarm": link.get("signing_alarm"),
+            "warning": None if link["signed"] else "MAVLink signing is off: anyone on the link can command the autopilot",
             "operator_override": self._override, "allow_arm": self.cfg.allow_arm, "allow_auto": self.cfg.allow_auto,
             "schedule_lag_s": self.schedule_lag_s, "join_refused_plan_id": self._join_refused,
             "slow_join": self._slow_join is not None, "last_join": self.last_join, **self.counters,
