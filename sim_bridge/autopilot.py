@@ -167,6 +167,10 @@ class SimAutopilot:
         self.upload: _Upload | None = None
         self.uploads_completed = 0
         self.dropped = {"bad_signature": 0, "unsigned": 0}
+        # replay memory per signing stream, shared by every connection (ArduPilot keeps it per
+        # channel): a signed frame captured earlier is refused on a new connection too
+        self._stream_ts: dict = {}
+        self._sign_ts = 0
         self.rx_counts: dict[str, int] = {}
         self.good_signatures = 0
         # Test hook: called (under the lock) with each mission item seq received during an upload.
@@ -252,7 +256,7 @@ class SimAutopilot:
             mav = mavlink2.MAVLink(_File(sock), srcSystem=self.cfg.sysid, srcComponent=self.cfg.compid)
             mav.robust_parsing = True
             if self.signing_key:
-                setup_signing(mav, self.signing_key, link_id=0)
+                self._setup_signing(mav)
             c = _Client(sock, mav, addr, port)
             with self._lock:
                 self._clients.append(c)
@@ -283,7 +287,7 @@ class SimAutopilot:
                 mav = mavlink2.MAVLink(_UdpOut(us, addr), srcSystem=self.cfg.sysid, srcComponent=self.cfg.compid)
                 mav.robust_parsing = True
                 if self.signing_key:
-                    setup_signing(mav, self.signing_key, link_id=0)
+                    self._setup_signing(mav)
                 c = _Client(us, mav, addr, port, udp=True)
                 clients[addr] = c
                 with self._lock:
@@ -303,6 +307,10 @@ class SimAutopilot:
                     except Exception:
                         log.exception("sim: handling %s failed", m.get_type())
 
+    def _setup_signing(self, mav) -> None:
+        setup_signing(mav, self.signing_key, link_id=0, timestamp=self._sign_ts)
+        mav.signing.stream_timestamps = self._stream_ts
+
     def _drop(self, c: _Client) -> None:
         with self._lock:
             if not c.alive:
@@ -314,6 +322,7 @@ class SimAutopilot:
                 for k, v in signing_counters(c.mav).items():
                     self.dropped[k] += v
                 self.good_signatures += c.mav.signing.goodsig_count
+                self._sign_ts = max(self._sign_ts, int(c.mav.signing.timestamp))
             if self.upload is not None and self.upload.client is c:
                 self.upload = None
         if c.udp:
