@@ -1,0 +1,71 @@
+"""Revocation at once: `asv-provision-keys.sh rotate|revoke NAME` + a router reload refuses the old
+certificate and cuts its session; the new one is admitted.  And a certificate that was never
+pinned (another CA, or none) is refused."""
+
+from __future__ import annotations
+
+import shutil
+import time
+
+import pytest
+import zenoh
+
+from conftest import connect_time_s
+from pki import client_config, provision
+
+pytestmark = pytest.mark.integration
+
+
+def test_rotated_certificate_is_refused_and_its_session_cut(router, tmp_path):
+    kd = router.keydir
+    old = tmp_path / "old"
+    old.mkdir()
+    for f in ("asv-operator.pem", "asv-operator-key.pem"):       # the lost laptop keeps a copy
+        shutil.copy(kd / "tls" / f, old / f)
+
+    def old_conf():
+        conf = client_config(kd, "asv-operator", router.guarded)
+        conf.insert_json5("transport/link/tls/connect_certificate", f'"{old}/asv-operator.pem"')
+        conf.insert_json5("transport/link/tls/connect_private_key", f'"{old}/asv-operator-key.pem"')
+        return conf
+    stale = zenoh.open(old_conf())         # the laptop, connected before the rotation
+    got = []
+    try:
+        with zenoh.open(client_config(kd, "asv-node", router.direct)) as node:
+            node.declare_subscriber("asv/@v1/asv1/goal/set", lambda s: got.append(bytes(s.payload.to_bytes())))
+            time.sleep(0.3)
+            stale.put("asv/@v1/asv1/goal/set", b"before")
+            r = provision(kd, "rotate", "asv-operator")
+            assert r.returncode == 0, r.stderr
+            router.reload()
+            time.sleep(1.5)
+        # the old certificate: refused; the rotated one: admitted
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(old_conf()).close()
+        assert connect_time_s(kd, "asv-operator", router.guarded) < 2.0
+            # the session opened before the reload is gone (and cannot come back): nothing it sends arrives
+        with zenoh.open(client_config(kd, "asv-node", router.direct)) as node:
+            node.declare_subscriber("asv/@v1/asv1/goal/set", lambda s: got.append(bytes(s.payload.to_bytes())))
+            time.sleep(0.5)
+            for _ in range(5):
+                stale.put("asv/@v1/asv1/goal/set", b"after")
+                time.sleep(0.1)
+            time.sleep(0.5)
+    finally:
+        stale.close()
+    assert got == [b"before"], got
+    assert (kd / "tls/revoked").glob("asv-operator.*.pem")
+
+
+def test_certificates_never_pinned_are_refused(router, tmp_path):
+    other = tmp_path / "other"
+    assert provision(other, "tls", CLIENTS="asv-operator").returncode == 0    # same CN, other keys
+    conf = client_config(other, "asv-operator", router.guarded)
+    conf.insert_json5("transport/link/tls/root_ca_certificate", f'"{router.keydir}/tls/ca.pem"')
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(conf).close()
+    conf = client_config(router.keydir, "asv-operator", router.guarded)       # no client certificate
+    conf.insert_json5("transport/link/tls/enable_mtls", "false")
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(conf).close()
+    assert connect_time_s(router.keydir, "asv-operator", router.guarded) < 2.0
