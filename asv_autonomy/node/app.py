@@ -564,9 +564,15 @@ class Node:
         return wire.GoalReplyMsg(self.vid, stamp, m.request_id, True, "holding" if m.action == "hold" else "resumed")
 
     def _reply_query(self, query, handler) -> None:
-        payload = query.payload.to_bytes() if query.payload is not None else b""
-        reply = handler(payload)
-        query.reply(query.key_expr, wire.encode_goal_reply(reply), encoding=wire.zenoh_encoding("asv.goal_reply/v1"))
+        try:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            reply = handler(payload)
+            query.reply(query.key_expr, wire.encode_goal_reply(reply), encoding=wire.zenoh_encoding("asv.goal_reply/v1"))
+        finally:
+            # answered: finish the query now.  A refusal's exception (a reference cycle through this
+            # frame) would otherwise keep it open until the garbage collector ran, and the asker
+            # waited for its timeout.
+            query.drop()
 
     @_guarded("goal")
     def _on_goal_query(self, query) -> None:
@@ -586,11 +592,14 @@ class Node:
 
     @_guarded("plan_query")
     def _on_plan_query(self, query) -> None:
-        b = self._plan_bytes
-        if b is None or self.replanner.served is None:
-            query.reply_err(b'{"error":"no plan"}', encoding="application/json")
-        else:
-            query.reply(query.key_expr, b, encoding=wire.zenoh_encoding("asv.plan/v1"))
+        try:
+            b = self._plan_bytes
+            if b is None or self.replanner.served is None:
+                query.reply_err(b'{"error":"no plan"}', encoding="application/json")
+            else:
+                query.reply(query.key_expr, b, encoding=wire.zenoh_encoding("asv.plan/v1"))
+        finally:
+            query.drop()
 
     # ------------------------------------------------------------------ replanner events
     def _segment_checker_for(self, plan: Plan):

@@ -155,8 +155,9 @@ def test_anonymous_goal_route_and_replay_are_refused_over_zenoh(loopback_node):
     node, port = loopback_node
 
     def ask(key, payload):
-        replies = [r for r in s.get(key, payload=payload, timeout=1.5) if r.ok is not None]
-        assert len({bytes(r.ok.payload.to_bytes()) for r in replies}) == 1, replies    # one decision
+        replies = list(s.get(key, payload=payload, timeout=1.5))
+        # one decision, and the query finished with it: no timeout error after a refusal
+        assert len(replies) == 1 and replies[0].ok is not None, [(r.ok, r.err) for r in replies]
         return wire.decode_goal_reply(replies[0].ok.payload.to_bytes())
 
     with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"])) as s:
