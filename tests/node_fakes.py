@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -186,6 +187,27 @@ keys_file = "{OPERATOR_KEYS_FILE}"
 def fake_core():
     from asv_autonomy.node.app import Core
     return Core(AvoidingPlanner(), domain_checker, None)
+
+
+@contextlib.contextmanager
+def loopback_node(tmp_path, vessel_id: str = "testboat"):
+    """The real node (fake planner, no goal, the tests' operator keyring) listening on a free loopback
+    port, plain TCP; yields (node, port) and stops it."""
+    from asv_autonomy.node.app import Node
+    from asv_autonomy.node.config import parse_config
+    from asv_autonomy.node.zenoh_util import free_port
+    from asv_autonomy.scenario import load_scenario
+    scene = tmp_path / "scene.toml"
+    scene.write_text(SCENE_TOML)
+    port = free_port()
+    cfg = parse_config({"node": {"vessel_id": vessel_id, "scenario": str(scene)},
+                        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"]}, "goal": {"source": "none"},
+                        "publish": {"risk_map": False}, "command": {"keys_file": OPERATOR_KEYS_FILE}}, "loopback-node")
+    node = Node(cfg, scenario=load_scenario(scene), core=fake_core()).start()
+    try:
+        yield node, port
+    finally:
+        node.stop()
 
 
 def run_fake_node(config_path):

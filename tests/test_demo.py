@@ -3,6 +3,8 @@
 import argparse
 import io
 import json
+import threading
+from pathlib import Path
 
 import pytest
 
@@ -16,12 +18,60 @@ def _args(*argv):
     return p.parse_args(list(argv))
 
 
+class _OperatorAtTheMonitor(io.StringIO):
+    """The demo's output; once the monitor's address is written, a thread plays the operator at the
+    page: reads the session's CSRF token and sends a signed RESUME (harmless while the boat is under
+    way) -- the demo's own operator key, in the node's keyring, signs it."""
+
+    def __init__(self):
+        super().__init__()
+        self.results: dict = {}
+        self.thread = None
+
+    def write(self, text):
+        if text.startswith("monitor: ") and self.thread is None:
+            self.thread = threading.Thread(target=self._operate, args=(text.split()[1],), daemon=True)
+            self.thread.start()
+        return super().write(text)
+
+    def _operate(self, url):
+        import http.client
+        from urllib.parse import urlsplit
+        u = urlsplit(url)
+
+        def call(method, path, body=None, headers=None):
+            c = http.client.HTTPConnection(u.hostname, u.port, timeout=10)
+            try:
+                c.request(method, path, body, {"Host": u.netloc, **(headers or {})})
+                r = c.getresponse()
+                return r.status, json.loads(r.read())
+            finally:
+                c.close()
+        try:
+            self.results["session"] = call("GET", "/api/session")[1]
+            cmd = json.dumps({"action": "resume", "vessel_id": "asv1"}).encode()
+            page = {"Origin": f"http://{u.netloc}", "Content-Type": "application/json"}
+            self.results["no_token"] = call("POST", "/api/command", cmd, page)
+            self.results["resume"] = call("POST", "/api/command", cmd,
+                                          {**page, "X-CSRF-Token": self.results["session"]["csrf_token"]})
+        except Exception as exc:      # reported by the test's assertions
+            self.results["error"] = repr(exc)
+
+
 @pytest.mark.integration
 @pytest.mark.slow
 def test_harbour_closed_loop_reaches_goal_without_collision(tmp_path):
-    out = io.StringIO()
+    out = _OperatorAtTheMonitor()
     r = demo.run_demo(_args("harbour", "--speedup", "8", "--headless", "--timeout-s", "240",
                                "--monitor-port", "0"), out=out)
+    # the demo made an operator key for the run and gave it to the node and the monitor
+    out.thread.join(15)
+    res = out.results
+    assert res["session"]["commands"] and res["session"]["key_id"] == "demo-operator", res
+    assert res["no_token"][0] == 403, res
+    assert res["resume"][0] == 200 and res["resume"][1]["accepted"], res
+    key_line = next(ln for ln in out.getvalue().splitlines() if ln.startswith("operator key: "))
+    assert not Path(key_line.split()[2]).exists()          # gone with the run's temporary directory
     assert r["arrived"], r
     assert r["collisions"] == 0 and r["groundings"] == 0
     assert r["min_distance_target_m"]["boat-1"] > r["safety_radius_m"]

@@ -30,8 +30,18 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="replay speed factor (default 1)")
     p.add_argument("--loop", action="store_true", help="replay in a loop")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    p.add_argument("--zenoh-config", metavar="FILE",
+                   help="Zenoh client config (JSON5) instead of --connect/--mode/--listen, e.g. mutual TLS with the "
+                        "asv-monitor or asv-operator certificate (deploy/etc/asv-autonomy/zenoh-client-operator.json5)")
+    p.add_argument("--operator-key", metavar="FILE",
+                   help="operator key (KEY_ID HEX, 0600; asv-autonomy command new-key): the page may then set a "
+                        "goal, hold and resume, each request signed with it. Without it the monitor is read-only")
+    p.add_argument("--key-id", metavar="ID", help="which key of --operator-key (default: its first)")
     p.epilog = ("examples:\n  asv-autonomy monitor --vessel asv1 --scenario harbour\n"
-                "  asv-autonomy monitor --replay out/run.jsonl.gz --scenario harbour --speed 4\n")
+                "  asv-autonomy monitor --replay out/run.jsonl.gz --scenario harbour --speed 4\n"
+                "  asv-autonomy monitor --vessel asv1 --scenario harbour --operator-key ~/.asv/operator.key \\\n"
+                "      --zenoh-config /etc/asv-autonomy/zenoh-client-operator.json5\n")
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
 
 
 def zenoh_inserts(args) -> dict:
@@ -44,16 +54,25 @@ def zenoh_inserts(args) -> dict:
 
 def main(args) -> int:
     from . import start_monitor
+    from ..node.command_auth import KeyFileError
     from ..scenario import ScenarioError
 
     if args.record and args.replay:
         sys.stderr.write("monitor: --record and --replay exclude each other\n")
         return 2
     try:
-        handle = start_monitor(None if args.replay else zenoh_inserts(args), args.vessels, args.host, args.port,
+        if args.replay:
+            zconf = None
+        elif args.zenoh_config:
+            import zenoh
+            zconf = zenoh.Config.from_file(args.zenoh_config)
+        else:
+            zconf = zenoh_inserts(args)
+        handle = start_monitor(zconf, args.vessels, args.host, args.port,
                                args.scenario, record_path=args.record, replay_path=args.replay,
-                               replay_speed=args.speed, replay_loop=args.loop)
-    except (ScenarioError, ValueError, OSError) as exc:
+                               replay_speed=args.speed, replay_loop=args.loop, operator_key=args.operator_key,
+                               operator_key_id=args.key_id)
+    except (ScenarioError, KeyFileError, ValueError, OSError) as exc:
         sys.stderr.write(f"monitor: {exc}\n")
         return 2
     except Exception as exc:    # zenoh.ZError: e.g. nothing listening on the --connect endpoint
@@ -67,6 +86,9 @@ def main(args) -> int:
     old = signal.signal(signal.SIGTERM, on_signal)
     try:
         sys.stdout.write(f"monitor: {handle.url}\n")
+        if handle.server.commander is not None:
+            sys.stdout.write(f"operator commands on (set goal, hold, resume), signed with key "
+                             f"{handle.server.commander.key_id}\n")
         sys.stdout.flush()
         # short waits, so Ctrl-C (KeyboardInterrupt) is handled promptly
         end = None if args.duration is None else time.monotonic() + args.duration

@@ -6,8 +6,9 @@ raw sample into a dict keyed by key expression (a newer sample replaces an
 unprocessed older one) and a worker thread decodes whatever is newest.  The
 monitor never publishes and never declares anything but subscribers, a
 liveliness subscriber and its own liveliness token; the only request it makes
-is one ``plan/current`` query when a node (re)appears, so a plan adopted before
-the monitor started is shown straight away.
+on its own is one ``plan/current`` query when a node (re)appears, so a plan adopted
+before the monitor started is shown straight away.  (Operator commands, with an
+operator key only, are sent by commands.py.)
 """
 
 from __future__ import annotations

@@ -6,17 +6,28 @@ Routes:
   ``/api/state``        every part as one JSON object (debugging, tests)
   ``/api/part/<name>``  one part (``chart``, ``live``, ``plan/<vessel>``, ``risk/<vessel>``)
   ``/events``           SSE stream: event name = part kind, data = the part's JSON
+  ``/api/session``      whether this monitor may send commands, and the session's CSRF token
+  ``POST /api/command`` a signed goal / hold / resume (only with an operator key, commands.py)
 
 Each SSE client gets, at most every ``min_interval_s``, the parts whose revision
 changed since it last sent them.  Parts are prebuilt strings; a slow browser
 simply skips the revisions it was too slow for (keep-latest, nothing queues).
+
+Commands move the boat, so ``/api/command`` answers only a request that (1) names a loopback
+Host (``127.0.0.1``, ``localhost``, ``::1``: a DNS-rebinding page names its own), (2) comes with
+an Origin equal to that host (another site's page sends its own, and browsers always send Origin
+on a POST), (3) is ``application/json`` and (4) carries this server's random CSRF token in
+``X-CSRF-Token``, which only a page of this origin can read from ``/api/session`` (the same
+Host check; no CORS headers, so a cross-site page cannot read it).  The page may not be framed.
 """
 
 from __future__ import annotations
 
+import hmac
 import ipaddress
 import json
 import logging
+import secrets
 import socket
 import threading
 import time
@@ -28,6 +39,7 @@ log = logging.getLogger(__name__)
 _STATIC_TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
                  ".css": "text/css; charset=utf-8", ".svg": "image/svg+xml", ".png": "image/png"}
 _STATIC_FILES = ("index.html", "app.js", "style.css")
+MAX_COMMAND_BYTES = 4096
 
 
 def check_loopback(host: str) -> str:
@@ -42,6 +54,23 @@ def check_loopback(host: str) -> str:
         raise ValueError(f"monitor host {host!r} is not a loopback address; it serves 127.0.0.1 only "
                          "(forward the port with ssh -L to look from another machine)")
     return host
+
+
+def loopback_host_header(host: str | None) -> bool:
+    """A Host header naming this machine's loopback (any port): not a DNS name an attacker controls."""
+    if not host:
+        return False
+    name = host.strip()
+    if name.startswith("["):
+        name = name[1:name.find("]")] if "]" in name else ""
+    else:
+        name = name.rsplit(":", 1)[0] if name.count(":") == 1 else name
+    if name.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(name).is_loopback
+    except ValueError:
+        return False
 
 
 def _static(name: str) -> bytes:
@@ -60,6 +89,10 @@ class _Handler(BaseHTTPRequestHandler):
         self.send_header("Content-Type", ctype)
         self.send_header("Content-Length", str(len(body)))
         self.send_header("Cache-Control", "max-age=60" if cache else "no-store")
+        self.send_header("X-Content-Type-Options", "nosniff")
+        if ctype.startswith("text/html"):      # no other site may frame the page (and its buttons)
+            self.send_header("X-Frame-Options", "DENY")
+            self.send_header("Content-Security-Policy", "frame-ancestors 'none'")
         self.end_headers()
         if self.command != "HEAD":
             self.wfile.write(body)
@@ -89,12 +122,71 @@ class _Handler(BaseHTTPRequestHandler):
                     self._send(404, b"no such part\n", "text/plain")
                 else:
                     self._send(200, hit[1].encode(), "application/json")
+            elif path == "/api/session":
+                self._session_info()
             elif path == "/events":
                 self._events()
             elif path == "/favicon.ico":
                 self._send(204, b"", "image/x-icon", cache=True)
             else:
                 self._send(404, b"not found\n", "text/plain")
+        except (BrokenPipeError, ConnectionResetError, socket.timeout):
+            pass
+
+    def _json(self, code: int, obj: dict) -> None:
+        self._send(code, json.dumps(obj).encode(), "application/json")
+
+    def _session_info(self) -> None:
+        srv = self.server
+        if not loopback_host_header(self.headers.get("Host")):
+            self._json(403, {"error": "Host must be a loopback address"})
+        elif srv.commander is None:
+            self._json(200, {"commands": False})
+        else:
+            self._json(200, {"commands": True, "csrf_token": srv.csrf_token, "key_id": srv.commander.key_id})
+
+    def _command_refusal(self) -> tuple[int, str] | None:
+        """Why this POST may not command the boat (HTTP status, reason), or None."""
+        srv, h = self.server, self.headers
+        if srv.commander is None:
+            return 403, "this monitor is read-only (start it with --operator-key FILE to send commands)"
+        host = h.get("Host")
+        if not loopback_host_header(host):
+            return 403, "Host must be a loopback address"
+        if h.get("Origin") != f"http://{host}":
+            return 403, "Origin missing or not this monitor's"
+        if h.get("Sec-Fetch-Site") not in (None, "same-origin"):
+            return 403, "cross-site request"
+        if (h.get("Content-Type") or "").split(";")[0].strip().lower() != "application/json":
+            return 415, "expected Content-Type: application/json"
+        if not hmac.compare_digest((h.get("X-CSRF-Token") or "").encode(), srv.csrf_token.encode()):
+            return 403, "missing or wrong X-CSRF-Token (reload the page)"
+        return None
+
+    def do_POST(self):
+        try:
+            if self.path.split("?", 1)[0] != "/api/command":
+                self.close_connection = True
+                self._send(404, b"not found\n", "text/plain")
+                return
+            refusal = self._command_refusal()
+            try:
+                length = int(self.headers.get("Content-Length") or -1)
+            except ValueError:
+                length = -1
+            if refusal is None and not 0 <= length <= MAX_COMMAND_BYTES:
+                refusal = (413, f"a command is a JSON object of at most {MAX_COMMAND_BYTES} bytes")
+            if refusal is not None:
+                self.close_connection = True       # the body (if any) stays unread
+                log.warning("monitor: command refused (%d %s) from %s", refusal[0], refusal[1], self.address_string())
+                self._json(refusal[0], {"error": refusal[1]})
+                return
+            try:
+                body = json.loads(self.rfile.read(length))
+            except (UnicodeDecodeError, ValueError):
+                self._json(400, {"error": "the body is not JSON"})
+                return
+            self._json(*self.server.commander.handle(body))
         except (BrokenPipeError, ConnectionResetError, socket.timeout):
             pass
 
@@ -145,8 +237,10 @@ class MonitorServer(ThreadingHTTPServer):
     allow_reuse_address = True
 
     def __init__(self, state, host: str = "127.0.0.1", port: int = 0, *, min_interval_s: float = 0.1,
-                 live_period_s: float = 1.0, write_timeout_s: float = 10.0):
+                 live_period_s: float = 1.0, write_timeout_s: float = 10.0, commander=None):
         self.state = state
+        self.commander = commander                      # None: read-only
+        self.csrf_token = secrets.token_urlsafe(32)     # one per server (monitor session)
         self.min_interval_s = float(min_interval_s)
         self.live_period_s = float(live_period_s)
         self.write_timeout_s = float(write_timeout_s)

@@ -75,7 +75,8 @@ class MonitorHandle:
 def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None, host: str = "127.0.0.1",
                   port: int = 0, scenario=None, *, session=None, record_path: str | Path | None = None,
                   replay_path: str | Path | None = None, replay_speed: float = 1.0, replay_loop: bool = False,
-                  min_interval_s: float = 0.1, record_meta: dict | None = None) -> MonitorHandle:
+                  min_interval_s: float = 0.1, record_meta: dict | None = None,
+                  operator_key: str | Path | None = None, operator_key_id: str | None = None) -> MonitorHandle:
     """Start the monitor in background threads and return at once.
 
     zenoh_config: a ``zenoh.Config`` or ``{"path": value}`` inserts as in
@@ -88,7 +89,14 @@ def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None,
         (the wire contract has no chart message).
     record_path: also record every sample to this file (JSON lines, ``.gz`` ok).
     replay_path: no Zenoh at all: play a recording into the monitor instead.
+    operator_key: an operator key file (``KEY_ID HEX``, 0600): the page may then send signed goal,
+        hold and resume requests (commands.py); without it the monitor is read-only.
     """
+    if operator_key is not None:
+        if replay_path is not None:
+            raise ValueError("an operator key needs a live Zenoh session, not a replay")
+        from ..node.command_auth import load_operator_key
+        load_operator_key(operator_key, operator_key_id)     # a bad key file: a clear error before anything opens
     sc = _scenario(scenario)
     replayer = None
     if replay_path is not None:
@@ -119,6 +127,10 @@ def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None,
                 recorder = Recorder(record_path, meta=record_meta)
                 tap = recorder.tap
             ingest = ZenohIngest(session, state, vessel_ids, tap=tap)
+            if operator_key is not None:
+                from .commands import Commander
+                server.commander = Commander(session, operator_key, operator_key_id, vessel_ids=vessel_ids,
+                                             state=state)
         except Exception:
             if recorder is not None:
                 recorder.close()
@@ -127,7 +139,8 @@ def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None,
             raise
         server.start()
         handle = MonitorHandle(state, server, session, ingest, own, recorder)
-        log.info("monitor serving %s (vessels: %s)", server.url, ", ".join(vessel_ids) if vessel_ids else "all")
+        log.info("monitor serving %s (vessels: %s; %s)", server.url, ", ".join(vessel_ids) if vessel_ids else "all",
+                 f"commands signed with key {server.commander.key_id}" if server.commander else "read-only")
         return handle
     finally:
         if handle is None:

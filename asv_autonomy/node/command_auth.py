@@ -100,6 +100,15 @@ def load_keyring(path: str | os.PathLike) -> dict[str, bytes]:
     return parse_keyring(text, str(path))
 
 
+def load_operator_key(path: str | os.PathLike, key_id: str | None = None) -> tuple[str, bytes]:
+    """(key id, key) of an operator station's key file: ``key_id``, or the file's first key."""
+    ring = load_keyring(path)
+    key_id = key_id or next(iter(ring))
+    if key_id not in ring:
+        raise KeyFileError(f"{path}: no key {key_id!r}")
+    return key_id, ring[key_id]
+
+
 def new_key_line(key_id: str) -> str:
     check_id(key_id, "key id")
     return f"{key_id} {secrets.token_hex(32)}\n"

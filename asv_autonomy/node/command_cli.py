@@ -16,8 +16,11 @@ with the operator certificate, as deploy/etc/asv-autonomy/zenoh-client-operator.
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import time
+
+log = logging.getLogger(__name__)
 
 ACTIONS = ("goal", "route", "clear", "hold", "resume", "new-key")
 
@@ -57,21 +60,40 @@ def _points(args) -> list[tuple[float, float]]:
     return out
 
 
-def build_request(args, now_utc_s: float) -> tuple[str, object]:
-    """(key expression, typed inner request) for the action."""
+def make_request(action: str, vessel_id: str, now_utc_s: float, points=(), *, radius_m: float | None = None,
+                 reason: str | None = None, request_id: str | None = None) -> tuple[str, object]:
+    """(key expression, typed inner request) for one operator action (goal, route, clear, hold, resume)."""
     from . import keys, wire
-    rid = args.id or f"{args.action}-{int(now_utc_s * 1000)}"
-    if args.action in ("hold", "resume"):
-        return keys.hold_set(args.vessel_id), wire.HoldRequestMsg(args.vessel_id, now_utc_s, rid, args.action,
-                                                                  args.reason)
-    wps = () if args.action == "clear" else tuple(wire.Waypoint(a, b) for a, b in _points(args))
-    return keys.goal_set(args.vessel_id), wire.GoalRequestMsg(args.vessel_id, now_utc_s, rid, wps,
-                                                              "clear" if args.action == "clear" else "set", args.radius)
+    rid = request_id or f"{action}-{int(now_utc_s * 1000)}"
+    if action in ("hold", "resume"):
+        return keys.hold_set(vessel_id), wire.HoldRequestMsg(vessel_id, now_utc_s, rid, action, reason)
+    wps = () if action == "clear" else tuple(wire.Waypoint(a, b) for a, b in points)
+    return keys.goal_set(vessel_id), wire.GoalRequestMsg(vessel_id, now_utc_s, rid, wps,
+                                                         "clear" if action == "clear" else "set", radius_m)
+
+
+def build_request(args, now_utc_s: float) -> tuple[str, object]:
+    """(key expression, typed inner request) for the command line's action."""
+    points = () if args.action in ("hold", "resume", "clear") else _points(args)
+    return make_request(args.action, args.vessel_id, now_utc_s, points, radius_m=args.radius, reason=args.reason,
+                        request_id=args.id)
+
+
+def ask_node(session, key: str, payload: bytes, timeout_s: float):
+    """Send a signed request as a query; the node's ``asv.goal_reply/v1``, or None without one in time."""
+    from . import wire
+    for r in session.get(key, payload=payload, timeout=timeout_s):
+        if r.ok is None:
+            continue
+        try:
+            return wire.decode_goal_reply(r.ok.payload.to_bytes())
+        except wire.WireError as exc:
+            log.warning("unreadable reply on %s: %s", key, exc)
+    return None
 
 
 def main(args) -> int:
-    from . import wire
-    from .command_auth import KeyFileError, load_keyring, sign_message, write_new_keyring
+    from .command_auth import KeyFileError, load_operator_key, sign_message, write_new_keyring
     try:
         if args.action == "new-key":
             if not (args.key_id and args.out):
@@ -87,13 +109,10 @@ def main(args) -> int:
             return 0
         if not args.key:
             raise ValueError("--key FILE is required (asv-autonomy command new-key makes one)")
-        ring = load_keyring(args.key)
-        key_id = args.key_id or next(iter(ring))
-        if key_id not in ring:
-            raise ValueError(f"{args.key}: no key {key_id!r}")
+        key_id, secret = load_operator_key(args.key, args.key_id)
         now = time.time()
         key, msg = build_request(args, now)
-        payload = sign_message(msg, key_id, ring[key_id], validity_s=args.validity_s, now_utc_s=now)
+        payload = sign_message(msg, key_id, secret, validity_s=args.validity_s, now_utc_s=now)
     except (KeyFileError, ValueError) as exc:
         sys.stderr.write(f"command: {exc}\n")
         return 2
@@ -109,19 +128,12 @@ def main(args) -> int:
         sys.stderr.write(f"command: cannot open the Zenoh session: {exc}\n")
         return 2
     try:
-        replies = list(session.get(key, payload=payload, timeout=args.timeout_s))
+        rep = ask_node(session, key, payload, args.timeout_s)
     finally:
         session.close()
-    for r in replies:
-        if r.ok is None:
-            continue
-        try:
-            rep = wire.decode_goal_reply(r.ok.payload.to_bytes())
-        except wire.WireError as exc:
-            sys.stderr.write(f"command: unreadable reply: {exc}\n")
-            continue
-        sys.stdout.write(f"{'accepted' if rep.accepted else 'refused'}: {rep.goal_id}: {rep.reason}\n")
-        return 0 if rep.accepted else 1
-    sys.stderr.write(f"command: no reply from {key} within {args.timeout_s:g} s (is the node up, and may this "
-                     "identity query it?)\n")
-    return 1
+    if rep is None:
+        sys.stderr.write(f"command: no reply from {key} within {args.timeout_s:g} s (is the node up, and may this "
+                         "identity query it?)\n")
+        return 1
+    sys.stdout.write(f"{'accepted' if rep.accepted else 'refused'}: {rep.goal_id}: {rep.reason}\n")
+    return 0 if rep.accepted else 1

@@ -154,7 +154,7 @@ class Monitor:
 
 
 # --------------------------------------------------------------------------- running
-def _node_config(args, sc, zport: int, mav_url: str):
+def _node_config(args, sc, zport: int, mav_url: str, keys_file: Path | None = None):
     from .config import parse_config
     from ..planning.settings import parse_section_overrides
     overrides = parse_section_overrides(getattr(args, "node_set", None), ("planner", "replan", "ingest"))
@@ -180,6 +180,7 @@ def _node_config(args, sc, zport: int, mav_url: str):
         "planner": planner,
         "mavlink": {"url": mav_url, "allow_arm": True, "allow_auto": True,
                     **({"signing_key_file": str(args.signing_key)} if args.signing_key else {})},
+        **({"command": {"keys_file": str(keys_file)}} if keys_file is not None else {}),
     }
     return parse_config(data, "demo")
 
@@ -224,7 +225,7 @@ def _record_meta(args, clock_epoch_utc_s: float | None = None) -> dict:
     return meta
 
 
-def _start_web_monitor(session, args, sc, epoch: float | None = None):
+def _start_web_monitor(session, args, sc, epoch: float | None = None, operator_key: Path | None = None):
     """The web monitor in this process, sharing the demo's Zenoh session; a busy
     port falls back to any free one.  A monitor failure never stops the demo."""
     try:
@@ -235,13 +236,22 @@ def _start_web_monitor(session, args, sc, epoch: float | None = None):
     for port in dict.fromkeys((int(args.monitor_port), 0)):
         try:
             return start_monitor(None, [args.vessel_id], "127.0.0.1", port, sc, session=session,
-                                 record_path=getattr(args, "record", None), record_meta=_record_meta(args, epoch))
+                                 record_path=getattr(args, "record", None), record_meta=_record_meta(args, epoch),
+                                 operator_key=operator_key)
         except OSError as exc:
             log.warning("web monitor on port %d: %s", port, exc)
         except Exception:
             log.exception("web monitor failed to start")
             return None
     return None
+
+
+def _new_operator_key(directory: Path) -> Path:
+    """A fresh operator key file (0600) in the demo's temporary directory."""
+    from .command_auth import write_new_keyring
+    path = directory / "operator.key"
+    write_new_keyring(path, "demo-operator")
+    return path
 
 
 def stacks_path(node_log: str | Path) -> Path:
@@ -329,7 +339,10 @@ def run_demo(args, out=sys.stdout) -> dict:
     else:
         mport = free_port()
         mav_url = f"tcp:127.0.0.1:{mport}"
-    cfg = _node_config(args, sc, zport, mav_url)
+    # a fresh operator key for this run only: the node's keyring and what signs the monitor's commands
+    tmpdir = tempfile.TemporaryDirectory(prefix="asv-demo-")
+    operator_key = _new_operator_key(Path(tmpdir.name))
+    cfg = _node_config(args, sc, zport, mav_url, keys_file=operator_key)
     # Mission segments must keep clear of land, and of the targets at the times the
     # plan passes (from the snapshot the plan was made from); land only as a fallback.
     land_only = chart_segment_checker(sc.chart, sc.limits.land_clearance_m)
@@ -338,6 +351,7 @@ def run_demo(args, out=sys.stdout) -> dict:
         node = Node(cfg, scenario=sc, vehicle=vehicle)
     except Exception:
         vehicle.close()
+        tmpdir.cleanup()
         raise
 
     # (the node installs the plan-specific segment check on the vehicle itself)
@@ -358,7 +372,7 @@ def run_demo(args, out=sys.stdout) -> dict:
     node.stall_dump = stacks
     sim = monitor = msession = web = recorder = None
     result: dict = {}
-    with tempfile.TemporaryDirectory() as td:
+    with tmpdir as td:
         tmp = Path(td)
         try:
             node.start()
@@ -366,9 +380,11 @@ def run_demo(args, out=sys.stdout) -> dict:
             msession = open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{zport}"]))
             monitor = Monitor(msession, args.vessel_id, sc.datum, sc.goal)
             if not args.no_monitor:
-                web = _start_web_monitor(msession, args, sc, epoch)
+                web = _start_web_monitor(msession, args, sc, epoch, operator_key)
                 if web is not None:
                     out.write(f"monitor: {web.url}\n")
+            out.write(f"operator key: {operator_key} (this run only), e.g. asv-autonomy command hold --key "
+                      f"{operator_key} --connect tcp/127.0.0.1:{zport} --vessel-id {args.vessel_id}\n")
             if getattr(args, "record", None) and web is None:
                 from ..monitor.record import start_recorder
 

@@ -11,6 +11,7 @@ import pytest
 
 from asv_autonomy.node import command_auth as ca
 from asv_autonomy.node import keys, wire
+import node_fakes
 from node_fakes import DATUM, OPERATOR_KEY, OPERATOR_KEY_ID, OPERATOR_KEYS_FILE, SCENE_TOML, fake_core, signed
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -132,21 +133,8 @@ def test_key_files_are_checked(tmp_path):
 # --------------------------------------------------------------------------- the node over Zenoh, no TLS
 @pytest.fixture
 def loopback_node(tmp_path):
-    from asv_autonomy.node.app import Node
-    from asv_autonomy.node.config import parse_config
-    from asv_autonomy.node.zenoh_util import free_port
-    from asv_autonomy.scenario import load_scenario
-    scene = tmp_path / "scene.toml"
-    scene.write_text(SCENE_TOML)
-    port = free_port()
-    cfg = parse_config({"node": {"vessel_id": VID, "scenario": str(scene)},
-                        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"]}, "goal": {"source": "none"},
-                        "publish": {"risk_map": False}, "command": {"keys_file": OPERATOR_KEYS_FILE}}, "cmd-test")
-    node = Node(cfg, scenario=load_scenario(scene), core=fake_core()).start()
-    try:
-        yield node, port
-    finally:
-        node.stop()
+    with node_fakes.loopback_node(tmp_path, VID) as node_port:
+        yield node_port
 
 
 @pytest.mark.integration
@@ -210,3 +198,29 @@ def test_operator_hold_holds_the_vehicle_and_resume_plans_again():
     assert node.handle_hold(signed(wire.HoldRequestMsg(VID, time.time(), "h2", "resume"))).accepted
     step()
     assert node.replanner.state == "tracking" and not vehicle.holding
+
+
+@pytest.mark.integration
+def test_command_cli_signs_what_the_node_accepts_and_reports_a_refusal(loopback_node, tmp_path, capsys):
+    import argparse
+    from asv_autonomy.node import command_cli
+    node, port = loopback_node
+    parser = argparse.ArgumentParser()
+    command_cli.configure_parser(parser)
+
+    def run(*argv):
+        return command_cli.main(parser.parse_args([*argv, "--vessel-id", VID, "--connect", f"tcp/127.0.0.1:{port}",
+                                                   "--timeout-s", "3"]))
+    assert run("hold", "--key", OPERATOR_KEYS_FILE, "--reason", "from the cli") == 0
+    assert "accepted" in capsys.readouterr().out and "from the cli" in node.world.hold_reason
+    stranger = tmp_path / "stranger.key"
+    assert command_cli.main(parser.parse_args(["new-key", "--key-id", "stranger", "--out", str(stranger)])) == 0
+    assert (stranger.stat().st_mode & 0o777) == 0o600
+    capsys.readouterr()
+    assert run("resume", "--key", str(stranger)) == 1                     # a key the node does not know
+    assert "refused" in capsys.readouterr().out and node.world.hold_reason is not None
+    lat, lon = DATUM.to_wgs84(0.0, 150.0)
+    assert run("goal", f"{lat}", f"{lon}", "--key", OPERATOR_KEYS_FILE, "--id", "cli-goal") == 0
+    assert node.world.route().goal_id == "cli-goal"
+    assert run("goal", "1", "--key", OPERATOR_KEYS_FILE) == 2               # bad input: a clear error, no traceback
+    assert "goal needs LAT LON" in capsys.readouterr().err

@@ -544,10 +544,72 @@
     el.innerHTML = h;
   }
 
+  // ---------------------------------------------------------------- operator commands
+  // Only when the server has an operator key (/api/session); every request carries the
+  // session's CSRF token, and the server signs it for the node.
+  const cmd = { enabled: false, token: null, picking: false, last: null, sent: 0 };
+  dbg.commands = cmd;
+  function commandVessel() {
+    const ids = S.live ? Object.keys(S.live.vessels).sort() : [];
+    return $("vessel").value || (ids.length === 1 ? ids[0] : null);
+  }
+  function showResult(text, ok) {
+    const el = $("cmd-result");
+    el.textContent = text; el.className = ok ? "good" : "bad";
+  }
+  async function sendCommand(body) {
+    const vid = commandVessel();
+    if (!vid) { showResult("choose a vessel first", false); return; }
+    cmd.sent++;
+    showResult(body.action + "...", true);
+    try {
+      const r = await fetch("/api/command", {
+        method: "POST", headers: { "Content-Type": "application/json", "X-CSRF-Token": cmd.token },
+        body: JSON.stringify({ ...body, vessel_id: vid }),
+      });
+      const d = await r.json();
+      cmd.last = { status: r.status, ...d };
+      if (r.ok) showResult(`${body.action} ${d.accepted ? "accepted" : "refused"}: ${d.reason}`, d.accepted);
+      else showResult(`${body.action}: ${d.error}`, false);
+    } catch (err) {
+      cmd.last = { status: 0, error: String(err) };
+      showResult(`${body.action}: ${err}`, false);
+    }
+  }
+  function setPicking(on) {
+    cmd.picking = on;
+    $("cmd-goal").classList.toggle("armed", on);
+    canvas.classList.toggle("picking", on);
+    if (on) showResult("click the map where the boat should go", true);
+  }
+  async function initCommands() {
+    try {
+      const d = await (await fetch("/api/session")).json();
+      if (!d.commands) return;
+      cmd.enabled = true; cmd.token = d.csrf_token; cmd.keyId = d.key_id;
+      $("commands").className = "";
+      $("cmd-goal").addEventListener("click", () => setPicking(!cmd.picking));
+      $("cmd-hold").addEventListener("click", () => sendCommand({ action: "hold" }));
+      $("cmd-resume").addEventListener("click", () => sendCommand({ action: "resume" }));
+    } catch (err) { errors.push("commands: " + err); }
+  }
+  function pickGoal(x, y) {
+    setPicking(false);
+    const datum = S.chart && S.chart.datum;
+    if (!datum) { showResult("no map datum yet", false); return; }
+    const [e, n] = s2w(x, y);
+    sendCommand({ action: "goal", east_m: e, north_m: n, datum });
+  }
+
   // ---------------------------------------------------------------- interaction
-  let drag = null;
-  canvas.addEventListener("mousedown", (e) => { drag = [e.offsetX, e.offsetY, view.cx, view.cy]; });
+  let drag = null, downAt = null;
+  canvas.addEventListener("mousedown", (e) => { drag = [e.offsetX, e.offsetY, view.cx, view.cy]; downAt = [e.offsetX, e.offsetY]; });
   window.addEventListener("mouseup", () => { drag = null; });
+  canvas.addEventListener("click", (e) => {
+    // a click, not the end of a drag, while "set goal" is armed
+    const still = downAt && Math.abs(e.offsetX - downAt[0]) + Math.abs(e.offsetY - downAt[1]) < 5;
+    if (cmd.picking && still) pickGoal(e.offsetX, e.offsetY);
+  });
   canvas.addEventListener("mousemove", (e) => {
     const [we, wn] = s2w(e.offsetX, e.offsetY);
     $("cursor").textContent = `E ${we.toFixed(1)} m  N ${wn.toFixed(1)} m`;
@@ -583,5 +645,6 @@
   // rAF pauses in background tabs; a timer keeps the debug state fresh there too
   setInterval(() => { if (dirty) { dirty = false; try { render(); } catch (err) { errors.push("render: " + err); } } }, 500);
   connect();
+  initCommands();
   requestAnimationFrame(frame);
 })();
