@@ -15,21 +15,71 @@ from pki import DEPLOY, client_config, provision
 ROUTER_JSON5 = DEPLOY / "etc/asv-autonomy/zenoh-router.json5"
 
 
+def _watch_liveliness(session, key: str) -> list[str]:
+    seen: list[str] = []
+    session.liveliness().declare_subscriber(key, lambda s: seen.append(str(s.key_expr)), history=True)
+    return seen
+
+
+def _wait_for(pred, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and not pred():
+        time.sleep(0.05)
+    return pred()
+
+
+FORGED = ("asv/@v1/asv1/alive/node", "asv/@v1/asv1/alive/bridge", "asv/@v1/asv1/alive/sensors-x",
+          "asv/@v1/asv1/alive/operator-x")
+
+
 @pytest.mark.integration
-@pytest.mark.xfail(reason="through the router no liveliness token reached the node's liveliness subscriber, not even an allowed one; the ACL rules are in place but unproven", strict=False)
-def test_an_identity_cannot_declare_liveliness_for_others_or_other_vessels(router):
+def test_an_identity_cannot_declare_liveliness_for_other_processes(router):
+    """The shipped router: a monitor's own token reaches the node, the ones it forges for the node,
+    the bridge, a sensor or an operator do not.  (A subscriber must stay inside what the ACL lets it
+    declare, asv/@v1/asv1/**: the router refuses a liveliness subscriber on asv/@v1/** outright.)"""
     import zenoh
-    seen = []
     with zenoh.open(client_config(router.keydir, "asv-node", router.direct)) as node, \
+            zenoh.open(client_config(router.keydir, "asv-sensors", router.direct)) as sensors, \
             zenoh.open(client_config(router.keydir, "asv-monitor", router.guarded)) as mon:
-        node.liveliness().declare_subscriber("asv/@v1/**", lambda s: seen.append(str(s.key_expr)), history=True)
-        time.sleep(0.3)
-        toks = [mon.liveliness().declare_token(k) for k in
-                ("asv/@v1/asv1/alive/node", "asv/@v1/ghost/alive/node", "asv/@v1/asv1/alive/monitor-abc")]
-        time.sleep(1.0)
+        seen = _watch_liveliness(node, "asv/@v1/asv1/alive/*")
+        toks = [mon.liveliness().declare_token(k) for k in (*FORGED, "asv/@v1/asv1/alive/monitor-abc")]
+        toks.append(sensors.liveliness().declare_token("asv/@v1/asv1/alive/sensors-ais"))
+        allowed = {"asv/@v1/asv1/alive/monitor-abc", "asv/@v1/asv1/alive/sensors-ais"}
+        assert _wait_for(lambda: allowed <= set(seen), 5.0), seen      # delivery works ...
+        time.sleep(0.5)                                                # ... and anything else had time
+        alive = {str(r.ok.key_expr) for r in node.liveliness().get("asv/@v1/asv1/alive/*", timeout=2.0) if r.ok}
         for t in toks:
             t.undeclare()
-    assert seen == ["asv/@v1/asv1/alive/monitor-abc"], seen
+    assert set(seen) == allowed and alive == allowed, (seen, alive)
+
+
+@pytest.mark.integration
+def test_an_identity_cannot_declare_liveliness_for_another_vessel(pki):
+    """No identity of asv1 may subscribe to another vessel's keys, so to show the monitor's ingress
+    rule stops its tokens for vessel "ghost", the node gets a test-only extra right to watch every
+    vessel: then that ingress rule is all that stands between the forged tokens and the node."""
+    import zenoh
+    from conftest import free_port
+    from pki import router_config_text
+    port = free_port()
+    conf = zenoh.Config.from_json5(router_config_text(pki, port, free_port()))
+    acl = json.loads(conf.get_json("access_control"))
+    acl["rules"].append({"id": "witness", "permission": "allow", "flows": ["ingress", "egress"],
+                         "messages": ["liveliness_token", "declare_liveliness_subscriber", "liveliness_query"],
+                         "key_exprs": ["asv/@v1/**"]})
+    acl["policies"].append({"rules": ["witness"], "subjects": ["node"]})
+    conf.insert_json5("access_control", json.dumps(acl))
+    ep = f"tls/127.0.0.1:{port}"
+    with zenoh.open(conf), zenoh.open(client_config(pki, "asv-node", ep)) as node, \
+            zenoh.open(client_config(pki, "asv-monitor", ep)) as mon:
+        seen = _watch_liveliness(node, "asv/@v1/**")
+        toks = [mon.liveliness().declare_token(k) for k in
+                ("asv/@v1/ghost/alive/node", "asv/@v1/ghost/alive/monitor-abc", "asv/@v1/asv1/alive/monitor-abc")]
+        assert _wait_for(lambda: "asv/@v1/asv1/alive/monitor-abc" in seen, 5.0), seen
+        time.sleep(0.5)
+        for t in toks:
+            t.undeclare()
+    assert set(seen) == {"asv/@v1/asv1/alive/monitor-abc"}, seen
 
 
 def test_provisioning_never_writes_through_a_symlink(tmp_path):
