@@ -160,3 +160,33 @@ def test_service_router_refuses_a_ca_or_an_unknown_identity_in_the_pins(pki, tmp
     text = router_config_text(pki, 17447, 17448).replace(str(pki / "tls/admitted.pem"), str(other / "tls/admitted.pem"))
     problems = service.router_config_problems(*_router_items(text))
     assert any("asv-stranger" in p and "no access-control subject" in p for p in problems), problems
+
+
+def test_run_refuses_a_tls_config_whose_files_are_missing(pki, tmp_path):
+    """`asv-autonomy run` (not only `service node`): --check-config and a real start both refuse, exit 2,
+    before any I/O, when the certificates the config names are not there."""
+    import argparse
+    from asv_autonomy.node import app
+    from conftest import free_port
+    parser = argparse.ArgumentParser()
+    app.configure_parser(parser)
+
+    def node_toml(keydir):
+        p = tmp_path / f"tls-node-{keydir.name}.toml"
+        p.write_text(f"""
+[node]
+vessel_id = "asv1"
+scenario = "harbour"
+[zenoh]
+mode = "client"
+listen = []
+connect = ["tls/127.0.0.1:{free_port()}"]
+extra = {{ "transport/link/tls/root_ca_certificate" = "{keydir}/tls/ca.pem", "transport/link/tls/enable_mtls" = true, "transport/link/tls/connect_certificate" = "{keydir}/tls/asv-node.pem", "transport/link/tls/connect_private_key" = "{keydir}/tls/asv-node-key.pem" }}
+[publish]
+risk_map = false
+""")
+        return p
+    assert app.main(parser.parse_args(["--config", str(node_toml(pki)), "--check-config"])) == 0
+    missing = node_toml(tmp_path / "no-keys-here")
+    for extra in (["--check-config"], []):
+        assert app.main(parser.parse_args(["--config", str(missing), *extra])) == 2
