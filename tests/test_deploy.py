@@ -23,6 +23,7 @@ PROVISION = DEPLOY / "bin" / "asv-provision-keys.sh"
 NODE_TOMLS = sorted((DEPLOY / "etc" / "asv-autonomy").glob("*.toml"))
 JSON5S = sorted(DEPLOY.rglob("*.json5"))
 UNITS = sorted((DEPLOY / "systemd").glob("*.service"))
+README = DEPLOY / "README.md"
 
 from asv_autonomy import service as asv_service  # noqa: E402
 
@@ -36,8 +37,8 @@ def _free_port() -> int:
 def test_deploy_tree_has_what_an_integrator_needs():
     names = {p.name for p in DEPLOY.rglob("*") if p.is_file()}
     for n in ("README.md", "asv-autonomy-node.service", "asv-zenoh-router.service", "asv-mavlink-router.service",
-              "node.toml", "node-sitl.toml", "zenoh-router.json5", "asv-autonomy.env", "main-serial.conf",
-              "main-udp.conf", "asv-provision-keys.sh"):
+              "node.toml", "node-sitl.toml", "zenoh-router.json5", "zenoh-client-operator.json5", "asv-autonomy.env",
+              "main-serial.conf", "main-udp.conf", "asv-provision-keys.sh"):
         assert n in names, n
     assert NODE_TOMLS and JSON5S and len(UNITS) == 4
 
@@ -90,11 +91,31 @@ def test_node_unit_restarts_watchdogs_limits_and_logs_to_journald():
     env = dict(ln.split("=", 1) for ln in (DEPLOY / "etc/asv-autonomy/asv-autonomy.env").read_text().splitlines()
                if ln and not ln.startswith("#"))
     import re
-    used = {v for unit in UNITS for v in re.findall(r"\$\{(\w+)\}", unit.read_text())}
-    assert used >= {"ASV_NODE_CONFIG", "ASV_ROUTER_CONFIG", "ASV_MAVLINK_KEY"}
+    used = {v for unit in UNITS for v in re.findall(r"\$\{?(\w+)", unit.read_text())} - {"MAINPID"}
+    assert used >= {"ASV_NODE_CONFIG", "ASV_ROUTER_CONFIG", "ASV_MAVLINK_KEY", "ASV_ROUTER_ARGS"}
     assert used <= set(env), used - set(env)
     assert env["ASV_MAVLINK_KEY"] == tomllib.loads((DEPLOY / "etc/asv-autonomy/node.toml").read_text())[
         "mavlink"]["signing_key_file"]
+
+
+def test_router_unit_reloads_on_sighup_and_puts_the_guard_on_the_lan():
+    """`systemctl reload asv-zenoh-router` is how a revocation takes effect (service router re-reads
+    its pins on SIGHUP); the guard in the env file is one `service router` accepts, in front of the
+    router's second listener, on the address the operator station connects to."""
+    import json
+    import shlex
+    import zenoh
+    r = _unit(DEPLOY / "systemd" / "asv-zenoh-router.service")["Service"]
+    assert r["ExecReload"] == "/bin/kill -HUP $MAINPID"
+    assert r["ExecStart"].endswith(" $ASV_ROUTER_ARGS")        # unbraced: systemd splits it into words
+    argv = shlex.split(env_file()["ASV_ROUTER_ARGS"])
+    assert argv[0] == "--guard" and len(argv) == 2
+    conf = zenoh.Config.from_file(str(DEPLOY / "etc/asv-autonomy/zenoh-router.json5"))
+    outside, inside = asv_service.parse_guard(argv[1], json.loads(conf.get_json("listen/endpoints")))
+    assert inside == ("127.0.0.1", 7448)
+    op = zenoh.Config.from_file(str(DEPLOY / "etc/asv-autonomy/zenoh-client-operator.json5"))
+    assert json.loads(op.get_json("connect/endpoints")) == [f"tls/{outside[0]}:{outside[1]}"]
+    assert outside[0] in README.read_text().split("ROUTER_IPS=", 1)[1].split("\n", 1)[0]   # in the router's cert
 
 
 # --------------------------------------------------------------------------- configs
@@ -114,6 +135,13 @@ def test_node_configs_validate_and_are_secure(path):
     if cfg.scenario != "/etc/asv-autonomy/area.toml":     # the boat's chart is the integrator's own file
         from asv_autonomy.scenario import load_scenario
         load_scenario(cfg.scenario)
+
+
+def test_boat_node_takes_operator_requests_from_the_keyring_the_script_writes():
+    from asv_autonomy.node.config import load_config
+    cfg = load_config(DEPLOY / "etc/asv-autonomy/node.toml")
+    assert cfg.command.keys_file == "/etc/asv-autonomy/keys/operator-keys"
+    assert 'ring="$KEYDIR/operator-keys"' in PROVISION.read_text()
 
 
 def test_boat_node_config_uses_mutual_tls_to_the_local_router():
@@ -360,3 +388,50 @@ def test_router_refuses_wildcard_listen_address():
     named = {"mode": "router", "listen/endpoints": ["tls/localhost:7447"]}
     assert any("not an IP address" in p for p in asv_service.router_config_problems(named))
     assert asv_service.router_config_problems({"mode": "peer"}) == ['mode must be "router"']
+
+
+# --------------------------------------------------------------------------- the guide itself
+def _readme_commands() -> list[list[str]]:
+    """argv of every asv-autonomy command in the guide: its sh blocks (continuations joined) and the
+    inline ones (those that are one command, not a list of choices like ``node|router``)."""
+    import re
+    import shlex
+    text = README.read_text()
+    lines = [ln for block in re.findall(r"```sh\n(.*?)```", text, flags=re.S)
+             for ln in block.replace("\\\n", " ").splitlines()]
+    prose = re.sub(r"```.*?```", "", text, flags=re.S).replace("\n", " ")
+    lines += [c for c in re.findall(r"`([^`]+)`", prose)
+              if re.search(r"asv-autonomy \S+ \S", c) and "|" not in c and "..." not in c]
+    out = []
+    for line in lines:
+        words = shlex.split(line, comments=True)
+        for i, w in enumerate(words):
+            if w == "asv-autonomy" or w.endswith("/bin/asv-autonomy"):
+                out.append(words[i + 1:])
+                break
+    return out
+
+
+def test_every_asv_autonomy_command_in_the_guide_parses():
+    from asv_autonomy import cli
+    cmds = _readme_commands()
+    assert len(cmds) >= 8 and {c[0] for c in cmds} >= {"demo", "run", "sim", "command", "monitor", "bench"}
+    for argv in cmds:
+        try:
+            cli.build_parser(only=argv[0]).parse_args(argv)
+        except SystemExit:
+            pytest.fail(f"deploy/README.md: `asv-autonomy {' '.join(argv)}` does not parse")
+
+
+def test_the_guide_names_only_files_actions_and_reloads_that_exist():
+    import re
+    text = README.read_text()
+    for rel in set(re.findall(r"`((?:etc|systemd|bin)/[\w./-]+)`", text)):
+        if "*" not in rel:
+            assert (DEPLOY / rel).exists(), rel
+    script = PROVISION.read_text()
+    actions = set(re.search(r'\n  (\S+)\) ;;\n  revoke\|rotate\)', script).group(1).split("|")) | {"revoke", "rotate"}
+    used = set(re.findall(r"asv-provision-keys\.sh\s+(\w+)", text))
+    assert used and used <= actions, used - actions
+    for unit in set(re.findall(r"systemctl reload (asv-[\w-]+)", text)):
+        assert _unit(DEPLOY / "systemd" / f"{unit}.service")["Service"].get("ExecReload"), unit

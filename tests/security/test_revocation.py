@@ -69,3 +69,21 @@ def test_certificates_never_pinned_are_refused(router, tmp_path):
     with pytest.raises(zenoh.ZError):
         zenoh.open(conf).close()
     assert connect_time_s(router.keydir, "asv-operator", router.guarded) < 2.0
+
+
+def test_a_reload_with_an_unsafe_config_keeps_the_running_router(router):
+    """`systemctl reload` after an edit that would open the router (here: mutual TLS off) is refused;
+    the router keeps running with what it had, and says why."""
+    text = router.config.read_text()
+    router.config.write_text(text.replace("enable_mtls: true", "enable_mtls: false"))
+    router.reload()
+    end = time.monotonic() + 10
+    while time.monotonic() < end and "reload refused" not in router.log.read_text():
+        time.sleep(0.1)
+    assert "reload refused" in router.log.read_text() and "enable_mtls" in router.log.read_text()
+    assert router.proc.poll() is None
+    assert connect_time_s(router.keydir, "asv-operator", router.guarded) < 2.0
+    conf = client_config(router.keydir, "asv-operator", router.guarded)       # still no way in without one
+    conf.insert_json5("transport/link/tls/enable_mtls", "false")
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(conf).close()
