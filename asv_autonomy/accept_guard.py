@@ -10,7 +10,21 @@ loopback TLS listener only when
 * its source address has fewer than ``max_per_source`` connections through the guard, and at
   most ``max_pending`` connections in all are still waiting for their first bytes;
 * its source has a forwarding token: ``rate_per_source`` new connections per second, burst
-  ``burst_per_source`` -- a host that churns handshakes is slowed, others are not.
+  ``burst_per_source`` -- a host that churns handshakes is slowed, others are not;
+* fewer than ``max_forwarded`` connections are forwarded already: `service router` sets it below
+  the router's session limit, so sessions from the network (many sources with one stolen but
+  admitted certificate, say) can never take the sessions the boat's own processes need on the
+  loopback listener;
+* its source is not banned: a source whose forwarded handshakes failed ``max_failures`` times
+  within ``failure_window_s`` is refused for ``ban_s``.  Every failed handshake costs the router's
+  TLS acceptor its 100 ms sleep, so without this a few addresses sending TLS-looking garbage (or
+  clients retrying with a revoked certificate) stall it as surely as silent connections do.
+
+Whether a forwarded handshake succeeded is judged from the router's side of the stream
+(:class:`_HandshakeWatch`): after the client's second flight (its certificate and Finished) an
+accepting router sends session data (tickets, Zenoh's InitAck), a refusing one a short alert or
+nothing.  A client crafted to mimic that traffic pattern can evade the count; the per-source
+limits still bound it, and the fix belongs in Zenoh's acceptor (eclipse-zenoh/zenoh#2685).
 
 A forwarded connection is spliced byte for byte (mutual TLS stays end to end, so the router
 still sees the client certificate); the guard never reads past the first record header.
@@ -36,11 +50,58 @@ class GuardLimits:
     rate_per_source: float = 4.0
     burst_per_source: float = 8.0
     max_total: int = 256
+    max_forwarded: int = 48
+    max_failures: int = 3
+    failure_window_s: float = 60.0
+    ban_s: float = 60.0
 
 
 def _looks_like_tls(head: bytes) -> bool:
     # TLS record: content type 22 (handshake), version 3.x, then a length
     return len(head) >= 3 and head[0] == 0x16 and head[1] == 0x03 and head[2] <= 0x04
+
+
+class _HandshakeWatch:
+    """Bytes each way through one forwarded connection, in order: did the router accept the
+    client's second flight, and if not, was it the client's fault?"""
+
+    SUCCESS_BYTES = 64      # more than a TLS alert record (~24 bytes) after the client's second flight
+
+    def __init__(self, head: bytes):
+        self.client_head = bytearray(head)     # the client's first bytes, up to its first record
+        self.server_spoke = False
+        self.client_answered = False
+        self.server_after = 0
+
+    def from_client(self, data: bytes) -> None:
+        if len(self.client_head) < 5 + 16384:
+            self.client_head += data[: 5 + 16384 - len(self.client_head)]
+        if self.server_spoke and data:
+            self.client_answered = True
+
+    def from_server(self, data: bytes) -> None:
+        if self.client_answered:
+            self.server_after += len(data)
+        elif data:
+            self.server_spoke = True
+
+    def _whole_client_hello(self) -> bool:
+        h = self.client_head
+        if len(h) < 6 or not _looks_like_tls(h):
+            return False
+        length = int.from_bytes(h[3:5], "big")
+        return 0 < length <= 16384 and len(h) >= 5 + length and h[5] == 0x01
+
+    @property
+    def succeeded(self) -> bool:
+        return self.server_after > self.SUCCESS_BYTES
+
+    @property
+    def client_failed(self) -> bool:
+        """The handshake failed and the client is to blame: the router refused it, or it never sent a
+        whole ClientHello.  A real client whose handshake the router never answered (a stalled
+        acceptor: the client timed out) is not counted."""
+        return not self.succeeded and (self.server_spoke or not self._whole_client_hello())
 
 
 class AcceptGuard:
@@ -51,6 +112,9 @@ class AcceptGuard:
         self._tokens: dict[str, tuple[float, float]] = {}
         self._pending = 0
         self._total = 0
+        self._forwarded = 0
+        self._failures: dict[str, list[float]] = {}      # source -> monotonic times of failed handshakes
+        self._banned: dict[str, float] = {}              # source -> banned until (monotonic)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._server = None
         self._thread: threading.Thread | None = None
@@ -114,6 +178,34 @@ class AcceptGuard:
             self._tokens = {k: v for k, v in self._tokens.items() if v[0] < lim.burst_per_source}
         return True
 
+    def _is_banned(self, src: str) -> bool:
+        until = self._banned.get(src)
+        if until is None:
+            return False
+        if time.monotonic() < until:
+            return True
+        del self._banned[src]
+        return False
+
+    def _handshake_failed(self, src: str) -> None:
+        now = time.monotonic()
+        lim = self.limits
+        self.counts["failed_handshakes"] += 1
+        times = [t for t in self._failures.get(src, []) if now - t < lim.failure_window_s] + [now]
+        if len(times) >= lim.max_failures:
+            self._failures.pop(src, None)
+            self._banned[src] = now + lim.ban_s
+            self.counts["banned_sources"] += 1
+            log.warning("accept guard: %s refused for %.0f s after %d failed TLS handshakes in %.0f s", src,
+                        lim.ban_s, len(times), lim.failure_window_s)
+        else:
+            self._failures[src] = times
+        if len(self._failures) > 4096:     # many sources failing once each: keep the newest
+            for k in sorted(self._failures, key=lambda k: self._failures[k][-1])[:2048]:
+                del self._failures[k]
+        if len(self._banned) > 4096:
+            self._banned = {k: v for k, v in self._banned.items() if v > now}
+
     def _refuse(self, why: str, writer) -> None:
         self.counts[why] += 1
         writer.transport.abort()
@@ -127,10 +219,14 @@ class AcceptGuard:
         if self._pending >= lim.max_pending:
             self._refuse("over_pending_limit", writer)
             return
+        if self._is_banned(src):
+            self._refuse("banned", writer)
+            return
         self._per_source[src] += 1
         self._total += 1
         self._pending += 1
         pending = True
+        forwarded = False
         try:
             try:
                 head = await asyncio.wait_for(reader.readexactly(3), lim.first_bytes_s)
@@ -145,6 +241,11 @@ class AcceptGuard:
             if not self._take_token(src):
                 self._refuse("rate_limited", writer)
                 return
+            if self._forwarded >= lim.max_forwarded:
+                self._refuse("over_forward_limit", writer)
+                return
+            self._forwarded += 1
+            forwarded = True
             try:
                 up_r, up_w = await asyncio.open_connection(*self.target)
             except OSError:
@@ -152,10 +253,16 @@ class AcceptGuard:
                 return
             self.counts["forwarded"] += 1
             up_w.write(head)
-            await asyncio.gather(self._pipe(reader, up_w), self._pipe(up_r, writer), return_exceptions=True)
+            watch = _HandshakeWatch(head)
+            await asyncio.gather(self._pipe(reader, up_w, watch.from_client), self._pipe(up_r, writer, watch.from_server),
+                                 return_exceptions=True)
+            if watch.client_failed:
+                self._handshake_failed(src)
         finally:
             if pending:
                 self._pending -= 1
+            if forwarded:
+                self._forwarded -= 1
             self._total -= 1
             self._per_source[src] -= 1
             if self._per_source[src] <= 0:
@@ -164,12 +271,13 @@ class AcceptGuard:
                 writer.close()
 
     @staticmethod
-    async def _pipe(src: asyncio.StreamReader, dst: asyncio.StreamWriter) -> None:
+    async def _pipe(src: asyncio.StreamReader, dst: asyncio.StreamWriter, seen) -> None:
         try:
             while True:
                 data = await src.read(65536)
                 if not data:
                     break
+                seen(data)
                 dst.write(data)
                 await dst.drain()
         except (ConnectionError, asyncio.CancelledError):

@@ -193,6 +193,9 @@ ROUTER_LIMITS = {
     "transport/unicast/accept_timeout": 5000,
 }
 MAX_HANDSHAKE_TIMEOUT_MS = 5000
+# sessions the accept guard never forwards into: the boat's own processes on the loopback listener
+# (node, bridges, a local monitor) rejoin even when the network side has taken all it may
+LOCAL_SESSION_RESERVE = 16
 
 
 def endpoint_host(endpoint: str) -> tuple[str, str, str, dict]:
@@ -309,6 +312,14 @@ def parse_guard(spec: str, router_listen: list[str]) -> tuple[tuple[str, int], t
     return (oh.strip("[]"), int(op)), (host.strip("[]"), int(port))
 
 
+def guard_limits(conf_json: dict):
+    """The accept guard's limits for this router: it forwards at most max_sessions - LOCAL_SESSION_RESERVE."""
+    from .accept_guard import GuardLimits
+    most = (((conf_json.get("transport") or {}).get("unicast") or {}).get("max_sessions")
+            or ROUTER_LIMITS["transport/unicast/max_sessions"])
+    return GuardLimits(max_forwarded=max(1, int(most) - LOCAL_SESSION_RESERVE))
+
+
 def _load_router(path: str):
     import json
     import zenoh
@@ -325,7 +336,7 @@ def run_router(args) -> int:
         try:
             conf, items, whole = _load_router(args.config)
         except Exception as exc:
-            return None, [f"{exc}"], []
+            return None, [f"{exc}"], [], None
         problems = router_config_problems(items, whole)
         guards = []
         for spec in args.guard or []:
@@ -333,9 +344,13 @@ def run_router(args) -> int:
                 guards.append(parse_guard(spec, _endpoints(items, "listen")))
             except ValueError as exc:
                 problems.append(str(exc))
-        return conf, problems, guards
+        limits = guard_limits(whole)
+        if guards and limits.max_forwarded < 8:
+            problems.append(f"transport/unicast/max_sessions leaves the accept guard {limits.max_forwarded} sessions "
+                            f"after the {LOCAL_SESSION_RESERVE} kept for the boat's own processes; raise it")
+        return conf, problems, guards, limits
 
-    conf, problems, guards = checked()
+    conf, problems, guards, limits = checked()
     if problems:
         for p in problems:
             log.error("%s: %s", args.config, p)
@@ -352,8 +367,9 @@ def run_router(args) -> int:
     fronts = []
     try:
         for outside, inside in guards:
-            fronts.append(AcceptGuard(outside, inside).start())
-            log.info("accept guard on %s:%d -> %s:%d", *outside, *inside)
+            fronts.append(AcceptGuard(outside, inside, limits).start())
+            log.info("accept guard on %s:%d -> %s:%d (forwards at most %d sessions)", *outside, *inside,
+                     limits.max_forwarded)
         sd_notify(f"READY=1\nSTATUS=zenoh router {session.zid()} listening")
         period = watchdog_period_s() or 1.0
         while not stop.wait(period):
@@ -361,7 +377,7 @@ def run_router(args) -> int:
             if reload.is_set():
                 # revocation at once: a new session with the file's pins; every link is re-admitted
                 reload.clear()
-                new_conf, problems, _ = checked()
+                new_conf, problems, _, _ = checked()
                 if problems:
                     for p in problems:
                         log.error("reload refused, keeping the running router: %s: %s", args.config, p)

@@ -12,3 +12,17 @@ from hypothesis import settings
 settings.register_profile("ci", derandomize=True, database=None, deadline=None, print_blob=True)
 settings.register_profile("dev", deadline=None)
 settings.load_profile("ci" if os.environ.get("CI") else os.environ.get("HYPOTHESIS_PROFILE", "dev"))
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``long`` (full-size measurements, minutes) run only when asked for by marker,
+    ``pytest -m long``; a plain run (CI) skips them."""
+    import re
+
+    import pytest
+    if re.search(r"(?<!not )\blong\b", config.getoption("markexpr") or ""):
+        return
+    skip = pytest.mark.skip(reason="full-size measurement: run with pytest -m long")
+    for item in items:
+        if item.get_closest_marker("long") is not None:
+            item.add_marker(skip)

@@ -112,3 +112,16 @@ def router(pki, tmp_path):
         yield r.start()
     finally:
         r.stop()
+
+
+@pytest.fixture
+def own_router(pki, tmp_path):
+    """A router with its own copy of the keys, for a test that revokes one of them."""
+    import shutil
+    kd = tmp_path / "keys"
+    shutil.copytree(pki, kd)
+    r = Router(kd, tmp_path)
+    try:
+        yield r.start()
+    finally:
+        r.stop()

@@ -2,7 +2,7 @@
 command, and 50 MB puts, against the deploy/ router (`service router` with its accept guard).
 The operator must connect within 2 s throughout, and the router stay under its unit's
 MemoryMax=256M.  Small waves and short windows (CI); the full-size measurement is
-docs/security.md's, `ASV_LONG_TESTS=1` runs it (test_lockout_long.py)."""
+test_lockout_long.py (`pytest -m long`, docs/security.md has its figures)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ import time
 
 import pytest
 
+from asv_autonomy.service import LOCAL_SESSION_RESERVE
 from conftest import ROOT, connect_time_s, peak_rss_mb
 
 pytestmark = pytest.mark.integration
@@ -69,6 +70,46 @@ def test_raw_tcp_waves_never_lock_the_operator_out(router):
     assert times and max(times) < 2.0, times
 
 
+def fake_handshakes(port: int, source: str, stop: threading.Event) -> None:
+    """What passes a first-bytes check: a TLS record header, then garbage and a close -- each one a
+    failed handshake at the router, and its TLS acceptor's 100 ms sleep."""
+    while not stop.is_set():
+        s = socket.socket()
+        try:
+            s.bind((source, 0))
+            s.settimeout(1.0)
+            s.connect(("127.0.0.1", port))
+            s.sendall(b"\x16\x03\x01\x00\x05hello")
+        except OSError:
+            pass
+        finally:
+            s.close()
+        stop.wait(0.02)
+
+
+def test_tls_looking_garbage_from_a_few_hosts_is_banned_and_never_locks_the_operator_out(router):
+    """Three hosts sending fake TLS records as fast as the guard lets them: without a ban this
+    stalled the router's acceptor so that the operator was refused for as long as it lasted."""
+    stop, times = threading.Event(), []
+    sources = ["127.0.0.5", "127.0.0.6", "127.0.0.7"]
+    attackers = [threading.Thread(target=fake_handshakes, args=(router.guard, src, stop)) for src in sources]
+    for a in attackers:
+        a.start()
+    try:
+        time.sleep(0.5)
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            times.append(connect_time_s(router.keydir, "asv-operator", router.guarded))
+            time.sleep(0.2)
+    finally:
+        stop.set()
+        for a in attackers:
+            a.join()
+    assert times and max(times) < 2.0, times
+    log = router.log.read_text()
+    assert all(f"{src} refused for 60 s after 3 failed TLS handshakes" in log for src in sources), log[-2000:]
+
+
 def test_without_the_guard_a_small_raw_wave_stalls_the_router(router):
     """The control: Zenoh's TLS listener itself stalls 100 ms per failed handshake (zenoh#2685),
     so 40 silent connections on the listener behind the guard keep the operator out for seconds."""
@@ -88,11 +129,12 @@ import sys, time, zenoh
 sys.path.insert(0, sys.argv[1])
 from pki import client_config
 from pathlib import Path
-kd, endpoint, n = Path(sys.argv[2]), sys.argv[3], int(sys.argv[4])
+kd, endpoint, n, source = Path(sys.argv[2]), sys.argv[3], int(sys.argv[4]), sys.argv[5]
 sessions = []
-for _ in range(n):
+for i in range(n):
+    src = source if source != "spread" else f"127.0.{1 + i // 250}.{2 + i % 250}"   # one host, or n hosts
     try:
-        sessions.append(zenoh.open(client_config(kd, "asv-monitor", endpoint)))
+        sessions.append(zenoh.open(client_config(kd, "asv-monitor", f"{endpoint}#bind={src}:0")))
     except zenoh.ZError:
         pass
 print(len(sessions), flush=True)
@@ -102,22 +144,62 @@ for s in sessions:
 """
 
 
+def start_flood(router, n: int, source: str) -> tuple[subprocess.Popen, int]:
+    """n asv-monitor sessions through the guard from ``source`` (an address, or "spread": n addresses),
+    held until the process's stdin closes; returns it and how many opened."""
+    flood = subprocess.Popen([sys.executable, "-c", FLOOD, str(ROOT / "tests"), str(router.keydir), router.guarded,
+                              str(n), source], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    return flood, int(flood.stdout.readline() or -1)
+
+
+def stop_flood(flood: subprocess.Popen) -> None:
+    flood.stdin.close()
+    try:
+        flood.wait(30)
+    except subprocess.TimeoutExpired:
+        flood.kill()
+        flood.wait(5)
+
+
 def test_session_flood_from_an_admitted_identity_does_not_lock_the_operator_out(router, tmp_path):
     """asv-monitor is admitted (pinned, in the ACL) but may not command: 349 sessions of it, from
     one host, through the guard.  It gets at most the guard's per-source share."""
-    endpoint = router.guarded + f"#bind={ATTACKER}:0"
-    flood = subprocess.Popen([sys.executable, "-c", FLOOD, str(ROOT / "tests"), str(router.keydir), endpoint, "349"],
-                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    flood, opened = start_flood(router, 349, ATTACKER)
     try:
-        opened = int(flood.stdout.readline() or -1)
         times = [connect_time_s(router.keydir, "asv-operator", router.guarded) for _ in range(5)]
         times.append(connect_time_s(router.keydir, "asv-node", router.direct))     # a restarted node rejoins
     finally:
-        flood.stdin.close()
-        flood.wait(30)
+        stop_flood(flood)
     assert 0 < opened <= 8, opened
     assert max(times) < 2.0, times
     assert peak_rss_mb(router.proc.pid) < MEMORY_MAX_MB
+
+
+def test_a_spread_flood_with_an_admitted_certificate_leaves_the_boat_its_own_sessions(own_router):
+    """From 60 addresses the guard's per-source limits do not help: it cannot tell identities apart
+    inside TLS, so a stolen asv-monitor certificate takes every session the guard may forward (the
+    router's 64 less the 16 kept for the boat's own processes) and the operator station is refused
+    -- but a restarted node still rejoins on the loopback listener, and revoking the certificate
+    (revoke + reload) cuts the flood and lets the operator in again."""
+    from pki import provision
+    router = own_router
+    flood, opened = start_flood(router, 60, "spread")
+    try:
+        node = [connect_time_s(router.keydir, "asv-node", router.direct) for _ in range(3)]
+        operator_during = connect_time_s(router.keydir, "asv-operator", router.guarded)
+        assert provision(router.keydir, "revoke", "asv-monitor").returncode == 0
+        router.reload()
+        # the flood's sessions are cut; its clients retrying with the revoked certificate are banned
+        end, operator_after = time.monotonic() + 30, float("inf")
+        while time.monotonic() < end and operator_after > 2.0:
+            operator_after = connect_time_s(router.keydir, "asv-operator", router.guarded)
+            time.sleep(0.2)
+    finally:
+        stop_flood(flood)
+    assert opened == 64 - LOCAL_SESSION_RESERVE, opened         # zenoh-router.json5: max_sessions 64
+    assert max(node) < 2.0, node
+    assert operator_during == float("inf")
+    assert operator_after < 2.0
 
 
 def test_50_mb_puts_are_dropped_at_the_link_and_memory_stays_bounded(router):
