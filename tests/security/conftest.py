@@ -76,7 +76,7 @@ class Router:
             if connect_time_s(self.keydir, "asv-monitor", self.direct) < 5 and \
                     connect_time_s(self.keydir, "asv-monitor", self.guarded) < 5:
                 return self
-            time.sleep(0.2)
+            time.sleep(0.05)
         raise AssertionError("router did not come up: " + self.log.read_text())
 
     @property
@@ -91,9 +91,16 @@ class Router:
     def inner_endpoint(self) -> str:   # the listener behind the guard, reached without it
         return f"tls/127.0.0.1:{self.inner}"
 
-    def reload(self) -> None:
+    def reload(self, wait: bool = True) -> None:
+        """SIGHUP, as `systemctl reload`; ``wait``: until the router says it reopened with the new pins."""
         import signal
+        done = self.log.read_text().count("router reloaded")
         self.proc.send_signal(signal.SIGHUP)
+        end = time.monotonic() + 10
+        while wait and self.log.read_text().count("router reloaded") <= done:
+            if time.monotonic() > end:
+                raise AssertionError("router did not reload: " + self.log.read_text()[-2000:])
+            time.sleep(0.05)
 
     def stop(self) -> None:
         if self.proc is not None and self.proc.poll() is None:

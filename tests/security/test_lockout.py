@@ -49,9 +49,9 @@ def test_raw_tcp_waves_never_lock_the_operator_out(router):
     held: list[socket.socket] = []
     probe.start()
     try:
-        for _ in range(3):                       # waves of 150, every 2 s
+        for _ in range(3):                       # waves of 150, each after the guard closed the last
             held += raw_wave(router.guard, 150)
-            time.sleep(2.0)
+            time.sleep(1.3)                      # (first-bytes deadline 1 s)
         # the guard let none of them through to Zenoh: it closed each after its first-bytes deadline
         closed = 0
         for s in held:
@@ -97,7 +97,7 @@ def test_tls_looking_garbage_from_a_few_hosts_is_banned_and_never_locks_the_oper
         a.start()
     try:
         time.sleep(0.5)
-        end = time.monotonic() + 3.0
+        end = time.monotonic() + 2.0
         while time.monotonic() < end:
             times.append(connect_time_s(router.keydir, "asv-operator", router.guarded))
             time.sleep(0.2)

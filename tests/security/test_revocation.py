@@ -38,7 +38,6 @@ def test_rotated_certificate_is_refused_and_its_session_cut(router, tmp_path):
             r = provision(kd, "rotate", "asv-operator")
             assert r.returncode == 0, r.stderr
             router.reload()
-            time.sleep(1.5)
         # the old certificate: refused; the rotated one: admitted
         with pytest.raises(zenoh.ZError):
             zenoh.open(old_conf()).close()
@@ -76,7 +75,7 @@ def test_a_reload_with_an_unsafe_config_keeps_the_running_router(router):
     the router keeps running with what it had, and says why."""
     text = router.config.read_text()
     router.config.write_text(text.replace("enable_mtls: true", "enable_mtls: false"))
-    router.reload()
+    router.reload(wait=False)
     end = time.monotonic() + 10
     while time.monotonic() < end and "reload refused" not in router.log.read_text():
         time.sleep(0.1)
