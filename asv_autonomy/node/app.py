@@ -493,39 +493,34 @@ class Node:
         return Verifier(keyring, self.vid, max_validity_s=c.max_validity_s, max_skew_s=c.max_skew_s,
                         max_nonces=c.max_nonces)
 
-    def _authorised(self, source: str, payload: bytes, expect_schema: str):
-        """The verified inner request bytes, or a refusal reply (counted, logged once per window)."""
-        if self.verifier is None:
-            exc = wire.WireError("unknown_key", "this node has no operator keyring ([command] keys_file)")
-        else:
-            try:
-                return self.verifier.verify(payload, expect_schema, self.limits), None
-            except wire.WireError as e:
-                exc = e
-        self._reject(source, exc)
+    def _operator_request(self, source: str, payload: bytes, expect_schema: str, decode):
+        """((key id, decoded inner request, reply stamp), None) for a request that verifies and decodes,
+        else (None, the refusal reply): counted, logged once per window, nothing changed."""
         now_utc = self._now_utc()
-        return None, wire.GoalReplyMsg(self.vid, now_utc if now_utc is not None else time.time(), "unknown", False,
-                                       f"{exc.reason}: {exc.detail}"[:500])
+        stamp = now_utc if now_utc is not None else time.time()
+        try:
+            if self.verifier is None:
+                raise wire.WireError("unknown_key", "this node has no operator keyring ([command] keys_file)")
+            verified = self.verifier.verify(payload, expect_schema, self.limits)
+            # On simulated time an operator's wall-clock stamp is legitimately "off": only a
+            # wall-clock node range-checks request stamps.
+            check_utc = now_utc if isinstance(self.clock, WallClock) else None
+            msg = decode(verified.body, vessel_id=self.vid, now_utc_s=check_utc, limits=self.limits)
+        except wire.WireError as exc:
+            self._reject(source, exc)
+            return None, wire.GoalReplyMsg(self.vid, stamp, "unknown", False, f"{exc.reason}: {exc.detail}"[:500])
+        return (verified.key_id, msg, stamp), None
 
     def handle_goal(self, payload: bytes) -> wire.GoalReplyMsg:
         """A signed goal / route / clear request -> the reply.  Nothing changes unless it verifies."""
-        verified, refusal = self._authorised("goal", payload, "asv.goal_request/v1")
+        ok, refusal = self._operator_request("goal", payload, "asv.goal_request/v1", wire.decode_goal_request)
         if refusal is not None:
             return refusal
-        now_utc = self._now_utc()
-        stamp = now_utc if now_utc is not None else time.time()
-        # On simulated time an operator's wall-clock stamp is legitimately "off": only a
-        # wall-clock node range-checks goal stamps.
-        check_utc = now_utc if isinstance(self.clock, WallClock) else None
-        try:
-            m = wire.decode_goal_request(verified.body, vessel_id=self.vid, now_utc_s=check_utc, limits=self.limits)
-        except wire.WireError as exc:
-            self._reject("goal", exc)
-            return wire.GoalReplyMsg(self.vid, stamp, "unknown", False, f"{exc.reason}: {exc.detail}"[:500])
+        key_id, m, stamp = ok
         if m.action == "clear":
             self.world.clear_route()
             self._count("goal", True)
-            log.info("goal cleared (key %s)", verified.key_id)
+            log.info("goal cleared (key %s)", key_id)
             self.replanner.poke()
             return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, True, "goal cleared")
         wps = [self.datum.to_enu(w.lat_deg, w.lon_deg) for w in m.waypoints]
@@ -535,30 +530,23 @@ class Node:
             log.info("goal %s rejected: %s", m.goal_id, why)
             return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, False, why[:500])
         self._count("goal", True)
-        log.info("goal %s accepted (%d waypoints, key %s)", m.goal_id, len(wps), verified.key_id)
+        log.info("goal %s accepted (%d waypoints, key %s)", m.goal_id, len(wps), key_id)
         self.replanner.poke()
         return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, True, "ok")
 
     def handle_hold(self, payload: bytes) -> wire.GoalReplyMsg:
         """A signed HOLD / RESUME request -> the reply."""
-        verified, refusal = self._authorised("hold", payload, "asv.hold_request/v1")
+        ok, refusal = self._operator_request("hold", payload, "asv.hold_request/v1", wire.decode_hold_request)
         if refusal is not None:
             return refusal
-        now_utc = self._now_utc()
-        stamp = now_utc if now_utc is not None else time.time()
-        check_utc = now_utc if isinstance(self.clock, WallClock) else None
-        try:
-            m = wire.decode_hold_request(verified.body, vessel_id=self.vid, now_utc_s=check_utc, limits=self.limits)
-        except wire.WireError as exc:
-            self._reject("hold", exc)
-            return wire.GoalReplyMsg(self.vid, stamp, "unknown", False, f"{exc.reason}: {exc.detail}"[:500])
+        key_id, m, stamp = ok
         if m.action == "hold":
-            why = f"{m.reason or 'no reason given'} (request {m.request_id}, key {verified.key_id})"
+            why = f"{m.reason or 'no reason given'} (request {m.request_id}, key {key_id})"
             self.world.set_hold(why)
             log.warning("operator HOLD: %s", why)
         else:
             self.world.set_hold(None)
-            log.info("operator RESUME (request %s, key %s)", m.request_id, verified.key_id)
+            log.info("operator RESUME (request %s, key %s)", m.request_id, key_id)
         self._count("hold", True)
         self.replanner.poke()
         return wire.GoalReplyMsg(self.vid, stamp, m.request_id, True, "holding" if m.action == "hold" else "resumed")
@@ -569,9 +557,8 @@ class Node:
             reply = handler(payload)
             query.reply(query.key_expr, wire.encode_goal_reply(reply), encoding=wire.zenoh_encoding("asv.goal_reply/v1"))
         finally:
-            # answered: finish the query now.  A refusal's exception (a reference cycle through this
-            # frame) would otherwise keep it open until the garbage collector ran, and the asker
-            # waited for its timeout.
+            # answered: finish the query now, whatever still refers to it (a traceback's frames, say);
+            # else it stays open until the garbage collector runs and the asker waits for its timeout
             query.drop()
 
     @_guarded("goal")
