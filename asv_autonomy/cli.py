@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("asv_autonomy.node.app", "run the online autonomy node (Zenoh in/out, MAVLink out)"),
     "sim": ("sim_bridge.cli", "run the SITL-style vessel autopilot and traffic simulator"),
     "monitor": ("asv_autonomy.monitor.app", "serve the live web monitor for one or more vessels"),
+    "command": ("asv_autonomy.node.command_cli", "an operator's signed goal / route / hold / resume request to a node"),
     "plot": ("asv_autonomy.experiments.plot", "render a plan / risk snapshot or a recorded run to PNG/SVG"),
     "bench": ("asv_autonomy.experiments.bench", "benchmarks: paper | planner | node | mission | safety | soak"),
     "bridge": ("asv_autonomy.feeds.bridge", "sensor feeds onto the node's keys: nmea (AIS receivers, ARPA radar; UDP, TCP, serial, file)"),

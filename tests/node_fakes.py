@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -101,6 +102,34 @@ class AvoidingPlanner:
         raise PlanningError("no_solution", "all offsets blocked")
 
 
+# --------------------------------------------------------------------------- the operator's key (signed requests)
+OPERATOR_KEY_ID = "test-operator"
+OPERATOR_KEY = bytes(range(32))
+
+
+def _operator_keys_file() -> str:
+    import atexit
+    import os
+    import shutil
+    import tempfile
+    d = tempfile.mkdtemp(prefix="asv-test-keys-")
+    atexit.register(shutil.rmtree, d, True)
+    path = os.path.join(d, "operator-keys")
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(f"{OPERATOR_KEY_ID} {OPERATOR_KEY.hex()}\n")
+    return path
+
+
+OPERATOR_KEYS_FILE = _operator_keys_file()      # the node's keyring in tests: [command] keys_file
+
+
+def signed(msg, **kw) -> bytes:
+    """A goal / hold request signed with the tests' operator key (asv.signed_request/v1)."""
+    from asv_autonomy.node.command_auth import sign_message
+    return sign_message(msg, OPERATOR_KEY_ID, OPERATOR_KEY, **kw)
+
+
 # --------------------------------------------------------------------------- scene + processes for integration tests
 SCENE_TOML = """
 [scenario]
@@ -148,6 +177,8 @@ check_period_s = 0.1
 [publish]
 status_period_s = 0.2
 risk_map = false
+[command]
+keys_file = "{OPERATOR_KEYS_FILE}"
 {extra}
 """)
     return cfg
@@ -156,6 +187,27 @@ risk_map = false
 def fake_core():
     from asv_autonomy.node.app import Core
     return Core(AvoidingPlanner(), domain_checker, None)
+
+
+@contextlib.contextmanager
+def loopback_node(tmp_path, vessel_id: str = "testboat"):
+    """The real node (fake planner, no goal, the tests' operator keyring) listening on a free loopback
+    port, plain TCP; yields (node, port) and stops it."""
+    from asv_autonomy.node.app import Node
+    from asv_autonomy.node.config import parse_config
+    from asv_autonomy.node.zenoh_util import free_port
+    from asv_autonomy.scenario import load_scenario
+    scene = tmp_path / "scene.toml"
+    scene.write_text(SCENE_TOML)
+    port = free_port()
+    cfg = parse_config({"node": {"vessel_id": vessel_id, "scenario": str(scene)},
+                        "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"]}, "goal": {"source": "none"},
+                        "publish": {"risk_map": False}, "command": {"keys_file": OPERATOR_KEYS_FILE}}, "loopback-node")
+    node = Node(cfg, scenario=load_scenario(scene), core=fake_core()).start()
+    try:
+        yield node, port
+    finally:
+        node.stop()
 
 
 def run_fake_node(config_path):

@@ -23,6 +23,7 @@ PROVISION = DEPLOY / "bin" / "asv-provision-keys.sh"
 NODE_TOMLS = sorted(p for p in (DEPLOY / "etc" / "asv-autonomy").glob("*.toml") if p.name != "nmea-bridge.toml")
 JSON5S = sorted(DEPLOY.rglob("*.json5"))
 UNITS = sorted((DEPLOY / "systemd").glob("*.service"))
+README = DEPLOY / "README.md"
 
 from asv_autonomy import service as asv_service  # noqa: E402
 
@@ -36,8 +37,8 @@ def _free_port() -> int:
 def test_deploy_tree_has_what_an_integrator_needs():
     names = {p.name for p in DEPLOY.rglob("*") if p.is_file()}
     for n in ("README.md", "asv-autonomy-node.service", "asv-zenoh-router.service", "asv-mavlink-router.service",
-              "node.toml", "node-sitl.toml", "zenoh-router.json5", "asv-autonomy.env", "main-serial.conf",
-              "main-udp.conf", "asv-provision-keys.sh", "asv-nmea-bridge.service", "nmea-bridge.toml"):
+              "node.toml", "node-sitl.toml", "zenoh-router.json5", "zenoh-client-operator.json5", "asv-autonomy.env",
+              "main-serial.conf", "main-udp.conf", "asv-provision-keys.sh", "asv-nmea-bridge.service", "nmea-bridge.toml"):
         assert n in names, n
     assert NODE_TOMLS and JSON5S and len(UNITS) == 5
 
@@ -90,11 +91,31 @@ def test_node_unit_restarts_watchdogs_limits_and_logs_to_journald():
     env = dict(ln.split("=", 1) for ln in (DEPLOY / "etc/asv-autonomy/asv-autonomy.env").read_text().splitlines()
                if ln and not ln.startswith("#"))
     import re
-    used = {v for unit in UNITS for v in re.findall(r"\$\{(\w+)\}", unit.read_text())}
-    assert used >= {"ASV_NODE_CONFIG", "ASV_ROUTER_CONFIG", "ASV_MAVLINK_KEY"}
+    used = {v for unit in UNITS for v in re.findall(r"\$\{?(\w+)", unit.read_text())} - {"MAINPID"}
+    assert used >= {"ASV_NODE_CONFIG", "ASV_ROUTER_CONFIG", "ASV_MAVLINK_KEY", "ASV_ROUTER_ARGS"}
     assert used <= set(env), used - set(env)
     assert env["ASV_MAVLINK_KEY"] == tomllib.loads((DEPLOY / "etc/asv-autonomy/node.toml").read_text())[
         "mavlink"]["signing_key_file"]
+
+
+def test_router_unit_reloads_on_sighup_and_puts_the_guard_on_the_lan():
+    """`systemctl reload asv-zenoh-router` is how a revocation takes effect (service router re-reads
+    its pins on SIGHUP); the guard in the env file is one `service router` accepts, in front of the
+    router's second listener, on the address the operator station connects to."""
+    import json
+    import shlex
+    import zenoh
+    r = _unit(DEPLOY / "systemd" / "asv-zenoh-router.service")["Service"]
+    assert r["ExecReload"] == "/bin/kill -HUP $MAINPID"
+    assert r["ExecStart"].endswith(" $ASV_ROUTER_ARGS")        # unbraced: systemd splits it into words
+    argv = shlex.split(env_file()["ASV_ROUTER_ARGS"])
+    assert argv[0] == "--guard" and len(argv) == 2
+    conf = zenoh.Config.from_file(str(DEPLOY / "etc/asv-autonomy/zenoh-router.json5"))
+    outside, inside = asv_service.parse_guard(argv[1], json.loads(conf.get_json("listen/endpoints")))
+    assert inside == ("127.0.0.1", 7448)
+    op = zenoh.Config.from_file(str(DEPLOY / "etc/asv-autonomy/zenoh-client-operator.json5"))
+    assert json.loads(op.get_json("connect/endpoints")) == [f"tls/{outside[0]}:{outside[1]}"]
+    assert outside[0] in README.read_text().split("ROUTER_IPS=", 1)[1].split("\n", 1)[0]   # in the router's cert
 
 
 # --------------------------------------------------------------------------- configs
@@ -114,6 +135,13 @@ def test_node_configs_validate_and_are_secure(path):
     if cfg.scenario != "/etc/asv-autonomy/area.toml":     # the boat's chart is the integrator's own file
         from asv_autonomy.scenario import load_scenario
         load_scenario(cfg.scenario)
+
+
+def test_boat_node_takes_operator_requests_from_the_keyring_the_script_writes():
+    from asv_autonomy.node.config import load_config
+    cfg = load_config(DEPLOY / "etc/asv-autonomy/node.toml")
+    assert cfg.command.keys_file == "/etc/asv-autonomy/keys/operator-keys"
+    assert 'ring="$KEYDIR/operator-keys"' in PROVISION.read_text()
 
 
 def test_boat_node_config_uses_mutual_tls_to_the_local_router():
@@ -282,19 +310,21 @@ def _stop(proc) -> int:
 
 @pytest.mark.integration
 def test_router_service_notifies_ready_and_watchdog(tmp_path):
+    from pki import client_config, need_openssl, provision, router_config_text
+    need_openssl()
+    kd = tmp_path / "keys"
+    assert provision(kd, "tls", CLIENTS="asv-monitor").returncode == 0
     port = _free_port()
     conf = tmp_path / "router.json5"
-    conf.write_text('{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:%d"] },'
-                    ' scouting: { multicast: { enabled: false }, gossip: { enabled: false } } }' % port)
+    conf.write_text(router_config_text(kd, port, _free_port()))
     notify = _NotifySocket(tmp_path)
     proc = _service_proc(tmp_path, "router", "--config", str(conf), notify=notify)
     try:
         assert notify.wait_for("READY=1", 30), (tmp_path / "svc.log").read_text()
         assert notify.wait_for("WATCHDOG=1", 5)
-        # it is a real router: a client can open a session through it
+        # it is a real router: a client with a pinned certificate can open a session through it
         import zenoh
-        from asv_autonomy.node.zenoh_util import loopback_config, open_session
-        with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"])) as s:
+        with zenoh.open(client_config(kd, "asv-monitor", f"tls/127.0.0.1:{port}")) as s:
             assert isinstance(s, zenoh.Session)
     finally:
         rc = _stop(proc)
@@ -343,7 +373,7 @@ def test_key_provisioning_is_private_and_never_overwrites(tmp_path):
     assert asv_service.mavlink_key_problem({"signing_key_file": str(kd / "mavlink-signing.key")}) is None
     before = {p: p.read_bytes() for p in files}
     r = subprocess.run(["sh", str(PROVISION), "all"], env=env, capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0 and "keep existing" in r.stderr
+    assert r.returncode == 0 and "keep existing" in r.stderr, r.stderr
     assert all(p.read_bytes() == b for p, b in before.items())
     cn = subprocess.run(["openssl", "x509", "-in", str(kd / "tls/asv-node.pem"), "-noout", "-subject"],
                         capture_output=True, text=True).stdout
@@ -352,11 +382,11 @@ def test_key_provisioning_is_private_and_never_overwrites(tmp_path):
 
 def test_router_refuses_wildcard_listen_address():
     # the check itself, not a started router: a regression must never be able to bind all interfaces
-    wildcard = {"mode": "router", "listen/endpoints": ["tcp/0.0.0.0:7447"]}
-    assert any("wildcard" in p for p in asv_service.router_config_problems(wildcard))
-    ipv6 = {"mode": "router", "listen/endpoints": ["tcp/[::]:7447"]}
-    assert any("wildcard" in p for p in asv_service.router_config_problems(ipv6))
-    assert asv_service.router_config_problems({"mode": "router", "listen/endpoints": ["tcp/127.0.0.1:7447"]}) == []
+    for host in ("0.0.0.0", "[::]", "0", "0x0", "0.0", "[::0]", "[0:0::0]"):
+        items = {"mode": "router", "listen/endpoints": [f"tls/{host}:7447#tls_handshake_timeout_ms=2000"]}
+        assert any("wildcard" in p for p in asv_service.router_config_problems(items)), host
+    named = {"mode": "router", "listen/endpoints": ["tls/localhost:7447"]}
+    assert any("not an IP address" in p for p in asv_service.router_config_problems(named))
     assert asv_service.router_config_problems({"mode": "peer"}) == ['mode must be "router"']
 
 
@@ -379,3 +409,50 @@ def test_nmea_bridge_service_refuses_a_config_without_sources(tmp_path):
     p.write_text("[bridge]\nvessel_id = 'asv1'\n")
     r = _run_service("nmea-bridge", "--config", str(p))
     assert r.returncode == 2 and "no [[source]]" in r.stderr
+
+
+# --------------------------------------------------------------------------- the guide itself
+def _readme_commands() -> list[list[str]]:
+    """argv of every asv-autonomy command in the guide: its sh blocks (continuations joined) and the
+    inline ones (those that are one command, not a list of choices like ``node|router``)."""
+    import re
+    import shlex
+    text = README.read_text()
+    lines = [ln for block in re.findall(r"```sh\n(.*?)```", text, flags=re.S)
+             for ln in block.replace("\\\n", " ").splitlines()]
+    prose = re.sub(r"```.*?```", "", text, flags=re.S).replace("\n", " ")
+    lines += [c for c in re.findall(r"`([^`]+)`", prose)
+              if re.search(r"asv-autonomy \S+ \S", c) and "|" not in c and "..." not in c]
+    out = []
+    for line in lines:
+        words = shlex.split(line, comments=True)
+        for i, w in enumerate(words):
+            if w == "asv-autonomy" or w.endswith("/bin/asv-autonomy"):
+                out.append(words[i + 1:])
+                break
+    return out
+
+
+def test_every_asv_autonomy_command_in_the_guide_parses():
+    from asv_autonomy import cli
+    cmds = _readme_commands()
+    assert len(cmds) >= 8 and {c[0] for c in cmds} >= {"demo", "run", "sim", "command", "monitor", "bench"}
+    for argv in cmds:
+        try:
+            cli.build_parser(only=argv[0]).parse_args(argv)
+        except SystemExit:
+            pytest.fail(f"deploy/README.md: `asv-autonomy {' '.join(argv)}` does not parse")
+
+
+def test_the_guide_names_only_files_actions_and_reloads_that_exist():
+    import re
+    text = README.read_text()
+    for rel in set(re.findall(r"`((?:etc|systemd|bin)/[\w./-]+)`", text)):
+        if "*" not in rel:
+            assert (DEPLOY / rel).exists(), rel
+    script = PROVISION.read_text()
+    actions = set(re.search(r'\n  (\S+)\) ;;\n  revoke\|rotate\)', script).group(1).split("|")) | {"revoke", "rotate"}
+    used = set(re.findall(r"asv-provision-keys\.sh\s+(\w+)", text))
+    assert used and used <= actions, used - actions
+    for unit in set(re.findall(r"systemctl reload (asv-[\w-]+)", text)):
+        assert _unit(DEPLOY / "systemd" / f"{unit}.service")["Service"].get("ExecReload"), unit

@@ -222,15 +222,18 @@ def test_ingest_counts_every_sample_and_valid_traffic_survives_garbage(node):
         handlers[kind](_Sample(junk))
         assert _total(node) == before + 1          # counted exactly once, one way or the other
         before = _total(node)
-        acc = node.received[kind]
+        acc, ooo = node.received[kind], node.rejected["out_of_order"]
         handlers[kind](_Sample(pool[kind][i % 200]))   # genuine traffic right after the junk
-        assert node.received[kind] == acc + 1 and _total(node) == before + 1
+        assert _total(node) == before + 1
+        # accepted - or, for an own-ship state older than the one held (the pool's stamps are in
+        # order, its draws are not), counted out_of_order: never lost to the junk before it
+        assert node.received[kind] == acc + 1 or (kind == "ownship" and node.rejected["out_of_order"] == ooo + 1)
         stats["valid"] += 1
         stats["junk"] += 1
 
     case()
     assert "internal_error" not in node.rejected, dict(node.rejected)
-    assert sum(node.received[k] - accepted0[k] for k in handlers) >= stats["valid"]
+    assert sum(node.received[k] - accepted0[k] for k in handlers) + node.rejected["out_of_order"] >= stats["valid"]
     for t in node.store.targets():
         assert math.isfinite(t.east_m) and math.isfinite(t.north_m) and 0.0 <= t.speed_mps <= 30.0
 
@@ -239,10 +242,9 @@ def test_memory_and_track_store_stay_bounded_under_a_flood_of_fresh_ids(node):
     cap = node.store.config.max_tracks
 
     def flood(n, start):
-        now = time.time()
         for i in range(start, start + n):
             node._on_radar(_Sample(wire.encode_radar_track(wire.RadarTrackMsg(
-                "testboat", now, f"flood{i}", 59.9 + 1e-6 * (i % 1000), 10.7, 0.0, 0.0))))
+                "testboat", time.time(), f"flood{i}", 59.9 + 1e-6 * (i % 1000), 10.7, 0.0, 0.0))))
             node._on_radar(_Sample(b"\xff" * (i % 300)))
 
     flood(cap + 500, 0)                              # warm up: fill the store to its cap

@@ -107,6 +107,6 @@ refine_iterations = 150
     assert len(plans) >= 2
     triggers = {p["trigger"] for p in plans}
     assert "no_plan" in triggers and triggers <= {"no_plan", "period", "goal", "new_target", "target_changed",
-                                                  "risk", "invalid", "deviation"}
+                                                  "risk", "invalid", "deviation", "behind"}
     sys.stderr.write(f"closed loop: {len(plans)} plans, triggers {sorted(triggers)}, "
                      f"closest target {min_target_m:.1f} m\n")

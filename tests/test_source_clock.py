@@ -109,3 +109,12 @@ def test_after_settling_every_message_of_a_steady_source_is_accepted_and_never_m
         assert v.stamp_utc_s <= receipt + 0.5 + 1e-9
         if offset <= 0.0:
             assert v.stamp_utc_s == pytest.approx(receipt - lat + offset)
+
+
+def test_after_a_latency_spike_fresh_stamps_are_taken_again_within_a_few_messages():
+    clk = SourceClock("radar", jitter_s=2.0)
+    feed(clk, 0.0, 40)                                         # steady, 50 ms latency
+    feed(clk, -6.0, 40, t0=1_000_040.0)                        # 6 s behind for 40 s: a congested link
+    after = feed(clk, 0.0, 30, t0=1_000_080.0)                 # the link clears
+    refused = [v for _, v in after if not v.accepted]
+    assert len(refused) <= 8 and all(v.accepted for _, v in after[8:])

@@ -186,8 +186,13 @@ class RejectLog:
                 return
             self._last[reason] = now
             n = self._suppressed.pop(reason, 0)
-        log.warning("rejected %s message: %s: %s%s", source, reason, detail[:200],
+        log.warning("rejected %s message: %s: %s%s", source, reason, printable(detail[:200]),
                     f" (+{n} more since last report)" if n else "")
+
+
+def printable(text: str) -> str:
+    """Control characters escaped: text from the wire cannot start a forged log line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
 
 
 # --------------------------------------------------------------------------- the node
@@ -284,6 +289,7 @@ class Node:
                                 config.ingest.ownship_timeout_s,
                                 config.goal.radius_m or self.scenario.goal.radius_m)
         self._initial_goal()
+        self.verifier = self._make_verifier()
         # the vehicle link last: it may start threads/sockets that a failed start-up would leak
         if vehicle is None and config.mavlink is not None:
             from ..mavlink.mission import chart_segment_checker
@@ -371,6 +377,8 @@ class Node:
             s.declare_subscriber(keys.ais_nmea(v), self._on_nmea),
             s.declare_subscriber(keys.goal_set(v), self._on_goal_put),
             s.declare_queryable(keys.goal_set(v), self._on_goal_query),
+            s.declare_subscriber(keys.hold_set(v), self._on_hold_put),
+            s.declare_queryable(keys.hold_set(v), self._on_hold_query),
             s.declare_queryable(keys.plan_current(v), self._on_plan_query),
         ]
         for name, key in (("plan", keys.plan(v)), ("status", keys.status(v)), ("risk_map", keys.risk_map(v)),
@@ -589,21 +597,47 @@ class Node:
                 "evicted": int(self.store.evicted), "sar": list(rs["sar"]), "horizon_s": float(rc.horizon_s),
                 "reach_m": float(rc.reach_m), "max_targets": int(rc.max_targets)}
 
-    # ------------------------------------------------------------------ goals
-    def handle_goal(self, payload: bytes) -> wire.GoalReplyMsg:
+    # ------------------------------------------------------------------ operator requests
+    def _make_verifier(self):
+        """The operator keyring's verifier, or None (every request refused) without ``[command] keys_file``."""
+        c = self.config.command
+        if not c.keys_file:
+            log.warning("no [command] keys_file: every goal, route, hold and resume request over Zenoh will be "
+                        "refused (unsigned requests are never accepted)")
+            return None
+        from .command_auth import Verifier, load_keyring
+        keyring = load_keyring(c.keys_file)     # KeyFileError (a ValueError): the caller reports it, no traceback
+        return Verifier(keyring, self.vid, max_validity_s=c.max_validity_s, max_skew_s=c.max_skew_s,
+                        max_nonces=c.max_nonces)
+
+    def _operator_request(self, source: str, payload: bytes, expect_schema: str, decode):
+        """((key id, decoded inner request, reply stamp), None) for a request that verifies and decodes,
+        else (None, the refusal reply): counted, logged once per window, nothing changed."""
         now_utc = self._now_utc()
         stamp = now_utc if now_utc is not None else time.time()
-        # On simulated time an operator's wall-clock stamp is legitimately "off": only a
-        # wall-clock node range-checks goal stamps.
-        check_utc = now_utc if isinstance(self.clock, WallClock) else None
         try:
-            m = wire.decode_goal_request(payload, vessel_id=self.vid, now_utc_s=check_utc, limits=self.limits)
+            if self.verifier is None:
+                raise wire.WireError("unknown_key", "this node has no operator keyring ([command] keys_file)")
+            verified = self.verifier.verify(payload, expect_schema, self.limits)
+            # On simulated time an operator's wall-clock stamp is legitimately "off": only a
+            # wall-clock node range-checks request stamps.
+            check_utc = now_utc if isinstance(self.clock, WallClock) else None
+            msg = decode(verified.body, vessel_id=self.vid, now_utc_s=check_utc, limits=self.limits)
         except wire.WireError as exc:
-            self._reject("goal", exc)
-            return wire.GoalReplyMsg(self.vid, stamp, "unknown", False, f"{exc.reason}: {exc.detail}"[:500])
+            self._reject(source, exc)
+            return None, wire.GoalReplyMsg(self.vid, stamp, "unknown", False, f"{exc.reason}: {exc.detail}"[:500])
+        return (verified.key_id, msg, stamp), None
+
+    def handle_goal(self, payload: bytes) -> wire.GoalReplyMsg:
+        """A signed goal / route / clear request -> the reply.  Nothing changes unless it verifies."""
+        ok, refusal = self._operator_request("goal", payload, "asv.goal_request/v1", wire.decode_goal_request)
+        if refusal is not None:
+            return refusal
+        key_id, m, stamp = ok
         if m.action == "clear":
             self.world.clear_route()
             self._count("goal", True)
+            log.info("goal cleared (key %s)", key_id)
             self.replanner.poke()
             return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, True, "goal cleared")
         wps = [self.datum.to_enu(w.lat_deg, w.lon_deg) for w in m.waypoints]
@@ -613,29 +647,63 @@ class Node:
             log.info("goal %s rejected: %s", m.goal_id, why)
             return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, False, why[:500])
         self._count("goal", True)
-        log.info("goal %s accepted (%d waypoints)", m.goal_id, len(wps))
+        log.info("goal %s accepted (%d waypoints, key %s)", m.goal_id, len(wps), key_id)
         self.replanner.poke()
         return wire.GoalReplyMsg(self.vid, stamp, m.goal_id, True, "ok")
 
+    def handle_hold(self, payload: bytes) -> wire.GoalReplyMsg:
+        """A signed HOLD / RESUME request -> the reply."""
+        ok, refusal = self._operator_request("hold", payload, "asv.hold_request/v1", wire.decode_hold_request)
+        if refusal is not None:
+            return refusal
+        key_id, m, stamp = ok
+        if m.action == "hold":
+            why = f"{m.reason or 'no reason given'} (request {m.request_id}, key {key_id})"
+            self.world.set_hold(why)
+            log.warning("operator HOLD: %s", why)
+        else:
+            self.world.set_hold(None)
+            log.info("operator RESUME (request %s, key %s)", m.request_id, key_id)
+        self._count("hold", True)
+        self.replanner.poke()
+        return wire.GoalReplyMsg(self.vid, stamp, m.request_id, True, "holding" if m.action == "hold" else "resumed")
+
+    def _reply_query(self, query, handler) -> None:
+        try:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            reply = handler(payload)
+            query.reply(query.key_expr, wire.encode_goal_reply(reply), encoding=wire.zenoh_encoding("asv.goal_reply/v1"))
+        finally:
+            # answered: finish the query now, whatever still refers to it (a traceback's frames, say);
+            # else it stays open until the garbage collector runs and the asker waits for its timeout
+            query.drop()
+
     @_guarded("goal")
     def _on_goal_query(self, query) -> None:
-        payload = query.payload.to_bytes() if query.payload is not None else b""
-        reply = self.handle_goal(payload)
-        query.reply(query.key_expr, wire.encode_goal_reply(reply),
-                    encoding=wire.zenoh_encoding("asv.goal_reply/v1"))
+        self._reply_query(query, self.handle_goal)
 
     @_guarded("goal")
     def _on_goal_put(self, sample) -> None:
-        reply = self.handle_goal(sample.payload.to_bytes())
-        self._pubs["goal_reply"].put(wire.encode_goal_reply(reply))
+        self._pubs["goal_reply"].put(wire.encode_goal_reply(self.handle_goal(sample.payload.to_bytes())))
+
+    @_guarded("hold")
+    def _on_hold_query(self, query) -> None:
+        self._reply_query(query, self.handle_hold)
+
+    @_guarded("hold")
+    def _on_hold_put(self, sample) -> None:
+        self._pubs["goal_reply"].put(wire.encode_goal_reply(self.handle_hold(sample.payload.to_bytes())))
 
     @_guarded("plan_query")
     def _on_plan_query(self, query) -> None:
-        b = self._plan_bytes
-        if b is None or self.replanner.served is None:
-            query.reply_err(b'{"error":"no plan"}', encoding="application/json")
-        else:
-            query.reply(query.key_expr, b, encoding=wire.zenoh_encoding("asv.plan/v1"))
+        try:
+            b = self._plan_bytes
+            if b is None or self.replanner.served is None:
+                query.reply_err(b'{"error":"no plan"}', encoding="application/json")
+            else:
+                query.reply(query.key_expr, b, encoding=wire.zenoh_encoding("asv.plan/v1"))
+        finally:
+            query.drop()
 
     # ------------------------------------------------------------------ replanner events
     def _segment_checker_for(self, plan: Plan):
@@ -684,9 +752,12 @@ class Node:
             enc = [{"track_id": e.track_id, "range_m": round(e.range_m, 2), "tcpa_s": round(e.tcpa_s, 2),
                     "dcpa_m": round(e.dcpa_m, 2)} for e in self.store.encounters(own, now, self.scenario.chart.bounds,
                                                                    self.scenario.limits.max_speed_mps)[:10]]
+        alarm, reason = bool(rp.alarm), str(rp.reason)
+        if vehicle.get("alarm"):       # e.g. a signing key mismatch: the autopilot does not hear us
+            alarm, reason = True, f"vehicle link: {vehicle['alarm']}; {reason}"
         return wire.StatusMsg(
-            self.vid, now_utc if now_utc is not None else time.time(), state_override or rp.state, bool(rp.alarm),
-            str(rp.reason)[:500], time.monotonic() - self._started_mono,
+            self.vid, now_utc if now_utc is not None else time.time(), state_override or rp.state, alarm,
+            reason[:500], time.monotonic() - self._started_mono,
             served.plan.plan_id if served else None,
             max(0.0, now - served.adopted_s) if served else None,
             route.goal_id if route else None, received, rejected, dict(rp.replans), rp.planner_stats(),
@@ -773,6 +844,27 @@ def _overrides(cfg: NodeConfig, args) -> NodeConfig:
     return cfg
 
 
+def _check_signing_config(cfg: NodeConfig) -> None:
+    """`run` refuses a signing key it cannot trust and says loudly when the link is unsigned."""
+    from .config import ConfigError
+    if cfg.mavlink is None:
+        return
+    from ..service import mavlink_key_problem
+    why = mavlink_key_problem(cfg.mavlink)
+    if why:
+        raise ConfigError(f"{cfg.source}: {why}")
+    if cfg.mavlink.get("signing_key_file"):
+        from ..mavlink.signing import load_key
+        try:
+            load_key(cfg.mavlink["signing_key_file"])
+        except (OSError, ValueError) as exc:        # unreadable, not UTF-8, empty
+            raise ConfigError(f"{cfg.source}: mavlink.signing_key_file: {exc}") from None
+    else:
+        log.warning("MAVLINK SIGNING IS OFF (%s has no [mavlink] signing_key_file): anyone who reaches %s can "
+                    "command the autopilot; `asv-autonomy service node` refuses this on a boat",
+                    cfg.source, cfg.mavlink.get("url"))
+
+
 def main(args) -> int:
     from .config import ConfigError
     from ..scenario import ScenarioError
@@ -783,6 +875,7 @@ def main(args) -> int:
         missing = tls_file_problems(cfg)
         if missing:     # TLS configured but its files absent: refuse, never fall back or retry forever
             raise ConfigError(f"{cfg.source}: " + "; ".join(missing))
+        _check_signing_config(cfg)
         if args.check_config:
             from ..scenario import load_scenario
             load_scenario(cfg.scenario, cfg.chart)
@@ -790,7 +883,7 @@ def main(args) -> int:
             return 0
         datum = wait_for_ownship_datum(cfg) if cfg.datum.source == "ownship" else None
         node = Node(cfg, datum=datum)
-    except (ConfigError, ScenarioError, ValueError) as exc:
+    except (ConfigError, ScenarioError, ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
     except TimeoutError as exc:

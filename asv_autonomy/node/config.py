@@ -37,6 +37,7 @@ class ZenohConfig:
     multicast_scouting: bool = False
     gossip: bool = False
     extra: dict = field(default_factory=dict)   # raw "path" = value inserts for a real boat
+    max_message_bytes: int = 131072    # Zenoh drops larger messages before reassembling them
 
 
 # Inputs whose stamps the node judges per source (node/source_clock.py)
@@ -180,6 +181,18 @@ class PublishConfig:
 
 
 @dataclass(frozen=True)
+class CommandConfig:
+    """Operator requests (goal, route, clear, hold, resume) are accepted only signed with a key of
+    this keyring (node/command_auth.py, interfaces/commands.md).  Without one, every request is
+    refused: a goal then comes only from ``[goal]``."""
+
+    keys_file: str = ""                # KEY_ID HEX lines, 0600
+    max_validity_s: float = 30.0       # a request may be valid for at most this long
+    max_skew_s: float = 5.0            # clock difference tolerated between operator and node
+    max_nonces: int = 4096             # nonces remembered within their validity (requests beyond: refused)
+
+
+@dataclass(frozen=True)
 class NodeConfig:
     vessel_id: str = "asv1"
     scenario: str = "harbour"
@@ -197,6 +210,7 @@ class NodeConfig:
     # rasterised around the scenario's start and goal; None: the scenario's chart.
     chart: Any = None
     datum: DatumConfig = field(default_factory=DatumConfig)
+    command: CommandConfig = field(default_factory=CommandConfig)
 
     def zenoh_json5(self) -> dict[str, Any]:
         """path -> value pairs for ``zenoh.Config.insert_json5``."""
@@ -208,6 +222,9 @@ class NodeConfig:
             "scouting/multicast/enabled": z.multicast_scouting,
             "scouting/gossip/enabled": z.gossip,
             "transport/link/tx/lease": z.lease_ms,
+            # bounded reassembly and no shared memory: a 50 MB put is dropped at the link (docs/decisions/001)
+            "transport/link/rx/max_message_size": z.max_message_bytes,
+            "transport/shared_memory/enabled": False,
         }
         d.update(z.extra)
         return d
@@ -298,7 +315,7 @@ def _chart_section(tbl, base_dir: Path | None):
 
 
 def _parse(data: dict, label: str, base_dir: Path | None = None) -> NodeConfig:
-    allowed = {"node", "zenoh", "ingest", "goal", "replan", "publish", "planner", "mavlink", "chart", "datum"}
+    allowed = {"node", "zenoh", "ingest", "goal", "replan", "publish", "planner", "mavlink", "chart", "datum", "command"}
     for k in data:
         if k not in allowed:
             _fail(k, f"unknown section (allowed: {', '.join(sorted(allowed))})")
@@ -331,6 +348,8 @@ def _parse(data: dict, label: str, base_dir: Path | None = None) -> NodeConfig:
                 _fail(f"zenoh.{name}[{i}]", f"expected an endpoint like 'tcp/127.0.0.1:7447', got {ep!r}")
     if z.mode == "client" and not z.connect:
         _fail("zenoh.connect", "client mode needs at least one endpoint to connect to")
+    if not 1024 <= z.max_message_bytes <= 1 << 24:
+        _fail("zenoh.max_message_bytes", f"expected 1024 .. 16 MiB, got {z.max_message_bytes}")
     if z.lease_ms < 100:
         _fail("zenoh.lease_ms", f"expected >= 100, got {z.lease_ms}")
 
@@ -404,8 +423,14 @@ def _parse(data: dict, label: str, base_dir: Path | None = None) -> NodeConfig:
     mavlink = data.get("mavlink")
     if mavlink is not None and not isinstance(mavlink, dict):
         _fail("mavlink", "expected a table")
+    cmd = _section(CommandConfig, data.get("command"), "command")
+    for name in ("max_validity_s", "max_skew_s", "max_nonces"):
+        _positive(f"command.{name}", getattr(cmd, name))
+    if cmd.max_validity_s > 300:
+        _fail("command.max_validity_s", f"expected at most 300 s (a captured request stays usable that long), "
+              f"got {cmd.max_validity_s!r}")
     return NodeConfig(vessel_id, scenario, time_source, float(time_rate), z, ing, goal, rp, pb, dict(planner),
-                      None if mavlink is None else dict(mavlink), label, _chart_section(data.get("chart"), base_dir), dt)
+                      None if mavlink is None else dict(mavlink), label, _chart_section(data.get("chart"), base_dir), dt, cmd)
 
 
 def validate_planner_section(cfg: NodeConfig):

@@ -36,6 +36,9 @@ import numpy as np
 # The percentile of recent offsets taken as the source's offset: the latest-arriving (smallest
 # offset) messages below it are latency, a few forged or glitched ones above it are ignored.
 OFFSET_PERCENTILE = 80.0
+# A refused stamp at most this far ahead of its source's clock still counts toward that clock
+# (the end of a latency spike); further ahead only a run of agreeing stamps (a clock step) does.
+RECOVER_S = 30.0
 # An offset of a source behind the node's clock worth a log line (seconds).
 NOTABLE_OFFSET_S = 1.0
 
@@ -96,6 +99,11 @@ class SourceClock:
             self._run.clear()
             self._accept(off)
             return Verdict(True, stamp_utc_s - self.correction_s)
+        if self.settled and 0.0 < dev <= RECOVER_S:
+            # counted toward the source's clock though refused: when a latency spike ends, the
+            # stamps arriving fresh again move the percentile within a few messages (a forger must
+            # be more than a fifth of the stream to move it)
+            self._offsets.append(off)
         run = self._run
         if run and abs(off - run[-1]) > self.jitter_s:
             run.clear()
