@@ -12,6 +12,8 @@ BENCHES = {
     "mission": ("asv_autonomy.experiments.bench_mission", "MAVLink mission upload time for 10/50/200 items"),
     "safety": ("asv_autonomy.experiments.bench_safety", "closed-loop Monte Carlo safety campaign"),
     "soak": ("asv_autonomy.experiments.bench_soak", "continuous demo loop: RSS and planning-time drift"),
+    "freeze": ("asv_autonomy.experiments.bench_freeze",
+               "plan digests of fixed moments (scenes, encounters under way): hold a refactoring against them"),
     "autopilot": ("asv_autonomy.experiments.bench_autopilot",
                   "closed loop per scene: our simulator vs ArduPilot SITL, GUIDED setpoints vs AUTO missions"),
 }

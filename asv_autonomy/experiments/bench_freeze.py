@@ -1,0 +1,116 @@
+"""`asv-autonomy bench freeze`: today's planner behaviour as a table of plan digests, to hold a
+refactoring against.
+
+    asv-autonomy bench freeze --write results/behaviour/digests.json    # before moving code
+    asv-autonomy bench freeze --compare results/behaviour/digests.json  # after: which moments changed
+
+The moments: the shipped scenes at 0 and 20 s (three seeds each), and every encounter template
+(five seeds) planned from the start, and from 30 % and 55 % of the way to the goal under way at
+cruise speed toward it, the targets where the scene has them then - the states where the start
+cone, turning circle, passing sides, escape and speed ladder decide.  Every plan is made on an
+iteration budget only (no wall-clock termination: the same inputs give the same plan on any
+machine), and digested: the smoothed path and the timed trajectory (rounded to 1e-6), the
+fallbacks, the speed fraction - or the planning error's code.  A pure move of code keeps every
+digest; anything else names the moments it changed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--write", default=None, metavar="FILE", help="write the digests here")
+    p.add_argument("--compare", default=None, metavar="FILE", help="compare with digests written before")
+    p.add_argument("--seeds", type=int, default=5, help="encounter seeds per template (default 5)")
+
+
+DETERMINISTIC = {"time_budget_s": 1e9, "max_time_s": 1e9, "slow_max_time_s": 1e9, "deadline_s": None}
+
+
+def moments(n_seeds: int = 5):
+    """(name, snapshot, settings dict, seed) of every moment."""
+    from ..scenario import load_scenario, parse_scenario
+    from ..world.tracks import OwnShipState
+    from . import encounters as enc
+    for scene in ("harbour", "channel", "open_water"):
+        sc = load_scenario(scene)
+        for t in (0.0, 20.0):
+            for seed in range(3):
+                yield f"{scene}@{t:g}#{seed}", sc.snapshot(t), dict(sc.planner), seed
+    for tpl in enc.TEMPLATES:
+        for s in range(n_seeds):
+            sc = parse_scenario(enc.make_encounter(tpl, s), f"{tpl}-{s}")
+            yield f"{tpl}-{s}@start", sc.snapshot(0.0), dict(sc.planner), s
+            d_e, d_n = sc.goal.east_m - sc.start.east_m, sc.goal.north_m - sc.start.north_m
+            dist = math.hypot(d_e, d_n)
+            v = sc.limits.cruise_speed_mps
+            heading = math.atan2(d_e, d_n) % (2 * math.pi)
+            for frac in (0.3, 0.55):
+                t = frac * dist / v
+                snap = sc.snapshot(t)
+                own = OwnShipState(sc.start.east_m + frac * d_e, sc.start.north_m + frac * d_n, heading, v, heading, t)
+                yield f"{tpl}-{s}@{frac:g}", replace(snap, ownship=own), dict(sc.planner), s
+
+
+def digest(plan) -> str:
+    tr = plan.trajectory
+    h = hashlib.sha1()
+    for a in (plan.smoothed_enu_m, tr.t_s, tr.east_m, tr.north_m, tr.speed_mps):
+        h.update(np.round(np.asarray(a, dtype=float), 6).tobytes())
+    h.update(json.dumps([list(plan.fallbacks), round(plan.speed_fraction, 6)]).encode())
+    return h.hexdigest()[:16]
+
+
+def run(n_seeds: int) -> dict:
+    from tqdm import tqdm
+    from ..planning.pipeline import plan as make_plan
+    from ..planning.settings import PlannerSettings
+    from ..planning.types import PlanningError
+    from ..risk.model import load_risk_model
+    risk = load_risk_model()
+    out = {}
+    items = list(moments(n_seeds))
+    for name, snap, planner, seed in tqdm(items, desc="bench freeze", unit="plan"):
+        settings = PlannerSettings.from_dict({**planner, **DETERMINISTIC})
+        try:
+            p = make_plan(snap, settings, risk, seed=seed, plan_id=name)
+            out[name] = {"digest": digest(p), "length_m": round(float(p.length_m), 3),
+                         "fallbacks": list(p.fallbacks), "speed_fraction": round(p.speed_fraction, 3),
+                         "escape": bool(p.extra.get("escape"))}
+        except PlanningError as exc:
+            out[name] = {"error": exc.code}
+    return out
+
+
+def main(args) -> int:
+    got = run(args.seeds)
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).resolve().parent).stdout.strip()
+    except OSError:
+        commit = ""
+    doc = {"commit": commit, "moments": got}
+    if args.write:
+        Path(args.write).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.write).write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    errors = sum("error" in v for v in got.values())
+    sys.stdout.write(f"{len(got)} moments, {len(got) - errors} plans, {errors} planning errors\n")
+    if args.compare:
+        before = json.loads(Path(args.compare).read_text())["moments"]
+        changed = [k for k in sorted(set(before) | set(got)) if before.get(k) != got.get(k)]
+        same = len(got) - len(changed)
+        sys.stdout.write(f"against {args.compare}: {same} identical, {len(changed)} changed\n")
+        for k in changed:
+            sys.stdout.write(f"  {k}: {before.get(k)} -> {got.get(k)}\n")
+        return 0 if not changed else 1
+    return 0
