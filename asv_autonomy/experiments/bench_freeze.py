@@ -5,9 +5,10 @@ refactoring against.
     asv-autonomy bench freeze --compare results/behaviour/digests.json  # after: which moments changed
 
 The moments: the shipped scenes at 0 and 20 s (three seeds each), and every encounter template
-(five seeds) planned from the start, and from 30 % and 55 % of the way to the goal under way at
-cruise speed toward it, the targets where the scene has them then - the states where the start
-cone, turning circle, passing sides, escape and speed ladder decide.  Every plan is made on an
+(five seeds) planned from the start, from 30 % and 55 % of the way to the goal under way at
+cruise speed toward it, and 3 s before the closest approach sailing straight for the goal would
+make, the targets where the scene has them then - the states where the start cone, turning
+circle, passing sides, escape and speed ladder decide.  Every plan is made on an
 iteration budget only (no wall-clock termination: the same inputs give the same plan on any
 machine), and digested: the smoothed path and the timed trajectory (rounded to 1e-6), the
 fallbacks, the speed fraction - or the planning error's code.  A pure move of code keeps every
@@ -40,7 +41,7 @@ DETERMINISTIC = {"time_budget_s": 1e9, "max_time_s": 1e9, "slow_max_time_s": 1e9
 def moments(n_seeds: int = 5):
     """(name, snapshot, settings dict, seed) of every moment."""
     from ..scenario import load_scenario, parse_scenario
-    from ..world.tracks import OwnShipState
+    from ..world.snapshot import OwnShipState
     from . import encounters as enc
     for scene in ("harbour", "channel", "open_water"):
         sc = load_scenario(scene)
@@ -60,6 +61,20 @@ def moments(n_seeds: int = 5):
                 snap = sc.snapshot(t)
                 own = OwnShipState(sc.start.east_m + frac * d_e, sc.start.north_m + frac * d_n, heading, v, heading, t)
                 yield f"{tpl}-{s}@{frac:g}", replace(snap, ownship=own), dict(sc.planner), s
+            # 3 s before the closest approach a boat sailing straight for the goal would make: inside
+            # or at the edge of a target's domain (the escape rule, the speed ladder)
+            ts = np.arange(0.0, dist / v, 0.5)
+            pos = np.column_stack([sc.start.east_m + d_e * ts * v / dist, sc.start.north_m + d_n * ts * v / dist])
+            near = []
+            for tg in sc.targets:
+                for i, t in enumerate(ts):
+                    st = tg.state_at(float(t))
+                    near.append((math.hypot(st.east_m - pos[i, 0], st.north_m - pos[i, 1]), float(t)))
+            if near:
+                t = max(0.0, min(near)[1] - 3.0)
+                k = t * v / dist
+                own = OwnShipState(sc.start.east_m + k * d_e, sc.start.north_m + k * d_n, heading, v, heading, t)
+                yield f"{tpl}-{s}@cpa-3s", replace(sc.snapshot(t), ownship=own), dict(sc.planner), s
 
 
 def digest(plan) -> str:
