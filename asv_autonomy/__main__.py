@@ -1,5 +1,5 @@
 import sys
 
-from .cli import main
+from asv_autonomy.cli import main
 
 sys.exit(main())

@@ -14,16 +14,12 @@ import signal
 import sys
 import threading
 
-# name -> (module, one-line help).  Keep in the order a new user meets them.
+# name -> (module, one-line help): the product's own commands, what a boat runs.  The
+# `asv-autonomy` program (asv_autonomy_tools.cli) adds the tools: demo, plan, sim, plot, bench.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("asv_autonomy.node.demo", "closed-loop demo on loopback: simulator + node + monitor"),
-    "plan": ("asv_autonomy.planning.cli", "plan one scenario offline; writes plan.json, plan.geojson, plan.png"),
     "run": ("asv_autonomy.node.app", "run the online autonomy node (Zenoh in/out, MAVLink out)"),
-    "sim": ("sim_bridge.cli", "run the SITL-style vessel autopilot and traffic simulator"),
     "monitor": ("asv_autonomy.monitor.app", "serve the live web monitor for one or more vessels"),
     "command": ("asv_autonomy.node.command_cli", "an operator's signed goal / route / hold / resume request to a node"),
-    "plot": ("asv_autonomy.experiments.plot", "render a plan / risk snapshot or a recorded run to PNG/SVG"),
-    "bench": ("asv_autonomy.experiments.bench", "benchmarks: paper | planner | node | mission | safety | soak"),
     "bridge": ("asv_autonomy.feeds.bridge", "sensor feeds onto the node's keys: nmea (AIS receivers, ARPA radar; UDP, TCP, serial, file)"),
     "service": ("asv_autonomy.service", "systemd entry points on a boat: node | router | bridge (deploy/README.md)"),
 }
@@ -37,7 +33,8 @@ examples:
 """
 
 
-def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+def build_parser(only: str | None = None, commands: dict | None = None) -> argparse.ArgumentParser:
+    commands = COMMANDS if commands is None else commands
     parser = argparse.ArgumentParser(
         prog="asv-autonomy",
         description="Risk-aware obstacle avoidance for autonomous surface vessels (BBN risk map + RA-RRT*).",
@@ -46,7 +43,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, (module_name, help_text) in COMMANDS.items():
+    for name, (module_name, help_text) in commands.items():
         p = sub.add_parser(name, help=help_text, description=help_text,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         p.set_defaults(_module=module_name)
@@ -55,11 +52,12 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, commands: dict | None = None) -> int:
+    commands = COMMANDS if commands is None else commands
     argv = list(sys.argv[1:] if argv is None else argv)
     # Find the sub-command first so only its module is imported.
     chosen = next((a for a in argv if not a.startswith("-")), None)
-    parser = build_parser(only=chosen if chosen in COMMANDS else None)
+    parser = build_parser(only=chosen if chosen in commands else None, commands=commands)
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")

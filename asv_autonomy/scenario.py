@@ -45,10 +45,10 @@ from typing import Any
 
 import numpy as np
 
-from .geo import Datum
-from .world.chart import Bounds, Chart, DepthArea, Polygon, build_chart
-from .world.snapshot import Goal, OwnShipLimits, OwnShipState, WorldSnapshot
-from .world.tracks import TargetState
+from asv_autonomy.geo import Datum
+from asv_autonomy.world.chart import Bounds, Chart, DepthArea, Polygon, build_chart
+from asv_autonomy.world.snapshot import Goal, OwnShipLimits, OwnShipState, WorldSnapshot
+from asv_autonomy.world.tracks import TargetState
 
 SHIPPED_SCENES = ("harbour", "channel", "open_water")
 
@@ -376,8 +376,8 @@ def scenario_on_charts(spec, start_ll: tuple[float, float], goal_ll: tuple[float
     """A scene on chart files: the chart rasterised around start and goal (``(lat_deg, lon_deg)``),
     both checked (covered, not on land, deep enough).  ``targets_ll``: (TargetSpec with
     east_m/north_m ignored, lat_deg, lon_deg).  Raises ``world.charts.ChartError``."""
-    from .world.charts.raster import build_chart_area, check_point
-    from .world.charts.spec import area_around
+    from asv_autonomy.world.charts.raster import build_chart_area, check_point
+    from asv_autonomy.world.charts.spec import area_around
 
     limits = limits or OwnShipLimits()
     area = area_around([start_ll, goal_ll], spec, datum=datum, bounds=bounds)
@@ -401,7 +401,7 @@ def scenario_on_charts(spec, start_ll: tuple[float, float], goal_ll: tuple[float
 
 
 def _parse_chart_scene(r: _Reader, data: dict, label: str, base_dir: Path | None, chart_spec) -> Scenario:
-    from .world.charts.spec import ChartError, parse_chart_spec
+    from asv_autonomy.world.charts.spec import ChartError, parse_chart_spec
 
     r.unknown(data, {"scenario", "datum", "bounds", "chart", "start", "goal", "ownship", "targets", "planner"}, "")
     meta = r.table(data.get("scenario"), "scenario", required=False)

@@ -122,15 +122,6 @@ def zenoh_items(conf) -> dict:
     return items
 
 
-def mavlink_key_problem(mavlink: dict | None) -> str | None:
-    """A signing key file that is missing, not a regular file, or readable by group/others."""
-    if not mavlink or not mavlink.get("signing_key_file"):
-        return None
-    from .node.command_auth import key_file_problem
-    why = key_file_problem(mavlink["signing_key_file"])
-    return f"mavlink.signing_key_file: {why}" if why else None
-
-
 # --------------------------------------------------------------------------- node
 def run_node(args) -> int:
     from asv_autonomy.node.app import Node
@@ -147,7 +138,7 @@ def run_node(args) -> int:
     if key_problem:
         problems.append(key_problem)
     if cfg.command.keys_file:
-        from .node.command_auth import key_file_problem
+        from asv_autonomy.interfaces.command_auth import key_file_problem
         why = key_file_problem(cfg.command.keys_file)
         if why:
             problems.append(f"command.keys_file: {why}")
@@ -220,7 +211,7 @@ def explicit_address_problem(endpoint: str) -> str | None:
     """An endpoint must name one interface by IP address: not a wildcard (0.0.0.0, ::, "0", "")
     nor a host name (which may resolve to one)."""
     import ipaddress
-    from .node.zenoh_util import is_wildcard_host
+    from asv_autonomy.interfaces.zenoh_util import is_wildcard_host
     _, host, port, _ = endpoint_host(endpoint)
     if is_wildcard_host(host):
         return f"endpoint {endpoint}: refusing a wildcard address; give an explicit interface"
@@ -323,7 +314,7 @@ def parse_guard(spec: str, router_listen: list[str]) -> tuple[tuple[str, int], t
 
 def guard_limits(conf_json: dict):
     """The accept guard's limits for this router: it forwards at most max_sessions - LOCAL_SESSION_RESERVE."""
-    from .accept_guard import GuardLimits
+    from asv_autonomy.accept_guard import GuardLimits
     most = (((conf_json.get("transport") or {}).get("unicast") or {}).get("max_sessions")
             or ROUTER_LIMITS["transport/unicast/max_sessions"])
     return GuardLimits(max_forwarded=max(1, int(most) - LOCAL_SESSION_RESERVE))
@@ -339,7 +330,7 @@ def _load_router(path: str):
 
 def run_router(args) -> int:
     import zenoh
-    from .accept_guard import AcceptGuard
+    from asv_autonomy.accept_guard import AcceptGuard
 
     def checked():
         try:
@@ -406,12 +397,12 @@ def run_router(args) -> int:
 
 # --------------------------------------------------------------------------- telemetry bridge
 def run_bridge(args) -> int:
-    """Own-ship state from the autopilot's MAVLink telemetry to Zenoh (sim_bridge.telemetry),
+    """Own-ship state from the autopilot's MAVLink telemetry to Zenoh (asv_autonomy.feeds.telemetry),
     with the Zenoh session from a JSON5 file (TLS client certificate CN asv-telemetry)."""
     import zenoh
     from asv_autonomy.mavlink.link import MavlinkLink, parse_url
     from asv_autonomy.mavlink.signing import load_key
-    from sim_bridge.telemetry import BRIDGE_RATES_HZ, TelemetryBridge
+    from asv_autonomy.feeds.telemetry import BRIDGE_RATES_HZ, TelemetryBridge
     try:
         conf = zenoh.Config.from_file(args.config)
         parse_url(args.mavlink)

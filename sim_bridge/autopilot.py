@@ -43,8 +43,8 @@ from asv_autonomy.mavlink.mission import MAV_CMD_DO_CHANGE_SPEED, NAV_COMMANDS, 
 from asv_autonomy.mavlink.resync import parse_stream
 from asv_autonomy.mavlink.signing import setup_signing, signing_counters
 
-from .clock import SimClock
-from .vessel import GuidanceParams, VesselParams, VesselState, lookahead_heading, step, turn_speed_factor
+from sim_bridge.clock import SimClock
+from sim_bridge.vessel import GuidanceParams, VesselParams, VesselState, lookahead_heading, step, turn_speed_factor
 
 log = logging.getLogger(__name__)
 

@@ -77,13 +77,13 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 
 def build(args):
     from asv_autonomy.mavlink.signing import load_key
-    from asv_autonomy.node.zenoh_util import loopback_config
+    from asv_autonomy.interfaces.zenoh_util import loopback_config
     from asv_autonomy.scenario import load_scenario
 
-    from .autopilot import AutopilotConfig
-    from .clock import SimClock
-    from .runner import SimOptions, SimRunner, vessel_params_for
-    from .traffic import SensorConfig
+    from sim_bridge.autopilot import AutopilotConfig
+    from sim_bridge.clock import SimClock
+    from sim_bridge.runner import SimOptions, SimRunner, vessel_params_for
+    from sim_bridge.traffic import SensorConfig
 
     if not args.speedup > 0:
         raise ValueError("--speedup must be > 0")

@@ -20,7 +20,7 @@ def start_sim_process(sim_args: list[str], ready_file: Path, log_file: Path | No
                       timeout_s: float = 60.0) -> subprocess.Popen:
     """``python -m asv_autonomy sim <sim_args> --ready-file READY``; returns once READY exists.
     On failure the process is stopped and RuntimeError carries the tail of its log."""
-    cmd = [sys.executable, "-m", "asv_autonomy", "sim", *sim_args, "--ready-file", str(ready_file)]
+    cmd = [sys.executable, "-m", "asv_autonomy_tools", "sim", *sim_args, "--ready-file", str(ready_file)]
     err = open(log_file, "w") if log_file is not None else subprocess.DEVNULL
     try:
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)

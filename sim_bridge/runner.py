@@ -18,12 +18,12 @@ from dataclasses import dataclass, field
 
 from asv_autonomy.mavlink.link import MavlinkLink
 
-from .autopilot import AutopilotConfig, SimAutopilot
-from .clock import AutopilotClock, SimClock
-from .telemetry import BRIDGE_RATES_HZ, TelemetryBridge
-from .traffic import SensorConfig, TrafficModel, TrafficPublisher
-from .truth import TruthRecorder
-from .vessel import VesselParams, VesselState
+from sim_bridge.autopilot import AutopilotConfig, SimAutopilot
+from sim_bridge.clock import AutopilotClock, SimClock
+from asv_autonomy.feeds.telemetry import BRIDGE_RATES_HZ, TelemetryBridge
+from sim_bridge.traffic import SensorConfig, TrafficModel, TrafficPublisher
+from sim_bridge.truth import TruthRecorder
+from sim_bridge.vessel import VesselParams, VesselState
 
 log = logging.getLogger(__name__)
 
@@ -90,8 +90,8 @@ class SimRunner:
                                           config=o.autopilot, ports=o.ports, udp_ports=o.udp_ports,
                                           signing_key=o.signing_key).start()
         if o.zenoh is not None:
-            from asv_autonomy.node import keys
-            from asv_autonomy.node.zenoh_util import open_session
+            from asv_autonomy.interfaces import keys
+            from asv_autonomy.interfaces.zenoh_util import open_session
             self.session = open_session(o.zenoh)
             self.token = self.session.liveliness().declare_token(keys.alive(o.vessel_id, "sim"))
         if o.autopilot_url is not None:

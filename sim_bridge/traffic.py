@@ -9,7 +9,7 @@ waypoints) and are reported like real sensors would report them:
 
 Each output has its own period on the simulated clock.  The motion model
 (:class:`TrafficModel`) is pure; :class:`TrafficPublisher` does the Zenoh I/O with
-the node's wire encoders and key builders (asv_autonomy.node.wire / keys).
+the node's wire encoders and key builders (asv_autonomy.interfaces.wire / keys).
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from asv_autonomy.geo import Datum
-from asv_autonomy.node import keys, wire
-from asv_autonomy.node.ais import encode_position_nmea, encode_static_nmea
+from asv_autonomy.interfaces import keys, wire
+from asv_autonomy.feeds.ais import encode_position_nmea, encode_static_nmea
 
 log = logging.getLogger(__name__)
 

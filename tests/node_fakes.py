@@ -126,7 +126,7 @@ OPERATOR_KEYS_FILE = _operator_keys_file()      # the node's keyring in tests: [
 
 def signed(msg, **kw) -> bytes:
     """A goal / hold request signed with the tests' operator key (asv.signed_request/v1)."""
-    from asv_autonomy.node.command_auth import sign_message
+    from asv_autonomy.interfaces.command_auth import sign_message
     return sign_message(msg, OPERATOR_KEY_ID, OPERATOR_KEY, **kw)
 
 
@@ -195,7 +195,7 @@ def loopback_node(tmp_path, vessel_id: str = "testboat"):
     port, plain TCP; yields (node, port) and stops it."""
     from asv_autonomy.node.app import Node
     from asv_autonomy.node.config import parse_config
-    from asv_autonomy.node.zenoh_util import free_port
+    from asv_autonomy.interfaces.zenoh_util import free_port
     from asv_autonomy.scenario import load_scenario
     scene = tmp_path / "scene.toml"
     scene.write_text(SCENE_TOML)
@@ -235,8 +235,8 @@ def publish_tracks(port, vessel_id, count, rate_hz, east_m, north_m):
     """Subprocess entry: publish a stationary radar track 'rt1' at (east, north) forever."""
     import sys
     import time
-    from asv_autonomy.node import keys, wire
-    from asv_autonomy.node.zenoh_util import loopback_config, open_session
+    from asv_autonomy.interfaces import keys, wire
+    from asv_autonomy.interfaces.zenoh_util import loopback_config, open_session
     lat, lon = DATUM.to_wgs84(east_m, north_m)
     with open_session(loopback_config("client", connect=[f"tcp/127.0.0.1:{port}"])) as s:
         pub = s.declare_publisher(keys.radar_track(vessel_id, "rt1"), encoding=wire.zenoh_encoding("asv.radar_track/v1"))

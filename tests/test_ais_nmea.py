@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from asv_autonomy.feeds.nmea import NmeaError, frame, with_checksum
-from asv_autonomy.node import ais
+from asv_autonomy.feeds import ais
 
 FIX = Path(__file__).parent / "fixtures" / "ais"
 

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from asv_autonomy.experiments.avoidability import avoidability
+from asv_autonomy_tools.experiments.avoidability import avoidability
 from asv_autonomy.scenario import load_scenario
 
 TURNING_24 = "docs/bench_safety_failures/x25-speedup2/turning-24-a0.5.toml"

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from asv_autonomy.experiments.bench_paper import markdown_table, run, write_outputs
+from asv_autonomy_tools.experiments.bench_paper import markdown_table, run, write_outputs
 
 
 def test_alpha_sweep_shows_the_papers_tradeoff(tmp_path):
@@ -28,7 +28,7 @@ def test_alpha_sweep_shows_the_papers_tradeoff(tmp_path):
 
 
 def _cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "asv_autonomy", *args], capture_output=True, text=True, timeout=240, cwd=cwd)
+    return subprocess.run([sys.executable, "-m", "asv_autonomy_tools", *args], capture_output=True, text=True, timeout=240, cwd=cwd)
 
 
 def test_plan_command_writes_json_geojson_png(tmp_path):
@@ -60,7 +60,7 @@ def test_plan_command_errors_are_clear_not_tracebacks(tmp_path):
 
 
 def test_replanning_sequence_follows_the_moving_target(tmp_path):
-    from asv_autonomy.experiments.replanning import plot_replanning, replanning_sequence
+    from asv_autonomy_tools.experiments.replanning import plot_replanning, replanning_sequence
     from asv_autonomy.risk.model import load_risk_model
     from asv_autonomy.scenario import load_scenario
 

@@ -302,7 +302,7 @@ speed_mps = 2.0
     assert sc.chart.resolution_m == 25 and sc.chart.sources and sc.targets[0].track_id == "tug"
     e, n = sc.datum.to_enu(38.73, -76.47)
     assert sc.targets[0].east_m == pytest.approx(e) and sc.targets[0].north_m == pytest.approx(n)
-    from asv_autonomy.cli import main
+    from asv_autonomy_tools.cli import main
 
     out = tmp_path / "out"
     cli = ["plan", "--chart", str(tmp_path / CELL.name), "--goal", "38.76,-76.45", "--draught", "1", "--resolution",
@@ -324,7 +324,7 @@ speed_mps = 2.0
 @needs_charts
 def test_node_config_chart_section(tmp_path, capsys, caplog):
     """`[chart]` in the node's config puts its scenario on chart files; `run --check-config` builds it."""
-    from asv_autonomy.cli import main
+    from asv_autonomy_tools.cli import main
     from asv_autonomy.node.config import ConfigError, load_config
     from asv_autonomy.scenario import load_scenario
 
@@ -368,7 +368,7 @@ cache_dir = "{tmp_path / 'cache'}"
 
 @needs_charts
 def test_plot_draws_a_chart_file(tmp_path, capsys):
-    from asv_autonomy.cli import main
+    from asv_autonomy_tools.cli import main
 
     prefix = tmp_path / "land"
     assert main(["plot", str(NE_LAND), "--resolution", "250", "--no-chart-cache", "--out", str(prefix)]) == 0

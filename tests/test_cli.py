@@ -7,7 +7,8 @@ import signal
 
 import pytest
 
-from asv_autonomy import cli
+from asv_autonomy import cli as product_cli
+from asv_autonomy_tools import cli
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
@@ -16,7 +17,7 @@ def test_a_signal_stops_a_command_like_ctrl_c_and_the_handlers_are_restored(sig)
     # a shell starts a background job with SIGINT ignored; kill -INT must still stop it
     signal.signal(sig, signal.SIG_IGN)
     try:
-        restore = cli._stop_like_ctrl_c()
+        restore = product_cli._stop_like_ctrl_c()
         with pytest.raises(KeyboardInterrupt):
             os.kill(os.getpid(), sig)
             for _ in range(1000):          # the handler runs between bytecodes of the main thread
@@ -28,7 +29,7 @@ def test_a_signal_stops_a_command_like_ctrl_c_and_the_handlers_are_restored(sig)
 
 
 def test_main_returns_130_when_interrupted(monkeypatch):
-    import asv_autonomy.node.demo as demo
+    import asv_autonomy_tools.demo as demo
 
     def main(args):
         os.kill(os.getpid(), signal.SIGTERM)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from asv_autonomy.node import demo
+from asv_autonomy_tools import demo
 from asv_autonomy.planning.types import FALLBACKS
 
 

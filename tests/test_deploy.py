@@ -370,7 +370,7 @@ def test_key_provisioning_is_private_and_never_overwrites(tmp_path):
         assert stat.S_IMODE(d.stat().st_mode) == 0o700
     key = load_key(kd / "mavlink-signing.key")
     assert len(key) == 32
-    assert asv_service.mavlink_key_problem({"signing_key_file": str(kd / "mavlink-signing.key")}) is None
+    assert __import__('asv_autonomy.mavlink.signing', fromlist=['x']).mavlink_key_problem({"signing_key_file": str(kd / "mavlink-signing.key")}) is None
     before = {p: p.read_bytes() for p in files}
     r = subprocess.run(["sh", str(PROVISION), "all"], env=env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "keep existing" in r.stderr, r.stderr
@@ -434,7 +434,7 @@ def _readme_commands() -> list[list[str]]:
 
 
 def test_every_asv_autonomy_command_in_the_guide_parses():
-    from asv_autonomy import cli
+    from asv_autonomy_tools import cli
     cmds = _readme_commands()
     assert len(cmds) >= 8 and {c[0] for c in cmds} >= {"demo", "run", "sim", "command", "monitor", "bench"}
     for argv in cmds:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from asv_autonomy.experiments import bench_safety, encounters as enc
+from asv_autonomy_tools.experiments import bench_safety, encounters as enc
 from asv_autonomy.scenario import load_scenario, parse_scenario
 
 
@@ -72,7 +72,7 @@ def test_campaign_cycles_templates_and_toml_round_trips(tmp_path):
 
 
 def test_generated_file_plans_offline(tmp_path):
-    from asv_autonomy.planning import cli as plan_cli
+    from asv_autonomy_tools import plan_cli
     path = enc.write_scenario(enc.make_encounter("channel", 2), tmp_path / "channel-2.toml")
     p = argparse.ArgumentParser()
     plan_cli.configure_parser(p)
@@ -118,7 +118,7 @@ def test_campaign_is_resumable_and_writes_reproducing_failures(tmp_path):
 def test_a_campaign_with_planner_overrides_runs_reproduces_and_resumes_with_them(tmp_path, monkeypatch):
     """--set planner.KEY=VALUE reaches every run's scenario and a failing run's TOML; a results
     directory of one setting is not resumed with another (the table would mix two planners)."""
-    from asv_autonomy.node import demo
+    from asv_autonomy_tools import demo
     seen = []
 
     def fake_run_demo(args, out=None):
@@ -153,7 +153,7 @@ def test_a_campaign_with_node_overrides_passes_them_to_each_run_and_its_reproduc
     """--set replan.KEY=VALUE / ingest.KEY=VALUE (the node's, not the scenario's) reach every run's
     node config and a failing run's reproducing command; a campaign of one such setting is not
     resumed with another."""
-    from asv_autonomy.node import demo
+    from asv_autonomy_tools import demo
     from asv_autonomy.scenario import load_scenario
     seen = []
 
@@ -187,7 +187,7 @@ def test_a_campaign_with_node_overrides_passes_them_to_each_run_and_its_reproduc
 
 
 def test_a_run_whose_simulator_lost_its_port_is_started_again_and_other_errors_are_results(monkeypatch):
-    from asv_autonomy.node import demo
+    from asv_autonomy_tools import demo
     calls = []
 
     def fake_run_demo(args, out=None):
@@ -210,7 +210,7 @@ def test_a_run_whose_simulator_lost_its_port_is_started_again_and_other_errors_a
 
 
 def test_demo_set_changes_the_nodes_planner_and_replan_settings():
-    from asv_autonomy.node import demo
+    from asv_autonomy_tools import demo
     from asv_autonomy.scenario import load_scenario
     p = argparse.ArgumentParser()
     demo.configure_parser(p)
@@ -228,9 +228,9 @@ def test_demo_set_changes_the_nodes_planner_and_replan_settings():
 def test_a_failing_run_keeps_its_recording_beside_its_scenario(tmp_path, monkeypatch):
     """run_one records the run; a failing one's recording is kept in failures/ with a header that
     names the scenario file beside it (so `plot` finds the chart), a passing one's is not kept."""
-    from asv_autonomy.experiments import plot as plot_mod
+    from asv_autonomy_tools.experiments import plot as plot_mod
     from asv_autonomy.monitor.record import Recorder, read_header
-    from asv_autonomy.node import demo
+    from asv_autonomy_tools import demo
 
     arrive = {"value": False}
 

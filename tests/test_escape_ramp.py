@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from asv_autonomy.experiments.replay_plan import replay_point
+from asv_autonomy_tools.experiments.replay_plan import replay_point
 from asv_autonomy.node.config import planner_settings
 from asv_autonomy.planning import pipeline
 from asv_autonomy.planning import rrt_kernel as K

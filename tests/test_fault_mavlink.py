@@ -114,7 +114,7 @@ def test_autopilot_restart_under_a_running_node_plan_is_resent(key, tmp_path):
     autopilot reboots with an empty mission; the same plan is uploaded again."""
     from asv_autonomy.node.app import Core, Node
     from asv_autonomy.node.config import parse_config
-    from asv_autonomy.node import wire
+    from asv_autonomy.interfaces import wire
     from asv_autonomy.scenario import parse_scenario
     from node_fakes import AvoidingPlanner, SCENE_TOML, domain_checker
 

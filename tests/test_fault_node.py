@@ -20,7 +20,7 @@ import tomllib
 
 import pytest
 
-from asv_autonomy.node import keys, wire
+from asv_autonomy.interfaces import keys, wire
 from asv_autonomy.node.app import Core, Node
 from asv_autonomy.node.config import ConfigError, parse_config
 from asv_autonomy.node.vehicle import NullVehicle
@@ -307,7 +307,7 @@ def test_message_clock_recovers_from_a_bogus_first_stamp():
 # --------------------------------------------------------------------------- the track publisher dies and returns
 @pytest.mark.integration
 def test_track_publisher_session_dies_and_returns_ingest_resumes(tmp_path):
-    from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_session
+    from asv_autonomy.interfaces.zenoh_util import free_port, loopback_config, open_session
     port = free_port()
     node, _, _ = _node(zenoh={"listen": [f"tcp/127.0.0.1:{port}"], "lease_ms": 500},
                        ingest={"radar_timeout_s": 1.0})

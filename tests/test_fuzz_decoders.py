@@ -24,8 +24,8 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from asv_autonomy.node import wire
-from asv_autonomy.node.ais import AisDecoder, encode_position_nmea, encode_static_nmea
+from asv_autonomy.interfaces import wire
+from asv_autonomy.feeds.ais import AisDecoder, encode_position_nmea, encode_static_nmea
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "interfaces" / "examples"

@@ -8,7 +8,7 @@ from pathlib import Path
 import jsonschema
 import pytest
 
-from asv_autonomy.node import keys, wire
+from asv_autonomy.interfaces import keys, wire
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMAS = ROOT / "interfaces" / "schemas"
@@ -17,7 +17,7 @@ SCHEMAS = ROOT / "interfaces" / "schemas"
 @pytest.mark.parametrize("name", list(wire.SPECS))
 def test_schema_file_equals_generated(name):
     on_disk = json.loads((SCHEMAS / wire.schema_filename(name)).read_text())
-    assert on_disk == wire.json_schema(name), "regenerate: python -m asv_autonomy.node.wire --write-schemas interfaces/schemas"
+    assert on_disk == wire.json_schema(name), "regenerate: python -m asv_autonomy.interfaces.wire --write-schemas interfaces/schemas"
     jsonschema.Draft202012Validator.check_schema(on_disk)
 
 
@@ -88,7 +88,7 @@ def test_examples_validate_and_decode(short):
 
 
 def test_nmea_example_decodes():
-    from asv_autonomy.node.ais import AisDecoder
+    from asv_autonomy.feeds.ais import AisDecoder
     dec = AisDecoder()
     out = dec.feed_and_use((EXAMPLES / "ais_nmea.txt").read_text(), 0.0)
     assert not dec.ledger.rejected and dec.ledger.accepted == dec.ledger.lines

@@ -283,7 +283,7 @@ def test_campaign_20s_grounding_is_caught_where_the_boat_left_the_plan():
     it.  The guard's decision on the recorded world: follow at 66 s, hold at 68 s."""
     from pathlib import Path
 
-    from asv_autonomy.experiments.replay_plan import replay_point
+    from asv_autonomy_tools.experiments.replay_plan import replay_point
 
     rec = Path(__file__).resolve().parents[1] / "docs/bench_safety_failures/x20/channel-0-a0.5.jsonl.gz"
     decisions = {}

@@ -143,14 +143,14 @@ def test_autopilot_process_killed_and_restarted_plan_is_resent(tmp_path):
     import subprocess
     import sys
     from pathlib import Path
-    from asv_autonomy.node.zenoh_util import free_port
+    from asv_autonomy.interfaces.zenoh_util import free_port
 
     repo = Path(__file__).resolve().parents[1]
     port = free_port()
 
     def start():
         ready = tmp_path / f"ready-{time.monotonic_ns()}.json"
-        p = subprocess.Popen([sys.executable, "-m", "asv_autonomy", "sim", "harbour", "--no-zenoh", "--port", str(port),
+        p = subprocess.Popen([sys.executable, "-m", "asv_autonomy_tools", "sim", "harbour", "--no-zenoh", "--port", str(port),
                               "--ekf-delay-s", "0.5", "--ready-file", str(ready)], cwd=repo,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         wait_until(lambda: ready.exists() or p.poll() is not None, 20.0, "sim process up")

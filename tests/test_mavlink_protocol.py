@@ -226,7 +226,7 @@ def test_udpin_link_hears_autopilot_and_replies_to_it():
     import socket
     import threading
     from asv_autonomy.mavlink.dialect import mavlink2
-    from asv_autonomy.node.zenoh_util import free_port
+    from asv_autonomy.interfaces.zenoh_util import free_port
 
     port = free_port()
     lk = MavlinkLink(f"udpin:127.0.0.1:{port}", heartbeat_timeout_s=1.0).start()
@@ -273,7 +273,7 @@ def test_udpin_link_hears_autopilot_and_replies_to_it():
 
 def test_verified_upload_waiting_for_a_dead_link_can_be_aborted():
     """A hold must never wait behind an upload retrying against a dead link."""
-    from asv_autonomy.node.zenoh_util import free_port
+    from asv_autonomy.interfaces.zenoh_util import free_port
     with MavlinkLink(f"tcp:127.0.0.1:{free_port()}") as lk:        # nobody listens there
         t0 = time.monotonic()
         with pytest.raises(MissionError) as ei:
@@ -307,7 +307,7 @@ def test_signing_timestamp_is_kept_at_wall_clock_and_never_goes_back():
 def test_supervisor_survives_the_link_dropping_between_its_check_and_its_heartbeat():
     """The link can go down between 'connected?' and the heartbeat send; the supervisor thread
     (the link's watchdog: heartbeats out, heartbeat loss in) once died of that LinkDown."""
-    from asv_autonomy.node.zenoh_util import free_port
+    from asv_autonomy.interfaces.zenoh_util import free_port
 
     class RacyLink(MavlinkLink):
         connected = True               # says "connected" - but there is no socket behind it

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from asv_autonomy.experiments import bench_mission
+from asv_autonomy_tools.experiments import bench_mission
 
 
 @pytest.mark.integration

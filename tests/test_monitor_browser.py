@@ -34,7 +34,7 @@ from selenium.webdriver.support.ui import Select  # noqa: E402
 from asv_autonomy.monitor import start_monitor  # noqa: E402
 from asv_autonomy.monitor.bus import make_config  # noqa: E402
 from asv_autonomy.monitor.synthetic import SyntheticVessel  # noqa: E402
-from asv_autonomy.node import keys, wire  # noqa: E402
+from asv_autonomy.interfaces import keys, wire  # noqa: E402
 from asv_autonomy.scenario import load_scenario  # noqa: E402
 
 CHROME_ARGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

@@ -10,7 +10,7 @@ import json
 import pytest
 
 from asv_autonomy.monitor import start_monitor
-from asv_autonomy.node.command_auth import KeyFileError, write_new_keyring
+from asv_autonomy.interfaces.command_auth import KeyFileError, write_new_keyring
 from node_fakes import DATUM, OPERATOR_KEYS_FILE, SCENE_TOML, loopback_node
 
 pytestmark = pytest.mark.integration

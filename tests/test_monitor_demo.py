@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture
 def demo():
-    proc = subprocess.Popen([sys.executable, "-m", "asv_autonomy", "demo", "harbour", "--headless",
+    proc = subprocess.Popen([sys.executable, "-m", "asv_autonomy_tools", "demo", "harbour", "--headless",
                              "--monitor-port", "0", "--timeout-s", "150"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})

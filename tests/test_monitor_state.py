@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from asv_autonomy.monitor.state import (MonitorState, dequantise_log, parse_key, quantise_log, RISK_LOG_MIN)
 from asv_autonomy.monitor.synthetic import SyntheticVessel
-from asv_autonomy.node import keys, wire
+from asv_autonomy.interfaces import keys, wire
 from asv_autonomy.scenario import load_scenario
 from asv_autonomy.world.tracks import cpa
 

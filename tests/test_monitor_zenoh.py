@@ -25,7 +25,7 @@ from asv_autonomy.monitor.bus import ZenohIngest, make_config
 from asv_autonomy.monitor.record import Replayer, ZenohSink, read_recording, start_recorder
 from asv_autonomy.monitor.state import MonitorState
 from asv_autonomy.monitor.synthetic import SyntheticVessel
-from asv_autonomy.node import keys, wire
+from asv_autonomy.interfaces import keys, wire
 from asv_autonomy.scenario import load_scenario
 
 pytestmark = pytest.mark.integration

@@ -12,8 +12,8 @@ import pytest
 
 from asv_autonomy.feeds import bridge as br
 from asv_autonomy.feeds.nmea import with_checksum
-from asv_autonomy.node import keys, wire
-from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_session
+from asv_autonomy.interfaces import keys, wire
+from asv_autonomy.interfaces.zenoh_util import free_port, loopback_config, open_session
 
 FIX = Path(__file__).parent / "fixtures" / "ais"
 

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from asv_autonomy.experiments import bench_node
+from asv_autonomy_tools.experiments import bench_node
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 

@@ -6,7 +6,7 @@ import numpy as np
 import jsonschema
 import pytest
 
-from asv_autonomy.node import wire
+from asv_autonomy.interfaces import wire
 from asv_autonomy.node.app import RejectLog, fast_enu, plan_to_msg, risk_map_to_msg
 from asv_autonomy.node.clock import MessageClock, WallClock, make_clock
 from asv_autonomy.node.replanner import ServedPlan
@@ -249,7 +249,7 @@ def test_a_replayed_plan_keeps_the_rules_it_was_made_without():
     """The replay tool rebuilds the followed plan from its message: a plan made without a
     target's manoeuvre berth is re-checked without it, as the node checks it."""
     from dataclasses import replace
-    from asv_autonomy.experiments.replay_plan import plan_from_msg
+    from asv_autonomy_tools.experiments.replay_plan import plan_from_msg
     snap = _snap()
     plan = straight_plan(snap, "p11")
     c = WallClock(Fake(0.0), Fake(1.7e9))

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from asv_autonomy.node import wire
+from asv_autonomy.interfaces import wire
 from asv_autonomy.node.app import Node
-from asv_autonomy.node.ais import encode_position_nmea
+from asv_autonomy.feeds.ais import encode_position_nmea
 from asv_autonomy.node.config import parse_config
 from asv_autonomy.scenario import parse_scenario
 import tomllib

@@ -17,8 +17,8 @@ import jsonschema
 import pytest
 import zenoh
 
-from asv_autonomy.node import keys, wire
-from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_session
+from asv_autonomy.interfaces import keys, wire
+from asv_autonomy.interfaces.zenoh_util import free_port, loopback_config, open_session
 
 from node_fakes import DATUM, signed, write_node_files
 
@@ -268,7 +268,7 @@ def test_killed_node_liveliness_token_disappears(tmp_path):
 
 
 def test_raw_ais_nmea_becomes_a_track(node_env):
-    from asv_autonomy.node.ais import encode_position_nmea, encode_static_nmea
+    from asv_autonomy.feeds.ais import encode_position_nmea, encode_static_nmea
     port, node, mon = node_env
     lat, lon = DATUM.to_wgs84(250.0, -80.0)
     a, b = encode_static_nmea(244000123, "NMEATEST", 25, 6, seq_id=4)

@@ -11,11 +11,11 @@ from pathlib import Path
 import pytest
 
 from asv_autonomy.geo import Datum
-from asv_autonomy.node import keys, wire
-from asv_autonomy.node.ais import encode_position_nmea, mmsi_kind
+from asv_autonomy.interfaces import keys, wire
+from asv_autonomy.feeds.ais import encode_position_nmea, mmsi_kind
 from asv_autonomy.node.app import Node, node_datum, wait_for_ownship_datum
 from asv_autonomy.node.config import ConfigError, parse_config
-from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_session
+from asv_autonomy.interfaces.zenoh_util import free_port, loopback_config, open_session
 from asv_autonomy.scenario import parse_scenario
 from asv_autonomy.world.snapshot import OwnShipState
 

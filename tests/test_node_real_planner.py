@@ -12,8 +12,8 @@ import time
 import jsonschema
 import pytest
 
-from asv_autonomy.node import keys, wire
-from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_session
+from asv_autonomy.interfaces import keys, wire
+from asv_autonomy.interfaces.zenoh_util import free_port, loopback_config, open_session
 from asv_autonomy.scenario import load_scenario
 from sim_bridge.process import stop_process
 

@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("ompl")
 
-from asv_autonomy.experiments import ompl_compare as oc  # noqa: E402
+from asv_autonomy_tools.experiments import ompl_compare as oc  # noqa: E402
 from asv_autonomy.planning import rrt_kernel as K  # noqa: E402
 from asv_autonomy.planning.pipeline import prepare_problem  # noqa: E402
 from asv_autonomy.planning.settings import PlannerSettings  # noqa: E402
@@ -108,7 +108,7 @@ def test_bench_rows_and_markdown(problem):
 
 
 def test_bench_planner_parser_has_ompl_flag():
-    from asv_autonomy.experiments.bench_planner import configure_parser
+    from asv_autonomy_tools.experiments.bench_planner import configure_parser
     p = argparse.ArgumentParser()
     configure_parser(p)
     assert p.parse_args(["--ompl"]).ompl is True

@@ -311,7 +311,7 @@ def test_a_target_that_closed_in_is_escaped_not_a_no_solution(risk, scenes):
 
 def _boxed_in(sc):
     """Open water, the own ship stopped in a ring of anchored boats: no edge leaves the pocket."""
-    from asv_autonomy.experiments.bench_planner import boxed_in_snapshot
+    from asv_autonomy_tools.experiments.bench_planner import boxed_in_snapshot
     return boxed_in_snapshot(sc)
 
 
@@ -349,7 +349,7 @@ def test_a_tree_that_grows_is_not_stopped_by_the_stall_rule(risk, scenes):
 def test_the_time_to_fail_benchmark_times_two_failing_arms(risk):
     """bench planner's time-to-fail section: both arms really fail on the boxed-in start (it
     raises if one plans a way out), and it reports per-arm medians and their ratio."""
-    from asv_autonomy.experiments.bench_planner import time_to_fail
+    from asv_autonomy_tools.experiments.bench_planner import time_to_fail
     r = time_to_fail(risk, 1)
     assert r["runs"] == 1 and set(r["median_s"]) == {"stall rule", "no stall rule"}
     assert all(v > 0 for v in r["median_s"].values()) and r["ratio"] > 0
@@ -359,7 +359,7 @@ def test_a_plan_deadline_bounds_the_whole_search_retries_and_speed_ladder_includ
     """planner.deadline_s: on a start no path leaves, the cruise try's retries and the speed
     ladder's tries each get only what is left of one deadline (the cruise try half of it), and
     none starts after it; the error says so.  A fake clock (1 ms per reading) makes it exact."""
-    from asv_autonomy.experiments.bench_planner import boxed_in_snapshot
+    from asv_autonomy_tools.experiments.bench_planner import boxed_in_snapshot
     from asv_autonomy.planning import rrt_star
     sc = scenes["open_water"]
     snap = boxed_in_snapshot(sc)

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from matplotlib import image as mpimg
 
-from asv_autonomy.experiments import plot
+from asv_autonomy_tools.experiments import plot
 from asv_autonomy.monitor.record import Recorder
 from asv_autonomy.monitor.synthetic import SyntheticVessel
-from asv_autonomy.node import keys, wire
+from asv_autonomy.interfaces import keys, wire
 from asv_autonomy.scenario import load_scenario
 
 
@@ -65,7 +65,7 @@ def test_scenario_figure_with_tree(tmp_path):
 
 
 def test_plan_files_both_formats(tmp_path, harbour, planned):
-    from asv_autonomy.planning.export import plan_to_dict
+    from asv_autonomy_tools.export import plan_to_dict
     state, p = planned
     wire_plan = tmp_path / "plan_v1.json"
     wire_plan.write_bytes(wire.encode(plot.plan_to_msg(p, harbour.datum, "asv1")))

@@ -9,11 +9,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from asv_autonomy import cli
-from asv_autonomy.experiments.replay_plan import ReplayError, replay_point
+from asv_autonomy_tools import cli
+from asv_autonomy_tools.experiments.replay_plan import ReplayError, replay_point
 from asv_autonomy.planning.settings import parse_overrides, parse_section_overrides
 from asv_autonomy.monitor.record import FORMAT, VERSION
-from asv_autonomy.node import keys, wire
+from asv_autonomy.interfaces import keys, wire
 from asv_autonomy.scenario import load_scenario
 
 EPOCH = 1.8e9          # the simulated clock's epoch (UTC s)
@@ -175,7 +175,7 @@ def test_the_replay_runs_the_node_with_the_demos_set_and_its_own(tmp_path, harbo
     """A demo run with --set is replayed with the same node settings (its recording's header keeps
     them), and `plan --set ingest.KEY=VALUE` changes them further."""
     import argparse
-    from asv_autonomy.node import demo
+    from asv_autonomy_tools import demo
     sc, plan = harbour_plan
     p = argparse.ArgumentParser()
     demo.configure_parser(p)

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 
 from asv_autonomy.geo import Datum
-from asv_autonomy.node import keys, wire
-from asv_autonomy.node.ais import AisDecoder
-from asv_autonomy.node.zenoh_util import free_port, loopback_config, open_session
+from asv_autonomy.interfaces import keys, wire
+from asv_autonomy.feeds.ais import AisDecoder
+from asv_autonomy.interfaces.zenoh_util import free_port, loopback_config, open_session
 from asv_autonomy.scenario import load_scenario
 from sim_bridge.traffic import SimTarget, TrafficModel
 from sim_bridge.truth import TruthRecorder
@@ -67,7 +67,7 @@ def test_truth_recorder_arrival_and_land_distance():
 def _start_sim(tmp_path, zport, mport, *extra):
     ready = tmp_path / "ready.json"
     report = tmp_path / "report.json"
-    cmd = [sys.executable, "-m", "asv_autonomy", "sim", "harbour", "--port", str(mport), "--speedup", "4",
+    cmd = [sys.executable, "-m", "asv_autonomy_tools", "sim", "harbour", "--port", str(mport), "--speedup", "4",
            "--ekf-delay-s", "1", "--zenoh-mode", "peer", "--zenoh-listen", f"tcp/127.0.0.1:{zport}",
            "--zenoh-connect", f"tcp/127.0.0.1:{free_port()}", "--ready-file", str(ready), "--report-out", str(report),
            "--radar-dropout", "0", *extra]

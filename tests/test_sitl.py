@@ -18,7 +18,7 @@ from asv_autonomy.geo import Datum
 from asv_autonomy.mavlink.mission import NAV_COMMANDS
 from asv_autonomy.mavlink.protocol import MissionClient
 from asv_autonomy.mavlink.synthetic import plan_from_curve
-from asv_autonomy.node import demo
+from asv_autonomy_tools import demo
 from asv_autonomy.node.mavlink_commander import create
 from sim_bridge.ardupilot_sitl import find_sitl, sitl_skip_reason, start_sitl
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from asv_autonomy.experiments import bench_soak
+from asv_autonomy_tools.experiments import bench_soak
 
 
 @pytest.mark.integration

@@ -120,7 +120,7 @@ def test_standstill_lead_point_recognises_only_a_lead_along_the_heading():
 def test_the_stuck_run_replayed_keeps_its_lead_point():
     """Campaign 33's stuck run at 70 s: the followed plan (made at 69.3 s) leads 2.5 m south of
     where the boat then was; the boat has crawled 0.09 m since.  The re-plan keeps that point."""
-    from asv_autonomy.experiments.replay_plan import replay_point
+    from asv_autonomy_tools.experiments.replay_plan import replay_point
     from asv_autonomy.node.config import planner_settings
     pt = replay_point(RECORDING, 70.0, speedup=2)
     snap = pt.snapshot

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from asv_autonomy import cli
-from asv_autonomy.experiments.replay_plan import ReplayError, parse_time_range
-from asv_autonomy.experiments.truth import _Line, trace
+from asv_autonomy_tools import cli
+from asv_autonomy_tools.experiments.replay_plan import ReplayError, parse_time_range
+from asv_autonomy_tools.experiments.truth import _Line, trace
 
 # A failing run of safety campaign 38's control arm (no track filter), kept with its recording;
 # the simulator scored it at 2.66 m of domain (its TOML's first line).

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from asv_autonomy.node import wire
-from asv_autonomy.node.wire import WireError
+from asv_autonomy.interfaces import wire
+from asv_autonomy.interfaces.wire import WireError
 
 NOW = 1_760_000_000.0
 VALIDATORS = {n: jsonschema.Draft202012Validator(wire.json_schema(n)) for n in wire.SPECS}

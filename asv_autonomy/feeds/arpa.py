@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .nmea import Framed, NmeaError
+from asv_autonomy.feeds.nmea import Framed, NmeaError
 
 KNOT_MPS = 1852.0 / 3600.0
 _DIST_M = {"N": 1852.0, "K": 1000.0, "S": 1609.344}

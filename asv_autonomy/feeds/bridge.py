@@ -35,8 +35,8 @@ from pathlib import Path
 from typing import Callable
 from urllib.parse import parse_qs, urlsplit
 
-from .arpa import RADAR_SENTENCES, REFERENCE_SENTENCES, ArpaTracker, RadarReport
-from .nmea import MAX_LINE_CHARS, NmeaError, frame
+from asv_autonomy.feeds.arpa import RADAR_SENTENCES, REFERENCE_SENTENCES, ArpaTracker, RadarReport
+from asv_autonomy.feeds.nmea import MAX_LINE_CHARS, NmeaError, frame
 
 log = logging.getLogger(__name__)
 
@@ -385,7 +385,7 @@ class ZenohBridge:
 
     def __init__(self, session, vessel_id: str, name: str, sources: list[SourceSpec], flush_s: float = 0.05,
                  status_s: float = 1.0):
-        from ..node import keys, wire
+        from asv_autonomy.interfaces import keys, wire
         import zenoh
         self.keys, self.wire = keys, wire
         self.session = session
@@ -495,7 +495,7 @@ def load_bridge_config(path: str) -> BridgeConfig:
 
 def open_bridge_session(cfg: BridgeConfig):
     import zenoh
-    from ..node.zenoh_util import loopback_config, make_config
+    from asv_autonomy.interfaces.zenoh_util import loopback_config, make_config
     if cfg.zenoh_config:
         return zenoh.open(zenoh.Config.from_file(cfg.zenoh_config))
     return zenoh.open(make_config(loopback_config("client", connect=list(cfg.connect))))
@@ -547,7 +547,7 @@ def config_from_args(args) -> BridgeConfig:
 
 def run(cfg: BridgeConfig, stop: threading.Event, *, exit_at_end: bool = False,
         on_status: Callable[[dict], None] | None = None, ready: Callable[[], None] | None = None) -> dict:
-    from ..node import keys
+    from asv_autonomy.interfaces import keys
     specs = [parse_source(s) for s in cfg.sources]
     keys.check_id(cfg.vessel_id, "vessel_id")
     session = open_bridge_session(cfg)

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geo import cumulative_length_m, nearest_segment
-from ..planning.types import Trajectory
+from asv_autonomy.geo import cumulative_length_m, nearest_segment
+from asv_autonomy.planning.types import Trajectory
 
 
 @dataclass(frozen=True)

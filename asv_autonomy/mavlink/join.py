@@ -33,9 +33,9 @@ from typing import Callable
 
 import numpy as np
 
-from ..geo import nearest_segment, wrap_angle_rad
-from ..planning.turning import LEAD_IN_S, STANDSTILL_TURN_RADIUS_M, turn_radius_m, turning_arc
-from .mission import Mission
+from asv_autonomy.geo import nearest_segment, wrap_angle_rad
+from asv_autonomy.planning.turning import LEAD_IN_S, STANDSTILL_TURN_RADIUS_M, turn_radius_m, turning_arc
+from asv_autonomy.mavlink.mission import Mission
 
 # (K, 2) ENU points, (K,) seconds from now -> a fault ("" or None: passes)
 JoinCheck = Callable[[np.ndarray, np.ndarray], "str | None"]

@@ -28,9 +28,9 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
-from .dialect import OWN_COMPONENT_ID, mavlink2
-from .resync import parse_stream
-from .signing import keep_timestamp_current, setup_signing, signing_counters
+from asv_autonomy.mavlink.dialect import OWN_COMPONENT_ID, mavlink2
+from asv_autonomy.mavlink.resync import parse_stream
+from asv_autonomy.mavlink.signing import keep_timestamp_current, setup_signing, signing_counters
 
 log = logging.getLogger(__name__)
 

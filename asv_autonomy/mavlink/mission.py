@@ -36,7 +36,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ..geo import (Datum, cumulative_length_m, point_segment_distance, polyline_distance,
+from asv_autonomy.geo import (Datum, cumulative_length_m, point_segment_distance, polyline_distance,
                    project_arc_length, wrap_angle_rad)
 
 # MAVLink numbers used here, spelled out so this module stays import-light and pure.
@@ -524,9 +524,9 @@ def plan_segment_checker(plan, snapshot, *, land_clearance_m: float | None = Non
     only the separation of holding at the start, as in the planner's exact check
     (pipeline.check_plan): otherwise every chord of an escape plan "fails" and the
     warning that says so stops meaning anything."""
-    from ..planning.pipeline import target_domain_entry
-    from ..planning.rrt_star import escape_mask
-    from ..risk.layers import traffic_arrays
+    from asv_autonomy.planning.pipeline import target_domain_entry
+    from asv_autonomy.planning.rrt_star import escape_mask
+    from asv_autonomy.risk.layers import traffic_arrays
 
     traj = plan.trajectory
     curve = np.asarray(plan.smoothed_enu_m, dtype=float).reshape(-1, 2)

@@ -19,9 +19,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Sequence
 
-from .dialect import command_result_name, mavlink2, mission_result_name
-from .link import LinkDown, MavlinkLink
-from .mission import MissionItem, missions_match
+from asv_autonomy.mavlink.dialect import command_result_name, mavlink2, mission_result_name
+from asv_autonomy.mavlink.link import LinkDown, MavlinkLink
+from asv_autonomy.mavlink.mission import MissionItem, missions_match
 
 log = logging.getLogger(__name__)
 

@@ -100,3 +100,12 @@ def signing_counters(mav) -> dict[str, int]:
     s = mav.signing
     # pymavlink counts a bad signature in badsig_count AND (via the callback) in reject_count.
     return {"bad_signature": int(s.badsig_count), "unsigned": max(0, int(s.reject_count) - int(s.badsig_count))}
+
+
+def mavlink_key_problem(mavlink: dict | None) -> str | None:
+    """A signing key file that is missing, not a regular file, or readable by group/others."""
+    if not mavlink or not mavlink.get("signing_key_file"):
+        return None
+    from asv_autonomy.interfaces.command_auth import key_file_problem
+    why = key_file_problem(mavlink["signing_key_file"])
+    return f"mavlink.signing_key_file: {why}" if why else None

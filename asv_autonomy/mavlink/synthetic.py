@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..planning.types import Plan, Trajectory
+from asv_autonomy.planning.types import Plan, Trajectory
 
 
 def plan_from_curve(curve_enu_m, speed_mps=2.0, *, plan_id: str = "synthetic", stamp_s: float = 0.0,
@@ -45,7 +45,7 @@ def waypoint_mission(points_enu_m, datum, speed_mps: float = 2.0, *, home_enu_m=
                      acceptance_radius_m: float = 2.0):
     """A Mission through exactly these waypoints (the first point is the start, not
     an item), without simplification: for tests and the upload benchmark."""
-    from .mission import (MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_MISSION, Mission, MissionItem,
+    from asv_autonomy.mavlink.mission import (MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_MISSION, Mission, MissionItem,
                           _deg_e7)
     pts = np.asarray(points_enu_m, dtype=float).reshape(-1, 2)
     home = pts[0] if home_enu_m is None else np.asarray(home_enu_m, dtype=float)

@@ -53,9 +53,9 @@ def zenoh_inserts(args) -> dict:
 
 
 def main(args) -> int:
-    from . import start_monitor
-    from ..node.command_auth import KeyFileError
-    from ..scenario import ScenarioError
+    from asv_autonomy.monitor import start_monitor
+    from asv_autonomy.interfaces.command_auth import KeyFileError
+    from asv_autonomy.scenario import ScenarioError
 
     if args.record and args.replay:
         sys.stderr.write("monitor: --record and --replay exclude each other\n")

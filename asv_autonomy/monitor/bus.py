@@ -18,7 +18,7 @@ import logging
 import threading
 from typing import Any, Callable
 
-from ..node import keys
+from asv_autonomy.interfaces import keys
 
 log = logging.getLogger(__name__)
 

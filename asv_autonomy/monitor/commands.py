@@ -13,9 +13,9 @@ import logging
 import math
 import time
 
-from ..node.command_auth import load_operator_key, sign_message
-from ..node.command_cli import ask_node, make_request
-from ..node.keys import check_id
+from asv_autonomy.interfaces.command_auth import load_operator_key, sign_message
+from asv_autonomy.node.command_cli import ask_node, make_request
+from asv_autonomy.interfaces.keys import check_id
 
 log = logging.getLogger(__name__)
 

@@ -140,7 +140,7 @@ def start_recorder(zenoh_config=None, path: str | Path = "run.jsonl.gz", vessel_
     in background threads.  ``close()`` flushes and closes the file."""
     import zenoh
 
-    from .bus import ZenohIngest, make_config
+    from asv_autonomy.monitor.bus import ZenohIngest, make_config
     own = session is None
     if own:
         session = zenoh.open(make_config(zenoh_config))

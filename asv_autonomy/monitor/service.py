@@ -7,8 +7,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from .server import MonitorServer
-from .state import MonitorState
+from asv_autonomy.monitor.server import MonitorServer
+from asv_autonomy.monitor.state import MonitorState
 
 log = logging.getLogger(__name__)
 
@@ -16,7 +16,7 @@ log = logging.getLogger(__name__)
 def _scenario(scenario):
     if scenario is None or not isinstance(scenario, (str, Path)):
         return scenario
-    from ..scenario import load_scenario
+    from asv_autonomy.scenario import load_scenario
     return load_scenario(scenario)
 
 
@@ -95,12 +95,12 @@ def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None,
     if operator_key is not None:
         if replay_path is not None:
             raise ValueError("an operator key needs a live Zenoh session, not a replay")
-        from ..node.command_auth import load_operator_key
+        from asv_autonomy.interfaces.command_auth import load_operator_key
         load_operator_key(operator_key, operator_key_id)     # a bad key file: a clear error before anything opens
     sc = _scenario(scenario)
     replayer = None
     if replay_path is not None:
-        from .record import Replayer
+        from asv_autonomy.monitor.record import Replayer
         replayer = Replayer(replay_path)       # reads and checks the file before anything starts
     # in a replay, ages and staleness follow the recorded time
     state = MonitorState(scenario=sc, vessel_ids=vessel_ids,
@@ -115,7 +115,7 @@ def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None,
             return handle
         import zenoh
 
-        from .bus import ZenohIngest, make_config
+        from asv_autonomy.monitor.bus import ZenohIngest, make_config
         own = session is None
         if own:
             session = zenoh.open(make_config(zenoh_config))
@@ -123,12 +123,12 @@ def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None,
         try:
             tap = None
             if record_path is not None:
-                from .record import Recorder
+                from asv_autonomy.monitor.record import Recorder
                 recorder = Recorder(record_path, meta=record_meta)
                 tap = recorder.tap
             ingest = ZenohIngest(session, state, vessel_ids, tap=tap)
             if operator_key is not None:
-                from .commands import Commander
+                from asv_autonomy.monitor.commands import Commander
                 server.commander = Commander(session, operator_key, operator_key_id, vessel_ids=vessel_ids,
                                              state=state)
         except Exception:

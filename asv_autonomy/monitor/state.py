@@ -2,7 +2,7 @@
 
 :class:`MonitorState` takes raw Zenoh samples (key, payload, encoding, kind) and
 liveliness changes, decodes them with the public decoders of the wire contract
-(``asv_autonomy.node.wire``), and keeps the newest of each thing per vessel:
+(``asv_autonomy.interfaces.wire``), and keeps the newest of each thing per vessel:
 own-ship state (plus a bounded trail), AIS/radar targets, the plan (and the one
 before it), the risk map, the status, goal requests and the set of live
 processes.  It turns them into JSON *parts* for the browser, each with its own
@@ -35,9 +35,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..geo import Datum
-from ..node import wire
-from ..world.tracks import cpa
+from asv_autonomy.geo import Datum
+from asv_autonomy.interfaces import wire
+from asv_autonomy.world.tracks import cpa
 
 log = logging.getLogger(__name__)
 

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..node import keys, wire
+from asv_autonomy.interfaces import keys, wire
 
 # a route south of Holmen, between the islands, for the shipped harbour scene
 HARBOUR_ROUTE_ENU_M = ((30.0, 40.0), (50.0, 44.0), (88.0, 50.0), (100.0, 75.0), (110.0, 100.0))

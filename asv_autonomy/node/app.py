@@ -25,18 +25,18 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..geo import Datum
-from ..planning.types import Plan
-from ..world.snapshot import OwnShipState, WorldSnapshot
-from ..world.track_store import TrackStore
-from . import keys, wire
-from .ais import AisDecoder, AisPosition, AisStatic
-from .clock import MessageClock, NodeClock, ScaledClock, WallClock, make_clock
-from .source_clock import SourceClocks
-from .config import NodeConfig, load_config, planner_settings
-from .replanner import Replanner, ServedPlan, abortable_terminations
-from .vehicle import VehicleCommander, create_vehicle
-from .world_model import WorldModel
+from asv_autonomy.geo import Datum
+from asv_autonomy.planning.types import Plan
+from asv_autonomy.world.snapshot import OwnShipState, WorldSnapshot
+from asv_autonomy.world.track_store import TrackStore
+from asv_autonomy.interfaces import keys, wire
+from asv_autonomy.feeds.ais import AisDecoder, AisPosition, AisStatic
+from asv_autonomy.node.clock import MessageClock, NodeClock, ScaledClock, WallClock, make_clock
+from asv_autonomy.node.source_clock import SourceClocks
+from asv_autonomy.node.config import NodeConfig, load_config, planner_settings
+from asv_autonomy.node.replanner import Replanner, ServedPlan, abortable_terminations
+from asv_autonomy.node.vehicle import VehicleCommander, create_vehicle
+from asv_autonomy.node.world_model import WorldModel
 
 log = logging.getLogger(__name__)
 
@@ -136,7 +136,7 @@ def wait_for_ownship_datum(cfg: NodeConfig, timeout_s: float | None = None) -> D
     ``datum.source = "ownship"``.  Opens its own short Zenoh session on the node's config.
     Raises TimeoutError when none arrives within ``datum.wait_s``."""
     import zenoh
-    from .zenoh_util import make_config
+    from asv_autonomy.interfaces.zenoh_util import make_config
     got: list[Datum] = []
     done = threading.Event()
 
@@ -226,7 +226,7 @@ class Core:
 def plan_checker(cfg: NodeConfig, risk, settings) -> Callable:
     """The node's check of a plan against a newer snapshot: ``checker(plan, snap, from_time_s)``
     (pipeline.check_plan with the replan section's horizon and as-sailed switch)."""
-    from ..planning import pipeline
+    from asv_autonomy.planning import pipeline
 
     def checker(plan, snap, from_time_s):
         return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s,
@@ -238,9 +238,9 @@ def plan_checker(cfg: NodeConfig, risk, settings) -> Callable:
 def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
     """The real planner (imported lazily: numba/pgmpy stay off the import path).
     With ``replan.executor = "process"`` planning runs in a child process (needs ``chart``)."""
-    from ..planning import pipeline
-    from ..risk.map import risk_map
-    from ..risk.model import load_risk_model
+    from asv_autonomy.planning import pipeline
+    from asv_autonomy.risk.map import risk_map
+    from asv_autonomy.risk.model import load_risk_model
     settings, urgent_settings = planner_settings(cfg)
     risk = load_risk_model()
 
@@ -258,7 +258,7 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
         return risk_map(snap, risk, resolution_m=res)
 
     if cfg.replan.executor == "process":
-        from .plan_worker import ProcessPlanner
+        from asv_autonomy.node.plan_worker import ProcessPlanner
         if chart is None:
             raise ValueError("replan.executor = 'process' needs the chart")
         proc = ProcessPlanner(cfg.planner, chart, urgent_overrides=cfg.replan.urgent_planner)
@@ -269,7 +269,7 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
 class Node:
     def __init__(self, config: NodeConfig, *, scenario=None, clock: NodeClock | None = None,
                  vehicle: VehicleCommander | None = None, core: Core | None = None, datum: Datum | None = None):
-        from ..scenario import load_scenario
+        from asv_autonomy.scenario import load_scenario
         self.config = config
         # where the publish loop's stall report writes every thread's stack (a file with a
         # fileno; None: stderr - journald under systemd); the demo sets it beside its node log
@@ -292,7 +292,7 @@ class Node:
         self.verifier = self._make_verifier()
         # the vehicle link last: it may start threads/sockets that a failed start-up would leak
         if vehicle is None and config.mavlink is not None:
-            from ..mavlink.mission import chart_segment_checker
+            from asv_autonomy.mavlink.mission import chart_segment_checker
 
             # static fallback for mission segments (land only) when no plan-specific check applies
             vehicle = create_vehicle(config.mavlink, self.datum, segment_ok=chart_segment_checker(
@@ -317,7 +317,7 @@ class Node:
         if hasattr(self.vehicle, "set_join_check"):
             # the path from where the boat is onto the leg it is sent along keeps the planner's land
             # clearance (mavlink.join); a boat that cannot join is held and planned for from there
-            from ..mavlink.join import JoinModel, chart_join_check
+            from asv_autonomy.mavlink.join import JoinModel, chart_join_check
             ps = planner_settings(config)[0]
             self.vehicle.set_join_check(
                 chart_join_check(self.scenario.chart, self.scenario.limits.land_clearance_m),
@@ -367,7 +367,7 @@ class Node:
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> "Node":
         import zenoh
-        from .zenoh_util import make_config
+        from asv_autonomy.interfaces.zenoh_util import make_config
         self._session = zenoh.open(make_config(self.config.zenoh_json5()))
         s, v = self._session, self.vid
         self._decl += [
@@ -605,7 +605,7 @@ class Node:
             log.warning("no [command] keys_file: every goal, route, hold and resume request over Zenoh will be "
                         "refused (unsigned requests are never accepted)")
             return None
-        from .command_auth import Verifier, load_keyring
+        from asv_autonomy.interfaces.command_auth import Verifier, load_keyring
         keyring = load_keyring(c.keys_file)     # KeyFileError (a ValueError): the caller reports it, no traceback
         return Verifier(keyring, self.vid, max_validity_s=c.max_validity_s, max_skew_s=c.max_skew_s,
                         max_nonces=c.max_nonces)
@@ -707,7 +707,7 @@ class Node:
 
     # ------------------------------------------------------------------ replanner events
     def _segment_checker_for(self, plan: Plan):
-        from ..mavlink.mission import plan_segment_checker
+        from asv_autonomy.mavlink.mission import plan_segment_checker
 
         served = self.replanner.served
         if served is None or served.plan.plan_id != plan.plan_id:
@@ -846,15 +846,15 @@ def _overrides(cfg: NodeConfig, args) -> NodeConfig:
 
 def _check_signing_config(cfg: NodeConfig) -> None:
     """`run` refuses a signing key it cannot trust and says loudly when the link is unsigned."""
-    from .config import ConfigError
+    from asv_autonomy.node.config import ConfigError
     if cfg.mavlink is None:
         return
-    from ..service import mavlink_key_problem
+    from asv_autonomy.mavlink.signing import mavlink_key_problem
     why = mavlink_key_problem(cfg.mavlink)
     if why:
         raise ConfigError(f"{cfg.source}: {why}")
     if cfg.mavlink.get("signing_key_file"):
-        from ..mavlink.signing import load_key
+        from asv_autonomy.mavlink.signing import load_key
         try:
             load_key(cfg.mavlink["signing_key_file"])
         except (OSError, ValueError) as exc:        # unreadable, not UTF-8, empty
@@ -866,18 +866,18 @@ def _check_signing_config(cfg: NodeConfig) -> None:
 
 
 def main(args) -> int:
-    from .config import ConfigError
-    from ..scenario import ScenarioError
+    from asv_autonomy.node.config import ConfigError
+    from asv_autonomy.scenario import ScenarioError
     try:
         cfg = _overrides(load_config(args.config), args)
         planner_settings(cfg)
-        from .config import tls_file_problems
+        from asv_autonomy.node.config import tls_file_problems
         missing = tls_file_problems(cfg)
         if missing:     # TLS configured but its files absent: refuse, never fall back or retry forever
             raise ConfigError(f"{cfg.source}: " + "; ".join(missing))
         _check_signing_config(cfg)
         if args.check_config:
-            from ..scenario import load_scenario
+            from asv_autonomy.scenario import load_scenario
             load_scenario(cfg.scenario, cfg.chart)
             print(f"{cfg.source}: ok")      # CLI output, not library code
             return 0

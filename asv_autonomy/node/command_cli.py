@@ -63,7 +63,7 @@ def _points(args) -> list[tuple[float, float]]:
 def make_request(action: str, vessel_id: str, now_utc_s: float, points=(), *, radius_m: float | None = None,
                  reason: str | None = None, request_id: str | None = None) -> tuple[str, object]:
     """(key expression, typed inner request) for one operator action (goal, route, clear, hold, resume)."""
-    from . import keys, wire
+    from asv_autonomy.interfaces import keys, wire
     rid = request_id or f"{action}-{int(now_utc_s * 1000)}"
     if action in ("hold", "resume"):
         return keys.hold_set(vessel_id), wire.HoldRequestMsg(vessel_id, now_utc_s, rid, action, reason)
@@ -81,7 +81,7 @@ def build_request(args, now_utc_s: float) -> tuple[str, object]:
 
 def ask_node(session, key: str, payload: bytes, timeout_s: float):
     """Send a signed request as a query; the node's ``asv.goal_reply/v1``, or None without one in time."""
-    from . import wire
+    from asv_autonomy.interfaces import wire
     for r in session.get(key, payload=payload, timeout=timeout_s):
         if r.ok is None:
             continue
@@ -93,7 +93,7 @@ def ask_node(session, key: str, payload: bytes, timeout_s: float):
 
 
 def main(args) -> int:
-    from .command_auth import KeyFileError, load_operator_key, sign_message, write_new_keyring
+    from asv_autonomy.interfaces.command_auth import KeyFileError, load_operator_key, sign_message, write_new_keyring
     try:
         if args.action == "new-key":
             if not (args.key_id and args.out):
@@ -117,7 +117,7 @@ def main(args) -> int:
         sys.stderr.write(f"command: {exc}\n")
         return 2
     import zenoh
-    from .zenoh_util import loopback_config, make_config
+    from asv_autonomy.interfaces.zenoh_util import loopback_config, make_config
     try:
         if args.zenoh_config:
             conf = zenoh.Config.from_file(args.zenoh_config)

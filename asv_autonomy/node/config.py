@@ -16,10 +16,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ..world.track_store import TrackStoreConfig
-from ..world.tracks import RelevanceConfig
-from .keys import check_id
-from .wire import DecodeLimits
+from asv_autonomy.world.track_store import TrackStoreConfig
+from asv_autonomy.world.tracks import RelevanceConfig
+from asv_autonomy.interfaces.keys import check_id
+from asv_autonomy.interfaces.wire import DecodeLimits
 
 DEFAULT_CONFIG_NAME = "node.toml"
 
@@ -306,7 +306,7 @@ def _chart_section(tbl, base_dir: Path | None):
         return None
     if not isinstance(tbl, dict):
         _fail("chart", "expected a table")
-    from ..world.charts.spec import ChartError, parse_chart_spec   # light: no GDAL until the chart is built
+    from asv_autonomy.world.charts.spec import ChartError, parse_chart_spec   # light: no GDAL until the chart is built
 
     try:
         return parse_chart_spec(tbl, "chart", base_dir)
@@ -440,7 +440,7 @@ def validate_planner_section(cfg: NodeConfig):
 
 def planner_settings(cfg: NodeConfig):
     """(normal, urgent) PlannerSettings; urgent = ``[planner]`` + ``[replan.urgent_planner]``."""
-    from ..planning.settings import PlannerSettings
+    from asv_autonomy.planning.settings import PlannerSettings
     # the followed path keeps its planning margins as far ahead as the node's check looks
     planner = {"keep_target_horizon_s": float(cfg.replan.check_horizon_s), **cfg.planner}
     try:

@@ -59,17 +59,17 @@ import time
 from dataclasses import dataclass, fields
 from typing import Callable
 
-from ..geo import Datum
-from ..mavlink.join import Join, JoinCheck, JoinModel, VehiclePose, aligned, plan_join
-from ..mavlink.dialect import MISSION_STATE_NAMES, ROVER_MODES, mavlink2, mode_name, vehicle_motion
-from ..mavlink.guided import PathFollower, Setpoint
-from ..mavlink.link import LinkDown, MavlinkLink
-from ..mavlink.mission import (MAV_CMD_DO_CHANGE_SPEED, Mission, MissionSettings, SegmentCheck, equivalent_remaining,
+from asv_autonomy.geo import Datum
+from asv_autonomy.mavlink.join import Join, JoinCheck, JoinModel, VehiclePose, aligned, plan_join
+from asv_autonomy.mavlink.dialect import MISSION_STATE_NAMES, ROVER_MODES, mavlink2, mode_name, vehicle_motion
+from asv_autonomy.mavlink.guided import PathFollower, Setpoint
+from asv_autonomy.mavlink.link import LinkDown, MavlinkLink
+from asv_autonomy.mavlink.mission import (MAV_CMD_DO_CHANGE_SPEED, Mission, MissionSettings, SegmentCheck, equivalent_remaining,
                                plan_to_mission)
-from ..mavlink.protocol import CommandError, MissionClient, MissionError
-from ..mavlink.signing import load_key
-from ..planning.schedule import schedule_position, top_speed_ahead_mps
-from ..planning.types import Plan
+from asv_autonomy.mavlink.protocol import CommandError, MissionClient, MissionError
+from asv_autonomy.mavlink.signing import load_key
+from asv_autonomy.planning.schedule import schedule_position, top_speed_ahead_mps
+from asv_autonomy.planning.types import Plan
 
 log = logging.getLogger(__name__)
 
@@ -176,7 +176,7 @@ class CommanderConfig:
             raise ValueError(f"mavlink.command: expected one of {', '.join(COMMAND_PATHS)}, got {cfg.command!r}")
         if cfg.hold_mode not in ("hold", "loiter"):
             raise ValueError(f"mavlink.hold_mode: expected 'hold' or 'loiter', got {cfg.hold_mode!r}")
-        from ..mavlink.link import parse_url
+        from asv_autonomy.mavlink.link import parse_url
         try:
             parse_url(cfg.url)
         except ValueError as exc:

@@ -17,16 +17,16 @@ import multiprocessing as mp
 from dataclasses import replace
 from typing import Callable
 
-from ..planning.types import PlanningError
-from .replanner import Superseded, abortable_terminations
+from asv_autonomy.planning.types import PlanningError
+from asv_autonomy.node.replanner import Superseded, abortable_terminations
 
 log = logging.getLogger(__name__)
 
 
 def _child_main(conn, planner_dict: dict, urgent_overrides: dict, chart, abort) -> None:
-    from ..planning import pipeline
-    from ..planning.settings import PlannerSettings
-    from ..risk.model import load_risk_model
+    from asv_autonomy.planning import pipeline
+    from asv_autonomy.planning.settings import PlannerSettings
+    from asv_autonomy.risk.model import load_risk_model
     settings = PlannerSettings.from_dict(planner_dict)
     urgent_settings = PlannerSettings.from_dict({**planner_dict, **urgent_overrides})
     risk = load_risk_model()

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..planning.schedule import schedule_position
-from ..planning.types import Plan
+from asv_autonomy.planning.schedule import schedule_position
+from asv_autonomy.planning.types import Plan
 
 
 @dataclass(frozen=True)

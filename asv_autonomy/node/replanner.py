@@ -44,12 +44,12 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from ..planning.types import Plan, PlanningError
-from ..world.snapshot import WorldSnapshot
-from .config import ReplanConfig
-from .progress import Progress, ProgressSettings, ProgressWatch
-from .vehicle import VehicleCommander
-from .world_model import NotReady, Route, WorldModel
+from asv_autonomy.planning.types import Plan, PlanningError
+from asv_autonomy.world.snapshot import WorldSnapshot
+from asv_autonomy.node.config import ReplanConfig
+from asv_autonomy.node.progress import Progress, ProgressSettings, ProgressWatch
+from asv_autonomy.node.vehicle import VehicleCommander
+from asv_autonomy.node.world_model import NotReady, Route, WorldModel
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +71,7 @@ class Superseded(Exception):
 def abortable_terminations(should_abort: Callable[[], bool]):
     """``termination_factory`` for ``planning.pipeline.plan``: each try (of the speed ladder)
     gets the budgets of its settings, and raises Superseded once ``should_abort()`` is true."""
-    from ..planning.rrt_star import Termination     # lazy: keeps numba off the node's import path
+    from asv_autonomy.planning.rrt_star import Termination     # lazy: keeps numba off the node's import path
 
     def factory(try_settings):
         base = Termination.from_settings(try_settings)

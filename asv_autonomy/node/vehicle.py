@@ -13,8 +13,8 @@ import logging
 import threading
 from typing import Protocol, runtime_checkable
 
-from ..geo import Datum
-from ..planning.types import Plan
+from asv_autonomy.geo import Datum
+from asv_autonomy.planning.types import Plan
 
 log = logging.getLogger(__name__)
 

@@ -11,10 +11,10 @@ import math
 import threading
 from dataclasses import dataclass, replace
 
-from ..geo import Datum
-from ..world.chart import Chart
-from ..world.snapshot import Goal, OwnShipLimits, OwnShipState, WorldSnapshot
-from ..world.track_store import TrackStore
+from asv_autonomy.geo import Datum
+from asv_autonomy.world.chart import Chart
+from asv_autonomy.world.snapshot import Goal, OwnShipLimits, OwnShipState, WorldSnapshot
+from asv_autonomy.world.track_store import TrackStore
 
 # Own ship is projected to the snapshot time with constant velocity, but never
 # further than this: an older state is reported as stale instead.

@@ -21,10 +21,10 @@ from numba import njit
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from . import rrt_kernel as K
-from .pipeline import prepare_problem
-from .settings import PlannerSettings
-from .types import PlanningError
+from asv_autonomy.planning import rrt_kernel as K
+from asv_autonomy.planning.pipeline import prepare_problem
+from asv_autonomy.planning.settings import PlannerSettings
+from asv_autonomy.planning.types import PlanningError
 
 MOVES = np.array([(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1),
                   (1, 2), (2, 1), (-1, 2), (-2, 1), (1, -2), (2, -1), (-1, -2), (-2, -1)], dtype=np.int64)

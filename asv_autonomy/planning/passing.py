@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geo import cumulative_length_m, wrap_angle_rad
-from ..world.tracks import cpa
+from asv_autonomy.geo import cumulative_length_m, wrap_angle_rad
+from asv_autonomy.world.tracks import cpa
 
 # A target counts only if the path comes within this many domain radii of it: the side of a
 # target passed far off is no decision anyone needs to keep.

@@ -19,22 +19,22 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..geo import cumulative_length_m, heading_from_vector, polyline_distance, project_arc_length, wrap_angle_rad
-from ..risk.map import RiskMapGrid, risk_map
-from ..risk.model import RiskModel
-from ..world.snapshot import WorldSnapshot
-from . import rrt_kernel as K
-from .give_way import advise as give_way_advice
-from .give_way import domain_margins_m
-from .passing import PassingSide, colreg_sides, passing_sides, side_rays
-from .rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
+from asv_autonomy.geo import cumulative_length_m, heading_from_vector, polyline_distance, project_arc_length, wrap_angle_rad
+from asv_autonomy.risk.map import RiskMapGrid, risk_map
+from asv_autonomy.risk.model import RiskModel
+from asv_autonomy.world.snapshot import WorldSnapshot
+from asv_autonomy.planning import rrt_kernel as K
+from asv_autonomy.planning.give_way import advise as give_way_advice
+from asv_autonomy.planning.give_way import domain_margins_m
+from asv_autonomy.planning.passing import PassingSide, colreg_sides, passing_sides, side_rays
+from asv_autonomy.planning.rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
                        START_CORNER_CHECK_RADII, ValidityChecker, check_reachable, escape_mask, escape_window_for,
                        make_cfg, start_course, under_way)
-from .schedule import schedule_lag_s
-from .settings import PlannerSettings
-from .turning import (ARC_STEP_M, LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M,
+from asv_autonomy.planning.schedule import schedule_lag_s
+from asv_autonomy.planning.settings import PlannerSettings
+from asv_autonomy.planning.turning import (ARC_STEP_M, LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M,
                       arc_aims_at, braking_distance_m, braking_turn, turn_radius_m, turning_arc)
-from .types import Plan, PlanningError, Trajectory
+from asv_autonomy.planning.types import Plan, PlanningError, Trajectory
 
 log = logging.getLogger(__name__)
 
@@ -142,8 +142,8 @@ def start_turn_lags_s(limits) -> tuple:
 
 @functools.lru_cache(maxsize=64)
 def _start_turn_lags(limits) -> tuple:
-    from .smoothing import SmoothedPath
-    from .timing import time_parameterise
+    from asv_autonomy.planning.smoothing import SmoothedPath
+    from asv_autonomy.planning.timing import time_parameterise
 
     def late_s(theta: float) -> float:
         lead, radius = STANDSTILL_LEAD_M * min(1.0, theta / (0.5 * math.pi)), STANDSTILL_TURN_RADIUS_M
@@ -267,8 +267,8 @@ def slow_start(curve, course_rad: float | None, settings: PlannerSettings) -> tu
 def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings, path: np.ndarray,
                      start_direction=None):
     """B-spline ladder + ruckig timing with the exact re-check.  Returns (curve, trajectory, timed J)."""
-    from .smoothing import polyline_path, smooth_path
-    from .timing import time_parameterise
+    from asv_autonomy.planning.smoothing import polyline_path, smooth_path
+    from asv_autonomy.planning.timing import time_parameterise
 
     limits = snapshot.limits
     start_speed = float(min(max(snapshot.ownship.speed_mps, 0.0), limits.max_speed_mps))

@@ -28,9 +28,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..risk.kernels import (clearance_at, heading_bin, min_target_distance, point_hazard, point_probs,
+from asv_autonomy.risk.kernels import (clearance_at, heading_bin, min_target_distance, point_hazard, point_probs,
                             point_probs_binned, swept_distance_sq)
-from .turning import ARC_AIMED_RAD, ARC_STEP_M, LEAD_IN_MIN_TURN_RAD
+from asv_autonomy.planning.turning import ARC_AIMED_RAD, ARC_STEP_M, LEAD_IN_MIN_TURN_RAD
 
 INF = np.inf
 

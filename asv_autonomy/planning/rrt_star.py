@@ -23,12 +23,12 @@ from typing import Callable
 import numpy as np
 from scipy import ndimage
 
-from ..risk.kernels import RiskData
-from ..world.chart import Chart
-from . import rrt_kernel as K
-from .turning import LEAD_IN_S, braking_turn, turn_radius_m
-from .settings import PlannerSettings
-from .types import PlanningError
+from asv_autonomy.risk.kernels import RiskData
+from asv_autonomy.world.chart import Chart
+from asv_autonomy.planning import rrt_kernel as K
+from asv_autonomy.planning.turning import LEAD_IN_S, braking_turn, turn_radius_m
+from asv_autonomy.planning.settings import PlannerSettings
+from asv_autonomy.planning.types import PlanningError
 
 H_REF = 0.1   # hazard at which a metre of risk weighs one metre of length when beta = 10
 

@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 
-from ..geo import cumulative_length_m, project_arc_length
-from .types import Trajectory
+from asv_autonomy.geo import cumulative_length_m, project_arc_length
+from asv_autonomy.planning.types import Trajectory
 
 # How far either side of "now" on a plan's schedule the boat's position is looked for: a path
 # that comes back near itself must not match the other pass.

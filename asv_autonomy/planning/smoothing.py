@@ -66,7 +66,7 @@ from typing import Callable, Iterator
 import numpy as np
 from scipy.interpolate import BSpline, CubicHermiteSpline, make_interp_spline, make_splprep
 
-from .types import PlanningError
+from asv_autonomy.planning.types import PlanningError
 
 log = logging.getLogger(__name__)
 

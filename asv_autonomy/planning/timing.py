@@ -49,10 +49,10 @@ import numpy as np
 from ruckig import InputParameter, Result, Ruckig, RuckigError
 from ruckig import Trajectory as RuckigTrajectory
 
-from ..geo import Datum
-from ..world.snapshot import OwnShipLimits
-from .smoothing import SmoothedPath
-from .types import PlanningError, Trajectory
+from asv_autonomy.geo import Datum
+from asv_autonomy.world.snapshot import OwnShipLimits
+from asv_autonomy.planning.smoothing import SmoothedPath
+from asv_autonomy.planning.types import PlanningError, Trajectory
 
 log = logging.getLogger(__name__)  # caps met by braking are normal when replanning under way: debug level
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..geo import Datum
+from asv_autonomy.geo import Datum
 
 # Plan.extra flags saying a plan was found only by relaxing a rule, in the order the planner tries
 # them: a kept or rules-of-the-road passing side, the start cone, the turning circle near the start,

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..world.chart import Chart
+from asv_autonomy.world.chart import Chart
 
 N_HEADING_BINS = 16
 

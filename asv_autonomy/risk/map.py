@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..world.snapshot import WorldSnapshot
-from .kernels import evaluate_points
-from .layers import N_HEADING_BINS
-from .model import RiskModel
+from asv_autonomy.world.snapshot import WorldSnapshot
+from asv_autonomy.risk.kernels import evaluate_points
+from asv_autonomy.risk.layers import N_HEADING_BINS
+from asv_autonomy.risk.model import RiskModel
 
 
 @dataclass(frozen=True, eq=False)

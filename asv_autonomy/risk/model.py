@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..world.chart import Chart
-from ..world.snapshot import WorldSnapshot
-from .kernels import RiskData
-from .layers import EvidenceSettings, StaticLayers, build_static_layers, traffic_arrays
+from asv_autonomy.world.chart import Chart
+from asv_autonomy.world.snapshot import WorldSnapshot
+from asv_autonomy.risk.kernels import RiskData
+from asv_autonomy.risk.layers import EvidenceSettings, StaticLayers, build_static_layers, traffic_arrays
 
 
 def _readonly_view(a: np.ndarray) -> np.ndarray:
@@ -86,7 +86,7 @@ def load_risk_model(bbn_path: str | None = None, *, evidence: EvidenceSettings |
                     metric: str = "hazard", consequences: tuple[float, float] = (1.0, 1.0),
                     cache_dir: str | None = None) -> RiskModel:
     """Compiled BBN from the disk cache (pgmpy only on a miss) wrapped as a RiskModel."""
-    from .bbn import load_compiled_bbn
+    from asv_autonomy.risk.bbn import load_compiled_bbn
 
     bbn = load_compiled_bbn(bbn_path, cache_dir=cache_dir)
     return RiskModel(bbn, evidence or EvidenceSettings(), metric, tuple(consequences))

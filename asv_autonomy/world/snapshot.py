@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from ..geo import Datum
-from .chart import Chart
-from .tracks import TargetState
+from asv_autonomy.geo import Datum
+from asv_autonomy.world.chart import Chart
+from asv_autonomy.world.tracks import TargetState
 
 
 @dataclass(frozen=True)

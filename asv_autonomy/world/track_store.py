@@ -24,9 +24,9 @@ import threading
 from collections import deque
 from dataclasses import dataclass, field, replace
 
-from .snapshot import OwnShipState
-from .track_filter import CvFilter, SensorNoise
-from .tracks import RelevanceConfig, TargetState, closest_within_s, cpa, distance_to_box_m, worst_case_gap_m
+from asv_autonomy.world.snapshot import OwnShipState
+from asv_autonomy.world.track_filter import CvFilter, SensorNoise
+from asv_autonomy.world.tracks import RelevanceConfig, TargetState, closest_within_s, cpa, distance_to_box_m, worst_case_gap_m
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from collections import Counter
 
 import pytest
 
-from asv_autonomy.node import keys, wire
+from asv_autonomy.interfaces import keys, wire
 from node_fakes import DATUM, SCENE_TOML, fake_core, wait_until
 from pki import DEPLOY, client_config
 
@@ -35,7 +35,7 @@ def _boat_node(tmp_path, keydir, endpoint: str):
 
 def signed_by_the_operator(keydir, msg) -> bytes:
     """Signed with the operator key asv-provision-keys.sh made (keys/operator/operator-1.key)."""
-    from asv_autonomy.node.command_auth import load_operator_key, sign_message
+    from asv_autonomy.interfaces.command_auth import load_operator_key, sign_message
     return sign_message(msg, *load_operator_key(keydir / "operator/operator-1.key"))
 
 

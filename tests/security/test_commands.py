@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from asv_autonomy.node import command_auth as ca
-from asv_autonomy.node import keys, wire
+from asv_autonomy.interfaces import command_auth as ca
+from asv_autonomy.interfaces import keys, wire
 import node_fakes
 from node_fakes import DATUM, OPERATOR_KEY, OPERATOR_KEY_ID, OPERATOR_KEYS_FILE, SCENE_TOML, fake_core, signed
 
@@ -139,7 +139,7 @@ def loopback_node(tmp_path):
 
 @pytest.mark.integration
 def test_anonymous_goal_route_and_replay_are_refused_over_zenoh(loopback_node):
-    from asv_autonomy.node.zenoh_util import loopback_config, open_session
+    from asv_autonomy.interfaces.zenoh_util import loopback_config, open_session
     node, port = loopback_node
 
     def ask(key, payload):

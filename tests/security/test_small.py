@@ -105,7 +105,7 @@ def test_provisioning_refuses_a_key_without_its_certificate(tmp_path):
 
 def test_a_newline_in_a_rejected_message_cannot_forge_a_log_line(caplog):
     from asv_autonomy.node.app import RejectLog
-    from asv_autonomy.node import wire
+    from asv_autonomy.interfaces import wire
     payload = json.dumps({"schema": "asv.radar_track/v1", "x\nWARNING forged": 1}).encode()
     with pytest.raises(wire.WireError) as ei:
         wire.decode_radar_track(payload)

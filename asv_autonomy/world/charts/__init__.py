@@ -11,6 +11,6 @@ The readers are the optional extra ``asv-autonomy[charts]``; without it the ship
 TOML scenes work as before and a chart source gets a clear error.
 """
 
-from .spec import ChartError, ChartSpec, SourceSpec, charts_available, require_chart_libs
+from asv_autonomy.world.charts.spec import ChartError, ChartSpec, SourceSpec, charts_available, require_chart_libs
 
 __all__ = ["ChartError", "ChartSpec", "SourceSpec", "charts_available", "require_chart_libs"]

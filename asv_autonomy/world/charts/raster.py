@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ...geo import Datum
-from ..chart import Bounds, Chart, DepthArea, Polygon, chart_from_rasters
-from .spec import ChartArea, ChartError, ChartSpec, require_chart_libs
-from .sources import SourceFeatures, expand_source, read_source
+from asv_autonomy.geo import Datum
+from asv_autonomy.world.chart import Bounds, Chart, DepthArea, Polygon, chart_from_rasters
+from asv_autonomy.world.charts.spec import ChartArea, ChartError, ChartSpec, require_chart_libs
+from asv_autonomy.world.charts.sources import SourceFeatures, expand_source, read_source
 
 log = logging.getLogger(__name__)
 
@@ -343,7 +343,7 @@ def whole_chart_area(spec: ChartSpec) -> ChartArea:
     the cells' coverage, or a vector file's extent."""
     import shapely
 
-    from .spec import area_around
+    from asv_autonomy.world.charts.spec import area_around
 
     require_chart_libs()
     boxes = []

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .spec import ChartError, SourceSpec, require_chart_libs
+from asv_autonomy.world.charts.spec import ChartError, SourceSpec, require_chart_libs
 
 S57_OPEN = {"UPDATES": "APPLY", "SPLIT_MULTIPOINT": "OFF", "RETURN_PRIMITIVES": "OFF",
             "LNAM_REFS": "OFF"}

@@ -8,8 +8,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from ...geo import Datum
-from ..chart import Bounds
+from asv_autonomy.geo import Datum
+from asv_autonomy.world.chart import Bounds
 
 EXTRA_HINT = "pip install 'asv-autonomy[charts]'"
 CHART_LIBS = ("pyogrio", "shapely", "pyproj", "rasterio")

@@ -40,9 +40,9 @@ DETERMINISTIC = {"time_budget_s": 1e9, "max_time_s": 1e9, "slow_max_time_s": 1e9
 
 def moments(n_seeds: int = 5):
     """(name, snapshot, settings dict, seed) of every moment."""
-    from ..scenario import load_scenario, parse_scenario
-    from ..world.snapshot import OwnShipState
-    from . import encounters as enc
+    from asv_autonomy.scenario import load_scenario, parse_scenario
+    from asv_autonomy.world.snapshot import OwnShipState
+    from asv_autonomy_tools.experiments import encounters as enc
     for scene in ("harbour", "channel", "open_water"):
         sc = load_scenario(scene)
         for t in (0.0, 20.0):
@@ -88,10 +88,10 @@ def digest(plan) -> str:
 
 def run(n_seeds: int) -> dict:
     from tqdm import tqdm
-    from ..planning.pipeline import plan as make_plan
-    from ..planning.settings import PlannerSettings
-    from ..planning.types import PlanningError
-    from ..risk.model import load_risk_model
+    from asv_autonomy.planning.pipeline import plan as make_plan
+    from asv_autonomy.planning.settings import PlannerSettings
+    from asv_autonomy.planning.types import PlanningError
+    from asv_autonomy.risk.model import load_risk_model
     risk = load_risk_model()
     out = {}
     items = list(moments(n_seeds))

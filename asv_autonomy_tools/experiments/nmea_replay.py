@@ -15,7 +15,7 @@ bad lines.
 Rebuild the bench's capture (the public test data of gpsd, libais and pyais; fetch them from
 their repositories first):
 
-    python -m asv_autonomy.experiments.nmea_replay OUT.nmea --scenario harbour --median-km 5 \\
+    python -m asv_autonomy_tools.experiments.nmea_replay OUT.nmea --scenario harbour --median-km 5 \\
         gpsd/test/daemon/ais-nmea-type6-fid55.log gpsd/test/sample.aivdm gpsd/test/daemon/ait250.log \\
         libais/test/data/test.aivdm libais/test/data/tagblock.nmea pyais/tests/nmea_data_sample.txt ...
 """
@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 import pyais
 
-from ..feeds.nmea import NmeaError, frame
-from ..geo import Datum
-from ..node.ais import POSITION_TYPES, mmsi_kind
+from asv_autonomy.feeds.nmea import NmeaError, frame
+from asv_autonomy.geo import Datum
+from asv_autonomy.feeds.ais import POSITION_TYPES, mmsi_kind
 
 
 def _position_messages(lines: list[bytes]):
@@ -113,7 +113,7 @@ def vessels_within(lines: list[bytes], own_lat: float, own_lon: float, ranges_m=
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m asv_autonomy.experiments.nmea_replay",
+    ap = argparse.ArgumentParser(prog="python -m asv_autonomy_tools.experiments.nmea_replay",
                                  description=__doc__.split("\n\n")[0],
                                  epilog=__doc__.split("\n\n", 3)[-1], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("out", help="replay file to write")
@@ -121,7 +121,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", default="harbour", help="scene whose start is the own ship")
     ap.add_argument("--median-km", type=float, default=5.0, help="each capture's median vessel this far from the own ship")
     a = ap.parse_args(argv)
-    from ..scenario import load_scenario
+    from asv_autonomy.scenario import load_scenario
     sc = load_scenario(a.scenario)
     lat, lon = sc.datum.to_wgs84(sc.start.east_m, sc.start.north_m)
     lines, info = build(a.captures, lat, lon, a.median_km)

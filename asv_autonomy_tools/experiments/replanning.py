@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 
-from ..planning.pipeline import plan
-from ..planning.settings import PlannerSettings
-from ..planning.types import PlanningError
-from ..world.snapshot import OwnShipState
+from asv_autonomy.planning.pipeline import plan
+from asv_autonomy.planning.settings import PlannerSettings
+from asv_autonomy.planning.types import PlanningError
+from asv_autonomy.world.snapshot import OwnShipState
 
 
 def replanning_sequence(scenario, risk, *, alpha: float = 0.2, period_s: float = 10.0, steps: int = 4, seed: int = 0):
@@ -40,8 +40,8 @@ def replanning_sequence(scenario, risk, *, alpha: float = 0.2, period_s: float =
 
 
 def plot_replanning(path_png: str, scenario, risk, sequence) -> None:
-    from ..risk.map import risk_map
-    from .figures import draw_chart, draw_targets, plt
+    from asv_autonomy.risk.map import risk_map
+    from asv_autonomy_tools.experiments.figures import draw_chart, draw_targets, plt
 
     n = len(sequence)
     cols = min(n, 2)

@@ -93,7 +93,7 @@ class Monitor:
     the wire contract only (the web monitor, asv_autonomy.monitor, runs beside it)."""
 
     def __init__(self, session, vessel_id: str, datum, goal, targets_radius: dict | None = None):
-        from . import keys, wire
+        from asv_autonomy.interfaces import keys, wire
         self.datum = datum
         self.goal = goal
         self.lock = threading.Lock()
@@ -172,8 +172,8 @@ class Monitor:
 
 # --------------------------------------------------------------------------- running
 def _node_config(args, sc, zport: int, mav_url: str, keys_file: Path | None = None):
-    from .config import parse_config
-    from ..planning.settings import parse_section_overrides
+    from asv_autonomy.node.config import parse_config
+    from asv_autonomy.planning.settings import parse_section_overrides
     overrides = parse_section_overrides(getattr(args, "node_set", None), ("planner", "replan", "ingest", "mavlink"))
     planner = {**sc.planner, **overrides["planner"]}
     if args.alpha is not None:
@@ -231,7 +231,7 @@ def _record_meta(args, clock_epoch_utc_s: float | None = None) -> dict:
     """What a recording's header says about the run: the scenario as `load_scenario` takes it, the
     demo's settings the node's configuration follows from, and the simulated clock's epoch (a
     message stamped ``u`` UTC is ``u - epoch`` simulated seconds into the run, the node log's t)."""
-    from ..scenario import SHIPPED_SCENES
+    from asv_autonomy.scenario import SHIPPED_SCENES
     ref = str(args.scenario)
     if ref not in SHIPPED_SCENES:
         ref = str(Path(ref).resolve())
@@ -249,7 +249,7 @@ def _start_web_monitor(session, args, sc, epoch: float | None = None, operator_k
     """The web monitor in this process, sharing the demo's Zenoh session; a busy
     port falls back to any free one.  A monitor failure never stops the demo."""
     try:
-        from ..monitor import start_monitor
+        from asv_autonomy.monitor import start_monitor
     except ImportError:
         log.warning("web monitor not available in this build")
         return None
@@ -268,7 +268,7 @@ def _start_web_monitor(session, args, sc, epoch: float | None = None, operator_k
 
 def _new_operator_key(directory: Path) -> Path:
     """A fresh operator key file (0600) in the demo's temporary directory."""
-    from .command_auth import write_new_keyring
+    from asv_autonomy.interfaces.command_auth import write_new_keyring
     path = directory / "operator.key"
     write_new_keyring(path, "demo-operator")
     return path
@@ -338,8 +338,8 @@ class _Forward(logging.Handler):
 
 
 def run_demo(args, out=sys.stdout) -> dict:
-    from ..scenario import load_scenario
-    from .zenoh_util import free_port
+    from asv_autonomy.scenario import load_scenario
+    from asv_autonomy.interfaces.zenoh_util import free_port
 
     if not args.speedup > 0:
         raise ValueError("--speedup must be > 0")
@@ -399,12 +399,12 @@ def _start_sitl(args, sc):
 
 
 def _run_demo(args, sc, zport: int, sitl, out) -> dict:
-    from ..mavlink.mission import chart_segment_checker
+    from asv_autonomy.mavlink.mission import chart_segment_checker
     from sim_bridge.clock import AutopilotClock, SimClock
     from sim_bridge.process import stop_process
-    from .app import Node
-    from .mavlink_commander import create
-    from .zenoh_util import free_port, loopback_config, open_session
+    from asv_autonomy.node.app import Node
+    from asv_autonomy.node.mavlink_commander import create
+    from asv_autonomy.interfaces.zenoh_util import free_port, loopback_config, open_session
 
     if args.autopilot:
         mport = None
@@ -470,7 +470,7 @@ def _run_demo(args, sc, zport: int, sitl, out) -> dict:
             out.write(f"operator key: {operator_key} (this run only), e.g. asv-autonomy command hold --key "
                       f"{operator_key} --connect tcp/127.0.0.1:{zport} --vessel-id {args.vessel_id}\n")
             if getattr(args, "record", None) and web is None:
-                from ..monitor.record import start_recorder
+                from asv_autonomy.monitor.record import start_recorder
 
                 recorder = start_recorder(None, args.record, [args.vessel_id], session=msession,
                                           meta=_record_meta(args, epoch))
@@ -578,8 +578,8 @@ def _run_demo(args, sc, zport: int, sitl, out) -> dict:
 
 def _set_sitl_speedup(vehicle, speedup: float) -> bool:
     """SIM_SPEEDUP to the run's speed-up (SITL booted faster).  True once sent."""
-    from ..mavlink.dialect import mavlink2
-    from ..mavlink.link import LinkDown
+    from asv_autonomy.mavlink.dialect import mavlink2
+    from asv_autonomy.mavlink.link import LinkDown
     try:
         ts, tc = vehicle.link.targets()
         vehicle.link.send(vehicle.link.mav.param_set_encode(ts, tc, b"SIM_SPEEDUP", float(speedup),
@@ -648,7 +648,7 @@ def format_report(r: dict) -> str:
 
 
 def main(args) -> int:
-    from ..scenario import ScenarioError
+    from asv_autonomy.scenario import ScenarioError
     try:
         r = run_demo(args)
     except (ScenarioError, ValueError, RuntimeError, OSError) as exc:

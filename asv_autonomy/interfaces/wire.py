@@ -1,7 +1,7 @@
 """Typed wire messages, their encoders/decoders, and the JSON Schemas in ``interfaces/``.
 
 One field table per message (``SPECS``) drives three things, so they cannot drift
-apart: the JSON Schema files (generated: ``python -m asv_autonomy.node.wire
+apart: the JSON Schema files (generated: ``python -m asv_autonomy.interfaces.wire
 --write-schemas interfaces/schemas``; a test checks the files on disk are equal),
 the decoders' validation, and the encoders' self-check.  The typed dataclasses
 below carry exactly the same field names (tested too).
@@ -25,7 +25,7 @@ import sys
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from ..planning.types import FALLBACKS
+from asv_autonomy.planning.types import FALLBACKS
 
 SCHEMA_ID_BASE = "https://asv-autonomy.invalid/interfaces/schemas/"
 JSON_ENCODING = "application/json"
@@ -1002,5 +1002,5 @@ if __name__ == "__main__":  # pragma: no cover - developer tool
         for p in write_schemas(sys.argv[2]):
             sys.stderr.write(p + "\n")
     else:
-        sys.stderr.write("usage: python -m asv_autonomy.node.wire --write-schemas interfaces/schemas\n")
+        sys.stderr.write("usage: python -m asv_autonomy.interfaces.wire --write-schemas interfaces/schemas\n")
         sys.exit(2)

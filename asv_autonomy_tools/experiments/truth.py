@@ -92,9 +92,9 @@ class _Line:
 def _truth_lines(replayer) -> tuple[dict[int, _Line], list[tuple[float, float, float]]]:
     """The AIS reports (per MMSI) and the own-ship states (t, east, north) of the recording,
     decoded as the node decodes them."""
-    from ..monitor.record import payload_of
-    from ..node import wire
-    from ..world.tracks import TargetState
+    from asv_autonomy.monitor.record import payload_of
+    from asv_autonomy.interfaces import wire
+    from asv_autonomy.world.tracks import TargetState
     datum, epoch = replayer.scenario.datum, replayer.epoch
     reps: dict[int, list] = {}
     radius: dict[int, float] = {}
@@ -135,8 +135,8 @@ def trace(path, t_from_s: float | None = None, t_to_s: float | None = None, step
           *, node_sets=()) -> Trace:
     """Rows every ``step_s`` simulated seconds from ``t_from_s`` to ``t_to_s`` (default: the run's
     own-ship states, first to last).  ``node_sets`` as replay_point's."""
-    from ..geo import polyline_distance
-    from .replay_plan import ReplayError, Replayer, plan_from_msg
+    from asv_autonomy.geo import polyline_distance
+    from asv_autonomy_tools.experiments.replay_plan import ReplayError, Replayer, plan_from_msg
 
     if not (math.isfinite(step_s) and step_s > 0):
         raise ReplayError(f"the step must be > 0 s, got {step_s!r}")
@@ -228,3 +228,23 @@ def describe(tr: Trace) -> list[str]:
                        + (f"; within {safety_radius_m + 5:g} m of domain: max {max(near_err):.2f} m, boat off schedule "
                           f"max {max(near_off):.2f} m" if near_err and near_off else ""))
     return out
+
+
+def run_cli(args) -> int:
+    """`asv-autonomy plan RECORDING --truth FROM:TO[:STEP]`; returns the exit code."""
+    import sys
+    from asv_autonomy.planning.settings import parse_section_overrides
+    from asv_autonomy_tools.experiments.replay_plan import NODE_SET_SECTIONS, ReplayError, _section, parse_time_range
+    try:
+        t_from, t_to, step = parse_time_range(args.truth)
+        parse_section_overrides(args.set, ("replan", "ingest"))       # only the node's ingest matters here
+        bare = [x for x in args.set if _section(x) not in NODE_SET_SECTIONS]
+        if bare:
+            raise ReplayError(f"--truth re-plans nothing: --set takes ingest.KEY=VALUE (or replan.) only, got {bare[0]!r}")
+        tr = trace(args.scenario, t_from, t_to, step, node_sets=[str(x) for x in args.set])
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for line in describe(tr):
+        print(line)
+    return 0

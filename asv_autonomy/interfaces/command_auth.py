@@ -39,8 +39,8 @@ from hashlib import sha256
 from pathlib import Path
 from typing import Callable
 
-from . import wire
-from .keys import check_id
+from asv_autonomy.interfaces import wire
+from asv_autonomy.interfaces.keys import check_id
 
 DOMAIN = "asv.signed_request/v1"
 _HEX64 = re.compile(r"[0-9a-fA-F]{64}")

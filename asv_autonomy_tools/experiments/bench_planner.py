@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .stats import median, p95
+from asv_autonomy_tools.experiments.stats import median, p95
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
@@ -155,7 +155,7 @@ def chart_bench(files, points: str, runs: int, draught_m: float, out: Path) -> s
 def map_throughput(risk, snapshot, n_points: int = 2_000_000, repeats: int = 5) -> dict:
     """Points per second: (a) raw table lookup from flat evidence indices, (b) full evaluation
     (evidence from rasters + CPA against every target + lookup)."""
-    from ..risk.kernels import evaluate_points, lookup_indices
+    from asv_autonomy.risk.kernels import evaluate_points, lookup_indices
 
     rd = risk.prepare(snapshot)
     rng = np.random.default_rng(0)
@@ -216,7 +216,7 @@ def boxed_in_snapshot(scenario):
     every plan fails (no_solution)."""
     import math
 
-    from ..world.tracks import TargetState
+    from asv_autonomy.world.tracks import TargetState
     base = scenario.snapshot(0.0)
     o = base.ownship
     ring = 0.5 * math.hypot(10.0, 3.0) + scenario.limits.safety_radius_m + 1.0
@@ -229,10 +229,10 @@ def time_to_fail(risk, runs: int, on_run=lambda: None) -> dict:
     """How long the whole pipeline (speed ladder included) takes to give up on a start boxed
     in by traffic (open water, :func:`boxed_in_snapshot`), with the stall rule
     (planner.stall_iterations, default) and without it (0), the two interleaved run by run."""
-    from ..planning.pipeline import plan
-    from ..planning.settings import PlannerSettings
-    from ..planning.types import PlanningError
-    from ..scenario import load_scenario
+    from asv_autonomy.planning.pipeline import plan
+    from asv_autonomy.planning.settings import PlannerSettings
+    from asv_autonomy.planning.types import PlanningError
+    from asv_autonomy.scenario import load_scenario
 
     sc = load_scenario("open_water")
     snap = boxed_in_snapshot(sc)
@@ -267,15 +267,15 @@ def pipeline_peak_rss_mb(scenes) -> float:
 def main(args) -> int:
     from tqdm import tqdm
 
-    from ..planning.grid_reference import solve_reference
-    from ..planning.pipeline import plan
-    from ..planning.settings import PlannerSettings
-    from ..planning.types import PlanningError
-    from ..risk.model import load_risk_model
-    from ..scenario import load_scenario
+    from asv_autonomy.planning.grid_reference import solve_reference
+    from asv_autonomy.planning.pipeline import plan
+    from asv_autonomy.planning.settings import PlannerSettings
+    from asv_autonomy.planning.types import PlanningError
+    from asv_autonomy.risk.model import load_risk_model
+    from asv_autonomy.scenario import load_scenario
 
     if getattr(args, "charts", None):
-        from ..world.charts.spec import ChartError, charts_available
+        from asv_autonomy.world.charts.spec import ChartError, charts_available
         if not charts_available():
             print("--charts: the charts extra is not installed (pip install 'asv-autonomy[charts]')")
             return 2
@@ -292,7 +292,7 @@ def main(args) -> int:
     ompl_rows = []
     use_ompl = bool(getattr(args, "ompl", False))
     if use_ompl:
-        from .ompl_compare import BUDGETS_S, PLANNERS, ompl_available
+        from asv_autonomy_tools.experiments.ompl_compare import BUDGETS_S, PLANNERS, ompl_available
         if not ompl_available():
             print("--ompl: the 'ompl' package is not installed (pip install 'asv-autonomy[ompl]'); skipping OMPL")
             use_ompl = False
@@ -329,7 +329,7 @@ def main(args) -> int:
                          "J_smoothed_ratio_median": median(ratios_smooth), "J_star": ref.cost,
                          "reference_time_s": t_ref})
             if use_ompl:
-                from .ompl_compare import bench_rows
+                from asv_autonomy_tools.experiments.ompl_compare import bench_rows
                 # RA-RRT* on the same footing: raw tree path and refined path, pipeline time
                 ompl_rows.append({"scene": name, "alpha": alpha, "planner": "RA-RRT* (ours)",
                                   "budget_s": f"{st.time_budget_s:g} or {st.iterations} it", "runs": args.runs,
@@ -372,7 +372,7 @@ def main(args) -> int:
                                                    "pipeline_peak_rss_mb": pipeline_mb}, indent=1))
     print(text)
     if ompl_rows:
-        from .ompl_compare import markdown as ompl_markdown
+        from asv_autonomy_tools.experiments.ompl_compare import markdown as ompl_markdown
         with open(out / "ompl.csv", "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=list(ompl_rows[-1].keys()))
             w.writeheader()

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import pyais
 from pyais.exceptions import AISBaseException
 
-from ..feeds.nmea import Framed, NmeaError, TagBlock, decode_ascii_lines, frame, split_lines
+from asv_autonomy.feeds.nmea import Framed, NmeaError, TagBlock, decode_ascii_lines, frame, split_lines
 
 log = logging.getLogger(__name__)
 

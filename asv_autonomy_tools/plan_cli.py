@@ -57,7 +57,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--iterations", type=int, default=None, help="RA-RRT* iteration budget")
     p.add_argument("--time-budget", type=float, default=None, dest="time_budget_s", help="planner wall-time budget [s]")
     p.add_argument("--hard-risk-limit", type=float, default=None, help="reject edges with hazard above this")
-    from ..risk.bbn import add_bbn_arguments
+    from asv_autonomy.risk.bbn import add_bbn_arguments
 
     add_bbn_arguments(p)   # --bbn FILE (.xmlbif / GeNIe .xdsl), --bbn-cache DIR
     p.add_argument("--t", type=float, default=0.0, dest="t_s", help="scenario time of the snapshot [s] (targets move)")
@@ -88,9 +88,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
 
 
 def main(args) -> int:
-    from ..experiments.replay_plan import is_recording
-    from ..scenario import ScenarioError, load_scenario
-    from .types import PlanningError
+    from asv_autonomy_tools.experiments.replay_plan import is_recording
+    from asv_autonomy.scenario import ScenarioError, load_scenario
+    from asv_autonomy.planning.types import PlanningError
 
     if args.scenario is None and not args.chart:
         print("error: give a scene (harbour, a .toml, a recording) or --chart FILE --start LAT,LON --goal LAT,LON",
@@ -100,7 +100,10 @@ def main(args) -> int:
         print("error: --chart plans a new scene on chart files; it does not apply to a recording", file=sys.stderr)
         return 2
     if args.scenario is not None and is_recording(args.scenario):
-        from ..experiments.replay_plan import run
+        if args.truth is not None:
+            from asv_autonomy_tools.experiments.truth import run_cli
+            return run_cli(args)
+        from asv_autonomy_tools.experiments.replay_plan import run
         return run(args)
     if args.at_s is not None or args.set or args.urgent or args.escapes or args.truth is not None:
         print("error: --at, --set, --urgent, --escapes and --truth are for a recorded run: give a .jsonl / .jsonl.gz "
@@ -122,10 +125,10 @@ def main(args) -> int:
         for note in b.notes():
             print(f"       {note}")
     try:
-        from ..risk.model import load_risk_model
-        from .export import plan_to_dict
-        from .pipeline import plan
-        from .settings import PlannerSettings
+        from asv_autonomy.risk.model import load_risk_model
+        from asv_autonomy_tools.export import plan_to_dict
+        from asv_autonomy.planning.pipeline import plan
+        from asv_autonomy.planning.settings import PlannerSettings
 
         settings = PlannerSettings.from_dict(scenario.planner, alpha=args.alpha, beta=args.beta,
                                              iterations=args.iterations, time_budget_s=args.time_budget_s,
@@ -141,6 +144,7 @@ def main(args) -> int:
         print(f"error: no plan: {exc.code}: {exc.message}", file=sys.stderr)
         return 3
     doc = plan_to_dict(p, scenario.datum, scenario=scenario.name, seed=args.seed)
+    from asv_autonomy_tools.export import write_plan_files
     wrote = write_plan_files(Path(args.out), p, doc, scenario, snapshot, risk, png=not args.no_png)
     m = doc["metrics"]
     print(f"{scenario.name}: alpha={p.alpha:g} seed={args.seed}  D={m['D_m']:.1f} m  B={m['B_m']:.3f} m  J={m['J']:.2f}  "
@@ -175,7 +179,7 @@ def add_chart_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _lat_lon(text: str | None, what: str, with_heading: bool):
-    from ..scenario import ScenarioError
+    from asv_autonomy.scenario import ScenarioError
 
     if not text:
         raise ScenarioError(f"--{what}: missing (LAT,LON{',HEADING' if with_heading else ''} in degrees)")
@@ -191,7 +195,7 @@ def _lat_lon(text: str | None, what: str, with_heading: bool):
 
 
 def chart_spec_from_args(args):
-    from ..world.charts.spec import ChartSpec, SourceSpec
+    from asv_autonomy.world.charts.spec import ChartSpec, SourceSpec
 
     return ChartSpec(tuple(SourceSpec(str(Path(c).expanduser())) for c in args.chart), resolution_m=args.resolution,
                      margin_m=args.margin, tide_m=args.tide,
@@ -201,9 +205,9 @@ def chart_spec_from_args(args):
 
 def scenario_from_chart_args(args):
     """The scene ``--chart ... --start ... --goal ...`` describes (errors as ScenarioError)."""
-    from ..scenario import ScenarioError, scenario_on_charts
-    from ..world.charts.spec import ChartError
-    from ..world.snapshot import OwnShipLimits
+    from asv_autonomy.scenario import ScenarioError, scenario_on_charts
+    from asv_autonomy.world.charts.spec import ChartError
+    from asv_autonomy.world.snapshot import OwnShipLimits
 
     start = _lat_lon(args.start, "start", True)
     goal = _lat_lon(args.goal, "goal", False)
@@ -218,26 +222,3 @@ def scenario_from_chart_args(args):
                                   name=Path(args.chart[0]).name.split(".")[0])
     except ChartError as exc:
         raise ScenarioError(str(exc)) from None
-
-
-def figure_risk_resolution_m(chart, max_cells: int = 1_000_000) -> float:
-    """The risk map drawn under a plan: 1 m on a harbour scene, coarser on kilometres of chart."""
-    return max(1.0, chart.resolution_m, math.sqrt(chart.bounds.width_m * chart.bounds.height_m / max_cells))
-
-
-def write_plan_files(out: Path, p, doc: dict, scenario, snapshot, risk, *, png: bool = True, title: str | None = None,
-                     followed=None) -> str:
-    """OUT/plan.json (``doc``), plan.geojson and (``png``) plan.png; returns the line that says so."""
-    from ..risk.map import risk_map
-    from .export import plan_to_geojson
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "plan.json").write_text(json.dumps(doc, indent=1, default=str))
-    gj = plan_to_geojson(p, scenario.datum, scenario.chart, goal=scenario.goal, targets=snapshot.targets)
-    (out / "plan.geojson").write_text(json.dumps(gj))
-    if png:
-        from ..experiments.figures import plot_plan
-
-        plot_plan(str(out / "plan.png"), scenario, snapshot, p,
-                  risk_map(snapshot, risk, resolution_m=figure_risk_resolution_m(scenario.chart)),
-                  title=title, followed=followed)
-    return f"wrote {out / 'plan.json'}, {out / 'plan.geojson'}" + (f", {out / 'plan.png'}" if png else "")

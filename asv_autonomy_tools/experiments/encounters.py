@@ -193,7 +193,7 @@ def make_encounter(template: str, seed: int) -> dict[str, Any]:
               "north_max_m": round(max(L + MARGIN_M, max(n_all) + MARGIN_M), 1)}
     return {
         "scenario": {"name": f"{template}-{seed}",
-                     "description": f"encounter template {template!r}, seed {seed} (asv_autonomy.experiments.encounters)"},
+                     "description": f"encounter template {template!r}, seed {seed} (asv_autonomy_tools.experiments.encounters)"},
         "datum": dict(DATUM),
         "bounds": bounds,
         "chart": {"resolution_m": 1.0, "default_depth_m": 10.0, "land": _rounded(land), "depth_area": _rounded(depth)},

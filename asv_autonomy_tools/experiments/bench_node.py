@@ -37,8 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..node import keys, wire
-from ..node.zenoh_util import free_port, loopback_config, open_session
+from asv_autonomy.interfaces import keys, wire
+from asv_autonomy.interfaces.zenoh_util import free_port, loopback_config, open_session
 from sim_bridge.process import stop_process
 
 log = logging.getLogger(__name__)
@@ -59,7 +59,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1)
     g = parser.add_argument_group("real AIS traffic (--nmea FILE)", description=(
         "Replay NMEA lines (e.g. public captures moved around the own ship: python -m "
-        "asv_autonomy.experiments.nmea_replay) on the node's raw ais/nmea key, the way a feed bridge "
+        "asv_autonomy_tools.experiments.nmea_replay) on the node's raw ais/nmea key, the way a feed bridge "
         "does (batches, congestion control BLOCK): an ingest burst, then a cruise along the served "
         "plans with the traffic replayed at a steady rate. Reports planning time, plans discarded "
         "for age, ingest rate and loss (every line sent against the node's line count) and the "
@@ -188,7 +188,7 @@ def _pct(xs, q):
 
 
 def run_bench(args) -> dict:
-    from ..scenario import load_scenario
+    from asv_autonomy.scenario import load_scenario
     sc = load_scenario(args.scenario)
     rng = np.random.default_rng(args.seed)
     port = free_port()
@@ -270,7 +270,7 @@ def run_bench(args) -> dict:
             }
 
             # ---- throughput
-            flood = subprocess.Popen([sys.executable, "-m", "asv_autonomy.experiments.bench_node", "--flood-worker",
+            flood = subprocess.Popen([sys.executable, "-m", "asv_autonomy_tools.experiments.bench_node", "--flood-worker",
                                       str(port), VID, str(args.flood_rate), str(args.flood_seconds),
                                       repr(own_lat), repr(own_lon)],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
@@ -409,8 +409,8 @@ def _plan_position(plan: dict, now_utc: float):
 
 
 def run_nmea_bench(args) -> dict:
-    from ..scenario import load_scenario
-    from .nmea_replay import vessels_within
+    from asv_autonomy.scenario import load_scenario
+    from asv_autonomy_tools.experiments.nmea_replay import vessels_within
     sc = load_scenario(args.scenario)
     # the lines a receiver sends (blank ones would vanish at the end of a batch, as at a bridge)
     lines = [ln for ln in Path(args.nmea).read_bytes().splitlines() if ln.strip()]

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..monitor.record import RecordingError, payload_of, read_recording
-from ..node import keys, wire
+from asv_autonomy.monitor.record import RecordingError, payload_of, read_recording
+from asv_autonomy.interfaces import keys, wire
 
 RECORDING_SUFFIXES = (".jsonl", ".jsonl.gz")
 
@@ -124,8 +124,8 @@ def recording_t_of_sim_s(header: dict, records: list[dict], sim_s: float, vessel
 def node_config_for(ns: argparse.Namespace, scenario, planner_overrides: dict | None = None):
     """The demo node's configuration (demo._node_config), without its MAVLink link, with
     ``planner_overrides`` applied and validated as the node validates its own."""
-    from ..node.config import planner_settings
-    from ..node.demo import _node_config
+    from asv_autonomy.node.config import planner_settings
+    from asv_autonomy_tools.demo import _node_config
     cfg = _node_config(ns, scenario, 0, "tcp:127.0.0.1:1")
     cfg = replace(cfg, mavlink=None, planner={**cfg.planner, **(planner_overrides or {})})
     planner_settings(cfg)          # raises ConfigError (a ValueError) on a bad override
@@ -135,8 +135,8 @@ def node_config_for(ns: argparse.Namespace, scenario, planner_overrides: dict | 
 def plan_from_msg(msg: wire.PlanMsg, datum, from_utc, targets=(), safety_radius_m: float = 0.0):
     """A :class:`Plan` from a published plan message: what the replanner holds as "served", to
     the resolution the message carries (``publish.plan_max_samples`` trajectory samples)."""
-    from ..planning.passing import passing_sides
-    from ..planning.types import Plan, Trajectory
+    from asv_autonomy.planning.passing import passing_sides
+    from asv_autonomy.planning.types import Plan, Trajectory
     tr = msg.trajectory
     east, north = (np.atleast_1d(np.asarray(a, dtype=float)) for a in datum.to_enu(np.asarray(tr.lat_deg),
                                                                                    np.asarray(tr.lon_deg)))
@@ -169,9 +169,9 @@ class Replayer:
 
     def __init__(self, path: str | Path, *, speedup: float | None = None, alpha: float | None = None,
                  seed: int | None = None, planner_overrides: dict | None = None, node_sets=()):
-        from ..node.app import Core, Node
-        from ..node.clock import MessageClock
-        from ..scenario import load_scenario
+        from asv_autonomy.node.app import Core, Node
+        from asv_autonomy.node.clock import MessageClock
+        from asv_autonomy.scenario import load_scenario
 
         try:
             header, records = read_recording(path)
@@ -257,7 +257,7 @@ def replay_point(path: str | Path, at_s: float, *, speedup: float | None = None,
     """The node's world ``at_s`` simulated seconds into the recorded run at ``path``.  ``node_sets``:
     ``replan.KEY=VALUE`` / ``ingest.KEY=VALUE`` items changing the node's settings (after the
     ones the demo ran with, which its recording's header gives)."""
-    from ..node.world_model import NotReady
+    from asv_autonomy.node.world_model import NotReady
 
     if not (math.isfinite(at_s) and at_s >= 0):
         raise ReplayError(f"--at must be a time >= 0 s into the run, got {at_s!r}")
@@ -293,7 +293,7 @@ def describe(point: ReplayPoint) -> list[str]:
     lines = [f"t={point.at_s:.1f} s: own ship ({o.east_m:.1f}, {o.north_m:.1f}) m, {o.speed_mps:.2f} m/s, "
              f"heading {math.degrees(o.heading_rad) % 360:.0f} deg; goal ({s.goal.east_m:.0f}, "
              f"{s.goal.north_m:.0f}) m; safety radius {s.limits.safety_radius_m:g} m"]
-    from ..world.tracks import cpa
+    from asv_autonomy.world.tracks import cpa
     ve, vn = o.velocity_mps
     for t in s.targets:
         te, tn = t.velocity_mps
@@ -314,21 +314,19 @@ def describe(point: ReplayPoint) -> list[str]:
 def run(args) -> int:
     """`asv-autonomy plan RECORDING --at T`; returns the exit code."""
     import sys
-    from ..node.app import plan_checker
-    from ..node.config import planner_settings
-    from ..planning import pipeline
-    from ..planning.cli import write_plan_files
-    from ..planning.export import plan_to_dict
-    from ..planning.types import PlanningError
-    from ..risk.model import load_risk_model
+    from asv_autonomy.node.app import plan_checker
+    from asv_autonomy.node.config import planner_settings
+    from asv_autonomy.planning import pipeline
+    from asv_autonomy_tools.export import write_plan_files
+    from asv_autonomy_tools.export import plan_to_dict
+    from asv_autonomy.planning.types import PlanningError
+    from asv_autonomy.risk.model import load_risk_model
 
-    if getattr(args, "truth", None) is not None:
-        return _run_truth(args)
     if args.at_s is None:
         print("error: a recording needs --at T (simulated seconds into the run, the node log's t) or --truth",
               file=sys.stderr)
         return 2
-    from ..planning.settings import parse_section_overrides
+    from asv_autonomy.planning.settings import parse_section_overrides
     try:
         # planner.KEY (or a bare KEY) changes the planner; replan. / ingest. the node's other settings
         sections = parse_section_overrides(args.set, ("planner", "replan", "ingest"))
@@ -348,7 +346,7 @@ def run(args) -> int:
     for line in describe(point):
         print(line)
     if getattr(args, "escapes", False):
-        from .avoidability import at_recorded_moment
+        from asv_autonomy_tools.experiments.avoidability import at_recorded_moment
         print(at_recorded_moment(point).describe())
     snap, cfg = point.snapshot, point.config
     if point.followed is not None:
@@ -419,31 +417,12 @@ def parse_time_range(text: str) -> tuple[float | None, float | None, float]:
     return vals[0], vals[1], step
 
 
-def _run_truth(args) -> int:
-    import sys
-    from . import truth
-    from ..planning.settings import parse_section_overrides
-    try:
-        t_from, t_to, step = parse_time_range(args.truth)
-        parse_section_overrides(args.set, ("replan", "ingest"))       # only the node's ingest matters here
-        bare = [x for x in args.set if _section(x) not in NODE_SET_SECTIONS]
-        if bare:
-            raise ReplayError(f"--truth re-plans nothing: --set takes ingest.KEY=VALUE (or replan.) only, got {bare[0]!r}")
-        tr = truth.trace(args.scenario, t_from, t_to, step, node_sets=[str(x) for x in args.set])
-    except (ValueError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    for line in truth.describe(tr):
-        print(line)
-    return 0
-
-
 def _followed_lead(followed, snap):
     """The followed plan's standstill lead point, as far as its message tells: the plan message
     does not carry Plan.extra, so a first leg no longer than the standstill lead, with the boat
     still stopped, is taken for one (the node's own record is exact)."""
-    from ..planning.rrt_star import under_way
-    from ..planning.turning import STANDSTILL_LEAD_M
+    from asv_autonomy.planning.rrt_star import under_way
+    from asv_autonomy.planning.turning import STANDSTILL_LEAD_M
     w = np.asarray(followed.waypoints_enu_m, dtype=float).reshape(-1, 2)
     if len(w) < 3 or under_way(snap.ownship) or not 1e-6 < float(np.hypot(*(w[1] - w[0]))) <= STANDSTILL_LEAD_M + 0.01:   # (mm on the wire)
         return None

@@ -23,7 +23,7 @@ from typing import Callable
 from asv_autonomy.geo import Datum
 from asv_autonomy.mavlink.dialect import vehicle_motion
 from asv_autonomy.mavlink.link import MavlinkLink
-from asv_autonomy.node import keys, wire
+from asv_autonomy.interfaces import keys, wire
 
 log = logging.getLogger(__name__)
 

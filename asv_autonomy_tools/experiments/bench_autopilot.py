@@ -43,7 +43,7 @@ def _key(scene: str, autopilot: str, command: str, seed: int) -> str:
 
 def run_one(scene: str, autopilot: str, command: str, seed: int, speedup: float, timeout_s: float,
             sitl_path: str | None, logs_dir: Path) -> dict:
-    from ..node import demo
+    from asv_autonomy_tools import demo
     p = argparse.ArgumentParser()
     demo.configure_parser(p)
     argv = [scene, "--speedup", repr(speedup), "--seed", str(seed), "--headless", "--no-monitor",

@@ -1,6 +1,6 @@
 """Monitor benchmark: ingest cost, part build cost, and put -> browser (SSE) latency.
 
-    python -m asv_autonomy.monitor.bench [--samples 200]
+    python -m asv_autonomy_tools.experiments.bench_monitor [--samples 200]
 
 Everything on 127.0.0.1.  Prints one JSON object.  Figures, not assertions:
 the machine is shared and noisy, so look at medians.
@@ -29,10 +29,10 @@ def _summary(xs_s):
 
 
 def bench_state(n: int) -> dict:
-    from ..node import keys, wire
-    from ..scenario import load_scenario
-    from .state import MonitorState
-    from .synthetic import SyntheticVessel
+    from asv_autonomy.interfaces import keys, wire
+    from asv_autonomy.scenario import load_scenario
+    from asv_autonomy.monitor.state import MonitorState
+    from asv_autonomy.monitor.synthetic import SyntheticVessel
 
     sc = load_scenario("harbour")
     sv = SyntheticVessel(sc, risk_resolution_m=1.0)        # 160 x 160 cells
@@ -81,11 +81,11 @@ def bench_latency(n: int) -> dict:
     """Zenoh put of an own-ship state -> the SSE 'live' event carrying it, on loopback."""
     import zenoh
 
-    from ..node import keys, wire
-    from ..scenario import load_scenario
-    from . import start_monitor
-    from .bus import make_config
-    from .synthetic import SyntheticVessel
+    from asv_autonomy.interfaces import keys, wire
+    from asv_autonomy.scenario import load_scenario
+    from asv_autonomy.monitor import start_monitor
+    from asv_autonomy.monitor.bus import make_config
+    from asv_autonomy.monitor.synthetic import SyntheticVessel
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -135,7 +135,7 @@ def bench_latency(n: int) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m asv_autonomy.monitor.bench", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m asv_autonomy_tools.experiments.bench_monitor", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=200)
     a = ap.parse_args(argv)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .stats import median, p95
+from asv_autonomy_tools.experiments.stats import median, p95
 
 DEFAULT_ALPHAS = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0)
 # The paper's figures for comparison (alpha 0.1 .. 0.9; alpha 0 and 1 not tabulated there).
@@ -42,12 +42,12 @@ def run(scenario_name: str, alphas, trials: int, seed0: int = 0, reference: bool
     """The experiment as a function (tests call it with a small N).  Returns (rows, per-trial records)."""
     from tqdm import tqdm
 
-    from ..planning.grid_reference import solve_reference
-    from ..planning.pipeline import plan
-    from ..planning.settings import PlannerSettings
-    from ..planning.types import PlanningError
-    from ..risk.model import load_risk_model
-    from ..scenario import load_scenario
+    from asv_autonomy.planning.grid_reference import solve_reference
+    from asv_autonomy.planning.pipeline import plan
+    from asv_autonomy.planning.settings import PlannerSettings
+    from asv_autonomy.planning.types import PlanningError
+    from asv_autonomy.risk.model import load_risk_model
+    from asv_autonomy.scenario import load_scenario
 
     scenario = load_scenario(scenario_name)
     snapshot = scenario.snapshot(0.0)
@@ -121,8 +121,8 @@ def write_outputs(out: Path, scenario, snapshot, risk, rows, records, plots: boo
         w.writerows(records)
     if not plots:
         return
-    from ..risk.map import risk_map
-    from .figures import draw_chart, draw_targets, plt
+    from asv_autonomy.risk.map import risk_map
+    from asv_autonomy_tools.experiments.figures import draw_chart, draw_targets, plt
 
     alphas = [r["alpha"] for r in rows]
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
@@ -166,7 +166,7 @@ def main(args) -> int:
     out = Path(args.out)
     write_outputs(out, scenario, snapshot, risk, rows, records, plots=not args.no_plots)
     if not args.no_plots:
-        from .replanning import plot_replanning, replanning_sequence
+        from asv_autonomy_tools.experiments.replanning import plot_replanning, replanning_sequence
 
         plot_replanning(str(out / "replanning.png"), scenario, risk,
                         replanning_sequence(scenario, risk, alpha=args.replanning_alpha))

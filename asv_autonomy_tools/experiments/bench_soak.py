@@ -91,13 +91,13 @@ def _q(xs, q):
 def run_soak(minutes: float, *, window_s: float = 60.0, speedup: float = 4.0, alpha: float = 0.5, seed: int = 0,
              progress=None) -> dict:
     """Run the loop; returns {"rows": [...], "drift": {...}, ...}.  ``progress(row)`` per window."""
-    from ..mavlink.mission import chart_segment_checker
-    from ..node.app import Node, pipeline_core
-    from ..node.config import parse_config
-    from ..node.mavlink_commander import create
-    from ..node.zenoh_util import free_port
-    from ..scenario import load_scenario
-    from . import encounters as enc
+    from asv_autonomy.mavlink.mission import chart_segment_checker
+    from asv_autonomy.node.app import Node, pipeline_core
+    from asv_autonomy.node.config import parse_config
+    from asv_autonomy.node.mavlink_commander import create
+    from asv_autonomy.interfaces.zenoh_util import free_port
+    from asv_autonomy.scenario import load_scenario
+    from asv_autonomy_tools.experiments import encounters as enc
 
     if not (minutes > 0 and window_s > 0 and speedup > 0):
         raise ValueError("minutes, window_s and speedup must be > 0")

@@ -6,15 +6,15 @@ import argparse
 import importlib
 
 BENCHES = {
-    "paper": ("asv_autonomy.experiments.bench_paper", "the paper's table: alpha sweep, N seeded trials on harbour"),
-    "planner": ("asv_autonomy.experiments.bench_planner", "pipeline time and J/J* on the shipped scenes, map throughput"),
-    "node": ("asv_autonomy.experiments.bench_node", "end-to-end replanning latency over Zenoh, ingest throughput"),
-    "mission": ("asv_autonomy.experiments.bench_mission", "MAVLink mission upload time for 10/50/200 items"),
-    "safety": ("asv_autonomy.experiments.bench_safety", "closed-loop Monte Carlo safety campaign"),
-    "soak": ("asv_autonomy.experiments.bench_soak", "continuous demo loop: RSS and planning-time drift"),
-    "freeze": ("asv_autonomy.experiments.bench_freeze",
+    "paper": ("asv_autonomy_tools.experiments.bench_paper", "the paper's table: alpha sweep, N seeded trials on harbour"),
+    "planner": ("asv_autonomy_tools.experiments.bench_planner", "pipeline time and J/J* on the shipped scenes, map throughput"),
+    "node": ("asv_autonomy_tools.experiments.bench_node", "end-to-end replanning latency over Zenoh, ingest throughput"),
+    "mission": ("asv_autonomy_tools.experiments.bench_mission", "MAVLink mission upload time for 10/50/200 items"),
+    "safety": ("asv_autonomy_tools.experiments.bench_safety", "closed-loop Monte Carlo safety campaign"),
+    "soak": ("asv_autonomy_tools.experiments.bench_soak", "continuous demo loop: RSS and planning-time drift"),
+    "freeze": ("asv_autonomy_tools.experiments.bench_freeze",
                "plan digests of fixed moments (scenes, encounters under way): hold a refactoring against them"),
-    "autopilot": ("asv_autonomy.experiments.bench_autopilot",
+    "autopilot": ("asv_autonomy_tools.experiments.bench_autopilot",
                   "closed loop per scene: our simulator vs ArduPilot SITL, GUIDED setpoints vs AUTO missions"),
 }
 

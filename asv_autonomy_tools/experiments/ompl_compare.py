@@ -34,9 +34,9 @@ import time
 import numpy as np
 from numba import njit
 
-from ..planning import rrt_kernel as K
-from ..planning.pipeline import prepare_problem
-from ..risk.kernels import clearance_at, point_clear_of_targets_window, point_hazard
+from asv_autonomy.planning import rrt_kernel as K
+from asv_autonomy.planning.pipeline import prepare_problem
+from asv_autonomy.risk.kernels import clearance_at, point_clear_of_targets_window, point_hazard
 
 log = logging.getLogger(__name__)
 
@@ -269,7 +269,7 @@ def bench_rows(scene: str, snapshot, settings, risk, j_star: float, runs: int, *
     Per row: success (exact solution that is also valid under our evaluator), J/J* of the
     raw OMPL path (median, p95), J/J* after our path refinement, median wall time of solve.
     ``on_run`` is called after every run (progress bars)."""
-    from .stats import median, p95
+    from asv_autonomy_tools.experiments.stats import median, p95
 
     prep = prepare_problem(snapshot, settings, risk)
     rows = []

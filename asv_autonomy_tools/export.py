@@ -1,13 +1,16 @@
-"""Plan -> plain data (plan.json) and GeoJSON (plan.geojson).  No I/O here: callers write."""
+"""Plan -> plain data (plan.json) and GeoJSON (plan.geojson), and the files of one plan (plan.json,
+plan.geojson, plan.png)."""
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 
-from ..geo import Datum
-from .types import Plan
+from asv_autonomy.geo import Datum
+from asv_autonomy.planning.types import Plan
 
 
 def _r(a, nd=3):
@@ -89,3 +92,25 @@ def plan_to_geojson(plan: Plan, datum: Datum, chart=None, *, goal=None, targets=
                                                         "marker-color": "#ff7f0e"},
                       "geometry": {"type": "Point", "coordinates": ll(t.east_m, t.north_m)[0]}})
     return {"type": "FeatureCollection", "features": feats}
+
+
+def write_plan_files(out: Path, p, doc: dict, scenario, snapshot, risk, *, png: bool = True, title: str | None = None,
+                     followed=None) -> str:
+    """OUT/plan.json (``doc``), plan.geojson and (``png``) plan.png; returns the line that says so."""
+    from asv_autonomy.risk.map import risk_map
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "plan.json").write_text(json.dumps(doc, indent=1, default=str))
+    gj = plan_to_geojson(p, scenario.datum, scenario.chart, goal=scenario.goal, targets=snapshot.targets)
+    (out / "plan.geojson").write_text(json.dumps(gj))
+    if png:
+        from asv_autonomy_tools.experiments.figures import plot_plan
+
+        plot_plan(str(out / "plan.png"), scenario, snapshot, p,
+                  risk_map(snapshot, risk, resolution_m=figure_risk_resolution_m(scenario.chart)),
+                  title=title, followed=followed)
+    return f"wrote {out / 'plan.json'}, {out / 'plan.geojson'}" + (f", {out / 'plan.png'}" if png else "")
+
+
+def figure_risk_resolution_m(chart, max_cells: int = 1_000_000) -> float:
+    """The risk map drawn under a plan: 1 m on a harbour scene, coarser on kilometres of chart."""
+    return max(1.0, chart.resolution_m, math.sqrt(chart.bounds.width_m * chart.bounds.height_m / max_cells))

@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .stats import median, p95
+from asv_autonomy_tools.experiments.stats import median, p95
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
@@ -34,7 +34,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def _mission(n_items: int, datum):
-    from ..mavlink.synthetic import waypoint_mission
+    from asv_autonomy.mavlink.synthetic import waypoint_mission
     n_wp = max(1, n_items - 2)           # home + one DO_CHANGE_SPEED + waypoints
     pts = [(0.0, 0.0)] + [(20.0 * math.sin(0.3 * k), 5.0 * k) for k in range(1, n_wp + 1)]
     return waypoint_mission(pts, datum, 2.0)
@@ -50,11 +50,11 @@ def _start_sim(tmp: Path, port: int, key_file: str | None) -> subprocess.Popen:
 
 
 def run_bench(args) -> dict:
-    from ..geo import Datum
-    from ..mavlink.link import MavlinkLink
-    from ..mavlink.protocol import MissionClient
-    from ..mavlink.signing import write_key
-    from ..node.zenoh_util import free_port
+    from asv_autonomy.geo import Datum
+    from asv_autonomy.mavlink.link import MavlinkLink
+    from asv_autonomy.mavlink.protocol import MissionClient
+    from asv_autonomy.mavlink.signing import write_key
+    from asv_autonomy.interfaces.zenoh_util import free_port
 
     sizes = [int(s) for s in str(args.sizes).split(",") if s.strip()]
     datum = Datum(63.44, 10.40)

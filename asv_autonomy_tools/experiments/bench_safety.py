@@ -1,7 +1,7 @@
 """`asv-autonomy bench safety`: closed-loop Monte Carlo safety campaign.
 
 Each run is the full demo loop on loopback (simulated autopilot over MAVLink 2,
-traffic on Zenoh, the node with the real planner; asv_autonomy.node.demo) on one
+traffic on Zenoh, the node with the real planner; asv_autonomy_tools.demo) on one
 seeded encounter from :mod:`.encounters`, for each risk-aware alpha and for the
 alpha = 1 geometry-only baseline.  Ground truth comes from the simulator.  With ``--sitl``
 the autopilot is ArduPilot Rover SITL, one instance per run (``--jobs J``: each worker its own
@@ -42,8 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import encounters as enc
-from ..planning.types import FALLBACKS
+from asv_autonomy_tools.experiments import encounters as enc
+from asv_autonomy.planning.types import FALLBACKS
 
 log = logging.getLogger(__name__)
 
@@ -145,7 +145,7 @@ def _init_worker(counter) -> None:
 def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, timeout_s: float,
                record_path: str | None = None, log_path: str | None = None, node: dict | None = None,
                sim_log_dir: str | None = None, sitl: str | None = None):
-    from ..node import demo
+    from asv_autonomy_tools import demo
     p = argparse.ArgumentParser()
     demo.configure_parser(p)
     extra = ["--record", record_path] if record_path else []
@@ -258,7 +258,7 @@ def run_one(task: dict) -> dict:
     bit-for-bit repeatable (the anytime planner's budget is wall-clock time, so a replay on a
     differently loaded machine plans differently), and the recording is what actually happened."""
     import tempfile
-    from ..node import demo
+    from asv_autonomy_tools import demo
     t0 = time.monotonic()
     sc = with_planner(enc.make_encounter(task["template"], task["seed"]), task.get("planner"))
     rec = {"key": task["key"], "encounter": task["encounter"], "template": task["template"], "seed": task["seed"],
@@ -542,7 +542,7 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
 def plot_campaign(records: list[dict], alphas, path: Path, safety_radius_m: float = 5.0) -> None:
     """Closest approach per run: box plot per alpha and per template (domain distance), with the
     own safety radius (a violation below it) and the own hull radius (contact below it)."""
-    from .figures import plt
+    from asv_autonomy_tools.experiments.figures import plt
     own_r = 0.5 * math.hypot(enc.OWNSHIP["length_m"], enc.OWNSHIP["beam_m"])
     lab = lambda a: "1 (baseline)" if a == BASELINE_ALPHA else f"{a:g}"
     ok = [r for r in records if not r.get("error") and r.get("min_domain_m") is not None]
@@ -722,8 +722,8 @@ def main(args) -> int:
         log.error("bench safety: bad arguments (templates %s, alphas %s, encounters %d, speedup %g)",
                   bad or "ok", alphas, args.encounters, args.speedup)
         return 2
-    from ..node.config import parse_config
-    from ..planning.settings import PlannerSettings, parse_section_overrides
+    from asv_autonomy.node.config import parse_config
+    from asv_autonomy.planning.settings import PlannerSettings, parse_section_overrides
     try:
         overrides = parse_section_overrides(getattr(args, "planner_set", None), ("planner",) + NODE_SECTIONS)
         planner = overrides["planner"]

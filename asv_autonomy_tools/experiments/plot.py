@@ -35,7 +35,7 @@ CHART_SUFFIXES = (".000", ".zip", ".geojson", ".gpkg", ".shp", ".fgb")
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
-    from ..planning.cli import add_chart_arguments
+    from asv_autonomy_tools.plan_cli import add_chart_arguments
 
     p.add_argument("source", nargs="?", help="scenario name / .toml, plan .json (asv.plan/v1), recording "
                    ".jsonl[.gz], or a chart file (S-57 .000 / .zip, .geojson, .gpkg, .shp): the whole chart, or "
@@ -63,7 +63,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
 
 # --------------------------------------------------------------------------- sources -> MonitorState
 def _own_msg(vessel_id, datum, east_m, north_m, heading_rad, speed_mps, stamp):
-    from ..node import wire
+    from asv_autonomy.interfaces import wire
     lat, lon = datum.to_wgs84(east_m, north_m)
     return wire.OwnShipStateMsg(vessel_id, stamp, lat, lon, math.degrees(heading_rad) % 360.0,
                                 max(float(speed_mps), 0.0), source="scenario")
@@ -72,7 +72,7 @@ def _own_msg(vessel_id, datum, east_m, north_m, heading_rad, speed_mps, stamp):
 def plan_to_msg(plan, datum, vessel_id: str, t0_utc_s: float = T0_UTC_S, goal_id: str = "scenario",
                 trigger: str = "goal"):
     """An offline :class:`~asv_autonomy.planning.types.Plan` as the asv.plan/v1 message."""
-    from ..node import wire
+    from asv_autonomy.interfaces import wire
     tr = plan.trajectory
     lat, lon = datum.to_wgs84(tr.east_m, tr.north_m)
     # hazard is sampled on the smoothed curve; the wire wants it at the trajectory samples
@@ -98,7 +98,7 @@ def plan_to_msg(plan, datum, vessel_id: str, t0_utc_s: float = T0_UTC_S, goal_id
 
 def grid_to_msg(grid, datum, vessel_id: str, t0_utc_s: float = T0_UTC_S):
     """A :class:`~asv_autonomy.risk.map.RiskMapGrid` as the asv.risk_map/v1 message."""
-    from ..node import wire
+    from asv_autonomy.interfaces import wire
     lat0, lon0 = datum.to_wgs84(grid.east_m[0], grid.north_m[0])
     lat1, lon1 = datum.to_wgs84(grid.east_m[-1], grid.north_m[-1])
     return wire.RiskMapMsg(vessel_id, t0_utc_s + grid.stamp_s, t0_utc_s + grid.stamp_s,
@@ -110,7 +110,7 @@ def grid_to_msg(grid, datum, vessel_id: str, t0_utc_s: float = T0_UTC_S):
 
 
 def targets_to_msgs(scenario, vessel_id: str, t_s: float = 0.0, t0_utc_s: float = T0_UTC_S):
-    from ..node import keys, wire
+    from asv_autonomy.interfaces import keys, wire
     out = []
     for spec in scenario.targets:
         st = spec.state_at(t_s)
@@ -129,11 +129,11 @@ def targets_to_msgs(scenario, vessel_id: str, t_s: float = 0.0, t0_utc_s: float 
 
 def state_from_scenario(scenario, *, alpha=None, seed=0, keep_tree=False, vessel_id="asv1"):
     """Plan a scenario offline and return (MonitorState, plan) with everything fed in."""
-    from ..monitor.state import MonitorState
-    from ..node import keys, wire
-    from ..planning.pipeline import plan as run_plan, risk_map
-    from ..planning.settings import PlannerSettings
-    from ..risk.model import load_risk_model
+    from asv_autonomy.monitor.state import MonitorState
+    from asv_autonomy.interfaces import keys, wire
+    from asv_autonomy.planning.pipeline import plan as run_plan, risk_map
+    from asv_autonomy.planning.settings import PlannerSettings
+    from asv_autonomy.risk.model import load_risk_model
 
     settings = PlannerSettings.from_dict(scenario.planner, alpha=alpha)
     snap = scenario.snapshot(0.0)
@@ -155,7 +155,7 @@ def plan_doc_to_msg(doc: dict, vessel_id: str = "asv1", t0_utc_s: float = T0_UTC
     """The ``plan`` command's plan.json (planning/export.py) as an asv.plan/v1 message.
     Its hazard is sampled on the smoothed curve at a uniform arc-length step, so it is
     mapped onto the trajectory by arc-length fraction (display only)."""
-    from ..node import wire
+    from asv_autonomy.interfaces import wire
     tr, m = doc["trajectory"], doc["metrics"]
     arc = np.asarray(tr["arc_length_m"], float)
     h = np.asarray(doc.get("hazard_along_smoothed") or [0.0], float)
@@ -180,9 +180,9 @@ def state_from_files(plan_path, risk_path=None, scenario=None):
     """A plan file - an asv.plan/v1 message or the ``plan`` command's plan.json - and
     optionally an asv.risk_map/v1 file.  plan.json names its scenario, used for the
     chart when none is given."""
-    from ..monitor.state import MonitorState
-    from ..node import keys, wire
-    from ..scenario import load_scenario
+    from asv_autonomy.monitor.state import MonitorState
+    from asv_autonomy.interfaces import keys, wire
+    from asv_autonomy.scenario import load_scenario
     raw = Path(plan_path).read_bytes()
     doc = json.loads(raw)
     if isinstance(doc, dict) and "schema" not in doc and "metrics" in doc and "trajectory" in doc:
@@ -204,8 +204,8 @@ def state_from_files(plan_path, risk_path=None, scenario=None):
 def state_from_recording(path, scenario=None, at_s=None, vessel_ids=None, recording=None):
     """(monitor state, time) of a recording at ``at_s`` s from its start; ``recording`` =
     (header, records) already read from ``path``."""
-    from ..monitor.record import feed, iter_until, read_recording
-    from ..monitor.state import MonitorState
+    from asv_autonomy.monitor.record import feed, iter_until, read_recording
+    from asv_autonomy.monitor.state import MonitorState
     header, records = recording if recording is not None else read_recording(path)
     now = [float(header.get("started_utc_s", 0.0))]
     state = MonitorState(scenario=scenario, vessel_ids=vessel_ids, clock=lambda: now[0],
@@ -242,7 +242,7 @@ def draw(snapshot: dict, vessel_id: str | None = None, *, layer: str = "hazard",
     from matplotlib.patches import Circle, Polygon, Rectangle
     from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
-    from ..monitor.state import dequantise_log
+    from asv_autonomy.monitor.state import dequantise_log
 
     live = snapshot["live"]["vessels"]
     vids = [vessel_id] if vessel_id else sorted(live)
@@ -400,8 +400,8 @@ def save(fig, prefix: str | Path, dpi: int = 150) -> list[Path]:
 
 def _recorded_scenario(path: Path):
     """The scenario a recording's header names (demo --record writes it), or None."""
-    from ..monitor.record import RecordingError, read_header
-    from ..scenario import ScenarioError, load_scenario
+    from asv_autonomy.monitor.record import RecordingError, read_header
+    from asv_autonomy.scenario import ScenarioError, load_scenario
     try:
         ref = read_header(path).get("scenario")
     except RecordingError:
@@ -425,10 +425,10 @@ def _is_recording(p: Path) -> bool:
 
 def _plot_charts(args, charts: list[str]) -> int:
     """Chart files: the whole chart, or (--start/--goal) a plan on it, as for a scenario."""
-    from ..planning.cli import chart_spec_from_args, scenario_from_chart_args
-    from ..planning.types import PlanningError
-    from ..scenario import ScenarioError
-    from ..world.charts.spec import ChartError
+    from asv_autonomy_tools.plan_cli import chart_spec_from_args, scenario_from_chart_args
+    from asv_autonomy.planning.types import PlanningError
+    from asv_autonomy.scenario import ScenarioError
+    from asv_autonomy.world.charts.spec import ChartError
 
     args.chart = charts
     try:
@@ -443,8 +443,8 @@ def _plot_charts(args, charts: list[str]) -> int:
             matplotlib.use("Agg", force=False)
             import matplotlib.pyplot as plt
 
-            from ..experiments.figures import draw_chart
-            from ..world.charts.raster import build_chart_area, whole_chart_area
+            from asv_autonomy_tools.experiments.figures import draw_chart
+            from asv_autonomy.world.charts.raster import build_chart_area, whole_chart_area
 
             spec = chart_spec_from_args(args).with_overrides(max_cells=2_000_000)
             area = whole_chart_area(spec)
@@ -463,10 +463,10 @@ def _plot_charts(args, charts: list[str]) -> int:
 
 
 def main(args) -> int:
-    from ..monitor.record import RecordingError
-    from ..node.wire import WireError
-    from ..planning.types import PlanningError
-    from ..scenario import SHIPPED_SCENES, ScenarioError, load_scenario
+    from asv_autonomy.monitor.record import RecordingError
+    from asv_autonomy.interfaces.wire import WireError
+    from asv_autonomy.planning.types import PlanningError
+    from asv_autonomy.scenario import SHIPPED_SCENES, ScenarioError, load_scenario
 
     charts = list(getattr(args, "chart", []) or [])
     if args.source and args.source.lower().endswith(CHART_SUFFIXES):
@@ -486,8 +486,8 @@ def main(args) -> int:
                 scenario = _recorded_scenario(src)
             at_s, sim_note, recording = args.at, "", None
             if getattr(args, "sim_at", None) is not None:
-                from ..monitor.record import read_recording
-                from .replay_plan import recording_t_of_sim_s
+                from asv_autonomy.monitor.record import read_recording
+                from asv_autonomy_tools.experiments.replay_plan import recording_t_of_sim_s
                 recording = read_recording(src)
                 at_s = recording_t_of_sim_s(*recording, args.sim_at, vid)
                 sim_note = f" (simulated {args.sim_at:.1f} s)"

@@ -1,0 +1,1 @@
+"""Experiments, benchmarks and campaigns (`asv-autonomy bench ...`)."""
