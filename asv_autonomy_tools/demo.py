@@ -627,7 +627,6 @@ def format_report(r: dict) -> str:
         f"replans:              {r['replans']} {r.get('replans_by_trigger') or ''}",
         f"HOLD commands:        {pl.get('holds', '-')}   plans slowed for traffic: {pl.get('slow_plans', '-')}   "
         f"adopted late: {pl.get('late_plans', '-')}   discarded: {pl.get('discarded', '-')}   "
-        f"held to give way: {pl.get('give_way_plans', '-')}   "
         f"followed plan invalid while planning: {pl.get('invalid_while_planning', '-')}",
         "plans found only by relaxing a rule (or escapes): " + (", ".join(f"{k} {v}" for k, v in (pl.get("fallback_plans") or {}).items())
                                                    or "none"),

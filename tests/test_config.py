@@ -103,7 +103,6 @@ def test_shipped_boat_example_is_valid_and_loopback_free_of_wildcards():
 
 
 def test_the_as_sailed_check_is_an_option_off_by_default():
-    assert parse_config({}).replan.check_as_sailed is False
-    assert parse_config({"replan": {"check_as_sailed": True}}).replan.check_as_sailed is True
-    with pytest.raises(ConfigError, match="replan.check_as_sailed"):
-        parse_config({"replan": {"check_as_sailed": 1}})
+    for removed in ("check_as_sailed", "max_give_way_s"):     # measured as no better: gone, and said so
+        with pytest.raises(ConfigError, match=f"replan.{removed}: removed.*decisions/006"):
+            parse_config({"replan": {removed: True}})

@@ -276,13 +276,13 @@ def test_summarise_run_counts_domain_violations_not_only_hull_contact():
     sc = enc.make_encounter("head_on", 0)
     rep = {"arrived": True, "arrival_time_s": 80.0, "path_length_m": 140.0, "min_distance_target_m": {"tgt-1": 9.0},
            "min_hull_margin_m": {"tgt-1": 2.0}, "collisions": 0, "groundings": 0, "min_distance_land_m": 99.0,
-           "replans": 12, "planner": {"mean_time_s": 0.05, "holds": 3, "slow_plans": 2, "give_way_plans": 4,
+           "replans": 12, "planner": {"mean_time_s": 0.05, "holds": 3, "slow_plans": 2, "not_following_alarms": 4,
                                       "fallback_plans": {"turn_back": 1, "side_released": 3}},
            "wall_clock_steps": [{"sim_t_s": 26.0, "step_s": 6.1}]}
     r = bench_safety.summarise_run(rep, sc)
     assert r["wall_clock_steps"] == 1
     assert r["holds"] == 2 and r["slow_plans"] == 2        # the HOLD at the goal is not one en route
-    assert r["give_way_plans"] == 4 and r["fallback_plans"] == {"turn_back": 1, "side_released": 3}
+    assert r["not_following_alarms"] == 4 and r["fallback_plans"] == {"turn_back": 1, "side_released": 3}
     own_r = 0.5 * math.hypot(enc.OWNSHIP["length_m"], enc.OWNSHIP["beam_m"])
     assert r["min_domain_m"] == pytest.approx(2.0 + own_r, abs=1e-3) and r["collision"] is True
     assert r["hull_contacts"] == 0

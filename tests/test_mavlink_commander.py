@@ -36,9 +36,11 @@ def test_config_errors_name_the_field():
     with pytest.raises(ValueError, match="mavlink.xtrack_tolerance_m"):
         CommanderConfig.from_dict({"xtrack_tolerance_m": -1})
     assert CommanderConfig.from_dict({"allow_auto": True, "retries": 3}).retries == 3
-    assert CommanderConfig.from_dict({}).keep_schedule is False        # an option (safety campaign 16)
-    with pytest.raises(ValueError, match="mavlink.keep_schedule"):
-        CommanderConfig.from_dict({"keep_schedule": "yes"})
+    assert CommanderConfig.from_dict({}).command == "guided"
+    with pytest.raises(ValueError, match="mavlink.keep_schedule: removed.*decisions/006"):
+        CommanderConfig.from_dict({"keep_schedule": True})
+    with pytest.raises(ValueError, match="mavlink.command"):
+        CommanderConfig.from_dict({"command": "teleport"})
 
 
 @pytest.mark.integration
@@ -203,49 +205,3 @@ def test_equivalent_replan_is_not_reuploaded_but_a_different_one_is():
     finally:
         cmd.close()
         ap.stop()
-
-
-def _zigzag(n_legs: int = 14, leg_m: float = 10.0, swing_deg: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
-    """(curve, speeds): a north-going zig-zag with a 40-degree turn every 10 m, timed like a
-    planner's trajectory - 1.3 m/s at each corner, 2 m/s mid-leg."""
-    pts, p = [np.zeros(2)], np.zeros(2)
-    for i in range(n_legs):
-        a = math.radians(swing_deg if i % 2 else -swing_deg)
-        p = p + leg_m * np.array([math.sin(a), math.cos(a)])
-        pts.append(p)
-    curve = densify(pts, 0.25)
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(curve, axis=0).T))])
-    return curve, 1.3 + 0.7 * np.sin(np.pi * np.clip((s % leg_m) / leg_m, 0.0, 1.0))
-
-
-def _sail_late(keep: bool) -> tuple[float, dict]:
-    """Sail the zig-zag; the boat's lag on the plan's schedule near its end."""
-    from asv_autonomy.planning.schedule import schedule_lag_s
-    ap = _sim(speedup=8.0)
-    clock = ap.clock
-    cmd = create({"url": ap.url(), "command": "mission", "allow_arm": True, "allow_auto": True, "keep_schedule": keep}, DATUM,
-                 plan_clock=clock.now_s)
-    try:
-        wait_until(lambda: ap.snapshot()["ekf_ready"], 20.0, "EKF")
-        curve, speeds = _zigzag()
-        p = plan_from_curve(curve, speeds, plan_id="zz", stamp_s=clock.now_s() + 2.0)
-        cmd.send_plan(p, DATUM)
-        wait_until(lambda: ap.snapshot()["north_m"] > 0.85 * curve[-1, 1], 60.0, "boat near the end of the zig-zag")
-        s = ap.snapshot()
-        return schedule_lag_s(p.trajectory, s["east_m"], s["north_m"], clock.now_s()), cmd.status()
-    finally:
-        cmd.close()
-        ap.stop()
-
-
-@pytest.mark.integration
-def test_schedule_keeping_holds_the_boat_to_the_validated_schedule_where_the_autopilot_slows():
-    """The autopilot slows for every corner of a zig-zag more than the plan was timed with: left
-    alone the boat falls seconds behind the schedule the plan was validated on; with schedule
-    keeping (DO_CHANGE_SPEED, never above the speed the plan sails over the stretch ahead) it
-    keeps much nearer to it."""
-    late_alone, st_alone = _sail_late(False)
-    late_kept, st_kept = _sail_late(True)
-    assert st_alone["schedule_nudges"] == 0 and st_kept["schedule_nudges"] >= 2
-    assert late_alone > 3.0, late_alone
-    assert late_kept < 0.5 * late_alone, (late_kept, late_alone)

@@ -239,9 +239,10 @@ def test_plan_segment_checker_uses_predicted_target_times():
 
 
 def test_plan_segment_checker_applies_the_planners_escape_rule():
-    """A plan that starts inside a target's domain and leads away from it (an escape the planner
-    validated) passes the commander's segment check, as in pipeline.check_plan; a chord that closes
-    on the target still fails, and a plan without the planner's escape window is judged plainly."""
+    """A plan that starts inside a target's domain and leads away from it passes the commander's
+    segment check - the node's safety policy grants the escape where the world puts the start in
+    the domain, whatever the plan says about itself; a chord that closes on the target still fails,
+    and a policy that grants no escape judges it plainly."""
     from dataclasses import replace
 
     from asv_autonomy.mavlink.mission import plan_segment_checker
@@ -255,8 +256,10 @@ def test_plan_segment_checker_applies_the_planners_escape_rule():
     near = TargetState("near", -4.0, 0.0, 0.0, 0.0, stamp_s=0.0, length_m=4.0, beam_m=2.0)
     assert near.domain_radius_m(limits.safety_radius_m) > 4.0
     snap = WorldSnapshot(0.0, DATUM, chart, limits, OwnShipState(0, 0), Goal(60, 0), (near,))
-    plain = plan_segment_checker(plan, snap)
-    assert not plain(0.0, 0.0, 10.0, 0.0)              # no escape rule recorded: inside at the start
+    from asv_autonomy.safety.policy import SafetyPolicy
+    plain = plan_segment_checker(plan, snap, policy=SafetyPolicy(allow_escape=False))
+    assert not plain(0.0, 0.0, 10.0, 0.0)              # no escape granted: inside at the start
+    assert plan_segment_checker(plan, snap)(0.0, 0.0, 10.0, 0.0)     # granted by the world, not the plan
     escape = replace(plan, extra={"escape_window_s": 3.0, "escape_margin_m": 2.0})
     ok = plan_segment_checker(escape, snap)
     assert ok(0.0, 0.0, 10.0, 0.0)                     # moving away: never closer than at the start

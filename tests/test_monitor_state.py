@@ -225,3 +225,27 @@ def test_chart_part_has_land_and_shallow_water(harbour):
     assert {p["name"] for p in ch["land"]} == {"Holmen", "Skjaer", "Mainland"}
     assert {a["name"] for a in ch["depth"]} == {"Holmen shoal", "Holmen fringe"}
     assert ch["bounds"]["east_max_m"] == 160.0 and ch["draught_m"] == 0.5
+
+
+def test_the_monitor_checks_the_plan_it_shows_against_the_tracks_it_shows():
+    from dataclasses import replace
+    """The independent safety check (asv_autonomy.safety) on the plan and tracks as received: a
+    vessel lying on the plan's path ahead makes it say so."""
+    sc = load_scenario("open_water")
+    route = ((sc.start.east_m, sc.start.north_m), (sc.start.east_m + 60.0, sc.start.north_m + 60.0))
+    sv = SyntheticVessel(sc, route_enu_m=route)
+    sv.sc = replace(sc, targets=())          # the plan is the synthetic one: no traffic of the scene's
+    clock = Clock(sv.t0_utc_s)
+    state = MonitorState(scenario=sc, clock=clock)
+    for t in range(0, 6):
+        clock.t = sv.t0_utc_s + t
+        feed(state, sv, t)
+    pc = state.snapshot()["live"]["vessels"]["asv1"]["plan_check"]
+    assert pc == {"valid": True, "reason": "", "detail": "", "min_margin_m": None}, pc
+    plan = sv.plan(5)
+    k = len(plan.trajectory.lat_deg) // 2
+    lat, lon = plan.trajectory.lat_deg[k], plan.trajectory.lon_deg[k]
+    blocker = wire.AisTrackMsg("asv1", sv.t0_utc_s + 5, 257999999, lat, lon, 0.0, 0.0, length_m=10.0, beam_m=3.0)
+    state.ingest(keys.ais_track("asv1", 257999999), wire.encode_ais_track(blocker), None)
+    pc = state.snapshot()["live"]["vessels"]["asv1"]["plan_check"]
+    assert pc["valid"] is False and pc["reason"] == "target_domain" and "257999999" in pc["detail"]

@@ -519,65 +519,6 @@ def test_adopted_plans_are_counted_per_rule_they_were_found_without():
     assert rp.planner_stats()["fallback_plans"] == {"turn_back": 2, "berth_released": 1}
 
 
-def test_a_plan_that_advises_waiting_is_not_followed_the_boat_holds_then_resumes():
-    """planning.give_way: a validated plan whose advice is to wait for traffic to pass makes the
-    node hold (state giving_way, no alarm), the next replans come at once and are told the boat
-    is waiting, and the first plan without the advice is followed - for at most max_give_way_s."""
-    from asv_autonomy.planning.give_way import WaitAdvice
-    clock, world, store, planner, rp, ev, veh = make(period_s=100.0, max_give_way_s=10.0)
-    verdicts = []      # what the next plans advise
-    seen = []
-
-    def giving_planner(snapshot, plan_id, seed, should_abort=None, urgent=False):
-        seen.append(snapshot.giving_way)
-        p = planner(snapshot, plan_id, seed, should_abort, urgent)
-        wait = verdicts.pop(0) if verdicts else False
-        p.extra["give_way"] = WaitAdvice(wait, "ais:257100000", 1.2 if wait else 6.0, 9.0, 30.0)
-        return p
-    rp.planner = giving_planner
-    world.set_ownship(own(0.0))
-    world.set_route("g", [(0.0, 200.0)])
-    verdicts[:] = [True]
-    assert rp.step() == "no_plan"
-    assert rp.served is None and rp.state == "giving_way" and not rp.alarm
-    assert "ais:257100000" in rp.reason and "holding keeps 9.0 m" in rp.reason
-    assert veh.calls == [("hold", "giving way to ais:257100000")]
-    assert rp._poked                                  # re-plans straight away
-    assert rp.planner_stats()["give_way_plans"] == 1
-    # still waiting: the planner is told so; no second HOLD command
-    verdicts[:] = [True]
-    clock.t = 3.0
-    world.set_ownship(own(3.0))
-    assert rp.step() == "no_plan" and rp.state == "giving_way"
-    assert seen == [False, True] and [c[0] for c in veh.calls] == ["hold"]
-    # the target has passed: the plan is followed
-    clock.t = 6.0
-    world.set_ownship(own(6.0))
-    assert rp.step() == "no_plan"
-    assert rp.state == "tracking" and rp.served is not None and not rp.alarm
-    assert [c[0] for c in veh.calls] == ["hold", "resume", "send_plan"]
-    assert ("giving_way", False) in ev.states and not any(a for _, a in ev.states)
-    # a new wait, held past max_give_way_s: the validated plan is followed after all
-    verdicts[:] = [True, True]
-    clock.t = 7.0
-    world.set_ownship(own(7.0))
-    assert rp.step(forced={"risk"}) == "risk" and rp.state == "giving_way"
-    clock.t = 18.0
-    world.set_ownship(own(18.0))
-    assert rp.step() == "no_plan"
-    assert rp.state == "tracking" and veh.calls[-1][0] == "send_plan"
-    assert rp.planner_stats()["give_way_plans"] == 3
-    # ... and for as long again plans are followed even if they advise waiting
-    verdicts[:] = [True]
-    clock.t = 25.0
-    world.set_ownship(own(25.0))
-    assert rp.step(forced={"risk"}) == "risk" and rp.state == "tracking" and veh.calls[-1][0] == "send_plan"
-    verdicts[:] = [True]
-    clock.t = 29.0
-    world.set_ownship(own(29.0))
-    assert rp.step(forced={"risk"}) == "risk" and rp.state == "giving_way"
-
-
 def _watched(rp, clock, world, verdict, steps, urgent_seen):
     """A planner that takes ``steps`` ticks of 0.1 s on the plan clock, calling its hook at each
     (as the real planner's termination does), with the served plan's verdict from ``verdict``."""

@@ -259,7 +259,7 @@ SPECS: dict[str, tuple[F, ...]] = {
     ),
     "asv.status/v1": _envelope("asv.status/v1", ("none",), "the status") + (
         F("state", "string", "Node state.", enum=("starting", "waiting", "planning", "tracking", "holding",
-                                                  "giving_way", "alarm", "goal_reached", "stopping")),
+                                                  "alarm", "goal_reached", "stopping")),
         F("alarm", "boolean", "True when no validated plan can be served (the vehicle is asked to hold)."),
         F("reason", "string", "Human-readable reason for the state.", max_len=512),
         F("uptime_s", "number", "Seconds since the node started.", lo=0.0),
@@ -284,11 +284,13 @@ SPECS: dict[str, tuple[F, ...]] = {
               required=False, lo=0),
             F("late_plans", "integer", "Plans adopted although older than replan.max_result_age_s: the boat "
               "was still on them and they passed the check against the newest snapshot.", required=False, lo=0),
-            F("give_way_plans", "integer", "Validated plans not followed because they advised holding for "
-              "traffic to pass (planning.give_way).", required=False, lo=0),
             F("invalid_while_planning", "integer", "Times the followed plan failed its check while a new plan "
               "was being searched for: a routine search stopped for the urgent one, or (the urgent search "
               "still running after replan.max_result_age_s) a HOLD.", required=False, lo=0),
+            F("check_disagreements", "map", "Plans the independent safety check (asv_autonomy/safety) and the "
+              "planner's own exact check judged differently, by verdict: safety_valid_planner_not, "
+              "planner_valid_safety_not.  The node follows the safety check.", required=False, max_len=4,
+              items=F("", "integer", "", lo=0)),
             F("not_following_alarms", "integer", "Alarms (and HOLDs) because the vehicle made no headway while "
               "its plans asked for way (node/progress.py).", required=False, lo=0),
             F("fallback_plans", "map", "Plans adopted that were found only by relaxing a rule, per rule "

@@ -511,22 +511,15 @@ def chart_segment_checker(chart, clearance_m: float, *, step_m: float | None = N
 
 
 def plan_segment_checker(plan, snapshot, *, land_clearance_m: float | None = None,
-                         step_m: float = 0.5) -> SegmentCheck:
-    """A time-aware segment check for one plan: land clearance, and every target's
-    hard domain (hull radius + own safety radius, as the planner uses) at the time
-    the boat is predicted to pass each point.  Times come from the plan's timed
-    trajectory: a segment's endpoints are matched to the nearest curve samples and
-    the time is interpolated along it (a segment stays within the cross-track
-    tolerance of that stretch of curve).
-
-    A target the plan escapes from (the planner's escape rule at the plan's start, with the
-    window and margin it recorded: the boat starts in or near that target's domain) needs
-    only the separation of holding at the start, as in the planner's exact check
-    (pipeline.check_plan): otherwise every chord of an escape plan "fails" and the
-    warning that says so stops meaning anything."""
-    from asv_autonomy.planning.pipeline import target_domain_entry
-    from asv_autonomy.planning.rrt_star import escape_mask
-    from asv_autonomy.risk.layers import traffic_arrays
+                         step_m: float = 0.5, policy=None) -> SegmentCheck:
+    """A time-aware segment check for one plan: the independent safety check
+    (asv_autonomy.safety: land clearance, every target's domain at the time the boat is predicted
+    to pass each point, relaxations as the node's policy grants them - a target the plan escapes
+    from needs only the separation of holding at its start).  Times come from the plan's timed
+    trajectory: a segment's endpoints are matched to the nearest curve samples and the time is
+    interpolated along it (a segment stays within the cross-track tolerance of that stretch)."""
+    from asv_autonomy.safety import check_trajectory
+    from asv_autonomy.safety.policy import SafetyPolicy, grant
 
     traj = plan.trajectory
     curve = np.asarray(plan.smoothed_enu_m, dtype=float).reshape(-1, 2)
@@ -535,13 +528,8 @@ def plan_segment_checker(plan, snapshot, *, land_clearance_m: float | None = Non
     t_t = np.asarray(traj.t_s, dtype=float)
     chart = snapshot.chart
     need = float(snapshot.limits.land_clearance_m if land_clearance_m is None else land_clearance_m)
-    tg = traffic_arrays(snapshot.targets, snapshot.limits.safety_radius_m)     # the planner's target rows
-    extra = plan.extra or {}
-    start = (float(traj.east_m[0]), float(traj.north_m[0]))
-    escaping = None
-    if len(tg) and extra.get("escape_window_s") is not None:
-        escaping = escape_mask(tg, start, float(t_t[0]), float(extra["escape_window_s"]),
-                               float(extra.get("escape_margin_m", 0.0)))
+    granted = grant(plan, snapshot, policy or SafetyPolicy(),
+                    declared_window_s=(plan.extra or {}).get("escape_window_s"))
 
     def arc_of(e: float, n: float) -> float:
         return float(arc_curve[int(np.argmin(np.hypot(curve[:, 0] - e, curve[:, 1] - n)))])
@@ -552,19 +540,15 @@ def plan_segment_checker(plan, snapshot, *, land_clearance_m: float | None = Non
         f = np.linspace(0.0, 1.0, k)
         e = e0 + f * (e1 - e0)
         n = n0 + f * (n1 - n0)
-        if float(np.min(chart.clearance_at(e, n))) < need:
-            return False
-        if len(tg):
-            s = arc_of(e0, n0) + f * (arc_of(e1, n1) - arc_of(e0, n0))
-            t = np.interp(s, t_arc, t_t)
-            if target_domain_entry(tg, e, n, t, start, escaping) is not None:
-                return False
-        return True
+        s = arc_of(e0, n0) + f * (arc_of(e1, n1) - arc_of(e0, n0))
+        t = np.maximum.accumulate(np.interp(s, t_arc, t_t))
+        return check_trajectory(t, e, n, chart=chart, targets=snapshot.targets,
+                                safety_radius_m=float(snapshot.limits.safety_radius_m), land_clearance_m=need,
+                                from_s=float(t[0]), relaxations=granted, max_step_m=step_m).valid
 
     return ok
 
 
-# --------------------------------------------------------------------------- read-back comparison
 def items_match(sent: MissionItem, got: MissionItem, *, latlon_tol_e7: int = 1, float_tol: float = 1e-3) -> str | None:
     """None if ``got`` (read back) equals ``sent`` within the autopilot's rounding,
     else a short description of the first difference.  ArduPilot returns

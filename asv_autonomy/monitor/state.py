@@ -159,6 +159,7 @@ class MonitorState:
         self.prediction_horizon_s = float(prediction_horizon_s)
         self.cpa_horizon_s = float(cpa_horizon_s)
         self._chart = chart_view(scenario) if scenario is not None else None
+        self._scene = scenario              # its chart and limits: the plan's safety check here
         if scenario is not None:
             datum = scenario.datum
         self._datum = datum
@@ -447,7 +448,33 @@ class MonitorState:
                 "plan_id": v.plan.plan_id if v.plan else None, "plans_seen": v.plans_seen,
                 "plan_age_s": _r(plan_age, 1), "risk_age_s": _r(now - v.risk_received_s, 1) if v.risk else None,
                 "monitor_rejected": dict(v.rejected), "monitor_received": dict(v.received),
-                "banner": banner}
+                "banner": banner, "plan_check": self._plan_check(v)}
+
+    def _plan_check(self, v: _Vessel) -> dict | None:
+        """The plan as received against the tracks as received, by the independent safety check
+        (asv_autonomy.safety), on the data's own clock (the newest own-ship stamp); None without a
+        scene (no chart, no safety radius to check with) or without a plan."""
+        if v.plan is None or v.ownship is None or self._scene is None or self._datum is None:
+            return None
+        from asv_autonomy.safety import check_trajectory
+        from asv_autonomy.world.tracks import TargetState
+        tr = v.plan.trajectory
+        if not tr.t_utc_s:
+            return None
+        e, n = self._datum.to_enu(np.asarray(tr.lat_deg, float), np.asarray(tr.lon_deg, float))
+        targets = []
+        for key, t in v.targets.items():
+            m = t.msg
+            te, tn = self._enu(m.lat_deg, m.lon_deg)
+            targets.append(TargetState(key, te, tn, m.speed_mps, math.radians(m.course_deg), m.stamp_utc_s,
+                                       getattr(m, "length_m", None) or 10.0, getattr(m, "beam_m", None) or 3.0))
+        lim = self._scene.limits
+        verdict = check_trajectory(np.asarray(tr.t_utc_s, float), np.atleast_1d(e), np.atleast_1d(n),
+                                   chart=self._scene.chart, targets=targets, safety_radius_m=lim.safety_radius_m,
+                                   land_clearance_m=lim.land_clearance_m,
+                                   from_s=max(float(v.ownship.stamp_utc_s), float(tr.t_utc_s[0])))
+        return {"valid": verdict.valid, "reason": verdict.reason, "detail": verdict.detail,
+                "min_margin_m": _r(verdict.min_margin_m) if math.isfinite(verdict.min_margin_m) else None}
 
     @staticmethod
     def _banner(v: _Vessel, online: bool, now: float) -> dict | None:
@@ -464,8 +491,6 @@ class MonitorState:
             return {"level": "alarm", "text": f"ALARM - no validated plan, vessel asked to hold: {st.reason}"}
         if st.state == "holding":
             return {"level": "warn", "text": f"HOLDING - {st.reason}"}
-        if st.state == "giving_way":
-            return {"level": "warn", "text": f"GIVING WAY - {st.reason}"}
         if st.state in ("starting", "waiting", "planning"):
             return {"level": "info", "text": f"{st.state}: {st.reason}"}
         return None

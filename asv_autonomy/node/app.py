@@ -20,7 +20,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
@@ -221,17 +221,55 @@ class Core:
     checker: Callable | None
     risk_mapper: Callable | None
     close: Callable[[], None] = lambda: None
+    # plans the safety check and the planner's own exact check judged differently, by verdict
+    check_disagreements: Counter = field(default_factory=Counter)
 
 
-def plan_checker(cfg: NodeConfig, risk, settings) -> Callable:
-    """The node's check of a plan against a newer snapshot: ``checker(plan, snap, from_time_s)``
-    (pipeline.check_plan with the replan section's horizon and as-sailed switch)."""
+@dataclass(frozen=True)
+class NodeCheck:
+    """The node's verdict on a plan against a newer snapshot (what the replanner reads)."""
+
+    valid: bool
+    reason: str
+    hazard_max: float
+    min_target_distance_m: float
+    later: str = ""
+    detail: str = ""
+
+
+def plan_checker(cfg: NodeConfig, risk, settings, disagreements: Counter | None = None) -> Callable:
+    """The node's check of a plan against a newer snapshot: ``checker(plan, snap, from_time_s)``.
+
+    Validity is the independent safety check's (asv_autonomy.safety: land clearance and every
+    target's domain at the times the plan passes, within replan.check_horizon_s; relaxations as
+    the node's policy grants them); the hazard along the rest of the plan (the risk trigger, the
+    hard risk limit) is the planner's risk model's.  Where the planner's own exact check would
+    have judged otherwise, ``disagreements`` counts it by verdict (the status shows them)."""
     from asv_autonomy.planning import pipeline
+    from asv_autonomy.safety import check_trajectory
+    from asv_autonomy.safety.policy import SafetyPolicy, grant
+
+    policy = SafetyPolicy(escape_margin_m=float(settings.target_margin_m),
+                          default_escape_window_s=float(settings.time_margin_s))
 
     def checker(plan, snap, from_time_s):
-        return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s,
-                                   target_horizon_s=cfg.replan.check_horizon_s,
-                                   as_sailed=cfg.replan.check_as_sailed)
+        tr = plan.trajectory
+        granted = grant(plan, snap, policy, declared_window_s=(plan.extra or {}).get("escape_window_s"))
+        v = check_trajectory(tr.t_s, tr.east_m, tr.north_m, chart=snap.chart, targets=snap.targets,
+                             safety_radius_m=float(snap.limits.safety_radius_m),
+                             land_clearance_m=float(snap.limits.land_clearance_m), from_s=float(from_time_s),
+                             horizon_s=cfg.replan.check_horizon_s, relaxations=granted)
+        risk_view = pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s,
+                                        target_horizon_s=cfg.replan.check_horizon_s)
+        valid, reason = v.valid, v.reason
+        if valid and risk_view.reason == "hard_risk_limit":
+            valid, reason = False, "hard_risk_limit"
+        if disagreements is not None and bool(risk_view.valid) != valid and risk_view.reason != "hard_risk_limit":
+            disagreements["safety_valid_planner_not" if valid else "planner_valid_safety_not"] += 1
+            log.info("plan %s: the safety check says %s, the planner's exact check %s", plan.plan_id,
+                     reason or "valid", risk_view.reason or "valid")
+        return NodeCheck(valid, reason, float(risk_view.hazard_max), float(risk_view.min_target_distance_m),
+                         v.later, v.detail)
     return checker
 
 
@@ -249,7 +287,8 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
         return pipeline.plan(snap, st, risk, seed=seed, plan_id=plan_id,
                              termination_factory=abortable_terminations(should_abort))
 
-    checker = plan_checker(cfg, risk, settings)
+    disagreements: Counter = Counter()
+    checker = plan_checker(cfg, risk, settings, disagreements)
 
     def risk_mapper(snap):
         # monitors get a downsampled raster: at most MAX_MAP_CELLS_PER_AXIS cells a side
@@ -262,8 +301,8 @@ def pipeline_core(cfg: NodeConfig, chart=None) -> Core:
         if chart is None:
             raise ValueError("replan.executor = 'process' needs the chart")
         proc = ProcessPlanner(cfg.planner, chart, urgent_overrides=cfg.replan.urgent_planner)
-        return Core(proc, checker, risk_mapper if cfg.publish.risk_map else None, proc.close)
-    return Core(planner, checker, risk_mapper if cfg.publish.risk_map else None)
+        return Core(proc, checker, risk_mapper if cfg.publish.risk_map else None, proc.close, disagreements)
+    return Core(planner, checker, risk_mapper if cfg.publish.risk_map else None, check_disagreements=disagreements)
 
 
 class Node:
@@ -760,7 +799,8 @@ class Node:
             reason[:500], time.monotonic() - self._started_mono,
             served.plan.plan_id if served else None,
             max(0.0, now - served.adopted_s) if served else None,
-            route.goal_id if route else None, received, rejected, dict(rp.replans), rp.planner_stats(),
+            route.goal_id if route else None, received, rejected, dict(rp.replans),
+            {**rp.planner_stats(), "check_disagreements": dict(self.core.check_disagreements)},
             self.store.counts(), vehicle, enc, rp.progress.as_dict() if rp.progress is not None else None,
             self.source_clocks.status() or None, self.nmea_status(), self.traffic_status())
 

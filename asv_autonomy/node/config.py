@@ -40,6 +40,12 @@ class ZenohConfig:
     max_message_bytes: int = 131072    # Zenoh drops larger messages before reassembling them
 
 
+# Settings of features measured as no better and removed: a config that still sets one is told why.
+REMOVED_SETTINGS = {
+    "replan.check_as_sailed": "docs/decisions/006-removed-node-experiments.md",
+    "replan.max_give_way_s": "docs/decisions/006-removed-node-experiments.md",
+}
+
 # Inputs whose stamps the node judges per source (node/source_clock.py)
 STAMPED_SOURCES = ("ownship", "ais", "radar")
 
@@ -150,14 +156,6 @@ class ReplanConfig:
     # metres with every track update, and stopping (HOLD) in the channel for it puts the boat
     # in the traffic's way.  The conflict invalidates the plan once it comes within the horizon.
     check_horizon_s: float = 20.0
-    # Check the followed plan as sailed: its schedule shifted by how late the boat is on it
-    # (pipeline.check_plan as_sailed).  Off by default: in safety campaign 16's A/B pairs the
-    # node held more often with it and had no fewer violations (docs/bench_safety_16.md).
-    check_as_sailed: bool = False
-    # Giving way by stopping (planning.give_way): the node holds instead of following a plan that
-    # advises waiting - for at most this long in a row, then it follows the (validated) plan and
-    # does not give way again for as long: a target that loiters must not keep the boat stopped.
-    max_give_way_s: float = 60.0
     seed: int = 0
     executor: str = "thread"           # "process": plan in a child process (no GIL contention with ingest)
     # [planner] overrides for replans that react to traffic or an invalid plan (triggers in
@@ -353,6 +351,11 @@ def _parse(data: dict, label: str, base_dir: Path | None = None) -> NodeConfig:
     if z.lease_ms < 100:
         _fail("zenoh.lease_ms", f"expected >= 100, got {z.lease_ms}")
 
+    for path, record in REMOVED_SETTINGS.items():
+        section, _, key = path.partition(".")
+        tbl = data.get(section)
+        if isinstance(tbl, dict) and key in tbl:
+            _fail(path, f"removed: measured as no better ({record})")
     ingest = data.get("ingest")
     if isinstance(ingest, dict) and "max_future_s" in ingest:
         _fail("ingest.max_future_s", "replaced by ingest.stamp_jitter_s: stamps are judged against each source's "

@@ -26,8 +26,6 @@ Config (the node's ``[mavlink]`` table), all optional::
     skip_equivalent_fraction = 0.5 (a plan whose remaining mission matches the one flown
                                     within this fraction of the tolerance is not re-uploaded)
     join_check = true (see below)
-    keep_schedule = false, schedule_deadband_s = 1.0, schedule_recover_s = 5.0,
-    schedule_period_s = 1.0 (nudge the speed so the boat keeps to the validated schedule)
 
 Joining from where the boat is (``join_check``, on by default): before a waypoint is made
 current, and on every tick while the boat sails the mission, the commander asks
@@ -41,13 +39,6 @@ for a plan from where the boat is (``set_join_hold_callback``); AUTO is engaged 
 plan, not this one.  (Safety campaign 20's channel-0 grounding: an upload that landed 4 s late
 found the boat stopped 96 degrees off the new leg; at the leg's speed it came round wide into a
 drying patch.)
-
-Schedule keeping: in AUTO on the served plan's mission, the worker compares where the boat is
-with where the plan's timed trajectory has it now (:func:`~asv_autonomy.planning.schedule.schedule_lag_s`,
-on the node's plan clock) and, beyond the dead band, commands the current leg's speed scaled by
-``1 + lag / schedule_recover_s`` (MAV_CMD_DO_CHANGE_SPEED, within min speed and the top speed
-the plan's trajectory sails over the stretch ahead - never faster than it was timed and checked
-there); back on time, the leg's own speed.  Off with ``fixed_speed_mps`` or without a plan clock.
 """
 
 from __future__ import annotations
@@ -68,7 +59,6 @@ from asv_autonomy.mavlink.mission import (MAV_CMD_DO_CHANGE_SPEED, Mission, Miss
                                plan_to_mission)
 from asv_autonomy.mavlink.protocol import CommandError, MissionClient, MissionError
 from asv_autonomy.mavlink.signing import load_key
-from asv_autonomy.planning.schedule import schedule_position, top_speed_ahead_mps
 from asv_autonomy.planning.types import Plan
 
 log = logging.getLogger(__name__)
@@ -77,10 +67,11 @@ log = logging.getLogger(__name__)
 # Settings that moved out of [mavlink]: a config that still sets one gets told where it went.
 MOVED_SETTINGS = {"start_turn_speed_mps": "planner.start_turn_speed_mps",
                   "start_turn_leg_m": "planner.start_turn_leg_m"}
+# Settings of a feature measured as no better and removed.
+REMOVED_SETTINGS = {k: "docs/decisions/006-removed-node-experiments.md"
+                    for k in ("keep_schedule", "schedule_deadband_s", "schedule_recover_s", "schedule_period_s")}
 
 
-# Schedule keeping looks at least this far ahead along the plan for the speed it may command.
-SCHEDULE_AHEAD_MIN_M = 10.0
 # status last_error while AUTO / GUIDED waits for the vehicle's pose (and the EKF's position)
 WAITING_FOR_POSE = "waiting for the vehicle's position and heading before engaging the autopilot"
 # SET_POSITION_TARGET_*.type_mask: position, acceleration and yaw rate ignored - velocity and yaw used
@@ -129,25 +120,16 @@ class CommanderConfig:
     # Skip uploading a plan whose remaining mission matches the one being flown
     # (within this fraction of xtrack_tolerance_m); 0 uploads every plan.
     skip_equivalent_fraction: float = 0.5
-    # Schedule keeping: the plan was validated against traffic on its timed trajectory; an
-    # autopilot that slows at every waypoint of a tight arc (or a current) leaves the boat
-    # seconds behind it.  Every schedule_period_s, a boat more than schedule_deadband_s late
-    # (or early) gets its leg's speed scaled to make the difference up over about
-    # schedule_recover_s (DO_CHANGE_SPEED; never above the top speed the plan sails over the
-    # stretch ahead), and the leg's own speed back once it is on time.  Off by default: in safety
-    # campaign 16's A/B pairs it was not better (docs/bench_safety_16.md).
-    keep_schedule: bool = False
     # Check the join from where the boat is to the leg it is sent along (module docstring).
     join_check: bool = True
-    schedule_deadband_s: float = 1.0
-    schedule_recover_s: float = 5.0
-    schedule_period_s: float = 1.0
 
     @classmethod
     def from_dict(cls, d: dict) -> "CommanderConfig":
         known = {f.name: f for f in fields(cls)}
         vals = {}
         for k, v in (d or {}).items():
+            if k in REMOVED_SETTINGS:
+                raise ValueError(f"mavlink.{k}: removed: measured as no better ({REMOVED_SETTINGS[k]})")
             if k in MOVED_SETTINGS:
                 raise ValueError(f"mavlink.{k}: moved to {MOVED_SETTINGS[k]} (the plan is timed with it, and the "
                                  "mission commands what the plan was validated on)")
@@ -236,13 +218,9 @@ class MavlinkCommander:
         self._next_setpoint_s = -math.inf
         self.counters = {"plans_received": 0, "plans_followed": 0, "setpoints": 0, "uploads": 0, "uploads_skipped": 0, "upload_failures": 0, "resends": 0,
                          "set_current": 0, "holds": 0, "arm_attempts": 0, "mode_changes": 0, "mode_refusals": 0,
-                         "schedule_nudges": 0, "join_slow": 0, "join_holds": 0}
+                         "join_slow": 0, "join_holds": 0}
         self.last_error: str | None = None
         self.last_upload_s: float | None = None
-        self.schedule_lag_s: float | None = None     # last measured (s; negative: early)
-        self._next_schedule_s = -math.inf     # next check, on the plan clock
-        self._nudge: tuple[str, int, float] | None = None   # (plan, current item, speed) we commanded
-        self._schedule_refused = False
         # the node's check of the boat's join and how the boat turns (set_join_check); None: unchecked
         self._join_check: JoinCheck | None = None
         self._join_model = JoinModel()
@@ -346,7 +324,7 @@ class MavlinkCommander:
             "warning": None if link["signed"] else "MAVLink signing is off: anyone on the link can command the autopilot",
             "operator_override": self._override, "allow_arm": self.cfg.allow_arm, "allow_auto": self.cfg.allow_auto,
             "command": self.cfg.command, "setpoint": _setpoint_status(self.setpoint),
-            "schedule_lag_s": self.schedule_lag_s, "join_refused_plan_id": self._join_refused,
+            "join_refused_plan_id": self._join_refused,
             "slow_join": self._slow_join is not None, "last_join": self.last_join, **self.counters,
         }
 
@@ -380,7 +358,6 @@ class MavlinkCommander:
             self._next_home_try = 0.0
             self._hold_sent = False
             self._we_engaged = False
-            self._nudge, self._schedule_refused = None, False      # (a restarted autopilot: WP_SPEED again)
             self._slow_join = None
             with self._lock:
                 if self._current is not None and self._pending is None:
@@ -414,7 +391,6 @@ class MavlinkCommander:
             self._stream()
         else:
             self._guard_join()
-            self._keep_schedule()
 
     # ------------------------------------------------------------------ guided (module docstring)
     def _adopt(self, plan: Plan, datum: Datum) -> None:
@@ -460,76 +436,6 @@ class MavlinkCommander:
             float(_wrap_pi(sp.heading_rad)), 0.0))
         self.setpoint = sp
         self.counters["setpoints"] += 1
-
-    def _keep_schedule(self) -> None:
-        """Nudge the autopilot's speed so the boat keeps to the schedule its plan was validated on."""
-        cfg = self.cfg
-        if not cfg.keep_schedule or cfg.fixed_speed_mps is not None or self._plan_clock is None \
-                or self.mission is None or self._schedule_refused or self._slow_join is not None:
-            return
-        try:
-            now = float(self._plan_clock())     # the plan's own time base (simulated under a speed-up)
-        except Exception:          # a clock that cannot tell: no schedule to keep
-            return
-        if self._next_schedule_s - cfg.schedule_period_s <= now < self._next_schedule_s:
-            return
-        self._next_schedule_s = now + cfg.schedule_period_s
-        with self._lock:
-            current = self._current
-        hb, mc = self.link.last.get("HEARTBEAT"), self.link.last.get("MISSION_CURRENT")
-        pos = self._vehicle_enu()
-        # the newest plan handed over, once on board: uploaded, or matched by the mission flown
-        if current is None or current[0].plan_id != self.last_plan_seen or self._mission_epoch != self.link.epoch \
-                or hb is None or hb.custom_mode != ROVER_MODES["AUTO"] or mc is None or mc.mission_state != 3 \
-                or pos is None:
-            self.schedule_lag_s = None
-            return
-        plan, m = current[0], self.mission
-        arc, lag = schedule_position(plan.trajectory, pos[0], pos[1], now)
-        self.schedule_lag_s = lag
-        # the leg being sailed: the first waypoint at or after the active item
-        k = next((i for i, q in enumerate(m.waypoint_seqs) if q >= mc.seq), None)
-        if k is None or not math.isfinite(m.leg_speeds_mps[k]):
-            return
-        leg_speed = float(m.leg_speeds_mps[k])      # what the mission's own speed items command here
-        settings = cfg.mission_settings()
-        commanded = leg_speed
-        if self._nudge is not None:
-            nplan, nseq, nspeed = self._nudge
-            if nplan == plan.plan_id and any(it.command == MAV_CMD_DO_CHANGE_SPEED for it in m.items[nseq + 1:mc.seq]):
-                self._nudge = None      # a speed item of the mission has taken over since
-            else:
-                commanded = nspeed      # (a new plan's mission may not have reset it: resend)
-        slow_start = k == 0 and bool((plan.extra or {}).get("start_turn"))
-        if abs(lag) <= cfg.schedule_deadband_s or slow_start:
-            # on time - or in a slow start, whose turn must come first at its speed: the mission's speed
-            want = leg_speed
-        else:
-            # Never above what the plan itself sails over the stretch ahead: a boat pushed faster
-            # than it was timed through a turn comes round wider than the path that was checked.
-            top = leg_speed if arc is None else top_speed_ahead_mps(
-                plan.trajectory, arc, max(SCHEDULE_AHEAD_MIN_M, cfg.schedule_recover_s * leg_speed))
-            want = min(max(leg_speed * (1.0 + lag / cfg.schedule_recover_s), settings.min_speed_mps),
-                       max(top, leg_speed))
-            want = math.floor(want / settings.speed_quantum_mps + 1e-9) * settings.speed_quantum_mps
-        if abs(want - commanded) < settings.speed_quantum_mps - 1e-9:
-            return
-        res = self.client.command(mavlink2.MAV_CMD_DO_CHANGE_SPEED, 1.0, float(want), -1.0)
-        if res != "MAV_RESULT_ACCEPTED":
-            if res == "MAV_RESULT_UNSUPPORTED":
-                self._schedule_refused = True
-                log.warning("commander: DO_CHANGE_SPEED -> %s: schedule keeping off for this autopilot", res)
-            else:       # e.g. FAILED in a mode that takes no speed: try again next period
-                log.info("commander: DO_CHANGE_SPEED -> %s", res)
-            return
-        self.counters["schedule_nudges"] += 1
-        self._nudge = None if want == leg_speed else (plan.plan_id, mc.seq, want)
-        if self._nudge is None:
-            log.info("commander: plan %s: on schedule (%+.1f s): the leg's speed %.1f m/s again", plan.plan_id, lag,
-                     leg_speed)
-        else:
-            log.info("commander: plan %s: %.1f s %s schedule: speed %.1f m/s (leg %.1f m/s)", plan.plan_id, abs(lag),
-                     "behind" if lag > 0 else "ahead of", want, leg_speed)
 
     def _command_hold(self, reason: str) -> None:
         mode = ROVER_MODES["HOLD"] if self.cfg.hold_mode == "hold" else ROVER_MODES["LOITER"]

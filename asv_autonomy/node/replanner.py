@@ -158,10 +158,7 @@ class Replanner:
         self.holds = 0                 # HOLD commands sent (no validated plan, stale own ship, goal done)
         self.slow_plans = 0            # adopted plans below cruise speed (the planner's speed ladder)
         self.late_plans = 0            # adopted after max_result_age_s: the boat was still on them
-        self.give_way_plans = 0        # validated plans not followed: they advised holding for traffic
         self.fallback_plans: dict[str, int] = {}   # adopted plans per rule relaxed to find them (Plan.fallbacks)
-        self._give_way_since: float | None = None   # plan clock when the current give-way hold began
-        self._give_way_off_until = -math.inf         # after holding max_give_way_s: no giving way until then
         c = self.config
         self.progress_watch = ProgressWatch(ProgressSettings(behind_s=c.behind_s, stall_s=c.not_following_s,
                                                              retry_s=c.not_following_retry_s))
@@ -227,7 +224,6 @@ class Replanner:
             self._set_state("goal_reached", f"goal {route.goal_id} reached", False)
             with self._lock:
                 self.served = None
-            self._give_way_since = None
             self._hold("goal_reached")
             return None
         if adv == "next":
@@ -331,7 +327,7 @@ class Replanner:
             self._plan_seq += 1
             seq = self._plan_seq
             self.replans[trigger] += 1
-            first = self.served is None and not self.alarm and self._give_way_since is None
+            first = self.served is None and not self.alarm
         if first:
             self._set_state("planning", f"first plan ({trigger})", False)
         self._last_start_s = snap.stamp_s
@@ -349,8 +345,6 @@ class Replanner:
                               reference_speed_fraction=served.plan.speed_fraction,
                               reference_sides=tuple(served.plan.extra.get("passing_sides", ())),
                               reference_lead_enu_m=served.plan.extra.get("standstill_lead_enu_m"))
-        if self._give_way_since is not None:
-            snap_in = replace(snap_in, giving_way=True)
         urgent = trigger in URGENT_TRIGGERS
         try:
             plan = self.planner(snap_in, plan_id, self.config.seed + seq,
@@ -401,8 +395,6 @@ class Replanner:
                     log.info("discarding plan %s: invalid against newer snapshot (%s)", plan_id, chk.reason)
                     self._discarded(f"plan {plan_id}: invalid against newer snapshot ({chk.reason})")
                     return
-        if self._gives_way(plan, now):
-            return
         served = ServedPlan(plan, snap, route.goal_id, gv, trigger, now)
         if late:
             log.info("plan %s adopted late (snapshot %.2f s old): the boat is still on it and it passed the "
@@ -419,9 +411,6 @@ class Replanner:
             self.slow_plans += int(frac < 1.0)
             for k in plan.fallbacks:
                 self.fallback_plans[k] = self.fallback_plans.get(k, 0) + 1
-        if self._give_way_since is not None:
-            log.info("plan %s: resuming after giving way for %.1f s", plan_id, now - self._give_way_since)
-            self._give_way_since = None
         # a monitor must see that the boat is turning away, not making for the goal
         escape = ": an escape manoeuvre, no path to the goal was valid" if plan.extra.get("escape") else ""
         self._set_state("tracking", f"plan {plan_id} ({trigger}){slowed}{escape}", False)
@@ -432,36 +421,6 @@ class Replanner:
                 self._holding = False
             self.vehicle.send_plan(plan, self.datum)
         self.events.on_plan(served)
-
-    def _gives_way(self, plan: Plan, now: float) -> bool:
-        """Hold instead of following a validated plan that advises waiting for traffic to pass
-        (planning.give_way), for at most replan.max_give_way_s in a row.  True if held."""
-        advice = plan.extra.get("give_way")
-        if advice is None or not advice.wait:
-            return False
-        if now < self._give_way_off_until:
-            return False
-        since = self._give_way_since
-        if since is not None and now - since > self.config.max_give_way_s:
-            # ... and for as long again: a target loitering nearby must not stop the boat every
-            # other second either
-            log.warning("plan %s: gave way for %.0f s (replan.max_give_way_s); following it although %s; "
-                        "no giving way for the next %.0f s", plan.plan_id, now - since, advice.describe(),
-                        self.config.max_give_way_s)
-            self._give_way_since = None
-            self._give_way_off_until = now + self.config.max_give_way_s
-            return False
-        with self._lock:
-            self.served = None
-            self.give_way_plans += 1
-        if since is None:
-            self._give_way_since = now
-            log.warning("giving way to %s: holding instead of following plan %s - %s",
-                        advice.target_id, plan.plan_id, advice.describe())
-        self._set_state("giving_way", f"holding for {advice.target_id} to pass: {advice.describe()}", False)
-        self._hold(f"giving way to {advice.target_id}")
-        self.poke()
-        return True
 
     def _too_late(self, plan: Plan, snap: WorldSnapshot, newest: WorldSnapshot, now: float) -> str:
         """Why a result older than max_result_age_s cannot be used ("" if it can, after the check):
@@ -628,7 +587,6 @@ class Replanner:
     def _alarm(self, reason: str) -> None:
         with self._lock:
             self.served = None
-        self._give_way_since = None
         self._set_state("alarm", reason, True)
         self._hold(reason)
 
@@ -651,7 +609,6 @@ class Replanner:
             if self.served is not None or self.state != "holding":
                 with self._lock:
                     self.served = None
-                self._give_way_since = None
                 self._set_state("holding", f"operator hold: {self.world.hold_reason}", False)
                 self._hold(f"operator hold: {self.world.hold_reason}")
         elif reason == "goal_reached":
@@ -677,7 +634,7 @@ class Replanner:
             ts = list(self.times_s)
             return {"runs": self.runs, "failures": self.failures, "discarded": self.discarded + self.superseded,
                     "holds": self.holds, "slow_plans": self.slow_plans, "late_plans": self.late_plans,
-                    "give_way_plans": self.give_way_plans, "invalid_while_planning": self.invalid_while_planning,
+                    "invalid_while_planning": self.invalid_while_planning,
                     "not_following_alarms": self.not_following_alarms,
                     "fallback_plans": dict(self.fallback_plans),
                     "last_time_s": ts[-1] if ts else None,

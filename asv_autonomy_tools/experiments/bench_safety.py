@@ -197,8 +197,8 @@ def summarise_run(report: dict, scenario: dict) -> dict:
         # for traffic (the speed ladder)
         "holds": _holds_en_route(report),
         "slow_plans": (report.get("planner") or {}).get("slow_plans"),
-        # validated plans not followed because holding kept clearer of traffic (planning.give_way)
-        "give_way_plans": (report.get("planner") or {}).get("give_way_plans"),
+        # the vehicle made no headway while its plans asked for way (node/progress.py)
+        "not_following_alarms": (report.get("planner") or {}).get("not_following_alarms"),
         "invalid_while_planning": (report.get("planner") or {}).get("invalid_while_planning"),
         # adopted plans per rule relaxed to find them (Plan.fallbacks): how often each fallback fired
         "fallback_plans": dict((report.get("planner") or {}).get("fallback_plans") or {}),
@@ -400,7 +400,7 @@ def summarise(records: list[dict], alphas) -> list[dict]:
             "replans_mean": float(np.mean([r.get("replans") or 0 for r in ok])) if ok else float("nan"),
             "hold_runs": sum(int(r.get("holds") or 0) > 0 for r in ok),
             "slow_runs": sum(int(r.get("slow_plans") or 0) > 0 for r in ok),
-            "give_way_runs": sum(int(r.get("give_way_plans") or 0) > 0 for r in ok),
+            "not_following_runs": sum(int(r.get("not_following_alarms") or 0) > 0 for r in ok),
             # the commander's join check (mavlink.join): runs it slowed onto a leg / held unable to join
             "join_slow_runs": sum(int(r.get("join_slow") or 0) > 0 for r in ok),
             "join_hold_runs": sum(int(r.get("join_holds") or 0) > 0 for r in ok),
@@ -489,8 +489,8 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
         "Overheads versus the straight line (time at cruise speed, from rest).", "",
         "| alpha | runs | reached goal | collisions | hull contacts | groundings | domain dist. min / p5 / median (m) "
         "| shore dist. (channel runs) min / p5 / median (m) | min clearance to non-navigable water (m) | time overhead median / p95 | path overhead median / p95 "
-        "| replans per run median (mean) | runs with a HOLD en route | runs slowed for traffic | runs that gave way "
-        "(held for traffic) | runs joined slowly / held unable to join | errors |",
+        "| replans per run median (mean) | runs with a HOLD en route | runs slowed for traffic | runs with a "
+        "'not following' alarm | runs joined slowly / held unable to join | errors |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -500,7 +500,7 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
             f"| {f(r['shore_min'])} / {f(r['shore_p5'])} / {f(r['shore_p50'])} | {f(r['clearance_min'])} "
             f"| {pct(r['time_ovh_p50'])} / {pct(r['time_ovh_p95'])} | {pct(r['path_ovh_p50'])} / {pct(r['path_ovh_p95'])} "
             f"| {f(r['replans_p50'], 0)} ({f(r['replans_mean'])}) | {r.get('hold_runs', '-')} | {r.get('slow_runs', '-')} "
-            f"| {r.get('give_way_runs', '-')} | {r.get('join_slow_runs', '-')} / {r.get('join_hold_runs', '-')} "
+            f"| {r.get('not_following_runs', '-')} | {r.get('join_slow_runs', '-')} / {r.get('join_hold_runs', '-')} "
             f"| {r['errors']} |")
     lines += ["", "Per template: runs / failed runs / min domain distance (m)", "",
               "| template | " + " | ".join(f"alpha {a:g}" for a in alphas) + " |",

@@ -486,6 +486,9 @@
     h += "</table><h2>plan</h2><table>";
     h += row("plan", p ? esc(p.plan_id) : "none");
     h += row("plan age", fmt(v.plan_age_s, 1, " s"));
+    const pc = v.plan_check;
+    if (pc) h += row("safety check (here)", pc.valid ? `keeps every domain (${fmt(pc.min_margin_m, 1, " m")} to spare)`
+                                                 : `${esc(pc.reason)}: ${esc(pc.detail)}`, pc.valid ? "good" : "bad");
     if (p) {
       h += row("α (length/risk)", fmt(p.alpha, 2)) + row("β", fmt(p.beta, 1));
       h += row("D length", fmt(p.length_m, 1, " m")) + row("B risk integral", fmt(p.risk_integral, 3, " m"));
