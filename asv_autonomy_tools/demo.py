@@ -570,7 +570,8 @@ def _run_demo(args, sc, zport: int, sitl, out) -> dict:
         "uploads_skipped": vstatus.get("uploads_skipped"),
         # the commander's join check (mavlink.join): slowed onto a leg / held, the boat unable to join
         "join_slow": vstatus.get("join_slow"), "join_holds": vstatus.get("join_holds"),
-        "planner": pstats, "node_stalls": stalls, "monitor_min_distance_target_m": {k: round(v, 3) for k, v in mon_min.items()},
+        "planner": pstats, "node_stalls": stalls,
+        "check_disagreements": dict(node.core.check_disagreements), "monitor_min_distance_target_m": {k: round(v, 3) for k, v in mon_min.items()},
         "autopilot": truth.get("autopilot"), "traffic": truth.get("traffic"),
     }
     return result

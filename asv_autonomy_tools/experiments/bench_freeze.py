@@ -33,6 +33,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--write", default=None, metavar="FILE", help="write the digests here")
     p.add_argument("--compare", default=None, metavar="FILE", help="compare with digests written before")
     p.add_argument("--seeds", type=int, default=5, help="encounter seeds per template (default 5)")
+    p.add_argument("--checks", action="store_true",
+                   help="also judge every moment's plan, at its start and 5, 10, 20 s on (the targets moved on), "
+                        "by the independent safety check and by the planner's own exact check: how often they agree")
 
 
 DETERMINISTIC = {"time_budget_s": 1e9, "max_time_s": 1e9, "slow_max_time_s": 1e9, "deadline_s": None}
@@ -86,6 +89,44 @@ def digest(plan) -> str:
     return h.hexdigest()[:16]
 
 
+def compare_checks(n_seeds: int) -> dict:
+    """(safety check, planner exact check) verdict pairs over every moment's plan at 0, 5, 10, 20 s on,
+    and with the targets turned 45 or 90 degrees."""
+    from collections import Counter
+    from asv_autonomy.node.app import plan_checker
+    from asv_autonomy.node.config import parse_config
+    from asv_autonomy.planning import pipeline
+    from asv_autonomy.planning.pipeline import plan as make_plan
+    from asv_autonomy.planning.settings import PlannerSettings
+    from asv_autonomy.planning.types import PlanningError
+    from asv_autonomy.risk.model import load_risk_model
+    risk = load_risk_model()
+    cfg = parse_config({})
+    pairs: Counter = Counter()
+    examples = []
+    for name, snap, planner, seed in moments(n_seeds):
+        settings = PlannerSettings.from_dict({**planner, **DETERMINISTIC})
+        try:
+            p = make_plan(snap, settings, risk, seed=seed, plan_id=name)
+        except PlanningError:
+            continue
+        checker = plan_checker(cfg, risk, settings)
+        for dt, turn in ((0.0, 0.0), (5.0, 0.0), (10.0, 0.0), (20.0, 0.0), (5.0, 0.8), (5.0, -0.8), (10.0, 1.6)):
+            # the targets as they turned (by ``turn`` rad at the snapshot's time) and moved on: plans
+            # that were valid meet them, or not
+            turned = [replace(t, course_rad=t.course_rad + turn) for t in snap.targets]
+            later = replace(snap, stamp_s=snap.stamp_s + dt, targets=tuple(turned))
+            node = checker(p, later, snap.stamp_s + dt)
+            planner_view = pipeline.check_plan(p, later, risk, settings, from_time_s=snap.stamp_s + dt,
+                                               target_horizon_s=cfg.replan.check_horizon_s)
+            key = ("valid" if node.valid else node.reason, "valid" if planner_view.valid else planner_view.reason)
+            pairs[key] += 1
+            if key[0] != key[1] and len(examples) < 20:
+                examples.append(f"{name} +{dt:g} s, targets turned {turn:+g} rad: safety {key[0]} ({node.detail}), "
+                                f"planner {key[1]}")
+    return {"pairs": {f"{a} | {b}": c for (a, b), c in sorted(pairs.items())}, "disagreements": examples}
+
+
 def run(n_seeds: int) -> dict:
     from tqdm import tqdm
     from asv_autonomy.planning.pipeline import plan as make_plan
@@ -108,6 +149,17 @@ def run(n_seeds: int) -> dict:
 
 
 def main(args) -> int:
+    if args.checks:
+        res = compare_checks(args.seeds)
+        total = sum(res["pairs"].values())
+        agree = sum(c for k, c in res["pairs"].items() if k.split(" | ")[0] == k.split(" | ")[1])
+        sys.stdout.write(f"safety check | planner's exact check, over {total} (plan, time) pairs: "
+                         f"{agree} agree ({100.0 * agree / max(total, 1):.1f} %)\n")
+        for k, c in res["pairs"].items():
+            sys.stdout.write(f"  {k}: {c}\n")
+        for line in res["disagreements"]:
+            sys.stdout.write(f"  {line}\n")
+        return 0
     got = run(args.seeds)
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
