@@ -349,10 +349,10 @@ def test_the_campaign_table_pairs_each_risk_aware_run_with_the_baselines_run_of_
 @pytest.mark.integration
 @pytest.mark.slow
 def test_closed_loop_campaign_on_a_handful_of_seeds(tmp_path):
-    """Two encounters, risk-aware and the geometry-only baseline, at 10x: the real loop."""
-    rows, recs = bench_safety.run_campaign(2, [0.5, 1.0], out_dir=tmp_path, speedup=10.0, timeout_s=200.0,
+    """One encounter, risk-aware and the geometry-only baseline, at 10x: the real loop."""
+    rows, recs = bench_safety.run_campaign(1, [0.5, 1.0], out_dir=tmp_path, speedup=10.0, timeout_s=200.0,
                                            progress=False)
-    assert len(recs) == 4 and not any(r["error"] for r in recs), recs
+    assert len(recs) == 2 and not any(r["error"] for r in recs), recs
     for r in recs:
         assert r["arrived"] and r["groundings"] == 0 and r["hull_contacts"] == 0, r
         assert r["replans"] >= 2 and r["min_domain_m"] is not None

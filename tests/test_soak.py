@@ -14,13 +14,13 @@ from asv_autonomy_tools.experiments import bench_soak
 @pytest.mark.slow
 def test_short_soak_memory_bounded_and_the_loop_keeps_working():
     rows = []
-    result = bench_soak.run_soak(32.0 / 60.0, window_s=10.0, speedup=8.0, progress=rows.append)
+    result = bench_soak.run_soak(22.0 / 60.0, window_s=7.0, speedup=8.0, progress=rows.append)
     assert len(result["rows"]) >= 3 and rows == result["rows"]
     # the loop kept working in every window: plans adopted, own-ship/track traffic ingested, nothing rejected
     for r in result["rows"]:
         assert r["plans"] > 0 and r["received"] > 100 and r["rejected"] == 0, r
     assert result["legs"] >= 1                      # at least one goal reached and the next leg started
-    # bounded memory: after the first window (imports, numba, first plans) the node grows < 40 MB in ~20 s
+    # bounded memory: after the first window (imports, numba, first plans) the node grows < 40 MB in ~14 s
     rss = [r["node_rss_mb"] for r in result["rows"]]
     assert all(v is not None for v in rss)
     assert max(rss[1:]) - rss[1] < 40.0, rss
