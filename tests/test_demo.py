@@ -149,3 +149,14 @@ def test_a_recording_header_names_the_scene_and_the_settings_the_node_ran_with(t
     meta = demo._record_meta(_args(str(f)))
     assert meta["scenario"] == str(f.resolve()) and meta["alpha"] is None    # a file: by absolute path
     json.dumps(meta)
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_an_autopilot_that_ignores_its_setpoints_raises_an_alarm_and_is_held():
+    """The simulated autopilot takes no GUIDED setpoints (--ignore-setpoints): the node sees no
+    headway while its plans ask for way, says so (alarm) and commands HOLD."""
+    r = demo.run_demo(_args("harbour", "--speedup", "8", "--headless", "--no-monitor", "--timeout-s", "30",
+                            "--sim-option=--ignore-setpoints"), out=io.StringIO())
+    assert r["planner"]["not_following_alarms"] >= 1, r
+    assert r["vehicle_holds"] >= 1 and not r["arrived"] and r["collisions"] == 0, r
