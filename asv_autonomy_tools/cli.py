@@ -27,7 +27,25 @@ build_parser = lambda only=None: product.build_parser(only, COMMANDS)     # noqa
 
 
 def main(argv: list[str] | None = None) -> int:
-    return product.main(argv, COMMANDS)
+    from asv_autonomy_tools.extras import MissingExtra, message_for
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return product.main(argv, COMMANDS)
+    except MissingExtra as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        line = message_for(exc, "asv-autonomy " + _command_words(argv))
+        if line is None:
+            raise
+        print(line, file=sys.stderr)
+        return 2
+
+
+def _command_words(argv: list[str]) -> str:
+    """``plot``, ``bench safety``: the command a message names."""
+    words = [a for a in argv if not a.startswith("-")]
+    return " ".join(words[:2] if words[:1] == ["bench"] else words[:1])
 
 
 if __name__ == "__main__":

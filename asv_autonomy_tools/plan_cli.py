@@ -9,6 +9,8 @@ import math
 import sys
 from pathlib import Path
 
+from asv_autonomy_tools.extras import require
+
 log = logging.getLogger(__name__)
 
 DESCRIPTION = """\
@@ -87,6 +89,11 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                         "then each target's true closest approach (experiments.truth)")
 
 
+def _require_plot_unless_no_png(args) -> None:
+    if not args.no_png:
+        require("asv-autonomy plan (for plan.png; --no-png skips the figure)", "plot")
+
+
 def main(args) -> int:
     from asv_autonomy_tools.experiments.replay_plan import is_recording
     from asv_autonomy.scenario import ScenarioError, load_scenario
@@ -103,6 +110,7 @@ def main(args) -> int:
         if args.truth is not None:
             from asv_autonomy_tools.experiments.truth import run_cli
             return run_cli(args)
+        _require_plot_unless_no_png(args)
         from asv_autonomy_tools.experiments.replay_plan import run
         return run(args)
     if args.at_s is not None or args.set or args.urgent or args.escapes or args.truth is not None:
@@ -112,6 +120,7 @@ def main(args) -> int:
         return 2
     if args.seed is None:
         args.seed = 0
+    _require_plot_unless_no_png(args)
 
     try:
         scenario = scenario_from_chart_args(args) if args.chart else load_scenario(args.scenario)

@@ -23,7 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from matplotlib.path import Path
 from scipy import ndimage
 
 
@@ -128,9 +127,30 @@ class Chart:
 
 
 def _rasterise(polygon: tuple[tuple[float, float], ...], east: np.ndarray, north: np.ndarray) -> np.ndarray:
-    ee, nn = np.meshgrid(east, north)
-    pts = np.column_stack([ee.ravel(), nn.ravel()])
-    return Path(np.asarray(polygon, dtype=float)).contains_points(pts).reshape(ee.shape)
+    """True at the grid points (rows ``north``, columns ``east``) inside the closed polygon.
+
+    The even-odd crossings test along +east with the comparisons of matplotlib's
+    ``Path.contains_points`` (Haines' crossings-multiply test), so a point on an edge or a vertex
+    falls the same way it did when the product rasterised with matplotlib - which is a plotting
+    library the product no longer needs.  Only the rows the polygon spans can be inside (a row
+    outside them straddles no edge), so only those are tested."""
+    inside = np.zeros((north.size, east.size), dtype=bool)
+    v = np.asarray(polygon, dtype=float)
+    if len(v) < 3:
+        return inside
+    rows = np.nonzero((north > v[:, 1].min()) & (north <= v[:, 1].max()))[0]
+    if rows.size == 0:
+        return inside
+    tx = east[None, :]
+    ty = north[rows][:, None]
+    odd = np.zeros((rows.size, east.size), dtype=bool)
+    for (x0, y0), (x1, y1) in zip(v, np.roll(v, -1, axis=0)):
+        above0 = y0 >= ty
+        above1 = y1 >= ty
+        crosses = ((y1 - ty) * (x0 - x1) >= (x1 - tx) * (y0 - y1)) == above1
+        odd ^= (above0 != above1) & crosses
+    inside[rows] = odd
+    return inside
 
 
 def build_chart(

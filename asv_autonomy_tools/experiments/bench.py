@@ -19,6 +19,11 @@ BENCHES = {
 }
 
 
+# benches that draw figures or show a progress bar: the [bench] extra (tqdm, matplotlib)
+NEEDS_BENCH_EXTRA = {"paper", "planner", "safety", "freeze", "autopilot"}
+assert NEEDS_BENCH_EXTRA <= set(BENCHES)
+
+
 def configure_parser(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="bench", metavar="BENCH")
     for name, (mod, help_text) in BENCHES.items():
@@ -38,4 +43,7 @@ def main(args) -> int:
     if getattr(args, "_bench_missing", False):
         print(f"benchmark {args.bench!r} is not available in this build")
         return 2
+    if args.bench in NEEDS_BENCH_EXTRA:
+        from asv_autonomy_tools.extras import require
+        require(f"asv-autonomy bench {args.bench}", "bench")
     return int(importlib.import_module(args._bench_module).main(args) or 0)

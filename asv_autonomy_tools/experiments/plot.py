@@ -463,6 +463,8 @@ def _plot_charts(args, charts: list[str]) -> int:
 
 
 def main(args) -> int:
+    from asv_autonomy_tools.extras import require
+    require("asv-autonomy plot", "plot")
     from asv_autonomy.monitor.record import RecordingError
     from asv_autonomy.interfaces.wire import WireError
     from asv_autonomy.planning.types import PlanningError
