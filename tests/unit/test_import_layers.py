@@ -6,11 +6,9 @@ import json
 import subprocess
 import sys
 import tomllib
-from pathlib import Path
 
 import pytest
-
-REPO = Path(__file__).resolve().parents[2]
+from repo_paths import REPO
 
 # the tools, the simulator and every optional extra's modules (pyproject.toml)
 BLOCKED = ("asv_autonomy_tools", "sim_bridge", "matplotlib", "mpl_toolkits", "tqdm", "ompl",
