@@ -10,15 +10,15 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
 from test_monitor_browser import CHROMEDRIVER, CHROMIUM, assert_no_js_errors, driver, shot, wait_js  # noqa: F401
+from repo_paths import REPO
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 
 @pytest.fixture

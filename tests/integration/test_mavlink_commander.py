@@ -16,6 +16,7 @@ from sim_bridge.clock import SimClock
 from sim_bridge.vessel import VesselState
 
 from node_fakes import densify, wait_until
+from repo_paths import REPO
 
 DATUM = Datum(59.4, 10.5)
 
@@ -142,10 +143,9 @@ def test_autopilot_restart_plan_is_resent(tmp_path):
 def test_autopilot_process_killed_and_restarted_plan_is_resent(tmp_path):
     import subprocess
     import sys
-    from pathlib import Path
     from asv_autonomy.interfaces.zenoh_util import free_port
 
-    repo = Path(__file__).resolve().parents[1]
+    repo = REPO
     port = free_port()
 
     def start():

@@ -13,7 +13,6 @@ import subprocess
 import sys
 import time
 import urllib.request
-from pathlib import Path
 
 import pytest
 import zenoh
@@ -27,6 +26,7 @@ from asv_autonomy.monitor.state import MonitorState
 from asv_autonomy.monitor.synthetic import SyntheticVessel
 from asv_autonomy.interfaces import keys, wire
 from asv_autonomy.scenario import load_scenario
+from repo_paths import REPO
 
 pytestmark = pytest.mark.integration
 
@@ -295,7 +295,7 @@ def test_cli_replay_serves_page(tmp_path, harbour):
     proc = subprocess.Popen([sys.executable, "-m", "asv_autonomy", "monitor", "--replay", str(path),
                              "--scenario", "harbour", "--port", str(port), "--duration", "30"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=Path(__file__).resolve().parents[1])
+                            cwd=REPO)
     try:
         line = proc.stdout.readline()
         assert line.strip() == f"monitor: http://127.0.0.1:{port}/"
@@ -325,7 +325,7 @@ def test_cli_live_monitor_stops_cleanly_on_sigterm(hub, harbour):
     proc = subprocess.Popen([sys.executable, "-m", "asv_autonomy", "monitor", "--connect", f"tcp/127.0.0.1:{port}",
                              "--vessel", "asv1", "--scenario", "harbour", "--port", str(http_port)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=Path(__file__).resolve().parents[1])
+                            cwd=REPO)
     try:
         assert proc.stdout.readline().strip() == f"monitor: http://127.0.0.1:{http_port}/"
         url = f"http://127.0.0.1:{http_port}/"

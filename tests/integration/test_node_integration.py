@@ -11,7 +11,6 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import jsonschema
 import pytest
@@ -21,15 +20,15 @@ from asv_autonomy.interfaces import keys, wire
 from asv_autonomy.interfaces.zenoh_util import free_port, loopback_config, open_session
 
 from node_fakes import DATUM, signed, write_node_files
+from repo_paths import TESTS
 
 pytestmark = pytest.mark.integration
-HERE = Path(__file__).resolve().parent
 VID = "testboat"
 VALID = {n: jsonschema.Draft202012Validator(wire.json_schema(n)) for n in wire.SPECS}
 
 
 def spawn(*args):
-    p = subprocess.Popen([sys.executable, str(HERE / "node_fakes.py"), *map(str, args)], stdout=subprocess.PIPE,
+    p = subprocess.Popen([sys.executable, str(TESTS / "node_fakes.py"), *map(str, args)], stdout=subprocess.PIPE,
                          stderr=subprocess.DEVNULL, text=True)
     deadline = time.monotonic() + 20
     line = ""

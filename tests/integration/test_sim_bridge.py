@@ -7,7 +7,6 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
@@ -19,8 +18,8 @@ from asv_autonomy.scenario import load_scenario
 from sim_bridge.traffic import SimTarget, TrafficModel
 from sim_bridge.truth import TruthRecorder
 from sim_bridge.process import stop_process
+from repo_paths import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 
 
 # --------------------------------------------------------------------------- pure parts

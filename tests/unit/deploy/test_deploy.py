@@ -16,8 +16,9 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from repo_paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 DEPLOY = ROOT / "deploy"
 PROVISION = DEPLOY / "bin" / "asv-provision-keys.sh"
 NODE_TOMLS = sorted(p for p in (DEPLOY / "etc" / "asv-autonomy").glob("*.toml") if p.name != "nmea-bridge.toml")

@@ -11,8 +11,9 @@ from hypothesis import strategies as st
 
 from asv_autonomy.feeds.nmea import NmeaError, frame, with_checksum
 from asv_autonomy.feeds import ais
+from repo_paths import FIXTURES
 
-FIX = Path(__file__).parent / "fixtures" / "ais"
+FIX = FIXTURES / "ais"
 
 
 def decode_all(text, dec=None, now=0.0):

@@ -6,7 +6,6 @@ import os
 import socket
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
@@ -14,8 +13,9 @@ from asv_autonomy.feeds import bridge as br
 from asv_autonomy.feeds.nmea import with_checksum
 from asv_autonomy.interfaces import keys, wire
 from asv_autonomy.interfaces.zenoh_util import free_port, loopback_config, open_session
+from repo_paths import FIXTURES
 
-FIX = Path(__file__).parent / "fixtures" / "ais"
+FIX = FIXTURES / "ais"
 
 
 def balanced(st) -> bool:

@@ -3,14 +3,14 @@
 import json
 import re
 from dataclasses import MISSING, fields
-from pathlib import Path
 
 import jsonschema
 import pytest
 
 from asv_autonomy.interfaces import keys, wire
+from repo_paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 SCHEMAS = ROOT / "interfaces" / "schemas"
 
 

@@ -21,6 +21,7 @@ from sim_bridge.clock import SimClock
 from sim_bridge.vessel import VesselState
 
 from node_fakes import densify, wait_until
+from repo_paths import REPO
 
 DATUM = Datum(59.4, 10.5)
 WEST = 1.5 * math.pi
@@ -281,11 +282,9 @@ def test_campaign_20s_grounding_is_caught_where_the_boat_left_the_plan():
     uploaded at t = 66.0 s with the boat on it; the boat, still on the old (truncated) mission,
     swung on to heading 286 beside the drying patch and then turned wide at the leg's 2 m/s into
     it.  The guard's decision on the recorded world: follow at 66 s, hold at 68 s."""
-    from pathlib import Path
-
     from asv_autonomy_tools.experiments.replay_plan import replay_point
 
-    rec = Path(__file__).resolve().parents[1] / "docs/bench_safety_failures/x20/channel-0-a0.5.jsonl.gz"
+    rec = REPO / "docs/bench_safety_failures/x20/channel-0-a0.5.jsonl.gz"
     decisions = {}
     for at in (66.0, 68.0):
         p = replay_point(rec, at)

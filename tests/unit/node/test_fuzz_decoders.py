@@ -18,7 +18,6 @@ import random
 import time
 import tomllib
 import tracemalloc
-from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, Phase, given, settings
@@ -26,8 +25,9 @@ from hypothesis import strategies as st
 
 from asv_autonomy.interfaces import wire
 from asv_autonomy.feeds.ais import AisDecoder, encode_position_nmea, encode_static_nmea
+from repo_paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 EXAMPLES = ROOT / "interfaces" / "examples"
 N = int(os.environ.get("ASV_FUZZ_EXAMPLES", "10000"))   # CI: 10,000 per decoder; more for a long run
 FUZZ = settings(max_examples=N, deadline=None, derandomize=True, database=None, phases=(Phase.generate,),

@@ -6,7 +6,6 @@ import math
 import threading
 import time
 import tomllib
-from pathlib import Path
 
 import pytest
 
@@ -20,8 +19,9 @@ from asv_autonomy.scenario import parse_scenario
 from asv_autonomy.world.snapshot import OwnShipState
 
 from node_fakes import SCENE_TOML, fake_core
+from repo_paths import FIXTURES
 
-FIX = Path(__file__).parent / "fixtures" / "ais"
+FIX = FIXTURES / "ais"
 VID = "testboat"
 
 

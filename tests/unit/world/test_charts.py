@@ -8,15 +8,15 @@ from __future__ import annotations
 
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from asv_autonomy.world.charts import spec as chart_spec
 from asv_autonomy.world.charts.spec import ChartError, ChartSpec, SourceSpec, area_around
+from repo_paths import FIXTURES
 
-FIX = Path(__file__).parent / "fixtures" / "charts"
+FIX = FIXTURES / "charts"
 CELL = FIX / "US4MD81M.zip"
 NE_LAND = FIX / "ne_10m_land_chesapeake.geojson"
 
