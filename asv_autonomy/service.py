@@ -124,6 +124,7 @@ def zenoh_items(conf) -> dict:
 
 # --------------------------------------------------------------------------- node
 def run_node(args) -> int:
+    from asv_autonomy.mavlink.signing import mavlink_key_problem
     from asv_autonomy.node.app import Node
     from asv_autonomy.node.config import ConfigError, load_config, validate_planner_section
     from asv_autonomy.scenario import ScenarioError
@@ -401,7 +402,7 @@ def run_bridge(args) -> int:
     with the Zenoh session from a JSON5 file (TLS client certificate CN asv-telemetry)."""
     import zenoh
     from asv_autonomy.mavlink.link import MavlinkLink, parse_url
-    from asv_autonomy.mavlink.signing import load_key
+    from asv_autonomy.mavlink.signing import load_key, mavlink_key_problem
     from asv_autonomy.feeds.telemetry import BRIDGE_RATES_HZ, TelemetryBridge
     try:
         conf = zenoh.Config.from_file(args.config)
