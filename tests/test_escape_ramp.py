@@ -7,7 +7,6 @@ multi-20@0.2: from 54 s the plans beat holding by about 1 m and went 0.74 m into
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,8 +22,9 @@ from asv_autonomy.risk.model import load_risk_model
 from asv_autonomy.scenario import load_scenario
 from asv_autonomy.world.snapshot import OwnShipState
 from asv_autonomy.world.tracks import TargetState
+from repo_paths import FIXTURES
 
-MULTI_20 = Path(__file__).resolve().parents[1] / "docs/bench_safety_failures/x42/multi-20-a0.2.jsonl.gz"
+MULTI_20 = FIXTURES / "safety/x42/multi-20-a0.2.jsonl.gz"
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,6 @@ where the boat was, kept 0.3-1.2 m of predicted margin from 38 s on, while a fre
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,8 +23,9 @@ from asv_autonomy.risk.model import load_risk_model
 from asv_autonomy.scenario import load_scenario
 from asv_autonomy.world.snapshot import OwnShipState
 from asv_autonomy.world.tracks import TargetState
+from repo_paths import FIXTURES
 
-CHANNEL_14 = Path(__file__).resolve().parents[1] / "docs/bench_safety_failures/x39/channel-14-a0.2.jsonl.gz"
+CHANNEL_14 = FIXTURES / "safety/x39/channel-14-a0.2.jsonl.gz"
 
 
 @pytest.fixture(scope="module")

@@ -21,9 +21,10 @@ from asv_autonomy.planning.turning import STANDSTILL_LEAD_M
 from asv_autonomy.risk.model import load_risk_model
 from asv_autonomy.scenario import load_scenario
 from asv_autonomy.world.snapshot import Goal, OwnShipState
+from repo_paths import FIXTURES
 
 FAST = dict(iterations=700, time_budget_s=5.0, refine_iterations=200, max_time_s=0.5, slow_max_time_s=3.0, alpha=0.5)
-RECORDING = "docs/bench_safety_failures/x33-escape/turning-24-a0.2.jsonl.gz"
+RECORDING = FIXTURES / "safety/x33-escape/turning-24-a0.2.jsonl.gz"
 
 
 @pytest.fixture(scope="module")

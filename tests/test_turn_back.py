@@ -18,8 +18,9 @@ from asv_autonomy.risk.model import load_risk_model
 from asv_autonomy.scenario import load_scenario
 from asv_autonomy.world.snapshot import OwnShipState
 from asv_autonomy.world.tracks import TargetState
+from repo_paths import FIXTURES
 
-SCENE = "docs/bench_safety_failures/x25-speedup2/turning-23-a0.5.toml"
+SCENE = FIXTURES / "safety/x25-speedup2/turning-23-a0.5.toml"
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ from sim_bridge.clock import SimClock
 from sim_bridge.vessel import VesselState
 
 from node_fakes import densify, wait_until
-from repo_paths import REPO
+from repo_paths import FIXTURES
 
 DATUM = Datum(59.4, 10.5)
 WEST = 1.5 * math.pi
@@ -278,13 +278,13 @@ def test_node_checks_joins_on_its_chart_and_replans_when_the_vehicle_cannot_join
 
 
 def test_campaign_20s_grounding_is_caught_where_the_boat_left_the_plan():
-    """Safety campaign 20, channel-0@0.5 (docs/bench_safety_failures/x20/): plan initial-8 was
+    """Safety campaign 20, channel-0@0.5 (tests/fixtures/safety/x20/): plan initial-8 was
     uploaded at t = 66.0 s with the boat on it; the boat, still on the old (truncated) mission,
     swung on to heading 286 beside the drying patch and then turned wide at the leg's 2 m/s into
     it.  The guard's decision on the recorded world: follow at 66 s, hold at 68 s."""
     from asv_autonomy_tools.experiments.replay_plan import replay_point
 
-    rec = REPO / "docs/bench_safety_failures/x20/channel-0-a0.5.jsonl.gz"
+    rec = FIXTURES / "safety/x20/channel-0-a0.5.jsonl.gz"
     decisions = {}
     for at in (66.0, 68.0):
         p = replay_point(rec, at)

@@ -9,9 +9,10 @@ import pytest
 
 from asv_autonomy_tools.experiments.avoidability import avoidability
 from asv_autonomy.scenario import load_scenario
+from repo_paths import FIXTURES
 
-TURNING_24 = "docs/bench_safety_failures/x25-speedup2/turning-24-a0.5.toml"
-CHANNEL_8 = "docs/bench_safety_failures/x25-speedup2/channel-8-a0.2.toml"
+TURNING_24 = FIXTURES / "safety/x25-speedup2/turning-24-a0.5.toml"
+CHANNEL_8 = FIXTURES / "safety/x25-speedup2/channel-8-a0.2.toml"
 
 
 def test_the_turn_across_the_bow_could_be_escaped_when_it_was_seen_and_not_once_stopped_under_it():

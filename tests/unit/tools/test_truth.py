@@ -8,11 +8,11 @@ import pytest
 from asv_autonomy_tools import cli
 from asv_autonomy_tools.experiments.replay_plan import ReplayError, parse_time_range
 from asv_autonomy_tools.experiments.truth import _Line, trace
-from repo_paths import REPO
+from repo_paths import FIXTURES
 
 # A failing run of safety campaign 38's control arm (no track filter), kept with its recording;
 # the simulator scored it at 2.66 m of domain (its TOML's first line).
-CHANNEL_19 = REPO / "docs/bench_safety_failures/x38-nofilter/channel-19-a0.5.jsonl.gz"
+CHANNEL_19 = FIXTURES / "safety/x38-nofilter/channel-19-a0.5.jsonl.gz"
 SIM_MIN_DOMAIN_M = 2.66
 
 
