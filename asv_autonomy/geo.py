@@ -6,7 +6,7 @@ datum are geodesic ones (to the nanometre), a small area looks as it does on a t
 and it is a proper 2-D map, so ENU -> WGS84 -> ENU is exact.  Between two points far from the
 datum the scale grows as 1 + (s/R)^2/6 across the radius (1e-5 at 50 km): centimetres between
 two ships a kilometre apart.  The flat-earth radii of curvature used before were 109 m out in
-range at 50 km and 437 m at 100 km (tests/test_geo.py measures both against a geodesic).
+range at 50 km and 437 m at 100 km (tests/unit/geo/test_geo.py measures both against a geodesic).
 
 Grid north is true north only along the datum's meridian: :meth:`Datum.true_to_grid_rad`
 turns a course or bearing over true north at a position into the grid angle, so a target's

@@ -6,7 +6,7 @@ never receive v2 traffic by accident.  Note that ``asv/**`` does NOT match v1
 keys either; subscribe to ``asv/@v1/**``.
 
 The table in ``interfaces/keys.md`` is the language-neutral copy of this file;
-``tests/test_interfaces_keys.py`` keeps them equal.
+``tests/unit/interfaces/test_interfaces_contract.py`` keeps them equal.
 """
 
 from __future__ import annotations
