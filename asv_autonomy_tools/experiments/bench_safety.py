@@ -72,7 +72,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                         "each parallel job its own SITL instance)")
     p.add_argument("--max-runs", type=int, default=None, help="do at most this many new runs, then stop (chunking)")
     p.add_argument("--out", default="out/bench_safety", help="output directory (results.jsonl, failures/, table)")
-    p.add_argument("--doc", default=None, metavar="FILE", help="also write the table as Markdown here (docs/bench_safety.md)")
+    p.add_argument("--doc", default=None, metavar="FILE", help="also write the table as Markdown here (a campaign's page, e.g. results/safety/bench_safety_46.md)")
     p.add_argument("--no-record", action="store_true",
                    help="do not keep a recording of each failing run (by default every run is recorded "
                         "and a failing run's recording is kept beside its scenario file in failures/; "
