@@ -3,7 +3,10 @@ Markdown file names in code (`docs/charts.md`, `asv_autonomy/planning/passing.py
 it names (`test_file.py::test_function`, found under tests/ by name): files move (docs ->
 results, tests into folders) and a reader must not meet a dead reference."""
 
+import functools
+import os
 import re
+from pathlib import Path
 
 import pytest
 from repo_paths import REPO
@@ -18,7 +21,11 @@ PLACEHOLDER = re.compile(r"[*<>{}$]|\bN+\b|NN|\.\.\.|/\d+-\d+$")     # a pattern
 
 
 def markdown_files():
-    return sorted(p for p in REPO.rglob("*.md") if not SKIP_DIRS & set(p.relative_to(REPO).parts))
+    found = []
+    for top, dirs, files in os.walk(REPO):
+        dirs[:] = [d for d in dirs if d not in SKIP_DIRS]        # never walk into a virtualenv
+        found += [Path(top) / f for f in files if f.endswith(".md")]
+    return sorted(found)
 
 
 def _dead_links(md):
@@ -42,11 +49,17 @@ def _dead_links(md):
 TEST_REF = re.compile(r"`(test_\w+\.py)(?:::(test_\w+))?`")
 
 
+@functools.cache
+def _test_files() -> dict:
+    files = {}
+    for p in sorted((REPO / "tests").rglob("test_*.py")):
+        files.setdefault(p.name, p)
+    return files
+
+
 def _missing_tests(md):
     """`test_x.py::test_y` named in a page: the file somewhere under tests/, the function in it."""
-    files = {}
-    for p in (REPO / "tests").rglob("test_*.py"):
-        files.setdefault(p.name, p)
+    files = _test_files()
     missing = []
     for name, func in TEST_REF.findall(md.read_text(encoding="utf-8")):
         path = files.get(name)
