@@ -221,8 +221,8 @@ def test_plan_to_msg_says_how_slow_the_plan_was_timed():
 
 
 def test_plan_to_msg_names_the_rules_the_plan_was_found_without():
-    """A plan found only by relaxing a rule says which (fallbacks, in the planner's order) and,
-    for a released manoeuvre berth, whose; a plan that relaxed nothing sends empty lists."""
+    """A plan found only by relaxing a rule says which (fallbacks, in the planner's order); a plan
+    that relaxed nothing sends an empty list (berth_released: always empty now)."""
     from dataclasses import replace
     snap = _snap()
     plan = straight_plan(snap, "p10")
@@ -231,10 +231,10 @@ def test_plan_to_msg_names_the_rules_the_plan_was_found_without():
     def msg(p):
         return plan_to_msg(ServedPlan(p, snap, "g", 1, "period", 10.5), "boat", c, DATUM, max_samples=10)
     assert msg(plan).fallbacks == [] and msg(plan).berth_released == []
-    relaxed = msg(replace(plan, extra={**(plan.extra or {}), "turn_back": True, "start_cone_released": True,
-                                       "side_released": False, "berth_released": ("ais:1", "radar:7")}))
-    assert relaxed.fallbacks == ["start_cone_released", "berth_released", "turn_back"]
-    assert relaxed.berth_released == ["ais:1", "radar:7"]
+    relaxed = msg(replace(plan, extra={**(plan.extra or {}), "escape": True, "start_cone_released": True,
+                                       "side_released": False}))
+    assert relaxed.fallbacks == ["start_cone_released", "escape"]
+    assert relaxed.berth_released == []
     d = wire.to_dict(relaxed)
     jsonschema.validate(d, wire.json_schema("asv.plan/v1"))
     assert wire.decode_plan(wire.encode_plan(relaxed)) == relaxed
@@ -246,19 +246,18 @@ def test_plan_to_msg_names_the_rules_the_plan_was_found_without():
 
 
 def test_a_replayed_plan_keeps_the_rules_it_was_made_without():
-    """The replay tool rebuilds the followed plan from its message: a plan made without a
-    target's manoeuvre berth is re-checked without it, as the node checks it."""
+    """The replay tool rebuilds the followed plan from its message, with the rules it relaxed."""
     from dataclasses import replace
     from asv_autonomy_tools.experiments.replay_plan import plan_from_msg
     snap = _snap()
     plan = straight_plan(snap, "p11")
     c = WallClock(Fake(0.0), Fake(1.7e9))
-    relaxed = replace(plan, extra={**(plan.extra or {}), "turn_back": True, "berth_released": ("ais:1",)})
+    relaxed = replace(plan, extra={**(plan.extra or {}), "turning_circle_released": True, "escape": True})
     m = wire.decode_plan(wire.encode_plan(plan_to_msg(ServedPlan(relaxed, snap, "g", 1, "period", 10.5),
                                                       "boat", c, DATUM, max_samples=10)))
     back = plan_from_msg(m, DATUM, c.from_utc)
-    assert back.fallbacks == ("berth_released", "turn_back") and back.extra["berth_released"] == ("ais:1",)
+    assert back.fallbacks == ("turning_circle_released", "escape")
     plain = plan_from_msg(wire.decode_plan(wire.encode_plan(plan_to_msg(ServedPlan(plan, snap, "g", 1, "period", 10.5),
                                                                          "boat", c, DATUM, max_samples=10))),
                           DATUM, c.from_utc)
-    assert plain.fallbacks == () and not plain.extra["berth_released"]
+    assert plain.fallbacks == ()

@@ -2,6 +2,7 @@
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -501,7 +502,8 @@ def test_adopted_plans_are_counted_per_rule_they_were_found_without():
     """planner_stats()["fallback_plans"]: each adopted plan counts once for every rule it relaxed
     (Plan.fallbacks); a plan that relaxed none is not counted."""
     clock, world, store, planner, rp, ev, veh = make()
-    flags = [{"turn_back": True, "berth_released": ("ais:1",)}, {}, {"turn_back": True, "side_released": False}]
+    flags = [{"start_cone_released": True, "turning_circle_released": True}, {},
+             {"start_cone_released": True, "side_released": False}]
 
     def relaxing_planner(snapshot, plan_id, seed, should_abort=None, urgent=False):
         p = planner(snapshot, plan_id, seed, should_abort, urgent)
@@ -516,14 +518,25 @@ def test_adopted_plans_are_counted_per_rule_they_were_found_without():
         world.set_ownship(own(t, 0.0, 2.0 * t))
         rp.step()
     assert not flags, "three plans adopted"
-    assert rp.planner_stats()["fallback_plans"] == {"turn_back": 2, "berth_released": 1}
+    assert rp.planner_stats()["fallback_plans"] == {"start_cone_released": 2, "turning_circle_released": 1}
 
 
 def test_a_plan_that_advises_waiting_is_not_followed_the_boat_holds_then_resumes():
     """planning.give_way: a validated plan whose advice is to wait for traffic to pass makes the
     node hold (state giving_way, no alarm), the next replans come at once and are told the boat
     is waiting, and the first plan without the advice is followed - for at most max_give_way_s."""
-    from asv_autonomy.planning.give_way import WaitAdvice
+    # (the planner no longer gives this advice, docs/decisions/204-give-way-by-stopping.md; the
+    # node's side goes with it - a stand-in for the advice it read)
+    @dataclass(frozen=True)
+    class WaitAdvice:
+        wait: bool
+        target_id: str
+        plan_margin_m: float
+        hold_margin_m: float
+        horizon_s: float
+
+        def describe(self):
+            return f"holding keeps {self.hold_margin_m:.1f} m, the path {self.plan_margin_m:.1f} m"
     clock, world, store, planner, rp, ev, veh = make(period_s=100.0, max_give_way_s=10.0)
     verdicts = []      # what the next plans advise
     seen = []

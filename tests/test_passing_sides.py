@@ -282,35 +282,6 @@ def test_a_try_held_to_a_side_is_not_cut_by_the_stall_rule(monkeypatch):
     assert seen[0] == 500
 
 
-def test_kept_side_retries_search_the_kept_side_again_before_releasing_it(monkeypatch):
-    """planner.kept_side_retries = 2: a kept side no path is found on gets two more searches, with
-    other seeds, before it is released; the plan says how many it took.  Off (0) by default."""
-    from asv_autonomy.planning import pipeline, rrt_star
-    from asv_autonomy.planning.settings import PlannerSettings
-    from asv_autonomy.risk.model import load_risk_model
-    sc, snap, east = _head_on_in_the_narrows_with_a_closed_side()
-    seeds = []
-    real_init = rrt_star.RARRTStar.__init__
-
-    def recording(self, problem, checker, objective, sampler, settings, seed):
-        seeds.append(seed)
-        real_init(self, problem, checker, objective, sampler, settings, seed)
-    monkeypatch.setattr(rrt_star.RARRTStar, "__init__", recording)
-    st = PlannerSettings.from_dict(sc.planner, alpha=0.5, iterations=1500, max_iterations=1500,
-                                   time_budget_s=60.0, max_time_s=60.0, slow_max_time_s=60.0)
-    assert st.kept_side_retries == 0
-    p = pipeline.plan(replace(snap, reference_sides=east), st, load_risk_model(), seed=3)
-    assert p.extra["side_released"] and p.extra["kept_side_retries"] == 0 and len(seeds) == 2
-    seeds.clear()
-    p = pipeline.plan(replace(snap, reference_sides=east), st.with_(kept_side_retries=2), load_risk_model(), seed=3)
-    # the kept side is on land: three searches on it (three seeds), then the free one
-    assert p.extra["side_released"] and p.extra["kept_side_retries"] == 2
-    assert len(seeds) == 4 and len(set(seeds[:3])) == 3 and seeds[0] == 3
-    assert {s.track_id: s.side for s in p.extra["passing_sides"]}.get("h") == -1
-    with pytest.raises(ValueError, match="kept_side_retries"):
-        PlannerSettings(kept_side_retries=-1)
-
-
 def _head_on_in_the_narrows_with_a_closed_side():
     """The channel, a boat met head-on in the narrows, and a followed plan's side (passing it east
     of it) that is on land now: (scenario, snapshot, the side)."""

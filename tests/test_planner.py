@@ -355,46 +355,6 @@ def test_the_time_to_fail_benchmark_times_two_failing_arms(risk):
     assert all(v > 0 for v in r["median_s"].values()) and r["ratio"] > 0
 
 
-def test_a_plan_deadline_bounds_the_whole_search_retries_and_speed_ladder_included(risk, scenes, monkeypatch):
-    """planner.deadline_s: on a start no path leaves, the cruise try's retries and the speed
-    ladder's tries each get only what is left of one deadline (the cruise try half of it), and
-    none starts after it; the error says so.  A fake clock (1 ms per reading) makes it exact."""
-    from asv_autonomy_tools.experiments.bench_planner import boxed_in_snapshot
-    from asv_autonomy.planning import rrt_star
-    sc = scenes["open_water"]
-    snap = boxed_in_snapshot(sc)
-    solves = []
-    real_solve = rrt_star.RARRTStar.solve
-
-    def counting(self, termination):
-        solves.append(termination.max_time_s)
-        return real_solve(self, termination)
-    monkeypatch.setattr(rrt_star.RARRTStar, "solve", counting)
-
-    class Clock:
-        t = 0.0
-
-        def __call__(self):
-            self.t += 0.001
-            return self.t
-    st = _settings(sc, alpha=0.5, stall_iterations=0, max_iterations=10 ** 7, max_time_s=0.5, slow_max_time_s=0.25)
-    with pytest.raises(PlanningError) as free:
-        plan(snap, st, risk, seed=1, clock=Clock())
-    assert "also at 0.6, 0.35 x cruise speed" in free.value.message and len(solves) >= 3
-    solves.clear()
-    clock = Clock()
-    with pytest.raises(PlanningError) as bounded:
-        plan(snap, st.with_(deadline_s=0.2), risk, seed=1, clock=clock)
-    msg = bounded.value.message
-    assert bounded.value.code == "no_solution" and "planner.deadline_s = 0.2 s" in msg and "out of time" in msg
-    # among traffic the cruise try gets half the deadline (no retry after it), the ladder the rest
-    assert solves[0] <= 0.1 + 1e-9 and 2 <= len(solves) <= 3 and sum(solves) <= 0.2 + 0.01
-    assert "also at 0.6" in msg and "no time left for 0.35" in msg
-    assert clock.t < 0.2 + 0.05                             # and the plan ended at its deadline
-    with pytest.raises(ValueError, match="planner.deadline_s"):
-        PlannerSettings(deadline_s=0.0)
-
-
 def test_integer_inputs_reach_the_kernels_typed_as_declared(risk, scenes):
     """numba compiles a kernel once per typing of its arguments: chart bounds, a goal or a setting
     given as integers (a library user's Bounds(-60, 60, ...), a TOML ``escape_ramp_mps = 1``) must

@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from asv_autonomy.planning.pipeline import check_plan, enters_target_domain, plan, schedule_lag_s
+from asv_autonomy.planning.pipeline import check_plan, enters_target_domain, plan
+from asv_autonomy.planning.schedule import schedule_lag_s
 from asv_autonomy.planning.settings import PlannerSettings
 from asv_autonomy.planning.types import PlanningError
 from asv_autonomy.risk.model import load_risk_model
@@ -217,41 +218,6 @@ def test_while_slowed_for_traffic_the_cruise_try_gets_the_short_budget(risk):
     p = plan(replace(snap, reference_speed_fraction=0.35), st, risk, seed=1, termination_factory=factory)
     assert seen and all(t == 0.4 for t in seen)
     assert p.extra["speed_fraction"] < 1.0
-
-
-def test_a_boat_behind_its_schedule_is_checked_where_it_is_not_where_the_plan_said(risk):
-    """A crosser passes behind the boat on the plan's schedule; the boat has fallen 7 s behind
-    (an autopilot slowing in turns, a current): checked as sailed, the rest of the plan meets the
-    crosser and is invalid; checked on schedule it would still look valid."""
-    sc = load_scenario("open_water")
-    snap = sc.snapshot(0.0).with_targets(())
-    st = _settings(sc, alpha=1.0)
-    first = plan(snap, st, risk, seed=2)
-    tr = first.trajectory
-    k = int(np.searchsorted(tr.t_s, 0.5 * tr.t_s[-1]))
-    x = np.array([tr.east_m[k], tr.north_m[k]])
-    t_pass = float(tr.t_s[k])
-    across = tr.heading_rad[k] + 0.5 * math.pi            # the crosser comes in square to the path
-    u = np.array([math.sin(across), math.cos(across)])
-    v_t = 2.0
-    probe = TargetState("crosser", 0.0, 0.0, v_t, float(across), 0.0, length_m=10.0, beam_m=4.0)
-    late_s = (probe.domain_radius_m(sc.limits.safety_radius_m) + 8.0) / v_t   # reaches x this long after the boat
-    start = x - u * v_t * (t_pass + late_s)
-    crosser = dataclasses.replace(probe, east_m=float(start[0]), north_m=float(start[1]))
-    now = 0.3 * t_pass
-    j = int(np.searchsorted(tr.t_s, now))
-    on_time = OwnShipState(float(tr.east_m[j]), float(tr.north_m[j]), float(tr.heading_rad[j]), float(tr.speed_mps[j]),
-                           None, float(tr.t_s[j]))
-    behind = int(np.searchsorted(tr.t_s, tr.t_s[j] - late_s))
-    late = dataclasses.replace(on_time, east_m=float(tr.east_m[behind]), north_m=float(tr.north_m[behind]))
-    for own, lag in ((on_time, 0.0), (late, late_s)):
-        later = snap.with_ownship(own).with_targets([crosser])
-        assert schedule_lag_s(tr, own.east_m, own.north_m, own.stamp_s) == pytest.approx(lag, abs=0.3)
-        assert check_plan(first, later, risk, st, from_time_s=own.stamp_s, as_sailed=False).valid
-        chk = check_plan(first, later, risk, st, from_time_s=own.stamp_s, as_sailed=True)
-        assert chk.valid == (lag == 0.0), (lag, chk)
-        if lag:
-            assert chk.reason == "target_domain"
 
 
 def test_schedule_lag_counts_a_wait_on_the_plan_as_on_time():

@@ -232,13 +232,11 @@ SPECS: dict[str, tuple[F, ...]] = {
           "slowed for traffic (the speed ladder).", required=False, lo=0.0, hi=1.0),
         F("fallbacks", "array", "The rules the planner had to relax to find this plan (none: empty or "
           "absent): side_released (a kept or rule passing side), start_cone_released, "
-          "turning_circle_released, start_arc_released (the turn limits near the start), "
-          "berth_released (a manoeuvring target's berth, planner.release_manoeuvre_berth), "
-          "turn_back (a braking turn back, planner.turn_back), escape (no path to the goal: the escape "
+          "turning_circle_released (the turn limits near the start), escape (no path to the goal: the escape "
           "manoeuvre, a turn away that ends short of the goal at rest, planner.escape_manoeuvre).",
           required=False, max_len=len(FALLBACKS), items=F("", "string", "", enum=FALLBACKS)),
-        F("berth_released", "array", "Targets whose manoeuvre berth this plan does not keep (only the "
-          "safety domain): with fallback berth_released.", required=False, max_len=50,
+        F("berth_released", "array", "Always empty: the planner no longer releases a manoeuvring target's "
+          "berth (docs/decisions/202-manoeuvre-berth-release.md); kept for older readers.", required=False, max_len=50,
           items=F("", "string", "", max_len=80)),
     ),
     "asv.risk_map/v1": _envelope("asv.risk_map/v1", ("local_grid",), "publication") + (

@@ -225,13 +225,12 @@ class Core:
 
 def plan_checker(cfg: NodeConfig, risk, settings) -> Callable:
     """The node's check of a plan against a newer snapshot: ``checker(plan, snap, from_time_s)``
-    (pipeline.check_plan with the replan section's horizon and as-sailed switch)."""
+    (pipeline.check_plan with the replan section's horizon)."""
     from asv_autonomy.planning import pipeline
 
     def checker(plan, snap, from_time_s):
         return pipeline.check_plan(plan, snap, risk, settings, from_time_s=from_time_s,
-                                   target_horizon_s=cfg.replan.check_horizon_s,
-                                   as_sailed=cfg.replan.check_as_sailed)
+                                   target_horizon_s=cfg.replan.check_horizon_s)
     return checker
 
 

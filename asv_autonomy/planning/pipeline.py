@@ -24,13 +24,10 @@ from asv_autonomy.risk.map import RiskMapGrid, risk_map
 from asv_autonomy.risk.model import RiskModel
 from asv_autonomy.world.snapshot import WorldSnapshot
 from asv_autonomy.planning import rrt_kernel as K
-from asv_autonomy.planning.give_way import advise as give_way_advice
-from asv_autonomy.planning.give_way import domain_margins_m
 from asv_autonomy.planning.passing import PassingSide, colreg_sides, passing_sides, side_rays
 from asv_autonomy.planning.rrt_star import (ESCAPE_NONE_M, ProblemDefinition, RARRTStar, RiskBiasedSampler, RiskObjective, Termination,
                        START_CORNER_CHECK_RADII, ValidityChecker, check_reachable, escape_mask, escape_window_for,
                        make_cfg, start_course, under_way)
-from asv_autonomy.planning.schedule import schedule_lag_s
 from asv_autonomy.planning.settings import PlannerSettings
 from asv_autonomy.planning.turning import (ARC_STEP_M, LEAD_IN_MIN_TURN_RAD, LEAD_IN_S, STANDSTILL_LEAD_M, STANDSTILL_TURN_RADIUS_M,
                       arc_aims_at, braking_distance_m, braking_turn, turn_radius_m, turning_arc)
@@ -328,25 +325,6 @@ def _smooth_and_time(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
     return curve, traj, j_c
 
 
-# planner.turn_back: how far each candidate runs back on the reversed course before it heads
-# for the goal (the tree's own path is preferred the moment it finds one).
-TURN_BACK_RUNS_M = (10.0, 25.0)
-
-
-def turn_back_paths(snapshot: WorldSnapshot) -> list[np.ndarray]:
-    """Under way: the boat braking and coming round to port and to starboard on its tightest
-    circle (turning.braking_turn: straight on while it slows, then the circle), running back
-    TURN_BACK_RUNS_M on the reversed course, then straight for the goal - paths the tree
-    practically never grows (under way its first edges stay in the start cone, and a turn back is
-    a long chain of short edges round the 3.5 m circle its corners near the start must fit,
-    which random 8 m steps do not draw).  Empty at standstill."""
-    g = _turn_geometry(snapshot, braking=True)
-    if g is None:
-        return []
-    goal = np.array([snapshot.goal.east_m, snapshot.goal.north_m], dtype=np.float64)
-    return [np.vstack([g.chain(g.back_aim(side, run)), goal]) for side in (1.0, -1.0) for run in TURN_BACK_RUNS_M]
-
-
 @dataclass(frozen=True)
 class _TurnGeometry:
     """How the boat under way comes round: from ``p0`` on ``course_rad``, ``lead_m`` straight on,
@@ -449,6 +427,18 @@ def timed_target_margin_m(prep: PreparedProblem, traj: Trajectory, horizon_s: fl
     return float(np.min(domain_margins_m(traj.east_m[soon], traj.north_m[soon], traj.t_s[soon], tg)))
 
 
+def domain_margins_m(east_m, north_m, t_s, targets: np.ndarray) -> np.ndarray:
+    """(T,) closest approach of the timed track to each target's constant-velocity prediction,
+    minus its domain radius (``targets``: risk.layers.traffic_arrays rows)."""
+    tg = np.asarray(targets, dtype=np.float64).reshape(-1, 6)
+    if len(tg) == 0 or len(t_s) == 0:
+        return np.full(len(tg), math.inf)
+    dt = np.asarray(t_s, dtype=float)[None, :] - tg[:, 4:5]
+    de = tg[:, 0:1] + tg[:, 2:3] * dt - np.asarray(east_m, dtype=float)[None, :]
+    dn = tg[:, 1:2] + tg[:, 3:4] * dt - np.asarray(north_m, dtype=float)[None, :]
+    return np.min(np.hypot(de, dn), axis=1) - tg[:, 5]
+
+
 def keeps_separation(margin_m: float, other_margin_m: float, settings: PlannerSettings) -> bool:
     """Does a timed candidate keep, round the targets, the planning margin - or, where the
     alternative it replaces keeps less than that, as much as the alternative does (to within
@@ -513,19 +503,6 @@ def escape_plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskMo
                         extra={"escape": True, "escape_held_margin_m": float(margin),
                                "stop_held_margin_m": -math.inf if stopped is None else float(stopped[2]),
                                "speed_fraction": 1.0, "kept_reference": False, "stats": {}})
-
-
-def _valid_turn_back(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings):
-    """The cheapest (timed J) of :func:`turn_back_paths` that passes the exact checks, or None."""
-    best, best_j = None, math.inf
-    for path in turn_back_paths(snapshot):
-        try:
-            _, _, j = _smooth_and_time(prep, snapshot, settings, path)
-        except PlanningError:
-            continue
-        if j < best_j:
-            best, best_j = path, j
-    return best
 
 
 def ending_at_goal(prep: PreparedProblem, path: np.ndarray) -> np.ndarray:
@@ -655,21 +632,6 @@ def with_heading_lead_in(prep: PreparedProblem, snapshot: WorldSnapshot, path: n
             if arc_aims_at(arc, path[1], radius):
                 return sailable(cand), u
             loop = cand
-        # Too wide at speed: brake along the course first, then come round on the tightest
-        # circle at the speed that turns quickest on it.  Without this the path went out with
-        # its sharp corner at the start, timed as if the boat turned on the spot at speed -
-        # in the narrows the boat then crawled round for 11 s where the plan had it well
-        # clear (safety campaign 25, channel-8).  The curve's curvature slows the timing there.
-        # (planner.start_arc_check: the braking turn the tree checks once the circle is released)
-        r_turn, lead_m = prep.problem.start_brake_radius_m, prep.problem.start_brake_lead_m
-        if cfg.start_arc_radius_m > 0.0 and r_turn < radius - 1e-6:
-            arc = turning_arc(path[0], course, path[1], lead_m=lead_m, radius_m=r_turn)
-            cand = np.ascontiguousarray(np.vstack([path[:1], arc, path[1:]]))
-            valid, _, _, _ = K.evaluate_path(prep.rd, cfg, cand)
-            if valid:
-                if arc_aims_at(arc, path[1], r_turn):
-                    return sailable(cand), u
-                loop = cand if loop is None else loop
         if loop is not None:
             # (sailable(loop) would only try this same join again)
             joined = _join_on_turning_circle(prep, cfg, path, course, v, radius, r_min, near)
@@ -818,23 +780,13 @@ def with_escape_ramp(prep: PreparedProblem, snapshot: WorldSnapshot, settings: P
 
 
 def without_start_cone(prep: PreparedProblem) -> PreparedProblem:
-    """``prep`` with no start cone and no turning circle for the corners near the start or the first leg."""
-    return with_cfg(prep, prep.cfg._replace(start_cone_cos=-2.0, corner_radius_m=0.0, start_arc_radius_m=0.0))
+    """``prep`` with no start cone and no turning circle for the corners near the start."""
+    return with_cfg(prep, prep.cfg._replace(start_cone_cos=-2.0, corner_radius_m=0.0))
 
 
 def without_turning_circle(prep: PreparedProblem) -> PreparedProblem:
-    """``prep`` with no turning circle for the corners near the start (the start cone stays), and
-    the first leg checked on the boat's braking turn instead of its turn at speed
-    (ProblemDefinition.start_brake_radius_m): a tighter turn than the circle at speed allows
-    is still one the boat makes, not a corner turned on the spot."""
-    pb = prep.problem
-    return with_cfg(prep, prep.cfg._replace(corner_radius_m=0.0, start_arc_radius_m=(
-        pb.start_brake_radius_m if prep.cfg.start_arc_radius_m > 0.0 else 0.0), start_arc_lead_m=pb.start_brake_lead_m))
-
-
-def without_start_arc(prep: PreparedProblem) -> PreparedProblem:
-    """``prep`` with its first edges checked straight (no turning arc at the start)."""
-    return with_cfg(prep, prep.cfg._replace(start_arc_radius_m=0.0))
+    """``prep`` with no turning circle for the corners near the start (the start cone stays)."""
+    return with_cfg(prep, prep.cfg._replace(corner_radius_m=0.0))
 
 
 def with_cfg(prep: PreparedProblem, cfg: K.Cfg) -> PreparedProblem:
@@ -854,8 +806,6 @@ def fitted_schedule(traj: Trajectory) -> tuple[float, float]:
 
 # Failures a slower speed can cure: every route meets traffic at cruise speed.
 SPEED_LADDER_CODES = frozenset({"no_solution", "smoothing_failed"})
-# With planner.deadline_s among traffic: the cruise try's share of the deadline (the rest: the ladder).
-CRUISE_DEADLINE_SHARE = 0.5
 
 
 def at_speed_fraction(snapshot: WorldSnapshot, fraction: float) -> WorldSnapshot:
@@ -880,12 +830,7 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
     """
     make_term = termination_factory or (lambda st: Termination.from_settings(st, clock))
     t_begin = clock()
-    deadline_at = None if settings.deadline_s is None else t_begin + float(settings.deadline_s)
     ladder = bool(snapshot.targets) and bool(settings.speed_fractions)
-    # among traffic the cruise try and its retries get part of the deadline: the rest is the
-    # speed ladder's, or a cruise search that finds nothing would leave no time to slow down
-    cruise_deadline_at = deadline_at if deadline_at is None or not ladder else \
-        t_begin + CRUISE_DEADLINE_SHARE * float(settings.deadline_s)
     slow = settings.with_(max_time_s=min(settings.max_time_s, settings.slow_max_time_s),
                           time_budget_s=min(settings.time_budget_s, settings.slow_max_time_s))
     # Already slowed for traffic (the followed plan was a slow one): cruise speed is likely still
@@ -895,7 +840,7 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
         cruise = slow if slowed else settings
         return _plan_at_speed(snapshot, cruise, risk, seed, (lambda cap_s=None: termination) if termination else
                               (lambda cap_s=None: make_term(_capped(cruise, cap_s))), plan_id, clock, keep_tree,
-                              1.0, t_begin, cruise_deadline_at)
+                              1.0, t_begin)
     except PlanningError as exc:
         if exc.code not in SPEED_LADDER_CODES or not snapshot.targets:
             raise
@@ -916,15 +861,13 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
 
     def down_the_ladder(snap: WorldSnapshot, fractions, tried: list):
         """The first plan of the slow tries at these fractions of cruise speed, or None; each
-        fraction tried (before the deadline) is appended to ``tried``."""
+        fraction tried is appended to ``tried``."""
         for fraction in fractions:
-            if deadline_at is not None and clock() >= deadline_at:
-                return None
             tried.append(fraction)
             try:
                 return _plan_at_speed(at_speed_fraction(snap, fraction), slow, risk, seed,
                                       lambda cap_s=None: make_term(_capped(slow, cap_s)),
-                                      plan_id, clock, keep_tree, fraction, t_begin, deadline_at)
+                                      plan_id, clock, keep_tree, fraction, t_begin)
             except PlanningError as exc:
                 if exc.code not in SPEED_LADDER_CODES:
                     raise
@@ -935,37 +878,7 @@ def plan(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, *,
     if p is not None:
         return p
     also = f" (also at {', '.join(f'{f:g}' for f in tried)} x cruise speed)" if tried else ""
-    if len(tried) < len(settings.speed_fractions):
-        rest = ", ".join(f"{f:g}" for f in settings.speed_fractions[len(tried):])
-        also += f" (no time left for {rest} x cruise speed"
-        also += ")" if "planner.deadline_s" in first.message else f": planner.deadline_s = {settings.deadline_s:g} s)"
-    released = manoeuvring_ids(snapshot) if settings.release_manoeuvre_berth else ()
-    if released:
-        # the last rung: the safety domain alone, at cruise speed and down the ladder
-        tried_bare = []
-        p = down_the_ladder(without_manoeuvre_berth(snapshot), (1.0, *settings.speed_fractions), tried_bare)
-        if p is not None:
-            p.extra["berth_released"] = released
-            log.warning("plan %s keeps the safety domain but not the manoeuvre berth of %s: no plan kept it "
-                        "(%s%s)", p.plan_id, ", ".join(released), first.message, also)
-            return p
-        if tried_bare:
-            also += f"; nor without the manoeuvre berth of {', '.join(released)}"
     raise PlanningError(first.code, first.message + also)
-
-
-def manoeuvring_ids(snapshot: WorldSnapshot) -> tuple[str, ...]:
-    """Ids of the snapshot's targets that carry the manoeuvre berth (they turned recently)."""
-    return tuple(t.track_id for t in snapshot.targets if t.berth_extra_m > 0.0)
-
-
-def without_manoeuvre_berth(snapshot: WorldSnapshot, ids=None) -> WorldSnapshot:
-    """``snapshot`` with no manoeuvre berth on the targets ``ids`` (default: all) - and so no
-    domain growth for them either (ProblemDefinition.manoeuvring_speeds_mps)."""
-    if not manoeuvring_ids(snapshot):
-        return snapshot
-    return replace(snapshot, targets=tuple(replace(t, berth_extra_m=0.0) if ids is None or t.track_id in ids else t
-                                           for t in snapshot.targets))
 
 
 def _capped(settings: PlannerSettings, max_time_s: float | None) -> PlannerSettings:
@@ -976,8 +889,7 @@ def _capped(settings: PlannerSettings, max_time_s: float | None) -> PlannerSetti
 
 
 def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: RiskModel, seed: int, make_term,
-                   plan_id, clock, keep_tree: bool, speed_fraction: float, t_begin: float,
-                   deadline_at: float | None = None) -> Plan:
+                   plan_id, clock, keep_tree: bool, speed_fraction: float, t_begin: float) -> Plan:
     prep = prepare_problem(snapshot, settings, risk)
     if speed_fraction == 1.0:
         t_begin = clock()   # after preparation: a one-off JIT compile is not planning time
@@ -989,9 +901,6 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     side_released = False
     cone_released = False
     circle_released = False
-    arc_released = False
-    out_of_time = False
-    kept_retries = 0
     while True:
         # The stall rule is for a start no edge leaves; a try held to a side (kept or by rule)
         # that stalls would release the side, and the free try then takes the other one: the boat
@@ -999,29 +908,18 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # replayed at t = 53.7 s, 2 of 12 seeds released its kept side with the rule, 0 without).
         sided = bool(side_kept or side_rule) and not side_released
         planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler,
-                            settings.with_(stall_iterations=0) if sided else settings,
-                            seed + 104729 * kept_retries)
+                            settings.with_(stall_iterations=0) if sided else settings, seed)
         # made after preparation: the compile does not eat the budget.  A try under a rule-of-the-
         # road side or the turning circle searches for its first path no longer than a slow try:
         # a rule that closes every way (no room astern of the crosser), or a circle no path fits,
         # must not cost the full max_time_s before the try without it (the result would be stale).
-        capped = ((side_rule and not side_released) or prep.cfg.corner_radius_m > 0.0
-                  or (circle_released and prep.cfg.start_arc_radius_m > 0.0))
+        capped = (side_rule and not side_released) or prep.cfg.corner_radius_m > 0.0
         cap = settings.slow_max_time_s if capped else None
-        if deadline_at is not None:       # what is left of the plan's deadline (a few ms at least)
-            left = max(deadline_at - clock(), 0.005)
-            cap = left if cap is None else min(cap, left)
         result = planner.solve(make_term(cap))
         kept = _reference_candidate(snapshot, prep, settings, rng)      # (path, J) of the path being followed
         if result.solved or kept is not None:
             break
-        if deadline_at is not None and clock() >= deadline_at:
-            out_of_time = True
-            break
         if (side_kept or side_rule) and not side_released:
-            if side_kept and kept_retries < int(settings.kept_side_retries):
-                kept_retries += 1      # another search (another seed) on the kept side before giving it up
-                continue
             prep, side_released = free_prep, True
         elif not cone_released and prep.escaping.any() and prep.cfg.start_cone_cos >= -1.0:
             # Inside a target's swept domain, a way out that starts with a turn the boat cannot
@@ -1033,21 +931,12 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
             # slow, and joined on the circle where that is valid) beats no plan - as before the
             # circle was modelled.  The start cone stays.
             prep, free_prep, circle_released = without_turning_circle(prep), without_turning_circle(free_prep), True
-        elif not arc_released and prep.cfg.start_arc_radius_m > 0.0:
-            # Not even the braking turn leads onto a path: one that starts with a corner the boat
-            # turns slowly (the slow start, and the replans from where it gets to) beats holding
-            # on - as before the first leg's arc was checked (safety campaign 26).
-            prep, free_prep, arc_released = without_start_arc(prep), without_start_arc(free_prep), True
         else:
             break
-    back = None
-    if not result.solved and kept is None and settings.turn_back:
-        back = _valid_turn_back(prep, snapshot, settings)
-    if not result.solved and kept is None and back is None:
+    if not result.solved and kept is None:
         boxed = " - the tree stopped growing (planner.stall_iterations)" if planner.stalled else ""
-        late = f"; out of time (planner.deadline_s = {settings.deadline_s:g} s)" if out_of_time else ""
         raise PlanningError("no_solution", f"no valid path to the goal after {result.iterations} iterations "
-                            f"({result.tree_size} nodes{boxed}); the goal may be blocked by traffic or too tight{late}")
+                            f"({result.tree_size} nodes{boxed}); the goal may be blocked by traffic or too tight")
     j_ref = math.inf
     if result.solved:
         raw_path = result.path_enu_m
@@ -1057,8 +946,6 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
     if kept_reference:
         path, j_ref = kept
         raw_path = path
-    elif back is not None:
-        path = raw_path = back      # drawn as the boat sails it: not refined (its corners are the circle's)
 
     horizon_s = float(settings.keep_target_horizon_s)
 
@@ -1117,8 +1004,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
         # Under the escape rule a way out need only beat holding; where that spends the margin
         # round a target, a search that must also get clear of its domain (with_escape_ramp)
         # may find one that keeps clearly more - timed, it is taken if it does.
-        left = None if deadline_at is None else deadline_at - clock()
-        alt = _escape_ramp_search(prep, snapshot, settings, seed, make_term, left, rng)
+        alt = _escape_ramp_search(prep, snapshot, settings, seed, make_term, rng)
         cand, m_alt = (None, -math.inf) if alt is None else sailed_margin(alt[0])
         if m_alt >= margin + KEPT_MARGIN_GAIN_M:
             log.info("plan %s: the way out keeps %.1f m of the %.1f m margin round targets, one that leaves "
@@ -1139,9 +1025,7 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                 snapshot.ownship.speed_mps, snapshot.limits), schedule=fitted_schedule(traj), targets=prep.rd.targets,
                             side_rays=prep.cfg.side_rays if len(prep.cfg.side_rays) else None)
             cfg2 = cfg2._replace(gamma_m=prep.cfg.gamma_m, start_cone_cos=prep.cfg.start_cone_cos,
-                                 corner_radius_m=prep.cfg.corner_radius_m,
-                                 start_arc_radius_m=prep.cfg.start_arc_radius_m,
-                                 start_arc_lead_m=prep.cfg.start_arc_lead_m)
+                                 corner_radius_m=prep.cfg.corner_radius_m)
             path2, j2 = K.refine_path(prep.rd, cfg2, np.ascontiguousarray(path), int(settings.refine_iterations), rng)
             if not math.isfinite(j2):
                 break
@@ -1176,9 +1060,8 @@ def _plan_at_speed(snapshot: WorldSnapshot, settings: PlannerSettings, risk: Ris
                "refined_cost": float(j_ref), "schedule_passes": schedule_passes,
                "side_kept": () if side_released else side_kept,
                "side_colreg": () if side_released else tuple(r.track_id for r in side_rule),
-               "side_released": side_released, "kept_side_retries": kept_retries, "start_cone_released": cone_released, "turning_circle_released": circle_released,
-               "start_arc_released": arc_released, "escape_ramp": escape_ramp,
-               "turn_back": back is not None, "stats": result.stats})
+               "side_released": side_released, "start_cone_released": cone_released,
+               "turning_circle_released": circle_released, "escape_ramp": escape_ramp, "stats": result.stats})
 
 
 def _refined(prep: PreparedProblem, raw_path: np.ndarray, settings: PlannerSettings, rng) -> tuple[np.ndarray, float]:
@@ -1188,14 +1071,14 @@ def _refined(prep: PreparedProblem, raw_path: np.ndarray, settings: PlannerSetti
 
 
 def _escape_ramp_search(prep: PreparedProblem, snapshot: WorldSnapshot, settings: PlannerSettings, seed: int,
-                        make_term, left_s: float | None, rng):
+                        make_term, rng):
     """(path, raw path, J) of a search under ``prep``'s rules that must also get clear of every
     escaping target's domain (with_escape_ramp), refined; None with no escaping target, the ramp
-    off, too little time left, or no such path found within planner.slow_max_time_s."""
+    off, or no such path found within planner.slow_max_time_s."""
     ramp = with_escape_ramp(prep, snapshot, settings)
-    if ramp is prep or (left_s is not None and left_s <= 0.005):
+    if ramp is prep:
         return None
-    cap = float(settings.slow_max_time_s) if left_s is None else min(float(settings.slow_max_time_s), left_s)
+    cap = float(settings.slow_max_time_s)
     result = RARRTStar(ramp.problem, ramp.checker, ramp.objective, ramp.sampler, settings,
                        seed + ESCAPE_RAMP_SEED).solve(make_term(cap))
     if not result.solved:
@@ -1208,7 +1091,7 @@ def _finish_plan(prep: PreparedProblem, snapshot: WorldSnapshot, settings: Plann
                  raw_j: float, raw_d: float, curve, traj, sides, planning_time_s: float, iterations: int, tree_size: int,
                  tree_edges, extra: dict) -> Plan:
     """The Plan of a validated, timed curve: its statistics along the curve (hazard over arc
-    length), the give-way advice, and ``extra`` on top of the keys every plan carries."""
+    length) and ``extra`` on top of the keys every plan carries."""
     pts = curve.points_enu_m
     s = curve.arc_length_m
     t_at_s = np.interp(s, traj.arc_length_m, traj.t_s)
@@ -1218,12 +1101,6 @@ def _finish_plan(prep: PreparedProblem, snapshot: WorldSnapshot, settings: Plann
     b_smooth = float(np.sum(0.5 * (h[1:] + h[:-1]) * ds)) if len(ds) else 0.0
     d_smooth = float(curve.length_m)
     j_smooth = settings.alpha * d_smooth + (1 - settings.alpha) * settings.beta * b_smooth
-    wait = None
-    if snapshot.targets:
-        wait = give_way_advice(traj, snapshot.ownship, snapshot.limits, prep.rd.targets,
-                               [t.track_id for t in snapshot.targets], horizon_s=settings.give_way_horizon_s,
-                               close_m=settings.give_way_close_m, gain_m=settings.give_way_gain_m,
-                               waiting=bool(snapshot.giving_way), resume_extra_m=settings.give_way_resume_m)
     return Plan(
         plan_id=plan_id or uuid.uuid4().hex[:12],
         snapshot_stamp_s=float(snapshot.stamp_s), alpha=settings.alpha, beta=settings.beta,
@@ -1243,7 +1120,7 @@ def _finish_plan(prep: PreparedProblem, snapshot: WorldSnapshot, settings: Plann
                "cruise_speed_mps": float(snapshot.limits.cruise_speed_mps), "passing_sides": sides,
                "escape_window_s": escape_window_for(prep.problem, settings, startup_lag_s(
                    snapshot.ownship.speed_mps, snapshot.limits)), "escape_margin_m": float(settings.target_margin_m),
-               "give_way": wait, "raw_path_enu_m": raw_path, "p_collision_along": pc, "p_grounding_along": pg,
+               "raw_path_enu_m": raw_path, "p_collision_along": pc, "p_grounding_along": pg,
                **extra},
     )
 
@@ -1265,22 +1142,12 @@ class PlanCheck:
 
 
 def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: PlannerSettings, *,
-               from_time_s: float | None = None, target_horizon_s: float | None = None,
-               as_sailed: bool = False) -> PlanCheck:
+               from_time_s: float | None = None, target_horizon_s: float | None = None) -> PlanCheck:
     """Re-validate what is left of a plan against a newer snapshot.
 
     Checks the remaining timed samples (t >= from_time_s, default the snapshot stamp)
     for land clearance, target safety domains at their predicted positions at those
     times, and the hard risk limit.  ``reason`` is "" when valid.
-
-    ``as_sailed``: the schedule is shifted by how late the snapshot's own ship is on it
-    (:func:`schedule_lag_s`) - the rest of the plan is checked as the boat will sail it from
-    where it is, not where the plan said it would be by now.  An autopilot that slows in turns
-    more than the plan was timed with, a current, a slow start: a boat 5 s behind a plan that
-    clears a crosser ahead by 5 s meets it, and "valid on schedule" would keep it going.  A boat
-    *ahead* of the schedule is not shifted: slowing down is always possible (the commander's
-    schedule keeping does it), and a boat is ahead of every fresh plan slower than the one it
-    was on - shifting those made good plans look invalid (safety campaign 16).
 
     With ``target_horizon_s``, a target's domain makes the plan invalid only where it is
     entered within that horizon: a conflict predicted further ahead (a constant-velocity
@@ -1290,17 +1157,9 @@ def check_plan(plan_: Plan, snapshot: WorldSnapshot, risk: RiskModel, settings: 
     """
     traj = plan_.trajectory
     t_from = snapshot.stamp_s if from_time_s is None else from_time_s
-    if as_sailed and len(traj) >= 2:
-        own = snapshot.ownship
-        lag = max(0.0, schedule_lag_s(traj, float(own.east_m), float(own.north_m), float(own.stamp_s)))
-        if lag > 0.0:
-            traj = replace(traj, t_s=np.asarray(traj.t_s, dtype=float) + lag)
     fraction = plan_.speed_fraction
     if fraction != 1.0:   # risk of a slow plan is evaluated at its own speed, as it was planned
         snapshot = at_speed_fraction(snapshot, fraction)
-    released = (plan_.extra or {}).get("berth_released")
-    if released:          # ... and one made without a target's manoeuvre berth, without it
-        snapshot = without_manoeuvre_berth(snapshot, set(released))
     keep = traj.t_s >= t_from
     if not np.any(keep):
         return PlanCheck(False, "plan_expired", 0.0, float("inf"))

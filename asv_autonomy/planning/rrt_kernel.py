@@ -30,7 +30,6 @@ from numba import njit
 
 from asv_autonomy.risk.kernels import (clearance_at, heading_bin, min_target_distance, point_hazard, point_probs,
                             point_probs_binned, swept_distance_sq)
-from asv_autonomy.planning.turning import ARC_AIMED_RAD, ARC_STEP_M, LEAD_IN_MIN_TURN_RAD
 
 INF = np.inf
 
@@ -88,13 +87,6 @@ class Cfg(NamedTuple):
     # short first edge and then a reversal is a turn on the spot.  0: no limit (standstill)
     corner_radius_m: float = 0.0
     corner_near_m: float = 0.0
-    # planning only, under way: an edge leaving the start more than LEAD_IN_MIN_TURN_RAD off
-    # start_dir is checked where the boat sails onto it (planning.turning.turning_arc): start_arc_lead_m
-    # straight on, round on start_arc_radius_m until it heads at the edge's end, then straight
-    # there.  A first leg 60 degrees off a 2 m/s course is not a corner the boat turns on the spot
-    # (safety campaign 25, channel-8).  0: straight edges (standstill, exact checks)
-    start_arc_radius_m: float = 0.0
-    start_arc_lead_m: float = 0.0
     # target domains carry the planning margins (target_margin_m, growth, time sweep) only up to
     # this long (s) after t0_s, the exact domain beyond (the followed path's check,
     # PlannerSettings.keep_target_horizon_s); 1e18: the whole prediction
@@ -402,7 +394,7 @@ def path_corner_ok(cfg, path, i, d_i):
 def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
     """Hard validity: inside bounds, clear of land/shallows, clear of target domains at the
     predicted time, (optionally) below the hard risk limit, not across a side ray, and (leaving
-    the start) within the start cone and sailable along the boat's turning arc."""
+    the start) within the start cone."""
     length = math.hypot(e1 - e0, n1 - n0)
     at_start = e0 == cfg.start_east_m and n0 == cfg.start_north_m
     if (cfg.start_cone_cos >= -1.0 and at_start and length > 1e-9
@@ -416,59 +408,7 @@ def edge_valid(rd, cfg, e0, n0, e1, n1, t0):
             if not start_clear_while_turning(rd, cfg, cfg.t0_s + k * dt):
                 return False
             k += 1.0
-    if at_start and cfg.start_arc_radius_m > 0.0 and length > 1e-9:
-        return start_arc_valid(rd, cfg, e1, n1, t0)
     return straight_valid(rd, cfg, e0, n0, e1, n1, t0)
-
-
-@njit(cache=True)
-def start_arc_valid(rd, cfg, e1, n1, t0):
-    """The first edge as the boat sails it (Cfg.start_arc_radius_m; planning.turning.turning_arc's
-    arc, with its step and aim, drawn here for numba): along start_dir for
-    start_arc_lead_m, round the short way on the arc until it heads at (e1, n1) (at most half a
-    circle), then straight there - every piece checked at its time on the schedule."""
-    ue = cfg.start_dir_east
-    un = cfg.start_dir_north
-    e = cfg.start_east_m
-    n = cfg.start_north_m
-    de = e1 - e
-    dn = n1 - n
-    if abs(math.atan2(ue * dn - un * de, ue * de + un * dn)) <= LEAD_IN_MIN_TURN_RAD:
-        return straight_valid(rd, cfg, e, n, e1, n1, t0)
-    lead = max(cfg.start_arc_lead_m, 0.5 * ARC_STEP_M)
-    pe = e + lead * ue
-    pn = n + lead * un
-    if not straight_valid(rd, cfg, e, n, pe, pn, t0):
-        return False
-    t = t0 + lead / cfg.schedule_speed_mps
-    de = e1 - pe
-    dn = n1 - pn
-    left = ue * dn - un * de > 0.0
-    dphi = ARC_STEP_M / cfg.start_arc_radius_m
-    if not left:
-        dphi = -dphi
-    c = math.cos(dphi)
-    s = math.sin(dphi)
-    ch = math.cos(0.5 * dphi)
-    sh = math.sin(0.5 * dphi)
-    turned = 0.0
-    while turned < math.pi:
-        de = e1 - pe
-        dn = n1 - pn
-        if math.hypot(de, dn) < 1e-6:
-            return True
-        if abs(math.atan2(ue * dn - un * de, ue * de + un * dn)) <= ARC_AIMED_RAD:
-            break
-        qe = pe + ARC_STEP_M * (ue * ch - un * sh)
-        qn = pn + ARC_STEP_M * (ue * sh + un * ch)
-        if not straight_valid(rd, cfg, pe, pn, qe, qn, t):
-            return False
-        t += ARC_STEP_M / cfg.schedule_speed_mps
-        pe = qe
-        pn = qn
-        ue, un = ue * c - un * s, ue * s + un * c
-        turned += abs(dphi)
-    return straight_valid(rd, cfg, pe, pn, e1, n1, t)
 
 
 @njit(cache=True)

@@ -26,7 +26,6 @@ from scipy import ndimage
 from asv_autonomy.risk.kernels import RiskData
 from asv_autonomy.world.chart import Chart
 from asv_autonomy.planning import rrt_kernel as K
-from asv_autonomy.planning.turning import LEAD_IN_S, braking_turn, turn_radius_m
 from asv_autonomy.planning.settings import PlannerSettings
 from asv_autonomy.planning.types import PlanningError
 
@@ -63,16 +62,6 @@ class ProblemDefinition:
     # Under way, the tightest circle the boat sails (OwnShipLimits.min_turn_radius_m): the
     # branches' corners near the start must fit it (rrt_kernel.corner_ok).  0 at standstill.
     start_turn_radius_m: float = 0.0
-    # Under way, the arc the boat comes round on toward a first leg off its course (a lead of
-    # LEAD_IN_S at its speed, then the circle its speed and lateral acceleration allow, as
-    # pipeline.with_heading_lead_in draws it): the first edges are checked along it
-    # (rrt_kernel.start_arc_valid).  0 at standstill.
-    start_arc_radius_m: float = 0.0
-    start_arc_lead_m: float = 0.0
-    # ... and the tightest one, braking first (planning.turning.braking_turn): what the first
-    # edges are checked on once the turning circle is released (pipeline.without_turning_circle)
-    start_brake_radius_m: float = 0.0
-    start_brake_lead_m: float = 0.0
 
     @classmethod
     def from_snapshot(cls, snapshot, start_enu_m=None, start_turn_lags_s: tuple = ()) -> "ProblemDefinition":
@@ -87,20 +76,7 @@ class ProblemDefinition:
                    tuple(float(t.speed_mps) if t.berth_extra_m > 0 and math.isfinite(t.speed_mps) else 0.0
                          for t in snapshot.targets),
                    start_course(snapshot.ownship), tuple(float(x) for x in start_turn_lags_s),
-                   float(snapshot.limits.min_turn_radius_m) if under_way(snapshot.ownship) else 0.0,
-                   *_start_arc(snapshot))
-
-
-def _start_arc(snapshot) -> tuple[float, float, float, float]:
-    """(radius, lead) of the arc a boat under way comes round on at speed, and of its braking turn
-    (ProblemDefinition.start_arc_radius_m, start_brake_radius_m); zeros at standstill."""
-    own, limits = snapshot.ownship, snapshot.limits
-    if not under_way(own) or start_course(own) is None:
-        return 0.0, 0.0, 0.0, 0.0
-    v = float(own.speed_mps)
-    radius = turn_radius_m(v, limits.max_lateral_accel_mps2, limits.min_turn_radius_m)
-    brake_radius, brake_lead, _ = braking_turn(v, limits)
-    return radius, v * LEAD_IN_S, brake_radius, brake_lead
+                   float(snapshot.limits.min_turn_radius_m) if under_way(snapshot.ownship) else 0.0)
 
 
 # A path's corners within this many turning radii (along it) of the start must fit the boat's
@@ -322,9 +298,6 @@ def _start_cone(problem: ProblemDefinition, settings: PlannerSettings, exact: bo
            and len(problem.start_turn_lags_s) >= 2)
     if cone:
         out["start_cone_cos"] = math.cos(math.radians(settings.max_start_turn_deg))
-    if cone and settings.start_arc_check and problem.start_arc_radius_m > 0.0:
-        out["start_arc_radius_m"] = float(problem.start_arc_radius_m)
-        out["start_arc_lead_m"] = float(problem.start_arc_lead_m)
     if not exact and problem.start_turn_radius_m > 0.0:
         out["corner_radius_m"] = float(problem.start_turn_radius_m)
         out["corner_near_m"] = START_CORNER_CHECK_RADII * float(problem.start_turn_radius_m)

@@ -7,8 +7,20 @@ from dataclasses import dataclass, fields, replace
 
 
 # The true/false settings (every other scalar setting is a finite number).
-_SWITCHES = ("start_turn_lag", "keep_passing_side", "colreg_sides", "start_arc_check", "release_manoeuvre_berth",
-             "turn_back", "escape_manoeuvre")
+_SWITCHES = ("start_turn_lag", "keep_passing_side", "colreg_sides", "escape_manoeuvre")
+
+
+# Settings of experiments that were measured no better and deleted: refused with their record.
+_RECORDS = {
+    "start_arc_check": "201-start-arc-check",
+    "release_manoeuvre_berth": "202-manoeuvre-berth-release",
+    "turn_back": "203-turn-back",
+    "give_way_close_m": "204-give-way-by-stopping", "give_way_gain_m": "204-give-way-by-stopping",
+    "give_way_horizon_s": "204-give-way-by-stopping", "give_way_resume_m": "204-give-way-by-stopping",
+    "deadline_s": "205-plan-deadline",
+    "kept_side_retries": "206-kept-side-retries",
+}
+REMOVED = {name: f"measured no better and deleted (docs/decisions/{rec}.md)" for name, rec in _RECORDS.items()}
 
 
 @dataclass(frozen=True)
@@ -29,16 +41,6 @@ class PlannerSettings:
     # is boxed in (a start hemmed in by traffic) and more samples will not free it.  Not in a try
     # held to a passing side: there stalling released the side (safety campaign 19).  0 = off.
     stall_iterations: int = 3000
-    # One plan's whole search - the cruise try and its retries (a released side, start cone or
-    # turning circle), then each speed-ladder try - stops this many wall seconds after it began:
-    # each try gets at most what is left, and no try starts after it.  Without it a plan that
-    # finds nothing at cruise speed may search several max_time_s / slow_max_time_s caps in a row
-    # (safety campaign 17, channel-8@0.2: 1.9 s for one plan at a 0.5 s cap, its snapshot 15 s
-    # simulated old when it came).  Set it from how old a result may be (the node's
-    # max_result_age_s, in wall seconds).  None = off: in safety campaign 18 (75 hard encounters,
-    # side by side) 0.75 s at speed-up 8 bounded the longest plan (753 ms against 1807 ms) but
-    # did not reduce holds or violations (1 against 0) and slowed more plans (30 against 8).
-    deadline_s: float | None = None
     # Tree growth.
     step_m: float = 8.0               # steer: longest new edge
     goal_bias: float = 0.05           # probability of sampling the goal point
@@ -72,15 +74,6 @@ class PlannerSettings:
     # ~9 s behind a cruise schedule, more than the time margin sweeps, so plans checked on that
     # schedule met the ferry in the exact check (smoothing_failed) or ran into it.  False = off.
     start_turn_lag: bool = True
-    # Under way, check a first edge off the course along the arc the boat sails onto it (its
-    # helm lag, then the circle at its speed; the braking turn once the circle is released; the
-    # straight edge only as the last resort) and try the braking turn as a lead-in.  Without it
-    # a first leg up to max_start_turn_deg off a 2 m/s course goes out with its corner at the
-    # start, timed as a turn on the spot (campaign 25's channel-8: the boat came round 10 m short
-    # of where the plan had it).  Off by default: on the 75 hard encounters at speed-up 2 it gave
-    # more failed searches and holds and no fewer violations (campaign 26: 4 / 2 against 1 / 2;
-    # campaign 27, with the last resort: 2 / 2, fewer holds; docs/bench_safety.md).
-    start_arc_check: bool = False
     # A plan whose first metres head more than 30 degrees off the boat's course (no valid
     # lead-in) is timed - and the mission commands it - at start_turn_speed_mps over its first
     # start_turn_leg_m: turn first, then go.  0 = off.
@@ -105,28 +98,6 @@ class PlannerSettings:
     # target's way.  Each slower try gets at most ``slow_max_time_s``.  () turns it off.
     speed_fractions: tuple = (0.6, 0.35)
     slow_max_time_s: float = 0.5
-    # Last rung: when no plan keeps the extra berth of a target that has just turned (the track
-    # store's manoeuvre berth, and the domain growth that goes with it; manoeuvre_course_deg), at
-    # any speed of the ladder, plan once more keeping the safety domain alone - at cruise speed,
-    # then down the ladder - before there is no plan.  The plan says so (Plan.extra
-    # "berth_released": the targets), and it is re-checked as it was made.  Safety campaign 25's
-    # turning-24: from 36.5 s, when the target turned across the boat's bow, no path kept the
-    # berth and the boat held in the target's way (2.7 m into its domain), while a U-turn to
-    # port kept the safety domain in the planner's own check and, run in the simulator with the
-    # target's real route, 16 m of it.  Off by default: safety campaign 28 (with turn_back, 75
-    # hard encounters side by side) had 6 failed searches against 26, violations 1 against 1.
-    # Alone (campaign 29, fired in 12 of 150 runs) it did harm: those runs kept a median 8.7 m
-    # of domain against 12.1 m without it (campaign 28's control), 3 violations against 1.
-    release_manoeuvre_berth: bool = False
-    # When a search finds nothing under way, try turning back before there is no plan: the boat
-    # braking onto its tightest circle to port or starboard, running back 10 or 25 m, then for
-    # the goal (pipeline.turn_back_paths), checked exactly like any plan (Plan.extra "turn_back").
-    # The tree cannot grow one: under way its first edges stay in the start cone.  In the failing
-    # runs of safety campaigns 25-27, turning back at speed was the command that kept the most
-    # domain (experiments.avoidability) where the node held or crept on.  Off by default (safety
-    # campaign 28, with release_manoeuvre_berth: 1 violation against 1; campaign 29, alone: it
-    # fired in 15 of 150 runs, median domain 7.3 m against 7.2 m without it, 1 violation each).
-    turn_back: bool = False
     # When no path to the goal is valid at cruise speed under way among traffic and stopping
     # where the boat is - what a HOLD does - would leave it inside a target's domain within
     # escape_hold_s of stopping (by the targets' predicted tracks), plan the escape manoeuvre
@@ -167,32 +138,10 @@ class PlannerSettings:
     # ... and keeps, round each target, the side the plan being followed passes it on (ahead /
     # astern, port / starboard; planning.passing) while any path on that side is valid.
     keep_passing_side: bool = True
-    # ... and, when no path on the kept side is found, searches it this many more times (other
-    # seeds) before releasing it: replaying safety campaign 19's channel-2 at two of its three
-    # releases, only 1-2 of 12 seeds released the side - most flips were an unlucky search while
-    # the side was still open.  Each retry is a full try where the side is really closed.  0 = off:
-    # in safety campaign 20 (75 hard encounters, side by side) 1 retry gave fewer planning failures
-    # (17 against 23), holds (17 against 22) and discards, and the same violations (2 and 2).
-    kept_side_retries: int = 0
     # ... and, round a target no followed plan has a side for yet, the side the rules of the road
     # give (planning.passing.colreg_sides): a vessel crossing from starboard is passed astern.
     # Released like a kept side when no path on it is valid.
     colreg_sides: bool = True
-    # Give way by stopping (planning.give_way, COLREG rule 8(e)): a plan that passes a moving
-    # target's domain by less than give_way_close_m within give_way_horizon_s, when braking to a
-    # stop now would keep give_way_gain_m more from every moving target, advises waiting - the
-    # node holds and re-plans instead of following it.  While waiting, a plan must pass by
-    # give_way_close_m + give_way_resume_m to be followed (no stop-go at the threshold).
-    # Off by default (give_way_close_m = 0): safety campaign 6 (docs/bench_safety_6.md) showed
-    # no significant gain - pooled, 4 risk-aware domain violations in 200 runs with it (30 s
-    # horizon) against 9 in 300 without, 3 in 58 with a 15 s horizon - and the baseline's median
-    # time overhead went from 9 % to 41 %.  Stopping trusts the constant-velocity prediction:
-    # a stopped boat cannot get out of the way of a target that does not do what it predicts.
-    # Try give_way_close_m = 4, give_way_horizon_s = 30.
-    give_way_close_m: float = 0.0
-    give_way_gain_m: float = 3.0
-    give_way_horizon_s: float = 30.0
-    give_way_resume_m: float = 1.0
 
     def __post_init__(self):
         def bad(name, msg):
@@ -218,8 +167,7 @@ class PlannerSettings:
             bad("goal_bias", "must be in [0, 1)")
         if self.risk_bias < 0:
             bad("risk_bias", "must be >= 0")
-        for name in ("clearance_margin_m", "time_margin_s", "target_margin_m", "give_way_close_m", "give_way_gain_m",
-                     "give_way_resume_m"):
+        for name in ("clearance_margin_m", "time_margin_s", "target_margin_m"):
             if getattr(self, name) < 0:
                 bad(name, "must be >= 0")
         if not 0.0 <= self.manoeuvre_course_deg <= 90.0:
@@ -232,12 +180,8 @@ class PlannerSettings:
             bad("schedule_passes", "must be >= 0")
         if self.refine_iterations < 0:
             bad("refine_iterations", "must be >= 0")
-        if self.kept_side_retries < 0:
-            bad("kept_side_retries", "must be >= 0 (0 = off)")
         if self.stall_iterations < 0:
             bad("stall_iterations", "must be >= 0 (0 = off)")
-        if self.deadline_s is not None and not self.deadline_s > 0:
-            bad("deadline_s", f"must be > 0 seconds (or absent: off), got {self.deadline_s!r}")
         if self.hard_risk_limit is not None and not 0 < self.hard_risk_limit <= 2.0:
             bad("hard_risk_limit", "must be in (0, 2]")
         fr = self.speed_fractions
@@ -264,18 +208,17 @@ class PlannerSettings:
             bad("escape_ramp_mps", f"must be in [0, 100] m/s, got {self.escape_ramp_mps}")
         if not 0.0 <= self.escape_hold_s <= 600.0:
             bad("escape_hold_s", f"must be in [0, 600] s, got {self.escape_hold_s}")
-        if self.give_way_horizon_s <= 0:
-            bad("give_way_horizon_s", "must be > 0")
 
     @classmethod
     def from_dict(cls, data: dict, **overrides) -> "PlannerSettings":
         known = {f.name for f in fields(cls)}
+        for name in sorted(set(data) & set(REMOVED)):
+            raise ValueError(f"planner.{name}: removed - {REMOVED[name]}")
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"planner.{unknown[0]}: unknown setting (known: {', '.join(sorted(known))})")
         merged = {**data, **{k: v for k, v in overrides.items() if v is not None}}
-        for k in ("iterations", "max_iterations", "refine_iterations", "schedule_passes", "stall_iterations",
-                  "kept_side_retries"):
+        for k in ("iterations", "max_iterations", "refine_iterations", "schedule_passes", "stall_iterations"):
             if k in merged and isinstance(merged[k], float) and merged[k].is_integer():
                 merged[k] = int(merged[k])
         return cls(**merged)

@@ -9,13 +9,11 @@ import numpy as np
 from asv_autonomy.geo import Datum
 
 # Plan.extra flags saying a plan was found only by relaxing a rule, in the order the planner tries
-# them: a kept or rules-of-the-road passing side, the start cone, the turning circle near the start,
-# the braking arc at the start, a manoeuvring target's berth (planner.release_manoeuvre_berth), and a
-# braking turn back (planner.turn_back); escape: no path to the goal at all - the escape manoeuvre, a
-# turn away that ends short of the goal, at rest (planner.escape_manoeuvre).  The names are the
-# Plan.extra keys and the values of the plan message's "fallbacks".
-FALLBACKS = ("side_released", "start_cone_released", "turning_circle_released", "start_arc_released",
-             "berth_released", "turn_back", "escape")
+# them: a kept or rules-of-the-road passing side, the start cone, the turning circle near the start;
+# escape: no path to the goal at all - the escape manoeuvre, a turn away that ends short of the
+# goal, at rest (planner.escape_manoeuvre).  The names are the Plan.extra keys and the values of
+# the plan message's "fallbacks".
+FALLBACKS = ("side_released", "start_cone_released", "turning_circle_released", "escape")
 
 
 class PlanningError(RuntimeError):

@@ -35,7 +35,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=int, default=5, help="encounter seeds per template (default 5)")
 
 
-DETERMINISTIC = {"time_budget_s": 1e9, "max_time_s": 1e9, "slow_max_time_s": 1e9, "deadline_s": None}
+DETERMINISTIC = {"time_budget_s": 1e9, "max_time_s": 1e9, "slow_max_time_s": 1e9}
 
 
 def moments(n_seeds: int = 5):

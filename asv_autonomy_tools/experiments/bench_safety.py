@@ -415,9 +415,11 @@ def summarise(records: list[dict], alphas) -> list[dict]:
 
 def fallback_counts(records: list[dict]) -> dict[str, tuple[int, int]]:
     """Per fallback (Plan.fallbacks): runs that adopted at least one plan found with it, and such
-    plans in all; fallbacks that never fired are left out."""
+    plans in all; fallbacks that never fired are left out (the names of rules since removed, from
+    older campaigns' results, after today's)."""
     out = {}
-    for k in FALLBACKS:
+    named = {k for r in records for k in (r.get("fallback_plans") or {})}
+    for k in (*FALLBACKS, *sorted(named - set(FALLBACKS))):
         n = [int((r.get("fallback_plans") or {}).get(k) or 0) for r in records]
         if any(n):
             out[k] = (sum(x > 0 for x in n), sum(n))
@@ -520,7 +522,8 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
     lines += ["", "Plans adopted that were found only by relaxing a rule, and escape manoeuvres (`Plan.fallbacks`): runs / plans", "",
               "| fallback | " + " | ".join(f"alpha {lab(r['alpha'])}" for r in rows) + " |",
               "|---|" + "---|" * len(rows)]
-    for k in FALLBACKS:
+    named = {k for r in rows for k in r.get("fallbacks", {})}
+    for k in (*FALLBACKS, *sorted(named - set(FALLBACKS))):     # (rules since removed: older results)
         cells = [r.get("fallbacks", {}).get(k) for r in rows]
         if any(cells):
             lines.append(f"| {k} | " + " | ".join(f"{c[0]} / {c[1]}" if c else "0 / 0" for c in cells) + " |")

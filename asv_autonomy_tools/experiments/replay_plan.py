@@ -157,10 +157,8 @@ def plan_from_msg(msg: wire.PlanMsg, datum, from_utc, targets=(), safety_radius_
                 hazard_along=np.asarray(msg.hazard_along, dtype=float),
                 extra={"speed_fraction": 1.0 if msg.speed_fraction is None else float(msg.speed_fraction),
                        "passing_sides": tuple(sides), "from_message": True,
-                       # the rules it was made without: a plan made without a target's berth is
-                       # re-checked without it (pipeline.check_plan), as the node does
-                       **{k: True for k in msg.fallbacks or ()},
-                       "berth_released": tuple(msg.berth_released or ())})
+                       # the rules it was made without
+                       **{k: True for k in msg.fallbacks or ()}})
 
 
 class Replayer:
