@@ -597,7 +597,7 @@ def _departure(node, vehicle, t: float) -> tuple[float, float] | None:
     if served is None or st.get("mode") not in ("GUIDED", "AUTO") or not st.get("armed"):
         return None
     tr = served.plan.trajectory
-    if len(tr) == 0 or served.plan.extra.get("escape"):
+    if len(tr) == 0 or "escape" in served.plan.fallbacks:
         return None
     return t, max(0.0, float(tr.t_s[-1]) - node.clock.now_s())
 

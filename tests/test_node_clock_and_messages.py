@@ -175,7 +175,7 @@ def test_scaled_clock_shares_the_simulator_epoch():
 
 def test_plan_to_msg_says_which_side_each_target_is_passed_on_and_why():
     from dataclasses import replace
-    from asv_autonomy.planning.passing import PassingSide
+    from asv_autonomy.planning.rules.passing_sides import PassingSide
     snap = _snap()
     plan = straight_plan(snap, "p8")
     sides = (PassingSide("ais:1", 1, 0.0, 2.0), PassingSide("radar:7", -1, 0.0, 2.0), PassingSide("radar:9", 1, 0.0, 2.0))
@@ -231,8 +231,7 @@ def test_plan_to_msg_names_the_rules_the_plan_was_found_without():
     def msg(p):
         return plan_to_msg(ServedPlan(p, snap, "g", 1, "period", 10.5), "boat", c, DATUM, max_samples=10)
     assert msg(plan).fallbacks == [] and msg(plan).berth_released == []
-    relaxed = msg(replace(plan, extra={**(plan.extra or {}), "escape": True, "start_cone_released": True,
-                                       "side_released": False}))
+    relaxed = msg(replace(plan, relaxations=("start_cone_released", "escape")))
     assert relaxed.fallbacks == ["start_cone_released", "escape"]
     assert relaxed.berth_released == []
     d = wire.to_dict(relaxed)
@@ -252,7 +251,7 @@ def test_a_replayed_plan_keeps_the_rules_it_was_made_without():
     snap = _snap()
     plan = straight_plan(snap, "p11")
     c = WallClock(Fake(0.0), Fake(1.7e9))
-    relaxed = replace(plan, extra={**(plan.extra or {}), "turning_circle_released": True, "escape": True})
+    relaxed = replace(plan, relaxations=("turning_circle_released", "escape"))
     m = wire.decode_plan(wire.encode_plan(plan_to_msg(ServedPlan(relaxed, snap, "g", 1, "period", 10.5),
                                                       "boat", c, DATUM, max_samples=10)))
     back = plan_from_msg(m, DATUM, c.from_utc)

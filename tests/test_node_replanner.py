@@ -2,7 +2,7 @@
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -502,13 +502,10 @@ def test_adopted_plans_are_counted_per_rule_they_were_found_without():
     """planner_stats()["fallback_plans"]: each adopted plan counts once for every rule it relaxed
     (Plan.fallbacks); a plan that relaxed none is not counted."""
     clock, world, store, planner, rp, ev, veh = make()
-    flags = [{"start_cone_released": True, "turning_circle_released": True}, {},
-             {"start_cone_released": True, "side_released": False}]
+    flags = [("start_cone_released", "turning_circle_released"), (), ("start_cone_released",)]
 
     def relaxing_planner(snapshot, plan_id, seed, should_abort=None, urgent=False):
-        p = planner(snapshot, plan_id, seed, should_abort, urgent)
-        p.extra.update(flags.pop(0))
-        return p
+        return replace(planner(snapshot, plan_id, seed, should_abort, urgent), relaxations=flags.pop(0))
     rp.planner = relaxing_planner
     world.set_ownship(own(0.0))
     world.set_route("g", [(0.0, 200.0)])

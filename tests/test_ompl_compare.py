@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("ompl")
 
 from asv_autonomy_tools.experiments import ompl_compare as oc  # noqa: E402
-from asv_autonomy.planning import rrt_kernel as K  # noqa: E402
+from asv_autonomy.planning.core.path import evaluate_path  # noqa: E402
 from asv_autonomy.planning.pipeline import prepare_problem  # noqa: E402
 from asv_autonomy.planning.settings import PlannerSettings  # noqa: E402
 from asv_autonomy.risk.model import load_risk_model  # noqa: E402
@@ -45,7 +45,7 @@ def test_run_ompl_solves_tiny_scene_and_scores_with_exact_evaluator(problem, pla
     path = r["path"]
     assert np.allclose(path[0], (10.0, 10.0))
     assert math.hypot(path[-1, 0] - 50.0, path[-1, 1] - 50.0) <= 2.0 + 1e-9
-    valid, j, d, b = K.evaluate_path(prep.rd, prep.cfg, path)
+    valid, j, d, b = evaluate_path(prep.rd, prep.cfg, path)
     assert valid and j == pytest.approx(r["J"]) and d == pytest.approx(r["D"])
     # the island blocks the diagonal: the path must go round it, so D exceeds the straight line
     assert d > math.hypot(40.0, 40.0) + 1.0

@@ -21,8 +21,11 @@ from numba import njit
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from asv_autonomy.planning import rrt_kernel as K
-from asv_autonomy.planning.pipeline import prepare_problem
+from asv_autonomy.planning.core.objective import combine, edge_risk
+from asv_autonomy.planning.core.path import evaluate_path
+from asv_autonomy.planning.core.validity import edge_valid
+from asv_autonomy.planning.post.refine import refine_path
+from asv_autonomy.planning.setup import prepare_problem
 from asv_autonomy.planning.settings import PlannerSettings
 from asv_autonomy.planning.types import PlanningError
 
@@ -53,9 +56,9 @@ def _grid_edges(rd, cfg, free, e0, n0, g, t_node, use_risk, rows, cols, w):
                 nv = n0 + rr * g
                 length = math.hypot(ev - eu, nv - nu)
                 if use_risk:
-                    if not K.edge_valid(rd, cfg, eu, nu, ev, nv, tu):
+                    if not edge_valid(rd, cfg, eu, nu, ev, nv, tu):
                         continue
-                    cost = K.combine(cfg, length, K.edge_risk(rd, cfg, eu, nu, ev, nv, tu))
+                    cost = combine(cfg, length, edge_risk(rd, cfg, eu, nu, ev, nv, tu))
                 else:
                     cost = length
                 rows[m] = u
@@ -136,14 +139,14 @@ def solve_reference(snapshot, settings: PlannerSettings, risk, *, grid_m: float 
             keep.append(i)
     keep.append(len(pts) - 1)
     pts = np.ascontiguousarray(pts[keep])
-    valid, j_grid, _, _ = K.evaluate_path(rd, cfg, pts)
+    valid, j_grid, _, _ = evaluate_path(rd, cfg, pts)
     if not valid:
         # the start/goal hops off the grid can clip a margin; fall back to the grid-only part
         j_grid = math.inf
     rng = np.array([np.uint64(seed)], dtype=np.uint64)
-    refined, j_ref = K.refine_path(rd, cfg, pts, int(refine_iterations), rng) if valid else (pts, math.inf)
+    refined, j_ref = refine_path(rd, cfg, pts, int(refine_iterations), rng) if valid else (pts, math.inf)
     best, j_best = (refined, j_ref) if j_ref <= j_grid else (pts, j_grid)
     if not math.isfinite(j_best):
         raise PlanningError("no_solution", "grid reference path is not valid under the exact evaluator")
-    _, _, d_best, b_best = K.evaluate_path(rd, cfg, best)
+    _, _, d_best, b_best = evaluate_path(rd, cfg, best)
     return ReferenceSolution(best, float(j_best), pts, float(j_grid), float(d_best), float(b_best), int(free.sum()), int(m))

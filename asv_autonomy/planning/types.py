@@ -8,11 +8,13 @@ import numpy as np
 
 from asv_autonomy.geo import Datum
 
-# Plan.extra flags saying a plan was found only by relaxing a rule, in the order the planner tries
-# them: a kept or rules-of-the-road passing side, the start cone, the turning circle near the start;
-# escape: no path to the goal at all - the escape manoeuvre, a turn away that ends short of the
-# goal, at rest (planner.escape_manoeuvre).  The names are the Plan.extra keys and the values of
-# the plan message's "fallbacks".
+# The names of the rules a plan may be found only by relaxing (Plan.relaxations), in the order the
+# planner relaxes them: a kept or rules-of-the-road passing side (planning.rules.passing_sides), the
+# start cone (rules.start_cone), the turning circle near the start (rules.turning_circle); escape:
+# no path to the goal at all - the escape manoeuvre, a turn away that ends short of the goal, at
+# rest (rules.escape_manoeuvre).  Each rule declares its own (Rule.fallback); they are the values
+# of the plan message's "fallbacks".  (Here, not collected from the rules: the wire imports this
+# light module.)
 FALLBACKS = ("side_released", "start_cone_released", "turning_circle_released", "escape")
 
 
@@ -82,13 +84,22 @@ class Plan:
     raw_cost: float = float("nan")
     hazard_along: np.ndarray | None = None      # h at each smoothed sample
     tree_edges_enu_m: np.ndarray | None = None  # (E, 2, 2) for plots/monitors, optional
+    # the rules this plan was found only by relaxing (names of FALLBACKS, in that order)
+    relaxations: tuple[str, ...] = ()
+    # free-form diagnostics and the rule state the node and the mission read (passing sides, the
+    # escape window, the slow start, the standstill lead point, the speed fraction)
     extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        r = tuple(self.relaxations)
+        if any(k not in FALLBACKS for k in r) or r != tuple(k for k in FALLBACKS if k in r):
+            raise ValueError(f"Plan.relaxations: names of {FALLBACKS} in that order, got {r!r}")
+        object.__setattr__(self, "relaxations", r)
 
     @property
     def fallbacks(self) -> tuple[str, ...]:
         """The rules this plan was found only by relaxing (:data:`FALLBACKS`, in that order)."""
-        extra = self.extra or {}
-        return tuple(k for k in FALLBACKS if extra.get(k))
+        return self.relaxations
 
     @property
     def speed_fraction(self) -> float:

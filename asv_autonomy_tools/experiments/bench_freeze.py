@@ -101,7 +101,7 @@ def run(n_seeds: int) -> dict:
             p = make_plan(snap, settings, risk, seed=seed, plan_id=name)
             out[name] = {"digest": digest(p), "length_m": round(float(p.length_m), 3),
                          "fallbacks": list(p.fallbacks), "speed_fraction": round(p.speed_fraction, 3),
-                         "escape": bool(p.extra.get("escape"))}
+                         "escape": "escape" in p.fallbacks}
         except PlanningError as exc:
             out[name] = {"error": exc.code}
     return out

@@ -14,7 +14,7 @@ OMPL states carry no time, so the validity checker and the hazard use an arrival
 proxy ``t = t0 + |x - start| / cruise speed`` (straight-line distance from the start,
 which is never more than the path's own distance-to-come) and, for the hazard, the own
 velocity pointing at the goal.  The path OMPL returns is then re-scored by
-:func:`asv_autonomy.planning.rrt_kernel.evaluate_path` with arrival times from its own arc
+:func:`asv_autonomy.planning.core.path.evaluate_path` with arrival times from its own arc
 length and the edge's own heading - the evaluator that scores RA-RRT* and J* - so the
 costs are comparable; a path that fails the exact evaluator counts as a failure.
 
@@ -34,8 +34,10 @@ import time
 import numpy as np
 from numba import njit
 
-from asv_autonomy.planning import rrt_kernel as K
-from asv_autonomy.planning.pipeline import prepare_problem
+from asv_autonomy.planning.core.path import evaluate_path
+from asv_autonomy.planning.core.validity import edge_valid
+from asv_autonomy.planning.post.refine import refine_path
+from asv_autonomy.planning.setup import prepare_problem
 from asv_autonomy.risk.kernels import clearance_at, point_clear_of_targets_window, point_hazard
 
 log = logging.getLogger(__name__)
@@ -232,11 +234,11 @@ def run_ompl(snapshot, settings, risk, planner_name: str, time_budget_s: float, 
         # Same convention as RA-RRT*: finish on the goal point when the last short hop is valid.
         if math.hypot(path[-1, 0] - ge, path[-1, 1] - gn) > 1e-6:
             d_to_come = float(np.sum(np.hypot(*np.diff(path, axis=0).T)))
-            if K.edge_valid(rd, cfg, path[-1, 0], path[-1, 1], ge, gn, cfg.t0_s + d_to_come / cfg.speed_mps):
+            if edge_valid(rd, cfg, path[-1, 0], path[-1, 1], ge, gn, cfg.t0_s + d_to_come / cfg.speed_mps):
                 path = np.vstack([path, [ge, gn]])
         path = np.ascontiguousarray(path)
         result["path"] = path
-        valid, j, d, b = K.evaluate_path(rd, cfg, path)
+        valid, j, d, b = evaluate_path(rd, cfg, path)
         result.update(D=float(d), B=float(b))
         if not valid:
             result["reason"] = "invalid under the exact evaluator (arrival times from arc length)"
@@ -255,7 +257,7 @@ def refine_cost(prep, settings, path: np.ndarray, seed: int) -> float:
     """J after the same local post-optimisation RA-RRT*'s output gets (for a like-for-like column)."""
     rng = np.array([np.uint64((seed * 0x5851F42D4C957F2D + 7) % (1 << 64) or 1)], dtype=np.uint64)
     cfg = prep.cfg._replace(start_lag_s=np.zeros(0))      # lag-free, as run_ompl scores
-    _, j = K.refine_path(prep.rd, cfg, np.ascontiguousarray(path), int(settings.refine_iterations), rng)
+    _, j = refine_path(prep.rd, cfg, np.ascontiguousarray(path), int(settings.refine_iterations), rng)
     return float(j)
 
 

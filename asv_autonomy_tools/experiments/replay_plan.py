@@ -135,7 +135,7 @@ def node_config_for(ns: argparse.Namespace, scenario, planner_overrides: dict | 
 def plan_from_msg(msg: wire.PlanMsg, datum, from_utc, targets=(), safety_radius_m: float = 0.0):
     """A :class:`Plan` from a published plan message: what the replanner holds as "served", to
     the resolution the message carries (``publish.plan_max_samples`` trajectory samples)."""
-    from asv_autonomy.planning.passing import passing_sides
+    from asv_autonomy.planning.rules.passing_sides import passing_sides
     from asv_autonomy.planning.types import Plan, Trajectory
     tr = msg.trajectory
     east, north = (np.atleast_1d(np.asarray(a, dtype=float)) for a in datum.to_enu(np.asarray(tr.lat_deg),
@@ -155,10 +155,12 @@ def plan_from_msg(msg: wire.PlanMsg, datum, from_utc, targets=(), safety_radius_
                 inf if msg.min_distance_target_m is None else msg.min_distance_target_m,
                 msg.planning_time_s, msg.iterations, 0, msg.smoothing,
                 hazard_along=np.asarray(msg.hazard_along, dtype=float),
+                relaxations=tuple(msg.fallbacks or ()),
                 extra={"speed_fraction": 1.0 if msg.speed_fraction is None else float(msg.speed_fraction),
                        "passing_sides": tuple(sides), "from_message": True,
-                       # the rules it was made without
-                       **{k: True for k in msg.fallbacks or ()}})
+                       # read by node.replanner until it reads Plan.relaxations
+                       "escape": "escape" in (msg.fallbacks or ()),
+                       "side_released": "side_released" in (msg.fallbacks or ())})
 
 
 class Replayer:
@@ -419,7 +421,7 @@ def _followed_lead(followed, snap):
     """The followed plan's standstill lead point, as far as its message tells: the plan message
     does not carry Plan.extra, so a first leg no longer than the standstill lead, with the boat
     still stopped, is taken for one (the node's own record is exact)."""
-    from asv_autonomy.planning.rrt_star import under_way
+    from asv_autonomy.planning.core.problem import under_way
     from asv_autonomy.planning.turning import STANDSTILL_LEAD_M
     w = np.asarray(followed.waypoints_enu_m, dtype=float).reshape(-1, 2)
     if len(w) < 3 or under_way(snap.ownship) or not 1e-6 < float(np.hypot(*(w[1] - w[0]))) <= STANDSTILL_LEAD_M + 0.01:   # (mm on the wire)

@@ -1,21 +1,21 @@
-"""A stopped boat's lead-in is kept from plan to plan while the boat is on its way to it.
-
-A plan for a boat at a standstill first runs a few metres along its heading (it has no rudder
-authority until it makes way).  In safety campaign 33 (turning-24 at alpha 0.2) every period
-replan drew that lead point again 2.5 m ahead of the crawling boat, so it never reached it and
-crawled on away from the goal for 180 s while the node said it was tracking.  The plan now
-records the point and the next plan keeps it."""
+"""post.lead_in - the boat leaves the start the way it can: under way along its course and round
+on the arc its speed allows, from a standstill a run along the heading first; only where that
+lead-in is valid.  A stopped boat's lead point is kept from plan to plan while the boat is on its
+way to it (docs/decisions/217-followed-path.md)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from asv_autonomy.planning.pipeline import (STANDSTILL_MIN_LEAD_M, plan, prepare_problem, standstill_lead_point,
-                                            with_heading_lead_in)
+
+from asv_autonomy.planning.checks import check_plan
+from asv_autonomy.planning.pipeline import plan, prepare_problem
+from asv_autonomy.planning.post.lead_in import STANDSTILL_MIN_LEAD_M, standstill_lead_point, with_heading_lead_in
 from asv_autonomy.planning.settings import PlannerSettings
 from asv_autonomy.planning.turning import STANDSTILL_LEAD_M
 from asv_autonomy.risk.model import load_risk_model
@@ -23,12 +23,7 @@ from asv_autonomy.scenario import load_scenario
 from asv_autonomy.world.snapshot import Goal, OwnShipState
 
 FAST = dict(iterations=700, time_budget_s=5.0, refine_iterations=200, max_time_s=0.5, slow_max_time_s=3.0, alpha=0.5)
-RECORDING = "docs/bench_safety_failures/x33-escape/turning-24-a0.2.jsonl.gz"
-
-
-@pytest.fixture(scope="module")
-def risk():
-    return load_risk_model()
+RECORDING = Path(__file__).resolve().parents[4] / "docs/bench_safety_failures/x33-escape/turning-24-a0.2.jsonl.gz"
 
 
 def _stopped_facing_away(speed_mps=0.1, north_offset_m=0.0, east_offset_m=0.0, heading_rad=math.pi):
@@ -133,3 +128,76 @@ def test_the_stuck_run_replayed_keeps_its_lead_point():
     assert float(np.hypot(*(p.waypoints_enu_m[1] - boat))) < STANDSTILL_LEAD_M - 0.05
     assert math.hypot(p.waypoints_enu_m[-1][0] - snap.goal.east_m, p.waypoints_enu_m[-1][1] - snap.goal.north_m) \
         <= snap.goal.radius_m
+
+
+@pytest.mark.parametrize("heading_deg", [45.0, 135.0, 300.0])
+def test_the_trajectory_leaves_the_start_along_the_course_the_boat_is_on(risk, heading_deg):
+    """The tree plans positions; a boat under way cannot jump to a new heading.  The timed
+    trajectory starts tangent to the current course and then turns, and stays valid."""
+    sc = load_scenario("open_water")
+    base = sc.snapshot(0.0).with_targets(())
+    h = math.radians(heading_deg)
+    snap = base.with_ownship(OwnShipState(base.ownship.east_m + 50.0, base.ownship.north_m + 50.0, h, 2.0, None, 0.0))
+    st = _settings(sc)
+    p = plan(snap, st, risk, seed=1)
+    off = math.degrees(abs(math.atan2(math.sin(p.trajectory.heading_rad[0] - h), math.cos(p.trajectory.heading_rad[0] - h))))
+    assert off < 3.0
+    assert check_plan(p, snap, risk, st).valid
+
+
+@pytest.mark.parametrize("turn_deg, lead_m", [(90.0, 2.5), (45.0, 1.25), (150.0, 2.5)])
+def test_a_stopped_boat_runs_ahead_along_its_heading_before_it_turns(risk, turn_deg, lead_m):
+    """A rudder boat at a standstill has little authority until it makes way: a plan that turns is
+    judged where the boat goes, a little ahead first (STANDSTILL_LEAD_M for a quarter turn or more)."""
+    sc = load_scenario("open_water")
+    base = sc.snapshot(0.0).with_targets(())
+    e0, n0 = base.ownship.east_m + 50.0, base.ownship.north_m + 50.0
+    snap = base.with_ownship(OwnShipState(e0, n0, 0.0, 0.0, None, 0.0))       # stopped, heading north
+    prep = prepare_problem(snap, _settings(sc), risk)
+    t = math.radians(turn_deg)
+    away = np.array([[e0, n0], [e0 + 20.0 * math.sin(t), n0 + 20.0 * math.cos(t)]])
+    path, direction = with_heading_lead_in(prep, snap, away)
+    assert np.allclose(direction, [0.0, 1.0])
+    assert len(path) == 3 and np.allclose(path[1], [e0, n0 + lead_m])
+    # nearly on the heading already: no lead leg, but the heading is still the start tangent
+    ahead = np.array([[e0, n0], [e0 + 1.0, n0 + 20.0]])
+    path2, direction2 = with_heading_lead_in(prep, snap, ahead)
+    assert np.array_equal(path2, ahead) and np.allclose(direction2, [0.0, 1.0])
+    p = plan(snap.with_goal(type(snap.goal)(e0 + 30.0, n0, 3.0)), _settings(sc), risk, seed=1)
+    assert abs(p.trajectory.heading_rad[0]) < math.radians(3.0)      # leaves along the heading, then turns
+
+
+def test_no_lead_in_where_the_course_runs_into_land(risk, facing_land):
+    """Heading straight at the shore a metre away: the lead-in leg would be invalid, so the path
+    turns at once (and stays clear of land) rather than fail."""
+    sc = load_scenario("harbour")
+    base = sc.snapshot(0.0).with_targets(())
+    e, n, h = facing_land(base.chart)
+    snap = base.with_ownship(OwnShipState(e, n, h, 2.5, None, 0.0))
+    prep = prepare_problem(snap, _settings(sc), risk)
+    away = np.array([[e, n], [e - 20.0 * math.sin(h), n - 20.0 * math.cos(h)]])
+    path, direction = with_heading_lead_in(prep, snap, away)
+    assert direction is None and np.array_equal(path, away)
+
+
+def test_a_boat_under_way_comes_round_on_an_arc_of_its_turning_radius(risk):
+    """At 2 m/s with 0.4 m/s^2 of lateral acceleration the boat turns on a 10 m radius: a path that
+    turns 90 degrees at the start is drawn (and checked) along that arc, not round a corner."""
+    sc = load_scenario("open_water")
+    base = sc.snapshot(0.0).with_targets(())
+    e0, n0 = base.ownship.east_m + 50.0, base.ownship.north_m + 50.0
+    snap = base.with_ownship(OwnShipState(e0, n0, 0.0, 2.0, None, 0.0))       # 2 m/s, heading north
+    prep = prepare_problem(snap, _settings(sc), risk)
+    aim = np.array([e0 + 40.0, n0])
+    path, direction = with_heading_lead_in(prep, snap, np.array([[e0, n0], aim]))
+    assert np.allclose(direction, [0.0, 1.0])
+    assert np.allclose(path[1], [e0, n0 + 2.0])          # a second of helm lag straight on
+    radius = 2.0 ** 2 / snap.limits.max_lateral_accel_mps2
+    arc = path[1:-1]
+    assert len(arc) >= 5
+    assert np.allclose(np.hypot(*(arc - [e0 + radius, n0 + 2.0]).T), radius, atol=0.05)   # to starboard
+    last, to_aim = arc[-1] - arc[-2], aim - arc[-1]      # it stops turning once it heads at the aim point
+    off = math.degrees(math.acos(float(last @ to_aim) / (np.hypot(*last) * np.hypot(*to_aim))))
+    assert off < 10.0 + 6.0 and np.allclose(path[-1], aim)     # (the last chord lags the tangent by half a step)
+    path_w, _ = with_heading_lead_in(prep, snap, np.array([[e0, n0], [e0 - 40.0, n0]]))     # to port: the mirror
+    assert np.allclose(np.hypot(*(path_w[1:-1] - [e0 - radius, n0 + 2.0]).T), radius, atol=0.05)

@@ -1,10 +1,6 @@
-"""Plan consistency: the path being followed is kept (re-joined from the boat) unless a new one
-is clearly cheaper - and it must not be thrown away for an artefact of the re-join or for a
-planning-margin conflict a minute out.  In safety campaign 31's multi-20@0.5 (hull contact)
-the adopted plans swung between a 70 m and a 200 m way round at almost every replan from 52
-to 68 s while the boat crawled in front of a crossing target: replayed, 7 of 16 of those
-followed paths were dropped for one of the two reasons here (three for a corner the re-join
-drew itself, four for a conflict 28-80 s ahead)."""
+"""rules.followed_path - plan consistency: the path being followed is kept (re-joined from the boat)
+unless a new one is cheaper by more than planner.path_hysteresis - and it is not thrown away for
+an artefact of the re-join or for a planning-margin conflict beyond planner.keep_target_horizon_s."""
 
 from __future__ import annotations
 
@@ -15,22 +11,19 @@ import numpy as np
 import pytest
 
 from asv_autonomy.node.config import load_config, parse_config, planner_settings
-from asv_autonomy.planning import pipeline
-from asv_autonomy.planning import rrt_kernel as K
-from asv_autonomy.planning.pipeline import _reference_candidate, _rejoin_candidates, plan, prepare_problem
+from asv_autonomy.planning import strategy
+from asv_autonomy.planning.core.domains import targets_clear
+from asv_autonomy.planning.core.path import evaluate_path
+from asv_autonomy.planning.pipeline import check_plan, plan, prepare_problem
+from asv_autonomy.planning.rules.followed_path import reference_candidate as _reference_candidate
+from asv_autonomy.planning.rules.followed_path import rejoin_candidates as _rejoin_candidates
 from asv_autonomy.planning.settings import PlannerSettings
 from asv_autonomy.planning.types import PlanningError
-from asv_autonomy.risk.model import load_risk_model
 from asv_autonomy.scenario import load_scenario
 from asv_autonomy.world.snapshot import Goal, OwnShipState
 from asv_autonomy.world.tracks import TargetState
 
 FAST = dict(iterations=700, time_budget_s=5.0, refine_iterations=200, max_time_s=0.5, slow_max_time_s=3.0, alpha=0.5)
-
-
-@pytest.fixture(scope="module")
-def risk():
-    return load_risk_model()
 
 
 def _rng():
@@ -74,12 +67,12 @@ def test_the_followed_path_is_kept_where_the_rejoin_point_falls_just_short_of_a_
     assert st.step_m + 0.15 < prep.cfg.corner_near_m
     first = next(_rejoin_candidates(ref, p0, st.step_m))
     assert np.hypot(*(first[2] - first[1])) < 0.2
-    assert not K.evaluate_path(prep.rd, prep.cfg, first)[0]           # the sliver's corner does not fit
+    assert not evaluate_path(prep.rd, prep.cfg, first)[0]           # the sliver's corner does not fit
     kept = _reference_candidate(followed, prep, st, _rng())
     assert kept is not None
     path, j = kept
     assert np.array_equal(path[0], p0) and np.allclose(path[-1], ref[-1])
-    assert K.evaluate_path(prep.rd, prep.cfg, np.ascontiguousarray(path))[0]
+    assert evaluate_path(prep.rd, prep.cfg, np.ascontiguousarray(path))[0]
 
 
 def _beside_the_track(snap, north_m, gap_m):
@@ -119,10 +112,10 @@ def test_the_kernel_drops_only_the_margins_beyond_the_horizon(risk):
     t0 = cfg.t0_s
     assert cfg.target_margin_m > 1.0
     in_margin, in_domain = (100.0, 200.0), (tgt.east_m - tgt.radius_m - snap.limits.safety_radius_m + 0.5, 200.0)
-    assert not K.targets_clear(prep.rd, cfg, *in_margin, t0 + 10.0)
-    assert K.targets_clear(prep.rd, cfg, *in_margin, t0 + 30.0)
-    assert not K.targets_clear(prep.rd, cfg, *in_domain, t0 + 30.0)
-    assert not K.targets_clear(prep.rd, prep.cfg, *in_margin, t0 + 30.0)     # the tree: the whole prediction
+    assert not targets_clear(prep.rd, cfg, *in_margin, t0 + 10.0)
+    assert targets_clear(prep.rd, cfg, *in_margin, t0 + 30.0)
+    assert not targets_clear(prep.rd, cfg, *in_domain, t0 + 30.0)
+    assert not targets_clear(prep.rd, prep.cfg, *in_margin, t0 + 30.0)     # the tree: the whole prediction
 
 
 def test_a_kept_path_the_exact_check_refuses_gives_way_to_the_trees_path(risk, monkeypatch):
@@ -131,7 +124,7 @@ def test_a_kept_path_the_exact_check_refuses_gives_way_to_the_trees_path(risk, m
     ref = np.array([[100.0, 56.0], [100.0, 260.0]])
     followed = replace(snap, reference_path_enu_m=ref)
     assert plan(followed, st, risk, seed=1).extra["kept_reference"]
-    real = pipeline._smooth_and_time
+    real = strategy.smooth_and_time
     calls = []
 
     def refuse_first(prep, snapshot, settings, path, start_direction=None):
@@ -140,13 +133,13 @@ def test_a_kept_path_the_exact_check_refuses_gives_way_to_the_trees_path(risk, m
             raise PlanningError("smoothing_failed", "refused (test)")
         return real(prep, snapshot, settings, path, start_direction)
 
-    monkeypatch.setattr(pipeline, "_smooth_and_time", refuse_first)
+    monkeypatch.setattr(strategy, "smooth_and_time", refuse_first)
     p = plan(followed, st, risk, seed=1)
     assert not p.extra["kept_reference"] and len(calls) >= 2
     assert np.allclose(p.waypoints_enu_m[-1], calls[1][-1])
     # no tree path to fall back on: the failure is reported, not hidden
     calls.clear()
-    monkeypatch.setattr(pipeline, "_smooth_and_time", lambda *a, **k: (_ for _ in ()).throw(
+    monkeypatch.setattr(strategy, "smooth_and_time", lambda *a, **k: (_ for _ in ()).throw(
         PlanningError("smoothing_failed", "refused (test)")))
     with pytest.raises(PlanningError):
         plan(followed, st.with_(speed_fractions=()), risk, seed=1)
@@ -182,3 +175,40 @@ def test_a_plan_ends_at_the_goal_not_on_the_edge_of_its_circle(risk):
     p = plan(stopped, st, risk, seed=1)
     assert np.allclose(p.waypoints_enu_m[-1], goal)
     assert p.length_m > snap.goal.radius_m            # on into the circle, not 0.5 m to its edge
+
+
+def test_the_followed_path_is_kept_unless_a_new_one_is_clearly_cheaper(risk, scenes):
+    """Replanned a few seconds on along the followed trajectory, with other seeds: no fresh path is
+    cheaper by the hysteresis here, so every plan is the followed path re-joined (every vertex after
+    the rejoin on it, valid); with the hysteresis 0 the tree's own answer is taken."""
+    sc = scenes["harbour"]
+    snap = sc.snapshot(0.0)
+    st = _settings(sc, alpha=0.2)
+    first = plan(snap, st, risk, seed=3)
+    ref = first.waypoints_enu_m
+    tr = first.trajectory
+    k = int(np.searchsorted(tr.t_s, 5.0))
+    own = OwnShipState(float(tr.east_m[k]), float(tr.north_m[k]), float(tr.heading_rad[k]), float(tr.speed_mps[k]),
+                       None, float(tr.t_s[k]))
+    later = replace(snap.with_ownship(own), stamp_s=float(tr.t_s[k]), reference_path_enu_m=ref)
+    for s in (10, 11, 12):
+        p = plan(later, st, risk, seed=s)
+        assert p.extra["kept_reference"]
+        assert np.allclose(p.waypoints_enu_m[-1], ref[-1])
+        assert check_plan(p, later, risk, st).valid
+    free = [plan(later, st.with_(path_hysteresis=0.0), risk, seed=s) for s in (10, 11, 12)]
+    assert not any(p.extra["kept_reference"] for p in free)
+
+
+def test_a_followed_path_that_became_invalid_is_not_kept(risk, scenes):
+    sc = scenes["open_water"]
+    snap = sc.snapshot(0.0).with_targets(())
+    st = _settings(sc, alpha=0.5)
+    first = plan(snap, st, risk, seed=2)
+    ref = first.waypoints_enu_m
+    mid = ref[len(ref) // 2] if len(ref) > 2 else 0.5 * (ref[0] + ref[-1])     # a target now sits on it
+    blocker = TargetState("drifter", float(mid[0]), float(mid[1]), 0.0, 0.0, 0.0, length_m=10.0, beam_m=4.0)
+    later = replace(snap.with_targets([blocker]), reference_path_enu_m=ref)
+    p = plan(later, st, risk, seed=2)
+    assert not p.extra["kept_reference"]
+    assert check_plan(p, later, risk, st).valid

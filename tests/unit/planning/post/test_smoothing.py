@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from asv_autonomy.planning.smoothing import SmoothedPath, polyline_path, smooth_path
+from asv_autonomy.planning.post.smoothing import SmoothedPath, polyline_path, smooth_path
 from asv_autonomy.planning.types import PlanningError
 
 ZIGZAG = np.array([[0.0, 0.0], [30.0, 0.0], [30.0, 30.0], [60.0, 40.0], [60.0, 20.0]])

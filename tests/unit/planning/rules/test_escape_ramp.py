@@ -1,8 +1,8 @@
-"""Under the escape rule a way out need only beat holding (rrt_kernel.targets_clear); where the
+"""rules.escape, the ramp - under the escape rule a way out need only beat holding; where the
 target's track crosses the start, holding is itself a collision.  The escape ramp
 (planner.escape_ramp_mps) asks a second search to get clear of the escaping target's domain as
-well, and the timed margins choose (pipeline._plan_at_speed).  Safety campaign 42's
-multi-20@0.2: from 54 s the plans beat holding by about 1 m and went 0.74 m into the domain."""
+well after the escape window, and the strategy's one rule chooses by the timed margin.  Safety
+campaign 42's multi-20@0.2 (docs/decisions/213-escape-rule.md)."""
 
 from __future__ import annotations
 
@@ -15,21 +15,24 @@ import pytest
 from asv_autonomy_tools.experiments.replay_plan import replay_point
 from asv_autonomy.node.config import planner_settings
 from asv_autonomy.planning import pipeline
-from asv_autonomy.planning import rrt_kernel as K
-from asv_autonomy.planning.rrt_star import escape_window_for
+from asv_autonomy.planning.checks import timed_target_margin_m
+from asv_autonomy.planning.core.domains import targets_clear
+from asv_autonomy.planning.core.problem import startup_lag_s
+from asv_autonomy.planning.rules import escape
+from asv_autonomy.planning.rules.escape import escape_window_for
 from asv_autonomy.planning.settings import PlannerSettings
+from asv_autonomy.planning.setup import with_cfg
 from asv_autonomy.planning.types import PlanningError
-from asv_autonomy.risk.model import load_risk_model
 from asv_autonomy.scenario import load_scenario
 from asv_autonomy.world.snapshot import OwnShipState
 from asv_autonomy.world.tracks import TargetState
 
-MULTI_20 = Path(__file__).resolve().parents[1] / "docs/bench_safety_failures/x42/multi-20-a0.2.jsonl.gz"
+MULTI_20 = Path(__file__).resolve().parents[4] / "docs/bench_safety_failures/x42/multi-20-a0.2.jsonl.gz"
 
 
-@pytest.fixture(scope="module")
-def risk():
-    return load_risk_model()
+def _with_ramp(prep, snap, st):
+    lag = startup_lag_s(snap.ownship.speed_mps, snap.limits)
+    return with_cfg(prep, prep.cfg._replace(**escape.ramp(st, escape_window_for(prep.problem, st, lag), lag)))
 
 
 def _crossing(settings: PlannerSettings, risk):
@@ -47,8 +50,8 @@ def test_the_ramp_asks_a_way_out_to_leave_the_domain_after_the_escape_window(ris
     st = PlannerSettings.from_dict(load_scenario("open_water").planner)
     snap, prep = _crossing(st, risk)
     assert prep.escaping.tolist() == [True]
-    ramp = pipeline.with_escape_ramp(prep, snap, st)
-    window = escape_window_for(prep.problem, st, pipeline.startup_lag_s(2.0, snap.limits))
+    ramp = _with_ramp(prep, snap, st)
+    window = escape_window_for(prep.problem, st, startup_lag_s(2.0, snap.limits))
     assert ramp.cfg.escape_ramp_after_s == pytest.approx(window)
     assert ramp.cfg.escape_ramp_mps == st.escape_ramp_mps > 0.0
     t0 = prep.problem.t0_s
@@ -56,17 +59,18 @@ def test_the_ramp_asks_a_way_out_to_leave_the_domain_after_the_escape_window(ris
     # waiting at the start while the target runs over it beats holding - it is holding - so the
     # plain rule lets it be; after the window the ramp does not
     late = t0 + window + 2.0
-    assert K.targets_clear(prep.rd, prep.cfg, start[0], start[1], late)
-    assert not K.targets_clear(ramp.rd, ramp.cfg, start[0], start[1], late)
+    assert targets_clear(prep.rd, prep.cfg, start[0], start[1], late)
+    assert not targets_clear(ramp.rd, ramp.cfg, start[0], start[1], late)
     # within the window the ramp asks nothing more
-    assert K.targets_clear(ramp.rd, ramp.cfg, start[0], start[1], t0 + 0.5 * window)
+    assert targets_clear(ramp.rd, ramp.cfg, start[0], start[1], t0 + 0.5 * window)
     # well clear ahead of the crosser's track: both rules let it be
-    assert K.targets_clear(prep.rd, prep.cfg, start[0], start[1] + 40.0, late)
-    assert K.targets_clear(ramp.rd, ramp.cfg, start[0], start[1] + 40.0, late)
-    # off, or with no target under the escape rule: the problem as it was
-    assert pipeline.with_escape_ramp(prep, snap, st.with_(escape_ramp_mps=0.0)) is prep
+    assert targets_clear(prep.rd, prep.cfg, start[0], start[1] + 40.0, late)
+    assert targets_clear(ramp.rd, ramp.cfg, start[0], start[1] + 40.0, late)
+    # off, or with no target under the escape rule: no second search
+    from asv_autonomy.planning.strategy import _escape_ramp_candidate
+    assert _escape_ramp_candidate(prep, snap, st.with_(escape_ramp_mps=0.0), 0, None, None) is None
     clear = pipeline.prepare_problem(snap.with_targets(()), st, risk)
-    assert pipeline.with_escape_ramp(clear, snap, st) is clear
+    assert _escape_ramp_candidate(clear, snap, st, 0, None, None) is None
 
 
 def test_multi_20s_ways_out_keep_more_of_the_domain_than_beating_holding_did(risk):
@@ -86,7 +90,7 @@ def test_multi_20s_ways_out_keep_more_of_the_domain_than_beating_holding_did(ris
         assert prep.escaping.any()
         for seed in range(4):
             p = pipeline.plan(snap, st, risk, seed=seed, plan_id=f"t{at_s:g}-{seed}")
-            margins.append(pipeline.timed_target_margin_m(prep, p.trajectory, st.keep_target_horizon_s))
+            margins.append(timed_target_margin_m(prep, p.trajectory, st.keep_target_horizon_s))
             ramped += bool(p.extra["escape_ramp"])
     assert ramped >= 3, margins
     assert float(np.median(margins)) >= 0.4, margins

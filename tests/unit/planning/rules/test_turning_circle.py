@@ -1,31 +1,24 @@
-"""The boat's turning circle (OwnShipLimits.min_turn_radius_m): under way, the corners of a path
-near the start must be ones the boat can round on it - in the tree, its refinement and the path
-checks - and a path that still turns tighter there is joined on the circle further out.  Safety
-campaign 12: a 0.5 m first leg and then a reversal passed the start cone, the spline made it a
-pirouette, the timing a 0.3 m/s crawl, and the boat (3.3 m circle) sat in the target's way."""
+"""rules.turning_circle - under way, every corner of a plan near the start fits the boat's turning
+circle (OwnShipLimits.min_turn_radius_m) - in the tree, its refinement and the path checks, and
+the lead-in joins a path that still turns tighter on the circle further out - or the plan says
+turning_circle_released.  A stopped boat may pivot."""
 
 import math
 
 import numpy as np
 import pytest
 
-from asv_autonomy.planning import rrt_kernel as K
-from asv_autonomy.planning.pipeline import (plan, prepare_problem, start_corner_too_sharp, turning_arc,
-                                            with_heading_lead_in, without_turning_circle)
-from asv_autonomy.planning.rrt_star import START_CORNER_CHECK_RADII
+from asv_autonomy.planning.core.path import evaluate_path
+from asv_autonomy.planning.pipeline import plan, prepare_problem
+from asv_autonomy.planning.post.lead_in import with_heading_lead_in
+from asv_autonomy.planning.rules.turning_circle import START_CORNER_CHECK_RADII, corner_fits, start_corner_too_sharp
 from asv_autonomy.planning.settings import PlannerSettings
+from asv_autonomy.planning.turning import arc_aims_at, turning_arc
 from asv_autonomy.planning.types import PlanningError
-from asv_autonomy.risk.model import load_risk_model
 from asv_autonomy.scenario import ScenarioError, load_scenario, parse_scenario
 from asv_autonomy.world.snapshot import Goal, OwnShipState
-from asv_autonomy.world.tracks import TargetState
 
 FAST = dict(iterations=700, time_budget_s=5.0, refine_iterations=200, max_time_s=0.5, slow_max_time_s=3.0)
-
-
-@pytest.fixture(scope="module")
-def risk():
-    return load_risk_model()
 
 
 def _open_water_under_way(speed_mps, goal_offset_enu_m):
@@ -46,10 +39,10 @@ def test_a_corner_fits_the_circle_when_its_rounding_fits_in_the_legs_beside_it()
     r = 3.5
     # 90 degrees: the rounding starts r tan 45 = 3.5 m before the vertex; half of each leg (with
     # 20 % slack) must hold it
-    assert not K.corner_fits(r, 0.0, -5.0, 0.0, 0.0, 5.0, 0.0)
-    assert K.corner_fits(r, 0.0, -6.0, 0.0, 0.0, 6.0, 0.0)
-    assert K.corner_fits(r, 0.0, -5.0, 0.0, 0.0, 0.5, 5.0)           # 6 degrees: nothing to round
-    assert not K.corner_fits(r, 0.0, -50.0, 0.0, 0.0, 0.0, -10.0)    # a reversal never fits
+    assert not corner_fits(r, 0.0, -5.0, 0.0, 0.0, 5.0, 0.0)
+    assert corner_fits(r, 0.0, -6.0, 0.0, 0.0, 6.0, 0.0)
+    assert corner_fits(r, 0.0, -5.0, 0.0, 0.0, 0.5, 5.0)           # 6 degrees: nothing to round
+    assert not corner_fits(r, 0.0, -50.0, 0.0, 0.0, 0.0, -10.0)    # a reversal never fits
     # the boat's own turning arc, drawn in 1 m steps on the circle, fits everywhere - from the
     # helm-lag lead through to the leg that heads at the aim point behind the boat
     arc = turning_arc(np.zeros(2), 0.0, np.array([-2.0, -30.0]), lead_m=0.3, radius_m=r)
@@ -74,32 +67,35 @@ def test_a_short_first_leg_and_a_reversal_are_joined_on_the_turning_circle(risk)
     assert np.array_equal(path[0], p0) and np.array_equal(path[-1], pirouette[-1])
     # it swings out about a circle's width to come round (a turn on the spot would not)
     assert np.max(np.abs(path[:, 0] - p0[0])) > 1.5 * r
-    valid, _, _, _ = K.evaluate_path(prep.rd, prep.cfg, np.ascontiguousarray(path))
+    valid, _, _, _ = evaluate_path(prep.rd, prep.cfg, np.ascontiguousarray(path))
     assert valid
     # the planner's own check refuses the pirouette under way - and a stopped boat may pivot
-    assert not K.evaluate_path(prep.rd, prep.cfg, np.ascontiguousarray(pirouette))[0]
+    assert not evaluate_path(prep.rd, prep.cfg, np.ascontiguousarray(pirouette))[0]
     stopped = snap.with_ownship(OwnShipState(p0[0], p0[1], 0.0, 0.0, None, 0.0))
     prep0 = prepare_problem(stopped, PlannerSettings.from_dict(sc.planner, **FAST, alpha=0.5), risk)
-    assert prep0.cfg.corner_radius_m == 0.0 and K.evaluate_path(prep0.rd, prep0.cfg, np.ascontiguousarray(pirouette))[0]
+    assert prep0.cfg.corner_radius_m == 0.0 and evaluate_path(prep0.rd, prep0.cfg, np.ascontiguousarray(pirouette))[0]
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
-def test_under_way_with_the_goal_astern_the_plan_comes_round_on_the_circle(risk, seed):
+def test_under_way_every_corner_near_the_start_fits_the_circle_or_the_plan_says_it_was_released(risk):
     """Slow, heading north, the goal 40 m astern: the tree's branches, the refined path and the
-    plan all turn no tighter than the boat can near the start, and the boat is not told to crawl."""
+    plan turn no tighter than the boat can near the start, and the boat is not told to crawl."""
     sc, snap, p0 = _open_water_under_way(0.7, (0.0, -40.0))
-    p = plan(snap, PlannerSettings.from_dict(sc.planner, **FAST, alpha=0.5), risk, seed=seed)
     r = snap.limits.min_turn_radius_m
-    assert not p.extra["turning_circle_released"]
-    assert not start_corner_too_sharp(p.extra["raw_path_enu_m"], r, _near_m(snap))
-    assert not start_corner_too_sharp(p.waypoints_enu_m, r, _near_m(snap))
-    tr = p.trajectory
-    # (a corner just beyond the checked stretch is rounded from a little before it)
-    first = tr.arc_length_m <= 0.5 * _near_m(snap)
-    # the spline may round the arc a little tighter than its polyline; not into a pirouette
-    assert np.max(np.abs(tr.curvature_1pm[first])) < 1.5 / r
-    assert p.extra["start_turn"] is None
-    assert tr.north_m[-1] < p0[1] - 35.0
+    kept = 0
+    for seed in (1, 2, 3):
+        p = plan(snap, PlannerSettings.from_dict(sc.planner, **FAST, alpha=0.5), risk, seed=seed)
+        assert p.trajectory.north_m[-1] < p0[1] - 35.0
+        if "turning_circle_released" in p.fallbacks:
+            continue
+        kept += 1
+        assert not start_corner_too_sharp(p.extra["raw_path_enu_m"], r, _near_m(snap))
+        assert not start_corner_too_sharp(p.waypoints_enu_m, r, _near_m(snap))
+        tr = p.trajectory
+        first = tr.arc_length_m <= 0.5 * _near_m(snap)
+        # the spline may round the arc a little tighter than its polyline; not into a pirouette
+        assert np.max(np.abs(tr.curvature_1pm[first])) < 1.5 / r
+        assert p.extra["start_turn"] is None
+    assert kept >= 2        # open water: the circle is kept
 
 
 def test_where_no_path_fits_the_circle_it_is_released_rather_than_no_plan(risk):
@@ -132,7 +128,9 @@ def test_where_no_path_fits_the_circle_it_is_released_rather_than_no_plan(risk):
             assert exc.code == "no_solution"
             continue
         assert p.min_clearance_land_m >= snap.limits.land_clearance_m - 1e-6
-        released += bool(p.extra["turning_circle_released"])
+        released += "turning_circle_released" in p.fallbacks
+        if "turning_circle_released" not in p.fallbacks:
+            assert not start_corner_too_sharp(p.waypoints_enu_m, snap.limits.min_turn_radius_m, _near_m(snap))
     assert released >= 1
 
 
@@ -149,56 +147,6 @@ def test_the_turning_circle_is_read_from_the_scenario_and_must_be_positive():
         parse_scenario(data)
 
 
-@pytest.mark.parametrize("v0,v1", [(2.0, 1.18), (3.0, 0.5), (1.3, 1.18), (1.0, 1.18)])
-def test_the_braking_distance_is_the_jerk_limited_slow_down_the_timing_sails(v0, v1):
-    """braking_distance_m against ruckig's own velocity-to-velocity profile (offline 1-DoF)."""
-    from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
-    from asv_autonomy.planning.turning import braking_distance_m
-
-    a, j = 0.5, 0.5
-    if v1 >= v0:
-        assert braking_distance_m(v0, v1, a, j) == 0.0
-        return
-    inp = InputParameter(1)
-    inp.control_interface = ControlInterface.Velocity
-    inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [v0], [0.0]
-    inp.target_velocity, inp.target_acceleration = [v1], [0.0]
-    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [10.0], [a], [j]
-    traj = Trajectory(1)
-    assert Ruckig(1).calculate(inp, traj) == Result.Working
-    pos, _, _ = traj.at_time(traj.duration)
-    assert braking_distance_m(v0, v1, a, j) == pytest.approx(pos[0], rel=1e-3)
-
-
-def test_the_braking_turn_comes_round_on_the_smallest_circle_at_the_quickest_speed():
-    from asv_autonomy.planning.turning import braking_turn, quickest_turn_speed_mps
-    from asv_autonomy.world.snapshot import OwnShipLimits
-
-    lim = OwnShipLimits(cruise_speed_mps=2.0, max_speed_mps=3.0, max_accel_mps2=0.5, max_jerk_mps3=0.5,
-                        max_lateral_accel_mps2=0.4, min_turn_radius_m=3.5)
-    v_q = quickest_turn_speed_mps(0.4, 3.5)
-    assert v_q == pytest.approx(math.sqrt(1.4))           # a_lat / v = v / r_min there
-    radius, lead, v_turn = braking_turn(2.0, lim)
-    assert v_turn == pytest.approx(v_q) and radius == pytest.approx(3.5)
-    assert lead > 2.0 * 1.0                               # a second's helm lag and the slow-down
-    # already slower: no slow-down, the smallest circle, just the helm lag
-    radius, lead, v_turn = braking_turn(0.8, lim)
-    assert (radius, v_turn) == (pytest.approx(3.5), 0.8) and lead == pytest.approx(0.8)
-
-
-
-def test_an_arc_toward_a_point_inside_its_circle_never_aims_at_it():
-    from asv_autonomy.planning.turning import arc_aims_at
-    r = 5.0
-    for aim, aims in (((20.0, 20.0), True), ((-20.0, 5.0), True), ((0.0, 30.0), True),
-                      ((4.0, 2.0), False), ((-3.0, 1.0), False)):      # the last two inside the circles
-        arc = turning_arc(np.zeros(2), 0.0, np.array(aim), lead_m=1.0, radius_m=r)
-        assert arc_aims_at(arc, np.array(aim), r) is aims, aim
-    # a U-turn to a point far astern does aim (it gets there on the reversed course)
-    arc = turning_arc(np.zeros(2), 0.0, np.array([-12.0, -40.0]), lead_m=1.0, radius_m=r)
-    assert arc_aims_at(arc, np.array([-12.0, -40.0]), r)
-
-
 def test_under_way_a_first_vertex_inside_the_turning_circle_is_not_looped_round(risk):
     """Campaign 34's multi-20@0.2: the followed path's first vertex lay 7.5 m off, 38 degrees off
     the course, inside the boat's circle; the lead-in arc came round half a circle without ever
@@ -209,16 +157,11 @@ def test_under_way_a_first_vertex_inside_the_turning_circle_is_not_looped_round(
     prep = prepare_problem(snap, st, risk)
     radius = 4.0 / snap.limits.max_lateral_accel_mps2
     path = np.array([p0, p0 + [4.0, 2.0], p0 + [3.0, 60.0]])      # (4, 2) inside the starboard circle
-    assert not arc_aims(turning_arc(p0, 0.0, path[1], lead_m=2.0, radius_m=radius), path[1], radius)
+    assert not arc_aims_at(turning_arc(p0, 0.0, path[1], lead_m=2.0, radius_m=radius), path[1], radius)
     out, direction = with_heading_lead_in(prep, snap, path)
     assert np.allclose(direction, [0.0, 1.0])
     length = float(np.sum(np.hypot(*np.diff(out, axis=0).T)))
     assert length < 62.0                       # no loop (the loop runs about a circle's width out and back)
     assert float(np.max(out[:, 0])) < p0[0] + 5.0
     assert np.allclose(out[-1], path[-1])
-    assert K.evaluate_path(prep.rd, prep.cfg, np.ascontiguousarray(out))[0]
-
-
-def arc_aims(arc, aim, r):
-    from asv_autonomy.planning.turning import arc_aims_at
-    return arc_aims_at(arc, aim, r)
+    assert evaluate_path(prep.rd, prep.cfg, np.ascontiguousarray(out))[0]

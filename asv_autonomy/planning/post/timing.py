@@ -51,7 +51,7 @@ from ruckig import Trajectory as RuckigTrajectory
 
 from asv_autonomy.geo import Datum
 from asv_autonomy.world.snapshot import OwnShipLimits
-from asv_autonomy.planning.smoothing import SmoothedPath
+from asv_autonomy.planning.post.smoothing import SmoothedPath
 from asv_autonomy.planning.types import PlanningError, Trajectory
 
 log = logging.getLogger(__name__)  # caps met by braking are normal when replanning under way: debug level

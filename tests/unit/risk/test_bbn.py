@@ -24,7 +24,7 @@ from asv_autonomy.risk.bbn import (
     reference_posteriors,
 )
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[3]
 DATA = DEFAULT_NETWORK.parent
 XDSL = DATA / "navigation_risk.xdsl"
 

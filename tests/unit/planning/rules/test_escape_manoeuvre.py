@@ -1,35 +1,31 @@
-"""planner.escape_manoeuvre: when no path to the goal is valid under way among traffic and
-stopping where the boat is (what a HOLD does) would leave it in a target's domain, the planner
-plans a way out instead - a turn away that ends short of the goal, at rest - checked like any
-plan.  The moment is safety campaign 30's turning-24 at 38.7 s (x30-repeats, repeat 1 at alpha
-0.5): the target had turned across the bow 20 m ahead, the node's searches failed, it held
-12 m short of the target's track and the target's domain ran over it."""
+"""rules.escape_manoeuvre - when no path to the goal is valid under way among traffic and stopping
+where the boat is (what a HOLD does) would leave it in a target's domain, the plan is a way out: a
+turn away that ends short of the goal, at rest, passes the exact checks of any plan and, held at
+its end, keeps clear of every domain (fallback escape).  The moment: safety campaign 30's
+turning-24 at 38.7 s (docs/decisions/212-escape-manoeuvre.md)."""
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+
 from asv_autonomy.geo import wrap_angle_rad
-from asv_autonomy.planning import pipeline
-from asv_autonomy.planning.pipeline import (
-    ESCAPE_ABEAM_RUNS_M, ESCAPE_BACK_RUNS_M, check_plan, escape_paths, escape_plan, held_separation_m, plan,
-    stop_path)
+from asv_autonomy.planning import strategy
+from asv_autonomy.planning.pipeline import check_plan, escape_plan, plan, prepare_problem
+from asv_autonomy.planning.rules.escape_manoeuvre import (ESCAPE_ABEAM_RUNS_M, ESCAPE_BACK_RUNS_M, escape_paths,
+                                                          held_separation_m, stop_path)
+from asv_autonomy.planning.rules.followed_path import reference_candidate
 from asv_autonomy.planning.settings import PlannerSettings
 from asv_autonomy.planning.turning import LEAD_IN_S, braking_distance_m
 from asv_autonomy.planning.types import PlanningError
-from asv_autonomy.risk.model import load_risk_model
 from asv_autonomy.scenario import load_scenario
 from asv_autonomy.world.snapshot import OwnShipState
 from asv_autonomy.world.tracks import TargetState
 
-SCENE = "docs/bench_safety_failures/x30-repeats/turning-24-a0.5-r1.toml"
-
-
-@pytest.fixture(scope="module")
-def risk():
-    return load_risk_model()
+SCENE = Path(__file__).resolve().parents[4] / "docs/bench_safety_failures/x30-repeats/turning-24-a0.5-r1.toml"
 
 
 def _crossed(speed_mps=2.0, ship_east_m=21.82, ship_north_m=78.15):
@@ -103,7 +99,7 @@ def test_where_holding_meets_the_crosser_the_escape_turns_away_and_keeps_clear(r
     st = PlannerSettings(escape_manoeuvre=True)
     p = escape_plan(snap, st, risk, plan_id="esc")
     assert p is not None and p.plan_id == "esc"
-    assert p.fallbacks == ("escape",) and p.extra["escape"] is True
+    assert p.fallbacks == ("escape",)
     # stopping here leaves the boat inside the domain; the escape, held 30 s at its end, does not
     assert p.extra["stop_held_margin_m"] < 0.0 <= p.extra["escape_held_margin_m"]
     traj = p.trajectory
@@ -132,38 +128,40 @@ def test_no_escape_where_holding_keeps_clear_or_the_boat_is_stopped(risk):
 
 
 def test_a_search_that_fails_escapes_only_when_asked(risk, monkeypatch):
+    """The strategy's order among traffic: the search at cruise speed, the escape manoeuvre, the
+    speed ladder - the escape only where stopping would leave the boat in a target's domain, and
+    no attempt after an error no attempt can cure."""
     snap = _crossed()
-
     tries = []
 
-    def boxed_in(snapshot, settings, *a, **k):
-        tries.append(snapshot.limits.cruise_speed_mps)
+    def boxed_in(self, ctx):
+        tries.append(self.fraction)
         raise PlanningError("no_solution", "no valid path to the goal (boxed in for this test)")
 
-    monkeypatch.setattr(pipeline, "_plan_at_speed", boxed_in)
-    assert PlannerSettings().escape_manoeuvre is True           # on by default (safety campaign 35)
+    monkeypatch.setattr(strategy.Search, "run", boxed_in)
+    assert PlannerSettings().escape_manoeuvre is True           # on by default (decision 212)
     with pytest.raises(PlanningError) as exc:
         plan(snap, PlannerSettings(escape_manoeuvre=False), risk, seed=0)
     assert exc.value.code == "no_solution"
-    assert len(tries) == 3                      # cruise speed, then the ladder's 0.6 and 0.35
+    assert tries == [1.0, 0.6, 0.35]            # cruise speed, then the ladder
     tries.clear()
     p = plan(snap, PlannerSettings(escape_manoeuvre=True), risk, seed=0, plan_id="p1")
     assert p.plan_id == "p1" and p.fallbacks == ("escape",)
-    assert len(tries) == 1                      # escaped before the ladder: stopping is no answer here
+    assert tries == [1.0]                       # escaped before the ladder: stopping is no answer here
     tries.clear()                               # ... and without a ladder configured at all
     assert plan(snap, PlannerSettings(escape_manoeuvre=True, speed_fractions=()), risk, seed=0).fallbacks == ("escape",)
     with pytest.raises(PlanningError):
         plan(snap, PlannerSettings(escape_manoeuvre=False, speed_fractions=()), risk, seed=0)
-    assert len(tries) == 2
+    assert tries == [1.0, 1.0]
     # where stopping keeps clear there is no escape: the ladder is tried and the search fails
     tries.clear()
     far = _crossed(ship_east_m=121.82, ship_north_m=178.15)
     with pytest.raises(PlanningError):
         plan(far, PlannerSettings(escape_manoeuvre=True), risk, seed=0)
-    assert len(tries) == 3
+    assert tries == [1.0, 0.6, 0.35]
     # a goal the planner rejects outright is no reason to escape
-    monkeypatch.setattr(pipeline, "_plan_at_speed",
-                        lambda *a, **k: (_ for _ in ()).throw(PlanningError("goal_on_land", "goal on land")))
+    monkeypatch.setattr(strategy.Search, "run",
+                        lambda self, ctx: (_ for _ in ()).throw(PlanningError("goal_on_land", "goal on land")))
     with pytest.raises(PlanningError) as exc:
         plan(snap, PlannerSettings(escape_manoeuvre=True), risk, seed=0)
     assert exc.value.code == "goal_on_land"
@@ -172,14 +170,14 @@ def test_a_search_that_fails_escapes_only_when_asked(risk, monkeypatch):
 def test_a_followed_escape_is_not_kept_as_the_path_to_the_goal(risk):
     quiet = _crossed().with_targets(())
     st = PlannerSettings()
-    prep = pipeline.prepare_problem(quiet, st, risk)
+    prep = prepare_problem(quiet, st, risk)
     rng = np.array([np.uint64(7)], dtype=np.uint64)
     own = np.array([quiet.ownship.east_m, quiet.ownship.north_m])
     goal = np.array([quiet.goal.east_m, quiet.goal.north_m])
     to_goal = np.vstack([own, own + 0.5 * (goal - own), goal])
-    assert pipeline._reference_candidate(replace(quiet, reference_path_enu_m=to_goal), prep, st, rng) is not None
+    assert reference_candidate(replace(quiet, reference_path_enu_m=to_goal), prep, st, rng) is not None
     short = np.vstack([own, own + 0.5 * (goal - own)])
-    assert pipeline._reference_candidate(replace(quiet, reference_path_enu_m=short), prep, st, rng) is None
+    assert reference_candidate(replace(quiet, reference_path_enu_m=short), prep, st, rng) is None
 
 
 @pytest.mark.parametrize("bad", [{"escape_hold_s": -1.0}, {"escape_hold_s": math.nan}, {"escape_manoeuvre": "yes"},

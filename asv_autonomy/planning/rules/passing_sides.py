@@ -17,8 +17,13 @@ Before any plan has a side for a crosser from starboard, the rules of the road g
 (``PlannerSettings.colreg_sides``, :func:`colreg_sides`): we give way and pass astern (rules
 15, 16).  Without it the first side is whatever the tree draws,
 and when the two ways round cost about the same the choice flips from replan to replan while
-the boat, following each plan's first metres, goes on toward the target (safety campaign 9,
-turning-4: a crosser's turn put it across the course and the plans swapped side for 15 s).
+the boat, following each plan's first metres, goes on toward the target
+(docs/decisions/214-passing-sides.md).
+
+In the planner: the sides become rays in the kernels' Cfg (``side_rays``) that no edge may cross;
+when no path keeps them the side is released (fallback ``side_released``).  A search held to a
+side runs without the stall rule (a stalled held search would release the side and the boat
+turn the other way), and one held to a rule side gets the short cap (``planner.slow_max_time_s``).
 
 Pure functions over plain arrays and :class:`~asv_autonomy.world.tracks.TargetState`.
 """
@@ -29,9 +34,17 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from asv_autonomy.geo import cumulative_length_m, wrap_angle_rad
 from asv_autonomy.world.tracks import cpa
+from asv_autonomy.planning.rules.base import Rule
+
+RULE = Rule("passing_sides", settings=("keep_passing_side", "colreg_sides"),
+            # (T, 3) rays [unit east, unit north, length] in each target's frame that no edge may
+            # cross; (0, 3): none (never in exact checks)
+            cfg_fields=(("side_rays", "array", np.zeros((0, 3))),),
+            fallback="side_released", relaxable=True, record="214-passing-sides")
 
 # A target counts only if the path comes within this many domain radii of it: the side of a
 # target passed far off is no decision anyone needs to keep.
@@ -123,10 +136,7 @@ def colreg_sides(start_enu_m, goal_enu_m, speed_mps: float, targets, safety_radi
     go astern again - the swap the rule is there to stop.
 
     Overtaking, being overtaken, a crosser from port (we stand on) and a vessel met head-on
-    give none.  Head-on, port to port (rule 14) was tried and did harm: in safety campaign 10
-    (channel-14@0.2, channel-23@0.5) a head-on target drifting across the narrows toward the
-    boat's side squeezed a boat held to port to port against the drying patch on that side;
-    the free planner, keeping whichever side its first plan took, had passed both."""
+    give none (head-on port to port did harm: docs/decisions/214-passing-sides.md)."""
     p0 = np.asarray(start_enu_m, dtype=np.float64)
     leg = np.asarray(goal_enu_m, dtype=np.float64) - p0
     dist = float(math.hypot(leg[0], leg[1]))
@@ -192,3 +202,80 @@ def still_applies(kept: PassingSide, target) -> bool:
         return True
     return abs(float(wrap_angle_rad(float(target.course_rad) - kept.course_rad))) <= COURSE_CHANGE_RAD
 
+
+def sides_to_keep(problem, escaping: np.ndarray, snapshot, settings):
+    """(rays or None, ids of the targets whose followed side is kept, rule sides): the side the
+    plan being followed passes each target on, and for a target it has none for, the side the
+    rules of the road give - not for a target whose domain the start is already in (getting out
+    comes before the rules).  None: no side to keep."""
+    if not snapshot.targets:
+        return None, (), ()
+    kept = tuple(snapshot.reference_sides) if settings.keep_passing_side else ()
+    _, kept_ids = side_rays(kept, snapshot.targets)
+    rules = ()
+    if settings.colreg_sides:
+        out = {t.track_id for t, e in zip(snapshot.targets, escaping) if e}
+        rules = tuple(c for c in colreg_sides(problem.start_enu_m, problem.goal_enu_m, problem.speed_mps,
+                                              snapshot.targets, float(snapshot.limits.safety_radius_m), problem.t0_s)
+                      if c.track_id not in kept_ids and c.track_id not in out)
+    if not kept_ids and not rules:
+        return None, (), ()
+    rays, _ = side_rays(kept + rules, snapshot.targets)      # a rule side only where none is kept
+    return np.ascontiguousarray(rays), kept_ids, rules
+
+
+def active(cfg) -> bool:
+    return cfg.side_rays.shape[0] > 0
+
+
+def may_relax(prep) -> bool:
+    return active(prep.cfg)
+
+
+def relaxed() -> dict:
+    return {"side_rays": np.zeros((0, 3))}
+
+
+RELEASES = ("side_released",)
+
+
+def record(traj, snapshot, kept_ids, rule_sides, released: bool) -> dict:
+    """Plan.extra's passing sides of a timed plan (the next replan keeps them) and their basis."""
+    sides = passing_sides(traj.east_m, traj.north_m, traj.t_s, snapshot.targets, float(snapshot.limits.safety_radius_m))
+    if rule_sides and not released:
+        # A rule side the path kept but passes too wide to show (no winding within the relevance
+        # distance) is recorded all the same: the next replan keeps it instead of judging afresh
+        # from wherever the avoiding turn has taken the boat.
+        shown = {x.track_id for x in sides}
+        sides = sides + tuple(r for r in rule_sides if r.track_id not in shown)
+    return {"passing_sides": sides, "side_kept": () if released else kept_ids,
+            "side_colreg": () if released else tuple(r.track_id for r in rule_sides)}
+
+
+@njit(cache=True)
+def crosses_side_ray(rd, cfg, e0, n0, e1, n1, t0, t1):
+    """Does the edge, seen from a target (own position minus the target's predicted position:
+    a straight segment, both move uniformly), cross that target's side ray?"""
+    for j in range(cfg.side_rays.shape[0]):
+        length = cfg.side_rays[j, 2]
+        if length <= 0.0:
+            continue
+        ue = cfg.side_rays[j, 0]
+        un = cfg.side_rays[j, 1]
+        ve = rd.targets[j, 2]
+        vn = rd.targets[j, 3]
+        ts = rd.targets[j, 4]
+        x0 = e0 - (rd.targets[j, 0] + ve * (t0 - ts))
+        y0 = n0 - (rd.targets[j, 1] + vn * (t0 - ts))
+        dx = e1 - (rd.targets[j, 0] + ve * (t1 - ts)) - x0
+        dy = n1 - (rd.targets[j, 1] + vn * (t1 - ts)) - y0
+        den = dx * un - dy * ue
+        if abs(den) < 1e-12:
+            continue
+        s = -(x0 * un - y0 * ue) / den
+        if s < 0.0 or s > 1.0:
+            continue
+        lam = (x0 + s * dx) * ue + (y0 + s * dy) * un
+        if 0.0 <= lam <= length:
+            return True
+    return False

@@ -11,11 +11,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import asv_autonomy.planning.smoothing as smoothing_mod
-import asv_autonomy.planning.timing as timing_mod
+import asv_autonomy.planning.post.smoothing as smoothing_mod
+import asv_autonomy.planning.post.timing as timing_mod
 from asv_autonomy.geo import Datum
-from asv_autonomy.planning.smoothing import SmoothedPath, polyline_path, smooth_path
-from asv_autonomy.planning.timing import (
+from asv_autonomy.planning.post.smoothing import SmoothedPath, polyline_path, smooth_path
+from asv_autonomy.planning.post.timing import (
     change_distance_m,
     feasible_start_speed_mps,
     speed_cap_mps,
