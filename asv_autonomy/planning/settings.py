@@ -1,14 +1,20 @@
-"""Planner settings with documented defaults; validated with errors that name the field."""
+"""Planner settings: every field with its group, a one-line description, its unit and its range
+(``Setting``), validated with errors that name the field.  The reasoning behind a default is in
+the decision record a description cites (docs/decisions/2NN-*.md).  Each rule names the settings it
+owns (``planning.rules.*.RULE.settings``); the rest belong to the core and the strategy.
+
+Groups: budget (how long a search may take), tree (the search, its steps and resolutions - and
+those of the curve it becomes), margins (kept while planning so the timed result passes the exact
+checks), start manoeuvre (how a boat leaves the start), traffic (consistency among other
+vessels), recovery (what is tried when a search finds nothing).
+"""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 
-
-# The true/false settings (every other scalar setting is a finite number).
-_SWITCHES = ("start_turn_lag", "keep_passing_side", "colreg_sides", "escape_manoeuvre")
-
+GROUPS = ("budget", "tree", "margins", "start manoeuvre", "traffic", "recovery")
 
 # Settings of experiments that were measured no better and deleted: refused with their record.
 _RECORDS = {
@@ -24,202 +30,148 @@ REMOVED = {name: f"measured no better and deleted (docs/decisions/{rec}.md)" for
 
 
 @dataclass(frozen=True)
+class Setting:
+    """What a field of PlannerSettings is: group, description, unit, and the range it must lie in
+    (``lo`` / ``hi``, each inclusive unless ``open_lo`` / ``open_hi``; None: unbounded).  ``kind``:
+    "number", "count" (a whole number), "switch" (true / false), "optional" (a number or absent:
+    None), "fractions" (a list of fractions of cruise speed)."""
+    group: str
+    doc: str
+    unit: str = ""
+    lo: float | None = None
+    hi: float | None = None
+    open_lo: bool = False
+    open_hi: bool = False
+    kind: str = "number"
+
+    def range_text(self) -> str:
+        if self.kind == "switch":
+            return "true / false"
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        return f"{'(' if self.open_lo or self.lo is None else '['}{lo}, {hi}{')' if self.open_hi or self.hi is None else ']'}"
+
+    def out_of_range(self, v) -> bool:
+        x = float(v)
+        return ((self.lo is not None and (x < self.lo or (self.open_lo and x == self.lo)))
+                or (self.hi is not None and (x > self.hi or (self.open_hi and x == self.hi))))
+
+
+def _s(default, group, doc, unit="", lo=None, hi=None, *, open_lo=False, open_hi=False, kind="number"):
+    return field(default=default, metadata={"setting": Setting(group, doc, unit, lo, hi, open_lo, open_hi, kind)})
+
+
+@dataclass(frozen=True)
 class PlannerSettings:
-    # Objective J = alpha*D + (1-alpha)*beta*B.  D in metres; B = integral of hazard h over
-    # arc length (metres).  beta = 1 / h_ref with h_ref = 0.1: one metre sailed at hazard 0.1
-    # weighs as much as one extra metre of path.  With the default BBN, open water has
-    # h ~ 1e-4 and the worst cells h ~ 0.5, so beta = 10 puts both terms on one scale.
-    alpha: float = 0.5
-    beta: float = 10.0
-    # Budgets.  The planner stops at whichever comes first once a solution exists; without a
-    # solution it keeps going up to max_iterations / max_time_s (then "no_solution").
-    iterations: int = 1000
-    time_budget_s: float = 0.25
-    max_iterations: int = 20000
-    max_time_s: float = 2.0
-    # Without a solution, stop once this many iterations in a row have added no node: the tree
-    # is boxed in (a start hemmed in by traffic) and more samples will not free it.  Not in a try
-    # held to a passing side: there stalling released the side (safety campaign 19).  0 = off.
-    stall_iterations: int = 3000
-    # Tree growth.
-    step_m: float = 8.0               # steer: longest new edge
-    goal_bias: float = 0.05           # probability of sampling the goal point
-    risk_bias: float = 4.0            # sampling acceptance exp(-risk_bias*(1-alpha)*h/h_ref); 0 = uniform
-    gamma_m: float | None = None      # RRT* radius constant; None -> from the free area (Karaman & Frazzoli)
-    max_neighbour_radius_m: float | None = None   # None -> 1.75 * step_m (caps the early, huge RRT* radius)
-    edge_step_m: float = 0.5          # hard-validity sampling along edges (<= chart resolution)
-    risk_step_m: float = 1.0          # risk integration step along edges (midpoint rule)
-    hard_risk_limit: float | None = None   # reject edges whose hazard exceeds this anywhere
-    # Margins the planner keeps so that the smoothed, *timed* trajectory (which accelerates,
-    # slows in turns and cuts corners) still passes the exact checks afterwards.
-    clearance_margin_m: float = 1.0   # extra land clearance while planning
-    time_margin_s: float = 3.0        # target domains swept over +-this (plus the start-up lag)
-    # ... and grown by this: tracks are noisy and a target may turn, so plan to pass a little
-    # wider than the domain the exact checks (and the safety campaign) hold the result to.  The
-    # boat sails the mission, not the curve: the mission polyline may lie up to its cross-track
-    # tolerance (1 m) off the curve and the autopilot tracks it to about a metre, so 1 m of
-    # margin left close passes 0.1-0.3 m inside the domain (safety campaign 5a: four channel runs).
-    target_margin_m: float = 2.0
-    # A boat under way cannot turn on the spot: the first leg of a path may leave the start at
-    # most this far off the own ship's course (a larger turn is planned as legs, each within
-    # it, which the smoothing rounds and the timing slows for).  Without it the tree joined the
-    # start straight to points behind the boat; the plan, drawn as a sharp corner the boat
-    # cannot sail, was validated where the boat does not go (safety campaign 7: plans starting
-    # 90-160 degrees off the heading at 1.5-2 m/s in the runs that violated a target's domain,
-    # none in runs that passed).  Not applied at standstill (speed <= 0.3 m/s), nor when the start
-    # is already inside a target's swept domain (the escape rule: any way out).  180 = off.
-    max_start_turn_deg: float = 60.0
-    # Among traffic the tree schedules each branch as late as the boat will be after coming round
-    # onto its first leg (pipeline.start_turn_lags_s): a stopped boat turning 170 degrees runs
-    # ~9 s behind a cruise schedule, more than the time margin sweeps, so plans checked on that
-    # schedule met the ferry in the exact check (smoothing_failed) or ran into it.  False = off.
-    start_turn_lag: bool = True
-    # A plan whose first metres head more than 30 degrees off the boat's course (no valid
-    # lead-in) is timed - and the mission commands it - at start_turn_speed_mps over its first
-    # start_turn_leg_m: turn first, then go.  0 = off.
-    start_turn_speed_mps: float = 0.5
-    start_turn_leg_m: float = 3.0
-    # A target that turned recently (the track store's manoeuvre berth) may go on turning: its
-    # domain grows with the prediction time by v * sin(manoeuvre_course_deg) per second, up to
-    # manoeuvre_growth_cap_m (planning only).  0 turns it off.
-    manoeuvre_course_deg: float = 20.0
-    manoeuvre_growth_cap_m: float = 6.0
-    # Post-optimisation of the extracted path on the same objective (shortcuts + vertex moves).
-    refine_iterations: int = 400
-    # Re-refinements on the arrival schedule fitted to the timed trajectory (traffic only).
-    schedule_passes: int = 1
-    # Smoothing / timing.
-    sample_step_m: float = 0.5
-    dt_s: float = 0.2
-    # Speed ladder.  The tree plans a path at one speed; when no valid path exists at cruise
-    # speed among traffic (every route meets a target - a ferry in the narrows ahead, a boat
-    # crossing), the planner tries again at these fractions of cruise speed, in order, and
-    # the first validated plan wins: give way by slowing down rather than stop (HOLD) in the
-    # target's way.  Each slower try gets at most ``slow_max_time_s``.  () turns it off.
-    speed_fractions: tuple = (0.6, 0.35)
-    slow_max_time_s: float = 0.5
-    # When no path to the goal is valid at cruise speed under way among traffic and stopping
-    # where the boat is - what a HOLD does - would leave it inside a target's domain within
-    # escape_hold_s of stopping (by the targets' predicted tracks), plan the escape manoeuvre
-    # before the speed ladder (slowing down is no answer then): the way out (coming round at
-    # speed or braking, to port or starboard, back or abeam; pipeline.escape_paths) that passes
-    # the exact checks of any plan and, held at its end for escape_hold_s, keeps the widest
-    # margin.  It ends short of the goal, at rest (Plan.extra "escape"); the node plans for the
-    # goal again from there.  Safety campaign 30's turning-24: a target turned across the bow
-    # 20 m ahead, no path to the goal kept its berth, and the boat held 12 m short of the
-    # target's track (4 m into its domain), where turning back to port at speed kept 10-13 m.
-    # On by default since safety campaign 35 (three hard encounters five times each at both
-    # alphas, side by side): no violation in 30 runs with it against 6 (and 1 hull contact,
-    # 1 run that never arrived) without; turning-24 0 in 10 against 6.  It costs time (median
-    # time overhead 80-101 % against 48-60 % there).  Campaign 33's stuck run after an escape
-    # (the standstill lead-in redrawn ahead of the crawling boat) is fixed (reference_lead_enu_m).
-    escape_manoeuvre: bool = True
-    escape_hold_s: float = 30.0
-    # A start whose target's swept domain holds it is under the escape rule: a way out must only
-    # beat holding there (rrt_kernel.targets_clear).  Where the target's track crosses the start,
-    # holding is itself a collision, and a path that only beats it may still run into the
-    # domain while another keeps it (safety campaign 42, multi-20@0.2: 8 of 97 constant commands
-    # kept the domain, the plans beat holding by about 1 m and went 0.74 m into it).  So where
-    # the plan spends the margin round a target, a second search (at most slow_max_time_s) also
-    # asks the way out, after the escape window, to be no closer to an escaping target than the
-    # start is now and to open up to its domain (+ target_margin_m) at this rate (m/s); timed,
-    # its path is taken if it keeps clearly more.  0 turns it off.
-    escape_ramp_mps: float = 1.0
-    # Plan consistency: with a reference path in the snapshot (the plan being followed), a new
-    # path replaces it only if its cost is lower by more than this fraction.  0 turns it off.
-    path_hysteresis: float = 0.15
-    # ... judging the followed path with the planning margins round targets (margin, growth,
-    # time sweep) only this far ahead (s), with the exact domain beyond: a margin conflict a
-    # constant-velocity prediction puts 30-80 s out moves with every track update, and where it
-    # disqualified the followed path the boat swung between two ways round at almost every
-    # replan (safety campaign 31, multi-20@0.5, hull contact).  The node sets it to
-    # replan.check_horizon_s unless [planner] gives it.
-    keep_target_horizon_s: float = 20.0
-    # ... and keeps, round each target, the side the plan being followed passes it on (ahead /
-    # astern, port / starboard; planning.passing) while any path on that side is valid.
-    keep_passing_side: bool = True
-    # ... and, round a target no followed plan has a side for yet, the side the rules of the road
-    # give (planning.passing.colreg_sides): a vessel crossing from starboard is passed astern.
-    # Released like a kept side when no path on it is valid.
-    colreg_sides: bool = True
+    # --- budget: a search stops at whichever budget comes first once it has a solution; without
+    # one it goes on to the hard caps (then "no_solution")
+    iterations: int = _s(1000, "budget", "iterations once a solution exists", "", 1, kind="count")
+    time_budget_s: float = _s(0.25, "budget", "wall time once a solution exists", "s", 0, open_lo=True)
+    max_iterations: int = _s(20000, "budget", "hard cap on iterations without a solution", "", 1, kind="count")
+    max_time_s: float = _s(2.0, "budget", "hard cap on wall time without a solution", "s", 0, open_lo=True)
+    stall_iterations: int = _s(3000, "budget", "without a solution, stop after this many iterations in a row "
+                               "add no node (a start boxed in; 0 = off; decision 209)", "", 0, kind="count")
+    refine_iterations: int = _s(400, "budget", "moves of the refinement of the search's path on the same "
+                                "objective (post.refine)", "", 0, kind="count")
+    schedule_passes: int = _s(1, "budget", "re-refinements on the schedule fitted to the timed trajectory, "
+                              "among traffic", "", 0, kind="count")
+    # --- tree: J = alpha*D + (1-alpha)*beta*B (core.objective)
+    alpha: float = _s(0.5, "tree", "weight of length against risk: 1 shortest path, 0 least risk", "", 0.0, 1.0)
+    beta: float = _s(10.0, "tree", "risk scale: 1 / h_ref, one metre at hazard 0.1 weighs one metre of length",
+                     "1/hazard", 0.0)
+    step_m: float = _s(8.0, "tree", "steer: the longest new edge", "m", 0, open_lo=True)
+    goal_bias: float = _s(0.05, "tree", "probability of sampling the goal point", "", 0.0, 1.0, open_hi=True)
+    risk_bias: float = _s(4.0, "tree", "sampling acceptance exp(-risk_bias (1-alpha) h / 0.1); 0 uniform", "", 0.0)
+    gamma_m: float | None = _s(None, "tree", "RRT* radius constant; absent: from the free area (Karaman & "
+                               "Frazzoli)", "m", 0, open_lo=True, kind="optional")
+    max_neighbour_radius_m: float | None = _s(None, "tree", "cap on the RRT* radius; absent: 1.75 step_m", "m", 0,
+                                              open_lo=True, kind="optional")
+    edge_step_m: float = _s(0.5, "tree", "hard-validity sampling step along edges (<= the chart's resolution)",
+                            "m", 0, open_lo=True)
+    risk_step_m: float = _s(1.0, "tree", "risk integration step along edges (midpoint rule)", "m", 0, open_lo=True)
+    hard_risk_limit: float | None = _s(None, "tree", "no edge whose hazard exceeds this anywhere; absent: none",
+                                       "hazard", 0, 2.0, open_lo=True, kind="optional")
+    sample_step_m: float = _s(0.5, "tree", "sample spacing of the smoothed curve", "m", 0, open_lo=True)
+    dt_s: float = _s(0.2, "tree", "sample interval of the timed trajectory", "s", 0, open_lo=True)
+    # --- margins: kept while planning, so the smoothed, timed trajectory (which accelerates, slows
+    # in turns and cuts corners) still passes the exact checks (decision 216)
+    clearance_margin_m: float = _s(1.0, "margins", "extra land clearance while planning", "m", 0.0)
+    time_margin_s: float = _s(3.0, "margins", "target domains swept over +- this (plus the start-up lag)", "s", 0.0)
+    target_margin_m: float = _s(2.0, "margins", "target domains grown by this while planning", "m", 0.0)
+    manoeuvre_course_deg: float = _s(20.0, "margins", "a target that just turned may turn this much more: its "
+                                     "domain grows v sin(this) per second of prediction (0 = off)", "deg", 0.0, 90.0)
+    manoeuvre_growth_cap_m: float = _s(6.0, "margins", "... up to this", "m", 0.0)
+    # --- start manoeuvre
+    max_start_turn_deg: float = _s(60.0, "start manoeuvre", "under way, the first leg within this of the course "
+                                   "(180 = off; decision 208)", "deg", 0, 180.0, open_lo=True)
+    start_turn_lag: bool = _s(True, "start manoeuvre", "schedule a stopped boat's branches as late as it comes "
+                              "round (decision 210)", kind="switch")
+    start_turn_speed_mps: float = _s(0.5, "start manoeuvre", "a plan that must turn first is timed and sent "
+                                     "this slow over its first start_turn_leg_m (0 = off; decision 218)", "m/s", 0.0)
+    start_turn_leg_m: float = _s(3.0, "start manoeuvre", "... over this", "m", 0, open_lo=True)
+    # --- traffic
+    keep_passing_side: bool = _s(True, "traffic", "keep the side the followed plan passes each target on "
+                                 "(decision 214)", kind="switch")
+    colreg_sides: bool = _s(True, "traffic", "before any, the side the rules of the road give: a crosser from "
+                            "starboard passed astern (decision 214)", kind="switch")
+    path_hysteresis: float = _s(0.15, "traffic", "a fresh path replaces the followed one only if cheaper by more "
+                                "than this fraction (0 = off; decision 217)", "", 0.0, 1.0, open_hi=True)
+    keep_target_horizon_s: float = _s(20.0, "traffic", "the followed path carries the planning margins round "
+                                      "targets this far ahead, the exact domain beyond (decision 217)", "s", 0,
+                                      open_lo=True)
+    # --- recovery: the strategy's attempts after the first search
+    speed_fractions: tuple = _s((0.6, 0.35), "recovery", "the speed ladder: fractions of cruise speed tried in "
+                                "turn among traffic, distinct and decreasing (() = off; decision 215)", "",
+                                0.05, 1.0, open_hi=True, kind="fractions")
+    slow_max_time_s: float = _s(0.5, "recovery", "the cap of every attempt after the first search (and of a "
+                                "search held to a rule side or the turning circle)", "s", 0, open_lo=True)
+    escape_manoeuvre: bool = _s(True, "recovery", "where holding would leave the boat in a target's domain, the "
+                                "way out before the ladder (decision 212)", kind="switch")
+    escape_hold_s: float = _s(30.0, "recovery", "... judged held this long at its end", "s", 0.0, 600.0)
+    escape_ramp_mps: float = _s(1.0, "recovery", "a way out of a target's domain must open up to it at this rate "
+                                "after the escape window (0 = off; decision 213)", "m/s", 0.0, 100.0)
 
     def __post_init__(self):
         def bad(name, msg):
             raise ValueError(f"planner.{name}: {msg}")
         for f in fields(self):
+            spec: Setting = f.metadata["setting"]
             v = getattr(self, f.name)
-            if v is None or f.name == "speed_fractions" or f.name in _SWITCHES:
+            if spec.kind == "switch":
+                if not isinstance(v, bool):
+                    bad(f.name, f"expected true or false, got {v!r}")
+                continue
+            if spec.kind == "fractions":
+                if isinstance(v, (str, bytes)) or not isinstance(v, (tuple, list)):
+                    bad(f.name, f"expected a list of fractions of cruise speed, got {v!r}")
+                for x in v:
+                    if isinstance(x, bool) or not isinstance(x, (int, float)) or spec.out_of_range(x):
+                        bad(f.name, f"each fraction must be a number in {spec.range_text()}, got {x!r}")
+                if list(v) != sorted(v, reverse=True) or len(set(v)) != len(v):
+                    bad(f.name, f"fractions must be distinct and decreasing, got {list(v)}")
+                object.__setattr__(self, f.name, tuple(float(x) for x in v))
+                continue
+            if v is None and spec.kind == "optional":
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
                 bad(f.name, f"expected a finite number, got {v!r}")
-        if not 0.0 <= self.alpha <= 1.0:
-            bad("alpha", f"must be in [0, 1], got {self.alpha}")
-        if self.beta < 0:
-            bad("beta", "must be >= 0")
-        for name in ("iterations", "max_iterations"):
-            if int(getattr(self, name)) < 1:
-                bad(name, "must be >= 1")
-        for name in ("time_budget_s", "max_time_s", "step_m", "edge_step_m", "risk_step_m", "sample_step_m", "dt_s",
-                     "max_neighbour_radius_m"):
-            if getattr(self, name) is not None and getattr(self, name) <= 0:
-                bad(name, "must be > 0")
-        if not 0.0 <= self.goal_bias < 1.0:
-            bad("goal_bias", "must be in [0, 1)")
-        if self.risk_bias < 0:
-            bad("risk_bias", "must be >= 0")
-        for name in ("clearance_margin_m", "time_margin_s", "target_margin_m"):
-            if getattr(self, name) < 0:
-                bad(name, "must be >= 0")
-        if not 0.0 <= self.manoeuvre_course_deg <= 90.0:
-            bad("manoeuvre_course_deg", f"must be in [0, 90], got {self.manoeuvre_course_deg}")
-        if self.manoeuvre_growth_cap_m < 0:
-            bad("manoeuvre_growth_cap_m", "must be >= 0")
-        if not 0.0 < self.max_start_turn_deg <= 180.0:
-            bad("max_start_turn_deg", f"must be in (0, 180], got {self.max_start_turn_deg}")
-        if self.schedule_passes < 0:
-            bad("schedule_passes", "must be >= 0")
-        if self.refine_iterations < 0:
-            bad("refine_iterations", "must be >= 0")
-        if self.stall_iterations < 0:
-            bad("stall_iterations", "must be >= 0 (0 = off)")
-        if self.hard_risk_limit is not None and not 0 < self.hard_risk_limit <= 2.0:
-            bad("hard_risk_limit", "must be in (0, 2]")
-        fr = self.speed_fractions
-        if isinstance(fr, (str, bytes)) or not isinstance(fr, (tuple, list)):
-            bad("speed_fractions", f"expected a list of fractions of cruise speed, got {fr!r}")
-        for x in fr:
-            if isinstance(x, bool) or not isinstance(x, (int, float)) or not 0.05 <= float(x) < 1.0:
-                bad("speed_fractions", f"each fraction must be a number in [0.05, 1), got {x!r}")
-        if list(fr) != sorted(fr, reverse=True) or len(set(fr)) != len(fr):
-            bad("speed_fractions", f"fractions must be distinct and decreasing, got {list(fr)}")
-        object.__setattr__(self, "speed_fractions", tuple(float(x) for x in fr))
-        if not 0.0 <= self.path_hysteresis < 1.0:
-            bad("path_hysteresis", "must be in [0, 1)")
-        if not self.keep_target_horizon_s > 0.0:
-            bad("keep_target_horizon_s", "must be > 0")
-        if self.start_turn_speed_mps < 0.0 or self.start_turn_leg_m <= 0.0:
-            bad("start_turn_speed_mps", "start_turn_speed_mps must be >= 0 and start_turn_leg_m > 0")
-        for name in _SWITCHES:
-            if not isinstance(getattr(self, name), bool):
-                bad(name, f"expected true or false, got {getattr(self, name)!r}")
-        if self.slow_max_time_s <= 0:
-            bad("slow_max_time_s", "must be > 0")
-        if not 0.0 <= self.escape_ramp_mps <= 100.0:
-            bad("escape_ramp_mps", f"must be in [0, 100] m/s, got {self.escape_ramp_mps}")
-        if not 0.0 <= self.escape_hold_s <= 600.0:
-            bad("escape_hold_s", f"must be in [0, 600] s, got {self.escape_hold_s}")
+            if spec.kind == "count":
+                v = int(v)
+            if spec.out_of_range(v):
+                bad(f.name, f"must be in {spec.range_text()}{' ' + spec.unit if spec.unit else ''}, got {v!r}")
 
     @classmethod
     def from_dict(cls, data: dict, **overrides) -> "PlannerSettings":
         known = {f.name for f in fields(cls)}
-        for name in sorted(set(data) & set(REMOVED)):
+        for name in sorted((set(data) | set(overrides)) & set(REMOVED)):
             raise ValueError(f"planner.{name}: removed - {REMOVED[name]}")
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"planner.{unknown[0]}: unknown setting (known: {', '.join(sorted(known))})")
         merged = {**data, **{k: v for k, v in overrides.items() if v is not None}}
-        for k in ("iterations", "max_iterations", "refine_iterations", "schedule_passes", "stall_iterations"):
-            if k in merged and isinstance(merged[k], float) and merged[k].is_integer():
+        for f in fields(cls):     # a count written 700.0 (JSON, an override) is 700
+            k = f.name
+            if f.metadata["setting"].kind == "count" and isinstance(merged.get(k), float) and merged[k].is_integer():
                 merged[k] = int(merged[k])
         return cls(**merged)
 

@@ -1,5 +1,5 @@
 """How the own ship comes round onto a new course: the turning model shared by the planner's
-lead-in (planning.pipeline.with_heading_lead_in) and the commander's join check
+lead-in (planning.post.lead_in) and the commander's join check
 (mavlink.join), so a join is judged on the turn the plan would have drawn.  Pure numpy."""
 
 from __future__ import annotations
@@ -24,8 +24,7 @@ STANDSTILL_LEAD_M = 2.5
 STANDSTILL_TURN_RADIUS_M = 2.0
 ARC_STEP_M = 1.0
 ARC_AIMED_RAD = math.radians(10.0)
-# A path leaving the start less than this off the course needs no lead-in (pipeline) and its
-# first edge no arc (rrt_kernel.start_arc_valid).
+# A path leaving the start less than this off the course needs no lead-in (post.lead_in).
 LEAD_IN_MIN_TURN_RAD = math.radians(15.0)
 
 
@@ -72,7 +71,7 @@ def turning_arc(p0: np.ndarray, course_rad: float, aim: np.ndarray, *, lead_m: f
     heads at ``aim`` (within 10 degrees), at most half a circle."""
     u = np.array([math.sin(course_rad), math.cos(course_rad)])
     aim = np.asarray(aim, dtype=np.float64)
-    # at least half a step: the first corner onto the arc must fit the circle (rrt_kernel.corner_fits)
+    # at least half a step: the first corner onto the arc must fit the circle (rules.turning_circle.corner_fits)
     p = np.asarray(p0, dtype=np.float64) + max(lead_m, 0.5 * ARC_STEP_M) * u
     pts = [p.copy()]
     d = aim - p
