@@ -152,11 +152,18 @@ def point_clear_of_targets(rd, e, n, t):
 @njit(cache=True)
 def swept_distance_sq(rd, j, e, n, t, tau):
     """Squared distance from (e, n) to target j's track swept over [t - tau, t + tau]."""
-    ve = rd.targets[j, 2]
-    vn = rd.targets[j, 3]
-    dt = t - rd.targets[j, 4]
-    ax = rd.targets[j, 0] + ve * (dt - tau) - e
-    ay = rd.targets[j, 1] + vn * (dt - tau) - n
+    return swept_distance_sq_of(rd.targets, j, e, n, t, tau)
+
+
+@njit(cache=True)
+def swept_distance_sq_of(targets, j, e, n, t, tau):
+    """swept_distance_sq on the (T, 6) target rows themselves - for a compiled check that must not
+    take the whole RiskData (a struct numba passes by value to a call it does not inline)."""
+    ve = targets[j, 2]
+    vn = targets[j, 3]
+    dt = t - targets[j, 4]
+    ax = targets[j, 0] + ve * (dt - tau) - e
+    ay = targets[j, 1] + vn * (dt - tau) - n
     sx = 2.0 * tau * ve
     sy = 2.0 * tau * vn
     l2 = sx * sx + sy * sy

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from asv_autonomy.risk.kernels import swept_distance_sq
+from asv_autonomy.risk.kernels import swept_distance_sq_of
 from asv_autonomy.planning.rules.base import Rule
 
 # Cfg.target_sep0_m for a target not under the escape rule
@@ -100,40 +100,38 @@ def ramp(settings, window_s: float, lag_s: float) -> dict:
             "escape_ramp_tau_s": float(lag_s) + ESCAPE_RAMP_TAU_S}
 
 
-@njit(cache=True, inline="always")
-def escaping_clear(rd, cfg, j, e, n, t, req):
-    """Target j under the escape rule (Cfg.target_sep0_m): is (e, n) at t clear of it?  The
-    separation at each predicted time must exceed the separation a boat stopped at the start
-    would have then, by ESCAPE_SLOPE_TARGET per metre sailed, up to ``req`` (the domain + margin)
-    - and, with Cfg.escape_ramp_mps, a requirement that ramps back up to it after the escape
-    window.  (No sweep: a swept track through the start would make every direction, even toward
-    the target, look the same.)"""
-    ve = rd.targets[j, 2]
-    vn = rd.targets[j, 3]
-    dt = t - rd.targets[j, 4]
-    tx = rd.targets[j, 0] + ve * dt
-    ty = rd.targets[j, 1] + vn * dt
+@njit(cache=True)
+def escaping_clear(tg, j, e, n, t, req, start_e, start_n):
+    """Target j (row j of the target rows ``tg``) under the escape rule: is (e, n) at t clear of
+    it?  The separation must exceed the separation a boat stopped at the start would have then,
+    by ESCAPE_SLOPE_TARGET per metre sailed, up to ``req`` (the domain + margin).  (No sweep: a
+    swept track through the start would make every direction, even toward the target, look the
+    same.)"""
+    dt = t - tg[j, 4]
+    tx = tg[j, 0] + tg[j, 2] * dt
+    ty = tg[j, 1] + tg[j, 3] * dt
     dx = tx - e
     dy = ty - n
-    hold = math.hypot(tx - cfg.start_east_m, ty - cfg.start_north_m)
-    r2 = hold + ESCAPE_SLOPE_TARGET * math.hypot(e - cfg.start_east_m, n - cfg.start_north_m)
-    full = req
+    hold = math.hypot(tx - start_e, ty - start_n)
+    r2 = hold + ESCAPE_SLOPE_TARGET * math.hypot(e - start_e, n - start_n)
     if r2 < req:
         req = r2
     # Tolerance: at the start itself sep == hold, and hypot(x, y)**2 may round above x*x + y*y,
     # which would reject every edge (the root) and leave no way out at all.
-    if dx * dx + dy * dy < req * req - 1e-6:
-        return False
-    late = t - cfg.t0_s - cfg.escape_ramp_after_s
-    if cfg.escape_ramp_mps > 0.0 and late >= 0.0:
-        # ... and, after the escape window, no closer than the start is now, opening up to
-        # the domain at escape_ramp_mps - swept, as the timed boat runs behind the cruise
-        # schedule while it gathers speed
-        d0 = cfg.t0_s - rd.targets[j, 4]
-        now = math.hypot(rd.targets[j, 0] + ve * d0 - cfg.start_east_m, rd.targets[j, 1] + vn * d0 - cfg.start_north_m)
-        ramp_m = now + cfg.escape_ramp_mps * late
-        if ramp_m > full:
-            ramp_m = full
-        if swept_distance_sq(rd, j, e, n, t, cfg.escape_ramp_tau_s) < ramp_m * ramp_m:
-            return False
-    return True
+    return not dx * dx + dy * dy < req * req - 1e-6
+
+
+@njit(cache=True)
+def ramp_clear(tg, j, e, n, t, req, start_e, start_n, t0_s, ramp_after_s, ramp_mps, ramp_tau_s):
+    """... and, with the escape ramp (Cfg.escape_ramp_*), from ramp_after_s after t0 on no closer
+    than the start is now, opening up to ``req`` at ramp_mps - swept over +-ramp_tau_s, as the
+    timed boat runs behind the cruise schedule while it gathers speed."""
+    late = t - t0_s - ramp_after_s
+    if late < 0.0:
+        return True
+    d0 = t0_s - tg[j, 4]
+    now = math.hypot(tg[j, 0] + tg[j, 2] * d0 - start_e, tg[j, 1] + tg[j, 3] * d0 - start_n)
+    ramp_m = now + ramp_mps * late
+    if ramp_m > req:
+        ramp_m = req
+    return not swept_distance_sq_of(tg, j, e, n, t, ramp_tau_s) < ramp_m * ramp_m

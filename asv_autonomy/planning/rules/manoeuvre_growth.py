@@ -30,9 +30,10 @@ def configure(problem, settings, exact: bool, n_targets: int) -> dict:
             "target_growth_cap_m": float(settings.manoeuvre_growth_cap_m)}
 
 
-@njit(cache=True, inline="always")
-def growth_m(cfg, j, dt):
-    """How much target j's domain grows dt seconds into its prediction (0 if it does not)."""
-    if cfg.target_growth_mps.shape[0] > j and dt > 0.0:
-        return min(cfg.target_growth_mps[j] * dt, cfg.target_growth_cap_m)
+@njit(cache=True)
+def growth_m(growth_mps, cap_m, j, dt):
+    """How much target j's domain grows dt seconds into its prediction (0 if it does not), from
+    Cfg.target_growth_mps / target_growth_cap_m (arrays and scalars: rules.escape.escaping_clear)."""
+    if growth_mps.shape[0] > j and dt > 0.0:
+        return min(growth_mps[j] * dt, cap_m)
     return 0.0
