@@ -38,7 +38,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                         "by the independent safety check and by the planner's own exact check: how often they agree")
 
 
-DETERMINISTIC = {"time_budget_s": 1e9, "max_time_s": 1e9, "slow_max_time_s": 1e9, "deadline_s": None}
+DETERMINISTIC = {"time_budget_s": 1e9, "max_time_s": 1e9, "slow_max_time_s": 1e9}
 
 
 def moments(n_seeds: int = 5):
@@ -142,7 +142,7 @@ def run(n_seeds: int) -> dict:
             p = make_plan(snap, settings, risk, seed=seed, plan_id=name)
             out[name] = {"digest": digest(p), "length_m": round(float(p.length_m), 3),
                          "fallbacks": list(p.fallbacks), "speed_fraction": round(p.speed_fraction, 3),
-                         "escape": bool(p.extra.get("escape"))}
+                         "escape": "escape" in p.fallbacks}
         except PlanningError as exc:
             out[name] = {"error": exc.code}
     return out

@@ -2,6 +2,7 @@
 
 import math
 import time
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -501,12 +502,10 @@ def test_adopted_plans_are_counted_per_rule_they_were_found_without():
     """planner_stats()["fallback_plans"]: each adopted plan counts once for every rule it relaxed
     (Plan.fallbacks); a plan that relaxed none is not counted."""
     clock, world, store, planner, rp, ev, veh = make()
-    flags = [{"turn_back": True, "berth_released": ("ais:1",)}, {}, {"turn_back": True, "side_released": False}]
+    flags = [("start_cone_released", "turning_circle_released"), (), ("start_cone_released",)]
 
     def relaxing_planner(snapshot, plan_id, seed, should_abort=None, urgent=False):
-        p = planner(snapshot, plan_id, seed, should_abort, urgent)
-        p.extra.update(flags.pop(0))
-        return p
+        return replace(planner(snapshot, plan_id, seed, should_abort, urgent), relaxations=flags.pop(0))
     rp.planner = relaxing_planner
     world.set_ownship(own(0.0))
     world.set_route("g", [(0.0, 200.0)])
@@ -516,7 +515,7 @@ def test_adopted_plans_are_counted_per_rule_they_were_found_without():
         world.set_ownship(own(t, 0.0, 2.0 * t))
         rp.step()
     assert not flags, "three plans adopted"
-    assert rp.planner_stats()["fallback_plans"] == {"turn_back": 2, "berth_released": 1}
+    assert rp.planner_stats()["fallback_plans"] == {"start_cone_released": 2, "turning_circle_released": 1}
 
 
 def _watched(rp, clock, world, verdict, steps, urgent_seen):
