@@ -146,3 +146,88 @@ def test_stalled_browser_does_not_block_ingest_or_other_clients(harbour):
     finally:
         stalled.close()
         srv.close()
+
+
+class GzipEvents:
+    """An SSE stream read as a browser does: gzip-decoded as it arrives, split into events."""
+
+    def __init__(self, resp):
+        import zlib
+        self.resp = resp
+        self.z = zlib.decompressobj(16 + zlib.MAX_WBITS)
+        self.buf = b""
+        self.wire = 0
+
+    def next(self):
+        while b"\n\n" not in self.buf:
+            chunk = self.resp.fp.read1(65536)
+            assert chunk, "stream ended"
+            self.wire += len(chunk)
+            self.buf += self.z.decompress(chunk)
+        raw, self.buf = self.buf.split(b"\n\n", 1)
+        name, data = None, None
+        for line in raw.decode().split("\n"):
+            if line.startswith("event: "):
+                name = line[7:]
+            elif line.startswith("data: "):
+                data = json.loads(line[6:])
+        return name, data
+
+    def until(self, pred, limit=400):
+        for _ in range(limit):
+            name, data = self.next()
+            if name and pred(name, data):
+                return name, data
+        raise AssertionError("event never came")
+
+
+def test_sse_gzip_trail_deltas_previous_plan_once_and_heartbeat(served, harbour):
+    import time
+    state, srv = served
+    sv = SyntheticVessel(harbour)
+    for t in range(4):
+        for k, p, e in sv.samples(float(t), risk=t == 0):
+            state.ingest(k, p, e)
+    conn = http.client.HTTPConnection("127.0.0.1", srv.server_address[1], timeout=10)
+    try:
+        conn.request("GET", "/events", headers={"Accept-Encoding": "gzip, deflate"})
+        resp = conn.getresponse()
+        assert resp.getheader("Content-Encoding") == "gzip"
+        ev = GzipEvents(resp)
+        assert ev.until(lambda n, d: n == "hello")[1]["profile"]["name"] == "default"
+        _, first = ev.until(lambda n, d: n == "trail")
+        assert first["reset"] and len(first["points"]) == 4
+        _, plan = ev.until(lambda n, d: n == "plan")
+        assert plan["plan"]["plan_id"] == "plan-0000" and plan.get("previous") is None
+        for t in (10.0, 11.0):
+            for k, p, e in sv.samples(t, risk=False):
+                state.ingest(k, p, e)
+        _, d = ev.until(lambda n, d: n == "trail" and d["points"])
+        assert not d["reset"] and 1 <= len(d["points"]) <= 2          # the new points only
+        _, plan = ev.until(lambda n, d: n == "plan" and d["plan"]["plan_id"] == "plan-0001")
+        assert "previous" not in plan and plan["previous_plan_id"] == "plan-0000"   # the page has it
+        # nothing new: still an event at least every second (the page judges the link by them)
+        gaps, last = [], time.monotonic()
+        while time.monotonic() - last < 3.0 and len(gaps) < 4:
+            ev.next()
+            now = time.monotonic()
+            gaps.append(now - last)
+            last = now
+        assert gaps and max(gaps) < 1.6, gaps
+    finally:
+        conn.close()
+    assert srv.bytes_sent < srv.bytes_raw          # compressed
+
+
+def test_sse_link_profile_from_the_page_and_a_bad_one(served):
+    state, srv = served
+    conn = http.client.HTTPConnection("127.0.0.1", srv.server_address[1], timeout=10)
+    try:
+        conn.request("GET", "/events?link=radio")
+        first = read_events(conn.getresponse(), {"hello": lambda d: True})
+        assert first["hello"]["profile"]["name"] == "radio" and first["hello"]["compressed"] is False
+    finally:
+        conn.close()
+    with pytest.raises(urllib.error.HTTPError) as e:
+        get(srv.url + "events?link=pigeon")
+    assert e.value.code == 400 and b"unknown link profile" in e.value.read()

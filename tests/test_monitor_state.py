@@ -79,7 +79,7 @@ def test_ownship_target_plan_risk_in_local_metres(harbour):
     assert plan["plan"]["smoothed"][0] == pytest.approx([e10, n10], abs=0.05)
     assert plan["plan"]["waypoints"][-1] == pytest.approx([110.0, 100.0], abs=0.05)
     assert len(plan["plan"]["hazard"]) == len(plan["plan"]["smoothed"])
-    assert v["banner"] is None or v["banner"]["level"] == "info"
+    assert [a for a in v["alarms"] if a["level"] != "caution"] == []
     assert v["monitor_rejected"] == {}
 
 
@@ -147,29 +147,36 @@ def test_vessel_filter(harbour):
     assert "plan/asv2" in everyone.parts() and "risk/asv1" in everyone.parts()
 
 
-def test_banners_follow_status_liveliness_and_time(harbour):
+def test_alarms_follow_status_liveliness_and_time(harbour):
     sv, clock, state = make(harbour, vessel_ids=["asv1"])     # listed vessels exist before any message
     node = keys.alive("asv1", "node")
-    banner = lambda: state.snapshot()["live"]["vessels"]["asv1"]["banner"]  # noqa: E731
-    assert "waiting for the node" in banner()["text"]
+
+    def alarms():
+        return {a["id"]: a for a in state.snapshot()["live"]["vessels"]["asv1"]["alarms"]}
+
+    assert "waiting for the node" in alarms()["node_waiting"]["text"]
     state.liveliness(node, True)
     feed(state, sv, 1.0)
-    assert banner() is None
+    assert {i for i, a in alarms().items() if a["level"] != "caution"} == set()
     st_alarm = sv.status(2.0, state="alarm", alarm=True, reason="no_solution: goal blocked")
     state.ingest(keys.status("asv1"), wire.encode(st_alarm), None)
-    assert banner()["level"] == "alarm" and "goal blocked" in banner()["text"]
+    a = alarms()["no_plan"]
+    assert a["level"] == "alarm" and "goal blocked" in a["text"]
     st_hold = sv.status(3.0, state="holding", reason="goal cleared")
     state.ingest(keys.status("asv1"), wire.encode(st_hold), None)
-    assert banner()["level"] == "warn" and banner()["text"].startswith("HOLDING")
-    clock.t += 30.0                                   # no status for 30 s
-    assert "stale" in banner()["text"]
+    assert "no_plan" not in alarms() and alarms()["holding"]["text"].startswith("HOLDING")
+    clock.t += 30.0                                   # nothing heard for 30 s: on the data's own clock
+    a = alarms()
+    assert a["status_stale"]["level"] == "alarm" and "NODE STATUS LOST" in a["status_stale"]["text"]
+    assert a["own_stale"]["level"] == "alarm" and "OWN-SHIP POSITION LOST" in a["own_stale"]["text"]
     state.liveliness(node, False)
     live = state.snapshot()["live"]["vessels"]["asv1"]
-    assert live["online"] is False and live["banner"]["level"] == "offline"
+    assert live["online"] is False and alarms()["node_offline"]["level"] == "alarm"
     state.liveliness(node, True)
     feed(state, sv, 31.0)
     live = state.snapshot()["live"]["vessels"]["asv1"]
-    assert live["online"] is True and live["node_restarts"] == 1 and live["banner"] is None
+    assert live["online"] is True and live["node_restarts"] == 1
+    assert {i for i, a in alarms().items() if a["level"] != "caution"} == set()
 
 
 def test_targets_expire_and_delete(harbour):
@@ -178,9 +185,13 @@ def test_targets_expire_and_delete(harbour):
     feed(state, sv, 0.0)
     feed(state, sv_radar, 0.0, plan=False, risk=False, status=False)
     ids = lambda: sorted(t["id"] for t in state.snapshot()["live"]["vessels"]["asv1"]["targets"])  # noqa: E731
-    assert ids() == ["257000001", "r1"]
+    # the radar track lies on the AIS target: one ship, one target with both sources
+    assert ids() == ["257000001"]
+    (t,) = state.snapshot()["live"]["vessels"]["asv1"]["targets"]
+    assert t["sources"] == ["ais", "radar"] and t["radar_id"] == "r1" and t["mmsi"] == 257000001
     clock.t += 15.0                                    # radar expires after 10 s, AIS after 60 s
     assert ids() == ["257000001"]
+    assert state.snapshot()["live"]["vessels"]["asv1"]["targets"][0]["sources"] == ["ais"]
     state.ingest(keys.ais_track("asv1", 257000001), None, None, kind="delete")
     assert ids() == []
 
@@ -190,6 +201,7 @@ def test_parts_change_revision_only_when_needed(harbour):
     feed(state, sv, 0.0)
     a = state.parts()
     b = state.parts()
+    assert "trail/asv1" not in a                      # sent to each client as the points it lacks
     assert a["plan/asv1"][0] == b["plan/asv1"][0] and a["chart"][0] == b["chart"][0]
     assert a["live"][0] == b["live"][0]               # built less than 1 s ago
     clock.t += 1.5
@@ -241,11 +253,16 @@ def test_the_monitor_checks_the_plan_it_shows_against_the_tracks_it_shows():
         clock.t = sv.t0_utc_s + t
         feed(state, sv, t)
     pc = state.snapshot()["live"]["vessels"]["asv1"]["plan_check"]
-    assert pc == {"valid": True, "reason": "", "detail": "", "min_margin_m": None}, pc
+    assert pc == {"valid": True, "reason": "", "detail": "", "in_s": None, "min_margin_m": None}, pc
     plan = sv.plan(5)
     k = len(plan.trajectory.lat_deg) // 2
     lat, lon = plan.trajectory.lat_deg[k], plan.trajectory.lon_deg[k]
     blocker = wire.AisTrackMsg("asv1", sv.t0_utc_s + 5, 257999999, lat, lon, 0.0, 0.0, length_m=10.0, beam_m=3.0)
     state.ingest(keys.ais_track("asv1", 257999999), wire.encode_ais_track(blocker), None)
-    pc = state.snapshot()["live"]["vessels"]["asv1"]["plan_check"]
+    live = state.snapshot()["live"]["vessels"]["asv1"]
+    pc = live["plan_check"]
     assert pc["valid"] is False and pc["reason"] == "target_domain" and "257999999" in pc["detail"]
+    assert pc["in_s"] is not None and pc["in_s"] >= 0
+    # a plan the monitor's own check finds entering a domain is an alarm
+    (a,) = [a for a in live["alarms"] if a["id"] == "plan_check"]
+    assert a["level"] == "alarm" and "257999999" in a["text"]

@@ -1,4 +1,4 @@
-"""Signed operator commands from the monitor page: set goal, hold, resume.
+"""Signed operator commands from the monitor page: goal, route, clear, hold, resume.
 
 Only a monitor started with an operator key (``asv-autonomy monitor --operator-key FILE``) has
 a :class:`Commander`; without one the monitor is read-only.  The HTTP side (server.py) decides
@@ -19,8 +19,9 @@ from asv_autonomy.interfaces.keys import check_id
 
 log = logging.getLogger(__name__)
 
-ACTIONS = ("goal", "hold", "resume")
-_FIELDS = {"action", "vessel_id", "east_m", "north_m", "datum", "lat_deg", "lon_deg", "reason"}
+ACTIONS = ("goal", "route", "clear", "hold", "resume")
+_FIELDS = {"action", "vessel_id", "east_m", "north_m", "datum", "lat_deg", "lon_deg", "reason", "points", "radius_m"}
+MAX_ROUTE_POINTS = 50
 
 
 class CommandError(ValueError):
@@ -45,6 +46,20 @@ class Commander:
         self._state = state
         self.timeout_s = float(timeout_s)
         self.validity_s = float(validity_s)
+
+    def _route_points(self, body: dict) -> tuple[tuple[float, float], ...]:
+        pts = body.get("points")
+        if not isinstance(pts, list) or not 1 <= len(pts) <= MAX_ROUTE_POINTS:
+            raise CommandError(f"points: expected a list of 1 to {MAX_ROUTE_POINTS} waypoints")
+        out = []
+        for i, p in enumerate(pts):
+            if not isinstance(p, dict) or set(p) - {"east_m", "north_m", "lat_deg", "lon_deg"}:
+                raise CommandError(f"points[{i}]: expected {{east_m, north_m}} or {{lat_deg, lon_deg}}")
+            try:
+                out.append(self._goal_point({**p, "datum": body.get("datum")}))
+            except CommandError as exc:
+                raise CommandError(f"points[{i}]: {exc}") from None
+        return tuple(out)
 
     def _goal_point(self, body: dict) -> tuple[float, float]:
         if "lat_deg" in body or "lon_deg" in body:
@@ -83,7 +98,11 @@ class Commander:
                 raise CommandError(str(exc)) from None
             if self._vessels is not None and vid not in self._vessels:
                 raise CommandError(f"vessel {vid!r} is not one this monitor watches")
-            points = (self._goal_point(body),) if action == "goal" else ()
+            points = ((self._goal_point(body),) if action == "goal" else
+                      self._route_points(body) if action == "route" else ())
+            radius = body.get("radius_m")
+            if radius is not None:
+                radius = _number(body, "radius_m")
             reason = body.get("reason")
             if reason is not None and (not isinstance(reason, str) or len(reason) > 200):
                 raise CommandError("reason: expected text of at most 200 characters")
@@ -91,7 +110,7 @@ class Commander:
                 reason = "operator hold from the monitor"
             now = time.time()
             rid = f"monitor-{action}-{int(now * 1000)}"
-            key, msg = make_request(action, vid, now, points, reason=reason, request_id=rid)
+            key, msg = make_request(action, vid, now, points, reason=reason, request_id=rid, radius_m=radius)
             payload = sign_message(msg, self.key_id, self._key, validity_s=self.validity_s, now_utc_s=now)
         except (CommandError, ValueError) as exc:
             return 400, {"error": str(exc)}

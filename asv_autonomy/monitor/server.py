@@ -3,15 +3,21 @@
 Routes:
   ``/``                 the page (static/index.html)
   ``/static/<file>``    app.js, style.css
-  ``/api/state``        every part as one JSON object (debugging, tests)
-  ``/api/part/<name>``  one part (``chart``, ``live``, ``plan/<vessel>``, ``risk/<vessel>``)
-  ``/events``           SSE stream: event name = part kind, data = the part's JSON
+  ``/api/state``        everything in full as one JSON object (state.snapshot(): debugging, tests)
+  ``/api/part/<name>``  one part (``chart``, ``live``, ``status/<vessel>``, ``trail/<vessel>``,
+                        ``plan/<vessel>``, ``risk/<vessel>``)
+  ``/events``           SSE stream: event name = part kind, data = the part's JSON; ``?link=NAME``
+                        picks a link profile (link.py)
   ``/api/session``      whether this monitor may send commands, and the session's CSRF token
   ``POST /api/command`` a signed goal / hold / resume (only with an operator key, commands.py)
 
-Each SSE client gets, at most every ``min_interval_s``, the parts whose revision
-changed since it last sent them.  Parts are prebuilt strings; a slow browser
-simply skips the revisions it was too slow for (keep-latest, nothing queues).
+Each SSE client gets the parts whose revision changed since it was last sent them, as often as
+its link profile lets each kind go (link.py: periods, a byte budget, slowing down when writes
+block); the trail as the points it lacks, a plan without the previous one when the client holds
+that as its current plan, the risk map coarsened for a slow link; gzip-compressed (one stream,
+flushed per write) when the browser accepts it, and an event at least every second, so a page
+can tell a live link from a dead one.  Parts are prebuilt strings shared by all clients; a slow
+browser simply skips the revisions it was too slow for (keep-latest, nothing queues).
 
 Commands move the boat, so ``/api/command`` answers only a request that (1) names a loopback
 Host (``127.0.0.1``, ``localhost``, ``::1``: a DNS-rebinding page names its own), (2) comes with
@@ -33,6 +39,10 @@ import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
+from urllib.parse import parse_qs, urlsplit
+
+from asv_autonomy.monitor.link import HEARTBEAT_S, GzipStream, LinkProfile, LinkShaper
+from asv_autonomy.monitor.link import profile as link_profile
 
 log = logging.getLogger(__name__)
 
@@ -113,11 +123,14 @@ class _Handler(BaseHTTPRequestHandler):
                     return
                 self._send(200, _static(name), _STATIC_TYPES["." + name.rsplit(".", 1)[-1]])
             elif path == "/api/state":
-                parts = state.parts()
-                body = "{" + ",".join(f"{json.dumps(k)}:{v}" for k, (_, v) in parts.items()) + "}"
-                self._send(200, body.encode(), "application/json")
+                self._send(200, json.dumps(state.snapshot(), separators=(",", ":")).encode(), "application/json")
             elif path.startswith("/api/part/"):
-                hit = state.parts().get(path[len("/api/part/"):])
+                name = path[len("/api/part/"):]
+                if name.startswith("trail/"):
+                    got = state.trail_delta(name[len("trail/"):], None)
+                    hit = None if got is None else (0, got[1])
+                else:
+                    hit = state.part(name)
                 if hit is None:
                     self._send(404, b"no such part\n", "text/plain")
                 else:
@@ -192,44 +205,117 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _events(self) -> None:
         srv = self.server
+        query = parse_qs(urlsplit(self.path).query)
+        prof = srv.link_profile
+        if query.get("link"):
+            try:
+                prof = link_profile(query["link"][0])
+            except ValueError as exc:
+                self._send(400, f"{exc}\n".encode(), "text/plain")
+                return
+        gz = prof.compress and "gzip" in (self.headers.get("Accept-Encoding") or "").lower()
         self.send_response(200)
         self.send_header("Content-Type", "text/event-stream")
         self.send_header("Cache-Control", "no-store")
         self.send_header("Connection", "keep-alive")
+        self.send_header("X-Accel-Buffering", "no")        # a reverse proxy must not hold events back
+        if gz:
+            self.send_header("Content-Encoding", "gzip")
         self.end_headers()
         # a browser that stops reading must not hold a thread forever
         self.connection.settimeout(srv.write_timeout_s)
         self.close_connection = True
-        sent: dict[str, int] = {}
-        rev = -1
-        last_write = 0.0
+        stream = GzipStream() if gz else None
+        shaper = LinkShaper(prof, time.monotonic())
         with srv.clients_lock:
             srv.clients += 1
+            srv.shapers.add(shaper)
         try:
-            self.wfile.write(b"retry: 1000\n\n")
-            while not srv.closing.is_set():
-                t0 = time.monotonic()
-                chunks = []
-                for name, (prev, js) in srv.state.parts().items():
-                    if sent.get(name) != prev:
-                        sent[name] = prev
-                        chunks.append(f"event: {name.split('/', 1)[0]}\ndata: {js}\n\n")
-                if chunks:
-                    self.wfile.write("".join(chunks).encode())
-                    self.wfile.flush()
-                    last_write = t0
-                elif t0 - last_write > 10.0:
-                    self.wfile.write(b": keep-alive\n\n")
-                    self.wfile.flush()
-                    last_write = t0
-                rev = srv.state.wait(rev, srv.live_period_s)
-                # coalesce bursts: at most one send per min_interval_s
-                dt = srv.min_interval_s - (time.monotonic() - t0)
-                if dt > 0:
-                    srv.closing.wait(dt)
+            self._stream(srv, shaper, stream, prof, gz)
         finally:
             with srv.clients_lock:
                 srv.clients -= 1
+                srv.shapers.discard(shaper)
+
+    def _write(self, shaper: LinkShaper, stream, text: str, kinds, now: float) -> None:
+        raw = text.encode()
+        data = stream.chunk(raw) if stream is not None else raw
+        t0 = time.monotonic()
+        self.wfile.write(data)
+        self.wfile.flush()
+        shaper.sent(kinds, len(data), time.monotonic() - t0, now)
+        with self.server.clients_lock:
+            self.server.bytes_sent += len(data)
+            self.server.bytes_raw += len(raw)
+
+    def _stream(self, srv, shaper: LinkShaper, stream, prof, gz: bool) -> None:
+        state = srv.state
+        sent: dict[str, int] = {}            # part -> revision this client has
+        trails: dict[str, tuple] = {}        # vessel -> (epoch, index) of the trail it has
+        plans: dict[str, str | None] = {}    # vessel -> the plan it holds as its current one
+        hello = {"profile": prof.view(), "compressed": gz, "server_utc_s": time.time(),
+                 "heartbeat_s": HEARTBEAT_S}
+        self._write(shaper, stream, "retry: 1000\n\nevent: hello\ndata: " + json.dumps(hello) + "\n\n", (),
+                    time.monotonic())
+        while not srv.closing.is_set():
+            t0 = time.monotonic()
+            revs = state.revisions()
+            chunks, kinds, pending = [], [], False
+            for name in sorted(revs, key=lambda n: _ORDER.get(n.split("/", 1)[0], 9)):
+                rev = revs[name]
+                kind, _, vid = name.partition("/")
+                if sent.get(name) == rev:
+                    continue
+                if not shaper.due(kind, t0):
+                    pending = True
+                    continue
+                if kind == "trail":
+                    got = state.trail_delta(vid, trails.get(vid))
+                    if got is None:
+                        continue
+                    trails[vid], js = got
+                elif kind == "plan":
+                    cur, prev = state.plan_ids(vid)
+                    got = state.part(name, prev is not None and prev != plans.get(vid))
+                    if got is None:
+                        continue
+                    js = got[1]
+                    plans[vid] = cur
+                elif kind == "risk":
+                    shape = state.risk_shape(vid)
+                    got = state.part(name, shaper.risk_level(*shape) if shape else 0)
+                    if got is None:
+                        continue
+                    js = got[1]
+                else:
+                    got = state.part(name)
+                    if got is None:
+                        continue
+                    js = got[1]
+                    if kind == "chart":          # a new view frame: plans and trails again in it
+                        plans.clear()
+                        trails.clear()
+                sent[name] = rev
+                kinds.append(kind)
+                chunks.append(f"event: {kind}\ndata: {js}\n\n")
+            if chunks:
+                self._write(shaper, stream, "".join(chunks), kinds, t0)
+            elif t0 - shaper.last_write_s >= HEARTBEAT_S:
+                tick = {"server_utc_s": time.time(), "link": shaper.view(t0)}
+                self._write(shaper, stream, f"event: tick\ndata: {json.dumps(tick)}\n\n", (), t0)
+            # changes held back by a period: sleep until one ends; else wait for the next change
+            timeout = min(shaper.wait_s(time.monotonic()), HEARTBEAT_S)
+            if pending:
+                srv.closing.wait(timeout)
+            else:
+                state.wait(state.revision, timeout)
+            # coalesce bursts: at most one send per min_interval_s
+            dt = srv.min_interval_s - (time.monotonic() - t0)
+            if dt > 0:
+                srv.closing.wait(dt)
+
+
+_ORDER = {"chart": 0, "live": 1, "status": 2, "trail": 3, "plan": 4, "risk": 5}
 
 
 class MonitorServer(ThreadingHTTPServer):
@@ -237,12 +323,15 @@ class MonitorServer(ThreadingHTTPServer):
     allow_reuse_address = True
 
     def __init__(self, state, host: str = "127.0.0.1", port: int = 0, *, min_interval_s: float = 0.1,
-                 live_period_s: float = 1.0, write_timeout_s: float = 10.0, commander=None):
+                 write_timeout_s: float = 10.0, commander=None, link: LinkProfile | str | None = None):
         self.state = state
+        self.link_profile = link if isinstance(link, LinkProfile) else link_profile(link)
+        self.shapers: set = set()
+        self.bytes_sent = 0             # on the wire, to every client (after compression)
+        self.bytes_raw = 0
         self.commander = commander                      # None: read-only
         self.csrf_token = secrets.token_urlsafe(32)     # one per server (monitor session)
         self.min_interval_s = float(min_interval_s)
-        self.live_period_s = float(live_period_s)
         self.write_timeout_s = float(write_timeout_s)
         self.closing = threading.Event()
         self.clients = 0

@@ -76,7 +76,8 @@ def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None,
                   port: int = 0, scenario=None, *, session=None, record_path: str | Path | None = None,
                   replay_path: str | Path | None = None, replay_speed: float = 1.0, replay_loop: bool = False,
                   min_interval_s: float = 0.1, record_meta: dict | None = None,
-                  operator_key: str | Path | None = None, operator_key_id: str | None = None) -> MonitorHandle:
+                  operator_key: str | Path | None = None, operator_key_id: str | None = None,
+                  link=None, limits=None, sim_epoch_utc_s: float | None = None) -> MonitorHandle:
     """Start the monitor in background threads and return at once.
 
     zenoh_config: a ``zenoh.Config`` or ``{"path": value}`` inserts as in
@@ -90,7 +91,11 @@ def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None,
     record_path: also record every sample to this file (JSON lines, ``.gz`` ok).
     replay_path: no Zenoh at all: play a recording into the monitor instead.
     operator_key: an operator key file (``KEY_ID HEX``, 0600): the page may then send signed goal,
-        hold and resume requests (commands.py); without it the monitor is read-only.
+        route, hold and resume requests (commands.py); without it the monitor is read-only.
+    link: a link profile name (``lan``, ``default``, ``radio``) or ``link.LinkProfile``: what each
+        browser is sent how often (a page may ask for another with ``?link=NAME``).
+    limits: ``alarms.AlarmLimits`` (CPA / TCPA limits, staleness); default: the scene's safety radius.
+    sim_epoch_utc_s: a simulation's clock epoch (the demo's): the page shows simulated time.
     """
     if operator_key is not None:
         if replay_path is not None:
@@ -103,9 +108,12 @@ def start_monitor(zenoh_config: Any = None, vessel_ids: list[str] | None = None,
         from asv_autonomy.monitor.record import Replayer
         replayer = Replayer(replay_path)       # reads and checks the file before anything starts
     # in a replay, ages and staleness follow the recorded time
-    state = MonitorState(scenario=sc, vessel_ids=vessel_ids,
-                         **({"clock": replayer.clock} if replayer is not None else {}))
-    server = MonitorServer(state, host, port, min_interval_s=min_interval_s)
+    if replayer is not None and sim_epoch_utc_s is None:
+        sim_epoch_utc_s = replayer.header.get("clock_epoch_utc_s")
+    state = MonitorState(scenario=sc, vessel_ids=vessel_ids, limits=limits, sim_epoch_utc_s=sim_epoch_utc_s,
+                         **({"clock": replayer.clock, "clock_rate": float(replay_speed)} if replayer is not None
+                            else {}))
+    server = MonitorServer(state, host, port, min_interval_s=min_interval_s, link=link)
     handle = None
     try:
         if replayer is not None:

@@ -3,22 +3,30 @@
 :class:`MonitorState` takes raw Zenoh samples (key, payload, encoding, kind) and
 liveliness changes, decodes them with the public decoders of the wire contract
 (``asv_autonomy.interfaces.wire``), and keeps the newest of each thing per vessel:
-own-ship state (plus a bounded trail), AIS/radar targets, the plan (and the one
-before it), the risk map, the status, goal requests and the set of live
-processes.  It turns them into JSON *parts* for the browser, each with its own
-revision so the server sends a part again only when it changed:
+own-ship state (plus a bounded trail), AIS/radar tracks fused into one target per ship
+(targets.py), the plan (and the one before it), the risk map, the status, goal requests
+and the set of live processes.  It turns them into JSON *parts* for the browser, each with
+its own revision, so the server sends a part again only when it changed:
 
-* ``chart``          - land and depth areas from the scenario (the wire has no chart message)
-* ``live``           - every vessel's own ship, trail, targets (with CPA), status, liveliness
-* ``plan/{vessel}``  - current and previous plan, in metres
-* ``risk/{vessel}``  - the risk map, quantised to bytes (log scale), base64
+* ``chart``             land and depth areas from the scenario (the wire has no chart message),
+                        the alarm limits
+* ``live``              every vessel's own ship, fused targets (CPA, alarm level), alarms, the
+                        data's clock; small, sent often
+* ``status/{vessel}``   the node's status as received (counters, planner, vehicle, progress)
+* ``trail/{vessel}``    the own ship's trail, sent to each client as the points it lacks
+* ``plan/{vessel}``     the current plan, simplified to 0.2 m; the previous one only to a
+                        client that did not get it as the current one
+* ``risk/{vessel}``     the risk map, one byte per cell (log scale), coarsened (block maximum)
+                        by 2^level for a slow link
 
 Everything sent to the browser is in metres in one local ENU frame (the *view
 datum*): the scenario datum if given, else the first risk map's datum, else the
 first own-ship position.  Raw WGS84 is kept, so the view datum can still change
 (provisional -> risk map) without distorting anything.
 
-The clock (UTC seconds) is injected so a replay can run on recorded time.
+Ages are on the data's clock (clock.py): ``data now - the message's stamp``, so they mean the
+same in a demo at ``--speedup`` and on a boat.  The monitor's clock (UTC seconds) is injected
+so a replay can run on recorded time.
 """
 
 from __future__ import annotations
@@ -30,14 +38,17 @@ import math
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
 
 from asv_autonomy.geo import Datum
 from asv_autonomy.interfaces import wire
-from asv_autonomy.world.tracks import cpa
+from asv_autonomy.monitor.alarms import (DEFAULT_SAFETY_RADIUS_M, OPERATOR_REFUSALS, AlarmBook, AlarmLimits,
+                                         vessel_alarms)
+from asv_autonomy.monitor.clock import DataClock
+from asv_autonomy.monitor.targets import AIS_TIMEOUT_S, RADAR_TIMEOUT_S, TargetPicture, target_view
 
 log = logging.getLogger(__name__)
 
@@ -46,12 +57,14 @@ PREFIX = "asv/@v1/"
 # Risk rasters go to the browser as one byte per cell on a log10 scale:
 # 0 = below RISK_LOG_MIN (drawn transparent), 1..255 = log10(p) in [RISK_LOG_MIN, 0].
 RISK_LOG_MIN = -4.0
+RISK_MAX_LEVEL = 4            # coarsest: 16 x 16 cells into one
 
-AIS_TIMEOUT_S = 60.0          # as the node's default ingest expiry: a target not heard is gone
-RADAR_TIMEOUT_S = 10.0
-STATUS_STALE_S = 5.0          # the node publishes status every 1 s by default
-TRAIL_STEP_M = 0.5            # trail points closer than this are not worth drawing
-MAX_PLAN_POINTS = 800         # decimate long trajectories for the browser
+TRAIL_STEP_M = 1.0            # trail points closer than this are not worth drawing
+PLAN_TOLERANCE_M = 0.2        # the plan as drawn keeps within this of the plan as received
+MAX_PLAN_POINTS = 800         # and has at most this many points
+
+__all__ = ["MonitorState", "quantise_log", "dequantise_log", "coarsen_codes", "parse_key", "chart_view",
+           "AIS_TIMEOUT_S", "RADAR_TIMEOUT_S", "RISK_LOG_MIN"]
 
 
 def quantise_log(p: np.ndarray) -> np.ndarray:
@@ -69,6 +82,18 @@ def dequantise_log(code: np.ndarray) -> np.ndarray:
     """Inverse of :func:`quantise_log` (cell value at the code's bin; 0 for code 0)."""
     c = np.asarray(code, dtype=float)
     return np.where(c > 0, 10 ** (RISK_LOG_MIN + (c - 1.0) / 254.0 * -RISK_LOG_MIN), 0.0)
+
+
+def coarsen_codes(codes: np.ndarray, level: int) -> np.ndarray:
+    """Blocks of 2^level x 2^level cells -> one cell holding their maximum (the codes are monotone
+    in the probability, so this is the block's highest risk: a coarse map never hides one)."""
+    k = 1 << int(level)
+    if k == 1:
+        return codes
+    ny, nx = codes.shape
+    py, px = -ny % k, -nx % k
+    a = np.pad(codes, ((0, py), (0, px)))
+    return a.reshape((ny + py) // k, k, (nx + px) // k, k).max(axis=(1, 3))
 
 
 def parse_key(key: str) -> tuple[str, str] | None:
@@ -113,19 +138,15 @@ def chart_view(scenario) -> dict:
 
 
 @dataclass
-class _Target:
-    kind: str                 # "ais" | "radar"
-    msg: Any
-    received_s: float
-
-
-@dataclass
 class _Vessel:
     vessel_id: str
+    trail_points: int = 2000
     ownship: wire.OwnShipStateMsg | None = None
     ownship_received_s: float = 0.0
-    trail: deque = field(default_factory=lambda: deque(maxlen=2000))    # (lat, lon)
-    targets: dict = field(default_factory=dict)                          # "ais/123" -> _Target
+    trail: deque = field(default_factory=deque)      # (lat, lon)
+    trail_total: int = 0                              # points ever appended (the index clients count in)
+    trail_enu: list | None = None                     # the trail in the view frame, built on demand
+    picture: TargetPicture = field(default_factory=TargetPicture)
     plan: wire.PlanMsg | None = None
     plan_received_s: float = 0.0
     previous_plan: wire.PlanMsg | None = None
@@ -141,6 +162,13 @@ class _Vessel:
     node_restarts: int = 0
     rejected: dict = field(default_factory=dict)   # reason -> count, decoded here in the monitor
     received: dict = field(default_factory=dict)   # topic -> count
+    clock: DataClock = field(default_factory=DataClock)
+    alarms: AlarmBook = field(default_factory=AlarmBook)
+    refused_total: dict = field(default_factory=dict)       # the node's operator refusals, by reason
+    refused_events: deque = field(default_factory=lambda: deque(maxlen=256))   # (data time, reason, n)
+
+    def __post_init__(self):
+        self.trail = deque(maxlen=self.trail_points)
 
 
 class MonitorState:
@@ -149,7 +177,8 @@ class MonitorState:
 
     def __init__(self, *, scenario=None, datum: Datum | None = None, vessel_ids: list[str] | None = None,
                  clock: Callable[[], float] = time.time, prediction_horizon_s: float = 60.0,
-                 cpa_horizon_s: float = 600.0, trail_points: int = 2000):
+                 cpa_horizon_s: float = 600.0, trail_points: int = 2000, limits: AlarmLimits | None = None,
+                 clock_rate: float = 1.0, sim_epoch_utc_s: float | None = None):
         self._clock = clock
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
@@ -157,7 +186,17 @@ class MonitorState:
         self._filter = set(vessel_ids) if vessel_ids else None
         self._trail_points = int(trail_points)
         self.prediction_horizon_s = float(prediction_horizon_s)
-        self.cpa_horizon_s = float(cpa_horizon_s)
+        if limits is None:
+            limits = AlarmLimits(cpa_horizon_s=float(cpa_horizon_s))
+        if limits.safety_radius_m is None:
+            # the own ship's safety radius is the scene's (the one the node plans with)
+            limits = replace(limits, safety_radius_m=scenario.limits.safety_radius_m if scenario is not None
+                             else DEFAULT_SAFETY_RADIUS_M)
+        self.limits = limits
+        # how fast the monitor's clock runs against real time (a replay at --speed 4: 4), so a
+        # page can count ages up between events
+        self.clock_rate = float(clock_rate)
+        self.sim_epoch_utc_s = sim_epoch_utc_s
         self._chart = chart_view(scenario) if scenario is not None else None
         self._scene = scenario              # its chart and limits: the plan's safety check here
         if scenario is not None:
@@ -165,10 +204,11 @@ class MonitorState:
         self._datum = datum
         self._datum_fixed = datum is not None
         self.revision = 0
-        # part name -> revision at which it last changed; built JSON cached per part
+        # part name -> revision at which it last changed; built JSON cached per (part, variant)
         self._part_rev: dict[str, int] = {"chart": 1, "live": 1}
-        self._cache: dict[str, tuple[int, str]] = {}
+        self._cache: dict[tuple, tuple[int, str]] = {}
         self._live_built_s = -math.inf
+        self.trail_epoch = 0            # a new view frame: every client's trail starts again
         for vid in vessel_ids or ():
             self._vessel(vid)
 
@@ -176,7 +216,9 @@ class MonitorState:
     def _vessel(self, vid: str) -> _Vessel:
         v = self._vessels.get(vid)
         if v is None:
-            v = self._vessels[vid] = _Vessel(vid, trail=deque(maxlen=self._trail_points))
+            v = self._vessels[vid] = _Vessel(vid, trail_points=self._trail_points)
+            for p in ("plan", "risk", "status", "trail"):
+                self._part_rev[f"{p}/{vid}"] = self.revision + 1
         return v
 
     def _bump(self, *parts: str) -> None:
@@ -204,11 +246,11 @@ class MonitorState:
                 changed = self._apply(v, vid, rest, payload, kind, now)
             except wire.WireError as exc:
                 self._reject(v, exc.reason, key, exc.detail)
-                changed = ("live",)
+                changed = ("live", f"status/{vid}")
             except Exception:   # a monitor must survive anything a network can send
                 log.exception("monitor failed on %s", key)
                 self._reject(v, "internal", key, "exception")
-                changed = ("live",)
+                changed = ("live", f"status/{vid}")
             if changed:
                 self._bump(*changed)
 
@@ -217,10 +259,13 @@ class MonitorState:
         if rest.startswith("tracks/") and len(topic) == 3 and topic[1] in ("ais", "radar"):
             tkey = f"{topic[1]}/{topic[2]}"
             if kind == "delete":
-                return ("live",) if v.targets.pop(tkey, None) else ()
+                return ("live",) if v.picture.remove(tkey) else ()
             dec = wire.decode_ais_track if topic[1] == "ais" else wire.decode_radar_track
             msg = dec(payload, vessel_id=vid)
-            v.targets[tkey] = _Target(topic[1], msg, now)
+            if self._datum is not None:
+                v.picture.update(tkey, topic[1], msg, now, self._datum)
+            else:
+                v.picture.update(tkey, topic[1], msg, now, None)
             self._count(v, topic[1])
             return ("live",)
         if kind == "delete":
@@ -228,12 +273,14 @@ class MonitorState:
         if rest == "ownship/state":
             msg = wire.decode_ownship_state(payload, vessel_id=vid)
             v.ownship, v.ownship_received_s = msg, now
-            self._add_trail(v, msg)
+            v.clock.observe(now, msg.stamp_utc_s)
             self._count(v, "ownship")
             if self._datum is None:
                 self._datum = Datum(msg.lat_deg, msg.lon_deg)   # provisional until a risk map or chart
+                self._add_trail(v, msg)
+                self._datum_changed()
                 return ("live", "chart", *self._all_vessel_parts())
-            return ("live",)
+            return ("live", f"trail/{vid}") if self._add_trail(v, msg) else ("live",)
         if rest == "plan" or rest == "plan/current":
             msg = wire.decode_plan(payload)
             self._check_vessel(msg, vid)
@@ -252,16 +299,24 @@ class MonitorState:
             if not self._datum_fixed:
                 self._datum = Datum(msg.datum.lat_deg, msg.datum.lon_deg)
                 self._datum_fixed = True
+                self._datum_changed()
                 return ("live", "chart", *self._all_vessel_parts())
             return ("live", f"risk/{vid}")
         if rest == "status":
             msg = wire.decode_status(payload)
             self._check_vessel(msg, vid)
             v.status, v.status_received_s = msg, now
+            if not v.clock.known or v.ownship is None:
+                v.clock.observe(now, msg.stamp_utc_s)
+            self._note_refusals(v, msg)
             self._count(v, "status")
-            return ("live",)
+            return ("live", f"status/{vid}")
         if rest == "goal/set":
-            msg = wire.decode_goal_request(payload, vessel_id=vid)
+            # a request as sent (signed, or an old bare one): shown, never acted on here
+            msg = self._decode_goal_set(payload, vid)
+            if msg is None:
+                self._count(v, "goal_other")
+                return ("live",)
             v.goal = msg
             self._count(v, "goal")
             return ("live",)
@@ -269,6 +324,42 @@ class MonitorState:
             v.goal_reply = wire.decode_goal_reply(payload)
             return ("live",)
         return ()    # ais/nmea and anything newer than v1: not shown
+
+    @staticmethod
+    def _decode_goal_set(payload, vid: str):
+        try:
+            obj = json.loads(payload)
+        except (TypeError, ValueError):
+            raise wire.WireError("malformed_json", "goal/set is not JSON") from None
+        if isinstance(obj, dict) and obj.get("schema") == "asv.signed_request/v1":
+            env = wire.decode_signed_request(payload)
+            if env.body_schema != "asv.goal_request/v1":
+                return None
+            return wire.decode_goal_request(base64.b64decode(env.body), vessel_id=vid)
+        return wire.decode_goal_request(payload, vessel_id=vid)
+
+    def _note_refusals(self, v: _Vessel, st: wire.StatusMsg) -> None:
+        """Operator requests the node refused: counted in its status; the increases are events."""
+        t = float(st.stamp_utc_s)
+        for reason in OPERATOR_REFUSALS:
+            n = int(st.rejected.get(reason, 0))
+            before = v.refused_total.get(reason)
+            if before is not None and n > before:
+                v.refused_events.append((t, reason, n - before))
+            v.refused_total[reason] = n
+
+    def _refused_recent(self, v: _Vessel, data_now: float) -> dict:
+        out: dict[str, int] = {}
+        for t, reason, n in v.refused_events:
+            if data_now - t <= self.limits.refused_window_s:
+                out[reason] = out.get(reason, 0) + n
+        return out
+
+    def _datum_changed(self) -> None:
+        self.trail_epoch += 1
+        for v in self._vessels.values():
+            v.trail_enu = None
+            v.picture.rebuild(self._datum)
 
     @staticmethod
     def _check_vessel(msg, vid: str) -> None:
@@ -283,22 +374,28 @@ class MonitorState:
                 raise wire.WireError("out_of_range", f"{name} is not {msg.ny} x {msg.nx}")
 
     def _all_vessel_parts(self) -> list[str]:
-        return [f"{p}/{vid}" for vid in self._vessels for p in ("plan", "risk")]
+        return [f"{p}/{vid}" for vid in self._vessels for p in ("plan", "risk", "trail")]
 
     @staticmethod
     def _count(v: _Vessel, what: str) -> None:
         v.received[what] = v.received.get(what, 0) + 1
 
-    @staticmethod
-    def _add_trail(v: _Vessel, msg) -> None:
+    def _add_trail(self, v: _Vessel, msg) -> bool:
         if v.trail:
             lat, lon = v.trail[-1]
-            # equirectangular distance: exact enough to thin a trail at half a metre
+            # equirectangular distance: exact enough to thin a trail at a metre
             dn = math.radians(msg.lat_deg - lat) * 6.371e6
             de = math.radians(msg.lon_deg - lon) * 6.371e6 * math.cos(math.radians(lat))
             if math.hypot(de, dn) < TRAIL_STEP_M:
-                return
+                return False
         v.trail.append((msg.lat_deg, msg.lon_deg))
+        v.trail_total += 1
+        if v.trail_enu is not None and self._datum is not None:
+            e, n = self._datum.to_enu(msg.lat_deg, msg.lon_deg)
+            v.trail_enu.append([_r(e, 1), _r(n, 1)])
+            if len(v.trail_enu) > len(v.trail):
+                del v.trail_enu[0]
+        return True
 
     def liveliness(self, key: str, alive: bool) -> None:
         """A liveliness token ``asv/@v1/{vessel}/alive/{process}`` appeared or went away."""
@@ -319,7 +416,7 @@ class MonitorState:
                     v.node_seen = True
             else:
                 v.processes.discard(process)
-            self._bump("live")
+            self._bump("live", f"status/{vid}")
 
     # ------------------------------------------------------------------ output
     def wait(self, revision: int, timeout_s: float) -> int:
@@ -340,96 +437,164 @@ class MonitorState:
         with self._lock:
             return sorted(self._vessels)
 
-    def parts(self, live_max_age_s: float = 1.0) -> dict[str, tuple[int, str]]:
-        """name -> (revision, JSON).  ``live`` is rebuilt at least every ``live_max_age_s``
-        because ages and staleness change with time alone."""
+    def revisions(self, live_max_age_s: float = 1.0) -> dict[str, int]:
+        """Part name -> revision.  ``live`` gets a new revision at least every ``live_max_age_s``:
+        ages and alarms change with time alone."""
         now = self._clock()
         with self._lock:
             if now - self._live_built_s >= live_max_age_s:
                 self.revision += 1
                 self._part_rev["live"] = self.revision
-            out = {}
-            for vid in self._vessels:
-                for p in ("plan", "risk"):
-                    self._part_rev.setdefault(f"{p}/{vid}", 1)
-            for name, rev in self._part_rev.items():
-                hit = self._cache.get(name)
-                if hit is None or hit[0] != rev:
-                    hit = (rev, json.dumps(self._build(name, now), separators=(",", ":"), allow_nan=False))
-                    self._cache[name] = hit
-                    if name == "live":
-                        self._live_built_s = now
+                self._live_built_s = now
+            return dict(self._part_rev)
+
+    def part(self, name: str, variant: Any = None) -> tuple[int, str] | None:
+        """(revision, JSON) of one part; None for an unknown name.  ``variant``: for ``plan/*``
+        whether to include the previous plan (default yes), for ``risk/*`` the coarsening level
+        (default 0)."""
+        now = self._clock()
+        with self._lock:
+            rev = self._part_rev.get(name)
+            if rev is None:
+                return None
+            key = (name, variant)
+            hit = self._cache.get(key)
+            if hit is None or hit[0] != rev:
+                body = self._build(name, now, variant)
+                hit = (rev, json.dumps(body, separators=(",", ":"), allow_nan=False))
+                self._cache[key] = hit
+                if name == "live":
+                    self._live_built_s = now
+            return hit
+
+    def parts(self, live_max_age_s: float = 1.0) -> dict[str, tuple[int, str]]:
+        """name -> (revision, JSON) of every part, default variants (``trail`` in full)."""
+        out = {}
+        for name in self.revisions(live_max_age_s):
+            if name.startswith("trail/"):
+                continue
+            hit = self.part(name)
+            if hit is not None:
                 out[name] = hit
-            return out
+        return out
+
+    def trail_delta(self, vid: str, since: tuple[int, int] | None) -> tuple[tuple[int, int], str] | None:
+        """((epoch, index), JSON) of the trail points a client lacks: it has every point before
+        ``since`` = (epoch, index) it was last given; the whole trail when it has none, missed
+        points that are gone, or has them in another view frame (epoch)."""
+        with self._lock:
+            v = self._vessels.get(vid)
+            if v is None or self._datum is None:
+                return None
+            enu = self._trail_enu(v)
+            first = v.trail_total - len(enu)
+            reset = since is None or since[0] != self.trail_epoch or not first <= since[1] <= v.trail_total
+            pts = enu if reset else enu[since[1] - first:]
+            body = {"vessel_id": vid, "reset": reset, "upto": v.trail_total, "points": pts}
+            return (self.trail_epoch, v.trail_total), json.dumps(body, separators=(",", ":"))
+
+    def plan_ids(self, vid: str) -> tuple[str | None, str | None]:
+        """(current, previous) plan ids of a vessel."""
+        with self._lock:
+            v = self._vessels.get(vid)
+            if v is None or v.plan is None:
+                return None, None
+            return v.plan.plan_id, (v.previous_plan.plan_id if v.previous_plan else None)
+
+    def risk_shape(self, vid: str) -> tuple[int, int] | None:
+        with self._lock:
+            v = self._vessels.get(vid)
+            return None if v is None or v.risk is None else (v.risk.nx, v.risk.ny)
 
     def snapshot(self) -> dict:
-        """Every part decoded into one dict (for /api/state, tests and plots)."""
-        return {name: json.loads(js) for name, (_, js) in self.parts().items()}
+        """Every part decoded into one dict, in full (for /api/state, tests and plots): ``live``
+        with each vessel's trail, status and target predictions, plans with their previous plan,
+        risk maps at full resolution with the hazard layer too."""
+        now = self._clock()
+        out: dict[str, Any] = {}
+        with self._lock:
+            out["chart"] = self._build_chart()
+            live = self._build_live(now)
+            for vid, lv in live["vessels"].items():
+                v = self._vessels[vid]
+                lv["trail"] = list(self._trail_enu(v)) if self._datum is not None else []
+                lv.update(self._build_status(v))
+                h = self.prediction_horizon_s
+                for t in lv["targets"]:
+                    t["predicted"] = [[t["east_m"], t["north_m"]],
+                                      [_r(t["east_m"] + t["ve_mps"] * h), _r(t["north_m"] + t["vn_mps"] * h)]]
+            out["live"] = live
+            for vid, v in self._vessels.items():
+                out[f"plan/{vid}"] = self._build_plan(v, True)
+                out[f"risk/{vid}"] = self._build_risk(v, 0, full=True)
+        return json.loads(json.dumps(out, allow_nan=False))
 
-    def _build(self, name: str, now: float) -> Any:
+    def _trail_enu(self, v: _Vessel) -> list:
+        if v.trail_enu is None:
+            if v.trail:
+                lat, lon = zip(*v.trail)
+                te, tn = self._datum.to_enu(np.array(lat), np.array(lon))
+                v.trail_enu = [[_r(a, 1), _r(b, 1)] for a, b in zip(np.atleast_1d(te), np.atleast_1d(tn))]
+            else:
+                v.trail_enu = []
+        return v.trail_enu
+
+    def _build(self, name: str, now: float, variant) -> Any:
         if name == "chart":
             return self._build_chart()
         if name == "live":
             return self._build_live(now)
         kind, vid = name.split("/", 1)
         v = self._vessels[vid]
-        return self._build_plan(v) if kind == "plan" else self._build_risk(v)
-
-    def _enu(self, lat, lon):
-        if self._datum is None:
-            return None
-        return self._datum.to_enu(lat, lon)
+        if kind == "plan":
+            return self._build_plan(v, variant is None or bool(variant))
+        if kind == "risk":
+            return self._build_risk(v, int(variant or 0))
+        if kind == "status":
+            return {"vessel_id": vid, **self._build_status(v)}
+        raise KeyError(name)
 
     def _build_chart(self) -> dict:
         d = self._datum
         return {"chart": self._chart,
                 "datum": None if d is None else {"lat_deg": d.lat_deg, "lon_deg": d.lon_deg},
                 "datum_source": "scenario" if self._chart else ("risk_map" if self._datum_fixed else
-                                                                ("ownship" if d else None))}
+                                                                ("ownship" if d else None)),
+                "limits": self.limits.view(), "prediction_horizon_s": self.prediction_horizon_s}
 
     def _build_live(self, now: float) -> dict:
-        vessels = {}
-        for vid, v in self._vessels.items():
-            # drop expired targets here: expiry depends on time passing, not on a message
-            for tkey in [k for k, t in v.targets.items()
-                         if now - t.received_s > (AIS_TIMEOUT_S if t.kind == "ais" else RADAR_TIMEOUT_S)]:
-                del v.targets[tkey]
-            vessels[vid] = self._vessel_live(v, now)
-        return {"now_utc_s": now, "vessels": vessels, "prediction_horizon_s": self.prediction_horizon_s}
+        vessels = {vid: self._vessel_live(v, now) for vid, v in self._vessels.items()}
+        clock = None
+        for v in self._vessels.values():        # the data's clock of the first vessel that has one
+            if v.clock.known:
+                clock = v.clock
+                break
+        cv = (clock or DataClock()).view(now)
+        cv.update({"monitor_utc_s": round(now, 3), "monitor_rate": self.clock_rate,
+                   "sim_epoch_utc_s": self.sim_epoch_utc_s})
+        return {"now_utc_s": now, "clock": cv, "vessels": vessels}
 
     def _vessel_live(self, v: _Vessel, now: float) -> dict:
+        data_now = v.clock.now(now)
         own = None
-        own_v = (0.0, 0.0)
-        own_en = None
+        own_kin = None
         if v.ownship is not None and self._datum is not None:
             m = v.ownship
             e, n = self._enu(m.lat_deg, m.lon_deg)
             course = math.radians(m.course_deg if m.course_deg is not None else m.heading_deg)
-            own_v = (m.speed_mps * math.sin(course), m.speed_mps * math.cos(course))
-            own_en = (e, n)
-            own = {"east_m": _r(e), "north_m": _r(n), "heading_rad": _r(math.radians(m.heading_deg), 4),
-                   "course_rad": _r(course, 4), "speed_mps": _r(m.speed_mps),
-                   "stamp_utc_s": m.stamp_utc_s, "age_s": _r(now - v.ownship_received_s, 1),
-                   "source": m.source}
-        trail = []
-        if v.trail and self._datum is not None:
-            lat, lon = zip(*v.trail)
-            te, tn = self._datum.to_enu(np.array(lat), np.array(lon))
-            trail = [[_r(a, 1), _r(b, 1)] for a, b in zip(np.atleast_1d(te), np.atleast_1d(tn))]
-        targets = []
-        for tkey, t in sorted(v.targets.items()):
-            if self._datum is None:
-                break
-            targets.append(self._target_view(tkey, t, now, own_en, own_v))
+            own_kin = {"east_m": e, "north_m": n, "ve_mps": m.speed_mps * math.sin(course),
+                       "vn_mps": m.speed_mps * math.cos(course)}
+            own = {"east_m": _r(e), "north_m": _r(n), "lat_deg": round(m.lat_deg, 7), "lon_deg": round(m.lon_deg, 7),
+                   "heading_rad": _r(math.radians(m.heading_deg), 4), "course_rad": _r(course, 4),
+                   "heading_deg": _r(m.heading_deg, 1), "course_deg": _r(math.degrees(course) % 360.0, 1),
+                   "speed_mps": _r(m.speed_mps), "stamp_utc_s": m.stamp_utc_s,
+                   "age_s": _r(data_now - m.stamp_utc_s, 1), "source": m.source}
+        v.picture.expire(data_now)
+        fused = v.picture.fused(data_now)
+        # targets at the own ship's fix (while it is fresh): range and CPA of one instant
+        ref = v.ownship.stamp_utc_s if own is not None and own["age_s"] <= self.limits.own_stale_s else data_now
+        targets = [target_view(st, members, data_now, self._datum, own_kin, self.limits, ref) for st, members in fused]
         st = v.status
-        status = None
-        if st is not None:
-            status = {"state": st.state, "alarm": st.alarm, "reason": st.reason, "uptime_s": st.uptime_s,
-                      "plan_id": st.plan_id, "plan_age_s": st.plan_age_s, "goal_id": st.goal_id,
-                      "received": st.received, "rejected": st.rejected, "replans": st.replans,
-                      "replan_count": int(sum(st.replans.values())), "planner": st.planner,
-                      "tracks": st.tracks, "vehicle": st.vehicle, "stamp_utc_s": st.stamp_utc_s,
-                      "age_s": _r(now - v.status_received_s, 1)}
         goal = None
         if v.goal is not None and self._datum is not None:
             g = v.goal
@@ -438,111 +603,121 @@ class MonitorState:
                     "accepted": None if v.goal_reply is None or v.goal_reply.goal_id != g.goal_id
                     else v.goal_reply.accepted}
         online = "node" in v.processes
-        banner = self._banner(v, online, now)
-        plan_age = None
-        if st is not None and st.plan_age_s is not None:
-            plan_age = st.plan_age_s + max(now - v.status_received_s, 0.0)
+        plan_check = self._plan_check(v, fused)
+        status_age = _r(data_now - st.stamp_utc_s, 1) if st is not None else None
+        alarms = vessel_alarms(online=online, node_seen=v.node_seen, status=st, status_age_s=status_age,
+                               own_age_s=own["age_s"] if own else None, targets=targets,
+                               plan_check=plan_check if plan_check and plan_check["reason"] != "expired" else None,
+                               refused_recent=self._refused_recent(v, data_now), limits=self.limits)
+        if st is None:
+            alarms.append({"id": "node_waiting", "level": "caution",
+                           "text": "node online, no status yet" if online else
+                           "waiting for the node (no status, no liveliness token)"})
+        alarms = v.alarms.stamp(alarms, data_now)
+        targets.sort(key=lambda t: ({"alarm": 0, "warning": 1}.get(t["danger"], 2),
+                                    t["cpa"]["tcpa_s"] if t["cpa"] else math.inf, t["range_m"] or math.inf))
         return {"vessel_id": v.vessel_id, "online": online, "node_seen": v.node_seen,
-                "node_restarts": v.node_restarts, "processes": sorted(v.processes),
-                "ownship": own, "trail": trail, "targets": targets, "status": status, "goal": goal,
-                "plan_id": v.plan.plan_id if v.plan else None, "plans_seen": v.plans_seen,
-                "plan_age_s": _r(plan_age, 1), "risk_age_s": _r(now - v.risk_received_s, 1) if v.risk else None,
-                "monitor_rejected": dict(v.rejected), "monitor_received": dict(v.received),
-                "banner": banner, "plan_check": self._plan_check(v)}
+                "data_utc_s": round(data_now, 3), "rate": v.clock.rate,
+                "ownship": own, "targets": targets, "alarms": alarms, "goal": goal,
+                "state": (st.state if st is not None else None), "status_age_s": status_age,
+                "progress": st.progress if st is not None else None,
+                "vehicle": self._vehicle_brief(st), "plan_id": v.plan.plan_id if v.plan else None,
+                "plans_seen": v.plans_seen,
+                "plan_age_s": _r(data_now - v.plan.stamp_utc_s, 1) if v.plan else None,
+                "risk_age_s": _r(data_now - v.risk.stamp_utc_s, 1) if v.risk else None,
+                "scheduled": self._scheduled(v, data_now, own_kin), "plan_check": plan_check,
+                "tracks": {"ais": sum(1 for k in v.picture.keys() if k.startswith("ais/")),
+                           "radar": sum(1 for k in v.picture.keys() if k.startswith("radar/")),
+                           "targets": len(targets)},
+                "monitor_rejected": dict(v.rejected)}
 
-    def _plan_check(self, v: _Vessel) -> dict | None:
-        """The plan as received against the tracks as received, by the independent safety check
+    @staticmethod
+    def _vehicle_brief(st) -> dict | None:
+        vh = st.vehicle if st is not None and isinstance(st.vehicle, dict) else None
+        if not vh:
+            return None
+        return {k: vh.get(k) for k in ("link", "mode", "armed", "holding") if k in vh}
+
+    def _scheduled(self, v: _Vessel, data_now: float, own_kin) -> dict | None:
+        """Where the followed plan has the boat now (the boat against its plan's schedule)."""
+        if v.plan is None or self._datum is None or own_kin is None:
+            return None
+        tr = v.plan.trajectory
+        if len(tr.t_utc_s) < 2 or not tr.t_utc_s[0] <= data_now <= tr.t_utc_s[-1]:
+            return None
+        lat = float(np.interp(data_now, tr.t_utc_s, tr.lat_deg))
+        lon = float(np.interp(data_now, tr.t_utc_s, tr.lon_deg))
+        e, n = self._enu(lat, lon)
+        return {"east_m": _r(e), "north_m": _r(n), "off_m": _r(math.hypot(e - own_kin["east_m"],
+                                                                           n - own_kin["north_m"]), 1)}
+
+    def _plan_check(self, v: _Vessel, fused) -> dict | None:
+        """The plan as received against the targets as received, by the independent safety check
         (asv_autonomy.safety), on the data's own clock (the newest own-ship stamp); None without a
         scene (no chart, no safety radius to check with) or without a plan."""
         if v.plan is None or v.ownship is None or self._scene is None or self._datum is None:
             return None
         from asv_autonomy.safety import check_trajectory
-        from asv_autonomy.world.tracks import TargetState
         tr = v.plan.trajectory
         if not tr.t_utc_s:
             return None
         e, n = self._datum.to_enu(np.asarray(tr.lat_deg, float), np.asarray(tr.lon_deg, float))
-        targets = []
-        for key, t in v.targets.items():
-            m = t.msg
-            te, tn = self._enu(m.lat_deg, m.lon_deg)
-            targets.append(TargetState(key, te, tn, m.speed_mps, math.radians(m.course_deg), m.stamp_utc_s,
-                                       getattr(m, "length_m", None) or 10.0, getattr(m, "beam_m", None) or 3.0))
         lim = self._scene.limits
+        from_s = max(float(v.ownship.stamp_utc_s), float(tr.t_utc_s[0]))
         verdict = check_trajectory(np.asarray(tr.t_utc_s, float), np.atleast_1d(e), np.atleast_1d(n),
-                                   chart=self._scene.chart, targets=targets, safety_radius_m=lim.safety_radius_m,
-                                   land_clearance_m=lim.land_clearance_m,
-                                   from_s=max(float(v.ownship.stamp_utc_s), float(tr.t_utc_s[0])))
+                                   chart=self._scene.chart, targets=[st for st, _ in fused],
+                                   safety_radius_m=lim.safety_radius_m, land_clearance_m=lim.land_clearance_m,
+                                   from_s=from_s)
+        at = verdict.first_violation_s
         return {"valid": verdict.valid, "reason": verdict.reason, "detail": verdict.detail,
+                "in_s": _r(at - from_s, 1) if at is not None else None,
                 "min_margin_m": _r(verdict.min_margin_m) if math.isfinite(verdict.min_margin_m) else None}
 
-    @staticmethod
-    def _banner(v: _Vessel, online: bool, now: float) -> dict | None:
+    def _build_status(self, v: _Vessel) -> dict:
         st = v.status
-        if not online and v.node_seen:
-            return {"level": "offline", "text": "NODE OFFLINE - liveliness token gone; waiting for it to return"}
-        if st is None:
-            if not online:
-                return {"level": "info", "text": "waiting for the node (no status, no liveliness token)"}
-            return {"level": "info", "text": "node online, no status yet"}
-        if now - v.status_received_s > STATUS_STALE_S:
-            return {"level": "warn", "text": f"status stale ({now - v.status_received_s:.0f} s old)"}
-        if st.alarm or st.state == "alarm":
-            return {"level": "alarm", "text": f"ALARM - no validated plan, vessel asked to hold: {st.reason}"}
-        if st.state == "holding":
-            return {"level": "warn", "text": f"HOLDING - {st.reason}"}
-        if st.state in ("starting", "waiting", "planning"):
-            return {"level": "info", "text": f"{st.state}: {st.reason}"}
-        return None
+        status = None
+        if st is not None:
+            status = {"state": st.state, "alarm": st.alarm, "reason": st.reason, "uptime_s": st.uptime_s,
+                      "plan_id": st.plan_id, "plan_age_s": st.plan_age_s, "goal_id": st.goal_id,
+                      "received": st.received, "rejected": st.rejected, "replans": st.replans,
+                      "replan_count": int(sum(st.replans.values())), "planner": st.planner,
+                      "tracks": st.tracks, "vehicle": st.vehicle, "encounters": st.encounters,
+                      "progress": st.progress, "clocks": st.clocks, "traffic": st.traffic,
+                      "stamp_utc_s": st.stamp_utc_s}
+        return {"status": status, "processes": sorted(v.processes), "node_restarts": v.node_restarts,
+                "operator_refused": {k: n for k, n in v.refused_total.items() if n},
+                "monitor_received": dict(v.received), "monitor_rejected": dict(v.rejected)}
 
-    def _target_view(self, tkey: str, t: _Target, now: float, own_en, own_v) -> dict:
-        m = t.msg
-        e, n = self._enu(m.lat_deg, m.lon_deg)
-        course = math.radians(m.course_deg)
-        ve, vn = m.speed_mps * math.sin(course), m.speed_mps * math.cos(course)
-        h = self.prediction_horizon_s
-        heading = getattr(m, "heading_deg", None)
-        out = {"key": tkey, "kind": t.kind,
-               "id": str(m.mmsi) if t.kind == "ais" else m.track_id,
-               "name": getattr(m, "name", None),
-               "east_m": _r(e), "north_m": _r(n), "course_rad": _r(course, 4),
-               "heading_rad": _r(math.radians(heading), 4) if heading is not None else _r(course, 4),
-               "speed_mps": _r(m.speed_mps), "ve_mps": _r(ve, 3), "vn_mps": _r(vn, 3),
-               "length_m": m.length_m, "beam_m": m.beam_m,
-               "age_s": _r(now - t.received_s, 1), "stamp_utc_s": m.stamp_utc_s,
-               "predicted": [[_r(e), _r(n)], [_r(e + ve * h), _r(n + vn * h)]],
-               "cpa": None}
-        if own_en is not None:
-            tcpa, dcpa = cpa(e - own_en[0], n - own_en[1], ve - own_v[0], vn - own_v[1])
-            tcpa, dcpa = float(tcpa), float(dcpa)
-            out["range_m"] = _r(math.hypot(e - own_en[0], n - own_en[1]), 1)
-            if 0.0 < tcpa <= self.cpa_horizon_s:
-                out["cpa"] = {"tcpa_s": _r(tcpa, 1), "dcpa_m": _r(dcpa, 1),
-                              "east_m": _r(e + ve * tcpa), "north_m": _r(n + vn * tcpa),
-                              "own_east_m": _r(own_en[0] + own_v[0] * tcpa),
-                              "own_north_m": _r(own_en[1] + own_v[1] * tcpa)}
-            else:
-                out["cpa"] = None
-                out["dcpa_now_m"] = _r(dcpa, 1)
-        return out
+    def _enu(self, lat, lon):
+        if self._datum is None:
+            return None
+        return self._datum.to_enu(lat, lon)
 
     def _plan_view(self, p: wire.PlanMsg, full: bool) -> dict:
+        from asv_autonomy.mavlink.mission import simplify_curve
         tr = p.trajectory
         e, n = self._datum.to_enu(np.asarray(tr.lat_deg, float), np.asarray(tr.lon_deg, float))
         e, n = np.atleast_1d(e), np.atleast_1d(n)
-        step = max(1, int(math.ceil(len(e) / MAX_PLAN_POINTS)))
-        idx = np.r_[np.arange(0, len(e), step), len(e) - 1] if len(e) else np.arange(0)
-        idx = np.unique(idx)
-        smoothed = [[_r(e[i]), _r(n[i])] for i in idx]
+        curve = np.column_stack([e, n])
+        idx, _ = simplify_curve(curve, PLAN_TOLERANCE_M) if len(curve) > 2 else (list(range(len(curve))), 0)
+        if len(idx) > MAX_PLAN_POINTS:
+            idx = sorted(set(idx[:: int(math.ceil(len(idx) / MAX_PLAN_POINTS))]) | {idx[-1]})
+        smoothed = [[_r(e[i], 1), _r(n[i], 1)] for i in idx]
         out = {"plan_id": p.plan_id, "smoothed": smoothed}
+        t = tr.t_utc_s
+        if t:
+            out["t0_utc_s"] = t[0]
+            out["t_s"] = [_r(t[i] - t[0], 1) for i in idx]
         if not full:
             return out
         we, wn = (self._datum.to_enu(np.array([w.lat_deg for w in p.waypoints]),
                                      np.array([w.lon_deg for w in p.waypoints])) if p.waypoints else ([], []))
         hz = np.asarray(p.hazard_along, float)
         out.update({
-            "waypoints": [[_r(a), _r(b)] for a, b in zip(np.atleast_1d(we), np.atleast_1d(wn))],
-            "hazard": [_r(float(hz[i]), 5) for i in idx] if len(hz) == len(e) else [],
+            "waypoints": [[_r(a, 1), _r(b, 1)] for a, b in zip(np.atleast_1d(we), np.atleast_1d(wn))],
+            # the largest hazard of the stretch from each kept point to the next: no peak hidden
+            "hazard": ([float(f"{h:.3g}") for h in np.maximum.reduceat(hz, idx)]
+                       if len(hz) == len(e) and len(idx) else []),
             "goal_id": p.goal_id, "trigger": p.trigger, "alpha": p.alpha, "beta": p.beta,
             "length_m": p.length_m, "risk_integral": p.risk_integral, "cost": p.cost,
             "hazard_mean": p.hazard_mean, "hazard_max": p.hazard_max,
@@ -550,31 +725,49 @@ class MonitorState:
             "min_clearance_land_m": p.min_clearance_land_m, "min_distance_target_m": p.min_distance_target_m,
             "planning_time_s": p.planning_time_s, "iterations": p.iterations, "smoothing": p.smoothing,
             "stamp_utc_s": p.stamp_utc_s, "snapshot_utc_s": p.snapshot_utc_s,
+            "speed_fraction": p.speed_fraction, "fallbacks": p.fallbacks or [], "passing": p.passing or [],
             "duration_s": (tr.t_utc_s[-1] - tr.t_utc_s[0]) if tr.t_utc_s else 0.0,
         })
         return out
 
-    def _build_plan(self, v: _Vessel) -> dict:
+    def _build_plan(self, v: _Vessel, with_previous: bool) -> dict:
         if v.plan is None or self._datum is None:
-            return {"vessel_id": v.vessel_id, "plan": None, "previous": None}
-        return {"vessel_id": v.vessel_id, "plan": self._plan_view(v.plan, True),
-                "previous": self._plan_view(v.previous_plan, False) if v.previous_plan else None}
+            return {"vessel_id": v.vessel_id, "plan": None, "previous": None, "previous_plan_id": None}
+        prev = v.previous_plan
+        out = {"vessel_id": v.vessel_id, "plan": self._plan_view(v.plan, True),
+               "previous_plan_id": prev.plan_id if prev else None}
+        if with_previous:
+            out["previous"] = self._plan_view(prev, False) if prev else None
+        return out
 
-    def _build_risk(self, v: _Vessel) -> dict:
+    def _build_risk(self, v: _Vessel, level: int, full: bool = False) -> dict:
         r = v.risk
         if r is None or self._datum is None:
             return {"vessel_id": v.vessel_id, "risk": None}
+        level = max(0, min(int(level), RISK_MAX_LEVEL))
         # the node's frame may differ from the view datum: shift by its origin (tangent planes
         # a few km apart differ by far less than a cell)
         de, dn = self._datum.to_enu(r.datum.lat_deg, r.datum.lon_deg)
         pc = np.asarray(r.p_collision, float).reshape(r.ny, r.nx)
         pg = np.asarray(r.p_grounding, float).reshape(r.ny, r.nx)
-        hz = pc + pg       # the hazard metric h = sum of event probabilities
+        arrays = {"p_collision": pc, "p_grounding": pg}
+        if full:
+            arrays["hazard"] = pc + pg     # the hazard metric h = sum of event probabilities
         layers, maxima = {}, {}
-        for name, a in (("p_collision", pc), ("p_grounding", pg), ("hazard", hz)):
-            layers[name] = base64.b64encode(quantise_log(a).tobytes()).decode("ascii")
+        shape = None
+        for name, a in arrays.items():
+            codes = coarsen_codes(quantise_log(a), level)
+            shape = codes.shape
+            layers[name] = base64.b64encode(np.ascontiguousarray(codes).tobytes()).decode("ascii")
             maxima[name] = float(a.max()) if a.size else 0.0
+        maxima.setdefault("hazard", float((pc + pg).max()) if pc.size else 0.0)
+        k = 1 << level
+        res = r.resolution_m * k
+        # a block's centre: the first cell's centre moved by half the block less half a cell
+        off = (k - 1) * r.resolution_m / 2.0
         return {"vessel_id": v.vessel_id, "risk": {
-            "east_min_m": r.east_min_m + de, "north_min_m": r.north_min_m + dn,
-            "resolution_m": r.resolution_m, "nx": r.nx, "ny": r.ny, "layers": layers, "max": maxima,
-            "log_min": RISK_LOG_MIN, "stamp_utc_s": r.stamp_utc_s, "snapshot_utc_s": r.snapshot_utc_s}}
+            "east_min_m": r.east_min_m + de + off, "north_min_m": r.north_min_m + dn + off,
+            "resolution_m": res, "nx": int(shape[1]), "ny": int(shape[0]), "level": level,
+            "source_resolution_m": r.resolution_m, "source_nx": r.nx, "source_ny": r.ny,
+            "layers": layers, "max": maxima, "log_min": RISK_LOG_MIN,
+            "stamp_utc_s": r.stamp_utc_s, "snapshot_utc_s": r.snapshot_utc_s}}

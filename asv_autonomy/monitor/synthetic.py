@@ -16,8 +16,9 @@ import numpy as np
 
 from asv_autonomy.interfaces import keys, wire
 
-# a route south of Holmen, between the islands, for the shipped harbour scene
-HARBOUR_ROUTE_ENU_M = ((30.0, 40.0), (50.0, 44.0), (88.0, 50.0), (100.0, 75.0), (110.0, 100.0))
+# a route south of Holmen, between the islands, for the shipped harbour scene: its plans keep the
+# scene's land clearance (the monitor's own safety check passes them)
+HARBOUR_ROUTE_ENU_M = ((30.0, 40.0), (50.0, 42.0), (88.0, 46.0), (102.0, 75.0), (110.0, 100.0))
 
 
 def _chaikin(pts: np.ndarray, rounds: int = 4) -> np.ndarray:
