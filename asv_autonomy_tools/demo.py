@@ -257,7 +257,7 @@ def _start_web_monitor(session, args, sc, epoch: float | None = None, operator_k
         try:
             return start_monitor(None, [args.vessel_id], "127.0.0.1", port, sc, session=session,
                                  record_path=getattr(args, "record", None), record_meta=_record_meta(args, epoch),
-                                 operator_key=operator_key)
+                                 operator_key=operator_key, sim_epoch_utc_s=epoch)
         except OSError as exc:
             log.warning("web monitor on port %d: %s", port, exc)
         except Exception:

@@ -74,6 +74,11 @@ def test_data_clock_learns_a_speed_up_and_snaps_a_real_boat_to_one():
     # a clock that steps (a restarted simulator) is learnt again, not averaged into the old one
     real.observe(2004.1, 100.0)
     assert real.resets == 1 and real.now(2004.1) == pytest.approx(100.0)
+    # a burst of old and new stamps (a test publishing t = 2, 6, 9, 12 s at once) is no speed-up
+    burst = DataClock()
+    for k, (a, s) in enumerate([(0.0, 2.0), (0.01, 6.0), (0.02, 9.0), (0.03, 12.0)] * 3):
+        burst.observe(a + 1.5 * (k // 4), s + 1.5 * (k // 4))
+    assert burst.rate == 1.0
 
 
 def test_ages_are_on_the_data_clock_in_a_speed_up(harbour):

@@ -116,8 +116,10 @@ def vessel_alarms(*, online: bool, node_seen: bool, status, status_age_s: float 
         add(f"cpa:{t['key']}", t["danger"], f"{head} {target_name(t)}: {what} (limit {limit:.0f} m)",
             target=t["key"])
     if plan_check is not None and not plan_check.get("valid", True):
-        add("plan_check", "alarm", f"PLAN UNSAFE (monitor's own check): {plan_check.get('reason')}: "
-                                   f"{plan_check.get('detail') or ''}".rstrip(": "))
+        what = {"target_domain": "enters a target's domain", "land_clearance": "too close to land"}.get(
+            plan_check.get("reason"), plan_check.get("reason"))
+        add("plan_check", "alarm", f"PLAN UNSAFE (monitor's own check): {what}: {plan_check.get('detail') or ''}"
+            .rstrip(": "))
     st = status
     if st is not None:
         if st.alarm or st.state == "alarm":

@@ -35,9 +35,27 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                         "asv-monitor or asv-operator certificate (deploy/etc/asv-autonomy/zenoh-client-operator.json5)")
     p.add_argument("--operator-key", metavar="FILE",
                    help="operator key (KEY_ID HEX, 0600; asv-autonomy command new-key): the page may then set a "
-                        "goal, hold and resume, each request signed with it. Without it the monitor is read-only")
+                        "goal or a route, hold and resume, each request signed with it. Without it the monitor is "
+                        "read-only")
     p.add_argument("--key-id", metavar="ID", help="which key of --operator-key (default: its first)")
+    g = p.add_argument_group("alarms (CPA/TCPA limits as on an ECDIS)")
+    g.add_argument("--cpa-m", type=float, metavar="M",
+                   help="a target whose closest approach is nearer than M metres within --tcpa-s is dangerous "
+                        "(default: each target's safety domain, its hull radius + the own ship's safety radius)")
+    g.add_argument("--tcpa-s", type=float, default=360.0, metavar="S",
+                   help="only approaches within S seconds count (default 360: 6 minutes)")
+    g.add_argument("--cpa-warn-factor", type=float, default=2.0, metavar="K",
+                   help="a target nearer than K times the CPA limit is a close target, a warning (default 2)")
+    g = p.add_argument_group("the link to the browser (a shore link over 4G or a radio modem)")
+    g.add_argument("--link", choices=("lan", "default", "radio"), default="default",
+                   help="what each page is sent how often: lan (5 Hz picture, full risk map), default (2 Hz, "
+                        "risk map every 4 s, about 2 kB/s in the open_water demo), radio (1 Hz, risk map every "
+                        "20 s at 2500 cells, 2 kB/s budget); a page may ask for another with ?link=NAME")
+    g.add_argument("--link-budget-kBps", type=float, metavar="KB",
+                   help="a byte budget per page in kB/s (after compression): the risk map, plans and status wait, "
+                        "the picture and its alarms do not")
     p.epilog = ("examples:\n  asv-autonomy monitor --vessel asv1 --scenario harbour\n"
+                "  asv-autonomy monitor --vessel asv1 --scenario harbour --cpa-m 50 --tcpa-s 180 --link radio\n"
                 "  asv-autonomy monitor --replay out/run.jsonl.gz --scenario harbour --speed 4\n"
                 "  asv-autonomy monitor --vessel asv1 --scenario harbour --operator-key ~/.asv/operator.key \\\n"
                 "      --zenoh-config /etc/asv-autonomy/zenoh-client-operator.json5\n")
@@ -60,7 +78,11 @@ def main(args) -> int:
     if args.record and args.replay:
         sys.stderr.write("monitor: --record and --replay exclude each other\n")
         return 2
+    from asv_autonomy.monitor.alarms import AlarmLimits
+    from asv_autonomy.monitor.link import profile
     try:
+        limits = AlarmLimits(cpa_m=args.cpa_m, tcpa_s=args.tcpa_s, warn_factor=args.cpa_warn_factor)
+        link = profile(args.link, budget_Bps=None if args.link_budget_kBps is None else 1000.0 * args.link_budget_kBps)
         if args.replay:
             zconf = None
         elif args.zenoh_config:
@@ -71,7 +93,7 @@ def main(args) -> int:
         handle = start_monitor(zconf, args.vessels, args.host, args.port,
                                args.scenario, record_path=args.record, replay_path=args.replay,
                                replay_speed=args.speed, replay_loop=args.loop, operator_key=args.operator_key,
-                               operator_key_id=args.key_id)
+                               operator_key_id=args.key_id, link=link, limits=limits)
     except (ScenarioError, KeyFileError, ValueError, OSError) as exc:
         sys.stderr.write(f"monitor: {exc}\n")
         return 2
@@ -87,7 +109,7 @@ def main(args) -> int:
     try:
         sys.stdout.write(f"monitor: {handle.url}\n")
         if handle.server.commander is not None:
-            sys.stdout.write(f"operator commands on (set goal, hold, resume), signed with key "
+            sys.stdout.write(f"operator commands on (goal, route, hold, resume), signed with key "
                              f"{handle.server.commander.key_id}\n")
         sys.stdout.flush()
         # short waits, so Ctrl-C (KeyboardInterrupt) is handled promptly

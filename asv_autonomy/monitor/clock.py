@@ -8,6 +8,8 @@ state, the densest one):
 
 * ``rate``: data seconds per monitor second, the least-squares slope over the recent pairs,
   snapped to 1 within 3 % (a real boat), else kept to two decimals (a demo at ``--speedup``);
+  trusted only from a steady stream (at least 8 pairs over 3 s that lie within half a second of
+  the line): a burst of old and new messages is no speed-up;
 * ``offset``: the smallest-latency pair sets it (the upper envelope of ``stamp - rate *
   arrival``): a sample that waited in a queue must not make the data look older than it is;
 * a stamp more than ``step_s`` off the prediction (a restarted simulator, a GNSS time jump)
@@ -23,7 +25,9 @@ import math
 from collections import deque
 
 RATE_SNAP = 0.03        # |rate - 1| below this: rate 1 (jitter, not a simulation speed-up)
-MIN_SPAN_S = 2.0        # arrivals must span this long before the slope is trusted
+MIN_SPAN_S = 3.0        # arrivals must span this long before the slope is trusted
+MIN_PAIRS = 8
+MAX_RESIDUAL_S = 0.5    # ... and lie this close to the fitted line
 
 
 class DataClock:
@@ -58,14 +62,15 @@ class DataClock:
         pts = self._pairs
         a0 = pts[0][0]
         span = pts[-1][0] - a0
-        if len(pts) >= 3 and span >= MIN_SPAN_S:
+        if len(pts) >= MIN_PAIRS and span >= MIN_SPAN_S:
             n = len(pts)
             ma = sum(p[0] - a0 for p in pts) / n
             ms = sum(p[1] for p in pts) / n
             saa = sum((p[0] - a0 - ma) ** 2 for p in pts)
             sas = sum((p[0] - a0 - ma) * (p[1] - ms) for p in pts)
             slope = sas / saa if saa > 0 else 1.0
-            if slope > 0 and math.isfinite(slope):
+            steady = all(abs(p[1] - ms - slope * (p[0] - a0 - ma)) <= MAX_RESIDUAL_S * max(slope, 1.0) for p in pts)
+            if slope > 0 and math.isfinite(slope) and steady:
                 self.rate = 1.0 if abs(slope - 1.0) < RATE_SNAP else round(slope, 2)
         self._offset = max(s - self.rate * a for a, s in pts)
 

@@ -35,6 +35,7 @@ import base64
 import json
 import logging
 import math
+import re
 import threading
 import time
 from collections import deque
@@ -618,7 +619,8 @@ class MonitorState:
                                     t["cpa"]["tcpa_s"] if t["cpa"] else math.inf, t["range_m"] or math.inf))
         return {"vessel_id": v.vessel_id, "online": online, "node_seen": v.node_seen,
                 "data_utc_s": round(data_now, 3), "rate": v.clock.rate,
-                "ownship": own, "targets": targets, "alarms": alarms, "goal": goal,
+                "ownship": own, "targets": targets, "targets_placed_age_s": _r(data_now - ref, 2),
+                "alarms": alarms, "goal": goal,
                 "state": (st.state if st is not None else None), "status_age_s": status_age,
                 "progress": st.progress if st is not None else None,
                 "vehicle": self._vehicle_brief(st), "plan_id": v.plan.plan_id if v.plan else None,
@@ -669,7 +671,15 @@ class MonitorState:
                                    safety_radius_m=lim.safety_radius_m, land_clearance_m=lim.land_clearance_m,
                                    from_s=from_s)
         at = verdict.first_violation_s
-        return {"valid": verdict.valid, "reason": verdict.reason, "detail": verdict.detail,
+        # the check speaks in absolute stamps and track ids; the page in seconds from now and names
+        detail = re.sub(r"at t = (-?[\d.]+) s", lambda m: f"in {float(m.group(1)) - from_s:.0f} s", verdict.detail)
+        for st, members in fused:
+            if st.track_id in detail:
+                am = members.get("ais")
+                name = (am.msg.name if am is not None and am.msg.name else None)
+                if name:
+                    detail = detail.replace(st.track_id, f"{name} ({st.track_id})")
+        return {"valid": verdict.valid, "reason": verdict.reason, "detail": detail,
                 "in_s": _r(at - from_s, 1) if at is not None else None,
                 "min_margin_m": _r(verdict.min_margin_m) if math.isfinite(verdict.min_margin_m) else None}
 

@@ -14,6 +14,8 @@ BENCHES = {
     "soak": ("asv_autonomy_tools.experiments.bench_soak", "continuous demo loop: RSS and planning-time drift"),
     "freeze": ("asv_autonomy_tools.experiments.bench_freeze",
                "plan digests of fixed moments (scenes, encounters under way): hold a refactoring against them"),
+    "monitor": ("asv_autonomy_tools.experiments.bench_monitor",
+                "web monitor: ingest and build costs, put -> page latency; --link: bytes/s of a page during the demo"),
     "autopilot": ("asv_autonomy_tools.experiments.bench_autopilot",
                   "closed loop per scene: our simulator vs ArduPilot SITL, GUIDED setpoints vs AUTO missions"),
 }

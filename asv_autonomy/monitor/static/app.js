@@ -27,6 +27,7 @@
   window.__monitorState = dbg;
   window.__monitorW2S = (e, n) => w2s(e, n);     // for tests: world metres -> canvas pixels
   window.__monitorENU2LL = (e, n) => enu2ll(e, n);
+  window.__monitorTarget = (key) => { const hit = findTarget(key); return hit ? hit[1] : null; };
 
   const $ = (id) => document.getElementById(id);
   const canvas = $("map");
@@ -37,7 +38,8 @@
   const riskImages = {};            // vessel -> {layer, canvas, info}
   const KEY_W_PX = 214;
   let cssW = 0, cssH = 0;           // canvas size in CSS pixels (all drawing is in these)
-  let dirty = true;
+  let dirty = true;                 // draw everything: chart, alert bar, panel
+  let chartOnly = false;            // just the chart (ships dead-reckoned between pictures)
   let blinkOn = true;               // dangerous, unacknowledged targets blink
 
   // ---------------------------------------------------------------- colour map (YlOrRd, log scale)
@@ -90,8 +92,9 @@
     const a = Math.abs(lon), dd = Math.floor(a), mm = (a - dd) * 60;
     return `${String(dd).padStart(3, "0")}°${mm.toFixed(3).padStart(6, "0")}′${lon >= 0 ? "E" : "W"}`;
   }
-  // local ENU metres -> WGS84: the azimuthal equidistant projection of the datum (geo.py) on the
-  // sphere of the datum's Gaussian radius: within centimetres of the server's over a few km
+  // local ENU metres -> WGS84: the datum's azimuthal equidistant frame (geo.py) inverted on the
+  // sphere, with east and north scaled by the ellipsoid's radii of curvature at the datum: within
+  // a millimetre of the server's at 1 km, 2 cm at 5 km
   function enu2ll(e, n) {
     const d = S.chart && S.chart.datum;
     if (!d) return null;
@@ -99,11 +102,10 @@
     const p0 = d.lat_deg * Math.PI / 180, l0 = d.lon_deg * Math.PI / 180;
     const s2 = Math.sin(p0) ** 2;
     const M = a * (1 - e2) / Math.pow(1 - e2 * s2, 1.5), N = a / Math.sqrt(1 - e2 * s2);
-    const R = Math.sqrt(M * N), rho = Math.hypot(e, n);
-    if (rho < 1e-9) return [d.lat_deg, d.lon_deg];
-    const c = rho / R;
-    const lat = Math.asin(Math.cos(c) * Math.sin(p0) + n * Math.sin(c) * Math.cos(p0) / rho);
-    const lon = l0 + Math.atan2(e * Math.sin(c), rho * Math.cos(p0) * Math.cos(c) - n * Math.sin(p0) * Math.sin(c));
+    const x = e / N, y = n / M, c = Math.hypot(x, y);
+    if (c < 1e-15) return [d.lat_deg, d.lon_deg];
+    const lat = Math.asin(Math.cos(c) * Math.sin(p0) + y * Math.sin(c) * Math.cos(p0) / c);
+    const lon = l0 + Math.atan2(x * Math.sin(c), c * Math.cos(p0) * Math.cos(c) - y * Math.sin(p0) * Math.sin(c));
     return [lat * 180 / Math.PI, lon * 180 / Math.PI];
   }
   function w2s(e, n) {
@@ -176,7 +178,7 @@
   function linkCheck(error) {
     const quiet = S.lastEventAt ? (performance.now() - S.lastEventAt) / 1000 : 0;
     const lost = S.everConnected && (error || !S.connected || quiet > LINK_LOST_S);
-    if (lost && !S.linkLost) { S.linkLost = true; S.lostSince = Date.now() / 1000; dirty = true; }
+    if (lost && !S.linkLost) { S.linkLost = true; S.lostSince = dataNow(); dirty = true; }
     dbg.linkLost = S.linkLost; dbg.connected = S.connected && !S.linkLost;
   }
   function setConn() {
@@ -546,6 +548,7 @@
         ctx.closePath(); ctx.fillStyle = fill; ctx.fill(); ctx.stroke();
       }
       reserve(x, y, 10, "target");
+      if (dbg.drawn.targetXY) dbg.drawn.targetXY[t.key] = [x, y];
       if (ui.selected === t.key) {              // ECDIS selection: four corners
         const r = 15; ctx.strokeStyle = "#000"; ctx.lineWidth = 2;
         for (const [sx, sy] of [[-1, -1], [1, -1], [1, 1], [-1, 1]]) {
@@ -725,7 +728,21 @@
   }
 
   // ---------------------------------------------------------------- render
-  function render() {
+  // Between two pictures (every 0.5 s on the default link, 1 s on a radio) the own ship and the
+  // targets move on at their course and speed, for at most DR_MAX_S past the last picture: the
+  // chart moves smoothly, and freezes (rather than invents) when pictures stop coming.
+  const DR_MAX_S = 1.2;
+  function deadReckoned(v) {
+    if (S.linkLost) return v;
+    const el = sinceLive() * dataRate();
+    const ahead = (placedAge) => { const d = (placedAge || 0) + el; return d <= DR_MAX_S ? el : 0; };
+    const move = (o, ve, vn, dt) => (dt > 0.02 ? { ...o, east_m: o.east_m + ve * dt, north_m: o.north_m + vn * dt } : o);
+    const o = v.ownship;
+    const own = o && move(o, o.speed_mps * Math.sin(o.course_rad), o.speed_mps * Math.cos(o.course_rad), ahead(o.age_s));
+    const dt = ahead(v.targets_placed_age_s);
+    return { ...v, ownship: own, targets: v.targets.map((t) => move(t, t.ve_mps || 0, t.vn_mps || 0, dt)) };
+  }
+  function render(all = true) {
     const r = canvas.getBoundingClientRect();
     // draw in CSS pixels on a device-pixel canvas: sharp on HiDPI screens
     const dpr = window.devicePixelRatio || 1;
@@ -737,13 +754,14 @@
     ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
     const vids = S.live ? selectedVessels() : [];
     if (ui.follow && vids.length && S.live.vessels[vids[0]].ownship) {
-      const o = S.live.vessels[vids[0]].ownship;
+      const o = deadReckoned(S.live.vessels[vids[0]]).ownship;
       if (!view.fitted) fit();
       view.cx = o.east_m; view.cy = o.north_m;
     } else if (!view.fitted) fit();
     const layer = $("layer").value, vecS = Number($("vector").value) || 60;
     boxes = [];
-    const drawn = { ownship: {}, targets: [], planId: null, planPoints: 0, previousPoints: 0, risk: null, labels: [], ownBoxes: [] };
+    const drawn = { ownship: {}, targets: [], targetXY: {}, planId: null, planPoints: 0, previousPoints: 0, risk: null,
+                    labels: [], ownBoxes: [] };
     dbg.drawn = drawn;
     drawChart();
     const rv = vids.find((v) => S.risk[v]);
@@ -761,23 +779,31 @@
       drawn.previousPoints += pl.previousPoints;
       drawScheduled(v, colourOf(vid));
     }
-    for (const vid of vids) drawTargetSymbols(S.live.vessels[vid], vecS, drawn.targets);
+    const moving = {};                         // own ship and targets dead-reckoned to this frame
+    for (const vid of vids) moving[vid] = deadReckoned(S.live.vessels[vid]);
+    for (const vid of vids) drawTargetSymbols(moving[vid], vecS, drawn.targets);
     drawPicks();
     for (const vid of vids) {                  // the own ship on top of everything but labels
-      const v = S.live.vessels[vid];
-      const o = drawOwnship(vid, v, vecS);
-      if (o) { drawn.ownship[vid] = o; const b = boxes[boxes.length - 1]; drawn.ownBoxes.push([b.x0, b.y0, b.x1, b.y1]); }
+      const o = drawOwnship(vid, moving[vid], vecS);
+      const rep = S.live.vessels[vid].ownship;
+      if (o) {
+        drawn.ownship[vid] = [rep.east_m, rep.north_m, rep.heading_rad];       // as reported
+        drawn.ownshipAt = o;                                                     // as drawn (dead-reckoned)
+        const b = boxes[boxes.length - 1]; drawn.ownBoxes.push([b.x0, b.y0, b.x1, b.y1]);
+      }
     }
     for (const vid of vids) {
-      const v = S.live.vessels[vid];
+      const v = moving[vid];
       if (v.ownship) {
         const [x, y] = w2s(v.ownship.east_m, v.ownship.north_m);
         const b = placeLabel(x, y, [vid], { bold: true, font: 12, gap: 14, colour: ownColourOf(vid) });
         if (b) drawn.labels.push({ key: "own:" + vid, x0: b.x0, y0: b.y0, x1: b.x1, y1: b.y1 });
       }
     }
-    for (const vid of vids) drawTargetLabels(S.live.vessels[vid]);
+    for (const vid of vids) drawTargetLabels(moving[vid]);
     dbg.layer = layer; dbg.selected = $("vessel").value; dbg.frames++; dbg.follow = ui.follow; dbg.units = ui.units;
+    dbg.view = [view.cx, view.cy, view.scale];
+    if (!all) return;
     const alarms = allAlarms(vids);
     renderAlertBar(alarms, vids.length > 1);
     if (alarms.some((a) => a.level === "alarm" && !a.acked)) beep();
@@ -918,7 +944,7 @@
     h += row("E / N", `${fmt(o.east_m, 1)} / ${fmt(o.north_m, 1)} m`);
     h += row("HDG / COG", `${fmtDeg(o.heading_deg)} / ${fmtDeg(o.course_deg)}`);
     h += row("SOG", fmtSpeed(o.speed_mps));
-    h += row("fix age", fmt(a, 1, " s") + (o.source ? ` (${esc(o.source)})` : ""), a > lim ? "stale" : "");
+    h += row("fix age", fmt(a, 1, " s") + (o.source ? `, source ${esc(o.source)}` : ""), a > lim ? "stale" : "");
     return h + "</table>";
   }
   function nodeBox(vid, v) {
@@ -997,7 +1023,7 @@
   function select(key, centre = true) {
     ui.selected = key;
     const hit = key && findTarget(key);
-    if (hit && centre) { ui.follow = false; centreOn(hit[1].east_m, hit[1].north_m); }
+    if (hit && centre) { ui.follow = false; centreOn(hit[1].east_m, hit[1].north_m); dbg.centredOn = [hit[1].east_m, hit[1].north_m]; }
     dirty = true;
   }
   function cycleTarget(step) {
@@ -1191,14 +1217,16 @@
   });
 
   function frame() {
-    if (dirty) {
-      dirty = false;
-      try { render(); } catch (err) { errors.push("render: " + (err && err.stack || err)); }
+    if (dirty || chartOnly) {
+      const all = dirty;
+      dirty = false; chartOnly = false;
+      try { render(all); } catch (err) { errors.push("render: " + (err && err.stack || err)); }
     }
     requestAnimationFrame(frame);
   }
   // ages count, the link is judged and blinking goes on without any event; rAF pauses in
   // background tabs, the timer keeps the debug state fresh there too
+  setInterval(() => { if (S.live && !S.linkLost && sinceLive() < DR_MAX_S + 0.2) chartOnly = true; }, 100);
   setInterval(() => {
     linkCheck(false);
     blinkOn = !blinkOn;
