@@ -88,6 +88,15 @@ def test_signed_goal_hold_and_resume_from_the_page_reach_the_node(node_and_scene
         assert route.goal_id == reply["request_id"]
         # the node converts the WGS84 waypoint back into its own frame: the same point
         assert route.waypoints_enu_m[0] == pytest.approx((20.0, 180.0), abs=0.01)
+        # a route picked on the map, point by point
+        pts = [{"east_m": 20.0, "north_m": 120.0}, {"east_m": 40.0, "north_m": 170.0}]
+        code, reply, _ = post(mon, {"action": "route", "vessel_id": VID, "points": pts, "datum": datum},
+                              page_headers(mon, token))
+        assert code == 200 and reply["accepted"], reply
+        route = node.world.route()
+        assert route.goal_id == reply["request_id"]
+        assert [tuple(w) for w in route.waypoints_enu_m] == [pytest.approx((20.0, 120.0), abs=0.01),
+                                                            pytest.approx((40.0, 170.0), abs=0.01)]
         # a goal on land is signed and sent, and the node's refusal comes back with its reason
         code, reply, _ = post(mon, {"action": "goal", "vessel_id": VID, "east_m": 150.0, "north_m": 150.0,
                                     "datum": datum}, page_headers(mon, token))
@@ -124,7 +133,12 @@ def test_cross_site_and_malformed_requests_are_refused_before_signing(node_and_s
                          ({"action": "goal", "vessel_id": VID, "east_m": 1.0, "north_m": 2.0,
                            "datum": {"lat_deg": 1.0, "lon_deg": 2.0}}, "datum changed"),
                          ({"action": "goal", "vessel_id": VID, "east_m": "1", "north_m": 2.0}, "finite number"),
-                         ({"action": "hold", "vessel_id": VID, "extra": 1}, "unknown fields")):
+                         ({"action": "hold", "vessel_id": VID, "extra": 1}, "unknown fields"),
+                         ({"action": "route", "vessel_id": VID, "points": []}, "1 to 50 waypoints"),
+                         ({"action": "route", "vessel_id": VID, "points": [{"east_m": 1.0, "north_m": 2.0,
+                                                                            "up_m": 3.0}]}, "points[0]"),
+                         ({"action": "route", "vessel_id": VID, "points": [{"east_m": 1.0, "north_m": 2.0}] * 51},
+                          "1 to 50 waypoints")):
             code, reply, _ = post(mon, cmd, page_headers(mon, token))
             assert code == 400 and why in reply["error"], (cmd, reply)
         code, reply, _ = request(mon, "POST", "/api/command", b"not json", page_headers(mon, token))

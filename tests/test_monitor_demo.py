@@ -70,8 +70,14 @@ def test_demo_monitor_in_a_browser(demo, driver, tmp_path):
                     and abs(s["drawn"]["ownship"]["asv1"][0] - e0) + abs(s["drawn"]["ownship"]["asv1"][1] - n0) > 3,
                     "the boat moving and a new plan", timeout_s=60)
     assert later["drawn"]["previousPoints"] > 0
-    assert "257000001" in later["drawn"]["targets"]          # the scenario's boat-1 over AIS
+    assert "ais:257000001" in later["drawn"]["targets"]      # the scenario's boat-1 over AIS
+    # one symbol per ship: as many as the node's own fusion makes of its AIS and radar tracks
+    import json
+    import urllib.request
+    with urllib.request.urlopen(url + "api/state", timeout=10) as r:
+        tracks = json.loads(r.read())["live"]["vessels"]["asv1"]["status"]["tracks"]
+    assert len(set(later["drawn"]["targets"])) == tracks["ais"] + tracks["radar"] - tracks["fused"]
     panel = driver.find_element("id", "panel").text
-    assert "online" in panel and "D length" in panel
+    assert "online" in panel and "OWN SHIP ASV1" in panel and "TARGETS" in panel
     shot(driver, tmp_path, "monitor_demo.png")
     assert_no_js_errors(driver)

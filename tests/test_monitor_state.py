@@ -1,4 +1,4 @@
-"""MonitorState: decoding, frames, CPA, banners, expiry, revisions - no network."""
+"""MonitorState: decoding, frames, CPA, alarms, expiry, revisions - no network."""
 
 from __future__ import annotations
 

@@ -116,14 +116,15 @@ def test_live_view_from_contract_messages(hub, harbour):
         wait_for(lambda: api(mon.url)["plan/asv1"]["previous"]["plan_id"] == "plan-0000", what="second plan")
         own = api(mon.url)["live"]["vessels"]["asv1"]["ownship"]
         assert (own["east_m"], own["north_m"]) == pytest.approx((e, n), abs=0.02)
-        # node restarts: token goes (offline banner), comes back (resumes)
+        # node restarts: token goes (NODE OFFLINE alarm), comes back (resumes)
         token.undeclare()
-        wait_for(lambda: api(mon.url)["live"]["vessels"]["asv1"]["banner"]["level"] == "offline", what="offline")
+        wait_for(lambda: "node_offline" in {a["id"] for a in api(mon.url)["live"]["vessels"]["asv1"]["alarms"]},
+                 what="offline")
         token = node.liveliness().declare_token(keys.alive("asv1", "node"))
         publish(node, sv.samples(12.0))
         live = wait_for(lambda: (v := api(mon.url)["live"]["vessels"]["asv1"])["online"] and v, what="back online")
         assert live["node_restarts"] == 1
-        assert live["banner"] is None
+        assert [a for a in live["alarms"] if a["level"] != "caution"] == []
     token.undeclare()
 
 
