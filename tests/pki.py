@@ -42,6 +42,17 @@ def client_config_text(keydir: Path, cn: str, endpoint: str) -> str:
     return text.replace("tls/127.0.0.1:7447", endpoint)
 
 
+def station_config(keydir: Path, tmp_path: Path, guard_port: int, name: str) -> Path:
+    """A station's deploy/etc/asv-autonomy/NAME (operator, monitor) with these keys, the boat's LAN
+    address replaced by the accept guard on loopback."""
+    text = (DEPLOY / "etc/asv-autonomy" / name).read_text()
+    text = text.replace("/etc/asv-autonomy/keys", str(keydir)).replace("tls/192.168.2.10:7447",
+                                                                       f"tls/127.0.0.1:{guard_port}")
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
 def client_config(keydir: Path, cn: str, endpoint: str):
     import zenoh
     return zenoh.Config.from_json5(client_config_text(keydir, cn, endpoint))

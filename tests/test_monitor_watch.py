@@ -22,6 +22,7 @@ from asv_autonomy.monitor.link import LinkShaper, profile, risk_level
 from asv_autonomy.monitor.state import MonitorState, coarsen_codes, quantise_log
 from asv_autonomy.monitor.synthetic import SyntheticVessel
 from asv_autonomy.scenario import load_scenario
+from test_monitor_state import Clock, feed
 
 VID = "asv1"
 
@@ -29,19 +30,6 @@ VID = "asv1"
 @pytest.fixture(scope="module")
 def harbour():
     return load_scenario("harbour")
-
-
-class Clock:
-    def __init__(self, t):
-        self.t = t
-
-    def __call__(self):
-        return self.t
-
-
-def feed(state, sv, t_s, **kw):
-    for k, p, e in sv.samples(t_s, **kw):
-        state.ingest(k, p, e)
 
 
 def put(state, msg):

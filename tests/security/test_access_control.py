@@ -11,7 +11,7 @@ import pytest
 
 from asv_autonomy.interfaces import keys, wire
 from node_fakes import DATUM, SCENE_TOML, fake_core, wait_until
-from pki import DEPLOY, client_config
+from pki import DEPLOY, client_config, station_config
 
 pytestmark = pytest.mark.integration
 VID = "asv1"
@@ -41,12 +41,7 @@ def signed_by_the_operator(keydir, msg) -> bytes:
 
 def operator_station_config(keydir, tmp_path, guard_port: int):
     """deploy/etc/asv-autonomy/zenoh-client-operator.json5 with these keys, the guard on loopback."""
-    text = (DEPLOY / "etc/asv-autonomy/zenoh-client-operator.json5").read_text()
-    text = text.replace("/etc/asv-autonomy/keys", str(keydir)).replace("tls/192.168.2.10:7447",
-                                                                       f"tls/127.0.0.1:{guard_port}")
-    p = tmp_path / "zenoh-client-operator.json5"
-    p.write_text(text)
-    return p
+    return station_config(keydir, tmp_path, guard_port, "zenoh-client-operator.json5")
 
 
 def _radar(track_id: str, east_m: float) -> bytes:

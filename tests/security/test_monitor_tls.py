@@ -13,26 +13,17 @@ import pytest
 
 from asv_autonomy.interfaces import keys, wire
 from node_fakes import DATUM, wait_until
-from pki import DEPLOY, client_config
+from pki import client_config, station_config
 
 pytestmark = pytest.mark.integration
 VID = "asv1"
-
-
-def monitor_station_config(keydir, tmp_path, guard_port: int):
-    text = (DEPLOY / "etc/asv-autonomy/zenoh-client-monitor.json5").read_text()
-    text = text.replace("/etc/asv-autonomy/keys", str(keydir)).replace("tls/192.168.2.10:7447",
-                                                                       f"tls/127.0.0.1:{guard_port}")
-    p = tmp_path / "zenoh-client-monitor.json5"
-    p.write_text(text)
-    return p
 
 
 def test_a_shore_monitor_over_tls_shows_the_vessel_and_streams_its_page(router, tmp_path):
     import zenoh
     from asv_autonomy.monitor import start_monitor
     kd = router.keydir
-    station = monitor_station_config(kd, tmp_path, router.guard)
+    station = station_config(kd, tmp_path, router.guard, "zenoh-client-monitor.json5")
     with zenoh.open(client_config(kd, "asv-node", router.direct)) as node, \
             zenoh.open(client_config(kd, "asv-telemetry", router.direct)) as telemetry:
         token = node.liveliness().declare_token(keys.alive(VID, "node"))
