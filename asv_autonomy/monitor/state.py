@@ -148,6 +148,7 @@ class _Vessel:
     trail_total: int = 0                              # points ever appended (the index clients count in)
     trail_enu: list | None = None                     # the trail in the view frame, built on demand
     picture: TargetPicture = field(default_factory=TargetPicture)
+    expired_s: float = -math.inf
     plan: wire.PlanMsg | None = None
     plan_received_s: float = 0.0
     previous_plan: wire.PlanMsg | None = None
@@ -263,10 +264,10 @@ class MonitorState:
                 return ("live",) if v.picture.remove(tkey) else ()
             dec = wire.decode_ais_track if topic[1] == "ais" else wire.decode_radar_track
             msg = dec(payload, vessel_id=vid)
-            if self._datum is not None:
-                v.picture.update(tkey, topic[1], msg, now, self._datum)
-            else:
-                v.picture.update(tkey, topic[1], msg, now, None)
+            v.picture.update(tkey, topic[1], msg, now, self._datum)
+            if now - v.expired_s > 5.0:          # a monitor nobody looks at forgets old tracks too
+                v.picture.expire(v.clock.now(now))
+                v.expired_s = now
             self._count(v, topic[1])
             return ("live",)
         if kind == "delete":

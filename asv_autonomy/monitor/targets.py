@@ -97,13 +97,14 @@ class TargetPicture:
             self._feed(r)
 
     def expire(self, data_now_s: float) -> None:
-        gone = [k for k, r in self._reports.items()
-                if data_now_s - r.msg.stamp_utc_s > (self.config.ais_timeout_s if r.kind == "ais"
-                                                     else self.config.radar_timeout_s)]
-        for k in gone:
+        """Forget the tracks not heard within their timeout on the data's clock (as the node does)."""
+        for key in self._store.expire(data_now_s):
+            self._reports.pop(key.replace(":", "/", 1), None)
+        # reports the store never took (no datum yet)
+        for k in [k for k, r in self._reports.items()
+                  if data_now_s - r.msg.stamp_utc_s > (self.config.ais_timeout_s if r.kind == "ais"
+                                                       else self.config.radar_timeout_s)]:
             del self._reports[k]
-        if gone:
-            self.rebuild(self._datum)
 
     def fused(self, data_now_s: float) -> list[tuple[TargetState, dict]]:
         """[(fused target, {"ais": msg, "radar": msg} of its sources)], sorted by id."""

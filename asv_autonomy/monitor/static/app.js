@@ -1038,7 +1038,9 @@
     let best = null, bd = 16;
     if (!S.live) return null;
     for (const vid of selectedVessels()) for (const t of S.live.vessels[vid].targets) {
-      const [tx, ty] = w2s(t.east_m, t.north_m), d = Math.hypot(tx - x, ty - y);
+      // where it is drawn (dead-reckoned), else where it was reported
+      const [tx, ty] = (dbg.drawn.targetXY && dbg.drawn.targetXY[t.key]) || w2s(t.east_m, t.north_m);
+      const d = Math.hypot(tx - x, ty - y);
       if (d < bd) { bd = d; best = t.key; }
     }
     return best;
@@ -1140,6 +1142,13 @@
     const vids = S.live ? selectedVessels() : [];
     const o = vids.length === 1 && S.live.vessels[vids[0]].ownship;
     if (o) txt += `\nfrom own ship ${fmtDeg((Math.atan2(we - o.east_m, wn - o.north_m) * 180 / Math.PI + 360) % 360)} ${Math.hypot(we - o.east_m, wn - o.north_m).toFixed(0)} m`;
+    const near = !drag && targetAt(e.offsetX, e.offsetY), hit = near && findTarget(near);
+    if (hit) {                                 // a tooltip for the target under the cursor
+      const t = hit[1];
+      txt += `\n${targetName(t)} ${t.sources.map((x) => (x === "ais" ? "AIS" : "R")).join("+")}: ${fmtDeg(t.course_deg)} ${fmtSpeed(t.speed_mps)}` +
+             (t.cpa ? `, CPA ${fmt(t.cpa.dcpa_m, 0)} m in ${fmtMMSS(t.cpa.tcpa_s)}` : ", opening") + " (click: select)";
+    }
+    canvas.style.cursor = hit && !cmd.mode ? "pointer" : "";
     $("cursor").textContent = txt;
     if (!drag) return;
     view.cx = drag[2] - (e.offsetX - drag[0]) / view.scale;
