@@ -389,3 +389,58 @@ def test_several_vessels_all_and_one(driver, tmp_path):
             mon.close()
             for t in tokens:
                 t.undeclare()
+
+
+def click_chart(d, east_m, north_m):
+    """Click the chart at a world position."""
+    canvas = d.find_element("id", "map")
+    x, y = d.execute_script("return window.__monitorW2S(arguments[0], arguments[1])", east_m, north_m)
+    w, h = d.execute_script("const r=document.getElementById('map').getBoundingClientRect(); return [r.width, r.height]")
+    ActionChains(d).move_to_element_with_offset(canvas, int(round(x - w / 2)), int(round(y - h / 2))).click().perform()
+
+
+def test_operator_commands_from_the_page_reach_the_node(driver, tmp_path):
+    """With an operator key: a route picked on the chart, HOLD and resume from the page's buttons
+    reach the real node; a goal on land comes back refused, and the node's count of refusals shows."""
+    from node_fakes import OPERATOR_KEYS_FILE, SCENE_TOML, loopback_node
+    vid = "testboat"
+    scene = tmp_path / "monitor-scene.toml"
+    scene.write_text(SCENE_TOML)
+    with loopback_node(tmp_path, vid) as (node, port), \
+            start_monitor({"mode": "client", "connect/endpoints": [f"tcp/127.0.0.1:{port}"]}, [vid],
+                          scenario=str(scene), operator_key=OPERATOR_KEYS_FILE) as mon:
+        viewport(driver, 1400, 900)
+        driver.get(mon.url)
+        wait_js(driver, lambda s: s["commands"]["enabled"] and s["vessels"] == [vid] and s["frames"] > 2,
+                "the page with commands")
+        result = lambda: driver.find_element("id", "cmd-result").text      # noqa: E731
+        click(driver, "#cmd-route")
+        for e, n in ((20.0, 120.0), (40.0, 170.0)):
+            click_chart(driver, e, n)
+        wait_js(driver, lambda s: len(s["commands"]["points"]) == 2, "two route points picked")
+        driver.switch_to.active_element.send_keys("\ue007")     # Enter sends
+        wait_js(driver, lambda s: s["commands"]["last"] and s["commands"]["last"].get("accepted"), "route accepted")
+        wps = node.world.route().waypoints_enu_m
+        assert len(wps) == 2
+        assert wps[0] == pytest.approx((20.0, 120.0), abs=1.0) and wps[1] == pytest.approx((40.0, 170.0), abs=1.0)
+        assert "route accepted" in result()
+        click(driver, "#cmd-hold")
+        wait_js(driver, lambda s: s["commands"]["sent"] == 2 and s["commands"]["last"].get("accepted"), "hold accepted")
+        assert "monitor" in node.world.hold_reason
+        click(driver, "#cmd-resume")
+        wait_js(driver, lambda s: s["commands"]["sent"] == 3 and s["commands"]["last"].get("accepted"), "resume")
+        assert node.world.hold_reason is None
+        # a goal on the rock: signed, sent, refused by the node with its reason, counted, shown
+        click(driver, "#cmd-goal")
+        click_chart(driver, 150.0, 150.0)
+        click(driver, "#cmd-send")
+        wait_js(driver, lambda s: s["commands"]["sent"] == 4 and s["commands"]["last"].get("accepted") is False,
+                "goal refused")
+        assert "REFUSED" in result()
+        end = time.monotonic() + 5
+        refused = lambda: " ".join(panel_value(driver, "operator requests refused").split())   # noqa: E731 (nbsp)
+        while "goal_rejected" not in refused() and time.monotonic() < end:
+            time.sleep(0.1)
+        assert "goal_rejected 1" in refused()
+        shot(driver, tmp_path, "monitor_commands.png")
+        assert_no_js_errors(driver)

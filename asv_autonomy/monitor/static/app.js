@@ -1102,7 +1102,8 @@
     const datum = S.chart && S.chart.datum;
     if (!datum) { showResult("no chart datum yet", false); return; }
     if (!cmd.points.length) { showResult("pick a point on the chart first", false); return; }
-    const pts = cmd.points.map(([e, n]) => ({ east_m: e, north_m: n }));
+    const cm = (x) => Math.round(x * 100) / 100;      // centimetres: a 50-point route stays a small request
+    const pts = cmd.points.map(([e, n]) => ({ east_m: cm(e), north_m: cm(n) }));
     const body = cmd.mode === "goal" ? { action: "goal", east_m: pts[0].east_m, north_m: pts[0].north_m, datum }
                                      : { action: "route", points: pts, datum };
     setMode(null);
