@@ -81,6 +81,19 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
                              "VALUE as in TOML), e.g. --set mavlink.command=mission to drive AUTO missions, --set "
                              "replan.executor=process to plan in a child process, --set planner.deadline_s=0.75, "
                              "--set ingest.track_filter=false to take each target's newest report unfiltered")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="run the loop in lock-step in this process (simulator, traffic, the node's ingest and "
+                             "replanner, the GUIDED commander: experiments/lockstep.py): simulated time advances "
+                             "only when each has done its step, the planner on iteration budgets with its latency "
+                             "charged to simulated time; the same result at any speed and load, as fast as the CPU "
+                             "allows (--speedup K: no faster than K times real time).  No monitor, no recording")
+    parser.add_argument("--latency", default=None, metavar="MODEL",
+                        help="with --lockstep: the planner's latency model (affine:A,B, fixed:A, measured[:SCALE]; "
+                             "see 'asv-autonomy bench safety --help')")
+    parser.add_argument("--sensor", action="append", default=[], metavar="KEY=VALUE",
+                        help="with --lockstep: a traffic sensor setting (sim_bridge.traffic.SensorConfig's fields, "
+                             "e.g. radar_position_sigma_m=2, radar_dropout=0.3; detect_after_s=10: no report of any "
+                             "target before 10 s)")
     parser.add_argument("--node-log", default=None, metavar="FILE",
                         help="write the node's log at INFO level here (.gz ok), each line stamped with the "
                              "simulated time (t=...) and the wall-clock UTC (utc=..., as in a recording): "
@@ -344,6 +357,10 @@ def run_demo(args, out=sys.stdout) -> dict:
     if not args.speedup > 0:
         raise ValueError("--speedup must be > 0")
     sc = load_scenario(args.scenario)
+    if getattr(args, "lockstep", False):
+        return _run_lockstep(args, sc)
+    if getattr(args, "latency", None) or getattr(args, "sensor", None):
+        raise ValueError("--latency and --sensor are the lock-step loop's: add --lockstep")
     zport = free_port()
     sitl = None
     if getattr(args, "sitl", None) is not None:
@@ -356,6 +373,39 @@ def run_demo(args, out=sys.stdout) -> dict:
     finally:
         if sitl is not None:
             sitl.stop()          # (with --keep-logs its log is already there)
+
+
+def _run_lockstep(args, sc) -> dict:
+    """The demo's loop in lock-step (experiments/lockstep.py): its report, in the demo's keys."""
+    from sim_bridge.traffic import SensorConfig
+    from asv_autonomy_tools.experiments import lockstep
+    incompatible = [name for name, on in (("--sitl", getattr(args, "sitl", None) is not None),
+                                          ("--autopilot", bool(args.autopilot)), ("--record", bool(args.record)),
+                                          ("--signing-key", bool(args.signing_key)),
+                                          ("--sim-option", bool(getattr(args, "sim_option", None))),
+                                          ("--node-log", bool(getattr(args, "node_log", None))))
+                    if on]
+    if incompatible:
+        raise ValueError(f"--lockstep runs our simulator in this process: {', '.join(incompatible)} "
+                         "need the wall-clock loop")
+    known = set(SensorConfig.__dataclass_fields__) | {"detect_after_s"}
+    sensors = {}
+    for item in getattr(args, "sensor", None) or ():
+        key, eq, val = str(item).partition("=")
+        if not eq or key not in known:
+            raise ValueError(f"--sensor {item!r}: expected KEY=VALUE with KEY one of {', '.join(sorted(known))}")
+        try:
+            sensors[key] = float(val)
+        except ValueError:
+            raise ValueError(f"--sensor {item!r}: the value must be a number") from None
+    latency = lockstep.LatencyModel.parse(args.latency) if args.latency else lockstep.DEFAULT_LATENCY
+    pace = float(args.speedup) if args.speedup != 1.0 else None     # (the default 1: as fast as it goes)
+    r = lockstep.run_lockstep(sc, alpha=args.alpha, seed=int(args.seed), node_set=list(args.node_set or ()),
+                              latency=latency, timeout_s=float(args.timeout_s), pace=pace, sensors=sensors,
+                              vessel_id=args.vessel_id)
+    r["speedup"] = pace
+    r.pop("plans_log", None)
+    return r
 
 
 SITL_BOOT_SPEEDUP = 10.0
@@ -610,7 +660,9 @@ def _count(x) -> str:
 def format_report(r: dict) -> str:
     f = lambda x, u="": "-" if x is None else (f"{x:.1f}{u}" if isinstance(x, (int, float)) else str(x))
     lines = [
-        f"== demo report: {r['scenario']} (speedup {r['speedup']:g}, wall {r['wall_time_s']:.1f} s) ==",
+        (f"== demo report: {r['scenario']} (lock-step, planner latency {r.get('latency_model')}, "
+         f"wall {r['wall_time_s']:.1f} s for {r.get('sim_time_s', 0):.0f} s simulated) ==" if r.get("lockstep") else
+         f"== demo report: {r['scenario']} (speedup {r['speedup']:g}, wall {r['wall_time_s']:.1f} s) =="),
         f"arrived:              {'yes' if r['arrived'] else 'NO'}" + (f" after {f(r['arrival_time_s'], ' s')}" if r['arrived'] else "")
         + (f"; {f(r['sailed_s'], ' s')} from engaging, the plan it set off on took {f(r['planned_s'], ' s')}"
            if r.get("sailed_s") else ""),

@@ -35,6 +35,7 @@ import math
 import socket
 import threading
 import time
+from typing import Callable
 from dataclasses import dataclass, field, replace
 
 from asv_autonomy.geo import Datum
@@ -184,6 +185,7 @@ class SimAutopilot:
         self.good_signatures = 0
         # Test hook: called (under the lock) with each mission item seq received during an upload.
         self.on_upload_item = None
+        self._next_due: list[float] | None = None      # sim_t when fast / slow telemetry and home are next due
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> "SimAutopilot":
@@ -873,27 +875,47 @@ class SimAutopilot:
         v, hd = self._guidance()
         self.state = step(self.state, self.vp, v, hd, dt)
 
+    def advance(self, dt: float) -> None:
+        """One physics step of ``dt`` simulated seconds and the telemetry due by then (the physics
+        thread's step; the lock-step loop calls it directly, with no thread and no socket)."""
+        with self._lock:
+            if self._next_due is None:
+                self._next_due = [self.sim_t] * 3          # fast telemetry, slow telemetry, home
+            due = self._next_due
+            self.sim_t += dt
+            self._physics(dt)
+            if self.sim_t >= due[0]:
+                self._send_fast()
+                due[0] = self.sim_t + 1.0 / self.cfg.telemetry_hz
+            if self.sim_t >= due[1]:
+                self._send_slow()
+                due[1] = self.sim_t + 1.0 / self.cfg.slow_hz
+            if self.sim_t >= due[2] and self.home_enu is not None:
+                self._send_home()
+                due[2] = self.sim_t + 5.0
+            self._service_upload()
+
+    def connect_inprocess(self, deliver) -> Callable[[object], None]:
+        """A client in this process (the lock-step loop): every message the autopilot sends goes to
+        ``deliver(msg)`` as a decoded pymavlink message; returns ``handle(msg)``, which hands the
+        autopilot a message as if it had arrived on a link.  Counts as a connecting client."""
+        mav = mavlink2.MAVLink(None, srcSystem=self.cfg.sysid, srcComponent=self.cfg.compid)
+        mav.send = lambda msg, force_mavlink1=False: deliver(msg)      # no bytes: the message itself
+        c = _Client(None, mav, ("in-process", 0), 0)
+        with self._lock:
+            self._clients.append(c)
+            if self.first_client_sim_t is None:
+                self.first_client_sim_t = self.clock.now_s()
+        return lambda msg: self._handle(c, msg)
+
     def _sim_loop(self) -> None:
         dt = self.cfg.dt_s
-        next_fast = next_slow = next_home = self.sim_t
         while not self._stop.is_set():
             target = self.clock.now_s()
             steps = 0
             # Catch up with the shared clock; cap the burst so I/O still gets a turn.
             while self.sim_t + dt <= target and steps < 200:
-                with self._lock:
-                    self.sim_t += dt
-                    self._physics(dt)
-                    if self.sim_t >= next_fast:
-                        self._send_fast()
-                        next_fast = self.sim_t + 1.0 / self.cfg.telemetry_hz
-                    if self.sim_t >= next_slow:
-                        self._send_slow()
-                        next_slow = self.sim_t + 1.0 / self.cfg.slow_hz
-                    if self.sim_t >= next_home and self.home_enu is not None:
-                        self._send_home()
-                        next_home = self.sim_t + 5.0
-                    self._service_upload()
+                self.advance(dt)
                 steps += 1
             if steps == 0:
                 with self._lock:

@@ -121,6 +121,13 @@ class TrafficPublisher:
             # Stagger the first reports so targets do not all speak at once.
             self._due[t.track_id] = _Due(ais=0.1 * i, static=0.1 * i, radar=0.05 * i)
 
+    def delay_first_reports(self, seconds: float) -> None:
+        """No report of any target before ``seconds`` of simulated time (a late detection)."""
+        for due in self._due.values():
+            due.ais += seconds
+            due.static += seconds
+            due.radar += seconds
+
     def _put(self, key: str, payload: bytes, encoding: str) -> None:
         self.session.put(key, payload, encoding=encoding)
 

@@ -426,4 +426,4 @@ def test_the_recorded_command_runs_the_same_campaign_again():
     # the defaults stay short, and a campaign with the baseline says nothing about it
     plain = p.parse_args([])
     cmd = bench_safety.campaign_command(plain, [0.2, 0.5, 1.0], enc.TEMPLATES)
-    assert cmd == "asv-autonomy bench safety -n 200 --alphas 0.2,0.5 --speedup 8 --jobs 1"
+    assert cmd == "asv-autonomy bench safety -n 200 --alphas 0.2,0.5 --lockstep"

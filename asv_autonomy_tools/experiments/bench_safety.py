@@ -42,12 +42,18 @@ from pathlib import Path
 
 import numpy as np
 
+from asv_autonomy_tools.experiments import campaign_engine, campaign_stats, lockstep
 from asv_autonomy_tools.experiments import encounters as enc
 from asv_autonomy.planning.types import FALLBACKS
 
 log = logging.getLogger(__name__)
 
 DEFAULT_ALPHAS = (0.2, 0.5)
+DEFAULT_MODE = "lockstep"
+DEFAULT_WALL_SPEEDUP = 8.0
+# the lock-step planner latency: A + B x RRT* iterations (docs/bench_safety_lockstep.md, "Latency")
+DEFAULT_LATENCY_FIXED_S = lockstep.DEFAULT_LATENCY.fixed_s
+DEFAULT_LATENCY_PER_ITERATION_S = lockstep.DEFAULT_LATENCY.per_iteration_s
 BASELINE_ALPHA = 1.0
 DEFAULT_TIMEOUT_S = 240.0
 
@@ -59,14 +65,48 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-baseline", action="store_true", help="skip the alpha = 1 geometry-only baseline")
     p.add_argument("--templates", default=",".join(enc.TEMPLATES), help="encounter templates to cycle through")
     p.add_argument("--seed0", type=int, default=0, help="first encounter seed")
-    p.add_argument("--speedup", type=float, default=8.0, help="simulation speed-up of each closed-loop run")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", dest="mode", action="store_const", const="lockstep",
+                      help="(the default) every run in lock-step in one process: simulated time advances only when "
+                           "the autopilot, traffic, node and commander have each done their step, the planner on "
+                           "iteration budgets with its latency charged to simulated time (--latency): the same "
+                           "result on any machine and load, as fast as the CPU allows")
+    mode.add_argument("--wall-clock", dest="mode", action="store_const", const="wallclock",
+                      help="every run as the demo runs it: simulator process, node and MAVLink / Zenoh on loopback "
+                           "against the wall clock at --speedup (results depend on the machine's load)")
+    p.set_defaults(mode=None)
+    p.add_argument("--latency", default=None, metavar="MODEL",
+                   help="lock-step: the planner's latency in simulated seconds: affine:A,B (A + B x RRT* iterations "
+                        "of the plan, default affine:%g,%g, calibrated on this machine: docs/bench_safety_lockstep.md), "
+                        "fixed:A, or measured[:SCALE] (the wall time it took here: not repeatable)"
+                        % (DEFAULT_LATENCY_FIXED_S, DEFAULT_LATENCY_PER_ITERATION_S))
+    p.add_argument("--generator", default="seeded", choices=enc.GENERATORS,
+                   help="seeded: each template's random draws from its seed (the encounters of every campaign so "
+                        "far); sobol: the same templates' parameters (speeds, angles, miss distance, timing) and the "
+                        "sensors' (detection delay, radar noise) covered evenly by a scrambled Sobol sequence, "
+                        "encounters TEMPLATE-sI")
+    p.add_argument("--speedup", type=float, default=None,
+                   help="wall-clock: simulation speed-up of each run (default 8); lock-step: run no faster than this "
+                        "many times real time (default: as fast as the CPU allows; the result is the same)")
     p.add_argument("--timeout-s", type=float, default=DEFAULT_TIMEOUT_S, help="simulated seconds before a run is a failure")
     p.add_argument("--only", default="", metavar="ENC[,ENC...]",
                    help="run just these encounters (ids as in the table, e.g. channel-8,turning-24) among the "
                         "first -n of --templates; with --repeat, to measure how often a hard one fails")
     p.add_argument("--repeat", type=int, default=1, metavar="K",
                    help="run every encounter K times (repeat r > 0 is keyed ENC@ALPHA#r and has its own run seed)")
-    p.add_argument("--jobs", type=int, default=1, help="runs in parallel (each is 2 processes; default 1)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="local worker processes (default: every core; 1 runs in this process); a Dask LocalCluster "
+                        "on 127.0.0.1 schedules the runs")
+    p.add_argument("--address", default=None, metavar="tcp://HOST:8786",
+                   help="run on this Dask cluster instead (start one: 'dask scheduler' on one machine, "
+                        "'dask worker tcp://HOST:8786 --nthreads 1 --nworkers N' on each); this process writes the "
+                        "results as they come")
+    p.add_argument("--shard", default=None, metavar="I/N",
+                   help="only every N-th run from the I-th (machines splitting a campaign without a shared "
+                        "scheduler, each with its own --out; join them with --merge)")
+    p.add_argument("--merge", nargs="+", default=None, metavar="DIR",
+                   help="merge these campaign directories' results into --out (refused if they ran other "
+                        "settings; a run twice with different outcomes is listed) and write the table; no new runs")
     p.add_argument("--sitl", nargs="?", const="", default=None, metavar="PATH",
                    help="run against ArduPilot Rover SITL instead of our simulator (PATH as for 'demo --sitl'; "
                         "each parallel job its own SITL instance)")
@@ -106,6 +146,14 @@ def node_set_args(node: dict | None) -> list[str]:
     return [a for section in NODE_SECTIONS for a in set_args(section, (node or {}).get(section))]
 
 
+def _mode_of(args) -> str:
+    """lock-step unless asked otherwise; against SITL (a real autopilot on its own clock) always
+    the wall-clock loop."""
+    if args.sitl is not None:
+        return "wallclock"
+    return args.mode or DEFAULT_MODE
+
+
 def campaign_command(args, alphas, templates, planner: dict | None = None, node: dict | None = None) -> str:
     """The command line that runs this campaign again: every argument that changes which runs
     are made or how (not --out, --doc, progress or recording), so a table says what it measured."""
@@ -117,29 +165,39 @@ def campaign_command(args, alphas, templates, planner: dict | None = None, node:
         parts.append("--no-baseline")
     if args.seed0:
         parts.append(f"--seed0 {args.seed0}")
-    parts.append(f"--speedup {args.speedup:g}")
+    mode = _mode_of(args)
+    if mode == "lockstep":
+        parts.append("--lockstep")
+        if getattr(args, "latency", None):
+            parts.append(f"--latency {args.latency}")
+    else:
+        parts.append("--wall-clock")
+    if getattr(args, "generator", "seeded") != "seeded":
+        parts.append(f"--generator {args.generator}")
+    if args.speedup is not None:
+        parts.append(f"--speedup {args.speedup:g}")
     if args.timeout_s != DEFAULT_TIMEOUT_S:
         parts.append(f"--timeout-s {args.timeout_s:g}")
     if getattr(args, "only", ""):
         parts.append(f"--only {args.only}")
     if getattr(args, "repeat", 1) != 1:
         parts.append(f"--repeat {args.repeat}")
-    parts.append(f"--jobs {args.jobs}")
+    if args.jobs is not None:
+        parts.append(f"--jobs {args.jobs}")
     if getattr(args, "sitl", None) is not None:
         parts.append("--sitl" + (f" {args.sitl}" if args.sitl else ""))
     return " ".join(parts + set_args("planner", planner) + node_set_args(node))
 
 
-# the SITL instance of this worker process (set by the pool's initializer; None: any free one)
-_WORKER_SITL_INSTANCE: int | None = None
+# each engine worker its own SITL instance (ports 5760 + 10 I): I = this + the worker's index
 SITL_INSTANCE_BASE = 20
 
 
-def _init_worker(counter) -> None:
-    global _WORKER_SITL_INSTANCE
-    with counter.get_lock():
-        _WORKER_SITL_INSTANCE = SITL_INSTANCE_BASE + counter.value
-        counter.value += 1
+def _worker_sitl_instance() -> int | None:
+    """This Dask worker's SITL instance; None (any free one) off a worker or for a worker without
+    a numeric name."""
+    i = campaign_engine.worker_index()
+    return None if i is None else SITL_INSTANCE_BASE + i
 
 
 def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, timeout_s: float,
@@ -151,8 +209,9 @@ def _demo_args(scenario_path: str, alpha: float, seed: int, speedup: float, time
     extra = ["--record", record_path] if record_path else []
     if sitl is not None:
         extra += ["--sitl"] + ([sitl] if sitl else [])
-        if _WORKER_SITL_INSTANCE is not None:
-            extra += ["--sitl-instance", str(_WORKER_SITL_INSTANCE)]
+        inst = _worker_sitl_instance()
+        if inst is not None:
+            extra += ["--sitl-instance", str(inst)]
     extra += ["--node-log", log_path] if log_path else []
     extra += ["--keep-logs", sim_log_dir] if sim_log_dir else []
     extra += node_set_args(node)
@@ -260,9 +319,18 @@ def run_one(task: dict) -> dict:
     import tempfile
     from asv_autonomy_tools import demo
     t0 = time.monotonic()
-    sc = with_planner(enc.make_encounter(task["template"], task["seed"]), task.get("planner"))
+    generator = task.get("generator", "seeded")
+    sc, sensors = enc.encounter_for(generator, task["template"], task["seed"])
+    sc = with_planner(sc, task.get("planner"))
     rec = {"key": task["key"], "encounter": task["encounter"], "template": task["template"], "seed": task["seed"],
-           "alpha": task["alpha"], **({"repeat": task["repeat"], "run_seed": task["run_seed"]} if task.get("repeat") else {})}
+           "alpha": task["alpha"], **({"repeat": task["repeat"], "run_seed": task["run_seed"]} if task.get("repeat") else {}),
+           "mode": task.get("mode", "wallclock"), **({"generator": generator} if generator != "seeded" else {}),
+           **({"sensors": sensors} if sensors else {})}
+    if rec["mode"] == "lockstep":
+        return _run_lockstep(task, sc, sensors, rec, t0)
+    if sensors:
+        rec["error"] = "the wall-clock loop takes the simulator's own sensors: --generator sobol needs --lockstep"
+        return rec
     keep_dir = task.get("keep_failed_recording")
     with tempfile.TemporaryDirectory(prefix="asv-safety-") as td:
         recording = Path(td) / "run.jsonl.gz" if keep_dir else None
@@ -313,6 +381,50 @@ def run_one(task: dict) -> dict:
     return rec
 
 
+def _run_lockstep(task: dict, sc: dict, sensors: dict, rec: dict, t0: float) -> dict:
+    """One run in lock-step (experiments/lockstep.py); never raises."""
+    from asv_autonomy.scenario import parse_scenario
+    try:
+        scenario = parse_scenario(sc, task["encounter"])
+        model = lockstep.LatencyModel.parse(task["latency"]) if task.get("latency") else lockstep.DEFAULT_LATENCY
+        rec["latency"] = model.describe()
+        rec["geometry"] = enc.unmanoeuvred_geometry(scenario)
+        report = lockstep.run_lockstep(scenario, alpha=task["alpha"], seed=task.get("run_seed", task["seed"]),
+                                       node_set=node_set_args(task.get("node"))[1::2], latency=model,
+                                       timeout_s=task["timeout_s"], pace=task.get("speedup"), sensors=sensors)
+        rec.update(summarise_run(report, sc))
+        rec["error"] = None
+        rec["sim_s"] = report["sim_time_s"]
+        rec["planning_calls"] = report["planning_calls"]
+        rec["planning_measured_ms_p50"] = report["planning_measured_ms_p50"]
+        rec["planning_measured_ms_p95"] = report["planning_measured_ms_p95"]
+        rec["planning_measured_s"] = report["planning_measured_s"]
+        rec["planning_charged_s"] = report["planning_charged_s"]
+        rec["digest"] = run_digest(report)
+        _check_truth(rec)
+    except Exception as exc:    # a crashed run is a failure to record, not a reason to stop the campaign
+        log.exception("run %s failed", task["key"])
+        rec["error"] = f"{type(exc).__name__}: {exc}"[:500]
+    rec["wall_s"] = round(time.monotonic() - t0, 2)
+    return rec
+
+
+# what a lock-step run's digest covers: everything it decided, nothing the machine measured
+DIGEST_DROP = ("wall_time_s", "planning_measured_s", "planning_measured_ms_p50", "planning_measured_ms_p95")
+
+
+def run_digest(report: dict) -> str:
+    """SHA-256 (16 hex digits) of a lock-step run's report without the wall-clock measurements and
+    the measured planning times: two runs of one task agree on it exactly when they made the same
+    plans at the same simulated times and the boat and the targets went the same way."""
+    import hashlib
+    r = {k: v for k, v in report.items() if k not in DIGEST_DROP}
+    r["plans_log"] = [{k: v for k, v in p.items() if k != "measured_s"} for p in report.get("plans_log") or ()]
+    if (report.get("latency_model") or "").startswith("measured"):
+        r["plans_log"] = []        # charged from a measurement: the digest says so by differing
+    return hashlib.sha256(json.dumps(r, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
 def keep_recording(src: Path, dest_dir: Path, stem: str) -> str:
     """Copy a run's recording to ``dest_dir/stem.jsonl.gz`` with its header naming the scenario
     file beside it (``stem.toml``, relative: the pair can be moved together).  Returns the name."""
@@ -340,7 +452,8 @@ def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None
     """The failing run's scenario, with its alpha and the campaign's planner overrides, as a
     reproducible TOML file (the node's replan / ingest overrides, which are not the scenario's, in
     the reproducing command)."""
-    sc = with_planner(enc.make_encounter(rec["template"], rec["seed"]), planner)
+    sc, sensors = enc.encounter_for(rec.get("generator", "seeded"), rec["template"], rec["seed"])
+    sc = with_planner(sc, planner)
     sc["planner"] = {**sc.get("planner", {}), "alpha": float(rec["alpha"])}
     why = ("error: " + rec["error"]) if rec.get("error") else ", ".join(
         w for w, bad in (("did not reach the goal", not rec.get("arrived")),
@@ -348,10 +461,19 @@ def write_failure(rec: dict, out_dir: Path, speedup: float, planner: dict | None
                           rec.get("collision")),
                          ("grounded", rec.get("groundings", 0) > 0)) if bad)
     name = failure_stem(rec) + ".toml"
-    comment = (f"Failing run of `asv-autonomy bench safety`: {rec['key']}: {why}\n"
-               f"reproduce: asv-autonomy demo FILE --alpha {rec['alpha']:g} --seed {rec.get('run_seed', rec['seed'])} --speedup {speedup:g}"
-               f"{''.join(' ' + a for a in node_set_args(node))}\n"
-               f"offline:   asv-autonomy plan FILE")
+    seed = rec.get("run_seed", rec["seed"])
+    sets = "".join(" " + a for a in node_set_args(node))
+    if rec.get("mode") == "lockstep":
+        # deterministic: the same command gives the same run, on any machine
+        latency = f" --latency {rec['latency']}" if rec.get("latency") else ""
+        again = (f"reproduce: asv-autonomy demo FILE --lockstep{latency} --alpha {rec['alpha']:g} --seed {seed}{sets}"
+                 + "".join(f" --sensor {k}={v:g}" for k, v in sensors.items()) + " (the same run exactly)\n"
+                 f"the same in the wall-clock loop: asv-autonomy demo FILE --alpha {rec['alpha']:g} --seed {seed} "
+                 f"--speedup 2{sets}\n")
+    else:
+        again = f"reproduce: asv-autonomy demo FILE --alpha {rec['alpha']:g} --seed {seed} --speedup {speedup:g}{sets}\n"
+    comment = (f"Failing run of `asv-autonomy bench safety`: {rec['key']}: {why}\n" + again
+               + "offline:   asv-autonomy plan FILE")
     if planner:
         comment += "\nthe campaign changed planner settings (in [planner] below): " + ", ".join(
             f"{k} = {json.dumps(v)}" for k, v in planner.items())
@@ -480,9 +602,14 @@ def markdown(rows: list[dict], records: list[dict], alphas, meta: dict) -> str:
     lab = lambda a: f"{a:g} (baseline, geometry only)" if a == BASELINE_ALPHA else f"{a:g}"
     lines = [
         "# Safety campaign (`asv-autonomy bench safety`)", "",
-        f"{_which(meta)} ({', '.join(meta['templates'])}), closed loop on loopback "
-        f"({meta.get('autopilot', 'sim_bridge')} autopilot over MAVLink 2, traffic on Zenoh, node with the real planner), "
-        f"speed-up {meta['speedup']:g}, timeout {meta['timeout_s']:g} s simulated.  Command: `{meta['command']}`.", "",
+        f"{_which(meta)} ({', '.join(meta['templates'])}"
+        + (f"; {meta['generator']} generator" if meta.get("generator", "seeded") != "seeded" else "") + "), "
+        + (f"closed loop in lock-step (sim_bridge autopilot and traffic, the node's ingest and replanner, the GUIDED "
+           f"commander, one process, the planner on iteration budgets, its latency charged as {meta.get('latency')})"
+           if meta.get("mode") == "lockstep" else
+           f"closed loop on loopback ({meta.get('autopilot', 'sim_bridge')} autopilot over MAVLink 2, traffic on Zenoh, "
+           f"node with the real planner), speed-up {meta['speedup']:g}")
+        + f", timeout {meta['timeout_s']:g} s simulated.  Command: `{meta['command']}`.", "",
         "Collision = own safety domain violated (centre distance minus target hull radius below the own "
         "`safety_radius_m`, 5 m); hull contact = hulls overlapping; grounding = land or water shallower than "
         "the draught.  Domain distance = min over the run of (centre distance - target hull radius).  "
@@ -597,14 +724,19 @@ def load_results(path: Path) -> list[dict]:
 RUN_SEED_STRIDE = 100_000
 
 
-def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: float,
+def tasks_for(n: int, alphas, seed0: int, templates, speedup: float | None, timeout_s: float,
               planner: dict | None = None, node: dict | None = None, *, only=(), repeat: int = 1,
-              sitl: str | None = None) -> list[dict]:
+              sitl: str | None = None, mode: str = "wallclock", latency: str | None = None,
+              generator: str = "seeded") -> list[dict]:
     """The campaign's runs: each encounter at each alpha, ``repeat`` times (repeat r > 0: key
-    ``ENC@A#r``, the same encounter with another run seed - a closed loop on a wall-clock planner
-    is not repeatable anyway, and repeats of the hard encounters measure how often each fails);
-    ``only``: just these encounter ids among the first ``n`` (ValueError for one that is not)."""
-    campaign = enc.campaign(n, seed0, templates)
+    ``ENC@A#r``, the same encounter with another run seed - repeats of the hard encounters measure
+    how often each fails on a wall-clock loop); ``only``: just these encounter ids among the first
+    ``n`` (ValueError for one that is not).  ``generator``: "seeded" (the encounters of every
+    campaign so far: TEMPLATE-SEED) or "sobol" (TEMPLATE-sI, encounters.make_systematic)."""
+    if generator not in enc.GENERATORS:
+        raise ValueError(f"unknown encounter generator {generator!r} (known: {', '.join(enc.GENERATORS)})")
+    campaign = [(enc.encounter_id(generator, templates[i % len(templates)], seed0 + i // len(templates)),
+                 seed0 + i // len(templates), templates[i % len(templates)]) for i in range(n)]
     only = tuple(only or ())
     missing = sorted(set(only) - {eid for eid, _, _ in campaign})
     if missing:
@@ -612,13 +744,15 @@ def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: 
                          f"{', '.join(templates)} from seed {seed0}")
     tasks = []
     for r in range(max(1, int(repeat))):       # repeats outermost: a partial campaign covers every encounter
-        for eid, seed, _ in campaign:
+        for eid, seed, tpl in campaign:
             if only and eid not in only:
                 continue
-            tpl = eid.rsplit("-", 1)[0]
             for a in alphas:      # interleaved: a partial campaign covers every alpha equally
                 tasks.append({"key": run_key(eid, a) + (f"#{r}" if r else ""), "encounter": eid, "template": tpl,
                               "seed": seed, "alpha": float(a), "speedup": speedup, "timeout_s": timeout_s,
+                              "mode": mode,
+                              **({"latency": latency} if latency and mode == "lockstep" else {}),
+                              **({"generator": generator} if generator != "seeded" else {}),
                               **({"repeat": r, "run_seed": seed + RUN_SEED_STRIDE * r} if r else {}),
                               **({"planner": planner} if planner else {}),
                               **({"node": node} if node else {}),
@@ -626,23 +760,17 @@ def tasks_for(n: int, alphas, seed0: int, templates, speedup: float, timeout_s: 
     return tasks
 
 
-def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templates=enc.TEMPLATES,
-                 speedup: float = 8.0, timeout_s: float = DEFAULT_TIMEOUT_S, jobs: int = 1, max_runs: int | None = None,
-                 progress: bool = True, runner=run_one, record_failures: bool = True,
-                 planner: dict | None = None, node: dict | None = None, only=(), repeat: int = 1,
-                 sitl: str | None = None) -> tuple[list[dict], list[dict]]:
-    """Run (or resume) the campaign; returns (table rows, all records).  With ``record_failures``
-    every run is recorded and a failing run's recording kept in ``out_dir/failures/``.
-    ``planner``, ``node`` ({"replan": {...}, "ingest": {...}}): the node's settings changed in every
-    run (``--set``); a campaign is resumed only with the same ones (ValueError otherwise: the
-    results would mix two nodes)."""
-    from tqdm import tqdm
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    results_path = out / "results.jsonl"
-    records = load_results(results_path)
-    planner = dict(planner or {})
-    node = {k: dict(v) for k, v in (node or {}).items() if v}
+def _identity(mode: str, latency: str | None, generator: str, sitl) -> dict:
+    """What a campaign directory's results were made with besides the node's settings: results of
+    another kind are never mixed into it (campaign.json)."""
+    return {"mode": mode, "autopilot": "sitl" if sitl is not None else "sim",
+            **({"latency": lockstep.LatencyModel.parse(latency).describe() if latency
+                else lockstep.DEFAULT_LATENCY.describe()} if mode == "lockstep" else {}),
+            "generator": generator}
+
+
+def _check_identity(out: Path, records: list, planner: dict, node: dict, ident: dict, write: bool = True) -> None:
+    """Refuse (ValueError) a directory holding results of other settings; record ours."""
     sections = (("planner", planner),) + tuple((s_, node.get(s_, {})) for s_ in NODE_SECTIONS)
     for section, wanted_ov in sections:
         ov_path = out / f"{section}_overrides.json"
@@ -650,22 +778,57 @@ def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templat
         if records and before != wanted_ov:
             raise ValueError(f"{out} holds results of a campaign with {section} overrides {before or 'none'}, "
                              f"not {wanted_ov or 'none'}: use another --out")
-    autopilot = "sitl" if sitl is not None else "sim"
     ap_path = out / "autopilot.json"
     ap_before = json.loads(ap_path.read_text()).get("autopilot", "sim") if ap_path.exists() else "sim"
-    if records and ap_before != autopilot:
-        raise ValueError(f"{out} holds results of a campaign against {ap_before}, not {autopilot}: use another --out")
-    ap_path.write_text(json.dumps({"autopilot": autopilot}) + "\n")
-    for section, wanted_ov in sections:
-        (out / f"{section}_overrides.json").write_text(json.dumps(wanted_ov) + "\n")
+    if records and ap_before != ident["autopilot"]:
+        raise ValueError(f"{out} holds results of a campaign against {ap_before}, not {ident['autopilot']}: "
+                         "use another --out")
+    c_path = out / "campaign.json"
+    # a directory from before campaign.json: wall-clock runs of seeded encounters
+    c_before = json.loads(c_path.read_text()) if c_path.exists() else \
+        {"mode": "wallclock", "autopilot": ap_before, "generator": "seeded"}
+    if records and c_before != ident:
+        raise ValueError(f"{out} holds results of a campaign run as {c_before}, not {ident}: use another --out")
+    if write:
+        ap_path.write_text(json.dumps({"autopilot": ident["autopilot"]}) + "\n")
+        c_path.write_text(json.dumps(ident) + "\n")
+        for section, wanted_ov in sections:
+            (out / f"{section}_overrides.json").write_text(json.dumps(wanted_ov) + "\n")
+
+
+def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templates=enc.TEMPLATES,
+                 speedup: float | None = DEFAULT_WALL_SPEEDUP, timeout_s: float = DEFAULT_TIMEOUT_S,
+                 jobs: int | None = 1, max_runs: int | None = None, progress: bool = True, runner=run_one,
+                 record_failures: bool = True, planner: dict | None = None, node: dict | None = None, only=(),
+                 repeat: int = 1, sitl: str | None = None, mode: str = "wallclock", latency: str | None = None,
+                 generator: str = "seeded", address: str | None = None,
+                 shard: tuple[int, int] | None = None) -> tuple[list[dict], list[dict]]:
+    """Run (or resume) the campaign; returns (table rows, all records).  Each run is a task on the
+    engine (campaign_engine: Dask, ``jobs`` local workers or the cluster at ``address``; one job
+    runs them here), its record appended to ``out_dir/results.jsonl`` as it completes.  With
+    ``record_failures`` a wall-clock run is recorded and a failing run's recording kept in
+    ``out_dir/failures/``.  ``planner``, ``node`` ({"replan": {...}, "ingest": {...}}): the node's
+    settings changed in every run (``--set``); a campaign is resumed only with the same ones, the
+    same mode, latency model, generator and autopilot (ValueError otherwise: the results would mix
+    two kinds of run).  ``shard`` (i, n): only every n-th run from the i-th."""
+    from tqdm import tqdm
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    results_path = out / "results.jsonl"
+    records = load_results(results_path)
+    planner = dict(planner or {})
+    node = {k: dict(v) for k, v in (node or {}).items() if v}
+    ident = _identity(mode, latency, generator, sitl)
+    _check_identity(out, records, planner, node, ident)
     done = {r["key"] for r in records}
-    todo = [t for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s, planner, node,
-                                 only=only, repeat=repeat, sitl=sitl) if t["key"] not in done]
+    everything = tasks_for(n, alphas, seed0, templates, speedup, timeout_s, planner, node, only=only, repeat=repeat,
+                           sitl=sitl, mode=mode, latency=latency, generator=generator)
+    todo = [t for t in campaign_engine.tasks_of_shard(everything, shard) if t["key"] not in done]
     if max_runs is not None:
         todo = todo[:max(0, max_runs)]
-    if record_failures:
+    if record_failures and mode != "lockstep":
         todo = [{**t, "keep_failed_recording": str(out.resolve())} for t in todo]
-    wanted = {t["key"] for t in tasks_for(n, alphas, seed0, templates, speedup, timeout_s, only=only, repeat=repeat)}
+    wanted = {t["key"] for t in everything}
     bar = tqdm(total=len(todo), desc="bench safety", unit="run", disable=not progress)
     fails = sum(failed(r) for r in records if r["key"] in wanted)
 
@@ -680,35 +843,71 @@ def run_campaign(n: int, alphas, *, out_dir: str | Path, seed0: int = 0, templat
         bar.update(1)
         bar.set_postfix(failed=fails, last=rec["key"])
 
+    def lost(task: dict, exc: BaseException) -> None:
+        log.error("run %s was lost by the engine (%s: %s); a resumed campaign runs it again", task["key"],
+                  type(exc).__name__, exc)
+
     try:
-        if jobs <= 1:
-            for t in todo:
-                record(runner(t))
-        else:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-            # spawn, not fork: the parent may hold Zenoh/numba threads
-            ctx = multiprocessing.get_context("spawn")
-            # each worker its own SITL instance (ports), so parallel runs never share one
-            with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
-                                     initargs=(ctx.Value("i", 0),)) as pool:
-                futs = [pool.submit(runner, t) for t in todo]
-                try:
-                    for fu in as_completed(futs):
-                        record(fu.result())
-                except BaseException:
-                    # Ctrl-C / SIGTERM (or a failure): the runs not started yet are dropped and the
-                    # running ones stopped - leaving the pool would sail the whole campaign first
-                    # (the workers are taken first: shutdown() drops the pool's table of them)
-                    running = list((getattr(pool, "_processes", None) or {}).values())
-                    pool.shutdown(wait=False, cancel_futures=True)
-                    for proc in running:
-                        proc.terminate()
-                    raise
+        campaign_engine.run_tasks(todo, runner, record, jobs=jobs, address=address, on_lost=lost)
     finally:
         bar.close()
     mine = [r for r in records if r["key"] in wanted]
     return summarise(mine, alphas), mine
+
+
+def merge_results(sources, out_dir: str | Path) -> tuple[int, list[str]]:
+    """Join the results of campaign directories (shards run on several machines) into ``out_dir``:
+    every source must have run the same settings (ValueError otherwise); a run already there is
+    kept, and a key that two sources ran with different outcomes is returned in the conflicts
+    (lock-step runs are deterministic: a conflict means other code or a broken machine).
+    Returns (records added, conflicting keys)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    results_path = out / "results.jsonl"
+    have = {r["key"]: r for r in load_results(results_path)}
+    ref = None
+    for src in map(Path, sources):
+        if not (src / "results.jsonl").exists():
+            raise ValueError(f"--merge: {src} holds no results.jsonl")
+        settings = {name: json.loads((src / name).read_text()) if (src / name).exists() else None
+                    for name in ("campaign.json", "autopilot.json", "planner_overrides.json",
+                                 "replan_overrides.json", "ingest_overrides.json")}
+        if settings["campaign.json"] is None:
+            settings["campaign.json"] = {"mode": "wallclock", "autopilot": (settings["autopilot.json"] or {}).get(
+                "autopilot", "sim"), "generator": "seeded"}
+        if ref is None:
+            ref = (src, settings)
+            if have:       # the destination's own settings must match too
+                ident = settings["campaign.json"]
+                _check_identity(out, list(have.values()), settings["planner_overrides.json"] or {},
+                                {s_: settings[f"{s_}_overrides.json"] or {} for s_ in NODE_SECTIONS}, ident, write=False)
+            for name, v in settings.items():
+                if v is not None:
+                    (out / name).write_text(json.dumps(v) + "\n")
+        elif settings != ref[1]:
+            diff = [k for k in settings if settings[k] != ref[1][k]]
+            raise ValueError(f"--merge: {src} ran other settings than {ref[0]} ({', '.join(diff)}): not merged")
+    added, conflicts = 0, []
+    with results_path.open("a") as fh:
+        for src in map(Path, sources):
+            for r in load_results(src / "results.jsonl"):
+                prev = have.get(r["key"])
+                if prev is None:
+                    have[r["key"]] = r
+                    fh.write(json.dumps(r) + "\n")
+                    added += 1
+                elif _outcome(prev) != _outcome(r):
+                    conflicts.append(r["key"])
+    return added, sorted(set(conflicts))
+
+
+def _outcome(r: dict) -> tuple:
+    """What two runs of one task must agree on (lock-step: the digest of everything it decided)."""
+    if r.get("digest"):
+        return (r["digest"],)
+    return (bool(r.get("error")), r.get("arrived"), r.get("collision"), r.get("groundings"), r.get("min_domain_m"))
+
+
 
 
 def main(args) -> int:
@@ -718,9 +917,31 @@ def main(args) -> int:
         alphas.append(BASELINE_ALPHA)
     templates = tuple(t.strip() for t in str(args.templates).split(",") if t.strip())
     bad = [t for t in templates if t not in enc.TEMPLATES]
-    if bad or not alphas or any(not 0 <= a <= 1 for a in alphas) or args.encounters < 1 or not args.speedup > 0:
-        log.error("bench safety: bad arguments (templates %s, alphas %s, encounters %d, speedup %g)",
-                  bad or "ok", alphas, args.encounters, args.speedup)
+    if args.sitl is not None and args.mode == "lockstep":
+        log.error("bench safety: --lockstep runs our simulated autopilot in this process; --sitl needs the "
+                  "wall-clock loop (--wall-clock)")
+        return 2
+    mode = _mode_of(args)
+    args.mode = mode
+    if args.speedup is None and mode == "wallclock":
+        args.speedup = DEFAULT_WALL_SPEEDUP
+    if bad or not alphas or any(not 0 <= a <= 1 for a in alphas) or args.encounters < 1 or \
+            (args.speedup is not None and not args.speedup > 0) or (args.jobs is not None and args.jobs < 1):
+        log.error("bench safety: bad arguments (templates %s, alphas %s, encounters %d, speedup %s, jobs %s)",
+                  bad or "ok", alphas, args.encounters, args.speedup, args.jobs)
+        return 2
+    if args.generator != "seeded" and mode != "lockstep":
+        log.error("bench safety: --generator %s sets the sensors' detection delay and noise: it needs --lockstep",
+                  args.generator)
+        return 2
+    try:
+        if args.latency is not None:
+            if mode != "lockstep":
+                raise ValueError("--latency is the lock-step loop's (the wall-clock loop measures its own)")
+            lockstep.LatencyModel.parse(args.latency)
+        shard = campaign_engine.parse_shard(args.shard)
+    except ValueError as exc:
+        log.error("bench safety: %s", exc)
         return 2
     from asv_autonomy.node.config import parse_config
     from asv_autonomy.planning.settings import PlannerSettings, parse_section_overrides
@@ -730,6 +951,8 @@ def main(args) -> int:
         node = {s_: overrides[s_] for s_ in NODE_SECTIONS if overrides[s_]}
         PlannerSettings.from_dict(planner)          # a bad key or value stops here, not in 600 runs
         parse_config(node, "--set")
+        if mode == "lockstep" and planner.get("deadline_s") is not None:
+            raise ValueError("planner.deadline_s is a wall-clock budget: the lock-step loop plans on iterations")
     except (ValueError, TypeError) as exc:
         log.error("bench safety: --set: %s", exc)
         return 2
@@ -737,47 +960,119 @@ def main(args) -> int:
     if args.repeat < 1:
         log.error("bench safety: --repeat must be >= 1, got %d", args.repeat)
         return 2
+    conflicts: list[str] = []
+    if args.merge:
+        try:
+            added, conflicts = merge_results(args.merge, args.out)
+        except (ValueError, OSError) as exc:
+            log.error("bench safety: %s", exc)
+            return 2
+        sys.stdout.write(f"merged {added} new runs from {len(args.merge)} directories into {args.out}"
+                         + (f"; {len(conflicts)} run(s) had different outcomes in two sources (kept the first): "
+                            + ", ".join(conflicts) if conflicts else "") + "\n")
+    jobs = args.jobs
     t0 = time.monotonic()
     try:
         rows, records = run_campaign(args.encounters, alphas, out_dir=args.out, seed0=args.seed0, templates=templates,
-                                     speedup=args.speedup, timeout_s=args.timeout_s, jobs=args.jobs,
-                                     max_runs=args.max_runs, progress=not args.no_progress,
+                                     speedup=args.speedup, timeout_s=args.timeout_s, jobs=jobs,
+                                     max_runs=0 if args.merge else args.max_runs, progress=not args.no_progress,
                                      record_failures=not args.no_record, planner=planner, node=node,
-                                     only=only, repeat=args.repeat, sitl=args.sitl)
-    except ValueError as exc:
+                                     only=only, repeat=args.repeat, sitl=args.sitl, mode=mode, latency=args.latency,
+                                     generator=args.generator, address=args.address, shard=shard)
+    except (ValueError, RuntimeError) as exc:
         log.error("bench safety: %s", exc)
         return 2
     wall = time.monotonic() - t0
     cmd = campaign_command(args, alphas, templates, planner, node)
     meta = {"encounters": args.encounters, "only": list(only), "repeat": args.repeat, "templates": templates,
             "speedup": args.speedup, "autopilot": "ArduPilot Rover SITL" if args.sitl is not None else "sim_bridge",
-            "timeout_s": args.timeout_s, "command": cmd, "planner": planner,
-            **{s_: node.get(s_, {}) for s_ in NODE_SECTIONS}}
+            "timeout_s": args.timeout_s, "command": cmd, "planner": planner, "mode": mode,
+            "latency": (args.latency or lockstep.DEFAULT_LATENCY.describe()) if mode == "lockstep" else None,
+            "generator": args.generator, **{s_: node.get(s_, {}) for s_ in NODE_SECTIONS}}
     md = markdown(rows, records, alphas, meta)
+    md += "\n".join(campaign_stats.markdown_section(records, alphas, BASELINE_ALPHA)) + "\n"
     total = len(tasks_for(args.encounters, alphas, args.seed0, templates, args.speedup, args.timeout_s,
-                          only=only, repeat=args.repeat))
+                          only=only, repeat=args.repeat, generator=args.generator))
     wall_sum = sum(r.get("wall_s") or 0 for r in records)
     md += (f"\n{len(records)} of {total} runs done; {wall_sum / 60:.1f} min of run time in total "
-           f"({wall_sum / max(1, len(records)):.1f} s per run, {args.jobs} job(s)).\n")
+           f"({wall_sum / max(1, len(records)):.1f} s per run on one worker).\n")
+    if conflicts:
+        md += ("\nRuns merged from two sources with different outcomes (the first kept): "
+               + ", ".join(f"`{k}`" for k in conflicts) + ".\n")
     out = Path(args.out)
     (out / "table.md").write_text(md)
     (out / "summary.json").write_text(json.dumps({"meta": {**meta, "templates": list(templates)}, "rows": rows,
-                                                  "paired_with_baseline": paired_with_baseline(records, alphas)},
+                                                  "paired_with_baseline": paired_with_baseline(records, alphas),
+                                                  "statistics": {f"{a:g}": campaign_stats.rates(
+                                                      [r for r in records if abs(r["alpha"] - a) < 1e-9])
+                                                      for a in alphas}},
                                                  indent=2, default=float) + "\n")
     figure = out / "closest_approach.png"
+    space = out / "closest_approach_space.png"
     try:
         plot_campaign(records, alphas, figure)
         md += f"\n![closest approach per run]({'bench_safety.png' if args.doc else figure.name})\n"
     except Exception:     # a figure must not lose the table
         log.exception("campaign figure failed")
         figure = None
+    try:
+        if plot_space(records, alphas, space):
+            md += (f"\n![closest approach over the encounter space]"
+                   f"({Path(args.doc).stem + '_space.png' if args.doc else space.name})\n")
+        else:
+            space = None
+    except Exception:
+        log.exception("campaign space figure failed")
+        space = None
+    (out / "table.md").write_text(md)
     if args.doc:
         Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
         Path(args.doc).write_text(md)
         if figure is not None:
-            import shutil
             shutil.copyfile(figure, Path(args.doc).with_name("bench_safety.png"))
-    sys.stdout.write(md + f"\nthis invocation: {wall:.0f} s; results in {out}/\n")   # CLI output
+        if space is not None:
+            shutil.copyfile(space, Path(args.doc).with_name(Path(args.doc).stem + "_space.png"))
+    where = campaign_engine.describe(args.address, jobs) if (args.address or (jobs or 2) > 1) else "this process"
+    sys.stdout.write(md + f"\nthis invocation: {wall:.0f} s on {where}; results in {out}/\n")   # CLI output
     risk_aware_ok = all(r["collisions"] == 0 and r["groundings"] == 0 and r["errors"] == 0
                         for r in rows if r["alpha"] != BASELINE_ALPHA)
     return 0 if risk_aware_ok else 1
+
+
+SPACE_AXES = (("geometry", "cpa0_m", "CPA if nobody manoeuvred [m]"),
+              ("geometry", "relative_course_deg", "target course relative to own [deg]"),
+              ("geometry", "target_speed_mps", "target speed [m/s]"),
+              ("sensors", "detect_after_s", "target first reported after [s]"),
+              ("sensors", "radar_position_sigma_m", "radar position noise (1 sigma) [m]"))
+
+
+def plot_space(records: list[dict], alphas, path: Path, safety_radius_m: float = 5.0) -> bool:
+    """Where in the encounter space the closest approaches lie: each run's domain distance against
+    each parameter of its encounter (lock-step records carry them), one colour per alpha, the
+    templates pooled.  False (no figure) when no record has the parameters."""
+    from asv_autonomy_tools.experiments.figures import plt
+    ok = [r for r in records if not r.get("error") and r.get("min_domain_m") is not None and r.get("geometry")]
+    axes_used = [(g, k, lab) for g, k, lab in SPACE_AXES if any(k in (r.get(g) or {}) for r in ok)]
+    if not ok or not axes_used:
+        return False
+    colors = ["#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b"]
+    fig, axes = plt.subplots(1, len(axes_used), figsize=(4.2 * len(axes_used), 4.2), sharey=True, squeeze=False)
+    for ax, (group, key, label) in zip(axes[0], axes_used):
+        for c, a in enumerate(alphas):
+            pts = [((r.get(group) or {}).get(key), r["min_domain_m"]) for r in ok if abs(r["alpha"] - a) < 1e-9]
+            pts = [p for p in pts if p[0] is not None]
+            if pts:
+                x, y = zip(*pts)
+                ax.scatter(x, y, s=7, alpha=0.55, color=colors[c % len(colors)],
+                           label="alpha 1 (baseline)" if a == BASELINE_ALPHA else f"alpha {a:g}")
+        ax.axhline(safety_radius_m, color="#d62728", lw=1, ls="--")
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("closest approach: centre distance - target hull radius [m]")
+    axes[0][0].set_yscale("symlog", linthresh=10.0)
+    axes[0][-1].legend(loc="upper right", fontsize=8)
+    fig.suptitle(f"bench safety: closest approach over the encounter space ({len(ok)} runs; dashed: own safety radius)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return True

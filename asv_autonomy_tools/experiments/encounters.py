@@ -162,6 +162,127 @@ def make_encounter(template: str, seed: int) -> dict[str, Any]:
         raise ValueError(f"unknown encounter template {template!r} (known: {', '.join(TEMPLATES)})")
     # mixing the template name into the seed keeps templates independent of each other
     rng = np.random.default_rng([seed, TEMPLATES.index(template)])
+    return _build(template, rng, f"{template}-{seed}",
+                  f"encounter template {template!r}, seed {seed} (asv_autonomy_tools.experiments.encounters)")
+
+
+# --------------------------------------------------------------------------- systematic (Sobol) mode
+GENERATORS = ("seeded", "sobol")
+SOBOL_DIMS = 40                  # every draw any template makes (multi: about 25), and the sensors'
+SENSOR_DIMS = 2                  # the first dimensions: detection delay, radar noise
+DETECT_AFTER_S = (0.0, 20.0)     # the target is first reported this long into the scene ...
+RADAR_SIGMA_M = (0.5, 3.0)       # ... and its radar plots are this noisy (1-sigma)
+
+
+class _PointDraws:
+    """The draws a template makes, taken in order from the coordinates of one point of the unit
+    cube instead of a random stream: the same template code, its parameter ranges covered evenly."""
+
+    def __init__(self, u: np.ndarray):
+        self.u = np.asarray(u, dtype=float)
+        self.i = 0
+
+    def _next(self) -> float:
+        if self.i >= len(self.u):
+            raise ValueError(f"a template drew more than the {len(self.u)} dimensions of the Sobol point")
+        x = float(self.u[self.i])
+        self.i += 1
+        return x
+
+    def uniform(self, lo: float = 0.0, hi: float = 1.0) -> float:
+        return lo + (hi - lo) * self._next()
+
+    def random(self) -> float:
+        return self._next()
+
+    def integers(self, lo: int, hi: int) -> int:
+        return int(min(hi - 1, lo + math.floor((hi - lo) * self._next())))
+
+    def choice(self, n: int, size: int, replace: bool = False):
+        # one coordinate picks the subset: a permutation seeded by it
+        return np.random.default_rng(int(self._next() * 2 ** 32)).permutation(n)[:size]
+
+
+def sobol_point(template: str, index: int) -> np.ndarray:
+    """Point ``index`` of the template's scrambled Sobol sequence (fixed seed per template): the
+    first N points of a campaign stay the same when it grows, so a campaign extends and resumes."""
+    import warnings
+    from scipy.stats import qmc
+    if template not in TEMPLATES:
+        raise ValueError(f"unknown encounter template {template!r} (known: {', '.join(TEMPLATES)})")
+    if index < 0:
+        raise ValueError(f"Sobol index must be >= 0, got {index}")
+    s = qmc.Sobol(SOBOL_DIMS, scramble=True, seed=np.random.default_rng([7919, TEMPLATES.index(template)]))
+    if index:
+        s.fast_forward(index)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")       # balance properties hold for powers of two; we take a prefix
+        return s.random(1)[0]
+
+
+def make_systematic(template: str, index: int) -> tuple[dict[str, Any], dict[str, float]]:
+    """Encounter ``index`` of the template's Sobol design: (scenario dict, sensor settings).  Its
+    geometry is the template's (the same parameter ranges: speeds, angles, miss distance, timing,
+    lengths), each draw a coordinate of the point; the sensors: when the target is first reported
+    (``detect_after_s``) and the radar's position noise."""
+    u = sobol_point(template, index)
+    sensors = {"detect_after_s": round(float(DETECT_AFTER_S[0] + u[0] * (DETECT_AFTER_S[1] - DETECT_AFTER_S[0])), 2),
+               "radar_position_sigma_m": round(float(RADAR_SIGMA_M[0] + u[1] * (RADAR_SIGMA_M[1] - RADAR_SIGMA_M[0])), 3)}
+    sc = _build(template, _PointDraws(u[SENSOR_DIMS:]), f"{template}-s{index}",
+                f"encounter template {template!r}, Sobol point {index} (asv_autonomy_tools.experiments.encounters); "
+                f"sensors {sensors}")
+    return sc, sensors
+
+
+def encounter_for(generator: str, template: str, seed: int) -> tuple[dict[str, Any], dict[str, float]]:
+    """(scenario dict, sensor settings: {} = the simulator's defaults) of a campaign encounter."""
+    if generator == "seeded":
+        return make_encounter(template, seed), {}
+    if generator == "sobol":
+        return make_systematic(template, seed)
+    raise ValueError(f"unknown encounter generator {generator!r} (known: {', '.join(GENERATORS)})")
+
+
+def encounter_id(generator: str, template: str, seed: int) -> str:
+    return f"{template}-{seed}" if generator == "seeded" else f"{template}-s{seed}"
+
+
+def unmanoeuvred_geometry(scenario) -> dict[str, float]:
+    """Where an encounter lies in its space: for the target that would come closest if the own
+    ship sailed the straight line at cruise speed from OWN_DELAY_S on (the targets as scripted,
+    routes included): that CPA (m, centre to centre), the own ship's distance along the track
+    then, the target's speed and its course relative to the own ship's (deg, -180..180) at the
+    CPA.  ``scenario``: a parsed Scenario."""
+    v = float(scenario.limits.cruise_speed_mps)
+    sx, sy = scenario.start.east_m, scenario.start.north_m
+    gx, gy = scenario.goal.east_m - sx, scenario.goal.north_m - sy
+    L = math.hypot(gx, gy)
+    ts = np.arange(0.0, OWN_DELAY_S + L / v + 30.0, 0.5)
+    s = np.clip((ts - OWN_DELAY_S) * v, 0.0, L)
+    oe, on = sx + gx * s / L, sy + gy * s / L
+    own_course = math.atan2(gx, gy)
+    from sim_bridge.traffic import TrafficModel       # the targets' true motion (routes), as simulated
+    model = TrafficModel.from_scenario(scenario)
+    track = []                                         # per time: [(east, north, course, speed)] per target
+    for k in range(len(ts)):
+        if k:
+            model.advance(float(ts[k] - ts[k - 1]))
+        track.append([(t.east_m, t.north_m, t.course_rad, t.speed_mps) for t in model.targets])
+    best = None
+    for j in range(len(model.targets)):
+        d = np.hypot(np.array([x[j][0] for x in track]) - oe, np.array([x[j][1] for x in track]) - on)
+        k = int(np.argmin(d))
+        if best is None or d[k] < best[0]:
+            _, _, course, speed = track[k][j]
+            rel = (math.degrees(course - own_course) + 180.0) % 360.0 - 180.0
+            best = (float(d[k]), float(s[k]), float(speed), rel)
+    if best is None:
+        return {}
+    return {"cpa0_m": round(best[0], 2), "cpa0_along_m": round(best[1], 1), "target_speed_mps": round(best[2], 3),
+            "relative_course_deg": round(best[3], 1)}
+
+
+def _build(template: str, rng, name: str, description: str) -> dict[str, Any]:
     L = float(rng.uniform(110.0, 150.0))
     land: list = []
     depth: list = []
@@ -192,8 +313,7 @@ def make_encounter(template: str, seed: int) -> dict[str, Any]:
               "north_min_m": round(min(-MARGIN_M, min(n_all) - MARGIN_M), 1),
               "north_max_m": round(max(L + MARGIN_M, max(n_all) + MARGIN_M), 1)}
     return {
-        "scenario": {"name": f"{template}-{seed}",
-                     "description": f"encounter template {template!r}, seed {seed} (asv_autonomy_tools.experiments.encounters)"},
+        "scenario": {"name": name, "description": description},
         "datum": dict(DATUM),
         "bounds": bounds,
         "chart": {"resolution_m": 1.0, "default_depth_m": 10.0, "land": _rounded(land), "depth_area": _rounded(depth)},
