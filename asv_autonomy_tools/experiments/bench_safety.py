@@ -400,6 +400,7 @@ def _run_lockstep(task: dict, sc: dict, sensors: dict, rec: dict, t0: float) -> 
         rec["planning_measured_ms_p95"] = report["planning_measured_ms_p95"]
         rec["planning_measured_s"] = report["planning_measured_s"]
         rec["planning_charged_s"] = report["planning_charged_s"]
+        rec["planning_undercharged"] = report["planning_undercharged"]
         rec["digest"] = run_digest(report)
         _check_truth(rec)
     except Exception as exc:    # a crashed run is a failure to record, not a reason to stop the campaign
@@ -410,7 +411,8 @@ def _run_lockstep(task: dict, sc: dict, sensors: dict, rec: dict, t0: float) -> 
 
 
 # what a lock-step run's digest covers: everything it decided, nothing the machine measured
-DIGEST_DROP = ("wall_time_s", "planning_measured_s", "planning_measured_ms_p50", "planning_measured_ms_p95")
+DIGEST_DROP = ("wall_time_s", "planning_measured_s", "planning_measured_ms_p50", "planning_measured_ms_p95",
+             "planning_undercharged")
 
 
 def run_digest(report: dict) -> str:

@@ -52,7 +52,7 @@ class LatencyModel:
     calibration only.  :meth:`parse` reads ``affine:A,B``, ``fixed:A``, ``measured[:SCALE]``."""
 
     fixed_s: float = 0.12
-    per_iteration_s: float = 5.0e-5
+    per_iteration_s: float = 6.0e-5
     measured: bool = False
     scale: float = 1.0
 
@@ -590,6 +590,8 @@ class LockstepRun:
             "planning_measured_ms_p50": round(1e3 * _quantile(meas, 0.5), 1) if meas else None,
             "planning_measured_ms_p95": round(1e3 * _quantile(meas, 0.95), 1) if meas else None,
             "planning_charged_s": round(sum(p["charged_s"] for p in self.plans), 3),
+            # calls the model charged less than they took here (the model's coverage, per run)
+            "planning_undercharged": sum(p["measured_s"] > p["charged_s"] for p in self.plans),
             "plans_log": self.plans,
             "autopilot": truth.get("autopilot"), "traffic": dict(self.publisher.counts),
         }
