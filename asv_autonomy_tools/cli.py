@@ -17,7 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "command": product.COMMANDS["command"],
     "plot": ("asv_autonomy_tools.experiments.plot", "render a plan / risk snapshot or a recorded run to PNG/SVG"),
     "bench": ("asv_autonomy_tools.experiments.bench",
-              "benchmarks: paper | planner | node | mission | safety | soak | autopilot | freeze"),
+              "benchmarks: paper | planner | node | mission | safety | lockstep | soak | autopilot | freeze"),
     "bridge": product.COMMANDS["bridge"],
     "service": product.COMMANDS["service"],
 }

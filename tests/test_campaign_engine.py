@@ -28,7 +28,7 @@ def dying_runner(task):
     if task["key"].startswith("head_on-0@") and task["alpha"] == 0.5 and not marker.exists():
         marker.write_text("died once")
         os._exit(1)
-    return _record(task)
+    return {**_record(task), "worker": campaign_engine.worker_index()}
 
 
 @pytest.mark.skipif(not campaign_engine.available(), reason="needs the [campaign] extra (Dask distributed)")
@@ -42,8 +42,10 @@ def test_a_campaign_on_two_local_workers_survives_a_lost_worker_and_resumes(tmp_
     rows, recs = bench_safety.run_campaign(3, [0.5, 1.0], out_dir=out, progress=False, runner=runner, jobs=2,
                                            mode="lockstep", max_runs=4)
     assert marker.exists()                           # a worker died in the middle of a task ...
-    keys = [json.loads(x)["key"] for x in (out / "results.jsonl").read_text().splitlines()]
+    recs = [json.loads(x) for x in (out / "results.jsonl").read_text().splitlines()]
+    keys = [r["key"] for r in recs]
     assert len(keys) == 4 == len(set(keys))         # ... which ran again elsewhere: every task once
+    assert {r["worker"] for r in recs} <= {0, 1}    # each worker knows its index (its own SITL instance)
     rows, recs = bench_safety.run_campaign(3, [0.5, 1.0], out_dir=out, progress=False, runner=runner, jobs=2,
                                            mode="lockstep")
     keys = [json.loads(x)["key"] for x in (out / "results.jsonl").read_text().splitlines()]

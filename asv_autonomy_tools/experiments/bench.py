@@ -11,6 +11,8 @@ BENCHES = {
     "node": ("asv_autonomy_tools.experiments.bench_node", "end-to-end replanning latency over Zenoh, ingest throughput"),
     "mission": ("asv_autonomy_tools.experiments.bench_mission", "MAVLink mission upload time for 10/50/200 items"),
     "safety": ("asv_autonomy_tools.experiments.bench_safety", "closed-loop Monte Carlo safety campaign"),
+    "lockstep": ("asv_autonomy_tools.experiments.bench_lockstep",
+                 "the lock-step loop beside the wall-clock loop on the same encounters: wall time per run, outcomes"),
     "soak": ("asv_autonomy_tools.experiments.bench_soak", "continuous demo loop: RSS and planning-time drift"),
     "freeze": ("asv_autonomy_tools.experiments.bench_freeze",
                "plan digests of fixed moments (scenes, encounters under way): hold a refactoring against them"),

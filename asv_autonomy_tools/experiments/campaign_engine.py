@@ -80,7 +80,7 @@ def run_tasks(tasks: list[dict], runner: Callable[[dict], dict], on_result: Call
                           "distributed.admin.tick.limit": "60s"}):    # a task is seconds of CPU: no GIL-hold warnings
         if address is None:
             cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+                                   dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)   # any free port, loopback
             client = Client(cluster)
         else:
             client = Client(address)
