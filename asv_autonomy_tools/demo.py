@@ -599,13 +599,7 @@ def _run_demo(args, sc, zport: int, sitl, out) -> dict:
         truth = json.loads(report_path.read_text()) if report_path.exists() else {}
     result = {
         "scenario": sc.name, "speedup": float(args.speedup), "wall_time_s": round(time.monotonic() - t_wall0, 2),
-        "arrived": bool(truth.get("arrived")), "arrival_time_s": truth.get("arrival_time_s"),
-        "path_length_m": truth.get("path_length_m"),
-        "min_distance_target_m": truth.get("min_distance_target_m", {}),
-        "min_hull_margin_m": truth.get("min_hull_margin_m", {}),
-        "min_distance_land_m": truth.get("min_distance_land_m"), "min_clearance_m": truth.get("min_clearance_m"),
-        "encounters": truth.get("encounters", []), "collisions": truth.get("collisions"),
-        "groundings": truth.get("groundings"), "safety_radius_m": sc.limits.safety_radius_m,
+        **truth_fields(truth, sc),
         "wall_clock_steps": truth.get("wall_clock_steps"),
         # from engaging the autopilot to the node's goal_reached, against the plan set off on
         "sailed_s": None if departure is None or arrived_at is None else round(arrived_at - departure[0], 2),
@@ -625,6 +619,19 @@ def _run_demo(args, sc, zport: int, sitl, out) -> dict:
         "autopilot": truth.get("autopilot"), "traffic": truth.get("traffic"),
     }
     return result
+
+
+def truth_fields(truth: dict, sc) -> dict:
+    """The report's ground-truth fields from the simulator's truth report (sim_bridge.truth)."""
+    return {
+        "arrived": bool(truth.get("arrived")), "arrival_time_s": truth.get("arrival_time_s"),
+        "path_length_m": truth.get("path_length_m"),
+        "min_distance_target_m": truth.get("min_distance_target_m", {}),
+        "min_hull_margin_m": truth.get("min_hull_margin_m", {}),
+        "min_distance_land_m": truth.get("min_distance_land_m"), "min_clearance_m": truth.get("min_clearance_m"),
+        "encounters": truth.get("encounters", []), "collisions": truth.get("collisions"),
+        "groundings": truth.get("groundings"), "safety_radius_m": sc.limits.safety_radius_m,
+    }
 
 
 def _set_sitl_speedup(vehicle, speedup: float) -> bool:

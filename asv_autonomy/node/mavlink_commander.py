@@ -428,12 +428,7 @@ class MavlinkCommander:
         sp = f.step(pose.east_m, pose.north_m, pose.speed_mps, now)
         ts, tc = self.link.targets()
         gp = self.link.last.get("GLOBAL_POSITION_INT")
-        # velocity + yaw: ArduPilot takes |v| as the speed and yaw as the heading; vx must not be
-        # negative, or Rover reads it as "reverse" (GCS_MAVLINK_Rover::handle_set_position_target_*)
-        self.link.send(self.link.mav.set_position_target_global_int_encode(
-            int(getattr(gp, "time_boot_ms", 0)), ts, tc, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            GUIDED_HEADING_SPEED_MASK, 0, 0, 0.0, float(sp.speed_mps), 0.0, 0.0, 0.0, 0.0, 0.0,
-            float(_wrap_pi(sp.heading_rad)), 0.0))
+        self.link.send(setpoint_message(self.link.mav, int(getattr(gp, "time_boot_ms", 0)), ts, tc, sp))
         self.setpoint = sp
         self.counters["setpoints"] += 1
 
@@ -769,6 +764,16 @@ class MavlinkCommander:
                 time.sleep(0.02)
             self._we_engaged = True
             self._continue_along(self.mission)
+
+
+def setpoint_message(mav, time_boot_ms: int, target_system: int, target_component: int, sp: Setpoint):
+    """The GUIDED heading and speed setpoint as SET_POSITION_TARGET_GLOBAL_INT.  Velocity + yaw:
+    ArduPilot takes |v| as the speed and yaw as the heading; vx must not be negative, or Rover
+    reads it as "reverse" (GCS_MAVLINK_Rover::handle_set_position_target_*)."""
+    return mav.set_position_target_global_int_encode(
+        time_boot_ms, target_system, target_component, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        GUIDED_HEADING_SPEED_MASK, 0, 0, 0.0, float(sp.speed_mps), 0.0, 0.0, 0.0, 0.0, 0.0,
+        float(_wrap_pi(sp.heading_rad)), 0.0)
 
 
 def _wrap_pi(a: float) -> float:

@@ -286,7 +286,7 @@ class LockstepGuided:
     def tick(self) -> None:
         from asv_autonomy.mavlink.dialect import ROVER_MODES, mavlink2
         from asv_autonomy.mavlink.guided import PathFollower
-        from asv_autonomy.node.mavlink_commander import GUIDED_HEADING_SPEED_MASK, _wrap_pi
+        from asv_autonomy.node.mavlink_commander import setpoint_message
         hb = self.link.last.get("HEARTBEAT")
         if hb is None:
             return
@@ -352,10 +352,7 @@ class LockstepGuided:
         self._next_setpoint_s = plan_now + self.cfg.setpoint_period_s
         sp = self._follower.step(pose[0], pose[1], pose[2], plan_now)
         gp = self.link.last.get("GLOBAL_POSITION_INT")
-        self._handle(self._mav.set_position_target_global_int_encode(
-            int(getattr(gp, "time_boot_ms", 0)), 1, 1, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            GUIDED_HEADING_SPEED_MASK, 0, 0, 0.0, float(sp.speed_mps), 0.0, 0.0, 0.0, 0.0, 0.0,
-            float(_wrap_pi(sp.heading_rad)), 0.0))
+        self._handle(setpoint_message(self._mav, int(getattr(gp, "time_boot_ms", 0)), 1, 1, sp))
         self.setpoint = sp
         self.counters["setpoints"] += 1
 
@@ -556,6 +553,7 @@ class LockstepRun:
         truth = self.truth.report()
         ap = self.autopilot.snapshot()
         from asv_autonomy.mavlink.dialect import mode_name
+        from asv_autonomy_tools import demo
         truth["autopilot"] = {"uploads": ap["uploads"], "reached": len(ap["reached"]), "mission_state": ap["mission_state"],
                               "mode": mode_name(ap["mode"]), "armed": ap["armed"],
                               "final_enu_m": [round(ap["east_m"], 2), round(ap["north_m"], 2)]}
@@ -567,13 +565,7 @@ class LockstepRun:
         return {
             "scenario": self.sc.name, "speedup": None, "lockstep": True, "latency_model": self.latency.describe(),
             "wall_time_s": round(wall_s, 2), "sim_time_s": round(self.clock.t_s, 2),
-            "arrived": bool(truth.get("arrived")), "arrival_time_s": truth.get("arrival_time_s"),
-            "path_length_m": truth.get("path_length_m"),
-            "min_distance_target_m": truth.get("min_distance_target_m", {}),
-            "min_hull_margin_m": truth.get("min_hull_margin_m", {}),
-            "min_distance_land_m": truth.get("min_distance_land_m"), "min_clearance_m": truth.get("min_clearance_m"),
-            "encounters": truth.get("encounters", []), "collisions": truth.get("collisions"),
-            "groundings": truth.get("groundings"), "safety_radius_m": self.sc.limits.safety_radius_m,
+            **demo.truth_fields(truth, self.sc),
             "wall_clock_steps": [], "stops": truth.get("stops"),
             "sailed_s": None if departure is None or arrived_at is None else round(arrived_at - departure[0], 2),
             "planned_s": None if departure is None else round(departure[1], 2),
