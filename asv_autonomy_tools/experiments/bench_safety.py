@@ -998,6 +998,7 @@ def main(args) -> int:
     wall_sum = sum(r.get("wall_s") or 0 for r in records)
     md += (f"\n{len(records)} of {total} runs done; {wall_sum / 60:.1f} min of run time in total "
            f"({wall_sum / max(1, len(records)):.1f} s per run on one worker).\n")
+    md += "\n".join(campaign_stats.projection_lines(records, len(alphas), jobs or campaign_engine.default_jobs())) + "\n"
     if conflicts:
         md += ("\nRuns merged from two sources with different outcomes (the first kept): "
                + ", ".join(f"`{k}`" for k in conflicts) + ".\n")

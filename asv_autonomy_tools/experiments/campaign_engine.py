@@ -64,6 +64,8 @@ def run_tasks(tasks: list[dict], runner: Callable[[dict], dict], on_result: Call
     dying) goes to ``on_lost(task, exc)`` and is not recorded: a resumed campaign runs it again.
     Returns the number of tasks lost.  ``jobs`` = 1 without an address runs in this process."""
     jobs = default_jobs() if jobs is None else int(jobs)
+    if not tasks:
+        return 0
     if address is None and jobs <= 1:
         for t in tasks:
             on_result(runner(t))
@@ -75,6 +77,9 @@ def run_tasks(tasks: list[dict], runner: Callable[[dict], dict], on_result: Call
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
+    for name in ("distributed", "tornado"):     # the engine's INFO lines would drown the progress bar
+        if logging.getLogger(name).getEffectiveLevel() < logging.WARNING:
+            logging.getLogger(name).setLevel(logging.WARNING)
     with dask.config.set({"distributed.worker.daemon": False,         # a run may start processes (the demo's simulator)
                           "distributed.scheduler.allowed-failures": 3,
                           "distributed.admin.tick.limit": "60s"}):    # a task is seconds of CPU: no GIL-hold warnings

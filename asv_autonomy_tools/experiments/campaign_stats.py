@@ -197,3 +197,24 @@ def markdown_section(records: list[dict], alphas, baseline: float, confidence: f
                              f"({fmt_p(t['violation']['p'])}); {med} ({fmt_p(d['p'])})")
             lines.append(f"| {tpl} | " + " | ".join(cells) + " |")
     return lines
+
+
+def projection_lines(records: list[dict], arms: int, workers_here: int, encounters: int = 10_000,
+                     machines=(1, 4, 16, 64), cores_per_machine: int = 16) -> list[str]:
+    """Wall time of a campaign of ``encounters`` x ``arms`` runs from this campaign's measured cost
+    per run (the mean of its runs' wall time on one worker), here and on N machines: runs are
+    independent tasks, so the engine's throughput is workers / cost while the scheduler keeps up
+    (a task is seconds of CPU, the scheduler's work per task milliseconds)."""
+    walls = [float(r["wall_s"]) for r in records if r.get("wall_s") and not r.get("error")]
+    if not walls:
+        return []
+    cost = float(np.mean(walls))
+    runs = encounters * arms
+    h = lambda workers: runs * cost / workers / 3600.0
+    lines = ["", "## Projection", "",
+             f"Measured cost per run: {cost:.1f} s of wall time on one worker (mean of {len(walls)} runs; median "
+             f"{float(np.median(walls)):.1f} s), on this machine as loaded while it ran.  {encounters:,} encounters x "
+             f"{arms} arms = {runs:,} runs: {h(workers_here):.1f} h here ({workers_here} workers), "
+             + ", ".join(f"{h(n * cores_per_machine):.2f} h on {n} machine{'s' if n > 1 else ''} of "
+                         f"{cores_per_machine} cores" for n in machines) + "."]
+    return lines
