@@ -384,6 +384,7 @@ def run_one(task: dict) -> dict:
 def _run_lockstep(task: dict, sc: dict, sensors: dict, rec: dict, t0: float) -> dict:
     """One run in lock-step (experiments/lockstep.py); never raises."""
     from asv_autonomy.scenario import parse_scenario
+    cpu0 = time.process_time()
     try:
         scenario = parse_scenario(sc, task["encounter"])
         model = lockstep.LatencyModel.parse(task["latency"]) if task.get("latency") else lockstep.DEFAULT_LATENCY
@@ -407,6 +408,7 @@ def _run_lockstep(task: dict, sc: dict, sensors: dict, rec: dict, t0: float) -> 
         log.exception("run %s failed", task["key"])
         rec["error"] = f"{type(exc).__name__}: {exc}"[:500]
     rec["wall_s"] = round(time.monotonic() - t0, 2)
+    rec["cpu_s"] = round(time.process_time() - cpu0, 2)     # this worker's CPU: the run's cost on a core of its own
     return rec
 
 

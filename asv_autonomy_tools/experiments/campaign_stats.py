@@ -217,4 +217,12 @@ def projection_lines(records: list[dict], arms: int, workers_here: int, encounte
              f"{arms} arms = {runs:,} runs: {h(workers_here):.1f} h here ({workers_here} workers), "
              + ", ".join(f"{h(n * cores_per_machine):.2f} h on {n} machine{'s' if n > 1 else ''} of "
                          f"{cores_per_machine} cores" for n in machines) + "."]
+    cpus = [float(r["cpu_s"]) for r in records if r.get("cpu_s") and not r.get("error")]
+    if cpus:
+        c = float(np.mean(cpus))
+        hc = lambda workers: runs * c / workers / 3600.0
+        lines += ["", f"On cores of its own a run costs its CPU time: {c:.1f} s (mean of {len(cpus)} runs): "
+                  f"{hc(workers_here):.1f} h here, " + ", ".join(
+                      f"{hc(n * cores_per_machine):.2f} h on {n} machine{'s' if n > 1 else ''} of "
+                      f"{cores_per_machine} cores" for n in machines) + "."]
     return lines
