@@ -129,3 +129,31 @@ def test_bench_safety_runs_a_lockstep_campaign_and_writes_statistics(tmp_path):
     # a wall-clock campaign is never resumed into it
     with pytest.raises(ValueError, match="use another --out"):
         bench_safety.run_campaign(1, [0.5], out_dir=out, templates=(TEMPLATE,), progress=False, mode="wallclock")
+
+
+def test_demo_lockstep_refuses_what_needs_the_wall_clock_loop_and_bad_sensor_settings(tmp_path):
+    import argparse
+    from asv_autonomy_tools import demo
+    p = argparse.ArgumentParser()
+    demo.configure_parser(p)
+    for extra, match in ((["--record", str(tmp_path / "r.jsonl")], "--record"), (["--sitl"], "--sitl"),
+                         (["--sensor", "radar_noise=2"], "--sensor"), (["--sensor", "radar_dropout=x"], "number"),
+                         (["--latency", "fixed:-1"], "latency model")):
+        with pytest.raises(ValueError, match=match):
+            demo.run_demo(p.parse_args(["harbour", "--lockstep", *extra]))
+    with pytest.raises(ValueError, match="add --lockstep"):
+        demo.run_demo(p.parse_args(["harbour", "--latency", "fixed:0.2"]))
+
+
+def test_the_comparison_names_qualitative_differences():
+    from asv_autonomy_tools.experiments import bench_lockstep
+    base = {"arrived": True, "collision": False, "min_domain_m": 10.0, "time_overhead": 0.2, "wall_s": 10.0,
+            "holds": 0, "replans": 50, "error": None}
+    lock = {"a@0.5": base, "b@0.5": base, "c@0.5": base}
+    wall = {"a@0.5": {**base, "min_domain_m": 12.0, "wall_s": 40.0}, "b@0.5": {**base, "arrived": False},
+            "c@0.5": {**base, "collision": True, "min_domain_m": 4.0}}
+    c = bench_lockstep.compare(lock, wall)
+    assert c["pairs"] == 3 and c["qualitative"] == ["b@0.5", "c@0.5"]
+    assert c["domain_diff_m"]["median"] == 0.0 and c["wall_s"]["ratio_median"] == 1.0
+    md = bench_lockstep.markdown(c, "t")
+    assert "`b@0.5`, `c@0.5`" in md and "| c@0.5 | yes / yes | 20 / 20 | 10.0 / 4.0 | no / YES |" in md
