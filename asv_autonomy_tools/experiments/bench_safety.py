@@ -1,11 +1,16 @@
 """`asv-autonomy bench safety`: closed-loop Monte Carlo safety campaign.
 
-Each run is the full demo loop on loopback (simulated autopilot over MAVLink 2,
-traffic on Zenoh, the node with the real planner; asv_autonomy_tools.demo) on one
-seeded encounter from :mod:`.encounters`, for each risk-aware alpha and for the
-alpha = 1 geometry-only baseline.  Ground truth comes from the simulator.  With ``--sitl``
-the autopilot is ArduPilot Rover SITL, one instance per run (``--jobs J``: each worker its own
-SITL instance, ports 5760 + 10 I with I from 20 on).
+Each run is one seeded encounter from :mod:`.encounters`, for each risk-aware alpha and for the
+alpha = 1 geometry-only baseline, in lock-step by default (:mod:`.lockstep`: the simulator, the
+traffic, the node's ingest and replanner and the GUIDED commander in one process, simulated time
+advancing only when each has done its step, the planner's latency charged by a model: the same
+result on any machine and load), or with ``--wall-clock`` the full demo loop on loopback
+(simulated autopilot over MAVLink 2, traffic on Zenoh, the node with the real planner;
+asv_autonomy_tools.demo).  Ground truth comes from the simulator.  The runs are tasks on Dask
+distributed (:mod:`.campaign_engine`: all local cores, or a cluster with ``--address``); the
+table gives every rate with its exact interval and the paired tests against the baseline
+(:mod:`.campaign_stats`).  With ``--sitl`` the autopilot is ArduPilot Rover SITL (wall-clock),
+each engine worker its own SITL instance (ports 5760 + 10 I with I = 20 + the worker's index).
 
 Outcome definitions (per run):
 
