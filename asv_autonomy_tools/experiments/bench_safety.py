@@ -1066,8 +1066,11 @@ def plot_space(records: list[dict], alphas, path: Path, safety_radius_m: float =
     if not ok or not axes_used:
         return False
     colors = ["#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b"]
-    fig, axes = plt.subplots(1, len(axes_used), figsize=(4.2 * len(axes_used), 4.2), sharey=True, squeeze=False)
-    for ax, (group, key, label) in zip(axes[0], axes_used):
+    ncol = 3
+    nrow = -(-(len(axes_used) + 1) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.0 * ncol, 4.0 * nrow), sharey=True, squeeze=False)
+    flat = [ax for row in axes for ax in row]
+    for ax, (group, key, label) in zip(flat, axes_used):
         for c, a in enumerate(alphas):
             pts = [((r.get(group) or {}).get(key), r["min_domain_m"]) for r in ok if abs(r["alpha"] - a) < 1e-9]
             pts = [p for p in pts if p[0] is not None]
@@ -1078,9 +1081,24 @@ def plot_space(records: list[dict], alphas, path: Path, safety_radius_m: float =
         ax.axhline(safety_radius_m, color="#d62728", lw=1, ls="--")
         ax.set_xlabel(label)
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("closest approach: centre distance - target hull radius [m]")
-    axes[0][0].set_yscale("symlog", linthresh=10.0)
-    axes[0][-1].legend(loc="upper right", fontsize=8)
+    # the last panel: per template, the closest approach of each run
+    ax = flat[len(axes_used)]
+    templates = sorted({r["template"] for r in ok})
+    for c, a in enumerate(alphas):
+        pts = [(templates.index(r["template"]) + (c - (len(alphas) - 1) / 2) * 0.22, r["min_domain_m"])
+               for r in ok if abs(r["alpha"] - a) < 1e-9]
+        if pts:
+            x, y = zip(*pts)
+            ax.scatter(x, y, s=7, alpha=0.55, color=colors[c % len(colors)],
+                       label="alpha 1 (baseline)" if a == BASELINE_ALPHA else f"alpha {a:g}")
+    ax.axhline(safety_radius_m, color="#d62728", lw=1, ls="--")
+    ax.set_xticks(range(len(templates)), templates, rotation=30, fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    for extra in flat[len(axes_used) + 1:]:
+        extra.set_visible(False)
+    for row in axes:
+        row[0].set_ylabel("closest approach [m]\n(centre distance - target hull radius)")
     fig.suptitle(f"bench safety: closest approach over the encounter space ({len(ok)} runs; dashed: own safety radius)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
