@@ -127,3 +127,14 @@ def test_the_sobol_design_is_fixed_extends_and_keeps_the_templates_ranges():
     ids = [t["encounter"] for t in bench_safety.tasks_for(9, [0.5], 0, enc.TEMPLATES, None, 240.0, mode="lockstep",
                                                           generator="sobol")]
     assert ids[0] == "head_on-s0" and ids[8] == "head_on-s1"
+
+
+def test_each_engine_worker_drives_its_own_sitl_instance(monkeypatch):
+    """--sitl on the engine: the run on worker I starts SITL instance 20 + I (ports 5760 + 10 (20 + I));
+    off a worker (or a worker without a number) the demo takes the first free instance."""
+    assert campaign_engine.worker_index() is None          # not on a worker
+    monkeypatch.setattr(campaign_engine, "worker_index", lambda: 3)
+    args = bench_safety._demo_args("scene.toml", 0.5, 0, 2.0, 240.0, sitl="")
+    assert args.sitl == "" and args.sitl_instance == bench_safety.SITL_INSTANCE_BASE + 3
+    monkeypatch.setattr(campaign_engine, "worker_index", lambda: None)
+    assert bench_safety._demo_args("scene.toml", 0.5, 0, 2.0, 240.0, sitl="").sitl_instance is None
