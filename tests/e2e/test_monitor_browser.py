@@ -424,9 +424,14 @@ def test_operator_commands_from_the_page_reach_the_node(driver, tmp_path):
         assert len(wps) == 2
         assert wps[0] == pytest.approx((20.0, 120.0), abs=1.0) and wps[1] == pytest.approx((40.0, 170.0), abs=1.0)
         assert "route accepted" in result()
+        where = lambda: driver.execute_script(      # noqa: E731
+            "const r=document.getElementById('cmd-resume').getBoundingClientRect(); return [r.x, r.y]")
+        before = where()
         click(driver, "#cmd-hold")
         wait_js(driver, lambda s: s["commands"]["sent"] == 2 and s["commands"]["last"].get("accepted"), "hold accepted")
         assert "monitor" in node.world.hold_reason
+        wait_js(driver, lambda s: s["banner"] is not None, "the HOLD's alarm")
+        assert where() == before            # the alarm coming up moved no button under the pointer
         click(driver, "#cmd-resume")
         wait_js(driver, lambda s: s["commands"]["sent"] == 3 and s["commands"]["last"].get("accepted"), "resume")
         assert node.world.hold_reason is None

@@ -230,7 +230,15 @@
     const top = shown[0] || null;
     dbg.alarms = alarms.map((a) => ({ id: a.id, level: a.level, text: a.text, acked: a.acked, vessel: a.vessel }));
     dbg.banner = top ? { id: top.id, level: top.level, text: top.text, acked: top.acked } : null;
-    if (!top) { bar.className = "hidden"; return; }
+    // the bar keeps its place when quiet: nothing on the page moves under the operator's pointer
+    // when an alarm comes up (a HOLD raises one just as "resume" is clicked)
+    if (!top) {
+      bar.className = "quiet";
+      $("alert-text").textContent = alarms.length ? "no alarms or warnings (cautions in the list)" : "no alarms";
+      $("alert-more").textContent = "";
+      $("ack").classList.add("hidden");
+      return;
+    }
     const unacked = shown.filter((a) => !a.acked);
     bar.className = top.level + (unacked.length ? " unacked" : "");
     $("alert-text").textContent = (multi && top.vessel ? top.vessel + ": " : "") + top.text;
