@@ -253,6 +253,7 @@ class _Handler(BaseHTTPRequestHandler):
         sent: dict[str, int] = {}            # part -> revision this client has
         trails: dict[str, tuple] = {}        # vessel -> (epoch, index) of the trail it has
         plans: dict[str, str | None] = {}    # vessel -> the plan it holds as its current one
+        alarms_sent: frozenset = frozenset()  # the alarms and warnings in the last picture it got
         hello = {"profile": prof.view(), "compressed": gz, "server_utc_s": time.time(),
                  "heartbeat_s": HEARTBEAT_S}
         self._write(shaper, stream, "retry: 1000\n\nevent: hello\ndata: " + json.dumps(hello) + "\n\n", (),
@@ -266,8 +267,8 @@ class _Handler(BaseHTTPRequestHandler):
                 kind, _, vid = name.partition("/")
                 if sent.get(name) == rev:
                     continue
-                if not shaper.due(kind, t0):
-                    pending = True
+                if not shaper.due(kind, t0) and not (kind == "live" and state.live_alarms() - alarms_sent):
+                    pending = True          # (a new alarm or warning does not wait for the period)
                     continue
                 if kind == "trail":
                     got = state.trail_delta(vid, trails.get(vid))
@@ -292,6 +293,8 @@ class _Handler(BaseHTTPRequestHandler):
                     if got is None:
                         continue
                     js = got[1]
+                    if kind == "live":
+                        alarms_sent = state.live_alarms()
                     if kind == "chart":          # a new view frame: plans and trails again in it
                         plans.clear()
                         trails.clear()

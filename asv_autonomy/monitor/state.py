@@ -210,6 +210,7 @@ class MonitorState:
         self._part_rev: dict[str, int] = {"chart": 1, "live": 1}
         self._cache: dict[tuple, tuple[int, str]] = {}
         self._live_built_s = -math.inf
+        self._live_alarms: frozenset = frozenset()
         self.trail_epoch = 0            # a new view frame: every client's trail starts again
         for vid in vessel_ids or ():
             self._vessel(vid)
@@ -467,7 +468,17 @@ class MonitorState:
                 self._cache[key] = hit
                 if name == "live":
                     self._live_built_s = now
+                    self._live_alarms = frozenset(
+                        (vid, a["id"]) for vid, vv in body["vessels"].items() for a in vv["alarms"]
+                        if a.get("level") in ("alarm", "warning"))
             return hit
+
+    def live_alarms(self) -> frozenset:
+        """(vessel, alarm id) of every alarm and warning in the newest live picture (built now if
+        it is not yet): a client that has not been sent one of them gets the picture at once."""
+        self.part("live")
+        with self._lock:
+            return self._live_alarms
 
     def parts(self, live_max_age_s: float = 1.0) -> dict[str, tuple[int, str]]:
         """name -> (revision, JSON) of every part, default variants (``trail`` in full)."""

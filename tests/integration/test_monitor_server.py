@@ -231,3 +231,38 @@ def test_sse_link_profile_from_the_page_and_a_bad_one(served):
     with pytest.raises(urllib.error.HTTPError) as e:
         get(srv.url + "events?link=pigeon")
     assert e.value.code == 400 and b"unknown link profile" in e.value.read()
+
+
+def test_a_new_alarm_does_not_wait_for_the_live_period(harbour):
+    """The live picture is sent at most once a period, but a picture with an alarm or warning the
+    client has not been sent goes out at once (a 20 s period here: the alarm arrives in well under)."""
+    import math
+    import time
+
+    from asv_autonomy.interfaces import keys, wire
+    from asv_autonomy.monitor.link import profile
+    state = MonitorState(scenario=harbour)
+    srv = MonitorServer(state, "127.0.0.1", 0, min_interval_s=0.02, link=profile("default", live_period_s=20.0)).start()
+    sv = SyntheticVessel(harbour)
+    conn = http.client.HTTPConnection("127.0.0.1", srv.server_address[1], timeout=30)
+    try:
+        for t in range(4):
+            for k, p, e in sv.samples(float(t), risk=False):
+                state.ingest(k, p, e)
+        conn.request("GET", "/events")
+        resp = conn.getresponse()
+        first = read_events(resp, {"live": lambda d: True})["live"]
+        assert not [a for a in first["vessels"]["asv1"]["alarms"] if a["level"] in ("alarm", "warning")]
+        e, n, hd = sv.ownship_enu(3.0)
+        lat, lon = harbour.datum.to_wgs84(e + 45.0 * math.sin(hd), n + 45.0 * math.cos(hd))
+        rammer = wire.AisTrackMsg("asv1", sv.t0_utc_s + 3.0, 257000077, lat, lon, (math.degrees(hd) + 180.0) % 360.0,
+                                  2.0, length_m=8.0, beam_m=3.0, name="RAMMER")
+        t0 = time.monotonic()
+        state.ingest(keys.ais_track("asv1", 257000077), wire.encode(rammer), wire.zenoh_encoding(rammer.schema))
+        got = read_events(resp, {"live": lambda d: any(a["id"] == "cpa:ais:257000077"
+                                                       for a in d["vessels"]["asv1"]["alarms"])})
+        assert time.monotonic() - t0 < 10.0, "the alarm waited for the live period"
+        assert got["live"]["vessels"]["asv1"]["targets"][0]["danger"] == "alarm"
+    finally:
+        conn.close()
+        srv.close()
