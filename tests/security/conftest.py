@@ -4,7 +4,6 @@ with its accept guard, on loopback only."""
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -14,35 +13,13 @@ import pytest
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))          # node_fakes, pki
+sys.path.insert(0, str(HERE))                 # sec_util
 
 from pki import client_config, need_openssl, provision, router_config_text  # noqa: E402
 
-ROOT = HERE.parents[1]
+from sec_util import ROOT, connect_time_s, free_port, peak_rss_mb  # noqa: E402,F401
+
 IDENTITIES = "asv-node asv-sensors asv-telemetry asv-operator asv-monitor"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def peak_rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) / 1024.0
-    raise AssertionError("no VmHWM")
-
-
-def connect_time_s(keydir: Path, cn: str, endpoint: str) -> float:
-    """Seconds to open a session (inf when refused)."""
-    import zenoh
-    t0 = time.monotonic()
-    try:
-        with zenoh.open(client_config(keydir, cn, endpoint)):
-            return time.monotonic() - t0
-    except zenoh.ZError:
-        return float("inf")
 
 
 @pytest.fixture(scope="session")

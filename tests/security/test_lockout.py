@@ -15,7 +15,7 @@ import time
 import pytest
 
 from asv_autonomy.service import LOCAL_SESSION_RESERVE
-from conftest import ROOT, connect_time_s, peak_rss_mb
+from sec_util import ROOT, connect_time_s, peak_rss_mb
 
 pytestmark = pytest.mark.integration
 ATTACKER = "127.0.0.2"        # another host on the boat network (all of 127/8 is loopback)

@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from asv_autonomy.service import LOCAL_SESSION_RESERVE
-from conftest import connect_time_s
+from sec_util import connect_time_s
 from pki import client_config, provision
 from test_lockout import MEMORY_MAX_MB, raw_wave, start_flood, stop_flood
 

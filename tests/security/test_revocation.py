@@ -10,7 +10,7 @@ import time
 import pytest
 import zenoh
 
-from conftest import connect_time_s
+from sec_util import connect_time_s
 from pki import client_config, provision
 
 pytestmark = pytest.mark.integration

@@ -59,7 +59,7 @@ def test_an_identity_cannot_declare_liveliness_for_another_vessel(pki):
     rule stops its tokens for vessel "ghost", the node gets a test-only extra right to watch every
     vessel: then that ingress rule is all that stands between the forged tokens and the node."""
     import zenoh
-    from conftest import free_port
+    from sec_util import free_port
     from pki import router_config_text
     port = free_port()
     conf = zenoh.Config.from_json5(router_config_text(pki, port, free_port()))
@@ -167,7 +167,7 @@ def test_run_refuses_a_tls_config_whose_files_are_missing(pki, tmp_path):
     before any I/O, when the certificates the config names are not there."""
     import argparse
     from asv_autonomy.node import app
-    from conftest import free_port
+    from sec_util import free_port
     parser = argparse.ArgumentParser()
     app.configure_parser(parser)
 
