@@ -71,7 +71,7 @@ class Superseded(Exception):
 def abortable_terminations(should_abort: Callable[[], bool]):
     """``termination_factory`` for ``planning.pipeline.plan``: each try (of the speed ladder)
     gets the budgets of its settings, and raises Superseded once ``should_abort()`` is true."""
-    from asv_autonomy.planning.rrt_star import Termination     # lazy: keeps numba off the node's import path
+    from asv_autonomy.planning.core.tree import Termination    # lazy: keeps numba off the node's import path
 
     def factory(try_settings):
         base = Termination.from_settings(try_settings)
