@@ -603,7 +603,7 @@ def _which(meta: dict) -> str:
     """The encounters a table is about: all the first -n, or the --only ones, --repeat times."""
     only, repeat = tuple(meta.get("only") or ()), int(meta.get("repeat") or 1)
     what = (f"{len(only)} chosen encounter{'s' if len(only) != 1 else ''} ({', '.join(only)}) of the first {meta['encounters']}" if only
-            else f"{meta['encounters']} seeded encounters")
+            else f"{meta['encounters']} {'Sobol-design' if meta.get('generator') == 'sobol' else 'seeded'} encounters")
     return what + (f", each run {repeat} times" if repeat > 1 else "")
 
 

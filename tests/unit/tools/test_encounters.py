@@ -400,6 +400,7 @@ def test_repeats_of_chosen_encounters_measure_how_often_a_hard_one_fails():
     assert bench_safety._which({"encounters": 75, "only": ["channel-8", "turning-3"], "repeat": 3}) == \
         "2 chosen encounters (channel-8, turning-3) of the first 75, each run 3 times"
     assert bench_safety._which({"encounters": 200}) == "200 seeded encounters"
+    assert bench_safety._which({"encounters": 200, "generator": "sobol"}) == "200 Sobol-design encounters"
     with pytest.raises(ValueError, match="channel-99"):
         bench_safety.tasks_for(75, [0.5], 0, ("channel", "turning", "multi"), 2.0, 240.0, only=("channel-99",))
 
