@@ -11,6 +11,15 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.patches import Circle, Polygon as MplPolygon  # noqa: E402
 
 
+def _frame(ax, b) -> None:
+    """The chart's bounds, metres east and north, to scale."""
+    ax.set_xlim(b.east_min_m, b.east_max_m)
+    ax.set_ylim(b.north_min_m, b.north_max_m)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+
+
 def draw_chart(ax, chart, *, risk=None, risk_label="hazard h = P(collision) + P(grounding)", vmax=0.6):
     b = chart.bounds
     im = None
@@ -28,11 +37,7 @@ def draw_chart(ax, chart, *, risk=None, risk_label="hazard h = P(collision) + P(
         ax.text(c[0], c[1], f"{a.depth_m:g} m", color="#08519c", fontsize=7, ha="center", zorder=6)
     for p in chart.land_polygons:
         ax.add_patch(MplPolygon(np.asarray(p.vertices_enu_m), closed=True, fc="#d9c89e", ec="#7a6a3a", lw=1.0, zorder=3))
-    ax.set_xlim(b.east_min_m, b.east_max_m)
-    ax.set_ylim(b.north_min_m, b.north_max_m)
-    ax.set_aspect("equal")
-    ax.set_xlabel("east [m]")
-    ax.set_ylabel("north [m]")
+    _frame(ax, b)
     return im
 
 
@@ -61,11 +66,7 @@ def _draw_chart_from_files(ax, chart, risk, risk_label, vmax):
     ax.text(0.01, 0.01, "\n".join(chart.sources) + f"\nhatched: not navigable at draught {chart.draught_m:g} m; "
             f"grid {chart.resolution_m:g} m", transform=ax.transAxes, fontsize=6, color="#333333", va="bottom",
             zorder=9, bbox=dict(fc="white", alpha=0.7, lw=0))
-    ax.set_xlim(b.east_min_m, b.east_max_m)
-    ax.set_ylim(b.north_min_m, b.north_max_m)
-    ax.set_aspect("equal")
-    ax.set_xlabel("east [m]")
-    ax.set_ylabel("north [m]")
+    _frame(ax, b)
     return im
 
 
