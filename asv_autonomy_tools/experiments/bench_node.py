@@ -335,14 +335,17 @@ def run_bench(args) -> dict:
     return result
 
 
+def _write_result(res: dict, out: str | None) -> None:
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(json.dumps(res, indent=2, default=float) + "\n")
+
+
 def main(args) -> int:
     if args.nmea:
         return nmea_main(args)
     res = run_bench(args)
-    text = json.dumps(res, indent=2, default=float)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text + "\n")
+    _write_result(res, args.out)
     lat, thr = res["latency"], res["throughput"]
     sys.stdout.write(
         f"replan latency (message -> plan at monitor), {lat['events']} events, {res['targets']} targets: "
@@ -560,10 +563,7 @@ def run_nmea_bench(args) -> dict:
 
 def nmea_main(args) -> int:
     res = run_nmea_bench(args)
-    text = json.dumps(res, indent=2, default=float)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text + "\n")
+    _write_result(res, args.out)
     ing, cr = res["ingest"], res["cruise"]
     sys.stdout.write(
         f"traffic: {res['lines_in_file']} lines; vessels within 1 km {res['within_1000_m']}, 5 km "
