@@ -261,6 +261,7 @@ class _Handler(BaseHTTPRequestHandler):
         while not srv.closing.is_set():
             t0 = time.monotonic()
             revs = state.revisions()
+            revs_seen = state.revision
             chunks, kinds, pending = [], [], False
             for name in sorted(revs, key=lambda n: _ORDER.get(n.split("/", 1)[0], 9)):
                 rev = revs[name]
@@ -306,12 +307,11 @@ class _Handler(BaseHTTPRequestHandler):
             elif t0 - shaper.last_write_s >= HEARTBEAT_S:
                 tick = {"server_utc_s": time.time(), "link": shaper.view(t0)}
                 self._write(shaper, stream, f"event: tick\ndata: {json.dumps(tick)}\n\n", (), t0)
-            # changes held back by a period: sleep until one ends; else wait for the next change
-            timeout = min(shaper.wait_s(time.monotonic()), HEARTBEAT_S)
-            if pending:
-                srv.closing.wait(timeout)
-            else:
-                state.wait(state.revision, timeout)
+            # wait for the next change, or until a period that holds one back ends: a change may be
+            # a new alarm, which goes at once
+            timeout = (min(shaper.wait_s(time.monotonic()), state.alarm_recheck_s(), HEARTBEAT_S) if pending
+                       else HEARTBEAT_S)
+            state.wait(revs_seen, timeout)
             # coalesce bursts: at most one send per min_interval_s
             dt = srv.min_interval_s - (time.monotonic() - t0)
             if dt > 0:

@@ -63,6 +63,12 @@ RISK_MAX_LEVEL = 4            # coarsest: 16 x 16 cells into one
 TRAIL_STEP_M = 1.0            # trail points closer than this are not worth drawing
 PLAN_TOLERANCE_M = 0.2        # the plan as drawn keeps within this of the plan as received
 MAX_PLAN_POINTS = 800         # and has at most this many points
+# A page is sent a new alarm at once, not at its next period: on every change the picture is
+# looked at again, but it is rebuilt for that no more often than keeps the rebuilding under a
+# tenth of a core, and at least twice a second (so a new alarm is on a page within about 0.5 s
+# even with a thousand targets, where a picture costs about 0.1 s)
+ALARM_CHECK_SHARE = 0.1
+ALARM_CHECK_MAX_S = 0.5
 
 __all__ = ["MonitorState", "quantise_log", "dequantise_log", "coarsen_codes", "parse_key", "chart_view",
            "AIS_TIMEOUT_S", "RADAR_TIMEOUT_S", "RISK_LOG_MIN"]
@@ -211,6 +217,8 @@ class MonitorState:
         self._cache: dict[tuple, tuple[int, str]] = {}
         self._live_built_s = -math.inf
         self._live_alarms: frozenset = frozenset()
+        self._live_built_mono_s = -math.inf      # when the live picture was last built, and its cost
+        self._live_cost_s = 0.0
         self.trail_epoch = 0            # a new view frame: every client's trail starts again
         for vid in vessel_ids or ():
             self._vessel(vid)
@@ -463,22 +471,40 @@ class MonitorState:
             key = (name, variant)
             hit = self._cache.get(key)
             if hit is None or hit[0] != rev:
+                t0 = time.monotonic()
                 body = self._build(name, now, variant)
                 hit = (rev, json.dumps(body, separators=(",", ":"), allow_nan=False))
                 self._cache[key] = hit
                 if name == "live":
                     self._live_built_s = now
+                    self._live_built_mono_s = time.monotonic()
+                    self._live_cost_s = self._live_built_mono_s - t0
                     self._live_alarms = frozenset(
                         (vid, a["id"]) for vid, vv in body["vessels"].items() for a in vv["alarms"]
                         if a.get("level") in ("alarm", "warning"))
             return hit
 
     def live_alarms(self) -> frozenset:
-        """(vessel, alarm id) of every alarm and warning in the newest live picture (built now if
-        it is not yet): a client that has not been sent one of them gets the picture at once."""
-        self.part("live")
+        """(vessel, alarm id) of every alarm and warning in the live picture, rebuilt now if it is
+        older than the alarm check allows (ALARM_CHECK_SHARE, ALARM_CHECK_MAX_S): a client that has
+        not been sent one of them gets the picture at once."""
+        with self._lock:
+            fresh_s = min(ALARM_CHECK_MAX_S, self._live_cost_s / ALARM_CHECK_SHARE)
+            fresh = time.monotonic() - self._live_built_mono_s < fresh_s
+        if not fresh:
+            self.part("live")
         with self._lock:
             return self._live_alarms
+
+    def alarm_recheck_s(self) -> float:
+        """Seconds until :meth:`live_alarms` would rebuild a live picture that has changed since it
+        was built (inf when it has not changed): how long a client holding back a picture may wait."""
+        with self._lock:
+            hit = self._cache.get(("live", None))
+            if hit is not None and hit[0] == self._part_rev.get("live"):
+                return math.inf
+            fresh_s = min(ALARM_CHECK_MAX_S, self._live_cost_s / ALARM_CHECK_SHARE)
+            return max(0.0, fresh_s - (time.monotonic() - self._live_built_mono_s))
 
     def parts(self, live_max_age_s: float = 1.0) -> dict[str, tuple[int, str]]:
         """name -> (revision, JSON) of every part, default variants (``trail`` in full)."""

@@ -2,6 +2,7 @@
 costs the link to it.
 
     asv-autonomy bench monitor [--samples 200]          # costs and latency (synthetic vessel)
+    asv-autonomy bench monitor --alarm [--samples 30 --far-targets 1000]  # CPA alarm latency
     asv-autonomy bench monitor --link [--scene open_water --speedup 2 --profiles default,radio,lan]
 
 ``--link`` runs ``asv-autonomy demo SCENE --speedup K`` and reads its monitor's event stream as a
@@ -142,6 +143,106 @@ def bench_latency(n: int) -> dict:
         finally:
             mon.close()
     return {"put_to_sse_live": _summary(lat) | {"sent": n}}
+
+
+def bench_alarm(trials: int, far_targets: int) -> dict:
+    """A target put into the CPA limits -> the SSE 'live' event that carries its alarm, for a page
+    on the default link profile while a node publishes the own ship, its targets, status and
+    trail at 5 Hz (so other parts are always waiting for their period) and ``far_targets`` more
+    AIS tracks kilometres away (the cost of a picture)."""
+    import math
+    import zenoh
+
+    from asv_autonomy.interfaces import keys, wire
+    from asv_autonomy.scenario import load_scenario
+    from asv_autonomy.monitor import start_monitor
+    from asv_autonomy.monitor.bus import make_config
+    from asv_autonomy.monitor.synthetic import SyntheticVessel
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    sc = load_scenario("harbour")
+    sv = SyntheticVessel(sc, replan_period_s=5.0)
+    lat: list[float] = []
+    missed = 0
+    with zenoh.open(make_config({"mode": "peer", "listen/endpoints": [f"tcp/127.0.0.1:{port}"]})) as node:
+        mon = start_monitor({"mode": "client", "connect/endpoints": [f"tcp/127.0.0.1:{port}"]}, ["asv1"],
+                            scenario=sc)
+        stop = threading.Event()
+        t_start = time.monotonic()
+
+        def now_s():
+            return time.monotonic() - t_start
+
+        def put(msg, key):
+            node.put(key, wire.encode(msg), encoding=wire.zenoh_encoding(msg.schema))
+
+        def publisher():
+            k = 0
+            while not stop.is_set():
+                t = now_s()
+                for key, p, e in sv.samples(t, plan=k % 25 == 0, risk=False):
+                    node.put(key, p, encoding=e)
+                for j in range(k % 5, far_targets, 5):         # each far target once a second
+                    a = 2.0 * math.pi * j / max(far_targets, 1)
+                    la, lo = sc.datum.to_wgs84(3000.0 * math.sin(a), 3000.0 * math.cos(a))
+                    put(wire.AisTrackMsg("asv1", sv.t0_utc_s + t, 300000000 + j, la, lo, 90.0, 3.0), 
+                        keys.ais_track("asv1", 300000000 + j))
+                k += 1
+                stop.wait(0.2)
+
+        pub = threading.Thread(target=publisher, daemon=True)
+        try:
+            time.sleep(0.5)
+            pub.start()
+            conn = http.client.HTTPConnection("127.0.0.1", mon.port, timeout=10)
+            conn.request("GET", "/events")
+            resp = conn.getresponse()
+            seen: dict[int, float] = {}
+
+            def reader():
+                name = None
+                while not stop.is_set():
+                    line = resp.readline().decode()
+                    if not line:
+                        return
+                    if line.startswith("event: "):
+                        name = line[7:].strip()
+                    elif line.startswith("data: ") and name == "live":
+                        v = json.loads(line[6:])["vessels"].get("asv1", {})
+                        for a in v.get("alarms", []):
+                            if a["id"].startswith("cpa:ais:2579") and a["level"] == "alarm":
+                                seen.setdefault(int(a["id"].rsplit(":", 1)[1]), time.perf_counter())
+
+            th = threading.Thread(target=reader, daemon=True)
+            th.start()
+            time.sleep(2.0)
+            for i in range(trials):
+                mmsi = 257900000 + i
+                t = now_s()
+                e, n, hd = sv.ownship_enu(t)
+                la, lo = sc.datum.to_wgs84(e + 45.0 * math.sin(hd), n + 45.0 * math.cos(hd))
+                coming = wire.AisTrackMsg("asv1", sv.t0_utc_s + t, mmsi, la, lo, (math.degrees(hd) + 180.0) % 360.0,
+                                          2.0, length_m=8.0, beam_m=3.0)
+                t0 = time.perf_counter()
+                put(coming, keys.ais_track("asv1", mmsi))
+                end = t0 + 5.0
+                while mmsi not in seen and time.perf_counter() < end:
+                    time.sleep(0.005)
+                if mmsi in seen:
+                    lat.append(seen[mmsi] - t0)
+                else:
+                    missed += 1
+                node.delete(keys.ais_track("asv1", mmsi))
+                time.sleep(1.3 + 0.1 * (i % 7))                  # not in step with the periods
+            conn.close()
+        finally:
+            stop.set()
+            mon.close()
+    return {"target_to_sse_alarm": (_summary(lat) if lat else {}) | {"trials": trials, "missed": missed,
+                                                                     "max_ms": round(1e3 * max(lat), 1) if lat else None,
+                                                                     "far_targets": far_targets}}
 
 
 class _Page:
@@ -293,6 +394,11 @@ def configure_parser(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--samples", type=int, default=200, help="samples for the cost and latency figures")
     ap.add_argument("--link", action="store_true",
                     help="bytes per second of a page's event stream during the demo (instead of costs and latency)")
+    ap.add_argument("--alarm", action="store_true",
+                    help="how soon a target put into the CPA limits is an alarm on a page (default link profile, "
+                         "a node publishing at 5 Hz meanwhile)")
+    ap.add_argument("--far-targets", type=int, default=0,
+                    help="with --alarm: this many more AIS tracks 3 km away, each sent once a second")
     ap.add_argument("--scene", default="open_water", help="the demo's scene for --link (default open_water)")
     ap.add_argument("--speedup", type=float, default=2.0, help="the demo's speed-up for --link (default 2)")
     ap.add_argument("--profiles", default="default,radio,lan",
@@ -310,6 +416,8 @@ def main(args=None) -> int:
     if args.link:
         res = {"link": bench_link(args.scene, args.speedup, [p for p in args.profiles.split(",") if p],
                                   args.window_s, args.duration_s)}
+    elif args.alarm:
+        res = {"alarm": bench_alarm(min(args.samples, 200), args.far_targets)}
     else:
         res = {"state": bench_state(args.samples), "latency": bench_latency(min(args.samples, 200))}
     sys.stdout.write(json.dumps(res, indent=1) + "\n")

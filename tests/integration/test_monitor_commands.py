@@ -115,7 +115,7 @@ def test_cross_site_and_malformed_requests_are_refused_before_signing(node_and_s
                 (page_headers(mon, token, Origin="null"), 403),                        # sandboxed frame
                 ({**page_headers(mon, token, Origin=other), "Host": f"evil.example:{mon.port}"}, 403),  # rebinding
                 (page_headers(mon, token, **{"X-CSRF-Token": None}), 403),
-                (page_headers(mon, "x" + token[1:]), 403),
+                (page_headers(mon, ("y" if token[0] == "x" else "x") + token[1:]), 403),   # one character off
                 (page_headers(mon, token, **{"Sec-Fetch-Site": "cross-site"}), 403),
                 (page_headers(mon, token, **{"Content-Type": "text/plain"}), 415),     # what a <form> can send
         ):

@@ -233,16 +233,20 @@ def test_sse_link_profile_from_the_page_and_a_bad_one(served):
     assert e.value.code == 400 and b"unknown link profile" in e.value.read()
 
 
-def test_a_new_alarm_does_not_wait_for_the_live_period(harbour):
+def test_a_new_alarm_does_not_wait_for_the_live_period(harbour, monkeypatch):
     """The live picture is sent at most once a period, but a picture with an alarm or warning the
-    client has not been sent goes out at once (a 20 s period here: the alarm arrives in well under)."""
+    client has not been sent goes out at once, also while other parts wait for their periods
+    (20 s periods and a 30 s heartbeat here: the alarm arrives in well under)."""
     import math
     import time
 
     from asv_autonomy.interfaces import keys, wire
+    from asv_autonomy.monitor import server as server_mod
     from asv_autonomy.monitor.link import profile
+    monkeypatch.setattr(server_mod, "HEARTBEAT_S", 30.0)
     state = MonitorState(scenario=harbour)
-    srv = MonitorServer(state, "127.0.0.1", 0, min_interval_s=0.02, link=profile("default", live_period_s=20.0)).start()
+    slow = profile("default", live_period_s=20.0, status_period_s=20.0, plan_period_s=20.0, risk_period_s=20.0)
+    srv = MonitorServer(state, "127.0.0.1", 0, min_interval_s=0.02, link=slow).start()
     sv = SyntheticVessel(harbour)
     conn = http.client.HTTPConnection("127.0.0.1", srv.server_address[1], timeout=30)
     try:
@@ -253,9 +257,12 @@ def test_a_new_alarm_does_not_wait_for_the_live_period(harbour):
         resp = conn.getresponse()
         first = read_events(resp, {"live": lambda d: True})["live"]
         assert not [a for a in first["vessels"]["asv1"]["alarms"] if a["level"] in ("alarm", "warning")]
-        e, n, hd = sv.ownship_enu(3.0)
+        for k, p, e in sv.samples(3.5, risk=False):       # a new status, trail and plan: held back
+            state.ingest(k, p, e)
+        time.sleep(0.2)
+        e, n, hd = sv.ownship_enu(3.5)
         lat, lon = harbour.datum.to_wgs84(e + 45.0 * math.sin(hd), n + 45.0 * math.cos(hd))
-        rammer = wire.AisTrackMsg("asv1", sv.t0_utc_s + 3.0, 257000077, lat, lon, (math.degrees(hd) + 180.0) % 360.0,
+        rammer = wire.AisTrackMsg("asv1", sv.t0_utc_s + 3.5, 257000077, lat, lon, (math.degrees(hd) + 180.0) % 360.0,
                                   2.0, length_m=8.0, beam_m=3.0, name="RAMMER")
         t0 = time.monotonic()
         state.ingest(keys.ais_track("asv1", 257000077), wire.encode(rammer), wire.zenoh_encoding(rammer.schema))
