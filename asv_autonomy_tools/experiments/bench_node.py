@@ -365,6 +365,22 @@ def _proc_cpu_s(pid: int) -> float:
     return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _children_cpu_s(pid: int) -> float:
+    """CPU seconds of a process's live children (the planner process of ``--executor process``)."""
+    total = 0.0
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            kids = (task / "children").read_text().split()
+        except OSError:
+            continue
+        for k in kids:
+            try:
+                total += _proc_cpu_s(int(k))
+            except OSError:
+                pass
+    return total
+
+
 class _NmeaPublisher:
     """The replay's lines onto the raw key in batches at a rate (a bridge's behaviour)."""
 
@@ -506,6 +522,7 @@ def run_nmea_bench(args) -> dict:
                 n_plans0 = len(mon.plans)
             planner0 = status()[0].get("planner", {})
             cpu0, wall0 = _proc_cpu_s(node.pid), time.monotonic()
+            child0 = _children_cpu_s(node.pid)
             cruise_stop = threading.Event()
             t_cr = threading.Thread(target=lambda: nmea.send(args.cruise_rate, 1e9, cruise_stop), daemon=True)
             t_cr.start()
@@ -517,6 +534,7 @@ def run_nmea_bench(args) -> dict:
                 if tr:
                     traffic.append(tr)
             cpu1, wall1 = _proc_cpu_s(node.pid), time.monotonic()
+            child1 = _children_cpu_s(node.pid)
             cruise_stop.set()
             t_cr.join(5)
             with mon.lock:
@@ -524,13 +542,21 @@ def run_nmea_bench(args) -> dict:
             st = status()[0]
             pl = st.get("planner", {})
             times = [p["planning_time_s"] for p in plans]
+            # the replanner's own clock, request to result (with a child process: the pipe too),
+            # mean over the cruise's runs from the status's running mean
+            runs0, runs1 = planner0.get("runs", 0), pl.get("runs", 0)
+            req_mean = ((pl["mean_time_s"] * runs1 - (planner0.get("mean_time_s") or 0.0) * runs0) / (runs1 - runs0)
+                        if runs1 > runs0 and pl.get("mean_time_s") is not None and runs1 < 1000 else None)
             result["cruise"] = {
                 "seconds": round(wall1 - wall0, 2), "plans": len(plans),
                 "planning_median_ms": 1e3 * _pct(times, 50), "planning_p95_ms": 1e3 * _pct(times, 95),
                 "planning_max_ms": 1e3 * max(times) if times else float("nan"),
+                "planning_mean_ms": 1e3 * float(np.mean(times)) if times else float("nan"),
+                "request_to_result_mean_ms": 1e3 * req_mean if req_mean is not None else None,
                 "runs": pl.get("runs", 0) - planner0.get("runs", 0),
                 "discarded": pl.get("discarded", 0) - planner0.get("discarded", 0),
                 "node_cpu_s": round(cpu1 - cpu0, 2), "node_cpu_fraction_of_one_core": round((cpu1 - cpu0) / (wall1 - wall0), 3),
+                "planner_process_cpu_s": round(child1 - child0, 2),
                 "traffic_held_median": float(np.median([t["held"] for t in traffic])) if traffic else None,
                 "traffic_relevant_median": float(np.median([t["relevant"] for t in traffic])) if traffic else None,
                 "traffic_relevant_max": max(t["relevant"] for t in traffic) if traffic else None,
@@ -561,6 +587,10 @@ def run_nmea_bench(args) -> dict:
     return result
 
 
+def _ms(x) -> str:
+    return "n/a" if x is None else f"{x:.0f} ms"
+
+
 def nmea_main(args) -> int:
     res = run_nmea_bench(args)
     _write_result(res, args.out)
@@ -573,9 +603,11 @@ def nmea_main(args) -> int:
         f"{ing['ingested_lines_per_s']:.0f} lines/s counted, loss {100 * ing['loss_fraction']:.2f} %, "
         f"drain {ing['drain_s']:.2f} s\n"
         f"cruise {cr['seconds']:.0f} s: {cr['plans']} plans, planning median {cr['planning_median_ms']:.0f} ms, "
-        f"p95 {cr['planning_p95_ms']:.0f} ms, max {cr['planning_max_ms']:.0f} ms; discarded {cr['discarded']} "
+        f"p95 {cr['planning_p95_ms']:.0f} ms, max {cr['planning_max_ms']:.0f} ms (mean {cr['planning_mean_ms']:.0f} ms; "
+        f"request to result {_ms(cr['request_to_result_mean_ms'])}); discarded {cr['discarded']} "
         f"(for age, whole run: {res['discarded_for_age_whole_run']}); node CPU {cr['node_cpu_s']:.1f} s "
-        f"({100 * cr['node_cpu_fraction_of_one_core']:.0f} % of one core)\n")
+        f"({100 * cr['node_cpu_fraction_of_one_core']:.0f} % of one core)"
+        + (f" + planner process {cr['planner_process_cpu_s']:.1f} s" if cr["planner_process_cpu_s"] else "") + "\n")
     return 0
 
 
