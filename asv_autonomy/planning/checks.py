@@ -57,17 +57,30 @@ def enters_target_domain(targets: np.ndarray, e, n, t, start_enu_m=None, escapin
 def target_domain_entry(targets: np.ndarray, e, n, t, start_enu_m=None, escaping=None) -> tuple[int, int] | None:
     """(target index, first sample inside its domain) for the first target whose domain the
     timed samples enter (as :func:`enters_target_domain`), or None."""
-    escape = np.zeros(len(targets), dtype=bool) if escaping is None or start_enu_m is None else escaping
-    for j, (tj, esc) in enumerate(zip(targets, escape)):
-        tx = tj[0] + tj[2] * (t - tj[4])
-        ty = tj[1] + tj[3] * (t - tj[4])
-        req = tj[5]
-        if esc:
-            req = np.minimum(tj[5], np.hypot(tx - start_enu_m[0], ty - start_enu_m[1]))
+    tg = np.asarray(targets, dtype=np.float64).reshape(-1, 6)
+    escape = None if escaping is None or start_enu_m is None else np.asarray(escaping, dtype=bool)
+    k_all = len(tg) if escape is None else min(len(tg), len(escape))
+    t = np.asarray(t, dtype=np.float64)[None, :]
+    e = np.asarray(e, dtype=np.float64)[None, :]
+    n = np.asarray(n, dtype=np.float64)[None, :]
+    # the targets a block at a time, as one array each (the same arithmetic as target by target)
+    for k0 in range(0, k_all, _TARGET_BLOCK):
+        b = tg[k0:min(k_all, k0 + _TARGET_BLOCK)]
+        tx = b[:, 0:1] + b[:, 2:3] * (t - b[:, 4:5])
+        ty = b[:, 1:2] + b[:, 3:4] * (t - b[:, 4:5])
+        req = b[:, 5:6]
+        if escape is not None and np.any(escape[k0:k0 + len(b)]):
+            esc = escape[k0:k0 + len(b), None]
+            req = np.where(esc, np.minimum(req, np.hypot(tx - start_enu_m[0], ty - start_enu_m[1])), req)
         inside = (tx - e) ** 2 + (ty - n) ** 2 < req ** 2 - 1e-9
-        if np.any(inside):
-            return j, int(np.argmax(inside))
+        rows = np.flatnonzero(inside.any(axis=1))
+        if len(rows):
+            j = int(rows[0])
+            return k0 + j, int(np.argmax(inside[j]))
     return None
+
+
+_TARGET_BLOCK = 64      # targets per array in target_domain_entry: bounded memory with a thousand
 
 
 def curve_fault(prep, snapshot, e, n, t, heading, settings: PlannerSettings) -> str:
