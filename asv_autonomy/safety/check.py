@@ -99,30 +99,63 @@ def check_trajectory(t_s, east_m, north_m, *, chart, targets, safety_radius_m: f
         return Verdict(False, "land_clearance", f"{clear[k]:.2f} m from non-navigable water at t = {t[k]:.1f} s "
                        f"({e[k]:.1f}, {n[k]:.1f}); {need[k]:.2f} m needed", float(t[k]), "", min_clear)
 
-    # targets
+    # targets: nearest first by a lower bound on their margin, so that the many a busy harbour
+    # holds far away are never walked; the result is combined in the caller's order
     soon = np.ones(len(t), dtype=bool) if horizon_s is None else t <= from_s + float(horizon_s)
-    first_soon: tuple[float, str] | None = None
-    first_later: tuple[float, str] | None = None
-    min_margin = math.inf
-    for tg in targets:
+    targets = list(targets)
+    bound = _margin_bounds(targets, t, e, n, safety_radius_m)
+    per_target: dict[int, tuple] = {}
+    least = math.inf
+    for j in np.argsort(bound, kind="stable"):
+        if bound[j] > 0.0 and bound[j] >= least:
+            break                       # neither inside its domain nor nearer than one walked
+        tg = targets[j]
         te, tn = tg.position_at(t)
         dist = np.hypot(te - e, tn - n)
         dom = float(tg.domain_radius_m(safety_radius_m))
         req = np.full_like(dist, dom)
         if tg.track_id in r.escape_targets and r.start_enu_m is not None:
             req = np.minimum(req, np.hypot(te - r.start_enu_m[0], tn - r.start_enu_m[1]))
-        min_margin = min(min_margin, float(np.min(dist - dom)))
+        margin = float(np.min(dist - dom))
+        least = min(least, margin)
         inside = dist * dist < req * req - 1e-9
-        for mask, which in ((inside & soon, "soon"), (inside & ~soon, "later")):
+        cands = []
+        for mask in (inside & soon, inside & ~soon):
             hit = np.flatnonzero(mask)
-            if len(hit):
-                k = int(hit[0])
-                cand = (float(t[k]), f"{tg.track_id}: {dist[k]:.2f} m at t = {t[k]:.1f} s, domain {req[k]:.2f} m")
-                if which == "soon" and (first_soon is None or cand[0] < first_soon[0]):
-                    first_soon = cand
-                if which == "later" and (first_later is None or cand[0] < first_later[0]):
-                    first_later = cand
+            k = int(hit[0]) if len(hit) else -1
+            cands.append(None if k < 0 else
+                         (float(t[k]), f"{tg.track_id}: {dist[k]:.2f} m at t = {t[k]:.1f} s, domain {req[k]:.2f} m"))
+        per_target[int(j)] = (margin, cands[0], cands[1])
+    first_soon: tuple[float, str] | None = None
+    first_later: tuple[float, str] | None = None
+    min_margin = math.inf
+    for j in sorted(per_target):
+        margin, soon_c, later_c = per_target[j]
+        min_margin = min(min_margin, margin)
+        if soon_c is not None and (first_soon is None or soon_c[0] < first_soon[0]):
+            first_soon = soon_c
+        if later_c is not None and (first_later is None or later_c[0] < first_later[0]):
+            first_later = later_c
     if first_soon is not None:
         return Verdict(False, "target_domain", first_soon[1], first_soon[0], "", min_clear, min_margin)
     return Verdict(True, "", first_later[1] if first_later else "", None,
                    "target_domain_later" if first_later else "", min_clear, min_margin)
+
+
+def _margin_bounds(targets, t, e, n, safety_radius_m: float) -> np.ndarray:
+    """Per target, a lower bound on its least margin (distance - domain) over the track: its
+    distance at mid-track from the track's bounding box, less the way it can go in half the
+    track's duration.  -inf where the target does not say its velocity (walked always)."""
+    out = np.full(len(targets), -math.inf)
+    if not len(targets) or not len(t):
+        return out
+    t_mid, half_s = 0.5 * (float(t[0]) + float(t[-1])), 0.5 * (float(t[-1]) - float(t[0]))
+    e0, e1, n0, n1 = float(np.min(e)), float(np.max(e)), float(np.min(n)), float(np.max(n))
+    for j, tg in enumerate(targets):
+        vel = getattr(tg, "velocity_mps", None)
+        if vel is None:
+            continue
+        pe, pn = tg.position_at(t_mid)
+        gap = math.hypot(max(e0 - float(pe), 0.0, float(pe) - e1), max(n0 - float(pn), 0.0, float(pn) - n1))
+        out[j] = gap - math.hypot(*vel) * half_s - float(tg.domain_radius_m(safety_radius_m)) - 1e-6   # rounding
+    return out

@@ -139,3 +139,63 @@ def test_densify_keeps_the_points_and_bounds_the_step(pts, step):
     assert np.all(np.diff(td) >= -1e-12)
     for i in range(len(a)):
         assert np.any((np.abs(ed - a[i, 0]) < 1e-9) & (np.abs(nd - a[i, 1]) < 1e-9))
+
+
+def _verdict_walking_every_target(t, e, n, targets, safety_radius_m, horizon_s, relax):
+    """The target part of the check walked target by target with no bound (the reference the
+    check's nearest-first walk must equal)."""
+    t, e, n = densify_track(t, e, n, 0.5)
+    soon = np.ones(len(t), dtype=bool) if horizon_s is None else t <= t[0] + horizon_s
+    first_soon = first_later = None
+    least = math.inf
+    for tg in targets:
+        te, tn = tg.position_at(t)
+        dist = np.hypot(te - e, tn - n)
+        dom = float(tg.domain_radius_m(safety_radius_m))
+        req = np.full_like(dist, dom)
+        if tg.track_id in relax.escape_targets:
+            req = np.minimum(req, np.hypot(te - relax.start_enu_m[0], tn - relax.start_enu_m[1]))
+        least = min(least, float(np.min(dist - dom)))
+        inside = dist * dist < req * req - 1e-9
+        for mask, which in ((inside & soon, "soon"), (inside & ~soon, "later")):
+            hit = np.flatnonzero(mask)
+            if len(hit):
+                k = int(hit[0])
+                cand = (float(t[k]), f"{tg.track_id}: {dist[k]:.2f} m at t = {t[k]:.1f} s, domain {req[k]:.2f} m")
+                if which == "soon" and (first_soon is None or cand[0] < first_soon[0]):
+                    first_soon = cand
+                if which == "later" and (first_later is None or cand[0] < first_later[0]):
+                    first_later = cand
+    return first_soon, first_later, least
+
+
+def test_walking_the_nearest_targets_first_gives_the_verdict_of_walking_them_all(open_chart):
+    """A busy harbour: hundreds of targets, most far away, some crossing; the check walks the
+    nearest first and stops where no other can matter - the verdict, its detail and the least
+    margin are those of walking every target in the caller's order."""
+    rng = np.random.default_rng(5)
+    checked = 0
+    for trial in range(150):
+        t, e, n = straight(0, 0, float(rng.uniform(-40, 40)), float(rng.uniform(60, 120)), t0=float(rng.uniform(0, 5)))
+        k = int(rng.integers(0, 300))
+        targets = [TargetState(f"t{j}", float(rng.uniform(-2000, 2000)), float(rng.uniform(-2000, 2000)),
+                               float(rng.uniform(0, 8)), float(rng.uniform(0, 2 * math.pi)),
+                               length_m=float(rng.uniform(2, 30)), beam_m=3.0, stamp_s=float(rng.uniform(0, 5)))
+                   for j in range(k)]
+        targets += [TargetState(f"near{j}", float(rng.uniform(-80, 80)), float(rng.uniform(-20, 140)),
+                                float(rng.uniform(0, 3)), float(rng.uniform(0, 2 * math.pi)))
+                    for j in range(int(rng.integers(0, 4)))]
+        rng.shuffle(targets)
+        escape = frozenset(tg.track_id for tg in targets if tg.track_id.startswith("near") and rng.random() < 0.5)
+        relax = Relaxations(escape_targets=escape, start_enu_m=(0.0, 0.0))
+        horizon = None if rng.random() < 0.5 else float(rng.uniform(5, 40))
+        v = check_trajectory(t, e, n, chart=open_chart, targets=targets, safety_radius_m=5.0, land_clearance_m=0.0,
+                             from_s=float(t[0]), horizon_s=horizon, relaxations=relax)
+        soon, later, least = _verdict_walking_every_target(t, e, n, targets, 5.0, horizon, relax)
+        if v.reason == "land_clearance":
+            continue
+        checked += 1
+        assert v.min_margin_m == least
+        assert (v.valid, v.detail, v.first_violation_s) == ((False, soon[1], soon[0]) if soon else
+                                                            (True, later[1] if later else "", None))
+    assert checked > 100
