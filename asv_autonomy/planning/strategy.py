@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import uuid
 from dataclasses import dataclass
 
@@ -246,8 +247,11 @@ def _search_under_rules(prep, snapshot, settings, seed, make_term, rng) -> _Sear
         planner = RARRTStar(prep.problem, prep.checker, prep.objective, prep.sampler,
                             settings.with_(stall_iterations=0) if held else settings, seed)
         capped = (bool(side_rule) and held) or turning_circle.active(prep.cfg)
+        # the followed path is refined on the other core while the tree grows (both compiled
+        # kernels release the GIL; the search draws from its own seed, not from ``rng``)
+        followed = _Background(followed_path.reference_candidate, snapshot, prep, settings, rng)
         result = planner.solve(make_term(settings.slow_max_time_s if capped else None))
-        kept = followed_path.reference_candidate(snapshot, prep, settings, rng)
+        kept = followed.result()
         if result.solved or kept is not None:
             break
         rule = next((r for r in RELAXABLE if r.may_relax(prep)), None)
@@ -260,6 +264,28 @@ def _search_under_rules(prep, snapshot, settings, seed, make_term, rng) -> _Sear
         raise PlanningError("no_solution", f"no valid path to the goal after {result.iterations} iterations "
                             f"({result.tree_size} nodes{boxed}); the goal may be blocked by traffic or too tight")
     return _Searched(prep, result, kept, side_kept, side_rule, frozenset(released))
+
+
+class _Background:
+    """``fn(*args)`` in a thread of its own; :meth:`result` waits for it and returns its value
+    or raises its exception."""
+
+    def __init__(self, fn, *args):
+        self._value = self._error = None
+        self._thread = threading.Thread(target=self._run, args=(fn, args), name="asv-plan-followed", daemon=True)
+        self._thread.start()
+
+    def _run(self, fn, args) -> None:
+        try:
+            self._value = fn(*args)
+        except BaseException as exc:        # handed to the planning thread
+            self._error = exc
+
+    def result(self):
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._value
 
 
 def _escape_ramp_candidate(prep, snapshot, settings, seed, make_term, rng) -> Candidate | None:
