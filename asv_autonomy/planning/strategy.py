@@ -179,19 +179,40 @@ class Search:
             curve, traj, j_timed = smooth_and_time(prep, snapshot, settings, path, start_dir)
             return Sailed(c, path, curve, traj, j_timed, timed_target_margin_m(prep, traj, horizon_s))
 
+        sailed_before: dict[int, tuple] = {}      # id(candidate) -> (Sailed, None) or (None, exception)
+
+        def sail_early(c: Candidate) -> None:
+            try:
+                sailed_before[id(c)] = (sail(c), None)
+            except Exception as exc:              # raised where it is used, if it is
+                sailed_before[id(c)] = (None, exc)
+
+        def sailed(c: Candidate) -> Sailed:
+            got = sailed_before.pop(id(c), None)
+            if got is None:
+                return sail(c)
+            if got[1] is not None:
+                raise got[1]
+            return got[0]
+
         def sail_or_none(c: Candidate | None) -> Sailed | None:
             try:
-                return None if c is None else sail(c)
+                return None if c is None else sailed(c)
             except PlanningError:
                 return None
 
-        # the candidates in order of preference: the followed path first within the hysteresis
+        # the candidates in order of preference: the followed path first within the hysteresis;
+        # the followed path is sailed while the tree's is refined on the other core (refine_path
+        # releases the GIL and sailing draws no numbers)
         tree = followed = None
-        if result.solved:
-            path, j = refined(prep, result.path_enu_m, settings, rng)
-            tree = Candidate("tree", path, result.path_enu_m, j)
         if s.kept is not None:
             followed = Candidate("followed", s.kept[0], s.kept[0], s.kept[1])
+        if result.solved:
+            refining = _Background(refined, prep, result.path_enu_m, settings, rng)
+            if followed is not None:
+                sail_early(followed)
+            path, j = refining.result()
+            tree = Candidate("tree", path, result.path_enu_m, j)
         prefer_followed = followed is not None and followed_path.preferred(tree.j if tree else math.inf, followed.j,
                                                                            settings)
         order = [c for c in ((followed, tree) if prefer_followed else (tree, followed)) if c is not None]
@@ -199,7 +220,7 @@ class Search:
         # followed path (margins only within keep_target_horizon_s) may fail further out
         for i, c in enumerate(order):
             try:
-                chosen = sail(c)
+                chosen = sailed(c)
                 break
             except PlanningError:
                 if c.kind == "tree" or i == len(order) - 1:
