@@ -86,6 +86,19 @@ def bench_state(n: int) -> dict:
     return out
 
 
+def _read_live_events(resp, stop: threading.Event, on_live) -> None:
+    """Read an SSE response until it ends or ``stop`` is set; ``on_live(data)`` for each live event."""
+    name = None
+    while not stop.is_set():
+        line = resp.readline().decode()
+        if not line:
+            return
+        if line.startswith("event: "):
+            name = line[7:].strip()
+        elif line.startswith("data: ") and name == "live":
+            on_live(json.loads(line[6:]))
+
+
 def bench_latency(n: int) -> dict:
     """Zenoh put of an own-ship state -> the SSE 'live' event carrying it, on loopback (no link
     period: the pipeline alone; a page on the default profile gets the picture every 0.5 s)."""
@@ -115,22 +128,14 @@ def bench_latency(n: int) -> dict:
             sent: dict[float, float] = {}
             done = threading.Event()
 
-            def reader():
-                name = None
-                while not done.is_set():
-                    line = resp.readline().decode()
-                    if not line:
-                        return
-                    if line.startswith("event: "):
-                        name = line[7:].strip()
-                    elif line.startswith("data: ") and name == "live":
-                        own = json.loads(line[6:])["vessels"].get("asv1", {}).get("ownship")
-                        if own and own["stamp_utc_s"] in sent and own["stamp_utc_s"] not in seen:
-                            seen.add(own["stamp_utc_s"])
-                            lat.append(time.perf_counter() - sent[own["stamp_utc_s"]])
+            def on_live(d):
+                own = d["vessels"].get("asv1", {}).get("ownship")
+                if own and own["stamp_utc_s"] in sent and own["stamp_utc_s"] not in seen:
+                    seen.add(own["stamp_utc_s"])
+                    lat.append(time.perf_counter() - sent[own["stamp_utc_s"]])
 
             seen: set = set()
-            th = threading.Thread(target=reader, daemon=True)
+            th = threading.Thread(target=_read_live_events, args=(resp, done, on_live), daemon=True)
             th.start()
             for i in range(n):
                 m = sv.ownship(0.5 * i)
@@ -201,21 +206,12 @@ def bench_alarm(trials: int, far_targets: int) -> dict:
             resp = conn.getresponse()
             seen: dict[int, float] = {}
 
-            def reader():
-                name = None
-                while not stop.is_set():
-                    line = resp.readline().decode()
-                    if not line:
-                        return
-                    if line.startswith("event: "):
-                        name = line[7:].strip()
-                    elif line.startswith("data: ") and name == "live":
-                        v = json.loads(line[6:])["vessels"].get("asv1", {})
-                        for a in v.get("alarms", []):
-                            if a["id"].startswith("cpa:ais:2579") and a["level"] == "alarm":
-                                seen.setdefault(int(a["id"].rsplit(":", 1)[1]), time.perf_counter())
+            def on_live(d):
+                for a in d["vessels"].get("asv1", {}).get("alarms", []):
+                    if a["id"].startswith("cpa:ais:2579") and a["level"] == "alarm":
+                        seen.setdefault(int(a["id"].rsplit(":", 1)[1]), time.perf_counter())
 
-            th = threading.Thread(target=reader, daemon=True)
+            th = threading.Thread(target=_read_live_events, args=(resp, stop, on_live), daemon=True)
             th.start()
             time.sleep(2.0)
             for i in range(trials):
