@@ -143,3 +143,49 @@ def test_the_one_rule_for_choosing_among_candidates():
     tree_ok = _sailed("tree", 2.5)      # keeps the margin: the next challenger is not even made
     assert choose(spends, [make(tree_ok), make(ramp)], st) is tree_ok and made == ["tree"]
     assert choose(spends, [lambda: None], st) is spends          # a challenger that fails its checks
+
+
+def test_the_followed_path_worked_on_beside_the_search_gives_the_plan_worked_on_in_turn(risk, monkeypatch):
+    """A replan with a followed path: its refinement runs beside the search and its sailing beside
+    the tree path's refinement (strategy._Background).  Run in turn instead, the same plan comes
+    out, point for point (an iteration-bounded search: the same draws either way)."""
+    from pathlib import Path
+
+    from asv_autonomy.node.config import planner_settings
+    from asv_autonomy_tools.experiments.replay_plan import replay_point
+    fixture = Path(__file__).resolve().parents[3] / "tests/fixtures/safety/x39/channel-14-a0.2.jsonl.gz"
+
+    class InTurn:
+        def __init__(self, fn, *args):
+            self.value = fn(*args)
+
+        def result(self):
+            return self.value
+
+    kept = set()
+    for at_s in (40.0, 42.0):           # the followed path taken, then the fresh one
+        point = replay_point(fixture, at_s)
+        st, _ = planner_settings(point.config)
+        st = st.with_(time_budget_s=1e3, max_time_s=1e3, slow_max_time_s=1e3)     # bounded by iterations only
+        snap = point.snapshot
+        assert snap.reference_path_enu_m is not None
+        plans = []
+        for background in (strategy._Background, InTurn, strategy._Background):
+            monkeypatch.setattr(strategy, "_Background", background)
+            plans.append(plan(snap, st, risk, seed=3, plan_id="same"))
+        for p in plans[1:]:
+            assert p.extra["kept_reference"] == plans[0].extra["kept_reference"]
+            assert np.array_equal(p.waypoints_enu_m, plans[0].waypoints_enu_m)
+            assert np.array_equal(p.trajectory.east_m, plans[0].trajectory.east_m) and p.cost == plans[0].cost
+        kept.add(plans[0].extra["kept_reference"])
+    assert kept == {True, False}
+
+
+def test_an_error_in_the_background_is_raised_where_its_result_is_asked_for():
+    def boom(x):
+        raise ValueError(f"bad {x}")
+
+    job = strategy._Background(boom, 7)
+    with pytest.raises(ValueError, match="bad 7"):
+        job.result()
+    assert strategy._Background(lambda a, b: a + b, 2, 3).result() == 5
