@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from asv_autonomy.world.tracks import distance_to_box_m
+
 # Leaving a shore: the clearance asked grows this many metres per metre away from the start.
 SHORE_SLOPE = 0.5
 
@@ -100,14 +102,16 @@ def check_trajectory(t_s, east_m, north_m, *, chart, targets, safety_radius_m: f
                        f"({e[k]:.1f}, {n[k]:.1f}); {need[k]:.2f} m needed", float(t[k]), "", min_clear)
 
     # targets: nearest first by a lower bound on their margin, so that the many a busy harbour
-    # holds far away are never walked; the result is combined in the caller's order
+    # holds far away are never walked; the verdict is that of walking them all in the caller's order
     soon = np.ones(len(t), dtype=bool) if horizon_s is None else t <= from_s + float(horizon_s)
     targets = list(targets)
     bound = _margin_bounds(targets, t, e, n, safety_radius_m)
-    per_target: dict[int, tuple] = {}
-    least = math.inf
+    # (time, caller's index, text) of the first entry per target: the least is the first entry in
+    # time, a tie going to the target the caller named first
+    soon_entries, later_entries = [], []
+    min_margin = math.inf
     for j in np.argsort(bound, kind="stable"):
-        if bound[j] > 0.0 and bound[j] >= least:
+        if bound[j] > 0.0 and bound[j] >= min_margin:
             break                       # neither inside its domain nor nearer than one walked
         tg = targets[j]
         te, tn = tg.position_at(t)
@@ -116,29 +120,19 @@ def check_trajectory(t_s, east_m, north_m, *, chart, targets, safety_radius_m: f
         req = np.full_like(dist, dom)
         if tg.track_id in r.escape_targets and r.start_enu_m is not None:
             req = np.minimum(req, np.hypot(te - r.start_enu_m[0], tn - r.start_enu_m[1]))
-        margin = float(np.min(dist - dom))
-        least = min(least, margin)
+        min_margin = min(min_margin, float(np.min(dist - dom)))
         inside = dist * dist < req * req - 1e-9
-        cands = []
-        for mask in (inside & soon, inside & ~soon):
+        for mask, entries in ((inside & soon, soon_entries), (inside & ~soon, later_entries)):
             hit = np.flatnonzero(mask)
-            k = int(hit[0]) if len(hit) else -1
-            cands.append(None if k < 0 else
-                         (float(t[k]), f"{tg.track_id}: {dist[k]:.2f} m at t = {t[k]:.1f} s, domain {req[k]:.2f} m"))
-        per_target[int(j)] = (margin, cands[0], cands[1])
-    first_soon: tuple[float, str] | None = None
-    first_later: tuple[float, str] | None = None
-    min_margin = math.inf
-    for j in sorted(per_target):
-        margin, soon_c, later_c = per_target[j]
-        min_margin = min(min_margin, margin)
-        if soon_c is not None and (first_soon is None or soon_c[0] < first_soon[0]):
-            first_soon = soon_c
-        if later_c is not None and (first_later is None or later_c[0] < first_later[0]):
-            first_later = later_c
+            if len(hit):
+                k = int(hit[0])
+                entries.append((float(t[k]), int(j),
+                                f"{tg.track_id}: {dist[k]:.2f} m at t = {t[k]:.1f} s, domain {req[k]:.2f} m"))
+    first_soon = min(soon_entries, default=None)
+    first_later = min(later_entries, default=None)
     if first_soon is not None:
-        return Verdict(False, "target_domain", first_soon[1], first_soon[0], "", min_clear, min_margin)
-    return Verdict(True, "", first_later[1] if first_later else "", None,
+        return Verdict(False, "target_domain", first_soon[2], first_soon[0], "", min_clear, min_margin)
+    return Verdict(True, "", first_later[2] if first_later else "", None,
                    "target_domain_later" if first_later else "", min_clear, min_margin)
 
 
@@ -156,6 +150,6 @@ def _margin_bounds(targets, t, e, n, safety_radius_m: float) -> np.ndarray:
         if vel is None:
             continue
         pe, pn = tg.position_at(t_mid)
-        gap = math.hypot(max(e0 - float(pe), 0.0, float(pe) - e1), max(n0 - float(pn), 0.0, float(pn) - n1))
+        gap = distance_to_box_m(float(pe), float(pn), e0, e1, n0, n1)
         out[j] = gap - math.hypot(*vel) * half_s - float(tg.domain_radius_m(safety_radius_m)) - 1e-6   # rounding
     return out
