@@ -489,8 +489,7 @@ class MonitorState:
         older than the alarm check allows (ALARM_CHECK_SHARE, ALARM_CHECK_MAX_S): a client that has
         not been sent one of them gets the picture at once."""
         with self._lock:
-            fresh_s = min(ALARM_CHECK_MAX_S, self._live_cost_s / ALARM_CHECK_SHARE)
-            fresh = time.monotonic() - self._live_built_mono_s < fresh_s
+            fresh = self._alarm_wait_s() > 0.0
         if not fresh:
             self.part("live")
         with self._lock:
@@ -503,8 +502,12 @@ class MonitorState:
             hit = self._cache.get(("live", None))
             if hit is not None and hit[0] == self._part_rev.get("live"):
                 return math.inf
-            fresh_s = min(ALARM_CHECK_MAX_S, self._live_cost_s / ALARM_CHECK_SHARE)
-            return max(0.0, fresh_s - (time.monotonic() - self._live_built_mono_s))
+            return self._alarm_wait_s()
+
+    def _alarm_wait_s(self) -> float:
+        """(Lock held.) Seconds until the live picture may be rebuilt to look for new alarms."""
+        fresh_s = min(ALARM_CHECK_MAX_S, self._live_cost_s / ALARM_CHECK_SHARE)
+        return max(0.0, fresh_s - (time.monotonic() - self._live_built_mono_s))
 
     def parts(self, live_max_age_s: float = 1.0) -> dict[str, tuple[int, str]]:
         """name -> (revision, JSON) of every part, default variants (``trail`` in full)."""
