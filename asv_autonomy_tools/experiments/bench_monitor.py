@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import http.client
 import json
-import socket
 import statistics
 import sys
 import threading
@@ -105,15 +104,14 @@ def bench_latency(n: int) -> dict:
     import zenoh
 
     from asv_autonomy.interfaces import keys, wire
+    from asv_autonomy.interfaces.zenoh_util import free_port
     from asv_autonomy.scenario import load_scenario
     from asv_autonomy.monitor import start_monitor
     from asv_autonomy.monitor.bus import make_config
     from asv_autonomy.monitor.link import profile
     from asv_autonomy.monitor.synthetic import SyntheticVessel
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     sc = load_scenario("harbour")
     sv = SyntheticVessel(sc)
     lat = []
@@ -159,14 +157,13 @@ def bench_alarm(trials: int, far_targets: int) -> dict:
     import zenoh
 
     from asv_autonomy.interfaces import keys, wire
+    from asv_autonomy.interfaces.zenoh_util import free_port
     from asv_autonomy.scenario import load_scenario
     from asv_autonomy.monitor import start_monitor
     from asv_autonomy.monitor.bus import make_config
     from asv_autonomy.monitor.synthetic import SyntheticVessel
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     sc = load_scenario("harbour")
     sv = SyntheticVessel(sc, replan_period_s=5.0)
     lat: list[float] = []
@@ -192,7 +189,7 @@ def bench_alarm(trials: int, far_targets: int) -> dict:
                 for j in range(k % 5, far_targets, 5):         # each far target once a second
                     a = 2.0 * math.pi * j / max(far_targets, 1)
                     la, lo = sc.datum.to_wgs84(3000.0 * math.sin(a), 3000.0 * math.cos(a))
-                    put(wire.AisTrackMsg("asv1", sv.t0_utc_s + t, 300000000 + j, la, lo, 90.0, 3.0), 
+                    put(wire.AisTrackMsg("asv1", sv.t0_utc_s + t, 300000000 + j, la, lo, 90.0, 3.0),
                         keys.ais_track("asv1", 300000000 + j))
                 k += 1
                 stop.wait(0.2)
