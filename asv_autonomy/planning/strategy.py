@@ -293,7 +293,7 @@ class _Background:
 
     def __init__(self, fn, *args):
         self._value = self._error = None
-        self._thread = threading.Thread(target=self._run, args=(fn, args), name="asv-plan-followed", daemon=True)
+        self._thread = threading.Thread(target=self._run, args=(fn, args), name="asv-plan-beside", daemon=True)
         self._thread.start()
 
     def _run(self, fn, args) -> None:
